@@ -1,0 +1,118 @@
+"""Robot dynamics: single integrator and unicycle (through the single-integrator mapping).
+
+Both models are driven by a planar velocity command ``u`` (N, 2) for each robot's *controlled
+point*, which is the point the simulator reports as the robot's position:
+
+- :class:`SingleIntegrator`: ``x+ = x + dt u``.
+- :class:`Unicycle`: state (center c, heading theta); the controlled point is the look-ahead
+  point ``p = c + l (cos theta, sin theta)`` at projection distance ``l``. The body is Euler
+  integrated with the heading of the start of the step,
+  ``c+ = c + dt v h(theta)``, ``theta+ = theta + dt omega``. The mapping from ``u`` to
+  ``(v, omega)`` is the *exact discrete* version of the usual single-integrator-to-unicycle map:
+  with ``n`` the unit normal of the heading,
+
+      dtheta = arcsin(dt (u . n) / l),  omega = dtheta / dt,
+      v = u . h + l (1 - cos dtheta) / dt,
+
+  which makes the look-ahead point land exactly on ``p + dt u``. (The continuous-time map
+  ``v = u . h, omega = (u . n) / l`` is recovered as dt -> 0.) The angular speed is clipped to
+  ``max_angular_velocity``; with the defaults (l = 0.05 m, dt = 0.033 s, |u| <= 0.2 m/s) the
+  clip is never active because ``arcsin(dt u_max / l) / dt = 4.0 rad/s < 4.5 rad/s``, so the
+  controlled point follows the single integrator exactly and the shield's discrete-time
+  guarantees carry over. When the clip is active, :attr:`Unicycle.last_clipped` says so.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+
+__all__ = ["Dynamics", "SingleIntegrator", "Unicycle", "make_dynamics"]
+
+
+class Dynamics:
+    """Interface: ``step(positions, headings, u, dt) -> (positions, headings)``."""
+
+    name: str = "dynamics"
+
+    def step(self, positions, headings, u, dt):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def body_centers(self, positions, headings):
+        """Centers of the robots' bodies (N, 2); equal to the positions unless overridden."""
+        return positions
+
+
+@dataclass(frozen=True)
+class SingleIntegrator(Dynamics):
+    """x+ = x + dt u."""
+
+    name: str = "single_integrator"
+
+    def step(self, positions, headings, u, dt):
+        return positions + dt * u, headings
+
+
+@dataclass
+class Unicycle(Dynamics):
+    """Unicycle driven through the exact discrete single-integrator mapping (module docstring).
+
+    :param projection_distance: look-ahead distance l (m) of the controlled point.
+    :param max_angular_velocity: |omega| limit (rad/s).
+    """
+
+    projection_distance: float = 0.05
+    max_angular_velocity: float = 4.5
+    name: str = "unicycle"
+    last_clipped: int = field(default=0, compare=False)
+
+    def __post_init__(self):
+        if not self.projection_distance > 0:
+            raise ConfigError(f"projection_distance must be > 0, got {self.projection_distance}")
+        if not self.max_angular_velocity > 0:
+            raise ConfigError(
+                f"max_angular_velocity must be > 0, got {self.max_angular_velocity}"
+            )
+
+    def velocities(self, headings, u, dt):
+        """(v (N,), omega (N,)) realising ``u`` for the look-ahead point over one step."""
+        l = self.projection_distance
+        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        n = np.stack([-h[:, 1], h[:, 0]], axis=1)
+        s = np.clip(dt * np.einsum("ij,ij->i", u, n) / l, -1.0, 1.0)
+        dtheta = np.arcsin(s)
+        lim = self.max_angular_velocity * dt
+        self.last_clipped = int(np.count_nonzero(np.abs(dtheta) > lim))
+        dtheta = np.clip(dtheta, -lim, lim)
+        v = np.einsum("ij,ij->i", u, h) + l * (1.0 - np.cos(dtheta)) / dt
+        return v, dtheta / dt
+
+    def step(self, positions, headings, u, dt):
+        l = self.projection_distance
+        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        center = positions - l * h
+        v, omega = self.velocities(headings, u, dt)
+        center = center + dt * v[:, None] * h
+        headings = np.mod(headings + dt * omega + np.pi, 2 * np.pi) - np.pi
+        h_new = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        return center + l * h_new, headings
+
+    def body_centers(self, positions, headings):
+        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        return positions - self.projection_distance * h
+
+
+def make_dynamics(name: str | Dynamics, **kwargs) -> Dynamics:
+    """Build dynamics by name: ``"single_integrator"`` or ``"unicycle"`` (kwargs passed on)."""
+    if isinstance(name, Dynamics):
+        return name
+    if name == "single_integrator":
+        if kwargs:
+            raise ConfigError(f"single_integrator takes no options, got {sorted(kwargs)}")
+        return SingleIntegrator()
+    if name == "unicycle":
+        return Unicycle(**kwargs)
+    raise ConfigError(f"unknown dynamics {name!r}; expected 'single_integrator' or 'unicycle'")

@@ -1,0 +1,51 @@
+"""The package's exception hierarchy.
+
+Every error raised on bad user input derives from :class:`MLCCSTError`, so a caller can catch
+one type. The concrete classes also derive from the matching built-in (``ValueError``,
+``KeyError``, ``ImportError``) so generic handlers keep working.
+"""
+
+from __future__ import annotations
+
+
+class MLCCSTError(Exception):
+    """Base class of every error this package raises on purpose."""
+
+
+class ConfigError(MLCCSTError, ValueError):
+    """A parameter, option or configuration value is invalid (names the key and the value)."""
+
+
+class ScenarioError(ConfigError):
+    """A scenario (built-in or TOML file) is malformed or its start state is infeasible."""
+
+
+class InputError(MLCCSTError, ValueError):
+    """An array handed to a function has the wrong shape, dtype, or non-finite entries."""
+
+
+class UnknownAgentError(MLCCSTError, KeyError):
+    """An action dict names an agent the environment does not have."""
+
+    def __str__(self) -> str:  # KeyError quotes its message; keep it readable
+        return str(self.args[0]) if self.args else ""
+
+
+class SolverError(MLCCSTError, RuntimeError):
+    """A QP solver failed or is not installed (wraps the solver's own exception)."""
+
+
+class MissingDependencyError(MLCCSTError, ImportError):
+    """An optional dependency is missing; the message carries the pip command to install it."""
+
+
+def require(module: str, extra: str):
+    """Import an optional dependency or raise :class:`MissingDependencyError` naming the extra."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:  # pragma: no cover - exercised only without the extra
+        raise MissingDependencyError(
+            f"{module!r} is needed for this feature: pip install 'mlccst_env[{extra}]'"
+        ) from exc

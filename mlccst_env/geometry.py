@@ -1,0 +1,272 @@
+"""Planar polygon geometry: validation, boundary samples, exact occlusion and distance tests.
+
+Everything here is pure numpy over arrays; shapes are given in each docstring. Obstacles are
+closed sets: a segment that touches an obstacle's boundary counts as occluded, and a point on
+the boundary is at distance 0.
+
+The central object is :class:`Obstacles`, an immutable set of simple polygons with their edges
+stacked once into arrays ``edge_start`` / ``edge_end`` of shape (E, 2), so every query is one
+broadcast over (queries x edges).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import InputError, ScenarioError
+
+__all__ = [
+    "Obstacles",
+    "as_points",
+    "point_segment_distance",
+    "segment_segment_distance",
+    "segments_intersect",
+]
+
+_EPS = 1e-12
+
+
+def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:
+    """Return ``x`` as a finite float array of shape (n, 2) or raise :class:`InputError`."""
+    a = np.asarray(x, dtype=float)
+    if a.ndim != 2 or a.shape[1] != 2 or (n is not None and a.shape[0] != n):
+        want = f"({n}, 2)" if n is not None else "(n, 2)"
+        raise InputError(f"{name} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise InputError(f"{name} has a non-finite entry at index {tuple(int(v) for v in bad)}")
+    return a
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def segments_intersect(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Closed segment intersection test, broadcast over leading dimensions.
+
+    ``p, q, a, b`` broadcast to (..., 2); returns bool (...) true where segment [p, q] meets
+    segment [a, b] (touching and collinear overlap included).
+    """
+    r = q - p
+    s = b - a
+    ap = a - p
+    d1 = _cross(r, ap)  # orientation of a w.r.t. p->q
+    d2 = _cross(r, b - p)
+    d3 = _cross(s, p - a)
+    d4 = _cross(s, q - a)
+    scale = (np.abs(r).sum(-1) + np.abs(s).sum(-1) + 1.0) ** 2 * 1e-14
+    proper = ((d1 > scale) & (d2 < -scale) | (d1 < -scale) & (d2 > scale)) & (
+        (d3 > scale) & (d4 < -scale) | (d3 < -scale) & (d4 > scale)
+    )
+
+    def on_seg(o, e, pt, d):
+        # pt collinear with segment [o, e] (|d| small) and within its bounding box
+        lo = np.minimum(o, e) - 1e-12
+        hi = np.maximum(o, e) + 1e-12
+        return (np.abs(d) <= scale) & np.all((pt >= lo) & (pt <= hi), axis=-1)
+
+    touch = on_seg(p, q, a, d1) | on_seg(p, q, b, d2) | on_seg(a, b, p, d3) | on_seg(a, b, q, d4)
+    return proper | touch
+
+
+def point_segment_distance(x: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Euclidean distance from points ``x`` to segments [a, b], broadcast over (..., 2)."""
+    ab = b - a
+    denom = np.maximum((ab * ab).sum(-1), _EPS)
+    t = np.clip(((x - a) * ab).sum(-1) / denom, 0.0, 1.0)
+    proj = a + t[..., None] * ab
+    return np.linalg.norm(x - proj, axis=-1)
+
+
+def segment_segment_distance(p, q, a, b) -> np.ndarray:
+    """Distance between closed segments [p, q] and [a, b] (0 where they intersect)."""
+    d = np.minimum(
+        np.minimum(point_segment_distance(p, a, b), point_segment_distance(q, a, b)),
+        np.minimum(point_segment_distance(a, p, q), point_segment_distance(b, p, q)),
+    )
+    return np.where(segments_intersect(p, q, a, b), 0.0, d)
+
+
+def _validate_polygon(vertices, k: int) -> np.ndarray:
+    try:
+        v = as_points(vertices, name=f"obstacles[{k}].vertices")
+    except InputError as exc:
+        raise ScenarioError(str(exc)) from None
+    if len(v) < 3:
+        raise ScenarioError(f"obstacles[{k}].vertices needs at least 3 vertices, got {len(v)}")
+    area2 = float(np.sum(_cross(v, np.roll(v, -1, axis=0))))
+    if abs(area2) < 1e-12:
+        raise ScenarioError(f"obstacles[{k}] has zero area")
+    if area2 < 0:  # store counter-clockwise
+        v = v[::-1].copy()
+    n = len(v)
+    a, b = v, np.roll(v, -1, axis=0)
+    i, j = np.triu_indices(n, k=2)
+    keep = ~((i == 0) & (j == n - 1))  # first and last edges are adjacent
+    i, j = i[keep], j[keep]
+    hit = segments_intersect(a[i], b[i], a[j], b[j])
+    if np.any(hit):
+        e = int(np.flatnonzero(hit)[0])
+        raise ScenarioError(
+            f"obstacles[{k}] is not a simple polygon: edges {int(i[e])} and {int(j[e])} cross"
+        )
+    # adjacent edges must not fold back onto each other
+    nxt = np.roll(v, -1, axis=0) - v
+    prv = v - np.roll(v, 1, axis=0)
+    fold = (np.abs(_cross(prv, nxt)) < 1e-12) & ((prv * nxt).sum(-1) < 0)
+    if np.any(fold):
+        raise ScenarioError(f"obstacles[{k}] folds back on itself at vertex {int(np.argmax(fold))}")
+    return v
+
+
+@dataclass(frozen=True)
+class Obstacles:
+    """An immutable set of K simple polygons.
+
+    Build it with :meth:`from_polygons`. Attributes (all read-only arrays):
+
+    - ``vertices`` (V, 2) and ``offsets`` (K+1,): polygon k is ``vertices[offsets[k]:offsets[k+1]]``,
+      counter-clockwise;
+    - ``edge_start``, ``edge_end`` (E, 2) with E = V: every polygon edge once;
+    - ``edge_polygon`` (E,): which polygon each edge belongs to.
+    """
+
+    vertices: np.ndarray
+    offsets: np.ndarray
+    edge_start: np.ndarray = field(repr=False)
+    edge_end: np.ndarray = field(repr=False)
+    edge_polygon: np.ndarray = field(repr=False)
+
+    @classmethod
+    def from_polygons(cls, polygons: Sequence) -> Obstacles:
+        """Validate and stack polygons (each (V_k, 2), any orientation, simple, non-degenerate)."""
+        polys = [_validate_polygon(p, k) for k, p in enumerate(polygons)]
+        if polys:
+            verts = np.concatenate(polys)
+            counts = np.array([len(p) for p in polys])
+        else:
+            verts = np.zeros((0, 2))
+            counts = np.zeros(0, dtype=int)
+        offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+        nxt = np.arange(len(verts)) + 1
+        nxt[offsets[1:] - 1] = offsets[:-1]
+        edge_polygon = np.repeat(np.arange(len(polys)), counts).astype(np.int64)
+        for arr in (verts,):
+            arr.setflags(write=False)
+        obj = cls(verts, offsets, verts, verts[nxt].copy(), edge_polygon)
+        for arr in (obj.offsets, obj.edge_end, obj.edge_polygon):
+            arr.setflags(write=False)
+        return obj
+
+    @classmethod
+    def empty(cls) -> Obstacles:
+        return cls.from_polygons([])
+
+    # ------------------------------------------------------------------ basic facts
+    @property
+    def num_polygons(self) -> int:
+        return len(self.offsets) - 1
+
+    def polygon(self, k: int) -> np.ndarray:
+        """Vertices (V_k, 2) of polygon k."""
+        return self.vertices[self.offsets[k] : self.offsets[k + 1]]
+
+    def polygons(self) -> list[np.ndarray]:
+        return [self.polygon(k) for k in range(self.num_polygons)]
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """Axis-aligned bounds (lo, hi) of each polygon, each (K, 2)."""
+        lo = np.minimum.reduceat(self.vertices, self.offsets[:-1], axis=0)
+        hi = np.maximum.reduceat(self.vertices, self.offsets[:-1], axis=0)
+        return lo, hi
+
+    # ------------------------------------------------------------------ discretisation
+    def sample_boundary(self, spacing: float) -> np.ndarray:
+        """Boundary samples (F, 2): every vertex plus evenly spaced points on every edge.
+
+        Each edge of length l is cut into ``ceil(l / spacing)`` equal pieces, so consecutive
+        samples along the boundary are never more than ``spacing`` apart and every vertex is a
+        sample. The filter relies on both facts (see ``mlccst_env.shield``).
+        """
+        if not spacing > 0:
+            raise InputError(f"spacing must be > 0, got {spacing}")
+        if self.num_polygons == 0:
+            return np.zeros((0, 2))
+        a, b = self.edge_start, self.edge_end
+        length = np.linalg.norm(b - a, axis=1)
+        pieces = np.maximum(1, np.ceil(length / spacing - 1e-9)).astype(np.int64)
+        edge_of = np.repeat(np.arange(len(a)), pieces)
+        first = np.concatenate([[0], np.cumsum(pieces)[:-1]])
+        t = (np.arange(len(edge_of)) - first[edge_of]) / pieces[edge_of]
+        return a[edge_of] + t[:, None] * (b - a)[edge_of]
+
+    # ------------------------------------------------------------------ point queries
+    def contains(self, x: np.ndarray) -> np.ndarray:
+        """Bool (n,): point lies in the closed union of the polygons (crossing-number test)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        if self.num_polygons == 0:
+            return np.zeros(len(x), dtype=bool)
+        a, b = self.edge_start[None], self.edge_end[None]
+        px, py = x[:, None, 0], x[:, None, 1]
+        straddle = (a[..., 1] > py) != (b[..., 1] > py)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xint = a[..., 0] + (py - a[..., 1]) * (b[..., 0] - a[..., 0]) / (b[..., 1] - a[..., 1])
+        crossing = straddle & (px < xint)
+        counts = np.zeros((len(x), self.num_polygons), dtype=np.int64)
+        np.add.at(counts.T, self.edge_polygon, crossing.T.astype(np.int64))
+        inside = np.any(counts % 2 == 1, axis=1)
+        return inside | (self.distance_to_boundary(x) <= 1e-12)
+
+    def distance_to_boundary(self, x: np.ndarray) -> np.ndarray:
+        """Distance (n,) from each point to the nearest polygon edge (inf without obstacles)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        if self.num_polygons == 0:
+            return np.full(len(x), np.inf)
+        d = point_segment_distance(x[:, None, :], self.edge_start[None], self.edge_end[None])
+        return d.min(axis=1)
+
+    def distance(self, x: np.ndarray) -> np.ndarray:
+        """Exact distance (n,) from each point to the union of the polygons (0 inside)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        d = self.distance_to_boundary(x)
+        return np.where(self.contains(x), 0.0, d)
+
+    # ------------------------------------------------------------------ segment queries
+    def segments_occluded(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Bool (S,): the closed segment [p_s, q_s] meets some polygon.
+
+        A segment meets a simple polygon iff it crosses or touches the polygon's boundary, or
+        lies wholly inside it (then its endpoint is inside). ``p, q`` are (S, 2).
+        """
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        if self.num_polygons == 0 or len(p) == 0:
+            return np.zeros(len(p), dtype=bool)
+        hit = segments_intersect(
+            p[:, None], q[:, None], self.edge_start[None], self.edge_end[None]
+        ).any(axis=1)
+        rest = ~hit
+        if np.any(rest):
+            hit[rest] = self.contains(p[rest])
+        return hit
+
+    def segment_clearance(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        """Distance (S,) between each segment [p_s, q_s] and the union of polygons (0 if occluded)."""
+        p = np.asarray(p, dtype=float).reshape(-1, 2)
+        q = np.asarray(q, dtype=float).reshape(-1, 2)
+        if self.num_polygons == 0:
+            return np.full(len(p), np.inf)
+        d = segment_segment_distance(
+            p[:, None], q[:, None], self.edge_start[None], self.edge_end[None]
+        ).min(axis=1)
+        return np.where(self.segments_occluded(p, q), 0.0, d)
+
+
+def box(lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
+    """Vertices (4, 2) of the axis-aligned box with corners ``lo`` and ``hi`` (counter-clockwise)."""
+    (x0, y0), (x1, y1) = lo, hi
+    return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)
