@@ -1,0 +1,145 @@
+"""Scripted task policies: biased rendezvous and circle formation, plus zero and random.
+
+Every policy has two call shapes:
+
+- team level, from the world state: ``policy.team_action(world) -> (N, 2)``;
+- per agent, SB3 style: ``policy.predict(observation, state=None, episode_start=None,
+  deterministic=True) -> (action, state)`` with ``observation`` one agent's (obs_dim,) vector,
+  a batch (B, obs_dim), or a dict {agent: obs} (then the action is a dict too).
+
+Nominal controls (all saturated to ``|u_i| <= u_max`` by scaling the vector):
+
+- biased rendezvous (subgroup g, site s): ``u_i = k_c sum_{j in N_i} (x_j - x_i) + pull_i``
+  with N_i the LOS neighbours of i in the same subgroup;
+- circle formation: ``u_i = pull_i`` toward the robot's slot on the circle (slots fixed at
+  reset, see :func:`mlccst_env.scenarios.assign_targets`);
+- ``pull_i = k_p (w_i - x_i)`` with ``w_i`` the next waypoint (:mod:`mlccst_env.navigation`):
+  the target when in sight, else a roadmap node, which is approached at full speed
+  ``u_max (w_i - x_i) / |w_i - x_i|``.
+
+The per-agent form computes the same law from the observation alone; the rendezvous consensus
+then sums over the LOS same-subgroup neighbours among the K nearest robots in the observation,
+so it equals the team form when K >= subgroup size - 1 (or all LOS neighbours are among the K
+nearest). Defaults: ``k_p = 2.0 1/s``, ``k_c = 1.0 1/s``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+from ..observation import ObservationLayout
+from ..scenarios import Behavior, Scenario
+
+__all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
+
+
+def saturate(u: np.ndarray, u_max: float) -> np.ndarray:
+    """Scale each row of ``u`` (N, 2) down to norm ``<= u_max`` (direction kept)."""
+    norm = np.linalg.norm(u, axis=-1, keepdims=True)
+    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-12))
+
+
+class _Policy:
+    """Shared plumbing: layout handling and the SB3 ``predict`` signature."""
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None):
+        self.scenario = scenario
+        self.u_max = scenario.params.u_max
+        self.layout = layout or ObservationLayout(scenario.num_subgroups)
+
+    def _act_obs(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3-style call: action for one observation, a batch, or a dict of them."""
+        if isinstance(observation, dict):
+            keys = list(observation)
+            batch = np.stack([np.asarray(observation[a], dtype=float) for a in keys])
+            act = self.predict(batch, state, episode_start, deterministic)[0]
+            return {a: act[i] for i, a in enumerate(keys)}, state
+        obs = np.asarray(observation, dtype=float)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        if batch.ndim != 2 or batch.shape[1] != self.layout.dim:
+            raise InputError(
+                f"observation must have shape ({self.layout.dim},) or (B, {self.layout.dim}), "
+                f"got {obs.shape}"
+            )
+        act = self._act_obs(batch).astype(np.float32)
+        return (act[0] if single else act), state
+
+
+class TaskPolicy(_Policy):
+    """Biased rendezvous / circle formation per subgroup (module docstring).
+
+    :param scenario: gives each subgroup's behaviour and ``u_max``.
+    :param layout: observation layout for :meth:`predict` (default: K = 6, K_o = 4).
+    :param k_p: pull gain (1/s). :param k_c: consensus gain (1/s).
+    """
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
+                 k_p: float = 2.0, k_c: float = 1.0):
+        super().__init__(scenario, layout)
+        self.k_p, self.k_c = float(k_p), float(k_c)
+        self._rendezvous = np.array(
+            [g.behavior is Behavior.RENDEZVOUS for g in scenario.subgroups])
+
+    def _pull(self, to_wp: np.ndarray, to_target: np.ndarray) -> np.ndarray:
+        at_target = np.linalg.norm(to_wp - to_target, axis=1) < 1e-9
+        d = np.linalg.norm(to_wp, axis=1, keepdims=True)
+        full = self.u_max * to_wp / np.maximum(d, 1e-12)
+        return np.where(at_target[:, None], self.k_p * to_wp, full)
+
+    def team_action(self, world) -> np.ndarray:
+        """Nominal controls (N, 2) for the whole team from the world state."""
+        x = world.positions
+        u = self._pull(world.waypoints() - x, world.targets - x)
+        rz = self._rendezvous[world.groups]
+        e = world.los_edges()
+        if len(e):
+            same = (world.groups[e[:, 0]] == world.groups[e[:, 1]]) & rz[e[:, 0]]
+            i, j = e[same, 0], e[same, 1]
+            cons = np.zeros_like(x)
+            np.add.at(cons, i, x[j] - x[i])
+            np.add.at(cons, j, x[i] - x[j])
+            u = u + self.k_c * cons
+        return saturate(u, self.u_max)
+
+    def _act_obs(self, obs: np.ndarray) -> np.ndarray:
+        v = self.layout.split(obs)
+        u = self._pull(v["waypoint"], v["target"])
+        group = np.argmax(v["subgroup"], axis=1)
+        nb = v["neighbours"]
+        use = (nb[..., 2] > 0) & (nb[..., 3] > 0) & (nb[..., 4] > 0)
+        cons = np.sum(nb[..., :2] * use[..., None], axis=1)
+        u = u + self.k_c * cons * self._rendezvous[group][:, None]
+        return saturate(u, self.u_max)
+
+
+class ZeroPolicy(_Policy):
+    """Zero velocity for every robot."""
+
+    def team_action(self, world) -> np.ndarray:
+        return np.zeros((world.num_robots, 2))
+
+    def _act_obs(self, obs):
+        return np.zeros((len(obs), 2))
+
+
+class RandomPolicy(_Policy):
+    """Uniform random velocities in the action box ``[-u_max, u_max]^2``, seeded.
+
+    :param seed: seed of the policy's own ``numpy.random.Generator``.
+    """
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
+                 seed: int | None = None):
+        super().__init__(scenario, layout)
+        self.rng = np.random.default_rng(seed)
+
+    def team_action(self, world) -> np.ndarray:
+        return self.rng.uniform(-self.u_max, self.u_max, size=(world.num_robots, 2))
+
+    def _act_obs(self, obs):
+        return self.rng.uniform(-self.u_max, self.u_max, size=(len(obs), 2))

@@ -1,0 +1,157 @@
+"""Obstacle-aware waypoints for the scripted task policies (a small visibility roadmap).
+
+A straight pull toward a task target that lies behind an obstacle drives a safety-filtered
+robot into the obstacle's face, where the filter stops it (a deadlock). The scripted policies
+therefore pull toward the *next waypoint* of a shortest path instead:
+
+- roadmap nodes: every polygon vertex pushed outward by ``margin`` along the sum of the
+  outward normals of its two edges (a box corner moves ``margin`` away from both sides); nodes
+  inside an obstacle, closer than ``clearance`` to one, or outside the workspace shrunk by
+  ``clearance`` are dropped;
+- two points *see* each other when the segment between them keeps an exact clearance
+  ``>= clearance`` from every obstacle (:meth:`Obstacles.segment_clearance`);
+- shortest paths between nodes over visible pairs (Dijkstra, once per scenario); the
+  cost-to-go of node v to target t is ``min_w D[v, w] + |w - t|`` over nodes w that see t;
+- a robot that sees its target pulls straight at it; otherwise toward the visible node that
+  minimises ``|x - v| + cost-to-go(v)``. When it sees no node with full clearance (pressed
+  against an obstacle), non-occluded nodes are used; failing that, the target itself.
+
+Defaults: ``margin = 0.1`` m, ``clearance = 0.05`` m (r_obs plus 1 cm).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.sparse.csgraph import shortest_path
+
+from .geometry import Obstacles
+
+__all__ = ["Roadmap"]
+
+
+class Roadmap:
+    """Visibility roadmap around ``obstacles`` inside ``workspace`` (2, 2)."""
+
+    def __init__(self, obstacles: Obstacles, workspace: np.ndarray, margin: float = 0.1,
+                 clearance: float = 0.05):
+        self.obstacles = obstacles
+        self.clearance = float(clearance)
+        ws = np.asarray(workspace, dtype=float)
+        nodes = []
+        for poly in obstacles.polygons():  # loop over polygons (a handful)
+            e_next = np.roll(poly, -1, axis=0) - poly
+            e_prev = poly - np.roll(poly, 1, axis=0)
+            # outward normal of a CCW edge (dx, dy) is (dy, -dx)
+            n_next = np.stack([e_next[:, 1], -e_next[:, 0]], 1) / np.linalg.norm(e_next, axis=1)[
+                :, None]
+            n_prev = np.stack([e_prev[:, 1], -e_prev[:, 0]], 1) / np.linalg.norm(e_prev, axis=1)[
+                :, None]
+            nodes.append(poly + margin * (n_next + n_prev))
+        nodes = np.concatenate(nodes) if nodes else np.zeros((0, 2))
+        lo, hi = ws[0] + clearance, ws[1] - clearance
+        keep = np.all((nodes >= lo) & (nodes <= hi), axis=1)
+        if len(nodes):
+            keep &= obstacles.distance(nodes) >= clearance
+        self.nodes = nodes[keep]
+        v = len(self.nodes)
+        i, j = np.triu_indices(v, k=1)
+        w = np.zeros((v, v))
+        if len(i):
+            vis = self._sees(self.nodes[i], self.nodes[j], self.clearance)
+            d = np.linalg.norm(self.nodes[i] - self.nodes[j], axis=1)
+            w[i[vis], j[vis]] = d[vis]
+            w[j[vis], i[vis]] = d[vis]
+        self.dist = shortest_path(w, directed=False) if v else np.zeros((0, 0))
+        self._targets = None
+        self._cost = None
+
+    def _sees(self, p: np.ndarray, q: np.ndarray, clearance: float) -> np.ndarray:
+        """Bool (S,): segments [p, q] (S, 2) keep clearance >= ``clearance`` (> 0 if 0)."""
+        if self.obstacles.num_polygons == 0:
+            return np.ones(len(p), dtype=bool)
+        return _clear(p, q, self.obstacles.edge_start, self.obstacles.edge_end, clearance) & (
+            ~self.obstacles.contains(p))
+
+    def cost_to_go(self, targets: np.ndarray) -> np.ndarray:
+        """Path length (V, T) from every node to every target (inf where unreachable)."""
+        targets = np.asarray(targets, dtype=float)
+        if self._targets is not None and np.array_equal(self._targets, targets):
+            return self._cost
+        v, t = len(self.nodes), len(targets)
+        cost = np.full((v, t), np.inf)
+        if v and t:
+            ii, tt = np.meshgrid(np.arange(v), np.arange(t), indexing="ij")
+            ii, tt = ii.ravel(), tt.ravel()
+            vis = self._sees(self.nodes[ii], targets[tt], self.clearance).reshape(v, t)
+            last = np.where(vis, np.linalg.norm(self.nodes[:, None] - targets[None], axis=2),
+                            np.inf)  # (V_w, T)
+            cost = np.min(self.dist[:, :, None] + last[None], axis=1)
+        self._targets, self._cost = targets.copy(), cost
+        return cost
+
+    def waypoints(self, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
+        """Next waypoint (N, 2) for robots ``x`` (N, 2) heading for ``targets`` (N, 2)."""
+        x = np.asarray(x, dtype=float)
+        targets = np.asarray(targets, dtype=float)
+        out = targets.copy()
+        if self.obstacles.num_polygons == 0 or len(self.nodes) == 0:
+            return out
+        a, b = self.obstacles.edge_start, self.obstacles.edge_end
+        inside_all = self.obstacles.contains(x)
+        direct = _clear(x, targets, a, b, self.clearance) & ~inside_all
+        rest = np.flatnonzero(~direct)
+        if len(rest) == 0:
+            return out
+        # cost-to-go per distinct target (robots of a rendezvous group share one)
+        uniq, inv = np.unique(targets[rest], axis=0, return_inverse=True)
+        ctg = self.cost_to_go(uniq)[:, inv.ravel()].T  # (n, V)
+        n, v = len(rest), len(self.nodes)
+        rr = np.repeat(rest, v)
+        vv = np.tile(np.arange(v), n)
+        inside = inside_all[rest]
+        reach = np.linalg.norm(x[rest][:, None] - self.nodes[None], axis=2) + ctg
+        ok_s = _clear(x[rr], self.nodes[vv], a, b, self.clearance).reshape(n, v)
+        use = np.where(ok_s & ~inside[:, None], reach, np.inf)
+        none = np.flatnonzero(~np.isfinite(use).any(axis=1))
+        if len(none):  # pressed against an obstacle: any non-occluded node
+            r2, v2 = np.repeat(rest[none], v), np.tile(np.arange(v), len(none))
+            ok_l = _clear(x[r2], self.nodes[v2], a, b, 0.0).reshape(len(none), v)
+            use[none] = np.where(ok_l, reach[none], np.inf)
+        best = np.argmin(use, axis=1)
+        ok = np.isfinite(use[np.arange(n), best])
+        out[rest[ok]] = self.nodes[best[ok]]
+        return out
+
+
+def _psd2(px, py, ax, ay, dx, dy, d2):
+    """Squared distance from points p to segments a + t d, t in [0, 1] (component arrays)."""
+    t = np.clip(((px - ax) * dx + (py - ay) * dy) / d2, 0.0, 1.0)
+    ex = px - ax - t * dx
+    ey = py - ay - t * dy
+    return ex * ex + ey * ey
+
+
+def _clear(p, q, a, b, c: float) -> np.ndarray:
+    """Bool (S,): segment [p_s, q_s] has distance >= c (c > 0) / > 0 (c = 0) to every edge.
+
+    Lean version of :meth:`Obstacles.segment_clearance` for the roadmap's hot path, on
+    (S, E) component arrays: squared point-segment distances and a proper-crossing sign test
+    (touching counts as distance 0). Containment in a polygon is checked by the caller.
+    """
+    px, py, qx, qy = p[:, 0:1], p[:, 1:2], q[:, 0:1], q[:, 1:2]
+    ax, ay, bx, by = a[None, :, 0], a[None, :, 1], b[None, :, 0], b[None, :, 1]
+    ux, uy = qx - px, qy - py
+    vx, vy = bx - ax, by - ay
+    u2 = np.maximum(ux * ux + uy * uy, 1e-18)
+    v2 = np.maximum(vx * vx + vy * vy, 1e-18)
+    d2 = np.minimum(np.minimum(_psd2(px, py, ax, ay, vx, vy, v2),
+                               _psd2(qx, qy, ax, ay, vx, vy, v2)),
+                    np.minimum(_psd2(ax, ay, px, py, ux, uy, u2),
+                               _psd2(bx, by, px, py, ux, uy, u2)))
+    c1 = ux * (ay - py) - uy * (ax - px)
+    c2 = ux * (by - py) - uy * (bx - px)
+    c3 = vx * (py - ay) - vy * (px - ax)
+    c4 = vx * (qy - ay) - vy * (qx - ax)
+    cross = (c1 * c2 < 0) & (c3 * c4 < 0)
+    ok = (d2 >= c * c) if c > 0 else (d2 > 0)
+    return np.all(ok & ~cross, axis=1)

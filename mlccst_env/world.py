@@ -1,0 +1,218 @@
+"""The simulated workspace: a pure numpy state holder (no spaces, agents dicts or rendering).
+
+:class:`World` holds positions (N, 2) (the controlled points, see :mod:`mlccst_env.dynamics`),
+headings (N,), subgroup labels, per-robot task targets, the obstacles and the workspace.
+
+Workspace bounds: after the dynamics step, positions are projected (clipped componentwise)
+onto the workspace box shrunk by ``r_wall``. The shield adds wall rows, so a shielded robot
+never reaches the clip; an unfiltered one slides along the border. Obstacles are not enforced
+by the world: without a filter robots may drive through them (``connectivity()`` reports the
+exact distance, 0 inside).
+
+The LOS edges, the connectivity figures and the waypoints are computed once per state and
+cached until the next :meth:`World.step`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from . import graph, metrics
+from .dynamics import Dynamics, make_dynamics
+from .geometry import as_points
+from .navigation import Roadmap
+from .scenarios import Scenario, assign_targets
+
+__all__ = ["Connectivity", "World"]
+
+
+@dataclass(frozen=True)
+class Connectivity:
+    """Connectivity and safety figures of one state (plain Python types, exactly comparable).
+
+    :param connected: global LOS graph connected.
+    :param lambda2: its algebraic connectivity (0.0 exactly when disconnected).
+    :param subgroup_connected: per-subgroup flags (M,).
+    :param subgroup_lambda2: per-subgroup lambda_2 (M,).
+    :param min_robot_distance: smallest robot-robot distance (m).
+    :param min_obstacle_distance: smallest exact robot-obstacle distance (m), 0 inside.
+    :param num_edges: number of LOS edges.
+    """
+
+    connected: bool
+    lambda2: float
+    subgroup_connected: tuple[bool, ...]
+    subgroup_lambda2: tuple[float, ...]
+    min_robot_distance: float
+    min_obstacle_distance: float
+    num_edges: int
+
+    @property
+    def all_connected(self) -> bool:
+        """Globally and per-subgroup connected."""
+        return self.connected and all(self.subgroup_connected)
+
+
+class World:
+    """State of the robot team in a scenario.
+
+    :param scenario: the :class:`~mlccst_env.scenarios.Scenario`.
+    :param positions: (N, 2) start positions.
+    :param headings: (N,) headings (rad); zeros when ``None``.
+    :param dynamics: a :class:`~mlccst_env.dynamics.Dynamics` or its name.
+    """
+
+    def __init__(self, scenario: Scenario, positions, headings=None,
+                 dynamics: str | Dynamics = "single_integrator"):
+        n = scenario.num_robots
+        self.scenario = scenario
+        self.params = scenario.params
+        self.positions = as_points(positions, "positions", n).copy()
+        self.headings = (np.zeros(n) if headings is None
+                         else np.asarray(headings, dtype=float).reshape(n).copy())
+        self.groups = scenario.groups
+        self.obstacles = scenario.obstacles
+        self.workspace = scenario.workspace
+        self.dt = scenario.dt
+        self.dynamics = make_dynamics(dynamics)
+        self.targets = assign_targets(scenario, self.positions)
+        self.steps = 0
+        self._lo = self.workspace[0] + self.params.r_wall
+        self._hi = self.workspace[1] - self.params.r_wall
+        self._samples = None
+        self._sample_tree = None
+        self._roadmap = None
+        self._cache: dict = {}
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario, rng: np.random.Generator,
+                      dynamics: str | Dynamics = "single_integrator") -> World:
+        """Start positions from ``scenario.sample_positions(rng)``, headings uniform from rng."""
+        x = scenario.sample_positions(rng)
+        th = rng.uniform(-np.pi, np.pi, size=scenario.num_robots)
+        return cls(scenario, x, th, dynamics)
+
+    @property
+    def num_robots(self) -> int:
+        return len(self.positions)
+
+    @property
+    def obstacle_samples(self) -> np.ndarray:
+        """Obstacle boundary samples (F, 2) at ``params.spacing`` (cached)."""
+        if self._samples is None:
+            self._samples = self.obstacles.sample_boundary(self.params.spacing)
+            self._samples.setflags(write=False)
+        return self._samples
+
+    @property
+    def sample_tree(self) -> cKDTree:
+        """k-d tree over :attr:`obstacle_samples` (cached)."""
+        if self._sample_tree is None:
+            self._sample_tree = cKDTree(self.obstacle_samples)
+        return self._sample_tree
+
+    @property
+    def roadmap(self) -> Roadmap:
+        if self._roadmap is None:
+            self._roadmap = Roadmap(self.obstacles, self.workspace)
+        return self._roadmap
+
+    def step(self, u) -> None:
+        """Apply controls ``u`` (N, 2) for one period ``dt``, then clip to the workspace."""
+        u = as_points(u, "u", self.num_robots)
+        x, th = self.dynamics.step(self.positions, self.headings, u, self.dt)
+        self.positions = np.clip(x, self._lo, self._hi)
+        self.headings = th
+        self.steps += 1
+        self._cache = {}
+
+    def _cached(self, key, fn):
+        if key not in self._cache:
+            self._cache[key] = fn()
+        return self._cache[key]
+
+    def los_edges(self) -> np.ndarray:
+        """LOS edges (E, 2) of the current state (cached until the next step)."""
+        return self._cached("los", lambda: graph.los_edges(
+            self.positions, self.obstacles, self.params.r_comm))
+
+    def los_adjacency(self) -> np.ndarray:
+        """Boolean adjacency (N, N) of the LOS graph."""
+        def build():
+            a = np.zeros((self.num_robots, self.num_robots), dtype=bool)
+            e = self.los_edges()
+            a[e[:, 0], e[:, 1]] = True
+            a[e[:, 1], e[:, 0]] = True
+            return a
+        return self._cached("adj", build)
+
+    def waypoints(self) -> np.ndarray:
+        """Next navigation waypoint (N, 2) toward each robot's target (see navigation)."""
+        return self._cached("wp", lambda: self.roadmap.waypoints(self.positions, self.targets))
+
+    def connectivity(self) -> Connectivity:
+        """Connectivity and safety figures of the current state (cached)."""
+        def build():
+            e = self.los_edges()
+            n = self.num_robots
+            connected = bool(graph.is_connected(n, e))
+            flags, lam = _subgroup_connectivity(self.groups, e)
+            return Connectivity(
+                connected=connected,
+                lambda2=_lambda2(n, e) if connected else 0.0,
+                subgroup_connected=tuple(bool(f) for f in flags),
+                subgroup_lambda2=tuple(float(v) for v in lam),
+                min_robot_distance=metrics.min_robot_distance(self.positions),
+                min_obstacle_distance=metrics.min_obstacle_distance(self.positions,
+                                                                    self.obstacles),
+                num_edges=int(len(e)),
+            )
+        return self._cached("conn", build)
+
+    def target_distances(self) -> np.ndarray:
+        """Distance (N,) of each robot to its own target (site or circle slot)."""
+        return np.linalg.norm(self.positions - self.targets, axis=1)
+
+    def task_distance(self, per_subgroup: bool = False):
+        """Average distance to the task region (see :func:`metrics.task_distance`)."""
+        return metrics.task_distance(self.positions, self.scenario, per_subgroup)
+
+    def copy(self) -> World:
+        w = World(self.scenario, self.positions, self.headings, self.dynamics)
+        w.targets = self.targets.copy()
+        w.steps = self.steps
+        w._samples, w._roadmap = self._samples, self._roadmap
+        w._sample_tree = self._sample_tree
+        return w
+
+
+
+def _lambda2(n: int, edges: np.ndarray) -> float:
+    """lambda_2 of a graph known to be connected (same value as graph.algebraic_connectivity)."""
+    if n <= 1:
+        return 0.0
+    vals = np.linalg.eigvalsh(graph.laplacian(n, edges))
+    return float(max(vals[1], np.finfo(float).tiny))
+
+
+def _subgroup_connectivity(groups: np.ndarray, edges: np.ndarray):
+    """Same result as :func:`graph.subgroup_connectivity` with one components call in total.
+
+    The components of the graph without cross-subgroup edges are the components of the
+    subgroups' induced subgraphs, so subgroup g is connected iff its members share one label.
+    """
+    m = int(groups.max()) + 1
+    intra = edges[groups[edges[:, 0]] == groups[edges[:, 1]]] if len(edges) else edges
+    _, labels = graph.components(len(groups), intra)
+    flags = np.zeros(m, dtype=bool)
+    lam = np.zeros(m)
+    for g in range(m):  # loop over subgroups
+        members = np.flatnonzero(groups == g)
+        flags[g] = len(np.unique(labels[members])) == 1
+        if flags[g]:
+            sub, k = graph.subgraph_edges(intra, members)
+            lam[g] = _lambda2(k, sub)
+    return flags, lam

@@ -1,0 +1,180 @@
+"""Scenarios: built-in layout, seeded valid starts, TOML loading and its error messages."""
+
+import numpy as np
+import pytest
+
+from mlccst_env import graph
+from mlccst_env.errors import ConfigError, MLCCSTError, ScenarioError
+from mlccst_env.scenarios import (
+    Behavior,
+    assign_targets,
+    list_scenarios,
+    load_scenario,
+)
+
+GOOD = """
+name = "two_rooms"
+workspace = [[-1.6, -1.0], [1.6, 1.0]]
+dt = 0.033
+[params]
+r_comm = 0.6
+[[obstacles]]
+vertices = [[-0.2, -0.5], [0.2, -0.5], [0.2, 0.5], [-0.2, 0.5]]
+[[subgroups]]
+behavior = "rendezvous"
+site = [1.0, 0.5]
+positions = [[-1.0, 0.0], [-0.9, 0.1]]
+[[subgroups]]
+behavior = "circle"
+site = [-1.0, 0.5]
+radius = 0.25
+count = 8
+start = [[-1.4, -0.6], [-0.9, 0.2]]
+"""
+
+
+def write(tmp_path, text, name="s.toml"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_paper_defaults():
+    sc = load_scenario("paper")
+    assert "paper" in list_scenarios()
+    assert sc.num_robots == 40 and sc.num_subgroups == 4
+    assert [g.behavior for g in sc.subgroups] == [Behavior.RENDEZVOUS] + [Behavior.CIRCLE] * 3
+    assert np.allclose(sc.workspace, [[-1.6, -1.0], [1.6, 1.0]])
+    assert sc.dt == sc.params.dt == 0.033
+    assert sc.params.r_comm == 0.5
+    sites = sc.sites
+    assert np.max(np.linalg.norm(sites[:, None] - sites[None], axis=2)) <= 1.5
+
+
+@pytest.mark.parametrize("n", [4, 7, 40, 41, 64])
+def test_paper_counts_and_valid_start(n):
+    sc = load_scenario("paper", num_robots=n)
+    counts = [g.count for g in sc.subgroups]
+    assert sum(counts) == n and max(counts) - min(counts) <= 1
+    x = sc.sample_positions(np.random.default_rng(n))
+    assert x.shape == (n, 2)
+    assert sc.check_positions(x, strict=False) is None
+    e = graph.los_edges(x, sc.obstacles, sc.params.r_comm)
+    assert graph.is_connected(n, e)
+    assert graph.subgroup_connectivity(sc.groups, e)[0].all()
+    assert np.all(sc.obstacles.distance(x) >= 2 * sc.params.r_obs)
+
+
+def test_sampling_is_seeded():
+    sc = load_scenario("paper")
+    a = sc.sample_positions(np.random.default_rng(3))
+    b = sc.sample_positions(np.random.default_rng(3))
+    c = sc.sample_positions(np.random.default_rng(4))
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_paper_obstacles_cut_straight_lines_between_start_and_sites():
+    sc = load_scenario("paper")
+    x = sc.sample_positions(np.random.default_rng(0))
+    t = assign_targets(sc, x)
+    occluded = sc.obstacles.segments_occluded(x, t)
+    for g in range(sc.num_subgroups):  # every subgroup has robots whose straight path is blocked
+        assert occluded[sc.groups == g].any()
+
+
+def test_circle_slots_even_and_on_circle():
+    sc = load_scenario("paper")
+    x = sc.sample_positions(np.random.default_rng(1))
+    t = assign_targets(sc, x)
+    for g, sub in enumerate(sc.subgroups):
+        tg = t[sc.groups == g]
+        if sub.behavior is Behavior.RENDEZVOUS:
+            assert np.allclose(tg, sub.site)
+            continue
+        assert np.allclose(np.linalg.norm(tg - sub.site, axis=1), sub.radius)
+        ang = np.sort(np.arctan2(*(tg - sub.site).T[::-1]))
+        gaps = np.diff(np.concatenate([ang, ang[:1] + 2 * np.pi]))
+        assert np.allclose(gaps, 2 * np.pi / len(tg))
+
+
+def test_toml_roundtrip(tmp_path):
+    sc = load_scenario(write(tmp_path, GOOD))
+    assert sc.name == "two_rooms" and sc.num_robots == 10
+    assert sc.params.r_comm == 0.6
+    x = sc.sample_positions(np.random.default_rng(0))
+    assert np.allclose(x[:2], [[-1.0, 0.0], [-0.9, 0.1]])
+    assert load_scenario(str(write(tmp_path, GOOD)), r_safe=0.05).params.r_safe == 0.05
+
+
+@pytest.mark.parametrize(
+    "old,new,needle",
+    [
+        ('dt = 0.033', 'dt = 0.033\ncolour = "red"', "colour"),
+        ('radius = 0.25', 'radius = 0.25\nspeed = 1.0', "speed"),
+        ('vertices = [[-0.2', 'holes = []\nvertices = [[-0.2', "holes"),
+        ('r_comm = 0.6', 'r_comm = 0.6\nbogus = 1', "bogus"),
+        ('behavior = "circle"', 'behavior = "spiral"', "spiral"),
+        ('site = [1.0, 0.5]', 'site = [1.0, 0.5, 2.0]', "subgroups[0].site"),
+        ('workspace = [[-1.6, -1.0], [1.6, 1.0]]', 'workspace = [1.6, 1.0]', "workspace"),
+        ('positions = [[-1.0, 0.0], [-0.9, 0.1]]', 'positions = [[0.0, 0.0], [-0.9, 0.1]]',
+         "robot 0"),
+        ('positions = [[-1.0, 0.0], [-0.9, 0.1]]', 'positions = [[-1.0, 0.0], [-0.99, 0.0]]',
+         "robots 0 and 1 are too close"),
+        ('positions = [[-1.0, 0.0], [-0.9, 0.1]]', 'positions = [[-1.0, 0.0], [-1.7, 0.1]]',
+         "robot 1"),
+        ('radius = 0.25\n', '', "radius"),
+    ],
+)
+def test_toml_errors_name_the_problem(tmp_path, old, new, needle):
+    assert old in GOOD
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(write(tmp_path, GOOD.replace(old, new, 1)))
+    assert needle in str(exc.value)
+    assert isinstance(exc.value, MLCCSTError)
+
+
+def test_toml_disconnected_start_names_subgroup(tmp_path):
+    text = """
+workspace = [[-1.6, -1.0], [1.6, 1.0]]
+[[obstacles]]
+vertices = [[-0.1, -1.0], [0.1, -1.0], [0.1, 1.0], [-0.1, 1.0]]
+[[subgroups]]
+behavior = "rendezvous"
+site = [1.0, 0.0]
+positions = [[-0.5, 0.0], [0.5, 0.0]]
+"""
+    with pytest.raises(ScenarioError, match="subgroup 0 is disconnected"):
+        load_scenario(write(tmp_path, text))
+    text2 = text.replace("[0.5, 0.0]]", "[-0.6, 0.0]]") + """
+[[subgroups]]
+behavior = "rendezvous"
+site = [1.0, 0.0]
+positions = [[0.5, 0.0]]
+"""
+    with pytest.raises(ScenarioError, match="global LOS graph is disconnected"):
+        load_scenario(write(tmp_path, text2))
+
+
+def test_sampled_infeasible_start_refused(tmp_path):
+    text = GOOD.replace("start = [[-1.4, -0.6], [-0.9, 0.2]]",
+                        "start = [[-1.4, -0.6], [-1.39, -0.59]]")
+    sc = load_scenario(write(tmp_path, text))
+    with pytest.raises(ScenarioError, match="no valid start after"):
+        sc.sample_positions(np.random.default_rng(0))
+
+
+def test_other_errors(tmp_path):
+    with pytest.raises(ScenarioError, match="does-not-exist.toml"):
+        load_scenario(tmp_path / "does-not-exist.toml")
+    with pytest.raises(ScenarioError, match="unknown scenario 'nope'"):
+        load_scenario("nope")
+    with pytest.raises(ScenarioError, match="reserved"):
+        load_scenario("scale")
+    with pytest.raises(ConfigError, match="unknown shield parameter"):
+        load_scenario("paper", warp=9)
+    with pytest.raises(ScenarioError, match="explicit positions"):
+        load_scenario(write(tmp_path, GOOD), num_robots=12)
+    with pytest.raises(ScenarioError, match="num_robots"):
+        load_scenario("paper", num_robots=3)
+    with pytest.raises(ScenarioError, match="not valid TOML"):
+        load_scenario(write(tmp_path, "workspace = [[", "bad.toml"))
