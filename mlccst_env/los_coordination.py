@@ -1,0 +1,300 @@
+"""The PettingZoo parallel environment ``los_coordination_v0`` (see :class:`LOSCoordinationEnv`)."""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium import logger, spaces
+from pettingzoo import ParallelEnv
+
+from .errors import ConfigError, InputError, UnknownAgentError
+from .observation import ObservationLayout, build_observations
+from .scenarios import Scenario, load_scenario
+from .world import World
+
+__all__ = ["LOSCoordinationEnv"]
+
+
+class LOSCoordinationEnv(ParallelEnv):
+    """Multi-robot task coordination among polygonal obstacles with LOS communication.
+
+    ## Description
+
+    N robots in M subgroups share a walled workspace with polygonal obstacles (built-in
+    ``"paper"``: the paper's Fig. 1, 40 robots, 4 subgroups, see :mod:`mlccst_env.scenarios`).
+    Subgroups with behaviour ``rendezvous`` gather at their task site; ``circle`` subgroups
+    spread evenly on a circle around theirs. Two robots can communicate when they are within
+    ``r_comm`` and the segment between them misses every obstacle (line of sight, LOS). The
+    environment itself does not enforce safety or connectivity: wrap it in
+    ``mlccst_env.wrappers.MLCCSTShield`` for that. ``infos`` report both.
+
+    ## Action Space
+
+    Per agent ``Box(-u_max, u_max, (2,), float32)``: the planar velocity command (m/s) of the
+    robot's controlled point (single integrator; for the unicycle, the look-ahead point).
+    Actions outside the box are clipped componentwise to it. ``None`` or a missing agent means
+    zero velocity. Wrong shapes and NaN/inf raise :class:`~mlccst_env.errors.InputError`, an
+    unknown agent :class:`~mlccst_env.errors.UnknownAgentError`.
+
+    ## Observation Space
+
+    Per agent ``Box(low, high, (6 + M + 5K + 3K_o,), float32)``; 52 with the defaults
+    (M = 4, K = 6, K_o = 4). Relative vectors are ``other - own`` in metres, world frame.
+
+    | index                  | size  | observation                                           |
+    |------------------------|-------|-------------------------------------------------------|
+    | 0:2                    | 2     | own position (x, y)                                   |
+    | 2:2+M                  | M     | subgroup one-hot                                      |
+    | 2+M:4+M                | 2     | vector to own task target (site, or circle slot)      |
+    | 4+M:6+M                | 2     | vector to next navigation waypoint (= target in sight)|
+    | 6+M:6+M+5K             | 5K    | K nearest robots, nearest first: dx, dy, valid,       |
+    |                        |       | same_subgroup, los (flags 0/1; padding rows all 0)    |
+    | 6+M+5K:6+M+5K+3K_o     | 3K_o  | K_o nearest obstacle boundary samples: dx, dy, valid  |
+
+    ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all
+    vectors to the targets (2N), all vectors to the waypoints (2N), robots in index order.
+
+    ## Rewards
+
+    Per robot and step: ``r_i = (d_i(t) - d_i(t+1)) / (dt u_max) - c [disconnected]`` where
+    ``d_i`` is the Euclidean distance to the robot's target (site or circle slot), so the
+    progress term lies in [-1, 1] for admissible actions; ``c = disconnect_penalty`` (default
+    0) applies when the global LOS graph or the robot's subgroup LOS graph is disconnected
+    after the step.
+
+    ## Starting State
+
+    Drawn by ``scenario.sample_positions`` from the generator made in ``reset(seed=...)``:
+    collision-free with margins, inside the workspace, LOS connected globally and within every
+    subgroup. Headings (unicycle) are uniform in [-pi, pi). Circle slots are assigned once per
+    episode from the start positions.
+
+    ## Episode End
+
+    No termination. Truncation for every agent after ``max_steps`` steps (default 1500, the
+    paper's horizon), after which ``agents`` is empty.
+
+    ## Info
+
+    ``infos[agent]``: ``connected``, ``lambda2`` (global LOS graph), ``subgroup_connected``,
+    ``subgroup_lambda2`` (the agent's subgroup), ``all_subgroups_connected``,
+    ``min_robot_distance``, ``min_obstacle_distance`` (team, exact), ``target_distance``
+    (own), ``subgroup``, ``step``. Plain Python scalars, deterministic (nothing wall-clock).
+
+    ## Arguments
+
+    - ``scenario="paper"``: built-in name, TOML path, or a Scenario.
+    - ``num_robots=None``: override the robot count (split evenly over the subgroups).
+    - ``dynamics="single_integrator"`` or ``"unicycle"``.
+    - ``max_steps=1500``, ``render_mode=None`` (``"human"``, ``"rgb_array"``).
+    - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o).
+    - ``params=None``: dict of :class:`~mlccst_env.shield.ShieldParams` overrides (unknown key
+      -> :class:`~mlccst_env.errors.ConfigError`).
+    - ``disconnect_penalty=0.0``.
+
+    Attributes for wrappers: ``world``, ``scenario``, ``params``, ``obs_layout`` and
+    ``enforced_edges`` (None or (E, 2) int array, drawn bold red).
+
+    ## Version History
+
+    - v0: initial version.
+    """
+
+    metadata = {
+        "name": "los_coordination_v0",
+        "render_modes": ["human", "rgb_array"],
+        "render_fps": 30,
+        "is_parallelizable": True,
+    }
+
+    def __init__(self, scenario: str | Scenario = "paper", num_robots: int | None = None,
+                 dynamics: str = "single_integrator", max_steps: int = 1500,
+                 render_mode: str | None = None, neighbours: int = 6, obstacle_points: int = 4,
+                 params: dict | None = None, disconnect_penalty: float = 0.0):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
+                              f"None, got {render_mode!r}")
+        if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
+            raise ConfigError(f"max_steps must be an int >= 1, got {max_steps!r}")
+        for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points)):
+            if not (isinstance(v, (int, np.integer)) and v >= 0):
+                raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
+        if params is not None and not isinstance(params, dict):
+            raise ConfigError(f"params must be a dict of ShieldParams overrides, got {params!r}")
+        if dynamics not in ("single_integrator", "unicycle"):
+            raise ConfigError(
+                f"dynamics must be 'single_integrator' or 'unicycle', got {dynamics!r}")
+        self.scenario = load_scenario(scenario, num_robots, **(params or {}))
+        self.params = self.scenario.params
+        self.dynamics_name = dynamics
+        self.max_steps = int(max_steps)
+        self.render_mode = render_mode
+        self.disconnect_penalty = float(disconnect_penalty)
+        n = self.scenario.num_robots
+        self.possible_agents = [f"robot_{i}" for i in range(n)]
+        self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self.agents: list[str] = []
+        self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
+                                            int(obstacle_points))
+        u = self.params.u_max
+        self._action_space = spaces.Box(-u, u, shape=(2,), dtype=np.float32)
+        low, high = self.obs_layout.bounds(self.scenario.workspace)
+        self._observation_space = spaces.Box(low, high, dtype=np.float32)
+        ws = self.scenario.workspace
+        span = float(np.max(ws[1] - ws[0]))
+        s_low = np.concatenate([np.tile(ws[0], n), np.full(4 * n, -span)]).astype(np.float32)
+        s_high = np.concatenate([np.tile(ws[1], n), np.full(4 * n, span)]).astype(np.float32)
+        self.state_space = spaces.Box(s_low, s_high, dtype=np.float32)
+        self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
+        self.action_spaces = {a: self._action_space for a in self.possible_agents}
+        self.world: World | None = None
+        self.enforced_edges: np.ndarray | None = None
+        self._rng: np.random.Generator | None = None
+        self._renderer = None
+        self._obs = None
+
+    # ------------------------------------------------------------------ spaces
+    def _check_agent(self, agent) -> int:
+        try:
+            return self._index[agent]
+        except (KeyError, TypeError):
+            raise UnknownAgentError(
+                f"unknown agent {agent!r}; agents are robot_0 .. robot_{self.num_agents_max - 1}"
+            ) from None
+
+    @property
+    def num_agents_max(self) -> int:
+        return len(self.possible_agents)
+
+    def observation_space(self, agent):
+        """The one observation Box, the same object for every agent and call."""
+        self._check_agent(agent)
+        return self._observation_space
+
+    def action_space(self, agent):
+        """The one action Box, the same object for every agent and call."""
+        self._check_agent(agent)
+        return self._action_space
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, seed: int | None = None, options: dict | None = None):
+        """Start an episode; a seed makes a new generator, no seed continues the current one."""
+        if seed is not None or self._rng is None:
+            self._rng = np.random.default_rng(seed)
+        return self._reset_world(self._rng)
+
+    def _reset_world(self, rng: np.random.Generator):
+        self.world = World.from_scenario(self.scenario, rng, self.dynamics_name)
+        self.agents = list(self.possible_agents)
+        self.enforced_edges = None
+        self._prev = self.world.target_distances()
+        obs = self._observe()
+        infos = self._infos()
+        if self.render_mode == "human":
+            self.render()
+        return obs, infos
+
+    def _observe(self) -> dict:
+        self._obs = build_observations(self.world, self.obs_layout)
+        return {a: self._obs[i] for i, a in enumerate(self.possible_agents)}
+
+    def _infos(self) -> dict:
+        c = self.world.connectivity()
+        d = self.world.target_distances()
+        g = self.world.groups
+        base = {
+            "connected": c.connected,
+            "lambda2": c.lambda2,
+            "all_subgroups_connected": all(c.subgroup_connected),
+            "min_robot_distance": c.min_robot_distance,
+            "min_obstacle_distance": c.min_obstacle_distance,
+            "step": int(self.world.steps),
+        }
+        return {
+            a: dict(base, subgroup=int(g[i]), subgroup_connected=c.subgroup_connected[g[i]],
+                    subgroup_lambda2=c.subgroup_lambda2[g[i]], target_distance=float(d[i]))
+            for i, a in enumerate(self.possible_agents)
+        }
+
+    def actions_to_array(self, actions: dict) -> np.ndarray:
+        """Validate an action dict and return the clipped joint array (N, 2) float64."""
+        if not isinstance(actions, dict):
+            raise InputError(f"actions must be a dict {{agent: (2,) array}}, got "
+                             f"{type(actions).__name__}")
+        u = np.zeros((self.num_agents_max, 2))
+        for agent, a in actions.items():
+            i = self._check_agent(agent)
+            if a is None:
+                continue
+            try:
+                a = np.asarray(a, dtype=float)
+            except (TypeError, ValueError):
+                raise InputError(f"action of {agent} must be numeric, got {a!r}") from None
+            if a.shape != (2,):
+                raise InputError(f"action of {agent} must have shape (2,), got {a.shape}")
+            if not np.all(np.isfinite(a)):
+                raise InputError(f"action of {agent} has a non-finite entry: {a.tolist()}")
+            u[i] = a
+        lim = float(self._action_space.high[0])
+        return np.clip(u, -lim, lim)
+
+    def step(self, actions: dict):
+        """Apply a dict of velocity commands; returns PettingZoo's five dicts."""
+        if self.world is None:
+            raise InputError("step() called before reset()")
+        if not self.agents:
+            raise InputError("the episode is over (truncated); call reset()")
+        return self._step_array(self.actions_to_array(actions))
+
+    def _step_array(self, u: np.ndarray):
+        w = self.world
+        w.step(u)
+        d = w.target_distances()
+        reward = (self._prev - d) / (self.params.dt * self.params.u_max)
+        self._prev = d
+        c = w.connectivity()
+        if self.disconnect_penalty:
+            sub_ok = np.asarray(c.subgroup_connected)[w.groups]
+            reward = reward - self.disconnect_penalty * ~(sub_ok & c.connected)
+        obs = self._observe()
+        infos = self._infos()
+        trunc = w.steps >= self.max_steps
+        agents = self.possible_agents
+        rewards = {a: float(reward[i]) for i, a in enumerate(agents)}
+        terminations = {a: False for a in agents}
+        truncations = {a: trunc for a in agents}
+        if trunc:
+            self.agents = []
+        if self.render_mode == "human":
+            self.render()
+        return obs, rewards, terminations, truncations, infos
+
+    def state(self) -> np.ndarray:
+        """Global state (6N,) float32 (class docstring)."""
+        if self.world is None:
+            raise InputError("state() called before reset()")
+        w = self.world
+        x = w.positions
+        return np.concatenate([x.ravel(), (w.targets - x).ravel(),
+                               (w.waypoints() - x).ravel()]).astype(np.float32)
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode is None:
+            logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
+                        "or 'human' to the constructor")
+            return None
+        if self.world is None:
+            raise InputError("render() called before reset()")
+        if self._renderer is None:
+            from .rendering import Renderer
+
+            self._renderer = Renderer(self.scenario, human=self.render_mode == "human")
+        if self.render_mode == "rgb_array":
+            return self._renderer.frame(self.world, self.enforced_edges)
+        self._renderer.show(self.world, self.enforced_edges, fps=self.metadata["render_fps"])
+        return None
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
