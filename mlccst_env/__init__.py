@@ -8,6 +8,16 @@ from .registration import register_envs
 
 register_envs()
 
-# shield / wrappers exports are added here by their owner (from .shield import ...).
+from .shield import MLCCSTFilter, ShieldParams, ShieldReport  # noqa: E402
+from .wrappers import MLCCSTShield  # noqa: E402
 
-__all__ = ["__version__", "env", "los_coordination_v0", "parallel_env"]
+__all__ = [
+    "MLCCSTFilter",
+    "MLCCSTShield",
+    "ShieldParams",
+    "ShieldReport",
+    "__version__",
+    "env",
+    "los_coordination_v0",
+    "parallel_env",
+]

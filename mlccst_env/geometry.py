@@ -98,11 +98,6 @@ def _validate_polygon(vertices, k: int) -> np.ndarray:
         raise ScenarioError(str(exc)) from None
     if len(v) < 3:
         raise ScenarioError(f"obstacles[{k}].vertices needs at least 3 vertices, got {len(v)}")
-    area2 = float(np.sum(_cross(v, np.roll(v, -1, axis=0))))
-    if abs(area2) < 1e-12:
-        raise ScenarioError(f"obstacles[{k}] has zero area")
-    if area2 < 0:  # store counter-clockwise
-        v = v[::-1].copy()
     n = len(v)
     a, b = v, np.roll(v, -1, axis=0)
     i, j = np.triu_indices(n, k=2)
@@ -114,6 +109,11 @@ def _validate_polygon(vertices, k: int) -> np.ndarray:
         raise ScenarioError(
             f"obstacles[{k}] is not a simple polygon: edges {int(i[e])} and {int(j[e])} cross"
         )
+    area2 = float(np.sum(_cross(v, np.roll(v, -1, axis=0))))
+    if abs(area2) < 1e-12:
+        raise ScenarioError(f"obstacles[{k}] has zero area")
+    if area2 < 0:  # store counter-clockwise
+        v = v[::-1].copy()
     # adjacent edges must not fold back onto each other
     nxt = np.roll(v, -1, axis=0) - v
     prv = v - np.roll(v, 1, axis=0)

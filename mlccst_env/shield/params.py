@@ -45,11 +45,18 @@ class ShieldParams:
         ``"box"`` (each component in +-u_max/sqrt(2): simple bounds, but only 63.7 % of the
         disk's area, so it slows diagonal-free motion by up to 29 %).
     :param polygon_sides: number of sides of the speed polygon (>= 4).
-    :param solver: any qpsolvers solver name; ``"proxqp"`` (proxsuite) by default.
+    :param solver: any installed qpsolvers solver name. Default ``"clarabel"``, chosen by
+        measurement (``benchmarks/bench_shield.py``): on these problems (near-parallel active
+        rows when a robot rests on an obstacle) proxqp needs 10-60 ms and fails at 1e-9
+        tolerance, daqp returns rows violated by ~1e-9 that the exact check then rejects,
+        while clarabel solved every step of the closed-loop runs. ``"proxqp"`` is driven through
+        proxsuite's own API (see ``shield.qp``).
     :param spacing: obstacle boundary sample spacing (m).
     :param dt: control period (s) the discrete-time margins are sized for.
     :param los_derivative: ``"paper"`` (Q treated as constant, the paper's row) or ``"exact"``
         (includes dQ/dt from the motion of both endpoints).
+    :param los_margin: scale of the LOS rows' discrete-time margin
+        ``m_los = los_margin (dt 2 u_max / delta_ij)^2`` (the curvature of h_los over one step).
     :param prune: drop rows the speed limit already implies (exact, see ``shield.qp``).
     :param verify: check the predicted next state exactly (collisions, range, occlusion of
         enforced edges) and scale the step back if a row's linearisation was not enough.
@@ -68,10 +75,11 @@ class ShieldParams:
     u_max: float = 0.2
     speed_limit: str = "polygon"
     polygon_sides: int = 16
-    solver: str = "proxqp"
+    solver: str = "clarabel"
     spacing: float = 0.02
     dt: float = 0.033
     los_derivative: str = "paper"
+    los_margin: float = 1.0
     prune: bool = True
     verify: bool = True
     max_backtracks: int = 4
@@ -116,6 +124,8 @@ class ShieldParams:
             raise ConfigError(f"ShieldParams.solver must be a solver name, got {self.solver!r}")
         if not (isinstance(self.max_backtracks, int) and self.max_backtracks >= 0):
             raise ConfigError(f"ShieldParams.max_backtracks must be an int >= 0")
+        if not (math.isfinite(self.los_margin) and self.los_margin >= 0):
+            raise ConfigError(f"ShieldParams.los_margin must be >= 0, got {self.los_margin!r}")
         if not self.penalty < 0:
             raise ConfigError(f"ShieldParams.penalty must be < 0, got {self.penalty}")
 

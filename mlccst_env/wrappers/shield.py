@@ -1,0 +1,146 @@
+"""PettingZoo parallel wrapper that filters the joint action through :class:`MLCCSTFilter`.
+
+The wrapper is a thin adapter: it collects the agents' actions as the nominal joint control
+u_hat, calls the filter on the current positions, steps the wrapped env with the filtered
+u*, and adds the filter's deterministic figures to ``infos[agent]["shield"]``. Timings stay on
+the wrapper (``last_report``, ``stats``) because PettingZoo's seed test compares infos exactly.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from ..errors import ConfigError
+from ..shield import MLCCSTFilter, ShieldReport
+
+__all__ = ["MLCCSTShield", "ShieldStats"]
+
+
+@dataclass
+class ShieldStats:
+    """Running totals of a shielded env since construction (``reset_stats()`` clears them)."""
+
+    steps: int = 0
+    intervened: int = 0
+    fallbacks: int = 0
+    backtracks: int = 0
+    collisions: int = 0
+    disconnections: int = 0
+    status_counts: dict = field(default_factory=dict)
+    time_total: float = 0.0
+    time_graph: float = 0.0
+    time_tree: float = 0.0
+    time_qp: float = 0.0
+
+    def add(self, rep: ShieldReport, collided: bool, disconnected: bool) -> None:
+        self.steps += 1
+        self.intervened += int(rep.intervened)
+        self.fallbacks += int(rep.fallback)
+        self.backtracks += rep.backtracks
+        self.collisions += int(collided)
+        self.disconnections += int(disconnected)
+        self.status_counts[rep.status] = self.status_counts.get(rep.status, 0) + 1
+        self.time_total += rep.time_total
+        self.time_graph += rep.time_graph
+        self.time_tree += rep.time_tree
+        self.time_qp += rep.time_qp
+
+    def as_dict(self) -> dict:
+        d = dict(self.__dict__)
+        d["status_counts"] = dict(self.status_counts)
+        d["intervened_fraction"] = self.intervened / self.steps if self.steps else 0.0
+        d["mean_filter_ms"] = 1e3 * self.time_total / self.steps if self.steps else 0.0
+        return d
+
+
+class MLCCSTShield(BaseParallelWrapper):
+    """Filter every joint action of a ``los_coordination`` parallel env.
+
+    :param env: a :class:`~mlccst_env.los_coordination.LOSCoordinationEnv` (or a wrapper of one).
+    :param method: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"``.
+    :param correction_penalty: weight c >= 0 of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
+        on each robot's own correction; 0 (off) by default.
+    :param params: any :class:`~mlccst_env.shield.ShieldParams` fields, on top of the env's
+        (e.g. ``solver="osqp"``); fields that change the world (``r_comm``, ``dt``, ...) must be
+        given to the env, so they are refused here.
+
+    ``infos[agent]["shield"]``: ``status``, ``intervened``, ``deviation`` (this robot's
+    |u_i - u_hat_i|^2), ``spans_team``, ``spans_subgroup``, ``lambda2`` (the env's LOS graph
+    after the step), ``backtracks``. ``last_report`` is the last :class:`ShieldReport`; ``stats``
+    the running :class:`ShieldStats`; ``last_nominal`` / ``last_applied`` the (N, 2) controls.
+    """
+
+    _WORLD_FIELDS = ("r_comm", "r_safe", "r_obs", "r_wall", "u_max", "dt", "spacing")
+
+    def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0, **params):
+        super().__init__(env)
+        base = env.unwrapped
+        clash = sorted(set(params) & set(self._WORLD_FIELDS))
+        if clash:
+            raise ConfigError(
+                f"shield parameters {clash} describe the world; pass them to the env as "
+                f"params={{...}} so the env and the filter agree"
+            )
+        if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
+            raise ConfigError(f"correction_penalty must be >= 0, got {correction_penalty!r}")
+        self.correction_penalty = float(correction_penalty)
+        scenario = base.scenario
+        self.filter = MLCCSTFilter(
+            scenario.obstacles, scenario.groups, base.params.replace(**params), method=method,
+            workspace=scenario.workspace,
+        )
+        self.method = method
+        self.stats = ShieldStats()
+        self.last_report: ShieldReport | None = None
+        self.last_nominal: np.ndarray | None = None
+        self.last_applied: np.ndarray | None = None
+
+    @property
+    def params(self):
+        return self.filter.params
+
+    def reset(self, seed=None, options=None):
+        self.filter.reset()
+        self.unwrapped.enforced_edges = None
+        self.last_report = None
+        return self.env.reset(seed=seed, options=options)
+
+    def reset_stats(self) -> None:
+        self.stats = ShieldStats()
+
+    def step(self, actions):
+        base = self.unwrapped
+        u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN
+        u, rep = self.filter(base.world.positions, u_hat)
+        self.last_report, self.last_nominal, self.last_applied = rep, u_hat, u
+        base.enforced_edges = rep.edges if self.method != "none" else None
+        agents = list(base.possible_agents)
+        obs, rew, term, trunc, infos = self.env.step({a: u[i] for i, a in enumerate(agents)})
+        dev = rep.deviation_per_robot
+        groups = base.world.groups
+        collided = False
+        disconnected = False
+        for i, a in enumerate(agents):
+            info = infos.get(a)
+            if info is None:
+                continue
+            if i == 0:
+                collided = info["min_robot_distance"] < self.params.r_safe - 1e-9 or (
+                    info["min_obstacle_distance"] < self.params.r_obs - 1e-9)
+                disconnected = not (info["connected"] and info["all_subgroups_connected"])
+            info["shield"] = {
+                "status": rep.status,
+                "intervened": rep.intervened,
+                "deviation": float(dev[i]),
+                "spans_team": rep.spans_team,
+                "spans_subgroup": bool(rep.spans_subgroups[groups[i]]),
+                "lambda2": info["lambda2"],
+                "backtracks": rep.backtracks,
+            }
+            if self.correction_penalty and a in rew:
+                rew[a] -= self.correction_penalty * float(dev[i]) / self.params.u_max**2
+        self.stats.add(rep, collided, disconnected)
+        return obs, rew, term, trunc, infos
