@@ -1,0 +1,32 @@
+"""RL training with the shield in the loop: PPO, one policy shared by all robots.
+
+``python train.py --help`` is the command line; from Python::
+
+    from mlccst_env.training import TrainConfig, train, load_trained
+    result = train(TrainConfig(num_robots=8, timesteps=200_000), out_dir="runs/ppo")
+    policy, env = load_trained("runs/ppo")
+
+stable-baselines3, torch and supersuit are the ``train`` extra; they are imported when a
+function needs them (:class:`TrainConfig` works without them).
+"""
+
+from __future__ import annotations
+
+from .config import LEARN_FROM, TrainConfig
+
+__all__ = ["LEARN_FROM", "TrainConfig", "TrainResult", "TrainedPolicy", "evaluate",
+           "load_summary", "load_trained", "make_parallel_env", "make_vec_env", "train"]
+
+_LAZY = {
+    "train": "ppo", "TrainResult": "ppo", "TrainedPolicy": "ppo", "load_trained": "ppo",
+    "load_summary": "ppo", "make_vec_env": "adapter", "make_parallel_env": "adapter",
+    "evaluate": "evaluate",
+}
+
+
+def __getattr__(name: str):
+    if name in _LAZY:
+        import importlib
+
+        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,0 +1,212 @@
+"""PettingZoo -> Stable-Baselines3 vector env, behind one small interface of our own.
+
+Parameter sharing: every robot of every env copy is one slot of the vec env, so one SB3
+policy acts for all robots. With N robots and ``n_envs`` copies the vec env has
+``num_envs = N * n_envs`` slots, slot ``k * N + i`` being robot i of copy k:
+
+==========================  ===========================================================
+``reset()``                 observations (N * n_envs, obs_dim) float32
+``step(actions)``           actions (N * n_envs, 2) -> observations, rewards
+                            (N * n_envs,) float32, dones (N * n_envs,) bool, infos (list)
+==========================  ===========================================================
+
+The rest of :mod:`mlccst_env.training` only uses :func:`make_vec_env` and the
+:class:`SharedPolicyVecEnv` attributes (``num_robots``, ``n_envs``, ``num_envs``,
+``shields()``), so the backend can be swapped when PettingZoo retires SuperSuit. The current
+backend is SuperSuit's ``pettingzoo_env_to_vec_env_v1`` (one Markov vector env per copy) and
+the constructor behind ``concat_vec_envs_v1`` (in-process concatenation, or worker
+processes when ``num_cpus >= 2``). What this module adds over ``concat_vec_envs_v1(...,
+base_class="stable_baselines3")``:
+
+- one factory per copy instead of cloudpickled clones of one env (each copy is built fresh,
+  knows its index, and no solver state is pickled);
+- seeding that does not depend on the process layout: ``seed(s)`` then ``reset()`` starts copy
+  k from ``s + k`` (SuperSuit's worker processes would hand overlapping seeds ``s + p + j``);
+- ``infos[slot]["TimeLimit.truncated"]`` at the time limit, so SB3 bootstraps the value of the
+  final observation instead of treating truncation as a terminal state;
+- the final step's infos survive the auto-reset (SuperSuit merges the reset infos over them,
+  so ``infos[slot]["connected"]`` at a done step describes the *new* episode); the shield
+  figures of the step are in ``infos[slot]["train"]`` (:class:`StepRecorder`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pettingzoo.utils.wrappers import BaseParallelWrapper
+
+from ..errors import ConfigError, require
+from .config import TrainConfig
+
+__all__ = ["SharedPolicyVecEnv", "StepRecorder", "make_parallel_env", "make_vec_env"]
+
+_SEED_KEY = "mlccst_train_seed"
+_VecEnv = require("stable_baselines3.common.vec_env", "train").VecEnv
+
+
+class StepRecorder(BaseParallelWrapper):
+    """Outermost wrapper of a shielded env: puts each step's shield figures into the infos.
+
+    ``infos[agent]["train"]`` = ``{"applied": (2,) float64, "nominal": (2,) float64,
+    "intervened", "fallback", "collided", "disconnected"}``; the four flags are the team's for
+    that step, taken as increments of the :class:`~mlccst_env.wrappers.ShieldStats` (so they use
+    exactly the shield's definitions).
+
+    :param env: an :class:`~mlccst_env.wrappers.MLCCSTShield`.
+    :param index: the copy's index k; a reset with ``options={"mlccst_train_seed": s}`` seeds
+        it with ``s + k``.
+    """
+
+    _FLAGS = (("intervened", "intervened"), ("fallback", "fallbacks"),
+              ("collided", "collisions"), ("disconnected", "disconnections"))
+
+    def __init__(self, env, index: int = 0):
+        super().__init__(env)
+        self.index = int(index)
+
+    @property
+    def shield(self):
+        return self.env
+
+    def reset(self, seed=None, options=None):
+        if options and _SEED_KEY in options:
+            options = dict(options)
+            seed = int(options.pop(_SEED_KEY)) + self.index
+        return self.env.reset(seed=seed, options=options or None)
+
+    def step(self, actions):
+        stats = self.env.stats
+        before = [getattr(stats, name) for _, name in self._FLAGS]
+        obs, rew, term, trunc, infos = self.env.step(actions)
+        flags = {key: getattr(stats, name) > b
+                 for (key, name), b in zip(self._FLAGS, before, strict=True)}
+        u, u_hat = self.env.last_applied, self.env.last_nominal
+        for i, agent in enumerate(self.env.possible_agents):
+            if agent in infos:
+                infos[agent]["train"] = dict(flags, applied=u[i].copy(), nominal=u_hat[i].copy())
+        return obs, rew, term, trunc, infos
+
+
+def make_parallel_env(config: TrainConfig, index: int = 0, render_mode: str | None = None):
+    """The env one copy runs: ``StepRecorder(MLCCSTShield(parallel_env(...)))``.
+
+    ``shield="none"`` still goes through the wrapper (method ``"none"`` passes the nominal
+    action through), so the statistics are recorded the same way with and without the shield.
+    """
+    from .. import parallel_env
+    from ..wrappers import MLCCSTShield
+
+    env = parallel_env(**config.env_kwargs(), render_mode=render_mode)
+    env = MLCCSTShield(env, method=config.shield, correction_penalty=config.correction_penalty)
+    return StepRecorder(env, index=index)
+
+
+class _CopyFactory:
+    """Picklable factory of copy k as a SuperSuit Markov vector env (N slots)."""
+
+    def __init__(self, config: TrainConfig, index: int):
+        self.config, self.index = config, index
+
+    def __call__(self):
+        ss = require("supersuit", "train")
+        return ss.pettingzoo_env_to_vec_env_v1(make_parallel_env(self.config, self.index))
+
+
+def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int | None = None):
+    """A :class:`SharedPolicyVecEnv` of ``n_envs`` copies (default ``config.n_envs``).
+
+    :param num_cpus: worker processes (default ``config.num_cpus``); 0 or 1 keeps every copy
+        in this process (then :meth:`SharedPolicyVecEnv.shields` reaches the wrappers).
+    """
+    n_envs = config.n_envs if n_envs is None else int(n_envs)
+    num_cpus = config.num_cpus if num_cpus is None else int(num_cpus)
+    if n_envs < 1 or num_cpus < 0:
+        raise ConfigError(f"need n_envs >= 1 and num_cpus >= 0, got {n_envs}, {num_cpus}")
+    require("supersuit", "train")
+    from supersuit.vector import MakeCPUAsyncConstructor
+
+    factories = [_CopyFactory(config, k) for k in range(n_envs)]
+    probe = make_parallel_env(config)
+    agent = probe.possible_agents[0]
+    obs_space, act_space = probe.observation_space(agent), probe.action_space(agent)
+    num_robots = len(probe.possible_agents)
+    probe.close()
+    venv = MakeCPUAsyncConstructor(min(num_cpus, n_envs))(factories, obs_space, act_space)
+    return SharedPolicyVecEnv(venv, num_robots=num_robots, n_envs=n_envs)
+
+
+class SharedPolicyVecEnv(_VecEnv):
+    """SB3 ``VecEnv`` over a gymnasium-style vector env of robot slots (module docstring).
+
+    :param venv: a gymnasium-style vector env with ``num_envs = num_robots * n_envs``
+        slots returning ``(obs, rewards, terminations, truncations, infos)``.
+    :param num_robots: robots per copy N. :param n_envs: number of copies.
+    """
+
+    def __init__(self, venv, num_robots: int, n_envs: int):
+        self.venv = venv
+        self.num_robots, self.n_envs = int(num_robots), int(n_envs)
+        if venv.num_envs != self.num_robots * self.n_envs:
+            raise ConfigError(f"vector env has {venv.num_envs} slots, expected "
+                              f"{self.num_robots} robots x {self.n_envs} copies")
+        self._pending_seed: int | None = None
+        self._actions = None
+        super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
+
+    # ---- SB3 VecEnv interface
+    def seed(self, seed: int | None = None):
+        if seed is None:
+            seed = int(np.random.default_rng().integers(2**31 - 1))
+        self._pending_seed = int(seed)
+        return [self._pending_seed + k for k in range(self.n_envs)
+                for _ in range(self.num_robots)]
+
+    def reset(self):
+        options = None
+        if self._pending_seed is not None:
+            options = {_SEED_KEY: self._pending_seed}
+            self._pending_seed = None
+        obs, infos = self.venv.reset(options=options)
+        self.reset_infos = list(infos)
+        return obs
+
+    def step_async(self, actions) -> None:
+        self._actions = np.asarray(actions, dtype=np.float32)
+
+    def step_wait(self):
+        obs, rew, term, trunc, infos = self.venv.step(self._actions)
+        term = np.asarray(term, dtype=bool)
+        trunc = np.asarray(trunc, dtype=bool)
+        dones = term | trunc
+        infos = list(infos)
+        for i in np.flatnonzero(dones):
+            infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+        return obs, np.asarray(rew, dtype=np.float32), dones, infos
+
+    def close(self) -> None:
+        self.venv.close()
+
+    def get_attr(self, attr_name, indices=None):
+        if attr_name == "render_mode":
+            return [None] * len(self._get_indices(indices))
+        raise AttributeError(f"SharedPolicyVecEnv does not forward attribute {attr_name!r}")
+
+    def set_attr(self, attr_name, value, indices=None) -> None:
+        raise AttributeError(f"SharedPolicyVecEnv does not forward attribute {attr_name!r}")
+
+    def env_method(self, method_name, *args, indices=None, **kwargs):
+        raise AttributeError(f"SharedPolicyVecEnv does not forward method {method_name!r}")
+
+    def env_is_wrapped(self, wrapper_class, indices=None):
+        return [False] * len(self._get_indices(indices))
+
+    # ---- ours
+    def shields(self) -> list | None:
+        """The :class:`MLCCSTShield` of every copy when in-process, else ``None``."""
+        copies = getattr(self.venv, "vec_envs", None)
+        if copies is None:
+            return None
+        return [c.par_env.shield for c in copies]
+
+    def team_slots(self, k: int) -> slice:
+        """Slots of copy k."""
+        return slice(k * self.num_robots, (k + 1) * self.num_robots)

@@ -1,0 +1,164 @@
+"""Typed, validated configuration of one PPO training run (:class:`TrainConfig`).
+
+``train_summary.json`` stores :meth:`TrainConfig.to_dict` under ``"config"``;
+:meth:`TrainConfig.from_dict` rebuilds it (an unknown key is an error), which is how
+``train.py --eval`` and :func:`mlccst_env.training.load_trained` rebuild the env a model was
+trained in.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from ..errors import ConfigError
+from ..shield.params import METHODS, ShieldParams
+
+__all__ = ["LEARN_FROM", "TrainConfig"]
+
+LEARN_FROM = ("nominal", "applied")
+DYNAMICS = ("single_integrator", "unicycle")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """One PPO run with one policy shared by all robots (each robot is one vec-env slot).
+
+    Environment:
+
+    :param scenario: built-in scenario name (``"paper"``) or a TOML file path.
+    :param num_robots: team size N (``None``: the scenario's own count, 40 for ``paper``).
+    :param dynamics: ``"single_integrator"`` or ``"unicycle"``.
+    :param max_steps: episode length in control steps (short episodes, 200-400, learn faster:
+        more start states per timestep and a shorter credit-assignment horizon).
+    :param shield: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"`` (the filter in the loop
+        during training *and* evaluation).
+    :param learn_from: ``"nominal"`` (default: PPO stores the action the policy sampled; the
+        shield is part of the environment) or ``"applied"`` (the filtered action replaces it in
+        the rollout buffer, with its log-probability recomputed). See ``docs/training.md``.
+    :param correction_penalty: weight c of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
+        on each robot's own correction (0 = off).
+    :param disconnect_penalty: the env's penalty when the LOS graph is disconnected.
+    :param params: :class:`~mlccst_env.shield.ShieldParams` overrides, given to the env.
+
+    Run:
+
+    :param timesteps: total PPO timesteps = robot-steps (one env step of N robots in n_envs
+        envs counts N * n_envs).
+    :param seed: seed of PPO (torch, numpy) and of the envs (env k gets ``seed + k``).
+    :param n_envs: number of env copies concatenated into one vec env (N * n_envs slots).
+    :param num_cpus: worker processes for the env copies (0 or 1: in-process; see
+        ``docs/training.md`` for when subprocesses pay).
+    :param torch_threads: ``torch.set_num_threads`` (1 is fastest for this small MLP on 2 cores
+        and makes runs bit-reproducible).
+    :param checkpoint_freq: save a checkpoint every this many timesteps (0: none).
+    :param progress: show a progress bar.
+
+    PPO (SB3 names; per-slot ``n_steps``, so one rollout is ``n_steps * N * n_envs``):
+
+    :param n_steps, batch_size, n_epochs, learning_rate, gamma, gae_lambda, clip_range,
+        ent_coef, vf_coef, max_grad_norm: as in :class:`stable_baselines3.PPO`.
+    :param log_std_init: initial log standard deviation of the Gaussian policy. The action box
+        is +-u_max = +-0.2 m/s, so SB3's default 0 (std 1) would saturate almost every sample;
+        -2.3 gives std ~ 0.1 = u_max / 2.
+    :param net_arch: hidden layer sizes of the policy and value MLPs (separate networks).
+    """
+
+    scenario: str = "paper"
+    num_robots: int | None = 8
+    dynamics: str = "single_integrator"
+    max_steps: int = 300
+    shield: str = "mlccst"
+    learn_from: str = "nominal"
+    correction_penalty: float = 0.0
+    disconnect_penalty: float = 0.0
+    params: dict = field(default_factory=dict)
+    timesteps: int = 200_000
+    seed: int = 0
+    n_envs: int = 1
+    num_cpus: int = 0
+    torch_threads: int = 1
+    checkpoint_freq: int = 50_000
+    progress: bool = True
+    n_steps: int = 256
+    batch_size: int = 512
+    n_epochs: int = 10
+    learning_rate: float = 3e-4
+    gamma: float = 0.99
+    gae_lambda: float = 0.95
+    clip_range: float = 0.2
+    ent_coef: float = 0.0
+    vf_coef: float = 0.5
+    max_grad_norm: float = 0.5
+    log_std_init: float = -2.3
+    net_arch: tuple = (64, 64)
+
+    def __post_init__(self):
+        object.__setattr__(self, "scenario", str(self.scenario))
+        object.__setattr__(self, "params", dict(self.params or {}))
+        object.__setattr__(self, "net_arch", tuple(int(h) for h in self.net_arch))
+        _choice("shield", self.shield, METHODS)
+        _choice("learn_from", self.learn_from, LEARN_FROM)
+        _choice("dynamics", self.dynamics, DYNAMICS)
+        if self.num_robots is not None and not (_is_int(self.num_robots) and self.num_robots >= 2):
+            raise ConfigError(f"num_robots must be an integer >= 2, got {self.num_robots!r}")
+        for name, low in (("max_steps", 1), ("timesteps", 1), ("n_envs", 1), ("num_cpus", 0),
+                          ("torch_threads", 1), ("checkpoint_freq", 0), ("n_steps", 2),
+                          ("batch_size", 2), ("n_epochs", 1)):
+            v = getattr(self, name)
+            if not (_is_int(v) and v >= low):
+                raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
+        if not _is_int(self.seed):
+            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+        for name in ("correction_penalty", "disconnect_penalty", "learning_rate", "ent_coef",
+                     "vf_coef", "max_grad_norm"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and v >= 0):
+                raise ConfigError(f"{name} must be a number >= 0, got {v!r}")
+        for name in ("gamma", "gae_lambda", "clip_range"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and 0 < v <= 1):
+                raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
+        if not self.net_arch or min(self.net_arch) < 1:
+            raise ConfigError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
+        unknown = sorted(set(self.params) - set(ShieldParams.field_names()))
+        if unknown:
+            raise ConfigError(f"unknown shield parameter(s) {unknown}; known: "
+                              f"{', '.join(ShieldParams.field_names())}")
+
+    def replace(self, **changes) -> TrainConfig:
+        return dataclasses.replace(self, **changes)
+
+    def env_kwargs(self) -> dict[str, Any]:
+        """Keyword arguments of :func:`mlccst_env.parallel_env` for this run."""
+        return {"scenario": self.scenario, "num_robots": self.num_robots,
+                "dynamics": self.dynamics, "max_steps": self.max_steps,
+                "params": dict(self.params), "disconnect_penalty": self.disconnect_penalty}
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict (inverse of :meth:`from_dict`)."""
+        d = dataclasses.asdict(self)
+        d["net_arch"] = list(self.net_arch)
+        return d
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
+        """Rebuild from :meth:`to_dict` output; an unknown key raises :class:`ConfigError`."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"a training config must be a JSON object, got {type(data).__name__}")
+        names = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - names)
+        if unknown:
+            raise ConfigError(f"unknown training config key(s) {unknown}; known: "
+                              f"{', '.join(sorted(names))}")
+        return cls(**data)
+
+
+def _is_int(v) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool)
+
+
+def _choice(name: str, value, choices) -> None:
+    if value not in choices:
+        raise ConfigError(f"unknown {name} {value!r}; choose from {', '.join(choices)}")

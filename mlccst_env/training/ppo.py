@@ -1,0 +1,249 @@
+"""PPO with one policy shared by all robots and the shield in the loop: :func:`train`.
+
+Outputs under ``out_dir``:
+
+=========================  ================================================================
+``final_model.zip``        the trained SB3 PPO model
+``checkpoints/``           ``ppo_<timesteps>_steps.zip`` every ``checkpoint_freq`` timesteps
+``tb/``                    TensorBoard logs (SB3's ``rollout/``, ``train/``, plus ``shield/``
+                           and ``episode/``)
+``train_summary.json``     configuration, timesteps, wall time, throughput, episode-return
+                           curve, PPO losses per update, shield statistics
+``learning_curve.png``     episode return (robots' mean) against timesteps (needs matplotlib)
+=========================  ================================================================
+
+Load a trained policy with :func:`load_trained` (policy and the shielded env it was trained
+in) or :class:`TrainedPolicy`.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError, InputError, require
+from .adapter import make_parallel_env, make_vec_env
+from .config import TrainConfig
+
+__all__ = ["TrainResult", "TrainedPolicy", "load_summary", "load_trained", "train"]
+
+SUMMARY = "train_summary.json"
+FINAL_MODEL = "final_model.zip"
+
+
+@dataclass
+class TrainResult:
+    """What :func:`train` produced: the model, the summary dict and the written files."""
+
+    model: object
+    summary: dict
+    files: dict = field(default_factory=dict)
+
+
+def _ppo_kwargs(config: TrainConfig, num_slots: int) -> dict:
+    rollout = config.n_steps * num_slots
+    arch = list(config.net_arch)
+    return {
+        "n_steps": config.n_steps,
+        "batch_size": min(config.batch_size, rollout),
+        "n_epochs": config.n_epochs,
+        "learning_rate": config.learning_rate,
+        "gamma": config.gamma,
+        "gae_lambda": config.gae_lambda,
+        "clip_range": config.clip_range,
+        "ent_coef": config.ent_coef,
+        "vf_coef": config.vf_coef,
+        "max_grad_norm": config.max_grad_norm,
+        "policy_kwargs": {"log_std_init": config.log_std_init,
+                          "net_arch": {"pi": arch, "vf": arch}},
+    }
+
+
+def train(config: TrainConfig, out_dir: str | Path | None = None) -> TrainResult:
+    """Train PPO under ``config``; write the files of the module docstring to ``out_dir``.
+
+    With ``out_dir=None`` nothing is written (the model stays in memory).
+    """
+    sb3 = require("stable_baselines3", "train")
+    th = require("torch", "train")
+    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from .callbacks import LearnFromApplied, ProgressBar, TrainingRecorder
+
+    th.set_num_threads(config.torch_threads)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    vec = make_vec_env(config)
+    env = VecMonitor(vec)
+    model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
+                    tensorboard_log=str(out / "tb") if out is not None else None,
+                    **_ppo_kwargs(config, vec.num_envs))
+    recorder = TrainingRecorder(vec.num_robots, vec.n_envs)
+    callbacks = [recorder]
+    if config.learn_from == "applied":
+        callbacks.insert(0, LearnFromApplied())
+    if out is not None and config.checkpoint_freq:
+        callbacks.append(CheckpointCallback(
+            save_freq=max(config.checkpoint_freq // vec.num_envs, 1),
+            save_path=str(out / "checkpoints"), name_prefix="ppo"))
+    if config.progress:
+        callbacks.append(ProgressBar(config.timesteps, recorder))
+    t0 = time.perf_counter()
+    try:
+        model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks),
+                    tb_log_name="ppo", progress_bar=False)
+        wall = time.perf_counter() - t0
+        wrapper_stats = _wrapper_stats(vec)
+    finally:
+        env.close()
+    summary = {
+        "config": config.to_dict(),
+        "timesteps": int(model.num_timesteps),
+        "team_steps": int(recorder.shield["steps"]),
+        "wall_time_s": wall,
+        "timesteps_per_s": model.num_timesteps / wall if wall > 0 else None,
+        "num_slots": vec.num_envs,
+        "episodes": recorder.episodes,
+        "updates": recorder.updates,
+        "shield": recorder.shield_summary(),
+        "shield_wrappers": wrapper_stats,
+        "versions": _versions(),
+    }
+    files = {}
+    if out is not None:
+        files["model"] = out / FINAL_MODEL
+        model.save(str(files["model"]))
+        files["summary"] = out / SUMMARY
+        files["summary"].write_text(json.dumps(summary, indent=1, default=_json_default))
+        if out is not None and config.checkpoint_freq:
+            files["checkpoints"] = out / "checkpoints"
+        files["tensorboard"] = out / "tb"
+        try:
+            from .plotting import plot_learning_curves
+
+            files["learning_curve"] = plot_learning_curves(
+                {f"shield={config.shield}": summary}, out / "learning_curve.png")
+        except ImportError:  # matplotlib is the viz extra; the run itself succeeded
+            pass
+    return TrainResult(model=model, summary=summary, files=files)
+
+
+def _wrapper_stats(vec) -> dict | None:
+    """Summed ShieldStats of in-process copies (a cross-check of the callback's counts)."""
+    shields = vec.shields()
+    if shields is None:
+        return None
+    total: dict = {}
+    for sh in shields:
+        for key, v in sh.stats.as_dict().items():
+            if isinstance(v, dict):
+                d = total.setdefault(key, {})
+                for s, c in v.items():
+                    d[s] = d.get(s, 0) + c
+            elif key not in ("intervened_fraction", "mean_filter_ms"):
+                total[key] = total.get(key, 0) + v
+    steps = max(total.get("steps", 0), 1)
+    total["intervened_fraction"] = total.get("intervened", 0) / steps
+    total["mean_filter_ms"] = 1e3 * total.get("time_total", 0.0) / steps
+    return total
+
+
+def _versions() -> dict:
+    import importlib.metadata as md
+
+    out = {}
+    for pkg in ("stable_baselines3", "torch", "supersuit", "pettingzoo", "gymnasium"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:  # pragma: no cover
+            out[pkg] = None
+    return out
+
+
+def _json_default(o):
+    if isinstance(o, (np.integer, np.floating, np.bool_)):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+# ---------------------------------------------------------------------------- loading
+def _run_dir(model_path: Path) -> Path:
+    """The run directory of a model (``final_model.zip`` or ``checkpoints/ppo_*.zip``)."""
+    for d in (model_path.parent, model_path.parent.parent):
+        if (d / SUMMARY).is_file():
+            return d
+    raise InputError(f"no {SUMMARY} next to {model_path} or one directory up; "
+                     f"pass the run directory written by train.py")
+
+
+def load_summary(path: str | Path) -> dict:
+    """``train_summary.json`` of a run directory or of a model file inside it."""
+    p = Path(path)
+    run = p if p.is_dir() else _run_dir(p)
+    return json.loads((run / SUMMARY).read_text())
+
+
+class TrainedPolicy:
+    """A trained PPO model with the package's policy call shape (like the scripted policies).
+
+    ``predict(observation, state=None, episode_start=None, deterministic=True)`` takes one
+    robot's observation (obs_dim,), a batch (B, obs_dim) or a dict {agent: obs} and returns
+    ``(action, state)``, the action clipped to the action box (a dict for a dict input).
+
+    :param model: an SB3 model, or the path of a saved one.
+    """
+
+    def __init__(self, model):
+        if isinstance(model, (str, Path)):
+            sb3 = require("stable_baselines3", "train")
+            path = Path(model)
+            if not path.exists() and not path.with_suffix(".zip").exists():
+                raise InputError(f"no saved model at {path}")
+            model = sb3.PPO.load(str(path), device="cpu")
+        self.model = model
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        if isinstance(observation, dict):
+            keys = list(observation)
+            batch = np.stack([np.asarray(observation[a], dtype=np.float32) for a in keys])
+            act, _ = self.model.predict(batch, deterministic=deterministic)
+            return {a: act[i] for i, a in enumerate(keys)}, state
+        act, _ = self.model.predict(np.asarray(observation, dtype=np.float32),
+                                    deterministic=deterministic)
+        return act, state
+
+
+def load_trained(path: str | Path, shield: str | None = None, render_mode: str | None = None):
+    """``(policy, env)``: a :class:`TrainedPolicy` and a fresh shielded env like its training env.
+
+    :param path: run directory (uses ``final_model.zip``) or a model file inside it.
+    :param shield: override the shield method (default: the one it was trained with).
+    """
+    p = Path(path)
+    model_path = p / FINAL_MODEL if p.is_dir() else p
+    config = TrainConfig.from_dict(load_summary(p)["config"])
+    if shield is not None:
+        config = config.replace(shield=shield)
+    if not model_path.exists():
+        raise InputError(f"no saved model at {model_path}")
+    env = make_parallel_env(config, render_mode=render_mode).shield
+    return TrainedPolicy(model_path), env
+
+
+def check_model_matches(policy: TrainedPolicy, env) -> None:
+    """Raise :class:`ConfigError` when the model's spaces differ from the env's."""
+    agent = env.possible_agents[0]
+    obs = policy.model.observation_space
+    if obs.shape != env.observation_space(agent).shape:
+        raise ConfigError(f"model observations have shape {obs.shape}, the env's "
+                          f"{env.observation_space(agent).shape}")
