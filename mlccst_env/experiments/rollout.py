@@ -1,0 +1,255 @@
+"""One shielded episode with per-step metrics: :func:`run_rollout`.
+
+Per step t = 1..T (the state *after* step t, the controls *of* step t) the record holds the
+paper's metrics (:data:`METRIC_COLUMNS`): D_min to robots and to obstacles, D_ave to the task
+region, lambda_2 of the LOS graph (global, and the minimum over subgroups), the average control
+perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status.
+"""
+
+from __future__ import annotations
+
+import math
+import platform
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+
+from .. import __version__
+from ..los_coordination_v0 import parallel_env
+from ..wrappers import MLCCSTShield
+from .config import RolloutConfig
+from .records import write_csv, write_json
+
+__all__ = ["METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable", "run_rollout",
+           "summarize"]
+
+METRIC_COLUMNS = (
+    "step", "min_robot_distance", "min_obstacle_distance", "task_distance", "lambda2",
+    "min_subgroup_lambda2", "connected", "subgroups_connected", "perturbation", "filter_ms",
+    "status", "num_enforced", "rows_kept", "rows_total", "backtracks", "collision",
+)
+#: summary keys that depend on the machine (wall clock), excluded from rerun comparisons
+TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "wall_time_s")
+COLLISION_TOL = 1e-9
+
+
+@dataclass
+class RolloutResult:
+    """What :func:`run_rollout` returns.
+
+    :ivar config: the :class:`RolloutConfig` that was run.
+    :ivar records: one dict per step (keys :data:`METRIC_COLUMNS`).
+    :ivar summary: the aggregates (see :func:`summarize`) plus ``config`` and versions.
+    :ivar paths: files written, by kind (``metrics``, ``summary``, ``trajectory``, ``gif``,
+        ``mp4``, ``snapshot_t0001``, ...); empty without ``out_dir``.
+    :ivar trajectory: the arrays of DESIGN.md section 5 (always kept in memory).
+    """
+
+    config: RolloutConfig
+    records: list[dict]
+    summary: dict
+    paths: dict[str, Path] = field(default_factory=dict)
+    trajectory: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+def _actions(policy, world, obs: dict, agents: list[str]) -> np.ndarray:
+    """Nominal joint control (N, 2) from a scripted or an SB3-style policy."""
+    if hasattr(policy, "team_action"):
+        u = policy.team_action(world)
+    else:
+        batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
+        u, _ = policy.predict(batch, deterministic=True)
+    return np.asarray(u, dtype=float).reshape(len(agents), 2)
+
+
+def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
+                progress: bool = True) -> RolloutResult:
+    """Run one episode of ``config`` and (with ``out_dir``) write its files.
+
+    :param config: the :class:`RolloutConfig` (scenario, N, method, dynamics, steps, seed,
+        shield parameters, output options).
+    :param policy: the nominal controller. Either an object with ``team_action(world) ->
+        (N, 2)`` (scripted, e.g. :class:`~mlccst_env.agents.TaskPolicy`), or an SB3-style
+        model with ``predict(observations, deterministic=True) -> (actions, state)`` that
+        takes the stacked agent observations (N, obs_dim) float32, in ``possible_agents``
+        order, and returns (N, 2) velocity commands in m/s (clipped to the action box by the
+        env). Default: ``TaskPolicy(scenario)``. ``team_action`` wins when both exist.
+    :param out_dir: directory to write into (created): ``metrics.csv``, ``summary.json``,
+        ``trajectory.npz`` (``config.save_trajectory``), ``rollout.gif`` / ``.mp4``
+        (``config.animation``), ``snapshot_tNNNN.png`` (``config.snapshots``). ``None``:
+        write nothing, compute everything.
+    :param progress: show a tqdm progress bar over the steps.
+    :returns: :class:`RolloutResult` (records, summary, paths, trajectory arrays).
+    :raises ~mlccst_env.errors.MLCCSTError: bad configuration (unknown method, scenario,
+        parameter, N too small); never for an infeasible QP (that is a recorded fallback).
+    """
+    from tqdm.auto import tqdm
+
+    out = None if out_dir is None else Path(out_dir)
+    env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
+                       dynamics=config.dynamics, max_steps=config.steps,
+                       params=dict(config.params))
+    shield = MLCCSTShield(env, method=config.method)
+    base = env.unwrapped
+    scenario, params = base.scenario, shield.params
+    obs, _ = shield.reset(seed=config.seed)
+    world = base.world
+    if policy is None:
+        from ..agents import TaskPolicy
+
+        policy = TaskPolicy(scenario, base.obs_layout)
+    agents = list(base.possible_agents)
+    n, steps = len(agents), config.steps
+
+    media = None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        if config.animation or config.snapshots:
+            from .media import MediaWriter
+
+            media = MediaWriter(scenario, config, out)
+            media.observe(world, None, 0)
+
+    positions = np.empty((steps + 1, n, 2))
+    positions[0] = world.positions
+    nominal = np.empty((steps, n, 2))
+    applied = np.empty((steps, n, 2))
+    tree = np.full((steps, max(n - 1, 0), 2), -1, dtype=np.int64)
+    records: list[dict] = []
+    start = time.perf_counter()
+    bar = tqdm(total=steps, disable=not progress, unit="step", leave=False,
+               desc=f"{config.method} N={n} seed={config.seed}")
+    try:
+        for t in range(1, steps + 1):
+            u_hat = _actions(policy, world, obs, agents)
+            obs, _, _, _, _ = shield.step({a: u_hat[i] for i, a in enumerate(agents)})
+            rep = shield.last_report
+            nominal[t - 1], applied[t - 1] = shield.last_nominal, shield.last_applied
+            edges = rep.edges if config.method != "none" else np.zeros((0, 2), dtype=np.int64)
+            tree[t - 1, : len(edges)] = edges[: n - 1]
+            positions[t] = world.positions
+            records.append(_record(t, world, rep, shield.last_applied, shield.last_nominal,
+                                   params, len(edges)))
+            if media is not None:
+                media.observe(world, edges, t)
+            bar.update(1)
+    finally:
+        bar.close()
+        if media is not None:
+            media.close_figure()
+    wall = time.perf_counter() - start
+
+    obstacles = scenario.obstacles
+    trajectory = {
+        "positions": positions, "nominal": nominal, "applied": applied,
+        "groups": np.asarray(scenario.groups, dtype=np.int64), "tree_edges": tree,
+        "obstacle_vertices": np.asarray(obstacles.vertices, dtype=float),
+        "obstacle_offsets": np.asarray(obstacles.offsets, dtype=np.int64),
+        "r_comm": np.float64(params.r_comm), "r_safe": np.float64(params.r_safe),
+        "r_obs": np.float64(params.r_obs), "dt": np.float64(scenario.dt),
+    }
+    summary = {
+        "config": config.to_dict(),
+        "scenario_name": scenario.name,
+        "num_robots": n,
+        "params": params.to_dict(),
+        "versions": _versions(),
+        "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+        "aggregates": dict(summarize(records), wall_time_s=wall,
+                           status_counts=dict(shield.stats.status_counts)),
+    }
+    paths: dict[str, Path] = {}
+    if out is not None:
+        paths["metrics"] = write_csv(out / "metrics.csv", records, METRIC_COLUMNS)
+        if config.save_trajectory:
+            paths["trajectory"] = out / "trajectory.npz"
+            np.savez_compressed(paths["trajectory"], **trajectory)
+        if media is not None:
+            paths.update(media.finish())
+        summary["files"] = {k: p.name for k, p in paths.items()}
+        paths["summary"] = write_json(out / "summary.json", summary)
+    return RolloutResult(config, records, summary, paths, trajectory)
+
+
+def _record(t, world, rep, u, u_hat, params, num_enforced) -> dict:
+    c = world.connectivity()
+    collision = (c.min_robot_distance < params.r_safe - COLLISION_TOL
+                 or c.min_obstacle_distance < params.r_obs - COLLISION_TOL)
+    return {
+        "step": t,
+        "min_robot_distance": c.min_robot_distance,
+        "min_obstacle_distance": c.min_obstacle_distance,
+        "task_distance": world.task_distance(),
+        "lambda2": c.lambda2,
+        "min_subgroup_lambda2": float(min(c.subgroup_lambda2)),
+        "connected": bool(c.connected),
+        "subgroups_connected": bool(all(c.subgroup_connected)),
+        "perturbation": float(np.sum((u - u_hat) ** 2) / len(u)),
+        "filter_ms": 1e3 * rep.time_total,
+        "status": rep.status,
+        "num_enforced": int(num_enforced),
+        "rows_kept": int(rep.rows_kept),
+        "rows_total": int(rep.rows_total),
+        "backtracks": int(rep.backtracks),
+        "collision": bool(collision),
+    }
+
+
+def summarize(records: list[dict]) -> dict:
+    """Aggregates of per-step records (means, minima, counts); see the README table."""
+    if not records:
+        return {"steps": 0}
+
+    def col(k):
+        return np.array([r[k] for r in records], dtype=float)
+
+    ms = col("filter_ms")
+    conn, sub = col("connected").astype(bool), col("subgroups_connected").astype(bool)
+    statuses = [r["status"] for r in records]
+    return {
+        "steps": len(records),
+        "mean_filter_ms": float(ms.mean()),
+        "p95_filter_ms": float(np.percentile(ms, 95)),
+        "max_filter_ms": float(ms.max()),
+        "min_robot_distance": float(col("min_robot_distance").min()),
+        "min_obstacle_distance": float(col("min_obstacle_distance").min()),
+        "final_task_distance": float(records[-1]["task_distance"]),
+        "mean_task_distance": float(col("task_distance").mean()),
+        "min_lambda2": float(col("lambda2").min()),
+        "mean_lambda2": float(col("lambda2").mean()),
+        "min_subgroup_lambda2": float(col("min_subgroup_lambda2").min()),
+        "mean_perturbation": float(col("perturbation").mean()),
+        "total_perturbation": float(col("perturbation").sum()),
+        "disconnected_steps": int(np.sum(~(conn & sub))),
+        "globally_disconnected_steps": int(np.sum(~conn)),
+        "subgroup_disconnected_steps": int(np.sum(~sub)),
+        "collision_steps": int(col("collision").sum()),
+        "fallbacks": int(sum(s in ("relaxed", "zero") for s in statuses)),
+        "backtracks": int(col("backtracks").sum()),
+    }
+
+
+def _versions() -> dict:
+    import numpy
+    import scipy
+
+    out = {"mlccst_env": __version__, "python": platform.python_version(),
+           "numpy": numpy.__version__, "scipy": scipy.__version__}
+    for mod in ("qpsolvers", "clarabel", "proxsuite"):
+        try:
+            out[mod] = __import__(mod).__version__
+        except (ImportError, AttributeError):
+            pass
+    return out
+
+
+def comparable(summary: dict) -> dict:
+    """The aggregates of a summary without the wall-clock entries (for rerun checks)."""
+    agg = dict(summary["aggregates"])
+    for k in TIMING_KEYS:
+        agg.pop(k, None)
+    return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+            for k, v in agg.items()}

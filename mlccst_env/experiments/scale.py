@@ -1,0 +1,293 @@
+"""The paper's Fig. 4: team sizes x trials x methods, resumable, :func:`run_scale`.
+
+Each trial is a :class:`TrialSpec` run by the pure top-level :func:`run_trial` (no shared
+state, picklable in and out), so any executor can run it: ``backend="process"`` (a
+:class:`concurrent.futures.ProcessPoolExecutor`, default) or ``"serial"`` (in-process, for
+tests and debugging); a cluster backend only has to map ``run_trial`` over the specs.
+
+Files in ``OUT``: ``scale.csv`` (one row per finished trial, :data:`TRIAL_COLUMNS`, appended and
+flushed as each trial finishes), ``scale.json`` (the sweep's fixed settings, checked on resume),
+``scale.png`` (five panels, mean +- std over the ok trials) and ``scale.md`` (the table).
+
+Resume: a rerun with the same ``out_dir`` skips every (size, seed, method) already in
+``scale.csv``, so a killed sweep loses only the trials that were running. Failed trials (an
+exception inside the trial) are recorded with ``status="failed"`` and the error, and are
+skipped on resume too unless ``retry_failed=True``. Sizes, trials and methods may grow
+between runs; the scenario, steps, dynamics and shield parameters may not.
+
+Timing note: with several workers the trials share the CPU cores, so ``mean_filter_ms`` is
+comparable across sizes and methods of one sweep, not an isolated single-core figure.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from collections.abc import Iterable, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ConfigError
+from ..scenarios import load_scenario
+from ..shield.params import METHODS
+from .compare import DEFAULT_METHODS
+from .config import RolloutConfig
+from .records import CsvAppender, markdown_table, read_csv, write_csv, write_json
+
+__all__ = ["BACKENDS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult", "TRIAL_COLUMNS",
+           "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
+
+DEFAULT_SIZES = (16, 24, 32, 40, 48, 56, 64)
+BACKENDS = ("process", "serial")
+#: per-trial metrics (aggregated over the ok trials as mean and std)
+METRIC_KEYS = ("mean_filter_ms", "min_robot_distance", "min_obstacle_distance",
+               "final_task_distance", "min_lambda2", "mean_lambda2", "disconnected_fraction",
+               "mean_perturbation", "fallbacks", "collisions")
+TRIAL_COLUMNS = ("size", "seed", "method", "status", "error", "steps", *METRIC_KEYS[:1],
+                 "max_filter_ms", *METRIC_KEYS[1:], "wall_time_s")
+
+
+@dataclass(frozen=True)
+class TrialSpec:
+    """One trial of a sweep: the rollout settings (no output files) and its grid key."""
+
+    size: int
+    seed: int
+    method: str
+    scenario: str = "paper"
+    steps: int = 1500
+    dynamics: str = "single_integrator"
+    params: dict = field(default_factory=dict)
+
+    @property
+    def key(self) -> tuple[int, int, str]:
+        return (int(self.size), int(self.seed), str(self.method))
+
+    def rollout_config(self) -> RolloutConfig:
+        return RolloutConfig(scenario=self.scenario, num_robots=self.size, method=self.method,
+                             dynamics=self.dynamics, steps=self.steps, seed=self.seed,
+                             params=dict(self.params), animation=False)
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """Run one trial and return its ``scale.csv`` row; never raises for a failing trial.
+
+    Pure: the result depends only on ``spec`` (apart from the timing columns). An exception
+    inside the rollout gives ``status="failed"`` with a one-line ``error``.
+    """
+    from .rollout import run_rollout
+
+    row = {"size": spec.size, "seed": spec.seed, "method": spec.method, "steps": spec.steps,
+           "status": "ok", "error": ""}
+    start = time.perf_counter()
+    try:
+        res = run_rollout(spec.rollout_config(), out_dir=None, progress=False)
+    except Exception as exc:  # noqa: BLE001 - a trial's failure is data, recorded in the row
+        msg = " ".join(str(exc).split())
+        row.update(status="failed", error=f"{type(exc).__name__}: {msg}"[:500],
+                   wall_time_s=time.perf_counter() - start)
+        return row
+    agg = res.summary["aggregates"]
+    row.update(
+        mean_filter_ms=agg["mean_filter_ms"], max_filter_ms=agg["max_filter_ms"],
+        min_robot_distance=agg["min_robot_distance"],
+        min_obstacle_distance=agg["min_obstacle_distance"],
+        final_task_distance=agg["final_task_distance"], min_lambda2=agg["min_lambda2"],
+        mean_lambda2=agg["mean_lambda2"],
+        disconnected_fraction=agg["disconnected_steps"] / max(agg["steps"], 1),
+        mean_perturbation=agg["mean_perturbation"], fallbacks=agg["fallbacks"],
+        collisions=agg["collision_steps"], wall_time_s=time.perf_counter() - start,
+    )
+    return row
+
+
+def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenario: str = "paper",
+               steps: int = 1500, dynamics: str = "single_integrator",
+               params: dict | None = None) -> list[TrialSpec]:
+    """The grid sizes x seeds 0..trials-1 x methods, validated."""
+    sizes, methods = [int(s) for s in sizes], list(methods)
+    if not sizes or any(s < 2 for s in sizes):
+        raise ConfigError(f"team sizes must be integers >= 2, got {sizes}")
+    if not (isinstance(trials, int) and trials >= 1):
+        raise ConfigError(f"trials must be an integer >= 1, got {trials!r}")
+    bad = [m for m in methods if m not in METHODS]
+    if not methods or bad:
+        raise ConfigError(f"unknown method(s) {bad or methods}; choose from {', '.join(METHODS)}")
+    specs = [TrialSpec(n, seed, m, str(scenario), steps, dynamics, dict(params or {}))
+             for n in dict.fromkeys(sizes) for seed in range(trials)
+             for m in dict.fromkeys(methods)]
+    for n in dict.fromkeys(sizes):  # fail fast, before any worker starts
+        TrialSpec(n, 0, methods[0], str(scenario), steps, dynamics,
+                  dict(params or {})).rollout_config()
+        load_scenario(str(scenario), n, **dict(params or {}))
+    return specs
+
+
+@dataclass
+class ScaleResult:
+    """What :func:`run_scale` returns.
+
+    :ivar rows: every trial row in ``scale.csv`` (old and new), plain dicts.
+    :ivar stats: :func:`aggregate` of the ok rows (one dict per size and method).
+    :ivar ran: trials run by this call; ``skipped``: trials found finished in ``scale.csv``.
+    :ivar not_run: trials lost to a broken worker pool (rerun to resume them).
+    """
+
+    rows: list[dict]
+    stats: list[dict]
+    markdown: str
+    ran: int
+    skipped: int
+    not_run: int = 0
+    paths: dict[str, Path] = field(default_factory=dict)
+
+
+def _sweep_settings(spec: TrialSpec) -> dict:
+    return {"scenario": spec.scenario, "steps": spec.steps, "dynamics": spec.dynamics,
+            "params": spec.params}
+
+
+def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
+              methods: Sequence[str] = DEFAULT_METHODS, scenario: str = "paper",
+              steps: int = 1500, dynamics: str = "single_integrator",
+              params: dict | None = None, out_dir=None, workers: int | None = None,
+              backend: str = "process", retry_failed: bool = False,
+              progress: bool = True) -> ScaleResult:
+    """Run the sweep (module docstring); returns rows, per-(size, method) stats and counts.
+
+    :param workers: processes for ``backend="process"`` (default ``os.cpu_count()``).
+    :param backend: ``"process"`` or ``"serial"``.
+    :param out_dir: directory for ``scale.csv`` & co; ``None`` keeps everything in memory
+        (no resume).
+    """
+    from tqdm.auto import tqdm
+
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if not (isinstance(workers, int) and workers >= 1):
+        raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
+    specs = make_specs(sizes, trials, methods, scenario, steps, dynamics, params)
+    settings = _sweep_settings(specs[0])
+    out = None if out_dir is None else Path(out_dir)
+    old: list[dict] = []
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        meta = out / "scale.json"
+        if meta.exists():
+            import json
+
+            prev = json.loads(meta.read_text()).get("settings")
+            if prev is not None and prev != settings:
+                raise ConfigError(
+                    f"{out} holds a sweep with other settings ({prev}); use another --out")
+        write_json(meta, {"settings": settings})
+        old = read_csv(out / "scale.csv")
+        if retry_failed and any(r["status"] != "ok" for r in old):
+            old = [r for r in old if r["status"] == "ok"]
+            write_csv(out / "scale.csv", old, TRIAL_COLUMNS)
+        if old:  # rewrite cleanly (drops a line cut by a kill)
+            write_csv(out / "scale.csv", old, TRIAL_COLUMNS)
+    done = {(int(r["size"]), int(r["seed"]), str(r["method"])) for r in old}
+    pending = [s for s in specs if s.key not in done]
+    new: list[dict] = []
+    appender = CsvAppender(out / "scale.csv", TRIAL_COLUMNS) if out is not None else None
+    bar = tqdm(total=len(pending), disable=not progress, unit="trial", desc="scale")
+
+    def finish(row):
+        new.append(row)
+        if appender is not None:
+            appender.append(row)
+        bar.update(1)
+        bar.set_postfix_str(f"N={row['size']} {row['method']} seed={row['seed']} "
+                            f"{row['status']}")
+
+    not_run = 0
+    try:
+        if backend == "serial" or workers == 1:
+            for spec in pending:
+                finish(run_trial(spec))
+        else:
+            # large trials first, so the last stragglers are short ones
+            order = sorted(pending, key=lambda s: -s.size)
+            with ProcessPoolExecutor(max_workers=min(workers, max(len(order), 1))) as pool:
+                futures = {pool.submit(run_trial, s): s for s in order}
+                try:
+                    for fut in as_completed(futures):
+                        finish(fut.result())
+                except BrokenProcessPool:
+                    not_run = len(pending) - len(new)
+    finally:
+        bar.close()
+        if appender is not None:
+            appender.close()
+    rows = old + new
+    stats = aggregate(rows)
+    md = scale_markdown(stats, settings)
+    paths: dict[str, Path] = {}
+    if out is not None:
+        from .plots import scale_figure
+
+        paths["csv"] = out / "scale.csv"
+        if stats:
+            r_safe = load_scenario(str(scenario), specs[0].size,
+                                   **dict(params or {})).params.r_safe
+            paths["figure"] = scale_figure(stats, out / "scale.png", r_safe)
+        (out / "scale.md").write_text(md)
+        paths["markdown"] = out / "scale.md"
+    return ScaleResult(rows, stats, md, len(new), len(specs) - len(pending), not_run, paths)
+
+
+def aggregate(rows: Sequence[dict]) -> list[dict]:
+    """Mean and std (population, ddof = 0) of :data:`METRIC_KEYS` per (size, method).
+
+    Only ``status == "ok"`` rows enter the statistics; ``trials`` counts all rows and ``ok``
+    the usable ones. Keys: ``size``, ``method``, ``trials``, ``ok``, ``<metric>_mean``,
+    ``<metric>_std``, plus ``fallbacks_total`` and ``collisions_total``.
+    """
+    groups: dict[tuple[int, str], list[dict]] = {}
+    for r in rows:
+        groups.setdefault((int(r["size"]), str(r["method"])), []).append(r)
+    out = []
+    for (size, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        ok = [r for r in rs if r["status"] == "ok"]
+        s = {"size": size, "method": method, "trials": len(rs), "ok": len(ok)}
+        for k in METRIC_KEYS:
+            v = np.array([float(r[k]) for r in ok if r.get(k) is not None], dtype=float)
+            s[f"{k}_mean"] = float(v.mean()) if len(v) else float("nan")
+            s[f"{k}_std"] = float(v.std()) if len(v) else float("nan")
+        s["fallbacks_total"] = int(sum(int(r["fallbacks"]) for r in ok))
+        s["collisions_total"] = int(sum(int(r["collisions"]) for r in ok))
+        out.append(s)
+    return out
+
+
+_MD_COLUMNS = (("mean_filter_ms", "filter ms/step", 2), ("min_robot_distance", "min D robots", 3),
+               ("min_obstacle_distance", "min D obstacles", 3),
+               ("final_task_distance", "final D_ave", 3), ("mean_lambda2", "mean λ2", 3),
+               ("disconnected_fraction", "disconnected frac.", 3),
+               ("mean_perturbation", "mean perturbation", 2))
+
+
+def scale_markdown(stats: Sequence[dict], settings: dict | None = None) -> str:
+    """The scale table: mean ± std per size and method."""
+    rows = []
+    for s in stats:
+        row = {"size": s["size"], "method": s["method"], "ok": f"{s['ok']}/{s['trials']}",
+               "fallbacks": s["fallbacks_total"], "collisions": s["collisions_total"]}
+        for k, _, d in _MD_COLUMNS:
+            m, sd = s[f"{k}_mean"], s[f"{k}_std"]
+            row[k] = f"{m:.{d}g} ± {sd:.{d}g}" if np.isfinite(m) else "n/a"
+        rows.append(row)
+    cols = [("size", "N"), ("method", "method"), ("ok", "ok"),
+            *[(k, h) for k, h, _ in _MD_COLUMNS], ("fallbacks", "fallbacks"),
+            ("collisions", "collision steps")]
+    head = ""
+    if settings:
+        head = (f"Scenario `{settings['scenario']}`, {settings['steps']} steps, dynamics "
+                f"{settings['dynamics']}; mean ± std over the ok trials (seeds 0..T-1).\n\n")
+    return head + markdown_table(rows, cols)
