@@ -1,0 +1,201 @@
+"""The ``mlccst`` command line: ``rollout``, ``compare`` and ``scale`` (also ``python -m
+mlccst_env``). A thin layer over :mod:`mlccst_env.experiments`; see ``docs/cli.md``.
+
+Bad input (unknown method or shield parameter, N < 2, a missing scenario file) exits with
+status 2 (option syntax) or 1 (invalid value) and one line on stderr, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from . import __version__
+from .errors import ConfigError, MLCCSTError
+from .shield.params import METHODS
+
+__all__ = ["build_parser", "main"]
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (no usage dump)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
+    p.add_argument("--scenario", default="paper",
+                   help="built-in scenario name (paper) or a scenario .toml file")
+    p.add_argument("--dynamics", default="single_integrator",
+                   choices=("single_integrator", "unicycle"))
+    p.add_argument("--steps", type=int, default=steps, help="control steps per episode")
+    p.add_argument("--solver", default=None,
+                   help="QP solver (any installed qpsolvers name; default: ShieldParams.solver)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="ShieldParams override, repeatable (e.g. --param r_comm=0.6)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _media(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--num-robots", type=int, default=None,
+                   help="team size N (default: the scenario's, 40 for paper)")
+    p.add_argument("--seed", type=int, default=0, help="start-state seed")
+    p.add_argument("--save-trajectory", action="store_true", help="write trajectory.npz")
+    p.add_argument("--snapshots", default="", metavar="T1,T2,...",
+                   help="steps to save as PNG snapshots, e.g. 1,700,1500")
+    p.add_argument("--frame-stride", type=int, default=10,
+                   help="render every k-th step into rollout.gif (default 10)")
+    p.add_argument("--frame-width", type=int, default=640, help="frame width in pixels")
+    p.add_argument("--fps", type=int, default=15, help="animation frame rate")
+    p.add_argument("--no-animation", action="store_true", help="skip rollout.gif / .mp4")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mlccst", description="MLCCST multi-robot LOS connectivity "
+                     "experiments (the paper's Fig. 1, 3 and 4).")
+    parser.add_argument("--version", action="version", version=f"mlccst_env {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("rollout", help="one episode: metrics.csv, summary.json, GIF, snapshots",
+                       description="Run one shielded episode of the scripted task policy.")
+    _common(p)
+    _media(p)
+    p.add_argument("--method", default="mlccst", choices=METHODS)
+    p.add_argument("--out", default="runs/rollout", help="output directory")
+    p.add_argument("--config", default=None, metavar="FILE",
+                   help="rerun the 'config' of a summary.json (other run options ignored)")
+
+    p = sub.add_parser("compare", help="several methods on one scenario and seed (Fig. 3)",
+                       description="Same scenario and seed under several methods.")
+    _common(p)
+    _media(p)
+    p.add_argument("--methods", nargs="+", default=["mlccst", "fixed", "mccst"],
+                   choices=METHODS, metavar="METHOD",
+                   help=f"methods to compare (from {', '.join(METHODS)})")
+    p.add_argument("--out", default="runs/compare", help="output directory")
+
+    p = sub.add_parser("scale", help="team sizes x trials x methods, parallel (Fig. 4)",
+                       description="Sweep team sizes x trials (seeds 0..T-1) x methods in "
+                       "worker processes; rerun with the same --out to resume.")
+    _common(p)
+    p.add_argument("--sizes", nargs="+", type=int, default=[16, 24, 32, 40, 48, 56, 64])
+    p.add_argument("--trials", type=int, default=10, help="trials per size (seeds 0..T-1)")
+    p.add_argument("--methods", nargs="+", default=["mlccst", "fixed", "mccst"],
+                   choices=METHODS, metavar="METHOD")
+    p.add_argument("--workers", type=int, default=None,
+                   help="worker processes (default: all cores)")
+    p.add_argument("--backend", default="process", choices=("process", "serial"))
+    p.add_argument("--retry-failed", action="store_true",
+                   help="rerun trials recorded as failed instead of skipping them")
+    p.add_argument("--out", default="runs/scale", help="output directory")
+    return parser
+
+
+def _params(args) -> dict:
+    from .experiments import parse_param
+
+    params = dict(parse_param(t) for t in args.param)
+    if args.solver is not None:
+        params["solver"] = args.solver
+    return params
+
+
+def _config(args, method: str):
+    from .experiments import RolloutConfig, parse_snapshots
+
+    return RolloutConfig(
+        scenario=args.scenario, num_robots=args.num_robots, method=method,
+        dynamics=args.dynamics, steps=args.steps, seed=args.seed, params=_params(args),
+        save_trajectory=args.save_trajectory, animation=not args.no_animation,
+        frame_stride=args.frame_stride, frame_width=args.frame_width, fps=args.fps,
+        snapshots=parse_snapshots(args.snapshots),
+    )
+
+
+def _check_scenario(config) -> None:
+    """Load the scenario once so a bad file or N fails before any work starts."""
+    from .scenarios import load_scenario
+
+    load_scenario(config.scenario, config.num_robots, **config.params)
+
+
+def _rollout(args) -> int:
+    from .experiments import RolloutConfig, run_rollout
+
+    if args.config:
+        path = Path(args.config)
+        if not path.is_file():
+            raise ConfigError(f"config file {str(path)!r} does not exist")
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ConfigError(f"config file {str(path)!r} is not valid JSON: {exc}") from None
+        config = RolloutConfig.from_dict(data.get("config", data))
+    else:
+        config = _config(args, args.method)
+    _check_scenario(config)
+    res = run_rollout(config, out_dir=args.out, progress=not args.quiet)
+    agg = res.summary["aggregates"]
+    print(f"{config.method}: N={res.summary['num_robots']} steps={agg['steps']} "
+          f"filter {agg['mean_filter_ms']:.2f} ms/step, min D robots "
+          f"{agg['min_robot_distance']:.4f} m, min D obstacles {agg['min_obstacle_distance']:.4f}"
+          f" m, final D_ave {agg['final_task_distance']:.4f} m, LOS-disconnected steps "
+          f"{agg['disconnected_steps']}, collision steps {agg['collision_steps']}, fallbacks "
+          f"{agg['fallbacks']}")
+    print(f"wrote {', '.join(sorted(p.name for p in res.paths.values()))} to {args.out}")
+    return 0
+
+
+def _compare(args) -> int:
+    from .experiments import run_compare
+
+    config = _config(args, args.methods[0])
+    _check_scenario(config)
+    res = run_compare(config, args.methods, out_dir=args.out, progress=not args.quiet)
+    print(res.markdown, end="")
+    print(f"wrote compare.png, compare.md, compare.json and one directory per method to "
+          f"{args.out}")
+    return 0
+
+
+def _scale(args) -> int:
+    from .experiments import run_scale
+
+    res = run_scale(args.sizes, args.trials, args.methods, args.scenario, args.steps,
+                    args.dynamics, _params(args), out_dir=args.out, workers=args.workers,
+                    backend=args.backend, retry_failed=args.retry_failed,
+                    progress=not args.quiet)
+    print(res.markdown, end="")
+    failed = sum(r["status"] != "ok" for r in res.rows)
+    print(f"{res.ran} trials run, {res.skipped} already in {args.out}/scale.csv, "
+          f"{failed} failed (see the error column)")
+    if res.not_run:
+        print(f"mlccst scale: error: a worker process died; {res.not_run} trials did not run, "
+              f"rerun the same command to resume", file=sys.stderr)
+        return 1
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``mlccst`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = {"rollout": _rollout, "compare": _compare, "scale": _scale}[args.command]
+    try:
+        return handler(args)
+    except MLCCSTError as exc:
+        print(f"mlccst {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return 1
+    except OSError as exc:
+        print(f"mlccst {args.command}: error: {exc}", file=sys.stderr)
+        return 1
+    except KeyboardInterrupt:
+        print(f"mlccst {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
