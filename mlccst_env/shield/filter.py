@@ -329,6 +329,8 @@ class MLCCSTFilter:
     # ------------------------------------------------------------------ report
     def _report(self, status, u, u_hat, tree, broken, total, kept, counts, ncand, npen, bt, t0):
         dev = ((u - u_hat) ** 2).sum(1)
+        # intervened: changed beyond what the speed limit alone does to u_hat
+        change = np.abs(u - self.speed.project(u_hat)).max(initial=0.0)
         spans_team = self.n == 1 or (len(tree) == self.n - 1 and is_connected(self.n, tree))
         spans_sub = np.array([
             is_connected(*subgraph_edges(tree, np.flatnonzero(self.groups == g))[::-1])
@@ -338,7 +340,7 @@ class MLCCSTFilter:
             method=self.method, status=status, edges=tree.copy(), broken_edges=broken.copy(),
             rows_total=int(total), rows_kept=int(kept), row_counts=counts,
             deviation=float(dev.mean()), deviation_per_robot=dev,
-            intervened=bool(np.max(np.sqrt(dev), initial=0.0) > 1e-6),
+            intervened=bool(change > 1e-6) and status != "unfiltered",
             spans_team=bool(spans_team), spans_subgroups=spans_sub, num_candidates=int(ncand),
             num_penalised=int(npen), backtracks=int(bt), time_total=time.perf_counter() - t0,
         )

@@ -28,7 +28,7 @@ __all__ = ["QPResult", "check_solver", "solve_projection", "solve_relaxed"]
 # Tight tolerances: the rows encode h(x+) >= 0 exactly, so the solver must respect them.
 _SOLVER_OPTIONS = {
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
-    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "polish": True, "max_iter": 20000},
+    "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
     "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
 }
 FEASIBILITY_TOL = 1e-7

@@ -1,0 +1,157 @@
+"""MLCCSTFilter on its own: pruning is exact, rows hold, bad input is refused, fallbacks report."""
+
+import numpy as np
+import pytest
+
+from mlccst_env.errors import ConfigError, InputError
+from mlccst_env.geometry import Obstacles, box
+from mlccst_env.graph import los_edges
+from mlccst_env.shield import MLCCSTFilter, ShieldParams
+from mlccst_env.shield.barriers import SpeedSet
+
+OBSTACLES = Obstacles.from_polygons([box([-0.2, -0.6], [0.0, 0.1]), box([0.3, 0.2], [0.5, 0.7])])
+WORKSPACE = np.array([[-1.2, -1.0], [1.2, 1.0]])
+
+
+def random_state(rng, n=10):
+    """A collision-free chain of robots (so the LOS graph is connected) and a random u_hat."""
+    while True:
+        x = np.cumsum(rng.uniform(-0.22, 0.22, (n, 2)), axis=0) + rng.uniform(-0.6, 0.6, 2)
+        x = np.clip(x, -0.9, 0.9)
+        d = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(n)
+        if d.min() > 0.1 and OBSTACLES.distance(x).min() > 0.1:
+            e = los_edges(x, OBSTACLES, 0.5)
+            if len(e) >= n - 1:
+                return x, rng.uniform(-0.3, 0.3, (n, 2))
+
+
+@pytest.mark.parametrize("speed_limit", ["polygon", "box"])
+@pytest.mark.parametrize("derivative", ["paper", "exact"])
+def test_pruned_and_unpruned_give_the_same_u(speed_limit, derivative):
+    rng = np.random.default_rng(7)
+    groups = np.repeat([0, 1], 5)
+    for _ in range(6):
+        x, u_hat = random_state(rng)
+        kw = dict(speed_limit=speed_limit, los_derivative=derivative, verify=False)
+        pruned = MLCCSTFilter(OBSTACLES, groups, method="mlccst", workspace=WORKSPACE, **kw)
+        full = MLCCSTFilter(OBSTACLES, groups, method="mlccst", workspace=WORKSPACE, prune=False,
+                            **{k: v for k, v in kw.items()})
+        u1, r1 = pruned(x, u_hat)
+        u2, r2 = full(x, u_hat)
+        assert r1.status == r2.status == "optimal"
+        assert r1.rows_total == r2.rows_total and r1.rows_kept < r2.rows_kept
+        np.testing.assert_allclose(u1, u2, atol=1e-5)
+        # u1 satisfies every unpruned row and the speed limit
+        graph = full._candidates(x)
+        tree, _ = full._tree(x, u_hat, graph)
+        rows, _ = full._rows(x, tree, graph)
+        assert rows.residual(u1).min() >= -1e-7
+        assert np.all(np.linalg.norm(u1, axis=1) <= full.params.u_max + 1e-9)
+
+
+def test_unfiltered_method_returns_u_hat():
+    x, u_hat = random_state(np.random.default_rng(0))
+    u, rep = MLCCSTFilter(OBSTACLES, np.zeros(10, dtype=int), method="none")(x, u_hat)
+    np.testing.assert_array_equal(u, u_hat)
+    assert rep.status == "unfiltered" and rep.deviation == 0 and not rep.intervened
+
+
+def test_report_fields_describe_the_call():
+    x, u_hat = random_state(np.random.default_rng(1))
+    groups = np.repeat([0, 1], 5)
+    u, rep = MLCCSTFilter(OBSTACLES, groups, workspace=WORKSPACE)(x, u_hat)
+    assert rep.edges.shape == (9, 2) and rep.spans_team and rep.spans_subgroups.shape == (2,)
+    assert rep.deviation == pytest.approx(np.mean(((u - u_hat) ** 2).sum(1)))
+    assert rep.rows_kept <= rep.rows_total and sum(rep.row_counts.values()) == rep.rows_kept
+    assert rep.time_total >= rep.time_qp >= 0
+    assert set(rep.info()) >= {"status", "intervened", "deviation", "spans_team"}
+
+
+def test_fixed_keeps_its_first_tree_until_reset():
+    rng = np.random.default_rng(2)
+    x, u_hat = random_state(rng)
+    filt = MLCCSTFilter(OBSTACLES, np.zeros(10, dtype=int), method="fixed")
+    _, r1 = filt(x, u_hat)
+    _, r2 = filt(x, rng.uniform(-0.3, 0.3, (10, 2)))
+    np.testing.assert_array_equal(r1.edges, r2.edges)
+    filt.reset()
+    assert filt._fixed_tree is None
+
+
+def test_mccst_tree_may_cross_obstacles_but_mlccst_never_does():
+    # two robots either side of a wall, within range: only mccst may keep that edge
+    x = np.array([[-0.35, -0.3], [0.1, -0.3]])
+    u_hat = np.zeros((2, 2))
+    _, rm = MLCCSTFilter(OBSTACLES, [0, 0], method="mccst")(x, u_hat)
+    _, rl = MLCCSTFilter(OBSTACLES, [0, 0], method="mlccst")(x, u_hat)
+    assert rm.edges.tolist() == [[0, 1]]
+    assert len(rl.edges) == 0 and not rl.spans_team
+
+
+def test_infeasible_qp_falls_back_and_reports():
+    # the nominal drives two robots apart; the range row cannot hold (edge already at the limit
+    # and beyond after the margin): the filter must not raise, and it says what it did.
+    p = ShieldParams(r_comm=0.5)
+    x = np.array([[0.0, 0.0], [0.4999999, 0.0], [-0.2, 0.9]])
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0, 0], p)
+    u, rep = filt(x, np.array([[-0.2, 0.0], [0.2, 0.0], [0.0, 0.0]]))
+    assert rep.status in ("optimal", "backtracked", "relaxed", "zero")
+    assert np.all(np.isfinite(u))
+    # a degenerate problem: robots already overlapping (safety violated) still gets an answer
+    x2 = np.array([[0.0, 0.0], [0.01, 0.0], [0.3, 0.0]])
+    u2, rep2 = filt(x2, np.array([[0.2, 0.0], [-0.2, 0.0], [0.0, 0.0]]))
+    assert np.all(np.isfinite(u2)) and isinstance(rep2.status, str)
+
+
+def test_broken_fixed_edge_is_reported_not_fatal():
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0], method="fixed", verify=False)
+    x = np.array([[0.0, 0.0], [0.3, 0.0]])
+    filt(x, np.zeros((2, 2)))
+    u, rep = filt(np.array([[0.0, 0.0], [0.8, 0.0]]), np.zeros((2, 2)))  # moved out of range
+    assert rep.broken_edges.tolist() == [[0, 1]] and np.all(np.isfinite(u))
+
+
+@pytest.mark.parametrize(
+    "x, u_hat, msg",
+    [
+        (np.zeros((2, 2)), np.zeros((3, 2)), "u_hat must have shape"),
+        (np.zeros((2, 3)), np.zeros((2, 2)), "x must have shape"),
+        (np.array([[0, 0], [np.nan, 1.0]]), np.zeros((2, 2)), "non-finite"),
+        (np.array([[0, 0], [1.0, 1.0]]), np.array([[0, np.inf], [0, 0]]), "non-finite"),
+    ],
+)
+def test_bad_input_raises_named_errors(x, u_hat, msg):
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 1])
+    with pytest.raises(InputError, match=msg):
+        filt(x, u_hat)
+
+
+def test_bad_configuration_is_refused():
+    with pytest.raises(InputError, match="every label"):
+        MLCCSTFilter(Obstacles.empty(), [0, 2])
+    with pytest.raises(ConfigError, match="unknown method"):
+        MLCCSTFilter(Obstacles.empty(), [0, 1], method="magic")
+    with pytest.raises(ConfigError, match="unknown shield parameter"):
+        MLCCSTFilter(Obstacles.empty(), [0, 1], params={"r_com": 1.0})
+    with pytest.raises(ConfigError, match="not installed"):
+        MLCCSTFilter(Obstacles.empty(), [0, 1], solver="nosuchsolver")
+    with pytest.raises(ConfigError, match="gamma \\* dt"):
+        ShieldParams(gamma=100.0, dt=0.033)
+    with pytest.raises(ConfigError, match="speed_limit"):
+        ShieldParams(speed_limit="disk")
+
+
+@pytest.mark.parametrize("solver", ["clarabel", "proxqp", "osqp", "daqp"])
+def test_every_installed_solver_gives_the_same_projection(solver):
+    x, u_hat = random_state(np.random.default_rng(3))
+    groups = np.zeros(10, dtype=int)
+    ref, _ = MLCCSTFilter(OBSTACLES, groups, verify=False)(x, u_hat)
+    u, rep = MLCCSTFilter(OBSTACLES, groups, solver=solver, verify=False)(x, u_hat)
+    assert rep.status == "optimal"
+    np.testing.assert_allclose(u, ref, atol=2e-4)
+
+
+def test_speed_polygon_is_inside_the_disk():
+    s = SpeedSet(0.2, "polygon", 16)
+    assert np.all(np.linalg.norm(s.vertices, axis=1) <= 0.2 + 1e-15)
+    assert s.offset == pytest.approx(0.2 * np.cos(np.pi / 16))
