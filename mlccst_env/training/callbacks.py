@@ -22,7 +22,8 @@ _LOSS_KEYS = ("loss", "policy_gradient_loss", "value_loss", "entropy_loss", "app
 
 
 def _applied(infos) -> np.ndarray:
-    return np.stack([np.asarray(info["train"]["applied"], dtype=np.float32) for info in infos])
+    """Applied actions (slots, 2) float64 from the step's infos."""
+    return np.stack([np.asarray(info["train"]["applied"], dtype=float) for info in infos])
 
 
 class TrainingRecorder(_BaseCallback):
@@ -129,7 +130,7 @@ class LearnFromApplied(_BaseCallback):
         th = require("torch", "train")
         applied = _applied(self.locals["infos"])
         actions = self.locals["actions"]
-        actions[...] = applied.reshape(actions.shape)
+        actions[...] = applied.reshape(actions.shape)  # float32 buffer, like SB3's own
         with th.no_grad():
             act = th.as_tensor(actions, device=self.model.device)
             _, log_prob, _ = self.model.policy.evaluate_actions(self.locals["obs_tensor"], act)

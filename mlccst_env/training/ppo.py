@@ -63,10 +63,13 @@ def _ppo_kwargs(config: TrainConfig, num_slots: int) -> dict:
     }
 
 
-def train(config: TrainConfig, out_dir: str | Path | None = None) -> TrainResult:
+def train(config: TrainConfig, out_dir: str | Path | None = None,
+          callbacks: list | None = None) -> TrainResult:
     """Train PPO under ``config``; write the files of the module docstring to ``out_dir``.
 
-    With ``out_dir=None`` nothing is written (the model stays in memory).
+    :param out_dir: output directory; ``None`` writes nothing (the model stays in memory).
+    :param callbacks: extra SB3 callbacks, run after the package's own (their
+        ``self.training_env.venv`` is the :class:`~mlccst_env.training.adapter.SharedPolicyVecEnv`).
     """
     sb3 = require("stable_baselines3", "train")
     th = require("torch", "train")
@@ -85,6 +88,7 @@ def train(config: TrainConfig, out_dir: str | Path | None = None) -> TrainResult
                     tensorboard_log=str(out / "tb") if out is not None else None,
                     **_ppo_kwargs(config, vec.num_envs))
     recorder = TrainingRecorder(vec.num_robots, vec.n_envs)
+    extra = list(callbacks or [])
     callbacks = [recorder]
     if config.learn_from == "applied":
         callbacks.insert(0, LearnFromApplied())
@@ -94,6 +98,7 @@ def train(config: TrainConfig, out_dir: str | Path | None = None) -> TrainResult
             save_path=str(out / "checkpoints"), name_prefix="ppo"))
     if config.progress:
         callbacks.append(ProgressBar(config.timesteps, recorder))
+    callbacks += extra
     t0 = time.perf_counter()
     try:
         model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks),

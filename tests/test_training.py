@@ -1,0 +1,212 @@
+"""RL training with the shield in the loop (issue 5): adapter, smoke training, reload,
+determinism, safety during training, learning from the applied action, --eval."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+pytest.importorskip("stable_baselines3")
+pytest.importorskip("supersuit")
+th = pytest.importorskip("torch")
+
+from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
+
+from mlccst_env.errors import ConfigError  # noqa: E402
+from mlccst_env.training import TrainConfig, TrainedPolicy, load_trained, train  # noqa: E402
+from mlccst_env.training.adapter import make_vec_env  # noqa: E402
+from mlccst_env.training.cli import main  # noqa: E402
+
+N = 4
+OBS_DIM = 52
+U_MAX = 0.2
+SMOKE = TrainConfig(num_robots=N, max_steps=64, timesteps=2048, n_steps=128, batch_size=256,
+                    n_epochs=2, checkpoint_freq=1024, shield="mlccst", progress=False, seed=3)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    old = th.get_num_threads()
+    th.set_num_threads(1)
+    yield
+    th.set_num_threads(old)
+
+
+class SpeedCheck(BaseCallback):
+    """Largest applied speed seen on the in-process shield wrappers, every step."""
+
+    def __init__(self):
+        super().__init__()
+        self.max_speed = 0.0
+        self.steps = 0
+
+    def _on_step(self) -> bool:
+        for sh in self.training_env.venv.shields():
+            self.max_speed = max(self.max_speed,
+                                 float(np.linalg.norm(sh.last_applied, axis=1).max()))
+        self.steps += 1
+        return True
+
+
+@pytest.fixture(scope="module")
+def smoke(tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    check = SpeedCheck()
+    res = train(SMOKE, out_dir=out, callbacks=[check])
+    return out, res, check
+
+
+# ---------------------------------------------------------------------------- adapter
+@pytest.mark.parametrize("n_envs,num_cpus", [(1, 0), (3, 0), (2, 2)])
+def test_adapter_shapes(n_envs, num_cpus):
+    cfg = TrainConfig(num_robots=N, max_steps=5, n_envs=n_envs, num_cpus=num_cpus)
+    vec = make_vec_env(cfg)
+    try:
+        slots = N * n_envs
+        assert vec.num_envs == slots and vec.num_robots == N and vec.n_envs == n_envs
+        vec.seed(7)
+        obs = vec.reset()
+        assert obs.shape == (slots, OBS_DIM) and obs.dtype == np.float32
+        for t in range(5):
+            obs, rew, dones, infos = vec.step(np.full((slots, 2), 0.05, dtype=np.float32))
+            assert obs.shape == (slots, OBS_DIM) and obs.dtype == np.float32
+            assert rew.shape == (slots,) and rew.dtype == np.float32
+            assert dones.shape == (slots,) and dones.dtype == bool
+            assert len(infos) == slots and all("train" in i and "shield" in i for i in infos)
+            assert dones.all() == (t == 4)
+        for info in infos:  # the time limit is a truncation: SB3 bootstraps the value
+            assert info["TimeLimit.truncated"] is True
+            assert info["terminal_observation"].shape == (OBS_DIM,)
+            assert info["train"]["applied"].shape == (2,)
+    finally:
+        vec.close()
+
+
+def test_adapter_seeding_independent_of_process_layout():
+    starts = []
+    for num_cpus in (0, 2):
+        vec = make_vec_env(TrainConfig(num_robots=N, max_steps=5, n_envs=2, num_cpus=num_cpus))
+        vec.seed(11)
+        starts.append(vec.reset())
+        vec.close()
+    np.testing.assert_array_equal(starts[0], starts[1])
+    assert not np.array_equal(starts[0][:N], starts[0][N:])  # copy k gets seed + k
+
+
+# ---------------------------------------------------------------------------- smoke run
+def test_smoke_training_writes_files(smoke):
+    out, res, _ = smoke
+    for name in ("final_model.zip", "train_summary.json", "learning_curve.png"):
+        assert (out / name).is_file(), name
+    assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
+        "ppo_1024_steps.zip", "ppo_2048_steps.zip"]
+    assert list((out / "tb").rglob("events.out.tfevents.*"))
+    s = json.loads((out / "train_summary.json").read_text())
+    assert TrainConfig.from_dict(s["config"]) == SMOKE
+    assert s["timesteps"] == 2048 and s["team_steps"] == 2048 // N
+    assert s["wall_time_s"] > 0
+    assert len(s["episodes"]) == 2048 // N // SMOKE.max_steps
+    assert all(e["length"] == SMOKE.max_steps for e in s["episodes"])
+    assert len(s["updates"]) == 2048 // (SMOKE.n_steps * N)
+    for key in ("intervened_fraction", "fallbacks", "collisions", "disconnections"):
+        assert key in s["shield"]
+
+
+def test_smoke_training_is_safe(smoke):
+    """--shield mlccst: no collision, no LOS disconnection, speed limit held, every step."""
+    _, res, check = smoke
+    s = res.summary["shield"]
+    assert s["steps"] == 2048 // N
+    assert s["collisions"] == 0 and s["disconnections"] == 0
+    assert s["max_applied_speed"] <= U_MAX + 1e-9
+    assert check.steps == 2048 // N and 0 < check.max_speed <= U_MAX + 1e-9
+    w = res.summary["shield_wrappers"]  # the wrappers' own counts agree with the infos'
+    for key in ("steps", "intervened", "fallbacks", "collisions", "disconnections"):
+        assert w[key] == s[key], key
+
+
+def test_saved_model_reloads_and_predicts(smoke):
+    out, _, _ = smoke
+    policy = TrainedPolicy(out / "final_model.zip")
+    obs = np.zeros((N, OBS_DIM), dtype=np.float32)
+    act, _ = policy.predict(obs)
+    assert act.shape == (N, 2) and np.all(np.abs(act) <= U_MAX)
+    one, _ = policy.predict(obs[0])
+    assert one.shape == (2,)
+    policy, env = load_trained(out)  # the README's three lines
+    obs, _ = env.reset(seed=0)
+    for _ in range(3):
+        actions, _ = policy.predict(obs)
+        assert set(actions) == set(env.possible_agents)
+        obs, rew, term, trunc, infos = env.step(actions)
+    assert env.stats.steps == 3 and env.method == "mlccst"
+
+
+def test_same_seed_same_first_update():
+    cfg = SMOKE.replace(timesteps=512, n_steps=64, checkpoint_freq=0)
+    a, b = (train(cfg).summary["updates"][0] for _ in range(2))
+    assert a == b
+    c = train(cfg.replace(seed=4)).summary["updates"][0]
+    assert c["loss"] != a["loss"]
+
+
+# ---------------------------------------------------------------------------- learn_from
+class BufferCheck(BaseCallback):
+    """Applied actions of each step, as the infos report them."""
+
+    def __init__(self):
+        super().__init__()
+        self.applied = []
+
+    def _on_step(self) -> bool:
+        self.applied.append(np.stack([i["train"]["applied"] for i in self.locals["infos"]]))
+        return True
+
+
+@pytest.mark.parametrize("learn_from", ["applied", "nominal"])
+def test_learn_from_sets_buffer_actions(learn_from):
+    cfg = SMOKE.replace(timesteps=256, n_steps=64, checkpoint_freq=0, learn_from=learn_from,
+                        log_std_init=0.0)  # wide samples: most get clipped or corrected
+    check = BufferCheck()
+    model = train(cfg, callbacks=[check]).model
+    buf = model.rollout_buffer
+    # (n_steps, slots, 2) -> SB3's flattened buffer order (slot-major after swap_and_flatten)
+    applied = np.stack(check.applied).swapaxes(0, 1).reshape(-1, 2)
+    if learn_from == "applied":
+        np.testing.assert_allclose(buf.actions.reshape(-1, 2), applied, atol=1e-6)
+        obs = th.as_tensor(buf.observations.reshape(-1, OBS_DIM))
+        act = th.as_tensor(buf.actions.reshape(-1, 2))
+        with th.no_grad():  # the policy has been updated since: recompute is not equal, but finite
+            assert th.isfinite(model.policy.evaluate_actions(obs, act)[1]).all()
+        assert np.isfinite(buf.log_probs).all()
+    else:
+        assert np.abs(buf.actions).max() > U_MAX  # raw Gaussian samples, not the applied ones
+
+
+# ---------------------------------------------------------------------------- CLI / config
+def test_eval_cli_compares_with_scripted(smoke, tmp_path, capsys):
+    out, _, _ = smoke
+    rc = main(["--eval", str(out / "final_model.zip"), "--eval-seeds", "5", "--eval-steps",
+               "12", "--no-animation", "--no-progress", "--out", str(tmp_path)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert "| trained |" in text and "| scripted |" in text
+    res = json.loads((tmp_path / "eval_summary.json").read_text())
+    assert {r["policy"] for r in res["per_seed"]} == {"trained", "scripted"}
+    assert (tmp_path / "trained_seed5" / "summary.json").is_file()
+    assert (tmp_path / "scripted_seed5" / "metrics.csv").is_file()
+    assert res["mean"]["trained"]["collision_steps"] == 0
+
+
+def test_config_rejects_bad_values():
+    with pytest.raises(ConfigError, match="learn_from"):
+        TrainConfig(learn_from="both")
+    with pytest.raises(ConfigError, match="shield"):
+        TrainConfig(shield="cbf")
+    with pytest.raises(ConfigError, match="unknown training config key"):
+        TrainConfig.from_dict({"timesteps": 10, "lr": 1})
+    with pytest.raises(ConfigError, match="unknown shield parameter"):
+        TrainConfig(params={"r_com": 0.5})
+    assert main(["--timesteps", "0", "--no-progress"]) == 2
