@@ -63,6 +63,7 @@ def compare_figure(records: Mapping[str, Sequence[dict]], path: str | Path, r_sa
     if abs(r_obs - r_safe) > 1e-12:
         axes[0].axhline(r_obs, color="black", lw=0.8, ls="-.", label=f"r_obs = {r_obs:g} m")
     axes[0].set_yscale("log")
+    axes[2].set_yscale("symlog", linthresh=0.1)  # lambda_2 = 0 (disconnected) stays visible
     axes[3].set_yscale("symlog", linthresh=1e-5)
     titles = ("(a) $D_{min}$ to robots / obstacles [m]", "(b) $D_{ave}$ to task region [m]",
               "(c) algebraic LOS connectivity $\\lambda_2$",
