@@ -49,27 +49,29 @@ def segments_intersect(p: np.ndarray, q: np.ndarray, a: np.ndarray, b: np.ndarra
     """Closed segment intersection test, broadcast over leading dimensions.
 
     ``p, q, a, b`` broadcast to (..., 2); returns bool (...) true where segment [p, q] meets
-    segment [a, b] (touching and collinear overlap included).
+    segment [a, b] (touching and collinear overlap included). Orientation tests use a
+    round-off band scaled to the coordinates, so touching counts as meeting.
     """
-    r = q - p
-    s = b - a
-    ap = a - p
-    d1 = _cross(r, ap)  # orientation of a w.r.t. p->q
-    d2 = _cross(r, b - p)
-    d3 = _cross(s, p - a)
-    d4 = _cross(s, q - a)
-    scale = (np.abs(r).sum(-1) + np.abs(s).sum(-1) + 1.0) ** 2 * 1e-14
-    proper = ((d1 > scale) & (d2 < -scale) | (d1 < -scale) & (d2 > scale)) & (
-        (d3 > scale) & (d4 < -scale) | (d3 < -scale) & (d4 > scale)
+    px, py, qx, qy = p[..., 0], p[..., 1], q[..., 0], q[..., 1]
+    ax, ay, bx, by = a[..., 0], a[..., 1], b[..., 0], b[..., 1]
+    rx, ry, sx, sy = qx - px, qy - py, bx - ax, by - ay
+    d1 = rx * (ay - py) - ry * (ax - px)  # side of a w.r.t. p->q
+    d2 = rx * (by - py) - ry * (bx - px)
+    d3 = sx * (py - ay) - sy * (px - ax)  # side of p w.r.t. a->b
+    d4 = sx * (qy - ay) - sy * (qx - ax)
+    scale = (np.abs(rx) + np.abs(ry) + np.abs(sx) + np.abs(sy) + 1.0) ** 2 * 1e-14
+    proper = (((d1 > scale) & (d2 < -scale)) | ((d1 < -scale) & (d2 > scale))) & (
+        ((d3 > scale) & (d4 < -scale)) | ((d3 < -scale) & (d4 > scale))
     )
 
-    def on_seg(o, e, pt, d):
-        # pt collinear with segment [o, e] (|d| small) and within its bounding box
-        lo = np.minimum(o, e) - 1e-12
-        hi = np.maximum(o, e) + 1e-12
-        return (np.abs(d) <= scale) & np.all((pt >= lo) & (pt <= hi), axis=-1)
+    def on_seg(ox, oy, ex, ey, tx, ty, d):
+        # point t collinear with [o, e] (|d| within the band) and inside its bounding box
+        return ((np.abs(d) <= scale)
+                & (tx >= np.minimum(ox, ex) - 1e-12) & (tx <= np.maximum(ox, ex) + 1e-12)
+                & (ty >= np.minimum(oy, ey) - 1e-12) & (ty <= np.maximum(oy, ey) + 1e-12))
 
-    touch = on_seg(p, q, a, d1) | on_seg(p, q, b, d2) | on_seg(a, b, p, d3) | on_seg(a, b, q, d4)
+    touch = (on_seg(px, py, qx, qy, ax, ay, d1) | on_seg(px, py, qx, qy, bx, by, d2)
+             | on_seg(ax, ay, bx, by, px, py, d3) | on_seg(ax, ay, bx, by, qx, qy, d4))
     return proper | touch
 
 
@@ -236,6 +238,17 @@ class Obstacles:
         return np.where(self.contains(x), 0.0, d)
 
     # ------------------------------------------------------------------ segment queries
+    def near_edges(self, p: np.ndarray, q: np.ndarray, pad: float = 0.0):
+        """Pairs (segment index (P,), polygon-edge index (P,)) whose bounding boxes, the
+        segment's grown by ``pad``, overlap: the only edges a segment query has to look at."""
+        lo = np.minimum(p, q) - pad
+        hi = np.maximum(p, q) + pad
+        a, b = self.edge_start, self.edge_end
+        elo, ehi = np.minimum(a, b), np.maximum(a, b)
+        mask = ((lo[:, None, 0] <= ehi[None, :, 0]) & (hi[:, None, 0] >= elo[None, :, 0])
+                & (lo[:, None, 1] <= ehi[None, :, 1]) & (hi[:, None, 1] >= elo[None, :, 1]))
+        return np.nonzero(mask)
+
     def segments_occluded(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Bool (S,): the closed segment [p_s, q_s] meets some polygon.
 
@@ -246,23 +259,35 @@ class Obstacles:
         q = np.asarray(q, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0 or len(p) == 0:
             return np.zeros(len(p), dtype=bool)
-        hit = segments_intersect(
-            p[:, None], q[:, None], self.edge_start[None], self.edge_end[None]
-        ).any(axis=1)
-        rest = ~hit
+        si, ei = self.near_edges(p, q)
+        crossing = segments_intersect(p[si], q[si], self.edge_start[ei], self.edge_end[ei])
+        hit = np.zeros(len(p), dtype=bool)
+        hit[si[crossing]] = True
+        # no boundary crossing: the segment is inside a polygon iff its endpoint is
+        lo, hi = self.bounds()
+        in_box = np.any(np.all((p[:, None] >= lo[None]) & (p[:, None] <= hi[None]), axis=2), axis=1)
+        rest = ~hit & in_box
         if np.any(rest):
             hit[rest] = self.contains(p[rest])
         return hit
 
-    def segment_clearance(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Distance (S,) between each segment [p_s, q_s] and the union of polygons (0 if occluded)."""
+    def segment_clearance(self, p: np.ndarray, q: np.ndarray, cap: float = np.inf) -> np.ndarray:
+        """Distance (S,) between each segment [p_s, q_s] and the union of polygons (0 if
+        occluded), or ``cap`` where it is at least ``cap`` (only edges within ``cap`` of the
+        segment's bounding box are looked at, which is what makes a finite cap fast)."""
         p = np.asarray(p, dtype=float).reshape(-1, 2)
         q = np.asarray(q, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0:
-            return np.full(len(p), np.inf)
-        d = segment_segment_distance(
-            p[:, None], q[:, None], self.edge_start[None], self.edge_end[None]
-        ).min(axis=1)
+            return np.full(len(p), cap)
+        if np.isfinite(cap):
+            si, ei = self.near_edges(p, q, pad=cap)
+        else:
+            si, ei = (a.ravel() for a in np.meshgrid(np.arange(len(p)),
+                                                     np.arange(len(self.edge_start)),
+                                                     indexing="ij"))
+        dist = segment_segment_distance(p[si], q[si], self.edge_start[ei], self.edge_end[ei])
+        d = np.full(len(p), cap, dtype=float)
+        np.minimum.at(d, si, dist)
         return np.where(self.segments_occluded(p, q), 0.0, d)
 
 

@@ -33,7 +33,7 @@ from scipy.spatial import cKDTree
 
 from ..errors import ConfigError, InputError
 from ..geometry import Obstacles, as_points
-from ..graph import is_connected, range_edges, subgraph_edges
+from ..graph import range_edges
 from . import barriers as B
 from .params import METHODS, ShieldParams
 from .qp import check_solver, solve_projection, solve_relaxed
@@ -225,7 +225,8 @@ class MLCCSTFilter:
         if len(edges) == 0 or self._sample_tree is None:
             return np.full(len(edges), p.delta), np.zeros(len(edges), dtype=bool)
         xi, xj = x[edges[:, 0]], x[edges[:, 1]]
-        clearance = self.obstacles.segment_clearance(xi, xj)
+        cap = p.delta / p.clearance_fraction  # larger clearances give delta anyway
+        clearance = self.obstacles.segment_clearance(xi, xj, cap=cap)
         delta = np.clip(p.clearance_fraction * clearance, self.delta_floor, p.delta)
         p0 = 0.5 * (xi + xj)
         reach = np.maximum(0.5 * np.linalg.norm(xj - xi, axis=1), delta)
@@ -331,11 +332,13 @@ class MLCCSTFilter:
         dev = ((u - u_hat) ** 2).sum(1)
         # intervened: changed beyond what the speed limit alone does to u_hat
         change = np.abs(u - self.speed.project(u_hat)).max(initial=0.0)
-        spans_team = self.n == 1 or (len(tree) == self.n - 1 and is_connected(self.n, tree))
-        spans_sub = np.array([
-            is_connected(*subgraph_edges(tree, np.flatnonzero(self.groups == g))[::-1])
-            for g in range(self.num_groups)
-        ], dtype=bool)
+        # a tree (forest) is acyclic, so its induced subgraph on a subgroup of n_m robots spans
+        # that subgroup exactly when it has n_m - 1 edges
+        spans_team = len(tree) == self.n - 1
+        sizes = np.bincount(self.groups, minlength=self.num_groups)
+        gi = self.groups[tree[:, 0]]
+        intra = gi == self.groups[tree[:, 1]]
+        spans_sub = np.bincount(gi[intra], minlength=self.num_groups) == sizes - 1
         return ShieldReport(
             method=self.method, status=status, edges=tree.copy(), broken_edges=broken.copy(),
             rows_total=int(total), rows_kept=int(kept), row_counts=counts,
