@@ -210,3 +210,10 @@ def test_config_rejects_bad_values():
     with pytest.raises(ConfigError, match="unknown shield parameter"):
         TrainConfig(params={"r_com": 0.5})
     assert main(["--timesteps", "0", "--no-progress"]) == 2
+
+
+def test_scripted_return_reference():
+    from mlccst_env.training.evaluate import scripted_return
+
+    r = scripted_return(TrainConfig(num_robots=N, max_steps=10), seeds=(0,))
+    assert 0 < r <= 10  # progress reward is at most 1 per step

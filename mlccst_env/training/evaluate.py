@@ -16,7 +16,7 @@ import numpy as np
 from .config import TrainConfig
 from .ppo import FINAL_MODEL, TrainedPolicy, load_summary
 
-__all__ = ["COMPARE_KEYS", "evaluate", "format_table"]
+__all__ = ["COMPARE_KEYS", "evaluate", "format_table", "scripted_return"]
 
 #: aggregates of ``run_rollout`` compared (lower is better except lambda2)
 COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "disconnected_steps",
@@ -66,6 +66,28 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
         (out / "eval_summary.json").write_text(json.dumps(result, indent=1))
         (out / "comparison.md").write_text(format_table(result) + "\n")
     return result
+
+
+def scripted_return(config: TrainConfig, seeds=(0, 1, 2)) -> float:
+    """Per-robot episode return of the scripted :class:`~mlccst_env.agents.TaskPolicy` in the
+    training env of ``config`` (same shield, episode length and rewards), mean over ``seeds``:
+    the reference line of the learning curve."""
+    from ..agents import TaskPolicy
+    from .adapter import make_parallel_env
+
+    returns = []
+    for seed in seeds:
+        env = make_parallel_env(config).shield
+        obs, _ = env.reset(seed=int(seed))
+        base = env.unwrapped
+        policy = TaskPolicy(base.scenario, base.obs_layout)
+        total = 0.0
+        while env.agents:
+            u = policy.team_action(base.world)
+            obs, rew, _, _, _ = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
+            total += float(np.mean(list(rew.values())))
+        returns.append(total)
+    return float(np.mean(returns))
 
 
 def format_table(result: dict) -> str:
