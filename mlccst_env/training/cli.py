@@ -88,6 +88,7 @@ def _run_eval(args) -> int:
     from pathlib import Path
 
     from .evaluate import evaluate, format_table
+    from .ppo import _run_dir
 
     try:
         seeds = tuple(int(s) for s in args.eval_seeds.split(",") if s.strip())
@@ -95,7 +96,7 @@ def _run_eval(args) -> int:
         raise MLCCSTError(f"--eval-seeds expects integers like 100,101,102, got "
                           f"{args.eval_seeds!r}") from None
     model = Path(args.eval)
-    run_dir = model if model.is_dir() else model.parent
+    run_dir = model if model.is_dir() else _run_dir(model)
     out = Path(args.out) if args.out else run_dir / "eval"
     res = evaluate(model, seeds=seeds, steps=args.eval_steps, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
