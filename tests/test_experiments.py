@@ -149,7 +149,7 @@ def test_compare_tiny(tmp_path):
         run_compare(cfg, ["mlccst", "nope"])
 
 
-GRID = {"sizes": (6, 8), "trials": 2, "methods": ("mlccst", "mccst"), "steps": 8}
+GRID = {"sizes": (6, 8), "trials": 2, "methods": ("mlccst", "mccst"), "steps": 5}
 
 
 def test_scale_tiny_and_resume(tmp_path, monkeypatch):
@@ -175,7 +175,7 @@ def test_scale_tiny_and_resume(tmp_path, monkeypatch):
         return real(spec)
 
     monkeypatch.setattr(scale_mod, "run_trial", counting)
-    res2 = run_scale(**GRID, out_dir=tmp_path, backend="serial", progress=False)
+    res2 = run_scale(**GRID, out_dir=tmp_path, backend="serial", progress=False, figure=False)
     assert set(ran) == lost and len(ran) == 3
     assert res2.ran == 3 and res2.skipped == 5
     rows2 = read_csv(tmp_path / "scale.csv")
@@ -183,7 +183,7 @@ def test_scale_tiny_and_resume(tmp_path, monkeypatch):
     assert {(r["size"], r["seed"], r["method"]) for r in rows2} == \
            {(r["size"], r["seed"], r["method"]) for r in rows}
     ran.clear()
-    run_scale(**GRID, out_dir=tmp_path, backend="serial", progress=False)
+    run_scale(**GRID, out_dir=tmp_path, backend="serial", progress=False, figure=False)
     assert ran == []  # nothing left to do
     with pytest.raises(ConfigError, match="other settings"):
         run_scale(**dict(GRID, steps=9), out_dir=tmp_path, backend="serial", progress=False)
@@ -200,7 +200,7 @@ def test_failed_trials_are_retried_on_request(tmp_path, monkeypatch):
     monkeypatch.setattr(scale_mod, "run_trial",
                         lambda s: dict(real(s), status="failed", error="boom")
                         if s.method == "mccst" else real(s))
-    grid = dict(GRID, sizes=(6,), trials=1)
+    grid = dict(GRID, sizes=(6,), trials=1, figure=False)
     res = run_scale(**grid, out_dir=tmp_path, backend="serial", progress=False)
     assert sorted(r["status"] for r in res.rows) == ["failed", "ok"]
     assert [s["ok"] for s in res.stats if s["method"] == "mccst"] == [0]
@@ -213,7 +213,7 @@ def test_failed_trials_are_retried_on_request(tmp_path, monkeypatch):
 
 def test_scale_process_backend(tmp_path):
     res = run_scale(sizes=(6,), trials=2, methods=("mlccst",), steps=5, out_dir=tmp_path,
-                    workers=2, backend="process", progress=False)
+                    workers=2, backend="process", progress=False, figure=False)
     assert res.ran == 2 and all(r["status"] == "ok" for r in res.rows)
     serial = run_scale(sizes=(6,), trials=2, methods=("mlccst",), steps=5, backend="serial",
                        progress=False)

@@ -156,13 +156,14 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
               steps: int = 1500, dynamics: str = "single_integrator",
               params: dict | None = None, out_dir=None, workers: int | None = None,
               backend: str = "process", retry_failed: bool = False,
-              progress: bool = True) -> ScaleResult:
+              progress: bool = True, figure: bool = True) -> ScaleResult:
     """Run the sweep (module docstring); returns rows, per-(size, method) stats and counts.
 
     :param workers: processes for ``backend="process"`` (default ``os.cpu_count()``).
     :param backend: ``"process"`` or ``"serial"``.
     :param out_dir: directory for ``scale.csv`` & co; ``None`` keeps everything in memory
         (no resume).
+    :param figure: draw ``scale.png`` (with ``out_dir``).
     """
     from tqdm.auto import tqdm
 
@@ -233,7 +234,7 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
         from .plots import scale_figure
 
         paths["csv"] = out / "scale.csv"
-        if stats:
+        if stats and figure:
             r_safe = load_scenario(str(scenario), specs[0].size,
                                    **dict(params or {})).params.r_safe
             paths["figure"] = scale_figure(stats, out / "scale.png", r_safe)
