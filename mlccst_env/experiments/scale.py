@@ -254,7 +254,9 @@ def aggregate(rows: Sequence[dict]) -> list[dict]:
     for r in rows:
         groups.setdefault((int(r["size"]), str(r["method"])), []).append(r)
     out = []
-    for (size, method), rs in sorted(groups.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+    rank = {m: k for k, m in enumerate(METHODS)}
+    for (size, method), rs in sorted(groups.items(),
+                                     key=lambda kv: (kv[0][0], rank.get(kv[0][1], 99))):
         ok = [r for r in rs if r["status"] == "ok"]
         s = {"size": size, "method": method, "trials": len(rs), "ok": len(ok)}
         for k in METRIC_KEYS:
@@ -267,11 +269,13 @@ def aggregate(rows: Sequence[dict]) -> list[dict]:
     return out
 
 
-_MD_COLUMNS = (("mean_filter_ms", "filter ms/step", 2), ("min_robot_distance", "min D robots", 3),
-               ("min_obstacle_distance", "min D obstacles", 3),
-               ("final_task_distance", "final D_ave", 3), ("mean_lambda2", "mean λ2", 3),
-               ("disconnected_fraction", "disconnected frac.", 3),
-               ("mean_perturbation", "mean perturbation", 2))
+_MD_COLUMNS = (("mean_filter_ms", "filter ms/step", ".1f"),
+               ("min_robot_distance", "min D robots [m]", ".4f"),
+               ("min_obstacle_distance", "min D obstacles [m]", ".4f"),
+               ("final_task_distance", "final D_ave [m]", ".3f"),
+               ("mean_lambda2", "mean λ2", ".3f"),
+               ("disconnected_fraction", "disconnected frac.", ".3f"),
+               ("mean_perturbation", "mean perturbation", ".4f"))
 
 
 def scale_markdown(stats: Sequence[dict], settings: dict | None = None) -> str:
@@ -282,7 +286,7 @@ def scale_markdown(stats: Sequence[dict], settings: dict | None = None) -> str:
                "fallbacks": s["fallbacks_total"], "collisions": s["collisions_total"]}
         for k, _, d in _MD_COLUMNS:
             m, sd = s[f"{k}_mean"], s[f"{k}_std"]
-            row[k] = f"{m:.{d}g} ± {sd:.{d}g}" if np.isfinite(m) else "n/a"
+            row[k] = f"{m:{d}} ± {sd:{d}}" if np.isfinite(m) else "n/a"
         rows.append(row)
     cols = [("size", "N"), ("method", "method"), ("ok", "ok"),
             *[(k, h) for k, h, _ in _MD_COLUMNS], ("fallbacks", "fallbacks"),
