@@ -181,10 +181,16 @@ class Obstacles:
         return [self.polygon(k) for k in range(self.num_polygons)]
 
     def bounds(self) -> tuple[np.ndarray, np.ndarray]:
-        """Axis-aligned bounds (lo, hi) of each polygon, each (K, 2)."""
-        lo = np.minimum.reduceat(self.vertices, self.offsets[:-1], axis=0)
-        hi = np.maximum.reduceat(self.vertices, self.offsets[:-1], axis=0)
-        return lo, hi
+        """Axis-aligned bounds (lo, hi) of each polygon, each (K, 2) (computed once)."""
+        cached = self.__dict__.get("_bounds")
+        if cached is None:
+            if self.num_polygons == 0:
+                cached = (np.zeros((0, 2)), np.zeros((0, 2)))
+            else:
+                cached = (np.minimum.reduceat(self.vertices, self.offsets[:-1], axis=0),
+                          np.maximum.reduceat(self.vertices, self.offsets[:-1], axis=0))
+            self.__dict__["_bounds"] = cached  # frozen dataclass: a private cache entry
+        return cached
 
     # ------------------------------------------------------------------ discretisation
     def sample_boundary(self, spacing: float) -> np.ndarray:
@@ -206,35 +212,61 @@ class Obstacles:
         t = (np.arange(len(edge_of)) - first[edge_of]) / pieces[edge_of]
         return a[edge_of] + t[:, None] * (b - a)[edge_of]
 
+    # ------------------------------------------------------------------ candidate pairs
+    def _pairs_by_box(self, lo: np.ndarray, hi: np.ndarray):
+        """(query index (P,), polygon-edge index (P,)) for every edge of every polygon whose
+        bounding box overlaps the query box [lo_s, hi_s] (two-level: polygons, then edges)."""
+        plo, phi = self.bounds()
+        hit = ((lo[:, None, 0] <= phi[None, :, 0]) & (hi[:, None, 0] >= plo[None, :, 0])
+               & (lo[:, None, 1] <= phi[None, :, 1]) & (hi[:, None, 1] >= plo[None, :, 1]))
+        qi, k = np.nonzero(hit)
+        counts = self.offsets[k + 1] - self.offsets[k]
+        qi = np.repeat(qi, counts)
+        start = np.repeat(self.offsets[k] - np.concatenate([[0], np.cumsum(counts)[:-1]]),
+                          counts)
+        return qi, start + np.arange(len(qi))
+
     # ------------------------------------------------------------------ point queries
     def contains(self, x: np.ndarray) -> np.ndarray:
         """Bool (n,): point lies in the closed union of the polygons (crossing-number test)."""
         x = np.asarray(x, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0:
             return np.zeros(len(x), dtype=bool)
-        a, b = self.edge_start[None], self.edge_end[None]
-        px, py = x[:, None, 0], x[:, None, 1]
-        straddle = (a[..., 1] > py) != (b[..., 1] > py)
+        qi, ei = self._pairs_by_box(x, x)
+        a, b = self.edge_start[ei], self.edge_end[ei]
+        px, py = x[qi, 0], x[qi, 1]
+        straddle = (a[:, 1] > py) != (b[:, 1] > py)
         with np.errstate(divide="ignore", invalid="ignore"):
-            xint = a[..., 0] + (py - a[..., 1]) * (b[..., 0] - a[..., 0]) / (b[..., 1] - a[..., 1])
+            xint = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
         crossing = straddle & (px < xint)
         counts = np.zeros((len(x), self.num_polygons), dtype=np.int64)
-        np.add.at(counts.T, self.edge_polygon, crossing.T.astype(np.int64))
+        np.add.at(counts, (qi, self.edge_polygon[ei]), crossing.astype(np.int64))
         inside = np.any(counts % 2 == 1, axis=1)
-        return inside | (self.distance_to_boundary(x) <= 1e-12)
+        on_edge = np.zeros(len(x), dtype=bool)
+        on_edge[qi[point_segment_distance(x[qi], a, b) <= 1e-12]] = True
+        return inside | on_edge
 
-    def distance_to_boundary(self, x: np.ndarray) -> np.ndarray:
-        """Distance (n,) from each point to the nearest polygon edge (inf without obstacles)."""
+    def distance_to_boundary(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
+        """Distance (n,) from each point to the nearest polygon edge, or ``cap`` where that is
+        at least ``cap`` (then only edges within ``cap`` are looked at); inf without obstacles."""
         x = np.asarray(x, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0:
             return np.full(len(x), np.inf)
-        d = point_segment_distance(x[:, None, :], self.edge_start[None], self.edge_end[None])
-        return d.min(axis=1)
+        if np.isfinite(cap):
+            qi, ei = self._pairs_by_box(x - cap, x + cap)
+        else:
+            qi, ei = (a.ravel() for a in np.meshgrid(np.arange(len(x)),
+                                                     np.arange(len(self.edge_start)),
+                                                     indexing="ij"))
+        d = np.full(len(x), cap, dtype=float)
+        np.minimum.at(d, qi, point_segment_distance(x[qi], self.edge_start[ei], self.edge_end[ei]))
+        return d
 
-    def distance(self, x: np.ndarray) -> np.ndarray:
-        """Exact distance (n,) from each point to the union of the polygons (0 inside)."""
+    def distance(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
+        """Exact distance (n,) from each point to the union of the polygons (0 inside), or
+        ``cap`` where it is at least ``cap`` (fast for a small cap: only near edges are used)."""
         x = np.asarray(x, dtype=float).reshape(-1, 2)
-        d = self.distance_to_boundary(x)
+        d = self.distance_to_boundary(x, cap)
         return np.where(self.contains(x), 0.0, d)
 
     # ------------------------------------------------------------------ segment queries
@@ -243,11 +275,11 @@ class Obstacles:
         segment's grown by ``pad``, overlap: the only edges a segment query has to look at."""
         lo = np.minimum(p, q) - pad
         hi = np.maximum(p, q) + pad
-        a, b = self.edge_start, self.edge_end
+        si, ei = self._pairs_by_box(lo, hi)
+        a, b = self.edge_start[ei], self.edge_end[ei]
         elo, ehi = np.minimum(a, b), np.maximum(a, b)
-        mask = ((lo[:, None, 0] <= ehi[None, :, 0]) & (hi[:, None, 0] >= elo[None, :, 0])
-                & (lo[:, None, 1] <= ehi[None, :, 1]) & (hi[:, None, 1] >= elo[None, :, 1]))
-        return np.nonzero(mask)
+        keep = np.all((lo[si] <= ehi) & (hi[si] >= elo), axis=1)
+        return si[keep], ei[keep]
 
     def segments_occluded(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
         """Bool (S,): the closed segment [p_s, q_s] meets some polygon.
@@ -264,9 +296,7 @@ class Obstacles:
         hit = np.zeros(len(p), dtype=bool)
         hit[si[crossing]] = True
         # no boundary crossing: the segment is inside a polygon iff its endpoint is
-        lo, hi = self.bounds()
-        in_box = np.any(np.all((p[:, None] >= lo[None]) & (p[:, None] <= hi[None]), axis=2), axis=1)
-        rest = ~hit & in_box
+        rest = ~hit
         if np.any(rest):
             hit[rest] = self.contains(p[rest])
         return hit

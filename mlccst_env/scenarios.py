@@ -40,11 +40,13 @@ sampling attempts              ``max_tries`` = 200 full draws (10 when robots ca
 The final configuration of ``paper`` can be LOS connected with r_comm = 0.5 (rendezvous
 cluster - circles 2 and 3 - circle 4, around the right box), while subgroups heading for
 different sites pass different doors, so straight edges between them cross the obstacles.
-The family name ``scale`` is reserved for the scalability study and not implemented yet.
+The ``scale`` family (:func:`scale_scenario`) grows the workspace with N at constant robot and
+obstacle density for the scalability benchmarks.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import enum
 import math
 import sys
@@ -76,8 +78,8 @@ __all__ = [
     "paper_scenario",
 ]
 
-BUILTIN = ("paper",)
-RESERVED = ("scale",)
+BUILTIN = ("paper", "scale")
+RESERVED = ()
 
 
 class Behavior(str, enum.Enum):
@@ -167,6 +169,7 @@ class Scenario:
     dt: float = 0.033
     params: ShieldParams = field(default_factory=ShieldParams)
     max_tries: int = 200
+    jitter: float = 0.0
 
     def __post_init__(self):
         ws = np.array(self.workspace, dtype=float)
@@ -273,6 +276,11 @@ class Scenario:
         fixed = all(g.positions is not None for g in self.subgroups)
         if fixed:
             x = np.concatenate([g.positions for g in self.subgroups])
+            if self.jitter > 0:  # explicit positions perturbed by the seeded generator
+                for _ in range(self.max_tries):
+                    xj = x + rng.uniform(-self.jitter, self.jitter, x.shape)
+                    if self.check_positions(xj, strict=False) is None:
+                        return xj
             why = self.check_positions(x, strict=False)
             if why:
                 raise ScenarioError(f"scenario {self.name!r}: invalid start: {why}")
@@ -375,6 +383,52 @@ def paper_scenario(num_robots: int | None = None, **param_overrides) -> Scenario
     sc = Scenario("paper", np.array([[-1.6, -1.0], [1.6, 1.0]]), obstacles, subs, params.dt,
                   params)
     return sc.with_num_robots(40 if num_robots is None else num_robots)
+
+
+SCALE_SPACING = 0.3    # start grid spacing (m): 11.1 robots / m^2
+SCALE_JITTER = 0.04    # uniform start jitter per coordinate (m), from reset(seed=...)
+SCALE_BLOCK = 4        # one 0.12 m box obstacle per 4 x 4 grid cells (1.2 m x 1.2 m)
+
+
+def scale_scenario(num_robots: int | None = None, **param_overrides) -> Scenario:
+    """The ``scale`` family: N robots at constant robot and obstacle density.
+
+    The workspace is a square of side ``ceil(sqrt(N)) * 0.3 m``, robots start on a 0.3 m grid
+    (jittered by +-0.04 m from the seeded generator) so the start is LOS connected, one
+    0.12 m box sits in the middle of every 4 x 4 block of grid cells (between four robots,
+    off every grid edge), and M = 4 subgroups are the four vertical strips of the grid:
+    strip 0 does biased rendezvous to its strip's centre, strips 1-3 circle formation around
+    theirs (radius a quarter of the strip width). Cost per robot is comparable across N
+    (``benchmarks/bench_scale.py``). Default N = 256.
+    """
+    n = 256 if num_robots is None else num_robots
+    if not (isinstance(n, (int, np.integer)) and n >= 4):
+        raise ScenarioError(f"num_robots must be an int >= 4 for 'scale', got {n!r}")
+    params = ShieldParams.from_dict({"dt": 0.033}, **param_overrides)
+    side_n = int(math.ceil(math.sqrt(n)))
+    h = SCALE_SPACING
+    width = side_n * h
+    cols = np.arange(n) // side_n  # fill column by column
+    rows = np.arange(n) % side_n
+    x = np.stack([(cols + 0.5) * h, (rows + 0.5) * h], axis=1)
+    strip = np.minimum(cols * 4 // side_n, 3)
+    # one box per 4 x 4 cells, centred on a grid-cell corner between four robots
+    centres = [((i + 2) * h, (j + 2) * h) for i in range(0, side_n - 3, 4)
+               for j in range(0, side_n - 3, 4)]
+    boxes = [box((cx - 0.06, cy - 0.06), (cx + 0.06, cy + 0.06)) for cx, cy in centres]
+    subs = []
+    for g in range(4):
+        members = x[strip == g]
+        if len(members) == 0:
+            raise ScenarioError(f"num_robots={n} is too small to fill 4 strips")
+        lo, hi = members.min(0), members.max(0)
+        site = 0.5 * (lo + hi)
+        beh = Behavior.RENDEZVOUS if g == 0 else Behavior.CIRCLE
+        radius = None if g == 0 else max(0.25 * (hi[0] - lo[0] + h), 0.2)
+        subs.append(Subgroup(beh, site, len(members), radius, members))
+    return Scenario("scale", np.array([[0.0, 0.0], [width, side_n * h]]),
+                    Obstacles.from_polygons(boxes), tuple(subs), params.dt, params,
+                    jitter=SCALE_JITTER)
 
 
 def list_scenarios() -> tuple[str, ...]:
@@ -491,14 +545,13 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
     if isinstance(name_or_path, Scenario):
         sc = name_or_path
         if param_overrides:
-            sc = Scenario(sc.name, sc.workspace, sc.obstacles, sc.subgroups, sc.dt,
-                          sc.params.replace(**param_overrides), sc.max_tries)
+            sc = dataclasses.replace(sc, params=sc.params.replace(**param_overrides))
         return sc if num_robots is None else sc.with_num_robots(num_robots)
     key = str(name_or_path)
     if key == "paper":
         return paper_scenario(num_robots, **param_overrides)
-    if key in RESERVED:
-        raise ScenarioError(f"scenario family {key!r} is reserved and not implemented yet")
+    if key == "scale":
+        return scale_scenario(num_robots, **param_overrides)
     path = Path(key)
     if path.suffix != ".toml" and not path.exists():
         raise ScenarioError(

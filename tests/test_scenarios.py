@@ -168,8 +168,8 @@ def test_other_errors(tmp_path):
         load_scenario(tmp_path / "does-not-exist.toml")
     with pytest.raises(ScenarioError, match="unknown scenario 'nope'"):
         load_scenario("nope")
-    with pytest.raises(ScenarioError, match="reserved"):
-        load_scenario("scale")
+    with pytest.raises(ScenarioError, match="num_robots must be an int >= 4"):
+        load_scenario("scale", num_robots=2)
     with pytest.raises(ConfigError, match="unknown shield parameter"):
         load_scenario("paper", warp=9)
     with pytest.raises(ScenarioError, match="explicit positions"):
@@ -178,3 +178,15 @@ def test_other_errors(tmp_path):
         load_scenario("paper", num_robots=3)
     with pytest.raises(ScenarioError, match="not valid TOML"):
         load_scenario(write(tmp_path, "workspace = [[", "bad.toml"))
+
+
+@pytest.mark.parametrize("n", [64, 256, 1024])
+def test_scale_family_keeps_density_and_starts_connected(n):
+    sc = load_scenario("scale", num_robots=n)
+    assert sc.num_robots == n and sc.num_subgroups == 4
+    area = np.prod(sc.workspace[1] - sc.workspace[0])
+    assert n / area == pytest.approx(1 / 0.3**2, rel=0.15)  # robots per m^2, any N
+    assert sc.obstacles.num_polygons / area == pytest.approx(1 / 1.2**2, rel=0.45)
+    x1 = sc.sample_positions(np.random.default_rng(1))
+    x2 = sc.sample_positions(np.random.default_rng(2))
+    assert sc.check_positions(x1) is None and not np.array_equal(x1, x2)

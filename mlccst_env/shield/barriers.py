@@ -40,6 +40,7 @@ far pairs and far obstacle samples are never built:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -69,7 +70,7 @@ class SpeedSet:
     def box(self) -> float | None:
         return self.u_max / np.sqrt(2.0) if self.kind == "box" else None
 
-    @property
+    @cached_property
     def vertices(self) -> np.ndarray:
         if self.kind == "box":
             b = self.box
@@ -77,7 +78,7 @@ class SpeedSet:
         ang = 2 * np.pi * np.arange(self.sides) / self.sides
         return self.u_max * np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
-    @property
+    @cached_property
     def normals(self) -> np.ndarray:
         ang = (2 * np.arange(self.sides) + 1) * np.pi / self.sides
         return np.stack([np.cos(ang), np.sin(ang)], axis=1)
@@ -91,6 +92,20 @@ class SpeedSet:
         if self.kind == "box":
             return self.box * np.abs(c).sum(axis=1)
         return (c @ self.vertices.T).max(axis=1)
+
+    def nearest(self, u: np.ndarray) -> np.ndarray:
+        """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution)."""
+        if self.kind == "box":
+            return np.clip(u, -self.box, self.box)
+        v = self.vertices
+        a, b = v, np.roll(v, -1, axis=0)
+        ab = b - a
+        t = np.clip(((u[:, None] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
+        proj = a[None] + t[..., None] * ab[None]  # (N, sides, 2) nearest point on each facet
+        k = np.argmin(((u[:, None] - proj) ** 2).sum(-1), axis=1)
+        out = proj[np.arange(len(u)), k]
+        inside = (u @ self.normals.T).max(axis=1) <= self.offset
+        return np.where(inside[:, None], u, out)
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """A point of U for each row of u (N, 2): u scaled back radially until inside."""

@@ -36,7 +36,7 @@ from ..geometry import Obstacles, as_points
 from ..graph import range_edges
 from . import barriers as B
 from .params import METHODS, ShieldParams
-from .qp import check_solver, solve_projection, solve_relaxed
+from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
 from .tree import connectivity_weights, los_weights, spanning_tree
 
 __all__ = ["MLCCSTFilter", "ShieldReport"]
@@ -180,7 +180,8 @@ class MLCCSTFilter:
         t2 = time.perf_counter()
         live = tree if len(broken) == 0 else tree[~_rows_in(tree, broken)]
         rows, total = self._rows(x, live, graph)
-        res = solve_projection(u_hat, rows, self.speed, p.solver, initvals=self._last_u)
+        solve = solve_active_set if p.prune else solve_projection
+        res = solve(u_hat, rows, self.speed, p.solver, initvals=self._last_u)
         status, message = "optimal", ""
         if not res.found:
             res = solve_relaxed(u_hat, rows, self.speed, p.solver, p.slack_weight)
@@ -310,7 +311,7 @@ class MLCCSTFilter:
         close = cKDTree(x).query_pairs(p.r_safe - GEOM_TOL, output_type="ndarray")
         flags = [len(close) > 0]
         if self.obstacles.num_polygons:
-            near = self.obstacles.distance(x) < p.r_obs - GEOM_TOL
+            near = self.obstacles.distance(x, cap=p.r_obs) < p.r_obs - GEOM_TOL
             flags.append(bool(np.any(near)))
         else:
             flags.append(False)

@@ -23,13 +23,14 @@ import scipy.sparse as sp
 from ..errors import ConfigError
 from .barriers import HARD_KINDS, Rows, SpeedSet
 
-__all__ = ["QPResult", "check_solver", "solve_projection", "solve_relaxed"]
+__all__ = ["QPResult", "check_solver", "solve_active_set", "solve_projection", "solve_relaxed"]
 
 # Tight tolerances: the rows encode h(x+) >= 0 exactly, so the solver must respect them.
 _SOLVER_OPTIONS = {
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
     "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
+    "daqp": {"primal_tol": 1e-10, "iter_limit": 5000},
 }
 FEASIBILITY_TOL = 1e-7
 # Every (unit-norm) row is tightened by this much before solving, so a solver that meets its
@@ -68,15 +69,21 @@ def _matrix(rows: Rows, n: int, sparse: bool):
     r = len(rows)
     scale = _row_scale(rows)
     two = rows.j >= 0
+    ci, cj = rows.ci * scale[:, None], rows.cj[two] * scale[two, None]
+    if not sparse:
+        g = np.zeros((r, 2 * n))
+        ar = np.arange(r)
+        g[ar, 2 * rows.i] = ci[:, 0]
+        g[ar, 2 * rows.i + 1] = ci[:, 1]
+        t = ar[two]
+        g[t, 2 * rows.j[two]] += cj[:, 0]
+        g[t, 2 * rows.j[two] + 1] += cj[:, 1]
+        return g
     ridx = np.concatenate([np.repeat(np.arange(r), 2), np.repeat(np.flatnonzero(two), 2)])
     cidx = np.concatenate(
         [(2 * rows.i[:, None] + np.arange(2)).ravel(), (2 * rows.j[two][:, None] + np.arange(2)).ravel()]
     )
-    vals = np.concatenate([
-        (rows.ci * scale[:, None]).ravel(), (rows.cj[two] * scale[two, None]).ravel()
-    ])
-    g = sp.csc_matrix((vals, (ridx, cidx)), shape=(r, 2 * n))
-    return g if sparse else g.toarray()
+    return sp.csc_matrix((np.concatenate([ci.ravel(), cj.ravel()]), (ridx, cidx)), shape=(r, 2 * n))
 
 
 def _rhs(rows: Rows) -> np.ndarray:
@@ -179,45 +186,161 @@ def _stack(blocks, sparse):
     return sp.vstack(blocks, format="csc") if sparse else np.vstack(blocks)
 
 
+SPARSE_NATIVE = ("clarabel", "osqp", "scs", "piqp", "highs")
+
+
+def _facet_rows(robots: np.ndarray, facets: np.ndarray, n: int, speed: SpeedSet, sparse: bool):
+    """Rows ``normals[f] . u_r <= offset`` for the (robot, facet) pairs given."""
+    k = len(robots)
+    nv = speed.normals[facets]
+    if sparse:
+        ridx = np.repeat(np.arange(k), 2)
+        cidx = (2 * robots[:, None] + np.arange(2)).ravel()
+        g = sp.csc_matrix((nv.ravel(), (ridx, cidx)), shape=(k, 2 * n))
+    else:
+        g = np.zeros((k, 2 * n))
+        g[np.arange(k), 2 * robots] = nv[:, 0]
+        g[np.arange(k), 2 * robots + 1] = nv[:, 1]
+    return g, np.full(k, speed.offset)
+
+
+def _nearest_facets(u: np.ndarray, speed: SpeedSet, spread: int = 1):
+    """For each robot, the facet its direction points at and ``spread`` neighbours each side."""
+    ang = np.arctan2(u[:, 1], u[:, 0])
+    centre = np.floor(ang / (2 * np.pi / speed.sides)).astype(np.int64)  # facet k spans
+    offs = np.arange(-spread, spread + 1)                                 # [k, k+1) * 2pi/n
+    robots = np.repeat(np.arange(len(u)), len(offs))
+    return robots, (centre[:, None] + offs[None]).ravel() % speed.sides
+
+
 def solve_projection(
     u_hat: np.ndarray,
     rows: Rows,
     speed: SpeedSet,
-    solver: str = "proxqp",
-    sparse: bool = False,
+    solver: str = "clarabel",
+    sparse: bool | None = None,
     initvals: np.ndarray | None = None,
 ) -> QPResult:
-    """Closest joint control to ``u_hat`` (N, 2) satisfying ``rows`` and the speed limit."""
+    """Closest joint control to ``u_hat`` (N, 2) satisfying ``rows`` and the speed limit.
+
+    The polygon speed limit is handled as an exact active set: the QP is first solved with
+    the circumscribed box ``|u_ik| <= u_max`` (a relaxation, since the polygon lies inside it)
+    plus the facets that ``u_hat``'s direction points at for robots that would reach the limit;
+    facets the solution violates are added and the QP is solved again. The final solution
+    satisfies every facet and is optimal for a relaxation, hence for the full problem. This
+    keeps N * sides rows out of the QP (1,024 at N = 64) when only a few dozen matter.
+    """
     n = len(u_hat)
+    if sparse is None:
+        sparse = solver in SPARSE_NATIVE
     P = sp.identity(2 * n, format="csc") if sparse else np.eye(2 * n)
     q = -u_hat.ravel()
-    gs, hs = _speed_rows(n, speed, sparse)
-    G = _stack([_matrix(rows, n, sparse), gs], sparse)
-    h = np.concatenate([_rhs(rows), hs]) if hs is not None else _rhs(rows)
-    if G.shape[0] == 0:
-        G, h = None, None
-    lb = ub = None
+    g_rows, h_rows = _matrix(rows, n, sparse), _rhs(rows)
+    x0 = None if initvals is None else np.asarray(initvals, dtype=float).ravel()
     if speed.kind == "box":
         lb, ub = np.full(2 * n, -speed.box), np.full(2 * n, speed.box)
-    x0 = None if initvals is None else np.asarray(initvals, dtype=float).ravel()
-    x, t = _solve(P, q, G, h, lb, ub, solver, x0)
-    if x is None:
-        return QPResult(None, False, np.inf)
-    u = x.reshape(n, 2)
+        pairs = None
+    else:
+        lb, ub = np.full(2 * n, -speed.u_max), np.full(2 * n, speed.u_max)
+        fast = np.linalg.norm(u_hat, axis=1) >= speed.offset
+        r, f = _nearest_facets(u_hat[fast], speed)
+        pairs = set(zip(np.flatnonzero(fast)[r].tolist(), f.tolist(), strict=True))
+    t_total = 0.0
+    for _ in range(speed.sides + 1):
+        if pairs:
+            pr = np.array(sorted(pairs), dtype=np.int64)
+            gs, hs = _facet_rows(pr[:, 0], pr[:, 1], n, speed, sparse)
+            G, h = _stack([g_rows, gs], sparse), np.concatenate([h_rows, hs])
+        else:
+            G, h = g_rows, h_rows
+        if G.shape[0] == 0:
+            G, h = None, None
+        x, t = _solve(P, q, G, h, lb, ub, solver, x0)
+        t_total += t
+        if x is None:
+            return QPResult(None, False, np.inf)
+        u = x.reshape(n, 2)
+        if pairs is None:
+            break
+        over = u @ speed.normals.T - speed.offset > 1e-10
+        if not over.any():
+            break
+        robots = np.flatnonzero(over.any(1))
+        r, f = _nearest_facets(u[robots], speed)
+        worst = np.argmax(u[robots] @ speed.normals.T, axis=1)
+        new = set(zip(robots[r].tolist(), f.tolist(), strict=True))
+        new |= set(zip(robots.tolist(), worst.tolist(), strict=True))
+        if new <= pairs:  # cannot happen for an exact solver; do not loop forever
+            break
+        pairs |= new
+        x0 = x
     viol = _violation(u, rows, speed)
-    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t)
+    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+
+
+def solve_active_set(
+    u_hat: np.ndarray,
+    rows: Rows,
+    speed: SpeedSet,
+    solver: str = "clarabel",
+    screen: float = 0.02,
+    initvals: np.ndarray | None = None,
+) -> QPResult:
+    """:func:`solve_projection` on a working set of rows, grown until no row is violated.
+
+    Rows are screened at the separable optimum ``u0 = nearest(u_hat)`` (the projection of
+    u_hat onto the speed set): only rows with residual below ``screen`` (normalised) enter the
+    first QP, and only the robots those rows touch are variables; every other robot keeps
+    ``u0_i``. Rows the solution violates are added and the QP is solved again. The result
+    satisfies every row and is optimal for a relaxation of the full problem, hence it is the
+    full problem's solution (the pruning test compares against the full QP).
+    """
+    n = len(u_hat)
+    u0 = speed.nearest(u_hat)
+    if len(rows) == 0:
+        return QPResult(u0, True, 0.0)
+    scale = 1.0 / np.maximum(np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1)), 1e-12)
+    work = rows.residual(u0) * scale < screen
+    t_total = 0.0
+    u = u0
+    for _ in range(len(rows) + 1):
+        if not work.any():
+            return QPResult(u, True, 0.0, t_total)
+        sub = rows.select(work)
+        robots = np.unique(np.concatenate([sub.i, sub.j[sub.j >= 0]]))
+        local = np.full(n, -1, dtype=np.int64)
+        local[robots] = np.arange(len(robots))
+        # rows on the chosen robots only; a row's other robot outside the set is impossible
+        sub_local = Rows(local[sub.i], sub.ci, np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1),
+                         sub.cj, sub.b, sub.kind, sub.edge)
+        x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
+        res = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
+        t_total += res.solve_time
+        if res.u is None:
+            return QPResult(None, False, np.inf)
+        u = u0.copy()
+        u[robots] = res.u
+        violated = rows.residual(u) * scale < -FEASIBILITY_TOL
+        if not (violated & ~work).any():
+            viol = _violation(u, rows, speed)
+            return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+        work |= violated
+    viol = _violation(u, rows, speed)
+    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
 
 
 def solve_relaxed(
     u_hat: np.ndarray,
     rows: Rows,
     speed: SpeedSet,
-    solver: str = "proxqp",
+    solver: str = "clarabel",
     slack_weight: float = 1e4,
-    sparse: bool = False,
+    sparse: bool | None = None,
 ) -> QPResult:
     """As :func:`solve_projection` with slack on the connectivity rows (safety stays hard)."""
     n = len(u_hat)
+    if sparse is None:
+        sparse = solver in SPARSE_NATIVE
     soft = ~np.isin(rows.kind, HARD_KINDS)
     ns = int(soft.sum())
     hard_rows, soft_rows = rows.select(~soft), rows.select(soft)
