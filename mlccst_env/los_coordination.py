@@ -31,7 +31,9 @@ class LOSCoordinationEnv(ParallelEnv):
 
     Per agent ``Box(-u_max, u_max, (2,), float32)``: the planar velocity command (m/s) of the
     robot's controlled point (single integrator; for the unicycle, the look-ahead point).
-    Actions outside the box are clipped componentwise to it. ``None`` or a missing agent means
+    Actions are clipped componentwise to the box and then scaled back radially to the speed
+    limit ``|u_i| <= u_max`` (the box's corners would allow sqrt(2) u_max). ``None`` or a missing
+    agent means
     zero velocity. Wrong shapes and NaN/inf raise :class:`~mlccst_env.errors.InputError`, an
     unknown agent :class:`~mlccst_env.errors.UnknownAgentError`.
 
@@ -235,7 +237,9 @@ class LOSCoordinationEnv(ParallelEnv):
                 raise InputError(f"action of {agent} has a non-finite entry: {a.tolist()}")
             u[i] = a
         lim = float(self._action_space.high[0])
-        return np.clip(u, -lim, lim)
+        u = np.clip(u, -lim, lim)
+        norm = np.linalg.norm(u, axis=1, keepdims=True)
+        return u * np.minimum(1.0, lim / np.maximum(norm, 1e-300))
 
     def step(self, actions: dict):
         """Apply a dict of velocity commands; returns PettingZoo's five dicts."""

@@ -90,13 +90,16 @@ def test_spaces_infos_state_reward_truncation():
         env.step({})
 
 
-def test_actions_clipped_to_box():
+def test_actions_clipped_to_the_speed_limit():
     env = los_coordination_v0.parallel_env()
     env.reset(seed=0)
     x0 = env.world.positions.copy()
-    env.step({"robot_0": np.array([5.0, -5.0])})
-    assert np.allclose(env.world.positions[0], x0[0] + 0.033 * np.array([0.2, -0.2]))
-    assert np.allclose(env.world.positions[1:], x0[1:])
+    env.step({"robot_0": np.array([5.0, -5.0]), "robot_1": np.array([0.1, 0.3])})
+    # the box clips to (0.2, -0.2), whose norm 0.283 is then scaled back to u_max = 0.2
+    assert np.allclose(env.world.positions[0], x0[0] + 0.033 * np.array([0.2, -0.2]) / np.sqrt(2))
+    assert np.allclose(env.world.positions[1], x0[1] + 0.033 * np.array([0.1, 0.2]) * (
+        0.2 / np.hypot(0.1, 0.2)))
+    assert np.allclose(env.world.positions[2:], x0[2:])
 
 
 def test_bad_input_raises_package_errors():

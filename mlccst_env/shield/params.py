@@ -125,7 +125,9 @@ class ShieldParams:
         if not isinstance(self.solver, str) or not self.solver:
             raise ConfigError(f"ShieldParams.solver must be a solver name, got {self.solver!r}")
         if not (isinstance(self.max_backtracks, int) and self.max_backtracks >= 0):
-            raise ConfigError(f"ShieldParams.max_backtracks must be an int >= 0")
+            raise ConfigError(
+                f"ShieldParams.max_backtracks must be an int >= 0, got {self.max_backtracks!r}"
+            )
         if not (math.isfinite(self.los_margin) and self.los_margin >= 0):
             raise ConfigError(f"ShieldParams.los_margin must be >= 0, got {self.los_margin!r}")
         if not self.penalty < 0:
