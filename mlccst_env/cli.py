@@ -79,15 +79,22 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("scale", help="team sizes x trials x methods, parallel (Fig. 4)",
                        description="Sweep team sizes x trials (seeds 0..T-1) x methods in "
-                       "worker processes; rerun with the same --out to resume.")
+                       "worker processes or on a Ray cluster; rerun with the same --out to "
+                       "resume.")
     _common(p)
     p.add_argument("--sizes", nargs="+", type=int, default=[16, 24, 32, 40, 48, 56, 64])
     p.add_argument("--trials", type=int, default=10, help="trials per size (seeds 0..T-1)")
     p.add_argument("--methods", nargs="+", default=["mlccst", "fixed", "mccst"],
                    choices=METHODS, metavar="METHOD")
     p.add_argument("--workers", type=int, default=None,
-                   help="worker processes (default: all cores)")
-    p.add_argument("--backend", default="process", choices=("process", "serial"))
+                   help="worker processes (default: all cores); with --backend ray the local "
+                   "runtime's CPUs, or with --address the most trials in flight")
+    p.add_argument("--backend", default="process", choices=("process", "serial", "ray"),
+                   help="process pool (default), in-process serial, or Ray tasks "
+                   "(pip install 'mlccst_env[ray]'; see docs/cluster.md)")
+    p.add_argument("--address", default=None, metavar="ADDR",
+                   help="with --backend ray: join the Ray cluster at ADDR (HEAD:6379 or auto) "
+                   "instead of starting a local runtime")
     p.add_argument("--retry-failed", action="store_true",
                    help="rerun trials recorded as failed instead of skipping them")
     p.add_argument("--out", default="runs/scale", help="output directory")
@@ -167,13 +174,14 @@ def _scale(args) -> int:
     res = run_scale(args.sizes, args.trials, args.methods, args.scenario, args.steps,
                     args.dynamics, _params(args), out_dir=args.out, workers=args.workers,
                     backend=args.backend, retry_failed=args.retry_failed,
-                    progress=not args.quiet)
+                    progress=not args.quiet, address=args.address)
     print(res.markdown, end="")
     failed = sum(r["status"] != "ok" for r in res.rows)
     print(f"{res.ran} trials run, {res.skipped} already in {args.out}/scale.csv, "
           f"{failed} failed (see the error column)")
     if res.not_run:
-        print(f"mlccst scale: error: a worker process died; {res.not_run} trials did not run, "
+        lost = "the Ray runtime went away" if args.backend == "ray" else "a worker process died"
+        print(f"mlccst scale: error: {lost}; {res.not_run} trials did not run, "
               f"rerun the same command to resume", file=sys.stderr)
         return 1
     return 0

@@ -2,8 +2,10 @@
 
 Each trial is a :class:`TrialSpec` run by the pure top-level :func:`run_trial` (no shared
 state, picklable in and out), so any executor can run it: ``backend="process"`` (a
-:class:`concurrent.futures.ProcessPoolExecutor`, default) or ``"serial"`` (in-process, for
-tests and debugging); a cluster backend only has to map ``run_trial`` over the specs.
+:class:`concurrent.futures.ProcessPoolExecutor`, default), ``"serial"`` (in-process, for
+tests and debugging) or ``"ray"`` (one Ray task per trial on a local runtime or a cluster at
+``address``, :mod:`.ray_backend`, ``docs/cluster.md``; needs ``pip install 'mlccst_env[ray]'``).
+Every backend gives the same per-trial metrics for the same spec (timing columns aside).
 
 Files in ``OUT``: ``scale.csv`` (one row per finished trial, :data:`TRIAL_COLUMNS`, appended and
 flushed as each trial finishes), ``scale.json`` (the sweep's fixed settings, checked on resume),
@@ -31,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError
+from ..errors import ConfigError, require
 from ..scenarios import load_scenario
 from ..shield.params import METHODS
 from .compare import DEFAULT_METHODS
@@ -42,7 +44,7 @@ __all__ = ["BACKENDS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult", "TRIAL_COL
            "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
 
 DEFAULT_SIZES = (16, 24, 32, 40, 48, 56, 64)
-BACKENDS = ("process", "serial")
+BACKENDS = ("process", "serial", "ray")
 #: per-trial metrics (aggregated over the ok trials as mean and std)
 METRIC_KEYS = ("mean_filter_ms", "min_robot_distance", "min_obstacle_distance",
                "final_task_distance", "min_lambda2", "mean_lambda2", "disconnected_fraction",
@@ -134,7 +136,8 @@ class ScaleResult:
     :ivar rows: every trial row in ``scale.csv`` (old and new), plain dicts.
     :ivar stats: :func:`aggregate` of the ok rows (one dict per size and method).
     :ivar ran: trials run by this call; ``skipped``: trials found finished in ``scale.csv``.
-    :ivar not_run: trials lost to a broken worker pool (rerun to resume them).
+    :ivar not_run: trials lost to a broken worker pool or a lost Ray runtime (rerun to
+        resume them).
     """
 
     rows: list[dict]
@@ -156,11 +159,15 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
               steps: int = 1500, dynamics: str = "single_integrator",
               params: dict | None = None, out_dir=None, workers: int | None = None,
               backend: str = "process", retry_failed: bool = False,
-              progress: bool = True, figure: bool = True) -> ScaleResult:
+              progress: bool = True, figure: bool = True,
+              address: str | None = None) -> ScaleResult:
     """Run the sweep (module docstring); returns rows, per-(size, method) stats and counts.
 
-    :param workers: processes for ``backend="process"`` (default ``os.cpu_count()``).
-    :param backend: ``"process"`` or ``"serial"``.
+    :param workers: processes for ``backend="process"`` (default ``os.cpu_count()``); for
+        ``"ray"`` the local runtime's CPUs, or the most trials in flight on a cluster.
+    :param backend: ``"process"``, ``"serial"`` or ``"ray"``.
+    :param address: Ray cluster to join (``"HEAD:6379"``, ``"auto"``); only with
+        ``backend="ray"``, ``None`` starts a local Ray runtime.
     :param out_dir: directory for ``scale.csv`` & co; ``None`` keeps everything in memory
         (no resume).
     :param figure: draw ``scale.png`` (with ``out_dir``).
@@ -169,8 +176,11 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
 
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
-    workers = (os.cpu_count() or 1) if workers is None else workers
-    if not (isinstance(workers, int) and workers >= 1):
+    if address is not None and backend != "ray":
+        raise ConfigError(f"address {address!r} needs backend='ray', got backend={backend!r}")
+    if backend == "ray":
+        require("ray", "ray")  # fail before any file is touched
+    if not (workers is None or (isinstance(workers, int) and workers >= 1)):
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     specs = make_specs(sizes, trials, methods, scenario, steps, dynamics, params)
     settings = _sweep_settings(specs[0])
@@ -209,10 +219,16 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
 
     not_run = 0
     try:
-        if backend == "serial" or workers == 1:
+        if backend == "ray":
+            from .ray_backend import run_ray
+
+            if pending:  # a finished sweep does not start a runtime
+                not_run = run_ray(pending, run_trial, finish, workers, address)
+        elif backend == "serial" or workers == 1:
             for spec in pending:
                 finish(run_trial(spec))
         else:
+            workers = workers or os.cpu_count() or 1
             # large trials first, so the last stragglers are short ones
             order = sorted(pending, key=lambda s: -s.size)
             with ProcessPoolExecutor(max_workers=min(workers, max(len(order), 1))) as pool:
