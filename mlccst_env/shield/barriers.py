@@ -97,15 +97,17 @@ class SpeedSet:
         """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution)."""
         if self.kind == "box":
             return np.clip(u, -self.box, self.box)
-        v = self.vertices
-        a, b = v, np.roll(v, -1, axis=0)
-        ab = b - a
-        t = np.clip(((u[:, None] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
-        proj = a[None] + t[..., None] * ab[None]  # (N, sides, 2) nearest point on each facet
-        k = np.argmin(((u[:, None] - proj) ** 2).sum(-1), axis=1)
-        out = proj[np.arange(len(u)), k]
-        inside = (u @ self.normals.T).max(axis=1) <= self.offset
-        return np.where(inside[:, None], u, out)
+        out = u.copy()
+        outside = np.flatnonzero((u @ self.normals.T).max(axis=1) > self.offset)
+        if len(outside):
+            w = u[outside]
+            a = self.vertices
+            ab = np.roll(a, -1, axis=0) - a
+            t = np.clip(((w[:, None] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
+            proj = a[None] + t[..., None] * ab[None]  # nearest point on each facet
+            k = np.argmin(((w[:, None] - proj) ** 2).sum(-1), axis=1)
+            out[outside] = proj[np.arange(len(w)), k]
+        return out
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """A point of U for each row of u (N, 2): u scaled back radially until inside."""
@@ -174,7 +176,8 @@ class Rows:
         return self.b - lhs
 
     def counts(self) -> dict[str, int]:
-        return {name: int(np.count_nonzero(self.kind == k)) for k, name in enumerate(KIND_NAMES)}
+        c = np.bincount(self.kind, minlength=len(KIND_NAMES))
+        return dict(zip(KIND_NAMES, c.tolist(), strict=True))
 
 
 # ---------------------------------------------------------------------- radii for pruning

@@ -221,28 +221,21 @@ class MLCCSTFilter:
         return _Graph(edges, delta, penalised)
 
     def _thickness(self, x, edges):
-        """Per-edge ellipsoid thickness (E,) and whether a sample is inside (E,)."""
+        """Per-edge ellipsoid thickness (E,) and whether the edge is penalised (E,).
+
+        ``delta_ij = clip(clearance_fraction * clearance, delta_floor, delta)``: an ellipsoid of
+        half-width below the clearance holds no boundary sample (every point of it is within
+        delta_ij of the segment). Only an edge clamped at ``delta_floor`` (clearance below
+        ``delta_floor / clearance_fraction``, about 1 cm by default) may hold one; those are
+        the penalised edges (the paper's epsilon), ranked last in their block.
+        """
         p = self.params
         if len(edges) == 0 or self._sample_tree is None:
             return np.full(len(edges), p.delta), np.zeros(len(edges), dtype=bool)
-        xi, xj = x[edges[:, 0]], x[edges[:, 1]]
         cap = p.delta / p.clearance_fraction  # larger clearances give delta anyway
-        clearance = self.obstacles.segment_clearance(xi, xj, cap=cap)
-        delta = np.clip(p.clearance_fraction * clearance, self.delta_floor, p.delta)
-        p0 = 0.5 * (xi + xj)
-        reach = np.maximum(0.5 * np.linalg.norm(xj - xi, axis=1), delta)
-        m = cKDTree(p0).sparse_distance_matrix(self._sample_tree, float(reach.max()),
-                                               output_type="ndarray")
-        e_idx, o = m["i"].astype(np.int64), m["j"].astype(np.int64)
-        keep = m["v"] <= reach[e_idx]
-        e_idx, o = e_idx[keep], o[keep]
-        penalised = np.zeros(len(edges), dtype=bool)
-        if len(e_idx):
-            from .ellipsoid import los_barrier
-
-            h, _, _ = los_barrier(self.samples[o], xi[e_idx], xj[e_idx], delta[e_idx])
-            penalised[e_idx[h < 0]] = True
-        return delta, penalised
+        clearance = self.obstacles.segment_clearance(x[edges[:, 0]], x[edges[:, 1]], cap=cap)
+        thin = p.clearance_fraction * clearance
+        return np.clip(thin, self.delta_floor, p.delta), thin < self.delta_floor
 
     def _tree(self, x, u_hat, graph: _Graph):
         p = self.params
