@@ -301,10 +301,12 @@ class Obstacles:
             hit[rest] = self.contains(p[rest])
         return hit
 
-    def segment_clearance(self, p: np.ndarray, q: np.ndarray, cap: float = np.inf) -> np.ndarray:
+    def segment_clearance(self, p: np.ndarray, q: np.ndarray, cap: float = np.inf,
+                          clear: bool = False) -> np.ndarray:
         """Distance (S,) between each segment [p_s, q_s] and the union of polygons (0 if
         occluded), or ``cap`` where it is at least ``cap`` (only edges within ``cap`` of the
-        segment's bounding box are looked at, which is what makes a finite cap fast)."""
+        segment's bounding box are looked at, which is what makes a finite cap fast).
+        ``clear=True`` promises the segments are known to be occlusion-free (skips that test)."""
         p = np.asarray(p, dtype=float).reshape(-1, 2)
         q = np.asarray(q, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0:
@@ -318,6 +320,8 @@ class Obstacles:
         dist = segment_segment_distance(p[si], q[si], self.edge_start[ei], self.edge_end[ei])
         d = np.full(len(p), cap, dtype=float)
         np.minimum.at(d, si, dist)
+        if clear:
+            return d
         return np.where(self.segments_occluded(p, q), 0.0, d)
 
 

@@ -35,6 +35,7 @@ from ..errors import ConfigError, InputError
 from ..geometry import Obstacles, as_points
 from ..graph import range_edges
 from . import barriers as B
+from .ellipsoid import los_barrier
 from .params import METHODS, ShieldParams
 from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
 from .tree import connectivity_weights, los_weights, spanning_tree
@@ -94,6 +95,17 @@ class ShieldReport:
             "num_broken_edges": len(self.broken_edges),
             "backtracks": self.backtracks,
         }
+
+
+@dataclass
+class _Plan:
+    u: np.ndarray
+    status: str
+    message: str
+    rows: object
+    total: int
+    backtracks: int
+    failed: np.ndarray
 
 
 @dataclass
@@ -178,6 +190,35 @@ class MLCCSTFilter:
         t1 = time.perf_counter()
         tree, broken = self._tree(x, u_hat, graph)
         t2 = time.perf_counter()
+        plan = self._plan(x, u_hat, graph, tree, broken)
+        # a step that breaks an enforced edge: re-plan the tree without the edges it broke
+        # (mlccst only; the tree may change every step), keep whichever step verifies best
+        for _ in range(2):
+            if not (plan.backtracks and self.method == "mlccst" and len(plan.failed)):
+                break
+            keep = ~_rows_in(graph.edges, plan.failed)
+            graph = _Graph(graph.edges[keep], graph.delta[keep], graph.penalised[keep])
+            tree2, _ = self._tree(x, u_hat, graph)
+            if len(tree2) < len(tree):
+                break  # without those edges the tree would not span what it spanned
+            plan2 = self._plan(x, u_hat, graph, tree2, broken)
+            if plan2.backtracks >= plan.backtracks:
+                break
+            tree, plan = tree2, plan2
+        u, status, message, rows, total, backtracks = (
+            plan.u, plan.status, plan.message, plan.rows, plan.total, plan.backtracks)
+        self._last_u = u.ravel().copy()
+        t3 = time.perf_counter()
+        rep = self._report(status, u, u_hat, tree, broken, total, len(rows), rows.counts(),
+                           len(graph.edges), int(graph.penalised.sum()), backtracks, t0)
+        rep.time_graph, rep.time_tree, rep.time_qp = t1 - t0, t2 - t1, t3 - t2
+        rep.message = message
+        return u, rep
+
+    # ------------------------------------------------------------------ stages
+    def _plan(self, x, u_hat, graph, tree, broken) -> _Plan:
+        """Rows for ``tree``, the QP (with its fallbacks) and the exact check of the step."""
+        p = self.params
         live = tree if len(broken) == 0 else tree[~_rows_in(tree, broken)]
         rows, total = self._rows(x, live, graph)
         solve = solve_active_set if p.prune else solve_projection
@@ -192,22 +233,15 @@ class MLCCSTFilter:
         else:
             u, status = np.zeros_like(u_hat), "zero"
             message = "QP and relaxed QP failed; zero velocity"
-        backtracks = 0
+        backtracks, failed = 0, live[:0]
         if p.verify and status != "zero":
-            u, backtracks = self._verify(x, u, live)
+            u, backtracks, failed = self._verify(x, u, live)
             if backtracks > p.max_backtracks:
                 status, message = "zero", "no verified step; zero velocity"
             elif backtracks and status == "optimal":
                 status = "backtracked"
-        self._last_u = u.ravel().copy()
-        t3 = time.perf_counter()
-        rep = self._report(status, u, u_hat, tree, broken, total, len(rows), rows.counts(),
-                           len(graph.edges), int(graph.penalised.sum()), backtracks, t0)
-        rep.time_graph, rep.time_tree, rep.time_qp = t1 - t0, t2 - t1, t3 - t2
-        rep.message = message
-        return u, rep
+        return _Plan(u, status, message, rows, total, backtracks, failed)
 
-    # ------------------------------------------------------------------ stages
     def _candidates(self, x) -> _Graph:
         p = self.params
         edges = range_edges(x, p.r_comm)
@@ -221,21 +255,39 @@ class MLCCSTFilter:
         return _Graph(edges, delta, penalised)
 
     def _thickness(self, x, edges):
-        """Per-edge ellipsoid thickness (E,) and whether the edge is penalised (E,).
+        """Per-edge ellipsoid thickness (E,) and whether a sample is inside it (E,).
 
-        ``delta_ij = clip(clearance_fraction * clearance, delta_floor, delta)``: an ellipsoid of
-        half-width below the clearance holds no boundary sample (every point of it is within
-        delta_ij of the segment). Only an edge clamped at ``delta_floor`` (clearance below
-        ``delta_floor / clearance_fraction``, about 1 cm by default) may hold one; those are
-        the penalised edges (the paper's epsilon), ranked last in their block.
+        ``delta_ij = clip(clearance_fraction * clearance, delta_floor, delta)``. Every point of
+        an ellipsoid of half-width delta_ij is within delta_ij of the segment, so unless the
+        thickness was raised to ``delta_floor`` (the thinnest ellipsoid the sample spacing can
+        see an obstacle corner through, about 2 cm by default) no boundary sample is inside;
+        only those clamped edges are tested sample by sample. An edge with a sample inside is
+        penalised (the paper's epsilon): ranked last in its block, and its LOS rows push the
+        segment away from that sample.
         """
         p = self.params
         if len(edges) == 0 or self._sample_tree is None:
             return np.full(len(edges), p.delta), np.zeros(len(edges), dtype=bool)
+        xi, xj = x[edges[:, 0]], x[edges[:, 1]]
         cap = p.delta / p.clearance_fraction  # larger clearances give delta anyway
-        clearance = self.obstacles.segment_clearance(x[edges[:, 0]], x[edges[:, 1]], cap=cap)
+        clearance = self.obstacles.segment_clearance(xi, xj, cap=cap, clear=self.uses_los)
         thin = p.clearance_fraction * clearance
-        return np.clip(thin, self.delta_floor, p.delta), thin < self.delta_floor
+        delta = np.clip(thin, self.delta_floor, p.delta)
+        penalised = np.zeros(len(edges), dtype=bool)
+        clamped = np.flatnonzero(thin < self.delta_floor)
+        if len(clamped):
+            p0 = 0.5 * (xi[clamped] + xj[clamped])
+            reach = np.maximum(0.5 * np.linalg.norm(xj[clamped] - xi[clamped], axis=1),
+                               delta[clamped])
+            m = cKDTree(p0).sparse_distance_matrix(self._sample_tree, float(reach.max()),
+                                                   output_type="ndarray")
+            e_idx, o = m["i"].astype(np.int64), m["j"].astype(np.int64)
+            keep = m["v"] <= reach[e_idx]
+            e_idx, o = clamped[e_idx[keep]], o[keep]
+            if len(e_idx):
+                h, _, _ = los_barrier(self.samples[o], xi[e_idx], xj[e_idx], delta[e_idx])
+                penalised[e_idx[h < 0]] = True
+        return delta, penalised
 
     def _tree(self, x, u_hat, graph: _Graph):
         p = self.params
@@ -280,25 +332,38 @@ class MLCCSTFilter:
                 delta = graph.delta_tree
                 if len(delta) != len(tree):  # broken fixed edges were removed
                     delta, _ = self._thickness(x, tree)
-                margin = p.los_margin * (p.dt * p.pair_speed / delta) ** 2
+                # curvature margin, capped at half of what u = 0 leaves at the nearest sample
+                # (h >= 1 / clearance_fraction^2 - 1 there), so u = 0 always satisfies it
+                h_min = 1.0 / p.clearance_fraction**2 - 1.0
+                margin = np.minimum(p.los_margin * (p.dt * p.pair_speed / delta) ** 2,
+                                    0.5 * p.gamma * h_min)
                 parts.append(B.los_rows(x, tree, delta, self.samples, p.gamma, p.u_max, margin,
                                         p.los_derivative, prune, self._sample_tree))
                 total += len(tree) * f
         rows, _ = B.build_rows(x, parts, self.speed, prune)
         return rows, total
 
-    def _verify(self, x, u, tree) -> tuple[np.ndarray, int]:
-        """Exact check of x + dt u; halve u until it passes (returns u and halvings used)."""
-        p = self.params
-        base = self._violations(x, x, tree)
-        step = u
-        for k in range(p.max_backtracks + 1):
-            if not np.any(self._violations(x, x + p.dt * step, tree) & ~base):
-                return step, k
-            step = 0.5 * step
-        return np.zeros_like(u), p.max_backtracks + 1
+    def _verify(self, x, u, tree):
+        """Exact check of x + dt u; halve u until it passes.
 
-    def _violations(self, x0, x, tree) -> np.ndarray:
+        Returns the step, the halvings used, and the tree edges (F, 2) the full step broke."""
+        p = self.params
+        # at x itself every live tree edge is in range and clear (candidates are, broken fixed
+        # edges were dropped), so only the safety flags can already be set there
+        base = self._violations(x, tree[:0])
+        base = np.concatenate([base, np.zeros(len(tree), dtype=bool)])
+        step = u
+        failed = tree[:0]
+        for k in range(p.max_backtracks + 1):
+            bad = self._violations(x + p.dt * step, tree) & ~base
+            if k == 0:
+                failed = tree[bad[3:]]
+            if not np.any(bad):
+                return step, k, failed
+            step = 0.5 * step
+        return np.zeros_like(u), p.max_backtracks + 1, failed
+
+    def _violations(self, x, tree) -> np.ndarray:
         """Bool flags: [collision, obstacle, wall, edges...] at state x (exact geometry)."""
         p = self.params
         close = cKDTree(x).query_pairs(p.r_safe - GEOM_TOL, output_type="ndarray")
