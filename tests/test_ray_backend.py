@@ -1,6 +1,7 @@
 """Ray backend of the scale sweep: same rows as the local pool, failures and resume, no ray."""
 
 import os
+import socket
 import sys
 from pathlib import Path
 
@@ -116,3 +117,13 @@ def test_without_ray_the_error_names_the_extra(tmp_path, monkeypatch, capsys):
 def test_address_needs_the_ray_backend():
     with pytest.raises(ConfigError, match="backend='ray'"):
         run_scale(sizes=(8,), trials=1, backend="serial", address="auto", progress=False)
+
+
+def test_unreachable_address_fails_fast(tmp_path):
+    pytest.importorskip("ray")
+    with socket.socket() as sock:  # a port that was free a moment ago: nothing listens
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    with pytest.raises(ConfigError, match="no Ray head answers"):
+        run_scale(sizes=(8,), trials=1, steps=3, backend="ray", address=f"127.0.0.1:{port}",
+                  out_dir=tmp_path, progress=False)

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import logging
 import os
+import socket
 from collections.abc import Callable, Sequence
 from contextlib import suppress
 from itertools import islice
@@ -51,8 +52,22 @@ def failed_row(spec: TrialSpec, exc: BaseException) -> dict:
             "error": f"{type(err).__name__} on Ray after {ATTEMPTS} attempts: {msg}"[:500]}
 
 
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    """Fail fast on a ``HOST:PORT`` nobody listens at (``ray.init`` would wait minutes)."""
+    host, sep, port = address.rpartition(":")
+    if "://" in address or not sep or not port.isdigit():
+        return  # "auto", "ray://...": left to Ray
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout).close()
+    except OSError as exc:
+        raise ConfigError(f"no Ray head answers at address {address!r} ({exc}); start one "
+                          f"there with `ray start --head` or check the address") from None
+
+
 def _connect(ray, workers: int | None, address: str | None) -> bool:
     """Initialise Ray if needed; returns whether this call started (and must stop) it."""
+    if address is not None:
+        _check_reachable(address)
     if ray.is_initialized():
         return False
     quiet = {"log_to_driver": False, "logging_level": logging.ERROR}
