@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev]'
+	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray]'
 	touch $(STAMP)
 
 demo: $(STAMP)

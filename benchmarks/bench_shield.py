@@ -55,7 +55,7 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 40, 64])
     ap.add_argument("--states", type=int, default=60)
     ap.add_argument("--scenario", default="paper")
-    ap.add_argument("--solvers", nargs="+", default=["clarabel"])
+    ap.add_argument("--solvers", nargs="+", default=["daqp"])
     args = ap.parse_args(argv)
     print("| N | solver | prune | graph ms | tree ms | QP ms | total ms (median) | total p95 "
           "| rows total | rows kept | non-optimal |")

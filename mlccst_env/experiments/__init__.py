@@ -2,7 +2,8 @@
 
 - :func:`run_rollout` - one episode, per-step metrics, summary, trajectory, GIF, snapshots;
 - :func:`run_compare` - the same scenario and seed under several methods (Fig. 3, Fig. 1);
-- :func:`run_scale` - team sizes x trials x methods in worker processes, resumable (Fig. 4),
+- :func:`run_scale` - team sizes x trials x methods in worker processes or on a Ray cluster
+  (``backend="ray"``), resumable (Fig. 4),
   built on the pure per-trial function :func:`run_trial`.
 
 Every function returns plain records (lists of dicts) as well as the paths it wrote, so a
