@@ -69,8 +69,13 @@ class Roadmap:
         """Bool (S,): segments [p, q] (S, 2) keep clearance >= ``clearance`` (> 0 if 0)."""
         if self.obstacles.num_polygons == 0:
             return np.ones(len(p), dtype=bool)
-        return _clear(p, q, self.obstacles.edge_start, self.obstacles.edge_end, clearance) & (
-            ~self.obstacles.contains(p))
+        return self._clear(p, q, clearance) & ~self.obstacles.contains(p)
+
+    def _clear(self, p: np.ndarray, q: np.ndarray, c: float) -> np.ndarray:
+        """Bool (S,): segment [p_s, q_s] keeps distance >= c (c > 0) / is unoccluded (c = 0)."""
+        if c > 0:
+            return self.obstacles.segment_clearance(p, q, cap=c) >= c
+        return ~self.obstacles.segments_occluded(p, q)
 
     def cost_to_go(self, targets: np.ndarray) -> np.ndarray:
         """Path length (V, T) from every node to every target (inf where unreachable)."""
@@ -96,9 +101,8 @@ class Roadmap:
         out = targets.copy()
         if self.obstacles.num_polygons == 0 or len(self.nodes) == 0:
             return out
-        a, b = self.obstacles.edge_start, self.obstacles.edge_end
         inside_all = self.obstacles.contains(x)
-        direct = _clear(x, targets, a, b, self.clearance) & ~inside_all
+        direct = self._clear(x, targets, self.clearance) & ~inside_all
         rest = np.flatnonzero(~direct)
         if len(rest) == 0:
             return out
@@ -110,48 +114,14 @@ class Roadmap:
         vv = np.tile(np.arange(v), n)
         inside = inside_all[rest]
         reach = np.linalg.norm(x[rest][:, None] - self.nodes[None], axis=2) + ctg
-        ok_s = _clear(x[rr], self.nodes[vv], a, b, self.clearance).reshape(n, v)
+        ok_s = self._clear(x[rr], self.nodes[vv], self.clearance).reshape(n, v)
         use = np.where(ok_s & ~inside[:, None], reach, np.inf)
         none = np.flatnonzero(~np.isfinite(use).any(axis=1))
         if len(none):  # pressed against an obstacle: any non-occluded node
             r2, v2 = np.repeat(rest[none], v), np.tile(np.arange(v), len(none))
-            ok_l = _clear(x[r2], self.nodes[v2], a, b, 0.0).reshape(len(none), v)
+            ok_l = self._clear(x[r2], self.nodes[v2], 0.0).reshape(len(none), v)
             use[none] = np.where(ok_l, reach[none], np.inf)
         best = np.argmin(use, axis=1)
         ok = np.isfinite(use[np.arange(n), best])
         out[rest[ok]] = self.nodes[best[ok]]
         return out
-
-
-def _psd2(px, py, ax, ay, dx, dy, d2):
-    """Squared distance from points p to segments a + t d, t in [0, 1] (component arrays)."""
-    t = np.clip(((px - ax) * dx + (py - ay) * dy) / d2, 0.0, 1.0)
-    ex = px - ax - t * dx
-    ey = py - ay - t * dy
-    return ex * ex + ey * ey
-
-
-def _clear(p, q, a, b, c: float) -> np.ndarray:
-    """Bool (S,): segment [p_s, q_s] has distance >= c (c > 0) / > 0 (c = 0) to every edge.
-
-    Lean version of :meth:`Obstacles.segment_clearance` for the roadmap's hot path, on
-    (S, E) component arrays: squared point-segment distances and a proper-crossing sign test
-    (touching counts as distance 0). Containment in a polygon is checked by the caller.
-    """
-    px, py, qx, qy = p[:, 0:1], p[:, 1:2], q[:, 0:1], q[:, 1:2]
-    ax, ay, bx, by = a[None, :, 0], a[None, :, 1], b[None, :, 0], b[None, :, 1]
-    ux, uy = qx - px, qy - py
-    vx, vy = bx - ax, by - ay
-    u2 = np.maximum(ux * ux + uy * uy, 1e-18)
-    v2 = np.maximum(vx * vx + vy * vy, 1e-18)
-    d2 = np.minimum(np.minimum(_psd2(px, py, ax, ay, vx, vy, v2),
-                               _psd2(qx, qy, ax, ay, vx, vy, v2)),
-                    np.minimum(_psd2(ax, ay, px, py, ux, uy, u2),
-                               _psd2(bx, by, px, py, ux, uy, u2)))
-    c1 = ux * (ay - py) - uy * (ax - px)
-    c2 = ux * (by - py) - uy * (bx - px)
-    c3 = vx * (py - ay) - vy * (px - ax)
-    c4 = vx * (qy - ay) - vy * (qx - ax)
-    cross = (c1 * c2 < 0) & (c3 * c4 < 0)
-    ok = (d2 >= c * c) if c > 0 else (d2 > 0)
-    return np.all(ok & ~cross, axis=1)
