@@ -131,7 +131,8 @@ class Obstacles:
 
     Build it with :meth:`from_polygons`. Attributes (all read-only arrays):
 
-    - ``vertices`` (V, 2) and ``offsets`` (K+1,): polygon k is ``vertices[offsets[k]:offsets[k+1]]``,
+    - ``vertices`` (V, 2) and ``offsets`` (K+1,): polygon k is
+      ``vertices[offsets[k]:offsets[k+1]]``,
       counter-clockwise;
     - ``edge_start``, ``edge_end`` (E, 2) with E = V: every polygon edge once;
     - ``edge_polygon`` (E,): which polygon each edge belongs to.
@@ -326,6 +327,6 @@ class Obstacles:
 
 
 def box(lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:
-    """Vertices (4, 2) of the axis-aligned box with corners ``lo`` and ``hi`` (counter-clockwise)."""
+    """Vertices (4, 2) of the axis-aligned box with corners ``lo``, ``hi`` (counter-clockwise)."""
     (x0, y0), (x1, y1) = lo, hi
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], dtype=float)

@@ -1,4 +1,4 @@
-"""Shield numerics: ellipsoid, barrier rows, weights, tree - each against an independent reference."""
+"""Shield numerics: ellipsoid, barrier rows, weights, tree, each against a reference."""
 
 import itertools
 
@@ -80,7 +80,8 @@ def test_every_barrier_row_is_the_time_derivative_of_its_h():
     los = B.los_rows(x, edges, delta, samples, gamma, 0.2, np.zeros(3), "exact", prune=False)
 
     def h_los(y):
-        return los_barrier(samples[np.tile(np.arange(9), 3)], y[los.i], y[los.j], delta[los.edge])[0]
+        xo = samples[np.tile(np.arange(9), 3)]
+        return los_barrier(xo, y[los.i], y[los.j], delta[los.edge])[0]
 
     check(los, h_los)
 

@@ -146,7 +146,9 @@ class MLCCSTFilter:
         self.method = method
         if method != "none":
             check_solver(params.solver)
-        self.obstacles = obstacles if isinstance(obstacles, Obstacles) else Obstacles.from_polygons(obstacles)
+        if not isinstance(obstacles, Obstacles):
+            obstacles = Obstacles.from_polygons(obstacles)
+        self.obstacles = obstacles
         g = np.asarray(groups)
         if g.ndim != 1 or len(g) < 1 or not np.issubdtype(g.dtype, np.integer):
             raise InputError(f"groups must be a 1-d integer array, got {g.dtype} {g.shape}")
@@ -160,7 +162,8 @@ class MLCCSTFilter:
         self.samples = self.obstacles.sample_boundary(params.spacing)
         self._sample_tree = cKDTree(self.samples) if len(self.samples) else None
         self._sample_mean = self.samples.mean(0) if len(self.samples) else np.zeros(2)
-        self._sample_cov = np.cov(self.samples.T, bias=True) if len(self.samples) > 1 else np.zeros((2, 2))
+        self._sample_cov = (np.cov(self.samples.T, bias=True) if len(self.samples) > 1
+                            else np.zeros((2, 2)))
         # thinnest ellipsoid for which no obstacle edge can pass between two samples unseen
         # (needs spacing < 2 w at the thinnest point a robot r_obs from an obstacle allows)
         lr = params.r_obs / params.r_comm
@@ -185,7 +188,6 @@ class MLCCSTFilter:
         if self.method == "none":
             return u_hat.copy(), self._report("unfiltered", u_hat, u_hat, np.zeros((0, 2), int),
                                               np.zeros((0, 2), int), 0, 0, {}, 0, 0, 0, t0)
-        p = self.params
         graph = self._candidates(x)
         t1 = time.perf_counter()
         tree, broken = self._tree(x, u_hat, graph)

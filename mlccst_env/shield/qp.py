@@ -81,7 +81,8 @@ def _matrix(rows: Rows, n: int, sparse: bool):
         return g
     ridx = np.concatenate([np.repeat(np.arange(r), 2), np.repeat(np.flatnonzero(two), 2)])
     cidx = np.concatenate(
-        [(2 * rows.i[:, None] + np.arange(2)).ravel(), (2 * rows.j[two][:, None] + np.arange(2)).ravel()]
+        [(2 * rows.i[:, None] + np.arange(2)).ravel(),
+         (2 * rows.j[two][:, None] + np.arange(2)).ravel()]
     )
     return sp.csc_matrix((np.concatenate([ci.ravel(), cj.ravel()]), (ridx, cidx)), shape=(r, 2 * n))
 
@@ -311,7 +312,8 @@ def solve_active_set(
         local = np.full(n, -1, dtype=np.int64)
         local[robots] = np.arange(len(robots))
         # rows on the chosen robots only; a row's other robot outside the set is impossible
-        sub_local = Rows(local[sub.i], sub.ci, np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1),
+        j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
+        sub_local = Rows(local[sub.i], sub.ci, j_local,
                          sub.cj, sub.b, sub.kind, sub.edge)
         x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
         res = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
