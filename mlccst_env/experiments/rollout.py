@@ -238,7 +238,7 @@ def _versions() -> dict:
 
     out = {"mlccst_env": __version__, "python": platform.python_version(),
            "numpy": numpy.__version__, "scipy": scipy.__version__}
-    for mod in ("qpsolvers", "clarabel", "proxsuite"):
+    for mod in ("qpsolvers", "daqp", "clarabel", "proxsuite"):
         try:
             out[mod] = __import__(mod).__version__
         except (ImportError, AttributeError):

@@ -45,14 +45,15 @@ class ShieldParams:
         ``"box"`` (each component in +-u_max/sqrt(2): simple bounds, but only 63.7 % of the
         disk's area, so it slows diagonal-free motion by up to 29 %).
     :param polygon_sides: number of sides of the speed polygon (>= 4).
-    :param solver: any installed qpsolvers solver name. Default ``"daqp"`` (a dense dual
-        active-set solver), chosen by measurement (``benchmarks/bench_shield.py``): after the
-        exact working-set reduction (``shield.qp.solve_active_set``) the QPs are small and
-        dense, and daqp solved them fastest with no fallback in the closed-loop runs; clarabel
-        and osqp pay for sparse conversion inside qpsolvers, and proxqp reports false primal
-        infeasibility on these problems through qpsolvers' functional API and needs 10-60 ms at
-        tight tolerances (``"proxqp"`` stays available and is driven through proxsuite's own
-        API, see ``shield.qp``).
+    :param solver: any installed qpsolvers solver name, or ``"auto"`` (default): daqp (dense
+        dual active set) for QPs up to 400 variables, clarabel (sparse interior point) above.
+        Chosen by measurement (``benchmarks/``): after the exact working-set reduction
+        (``shield.qp.solve_active_set``) the QPs are small and dense, where daqp is fastest
+        (2-3x clarabel and osqp, which also pay for sparse conversion), while at N = 1,024 the
+        working set has ~1,000 rows and clarabel takes half of daqp's time. proxqp reports
+        false primal infeasibility on these problems through qpsolvers' functional API and
+        needs 10-60 ms at tight tolerances (``"proxqp"`` stays available and is driven through
+        proxsuite's own API, see ``shield.qp``).
     :param spacing: obstacle boundary sample spacing (m).
     :param dt: control period (s) the discrete-time margins are sized for.
     :param los_derivative: ``"paper"`` (Q treated as constant, the paper's row) or ``"exact"``
@@ -77,7 +78,7 @@ class ShieldParams:
     u_max: float = 0.2
     speed_limit: str = "polygon"
     polygon_sides: int = 16
-    solver: str = "daqp"
+    solver: str = "auto"
     spacing: float = 0.02
     dt: float = 0.033
     los_derivative: str = "paper"

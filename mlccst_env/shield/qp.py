@@ -49,8 +49,26 @@ class QPResult:
     solve_time: float = 0.0
 
 
+AUTO_DENSE_MAX_VARS = 400  # measured: daqp (dense) wins below, clarabel (sparse) above
+
+
+def resolve_solver(name: str, num_vars: int) -> str:
+    """The backend for one QP: ``"auto"`` is daqp up to AUTO_DENSE_MAX_VARS variables and
+    clarabel beyond (``benchmarks/bench_scale.py``: at N = 1,024 clarabel's sparse solve takes
+    half of daqp's dense one, at N <= 256 daqp is 2-3x faster)."""
+    if name != "auto":
+        return name
+    if num_vars > AUTO_DENSE_MAX_VARS and "clarabel" in qpsolvers.available_solvers:
+        return "clarabel"
+    return "daqp"
+
+
 def check_solver(name: str) -> None:
-    """Raise :class:`ConfigError` unless ``name`` is an installed qpsolvers backend."""
+    """Raise :class:`ConfigError` unless ``name`` is ``"auto"`` or an installed backend."""
+    if name == "auto":
+        if "daqp" not in qpsolvers.available_solvers:
+            raise ConfigError("solver 'auto' needs daqp: pip install daqp")
+        return
     if name not in qpsolvers.available_solvers:
         raise ConfigError(
             f"QP solver {name!r} is not installed; available: {sorted(qpsolvers.available_solvers)}"
@@ -232,6 +250,7 @@ def solve_projection(
     keeps N * sides rows out of the QP (1,024 at N = 64) when only a few dozen matter.
     """
     n = len(u_hat)
+    solver = resolve_solver(solver, 2 * n)
     if sparse is None:
         sparse = solver in SPARSE_NATIVE
     P = sp.identity(2 * n, format="csc") if sparse else np.eye(2 * n)
@@ -341,9 +360,10 @@ def solve_relaxed(
 ) -> QPResult:
     """As :func:`solve_projection` with slack on the connectivity rows (safety stays hard)."""
     n = len(u_hat)
+    soft = ~np.isin(rows.kind, HARD_KINDS)
+    solver = resolve_solver(solver, 2 * n + int(soft.sum()))
     if sparse is None:
         sparse = solver in SPARSE_NATIVE
-    soft = ~np.isin(rows.kind, HARD_KINDS)
     ns = int(soft.sum())
     hard_rows, soft_rows = rows.select(~soft), rows.select(soft)
     nv = 2 * n + ns
