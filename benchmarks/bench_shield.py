@@ -10,14 +10,13 @@ states. Prints a Markdown table; never asserts.
 from __future__ import annotations
 
 import argparse
-import time
 import warnings
 
 import numpy as np
+from bench_scale import time_calls  # same directory: one timing loop for both scripts
 
 from mlccst_env import parallel_env
 from mlccst_env.agents import TaskPolicy
-from mlccst_env.shield import MLCCSTFilter
 from mlccst_env.wrappers import MLCCSTShield
 
 warnings.filterwarnings("ignore")
@@ -37,19 +36,6 @@ def collect_states(n, count, stride=5, scenario="paper", seed=0):
     return base, states
 
 
-def time_filter(base, states, **kw):
-    sc = base.scenario
-    filt = MLCCSTFilter(sc.obstacles, sc.groups, base.params.replace(**kw), method="mlccst",
-                        workspace=sc.workspace)
-    rec = []
-    for x, u_hat in states:
-        t0 = time.perf_counter()
-        _, rep = filt(x, u_hat)
-        rec.append((rep.time_graph, rep.time_tree, rep.time_qp, time.perf_counter() - t0,
-                    rep.rows_total, rep.rows_kept, rep.status != "optimal"))
-    return np.array(rec)
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[16, 32, 40, 64])
@@ -64,7 +50,7 @@ def main(argv=None):
         base, states = collect_states(n, args.states, scenario=args.scenario)
         for solver in args.solvers:
             for prune in (True, False):
-                r = time_filter(base, states, solver=solver, prune=prune)
+                r = time_calls(base.scenario, states, solver=solver, prune=prune)
                 med = np.median(r[:, :4], axis=0) * 1e3
                 p95 = np.percentile(r[:, 3], 95) * 1e3
                 print(f"| {n} | {solver} | {'on' if prune else 'off'} | {med[0]:.2f} | "

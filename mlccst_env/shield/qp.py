@@ -236,7 +236,7 @@ def solve_projection(
     u_hat: np.ndarray,
     rows: Rows,
     speed: SpeedSet,
-    solver: str = "clarabel",
+    solver: str = "auto",
     sparse: bool | None = None,
     initvals: np.ndarray | None = None,
 ) -> QPResult:
@@ -302,7 +302,7 @@ def solve_active_set(
     u_hat: np.ndarray,
     rows: Rows,
     speed: SpeedSet,
-    solver: str = "clarabel",
+    solver: str = "auto",
     screen: float = 0.02,
     initvals: np.ndarray | None = None,
 ) -> QPResult:
@@ -354,7 +354,7 @@ def solve_relaxed(
     u_hat: np.ndarray,
     rows: Rows,
     speed: SpeedSet,
-    solver: str = "clarabel",
+    solver: str = "auto",
     slack_weight: float = 1e4,
     sparse: bool | None = None,
 ) -> QPResult:
