@@ -17,6 +17,8 @@ from . import graph
 from .geometry import Obstacles, as_points
 
 __all__ = [
+    "COLLISION_TOL",
+    "is_collision",
     "control_perturbation",
     "lambda2",
     "min_obstacle_distance",
@@ -83,3 +85,15 @@ def control_perturbation(u: np.ndarray, u_hat: np.ndarray) -> float:
     u = as_points(u, "u")
     u_hat = as_points(u_hat, "u_hat", len(u))
     return float(np.sum((u - u_hat) ** 2) / max(len(u), 1))
+
+
+#: metres of round-off allowed before a distance below a limit counts as a collision
+COLLISION_TOL = 1e-9
+
+
+def is_collision(min_robot: float, min_obstacle: float, params) -> bool:
+    """True when robots are closer than ``params.r_safe`` or an obstacle than ``params.r_obs``
+    (beyond :data:`COLLISION_TOL`); the one definition the wrapper, experiments and training
+    share."""
+    return bool(min_robot < params.r_safe - COLLISION_TOL
+                or min_obstacle < params.r_obs - COLLISION_TOL)

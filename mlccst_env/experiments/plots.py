@@ -68,11 +68,16 @@ def compare_figure(records: Mapping[str, Sequence[dict]], path: str | Path, r_sa
     titles = ("(a) $D_{min}$ to robots / obstacles [m]", "(b) $D_{ave}$ to task region [m]",
               "(c) algebraic LOS connectivity $\\lambda_2$",
               "(d) avg control perturbation [m$^2$/s$^2$]")
+    return _finish(fig, axes, titles, "time step", 7, path, dpi)
+
+
+def _finish(fig, axes, titles, xlabel: str, legend_size: int, path, dpi: int) -> Path:
+    """Title, label, grid and legend every panel, then save the figure to ``path``."""
     for ax, title in zip(axes, titles, strict=True):
         ax.set_title(title, fontsize=10)
-        ax.set_xlabel("time step")
+        ax.set_xlabel(xlabel)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7)
+        ax.legend(fontsize=legend_size)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=dpi)
@@ -111,15 +116,7 @@ def scale_figure(stats: Sequence[dict], path: str | Path, r_safe: float | None =
                             ls="--")
     if r_safe is not None:
         axes[1].axhline(r_safe, color="black", lw=0.8, ls=":", label=f"r_safe = {r_safe:g} m")
-    for ax, (_, title) in zip(axes, SCALE_PANELS, strict=True):
-        ax.set_title(title, fontsize=10)
-        ax.set_xlabel("team size N")
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
-    fig.tight_layout()
-    path = Path(path)
-    fig.savefig(path, dpi=dpi)
-    return path
+    return _finish(fig, axes, [t for _, t in SCALE_PANELS], "team size N", 8, path, dpi)
 
 
 def snapshot_grid(images: Mapping[str, Sequence[tuple[int, str | Path]]], path: str | Path,

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import __version__
 from ..los_coordination_v0 import parallel_env
+from ..metrics import is_collision
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
 from .records import write_csv, write_json
@@ -33,7 +34,6 @@ METRIC_COLUMNS = (
 )
 #: summary keys that depend on the machine (wall clock), excluded from rerun comparisons
 TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "wall_time_s")
-COLLISION_TOL = 1e-9
 
 
 @dataclass
@@ -176,8 +176,7 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
 
 def _record(t, world, rep, u, u_hat, params, num_enforced) -> dict:
     c = world.connectivity()
-    collision = (c.min_robot_distance < params.r_safe - COLLISION_TOL
-                 or c.min_obstacle_distance < params.r_obs - COLLISION_TOL)
+    collision = is_collision(c.min_robot_distance, c.min_obstacle_distance, params)
     return {
         "step": t,
         "min_robot_distance": c.min_robot_distance,

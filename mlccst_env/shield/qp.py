@@ -319,7 +319,7 @@ def solve_active_set(
     u0 = speed.nearest(u_hat)
     if len(rows) == 0:
         return QPResult(u0, True, 0.0)
-    scale = 1.0 / np.maximum(np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1)), 1e-12)
+    scale = _row_scale(rows)
     work = rows.residual(u0) * scale < screen
     t_total = 0.0
     u = u0

@@ -14,6 +14,7 @@ import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from ..errors import ConfigError
+from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
 
 __all__ = ["MLCCSTShield", "ShieldStats"]
@@ -128,8 +129,8 @@ class MLCCSTShield(BaseParallelWrapper):
             if info is None:
                 continue
             if i == 0:
-                collided = info["min_robot_distance"] < self.params.r_safe - 1e-9 or (
-                    info["min_obstacle_distance"] < self.params.r_obs - 1e-9)
+                collided = is_collision(info["min_robot_distance"],
+                                        info["min_obstacle_distance"], self.params)
                 disconnected = not (info["connected"] and info["all_subgroups_connected"])
             info["shield"] = {
                 "status": rep.status,
