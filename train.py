@@ -2,9 +2,13 @@
 
     python train.py --shield mlccst --num-robots 8 --timesteps 200000 --out runs/ppo
     python train.py --eval runs/ppo/final_model.zip
+
+The same as ``mlccst train ...`` and ``mlccst eval MODEL ...``.
 """
 
-from mlccst_env.training.cli import main
+import sys
+
+from mlccst_env.cli.training import train_py_main
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(train_py_main(sys.argv[1:]))

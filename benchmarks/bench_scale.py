@@ -27,8 +27,8 @@ def scale_states(n, warmup, count, seed=0):
     sc = load_scenario("scale", num_robots=n)
     x = sc.sample_positions(np.random.default_rng(seed))
     targets = assign_targets(sc, x)
-    filt = MLCCSTFilter(sc.obstacles, sc.groups, sc.params, workspace=sc.workspace)
-    u_max, dt = sc.params.u_max, sc.params.dt
+    filt = MLCCSTFilter.from_scenario(sc)
+    u_max, dt = sc.limits.u_max, sc.limits.dt
     states = []
     for k in range(warmup + count):
         d = targets - x
@@ -41,7 +41,7 @@ def scale_states(n, warmup, count, seed=0):
 
 
 def time_calls(sc, states, **kw):
-    filt = MLCCSTFilter(sc.obstacles, sc.groups, sc.params.replace(**kw), workspace=sc.workspace)
+    filt = MLCCSTFilter.from_scenario(sc, **kw)
     rec = []
     for x, u_hat in states:
         t0 = time.perf_counter()

@@ -34,7 +34,7 @@ def run(steps, n, dynamics, **params):
         _, _, _, _, infos = env.step({a: u[i] for i, a in enumerate(base.possible_agents)})
         e = env.last_report.edges
         x = world.positions
-        bad = (np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) > base.params.r_comm) | (
+        bad = (np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) > base.limits.r_comm) | (
             world.obstacles.segments_occluded(x[e[:, 0]], x[e[:, 1]]))
         broken += int(bad.sum())
         steps_broken += int(bad.any())

@@ -1,23 +1,58 @@
-"""mlccst_env: multi-robot LOS connectivity environment and the MLCCST safety filter."""
+"""mlccst_env: multi-robot LOS connectivity environment and the MLCCST safety filter.
 
-__version__ = "0.1.0"
+Importing the package is light (numpy and scipy only); the environment names below load
+PettingZoo and Gymnasium on first use, and the Gymnasium ids are registered as soon as
+Gymnasium is imported (``gymnasium.make("mlccst_env/LOSCoordination-v0")``).
 
-from . import los_coordination_v0
-from .los_coordination_v0 import env, parallel_env
-from .registration import register_envs
+Package map: ``scenarios`` (what a task is) -> ``world`` (limits, dynamics, state) ->
+``envs`` (PettingZoo / Gymnasium plumbing) ; ``shield`` (the filter: candidates -> tree -> rows
+-> qp -> verify -> report) -> ``wrappers`` (the shield on an env) ; ``agents``,
+``experiments``, ``training``, ``cli`` on top.
+"""
 
-register_envs()
+from __future__ import annotations
 
-from .shield import MLCCSTFilter, ShieldParams, ShieldReport  # noqa: E402
-from .wrappers import MLCCSTShield  # noqa: E402
+import importlib
+from typing import Any
+
+from . import _gym_hook
+from ._version import __version__
 
 __all__ = [
     "MLCCSTFilter",
     "MLCCSTShield",
     "ShieldParams",
     "ShieldReport",
+    "WorldLimits",
     "__version__",
     "env",
     "los_coordination_v0",
     "parallel_env",
 ]
+
+_LAZY = {
+    "env": ("los_coordination_v0", "env"),
+    "parallel_env": ("los_coordination_v0", "parallel_env"),
+    "los_coordination_v0": ("los_coordination_v0", None),
+    "MLCCSTShield": ("wrappers", "MLCCSTShield"),
+    "MLCCSTFilter": ("shield", "MLCCSTFilter"),
+    "ShieldParams": ("shield", "ShieldParams"),
+    "ShieldReport": ("shield", "ShieldReport"),
+    "WorldLimits": ("world", "WorldLimits"),
+}
+
+_gym_hook.install()
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        module, attr = _LAZY[name]
+        mod = importlib.import_module(f".{module}", __name__)
+        value = mod if attr is None else getattr(mod, attr)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

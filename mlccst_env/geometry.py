@@ -19,6 +19,7 @@ import numpy as np
 from .errors import InputError, ScenarioError
 
 __all__ = [
+    "GEOM_TOL",
     "Obstacles",
     "as_points",
     "point_segment_distance",
@@ -27,6 +28,9 @@ __all__ = [
 ]
 
 _EPS = 1e-12
+#: metres of round-off the exact-geometry checks allow before a limit counts as crossed
+#: (the filter's next-state check, the collision metric)
+GEOM_TOL = 1e-9
 
 
 def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:

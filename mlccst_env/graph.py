@@ -70,13 +70,16 @@ def is_connected(n: int, edges: np.ndarray) -> bool:
     return n <= 1 or components(n, edges)[0] == 1
 
 
-def algebraic_connectivity(n: int, edges: np.ndarray) -> float:
+def algebraic_connectivity(n: int, edges: np.ndarray, connected: bool | None = None) -> float:
     """Second-smallest Laplacian eigenvalue lambda_2; exactly 0.0 when disconnected.
 
     For n <= 1 there is no second eigenvalue; 0.0 is returned (such a graph is connected,
-    use :func:`is_connected` for the flag).
+    use :func:`is_connected` for the flag). ``connected`` skips the components test when the
+    caller already knows the answer.
     """
-    if n <= 1 or not is_connected(n, edges):
+    if connected is None:
+        connected = is_connected(n, edges)
+    if n <= 1 or not connected:
         return 0.0
     vals = np.linalg.eigvalsh(laplacian(n, edges))
     return float(max(vals[1], np.finfo(float).tiny))
@@ -92,17 +95,26 @@ def subgraph_edges(edges: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, 
     return relabel[edges[keep]].reshape(-1, 2), len(members)
 
 
-def subgroup_connectivity(groups: np.ndarray, edges: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def subgroup_connectivity(groups: np.ndarray, edges: np.ndarray,
+                          lambda2: bool = True) -> tuple[np.ndarray, np.ndarray]:
     """Per-subgroup (connected flags (M,), lambda_2 (M,)) of the induced subgraphs.
 
-    ``groups`` (N,) holds subgroup labels 0..M-1.
+    ``groups`` (N,) holds subgroup labels 0..M-1. One components call for all subgroups: the
+    components of the graph without cross-subgroup edges are the components of the
+    subgroups' induced subgraphs, so subgroup g is connected iff its members share one label.
+    ``lambda2=False`` skips the eigenvalues (returned as zeros).
     """
     groups = np.asarray(groups)
+    edges = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
     m = int(groups.max()) + 1 if len(groups) else 0
+    intra = edges[groups[edges[:, 0]] == groups[edges[:, 1]]] if len(edges) else edges
+    _, labels = components(len(groups), intra)
     flags = np.zeros(m, dtype=bool)
     lam = np.zeros(m)
     for g in range(m):  # loop over subgroups, not pairs
-        sub, n = subgraph_edges(edges, np.flatnonzero(groups == g))
-        flags[g] = is_connected(n, sub)
-        lam[g] = algebraic_connectivity(n, sub)
+        members = np.flatnonzero(groups == g)
+        flags[g] = len(np.unique(labels[members])) == 1
+        if flags[g] and lambda2:
+            sub, k = subgraph_edges(intra, members)
+            lam[g] = algebraic_connectivity(k, sub, connected=True)
     return flags, lam

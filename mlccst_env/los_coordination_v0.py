@@ -6,14 +6,14 @@
   actions itself (documented behaviour) and raises package errors on bad ones;
 - ``raw_env``: the env class.
 
-Keyword arguments are those of :class:`~mlccst_env.los_coordination.LOSCoordinationEnv`.
+Keyword arguments are those of :class:`~mlccst_env.envs.LOSCoordinationEnv`.
 """
 
 from __future__ import annotations
 
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from .los_coordination import LOSCoordinationEnv
+from .envs.los_coordination import LOSCoordinationEnv
 
 __all__ = ["env", "parallel_env", "raw_env"]
 

@@ -14,12 +14,12 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from . import graph
-from .geometry import Obstacles, as_points
+from .geometry import GEOM_TOL, Obstacles, as_points
 
 __all__ = [
-    "COLLISION_TOL",
     "is_collision",
     "control_perturbation",
+    "deviation_per_robot",
     "lambda2",
     "min_obstacle_distance",
     "min_robot_distance",
@@ -80,20 +80,21 @@ def subgroup_lambda2(x: np.ndarray, groups: np.ndarray, obstacles: Obstacles, r_
     return graph.subgroup_connectivity(groups, e)[1]
 
 
+def deviation_per_robot(u: np.ndarray, u_hat: np.ndarray) -> np.ndarray:
+    """``|u_i - u_hat_i|^2`` (N,) for controls (N, 2) (no validation: a hot-path helper)."""
+    return ((u - u_hat) ** 2).sum(1)
+
+
 def control_perturbation(u: np.ndarray, u_hat: np.ndarray) -> float:
-    """``(1/N) sum_i |u_i - u_hat_i|^2`` for controls (N, 2)."""
+    """The paper's average control perturbation ``(1/N) sum_i |u_i - u_hat_i|^2`` (N, 2)."""
     u = as_points(u, "u")
     u_hat = as_points(u_hat, "u_hat", len(u))
-    return float(np.sum((u - u_hat) ** 2) / max(len(u), 1))
+    return float(deviation_per_robot(u, u_hat).mean()) if len(u) else 0.0
 
 
-#: metres of round-off allowed before a distance below a limit counts as a collision
-COLLISION_TOL = 1e-9
-
-
-def is_collision(min_robot: float, min_obstacle: float, params) -> bool:
-    """True when robots are closer than ``params.r_safe`` or an obstacle than ``params.r_obs``
-    (beyond :data:`COLLISION_TOL`); the one definition the wrapper, experiments and training
-    share."""
-    return bool(min_robot < params.r_safe - COLLISION_TOL
-                or min_obstacle < params.r_obs - COLLISION_TOL)
+def is_collision(min_robot: float, min_obstacle: float, limits) -> bool:
+    """True when robots are closer than ``limits.r_safe`` or an obstacle than ``limits.r_obs``
+    (beyond :data:`~mlccst_env.geometry.GEOM_TOL`); the one definition the wrapper,
+    experiments and training share."""
+    return bool(min_robot < limits.r_safe - GEOM_TOL
+                or min_obstacle < limits.r_obs - GEOM_TOL)

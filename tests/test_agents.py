@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from mlccst_env.agents import RandomPolicy, TaskPolicy, ZeroPolicy
+from mlccst_env.envs.observation import ObservationLayout, build_observations
 from mlccst_env.errors import InputError
-from mlccst_env.observation import ObservationLayout, build_observations
 from mlccst_env.scenarios import load_scenario
 from mlccst_env.world import World
 
@@ -21,7 +21,7 @@ def test_no_filter_rollout_halves_task_distance_per_subgroup():
     t0 = time.perf_counter()
     for k in range(1500):
         u = policy.team_action(world)
-        assert np.all(np.linalg.norm(u, axis=1) <= sc.params.u_max + 1e-12)
+        assert np.all(np.linalg.norm(u, axis=1) <= sc.limits.u_max + 1e-12)
         world.step(u)
         if k % 10 == 0:
             lost += not world.connectivity().connected
@@ -64,5 +64,5 @@ def test_zero_and_random_policies():
     assert np.all(ZeroPolicy(sc).predict(obs)[0] == 0)
     a = RandomPolicy(sc, seed=1).team_action(world)
     b = RandomPolicy(sc, seed=1).team_action(world)
-    assert np.array_equal(a, b) and np.all(np.abs(a) <= sc.params.u_max)
+    assert np.array_equal(a, b) and np.all(np.abs(a) <= sc.limits.u_max)
     assert RandomPolicy(sc, seed=1).predict(obs[0])[0].shape == (2,)

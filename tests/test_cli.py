@@ -28,7 +28,7 @@ def test_rollout_command_and_rerun_from_summary(tmp_path, capsys):
         assert (out / name).is_file(), name
     summary = json.loads((out / "summary.json").read_text())
     assert summary["config"]["params"] == {"r_comm": 0.55, "solver": "clarabel"}
-    assert summary["params"]["r_comm"] == 0.55
+    assert summary["limits"]["r_comm"] == 0.55 and summary["shield_params"]["solver"] == "clarabel"
     rc = main(["rollout", "--config", str(out / "summary.json"), "--out", str(tmp_path / "b"),
                "--quiet"])
     assert rc == 0
@@ -56,7 +56,7 @@ def test_compare_and_scale_commands(tmp_path, capsys):
     (["rollout", "--method", "bogus"], "invalid choice"),
     (["rollout", "--num-robots", "1", "--steps", "2"], "num_robots"),
     (["rollout", "--scenario", "does/not/exist.toml", "--steps", "2"], "does not exist"),
-    (["rollout", "--param", "r_com=0.5", "--steps", "2"], "unknown shield parameter"),
+    (["rollout", "--param", "r_com=0.5", "--steps", "2"], "unknown parameter 'r_com'"),
     (["rollout", "--param", "r_comm=far", "--steps", "2"], "expects a float"),
     (["rollout", "--snapshots", "1,x"], "--snapshots"),
     (["compare", "--methods", "mlccst", "nope"], "invalid choice"),

@@ -118,8 +118,10 @@ def test_bad_input_raises_package_errors():
     assert isinstance(exc.value, MLCCSTError) and isinstance(exc.value, KeyError)
     with pytest.raises(UnknownAgentError, match="drone_1"):
         env.observation_space("drone_1")
-    with pytest.raises(ConfigError, match="unknown shield parameter.*warp"):
+    with pytest.raises(ConfigError, match="unknown world limit.*warp"):
         los_coordination_v0.parallel_env(params={"warp": 1.0})
+    with pytest.raises(ConfigError, match="gamma.*go to the shield"):  # a filter knob
+        los_coordination_v0.parallel_env(params={"gamma": 5.0})
     with pytest.raises(ConfigError, match="dynamics"):
         los_coordination_v0.parallel_env(dynamics="hovercraft")
     with pytest.raises(ConfigError, match="render_mode"):

@@ -110,7 +110,7 @@ def test_sb3_style_policy_gets_stacked_observations():
     ({"method": "bogus"}, "unknown method"),
     ({"num_robots": 1}, "num_robots"),
     ({"steps": 0}, "steps"),
-    ({"params": {"r_com": 0.5}}, "unknown shield parameter"),
+    ({"params": {"r_com": 0.5}}, "unknown parameter"),
     ({"steps": 10, "snapshots": (11,)}, "snapshot"),
 ])
 def test_config_refuses_bad_values(kwargs, match):

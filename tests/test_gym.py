@@ -6,8 +6,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import mlccst_env  # noqa: F401 - registers the ids
+from mlccst_env.envs.registration import GYM_IDS
 from mlccst_env.errors import InputError
-from mlccst_env.registration import GYM_IDS
 
 IDS = sorted(k for k in gymnasium.registry if k.startswith("mlccst_env/"))
 

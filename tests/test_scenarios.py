@@ -45,8 +45,8 @@ def test_paper_defaults():
     assert sc.num_robots == 40 and sc.num_subgroups == 4
     assert [g.behavior for g in sc.subgroups] == [Behavior.RENDEZVOUS] + [Behavior.CIRCLE] * 3
     assert np.allclose(sc.workspace, [[-1.6, -1.0], [1.6, 1.0]])
-    assert sc.dt == sc.params.dt == 0.033
-    assert sc.params.r_comm == 0.5
+    assert sc.dt == sc.limits.dt == 0.033
+    assert sc.limits.r_comm == 0.5
     sites = sc.sites
     assert np.max(np.linalg.norm(sites[:, None] - sites[None], axis=2)) <= 1.5
 
@@ -59,10 +59,10 @@ def test_paper_counts_and_valid_start(n):
     x = sc.sample_positions(np.random.default_rng(n))
     assert x.shape == (n, 2)
     assert sc.check_positions(x, strict=False) is None
-    e = graph.los_edges(x, sc.obstacles, sc.params.r_comm)
+    e = graph.los_edges(x, sc.obstacles, sc.limits.r_comm)
     assert graph.is_connected(n, e)
     assert graph.subgroup_connectivity(sc.groups, e)[0].all()
-    assert np.all(sc.obstacles.distance(x) >= 2 * sc.params.r_obs)
+    assert np.all(sc.obstacles.distance(x) >= 2 * sc.limits.r_obs)
 
 
 def test_sampling_is_seeded():
@@ -100,10 +100,10 @@ def test_circle_slots_even_and_on_circle():
 def test_toml_roundtrip(tmp_path):
     sc = load_scenario(write(tmp_path, GOOD))
     assert sc.name == "two_rooms" and sc.num_robots == 10
-    assert sc.params.r_comm == 0.6
+    assert sc.limits.r_comm == 0.6
     x = sc.sample_positions(np.random.default_rng(0))
     assert np.allclose(x[:2], [[-1.0, 0.0], [-0.9, 0.1]])
-    assert load_scenario(str(write(tmp_path, GOOD)), r_safe=0.05).params.r_safe == 0.05
+    assert load_scenario(str(write(tmp_path, GOOD)), r_safe=0.05).limits.r_safe == 0.05
 
 
 @pytest.mark.parametrize(
@@ -170,7 +170,7 @@ def test_other_errors(tmp_path):
         load_scenario("nope")
     with pytest.raises(ScenarioError, match="num_robots must be an int >= 4"):
         load_scenario("scale", num_robots=2)
-    with pytest.raises(ConfigError, match="unknown shield parameter"):
+    with pytest.raises(ConfigError, match="unknown world limit"):
         load_scenario("paper", warp=9)
     with pytest.raises(ScenarioError, match="explicit positions"):
         load_scenario(write(tmp_path, GOOD), num_robots=12)

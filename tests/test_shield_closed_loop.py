@@ -18,7 +18,7 @@ def run(method, dynamics="single_integrator", steps=STEPS):
                        method=method)
     env.reset(seed=0)
     base = env.unwrapped
-    world, params = base.world, base.params
+    world, params = base.world, base.limits
     policy = TaskPolicy(base.scenario)
     out = {"collisions": 0, "edge_failures": 0, "disconnected": 0, "fallbacks": 0,
            "perturbation": 0.0, "min_robot": np.inf, "min_obstacle": np.inf}

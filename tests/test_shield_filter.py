@@ -7,7 +7,10 @@ from mlccst_env.errors import ConfigError, InputError
 from mlccst_env.geometry import Obstacles, box
 from mlccst_env.graph import los_edges
 from mlccst_env.shield import MLCCSTFilter, ShieldParams
-from mlccst_env.shield.barriers import SpeedSet
+from mlccst_env.shield.candidates import candidate_graph
+from mlccst_env.shield.rows import problem_rows
+from mlccst_env.shield.speed import SpeedSet
+from mlccst_env.shield.tree import select_tree
 
 OBSTACLES = Obstacles.from_polygons([box([-0.2, -0.6], [0.0, 0.1]), box([0.3, 0.2], [0.5, 0.7])])
 WORKSPACE = np.array([[-1.2, -1.0], [1.2, 1.0]])
@@ -42,11 +45,11 @@ def test_pruned_and_unpruned_give_the_same_u(speed_limit, derivative):
         assert r1.rows_total == r2.rows_total and r1.rows_kept < r2.rows_kept
         np.testing.assert_allclose(u1, u2, atol=1e-5)
         # u1 satisfies every unpruned row and the speed limit
-        graph = full._candidates(x)
-        tree, _ = full._tree(x, u_hat, graph)
-        rows, _ = full._rows(x, tree, graph)
+        graph = candidate_graph(x, full.setup)
+        tree = select_tree(x, u_hat, graph, full.groups, full.setup)
+        rows, _ = problem_rows(x, tree, graph.thickness_of(tree), full.setup)
         assert rows.residual(u1).min() >= -1e-7
-        assert np.all(np.linalg.norm(u1, axis=1) <= full.params.u_max + 1e-9)
+        assert np.all(np.linalg.norm(u1, axis=1) <= full.limits.u_max + 1e-9)
 
 
 def test_unfiltered_method_returns_u_hat():

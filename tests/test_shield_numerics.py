@@ -10,6 +10,7 @@ from scipy.sparse.csgraph import minimum_spanning_tree
 from mlccst_env.graph import is_connected, subgraph_edges
 from mlccst_env.shield import barriers as B
 from mlccst_env.shield.ellipsoid import ellipsoid_matrix, los_barrier
+from mlccst_env.shield.speed import SpeedSet
 from mlccst_env.shield.tree import los_weights, spanning_tree
 
 
@@ -72,7 +73,7 @@ def test_every_barrier_row_is_the_time_derivative_of_its_h():
     obst = B.obstacle_rows(x, samples, 0.1, gamma, 0.2, prune=False)
     o_of = np.tile(np.arange(len(samples)), n)
     check(obst, lambda y: ((y[obst.i] - samples[o_of]) ** 2).sum(1) - 0.01)
-    walls = B.wall_rows(x, ws, 0.05, gamma)
+    walls = B.wall_rows(x, ws[0] + 0.05, ws[1] - 0.05, gamma)
     check(walls, lambda y: np.concatenate([y - ws[0] - 0.05, ws[1] - 0.05 - y], 1).ravel())
     rng_rows = B.range_rows(x, edges, 1.5, gamma, margin=0.01)
     check(rng_rows, lambda y: 1.5**2 - ((y[edges[:, 0]] - y[edges[:, 1]]) ** 2).sum(1))
@@ -180,7 +181,7 @@ def test_negative_intra_weights_still_come_first():
 def test_speed_set_support_matches_vertices_and_projection_lands_inside():
     rng = np.random.default_rng(0)
     for kind in ("box", "polygon"):
-        s = B.SpeedSet(0.2, kind, 12)
+        s = SpeedSet(0.2, kind, 12)
         c = rng.normal(size=(50, 2))
         np.testing.assert_allclose(s.support(c), (c @ s.vertices.T).max(1))
         u = s.project(rng.normal(size=(50, 2)))

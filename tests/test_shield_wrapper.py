@@ -43,7 +43,7 @@ def test_correction_penalty_lowers_the_reward_by_the_robots_own_correction():
         agents = env.unwrapped.possible_agents
         actions = {a: np.array([0.2, 0.2]) for a in agents}
         _, rew, _, _, infos = env.step(actions)
-        rewards.append((rew, infos, env.params.u_max))
+        rewards.append((rew, infos, env.limits.u_max))
     (r0, _, _), (r1, infos, u_max) = rewards
     for a in r0:
         expect = r0[a] - 2.0 * infos[a]["shield"]["deviation"] / u_max**2

@@ -14,10 +14,11 @@ th = pytest.importorskip("torch")
 
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
+from mlccst_env.cli import main as mlccst_main  # noqa: E402
+from mlccst_env.cli.training import train_py_main  # noqa: E402
 from mlccst_env.errors import ConfigError  # noqa: E402
 from mlccst_env.training import TrainConfig, TrainedPolicy, load_trained, train  # noqa: E402
 from mlccst_env.training.adapter import make_vec_env  # noqa: E402
-from mlccst_env.training.cli import main  # noqa: E402
 
 N = 4
 OBS_DIM = 52
@@ -188,8 +189,9 @@ def test_learn_from_sets_buffer_actions(learn_from):
 # ---------------------------------------------------------------------------- CLI / config
 def test_eval_cli_compares_with_scripted(smoke, tmp_path, capsys):
     out, _, _ = smoke
-    rc = main(["--eval", str(out / "final_model.zip"), "--eval-seeds", "5", "--eval-steps",
-               "12", "--no-animation", "--no-progress", "--out", str(tmp_path)])
+    rc = train_py_main(["--eval", str(out / "final_model.zip"), "--eval-seeds", "5",
+                        "--eval-steps", "12", "--no-animation", "--no-progress", "--out",
+                        str(tmp_path)])
     assert rc == 0
     text = capsys.readouterr().out
     assert "| trained |" in text and "| scripted |" in text
@@ -207,9 +209,11 @@ def test_config_rejects_bad_values():
         TrainConfig(shield="cbf")
     with pytest.raises(ConfigError, match="unknown training config key"):
         TrainConfig.from_dict({"timesteps": 10, "lr": 1})
-    with pytest.raises(ConfigError, match="unknown shield parameter"):
+    with pytest.raises(ConfigError, match="unknown parameter"):
         TrainConfig(params={"r_com": 0.5})
-    assert main(["--timesteps", "0", "--no-progress"]) == 2
+    # a bad value is exit status 1 and the same through train.py and `mlccst train`
+    assert train_py_main(["--timesteps", "0", "--no-progress"]) == 1
+    assert mlccst_main(["train", "--timesteps", "0", "--no-progress"]) == 1
 
 
 def test_scripted_return_reference():

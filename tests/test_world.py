@@ -21,8 +21,8 @@ def test_step_and_clip(world):
     assert np.allclose(world.positions, x0 + 0.033 * u)
     for _ in range(2000):
         world.step(np.tile([-0.2, 0.2], (40, 1)))
-    lo = world.workspace[0] + world.params.r_wall
-    hi = world.workspace[1] - world.params.r_wall
+    lo = world.workspace[0] + world.limits.r_wall
+    hi = world.workspace[1] - world.limits.r_wall
     assert np.allclose(world.positions, [lo[0], hi[1]])
     with pytest.raises(InputError, match=r"\(40, 2\)"):
         world.step(np.zeros((39, 2)))
@@ -30,22 +30,43 @@ def test_step_and_clip(world):
         world.step(np.full((40, 2), np.nan))
 
 
-def test_connectivity_matches_graph_module(world):
+def _brute_lambda2(adj: np.ndarray) -> float:
+    """Oracle: lambda_2 of a dense adjacency, 0 for a disconnected (or 1-vertex) graph."""
+    n = len(adj)
+    if n <= 1:
+        return 0.0
+    lap = np.diag(adj.sum(1)) - adj
+    vals = np.linalg.eigvalsh(lap)
+    reach = np.linalg.matrix_power(adj + np.eye(n), n) > 0  # transitive closure
+    return float(vals[1]) if reach.all() else 0.0
+
+
+def test_connectivity_matches_brute_force(world):
     rng = np.random.default_rng(1)
     for _ in range(30):
         world.step(rng.uniform(-0.2, 0.2, (40, 2)) * 5)
         c = world.connectivity()
         assert world.connectivity() is c  # cached until the next step
-        e = graph.los_edges(world.positions, world.obstacles, 0.5)
+        x = world.positions
+        e = graph.los_edges(x, world.obstacles, 0.5)
         assert np.array_equal(world.los_edges(), e)
-        flags, lam = graph.subgroup_connectivity(world.groups, e)
-        assert c.connected == graph.is_connected(40, e)
-        assert c.lambda2 == graph.algebraic_connectivity(40, e)
-        assert c.subgroup_connected == tuple(bool(f) for f in flags)
-        assert c.subgroup_lambda2 == tuple(float(v) for v in lam)
-        assert c.min_obstacle_distance == pytest.approx(world.obstacles.distance(
-            world.positions).min())
-        assert c.num_edges == len(e)
+        # oracle: all pairs within range whose segment misses every obstacle, by brute force
+        adj = np.zeros((40, 40))
+        for i in range(40):
+            for j in range(i + 1, 40):
+                if np.linalg.norm(x[i] - x[j]) <= 0.5 and not world.obstacles.segments_occluded(
+                        x[i:i + 1], x[j:j + 1])[0]:
+                    adj[i, j] = adj[j, i] = 1.0
+        assert c.num_edges == int(adj.sum() / 2)
+        lam = _brute_lambda2(adj)
+        assert c.connected == (lam > 0)
+        assert c.lambda2 == pytest.approx(lam, abs=1e-9)
+        for g in range(4):
+            m = np.flatnonzero(world.groups == g)
+            lam_g = _brute_lambda2(adj[np.ix_(m, m)])
+            assert c.subgroup_connected[g] == (lam_g > 0)
+            assert c.subgroup_lambda2[g] == pytest.approx(lam_g, abs=1e-9)
+        assert c.min_obstacle_distance == pytest.approx(world.obstacles.distance(x).min())
 
 
 def test_unicycle_world_and_samples():

@@ -25,19 +25,19 @@ nearest). Defaults: ``k_p = 2.0 1/s``, ``k_c = 1.0 1/s``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from ..envs.observation import ObservationLayout
 from ..errors import InputError
-from ..observation import ObservationLayout
-from ..scenarios import Behavior, Scenario
+from ..world.limits import saturate
+from ..world.tasks import Behavior
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..scenarios import Scenario
 
 __all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
-
-
-def saturate(u: np.ndarray, u_max: float) -> np.ndarray:
-    """Scale each row of ``u`` (N, 2) down to norm ``<= u_max`` (direction kept)."""
-    norm = np.linalg.norm(u, axis=-1, keepdims=True)
-    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-12))
 
 
 class _Policy:
@@ -45,7 +45,7 @@ class _Policy:
 
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None):
         self.scenario = scenario
-        self.u_max = scenario.params.u_max
+        self.u_max = scenario.limits.u_max
         self.layout = layout or ObservationLayout(scenario.num_subgroups)
 
     def _act_obs(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface

@@ -87,9 +87,9 @@ def run_compare(config: RolloutConfig, methods: Sequence[str] = DEFAULT_METHODS,
     if out is not None:
         from .plots import compare_figure, snapshot_grid
 
-        params = first.summary["params"]
+        limits = first.summary["limits"]
         paths["figure"] = compare_figure({m: r.records for m, r in results.items()},
-                                         out / "compare.png", params["r_safe"], params["r_obs"])
+                                         out / "compare.png", limits["r_safe"], limits["r_obs"])
         (out / "compare.md").write_text(md)
         paths["markdown"] = out / "compare.md"
         paths["json"] = write_json(out / "compare.json", {

@@ -12,17 +12,18 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from .. import validation as V
 from ..errors import ConfigError
-from ..shield.params import METHODS, ShieldParams
+from ..shield.params import METHODS, ShieldParams, split_params
+from ..world import DYNAMICS, WorldLimits
 
-__all__ = ["DYNAMICS", "RolloutConfig", "parse_param", "parse_snapshots"]
+__all__ = ["RolloutConfig", "parse_param", "parse_snapshots"]
 
-DYNAMICS = ("single_integrator", "unicycle")
 _TYPES = {"float": float, "int": int, "str": str, "bool": bool}
 
 
 @dataclass(frozen=True)
-class RolloutConfig:
+class RolloutConfig(V.ConfigMixin):
     """One episode of the nominal task policy through one shield method.
 
     :param scenario: built-in scenario name (``"paper"``) or a TOML file path.
@@ -30,9 +31,10 @@ class RolloutConfig:
     :param method: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"``.
     :param dynamics: ``"single_integrator"`` or ``"unicycle"``.
     :param steps: number of control steps T >= 1.
-    :param seed: seed of the env's start-state generator.
-    :param params: :class:`~mlccst_env.shield.ShieldParams` overrides (e.g. ``{"r_comm": 0.6,
-        "solver": "osqp"}``); they go to the env, so the world and the filter agree.
+    :param seed: seed of the env's start-state generator (an integer >= 0).
+    :param params: overrides of :class:`~mlccst_env.world.WorldLimits` (they go to the env,
+        so the world and the filter agree) and of :class:`~mlccst_env.shield.ShieldParams`
+        (they go to the shield), in one mapping, e.g. ``{"r_comm": 0.6, "solver": "osqp"}``.
     :param save_trajectory: also write ``trajectory.npz`` (DESIGN.md section 5).
     :param animation: write ``rollout.gif`` (and ``rollout.mp4`` if imageio-ffmpeg is installed).
     :param frame_stride: render every ``frame_stride``-th step into the animation (plus t = 0
@@ -41,6 +43,8 @@ class RolloutConfig:
     :param fps: animation frame rate.
     :param snapshots: steps (0..T) written as ``snapshot_tNNNN.png``.
     """
+
+    config_kind = "rollout config"
 
     scenario: str = "paper"
     num_robots: int | None = None
@@ -59,63 +63,41 @@ class RolloutConfig:
     def __post_init__(self):
         object.__setattr__(self, "scenario", str(self.scenario))
         object.__setattr__(self, "params", dict(self.params or {}))
-        object.__setattr__(self, "snapshots", tuple(int(s) for s in self.snapshots))
-        if self.method not in METHODS:
-            raise ConfigError(f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
-        if self.dynamics not in DYNAMICS:
-            raise ConfigError(
-                f"unknown dynamics {self.dynamics!r}; choose from {', '.join(DYNAMICS)}")
-        if self.num_robots is not None and not (_is_int(self.num_robots) and self.num_robots >= 2):
-            raise ConfigError(f"num_robots must be an integer >= 2, got {self.num_robots!r}")
+        try:
+            snaps = tuple(int(s) for s in self.snapshots)
+        except (TypeError, ValueError):
+            raise ConfigError(f"snapshots must be step numbers, got {self.snapshots!r}") from None
+        object.__setattr__(self, "snapshots", snaps)
+        V.choice("", "method", self.method, METHODS)
+        V.choice("", "dynamics", self.dynamics, DYNAMICS)
+        if self.num_robots is not None:
+            V.integer("", "num_robots", self.num_robots, low=2)
         for name, low in (("steps", 1), ("frame_stride", 1), ("frame_width", 64), ("fps", 1)):
-            v = getattr(self, name)
-            if not (_is_int(v) and v >= low):
-                raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
-        if not _is_int(self.seed):
-            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+            V.integer("", name, getattr(self, name), low=low)
+        V.integer("", "seed", self.seed, low=0)
+        V.boolean("", "save_trajectory", self.save_trajectory)
+        V.boolean("", "animation", self.animation)
         bad = [s for s in self.snapshots if not 0 <= s <= self.steps]
         if bad:
             raise ConfigError(f"snapshot steps {bad} are outside 0..{self.steps}")
-        unknown = sorted(set(self.params) - set(ShieldParams.field_names()))
-        if unknown:
-            raise ConfigError(f"unknown shield parameter(s) {unknown}; known: "
-                              f"{', '.join(ShieldParams.field_names())}")
+        split_params(self.params)  # unknown names fail here, before any work
 
-    def replace(self, **changes) -> RolloutConfig:
-        return dataclasses.replace(self, **changes)
-
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able dict (inverse of :meth:`from_dict`)."""
-        d = dataclasses.asdict(self)
-        d["snapshots"] = list(self.snapshots)
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> RolloutConfig:
-        """Rebuild from :meth:`to_dict` output; an unknown key raises :class:`ConfigError`."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"a rollout config must be a JSON object, got {type(data).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"unknown rollout config key(s) {unknown}; known: "
-                              f"{', '.join(sorted(names))}")
-        return cls(**data)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
+    def split_params(self) -> tuple[dict[str, Any], dict[str, Any]]:
+        """(world-limit overrides for the env, shield knobs for the wrapper)."""
+        return split_params(self.params)
 
 
 def parse_param(text: str) -> tuple[str, Any]:
-    """Parse ``"name=value"`` into a typed ShieldParams override (``"r_comm=0.6"``)."""
+    """Parse ``"name=value"`` into a typed world-limit or shield override (``"r_comm=0.6"``)."""
     name, sep, raw = text.partition("=")
     name, raw = name.strip(), raw.strip()
     if not sep or not name:
-        raise ConfigError(f"shield parameter must look like NAME=VALUE, got {text!r}")
-    fields = {f.name: f for f in dataclasses.fields(ShieldParams)}
+        raise ConfigError(f"parameter must look like NAME=VALUE, got {text!r}")
+    fields = {f.name: f for cls in (WorldLimits, ShieldParams) for f in dataclasses.fields(cls)}
     if name not in fields:
-        raise ConfigError(f"unknown shield parameter {name!r}; known: {', '.join(fields)}")
+        raise ConfigError(f"unknown parameter {name!r}; world limits: "
+                          f"{', '.join(WorldLimits.field_names())}; shield parameters: "
+                          f"{', '.join(ShieldParams.field_names())}")
     kind = _TYPES.get(str(fields[name].type), str)
     try:
         if kind is bool:
@@ -125,7 +107,7 @@ def parse_param(text: str) -> tuple[str, Any]:
         return name, kind(raw)
     except ValueError:
         raise ConfigError(
-            f"shield parameter {name} expects a {kind.__name__}, got {raw!r}") from None
+            f"parameter {name} expects a {kind.__name__}, got {raw!r}") from None
 
 
 def parse_snapshots(text: str) -> tuple[int, ...]:

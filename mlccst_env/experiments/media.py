@@ -27,7 +27,7 @@ class MediaWriter:
     """Collects frames and snapshots during a rollout (see the module docstring)."""
 
     def __init__(self, scenario, config, out_dir: Path):
-        from ..rendering import Renderer
+        from ..envs.rendering import Renderer
 
         ws = scenario.workspace
         aspect = float((ws[1, 1] - ws[0, 1]) / (ws[1, 0] - ws[0, 0]))

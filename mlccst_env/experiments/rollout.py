@@ -17,9 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import __version__
+from .._version import __version__
 from ..los_coordination_v0 import parallel_env
 from ..metrics import is_collision
+from ..shield.report import FALLBACK_STATUSES
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
 from .records import write_csv, write_json
@@ -89,12 +90,12 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
     from tqdm.auto import tqdm
 
     out = None if out_dir is None else Path(out_dir)
+    limit_overrides, knobs = config.split_params()
     env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
-                       dynamics=config.dynamics, max_steps=config.steps,
-                       params=dict(config.params))
-    shield = MLCCSTShield(env, method=config.method)
+                       dynamics=config.dynamics, max_steps=config.steps, params=limit_overrides)
+    shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
-    scenario, params = base.scenario, shield.params
+    scenario, limits = base.scenario, base.limits
     obs, _ = shield.reset(seed=config.seed)
     world = base.world
     if policy is None:
@@ -131,8 +132,7 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
             edges = rep.edges if config.method != "none" else np.zeros((0, 2), dtype=np.int64)
             tree[t - 1, : len(edges)] = edges[: n - 1]
             positions[t] = world.positions
-            records.append(_record(t, world, rep, shield.last_applied, shield.last_nominal,
-                                   params, len(edges)))
+            records.append(_record(t, world, rep, limits, len(edges)))
             if media is not None:
                 media.observe(world, edges, t)
             bar.update(1)
@@ -148,14 +148,15 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
         "groups": np.asarray(scenario.groups, dtype=np.int64), "tree_edges": tree,
         "obstacle_vertices": np.asarray(obstacles.vertices, dtype=float),
         "obstacle_offsets": np.asarray(obstacles.offsets, dtype=np.int64),
-        "r_comm": np.float64(params.r_comm), "r_safe": np.float64(params.r_safe),
-        "r_obs": np.float64(params.r_obs), "dt": np.float64(scenario.dt),
+        "r_comm": np.float64(limits.r_comm), "r_safe": np.float64(limits.r_safe),
+        "r_obs": np.float64(limits.r_obs), "dt": np.float64(limits.dt),
     }
     summary = {
         "config": config.to_dict(),
         "scenario_name": scenario.name,
         "num_robots": n,
-        "params": params.to_dict(),
+        "limits": limits.to_dict(),
+        "shield_params": shield.params.to_dict(),
         "versions": _versions(),
         "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "aggregates": dict(summarize(records), wall_time_s=wall,
@@ -174,9 +175,9 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
     return RolloutResult(config, records, summary, paths, trajectory)
 
 
-def _record(t, world, rep, u, u_hat, params, num_enforced) -> dict:
+def _record(t, world, rep, limits, num_enforced) -> dict:
     c = world.connectivity()
-    collision = is_collision(c.min_robot_distance, c.min_obstacle_distance, params)
+    collision = is_collision(c.min_robot_distance, c.min_obstacle_distance, limits)
     return {
         "step": t,
         "min_robot_distance": c.min_robot_distance,
@@ -186,7 +187,7 @@ def _record(t, world, rep, u, u_hat, params, num_enforced) -> dict:
         "min_subgroup_lambda2": float(min(c.subgroup_lambda2)),
         "connected": bool(c.connected),
         "subgroups_connected": bool(all(c.subgroup_connected)),
-        "perturbation": float(np.sum((u - u_hat) ** 2) / len(u)),
+        "perturbation": rep.deviation,
         "filter_ms": 1e3 * rep.time_total,
         "status": rep.status,
         "num_enforced": int(num_enforced),
@@ -226,7 +227,7 @@ def summarize(records: list[dict]) -> dict:
         "globally_disconnected_steps": int(np.sum(~conn)),
         "subgroup_disconnected_steps": int(np.sum(~sub)),
         "collision_steps": int(col("collision").sum()),
-        "fallbacks": int(sum(s in ("relaxed", "zero") for s in statuses)),
+        "fallbacks": int(sum(s in FALLBACK_STATUSES for s in statuses)),
         "backtracks": int(col("backtracks").sum()),
     }
 

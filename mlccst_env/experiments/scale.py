@@ -35,7 +35,7 @@ import numpy as np
 
 from ..errors import ConfigError, require
 from ..scenarios import load_scenario
-from ..shield.params import METHODS
+from ..shield.params import METHODS, split_params
 from .compare import DEFAULT_METHODS
 from .config import RolloutConfig
 from .records import CsvAppender, markdown_table, read_csv, write_csv, write_json
@@ -122,10 +122,11 @@ def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenar
     specs = [TrialSpec(n, seed, m, str(scenario), steps, dynamics, dict(params or {}))
              for n in dict.fromkeys(sizes) for seed in range(trials)
              for m in dict.fromkeys(methods)]
+    limit_overrides, _ = split_params(params)
     for n in dict.fromkeys(sizes):  # fail fast, before any worker starts
         TrialSpec(n, 0, methods[0], str(scenario), steps, dynamics,
                   dict(params or {})).rollout_config()
-        load_scenario(str(scenario), n, **dict(params or {}))
+        load_scenario(str(scenario), n, **limit_overrides)
     return specs
 
 
@@ -251,8 +252,9 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
 
         paths["csv"] = out / "scale.csv"
         if stats and figure:
+            limit_overrides, _ = split_params(params)
             r_safe = load_scenario(str(scenario), specs[0].size,
-                                   **dict(params or {})).params.r_safe
+                                   **limit_overrides).limits.r_safe
             paths["figure"] = scale_figure(stats, out / "scale.png", r_safe)
         (out / "scale.md").write_text(md)
         paths["markdown"] = out / "scale.md"

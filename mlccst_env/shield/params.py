@@ -1,19 +1,28 @@
-"""Typed, validated parameters of the MLCCST filter.
+"""The filter's own knobs: :class:`ShieldParams` (typed, frozen, validated).
 
-Every default lives here, chosen for the Robotarium scale (3.2 m x 2 m arena, dt = 0.033 s,
-speed limit 0.2 m/s) and listed in the README's "Defaults" table.
+The physical limits the filter enforces (``r_comm``, ``r_safe``, ``r_obs``, ``r_wall``,
+``u_max``, ``dt``, ``spacing``) are not knobs: they belong to the world
+(:class:`~mlccst_env.world.WorldLimits`) and are handed to the filter with the obstacles.
+The old form that put them here, ``ShieldParams(r_comm=0.6)``, still works for a
+deprecation period (a :class:`DeprecationWarning`; the filter picks the values up).
+
+Defaults are chosen for the Robotarium scale and listed in the README's "Defaults" table.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from .. import validation as V
 from ..errors import ConfigError
+from ..world.limits import LIMIT_NAMES, WorldLimits
 
-__all__ = ["ShieldParams", "METHODS", "SPEED_LIMITS", "LOS_DERIVATIVES"]
+__all__ = ["LOS_DERIVATIVES", "METHODS", "SPEED_LIMITS", "ShieldParams", "check_compatible",
+           "resolve_limits", "split_params"]
 
 METHODS = ("mlccst", "fixed", "mccst", "none")
 SPEED_LIMITS = ("box", "polygon")
@@ -22,24 +31,17 @@ LOS_DERIVATIVES = ("paper", "exact")
 
 @dataclass(frozen=True)
 class ShieldParams:
-    """Parameters of :class:`~mlccst_env.shield.MLCCSTFilter`.
+    """Knobs of :class:`~mlccst_env.shield.MLCCSTFilter`.
 
-    :param r_comm: communication range R_c (m): an edge exists within it (true range; the
-        range rows keep enforced edges inside it at every *simulated* step, see ``dt``).
-    :param r_safe: minimum robot-robot center distance R_s (m); the paper's 0.04 m.
-    :param r_obs: minimum exact distance from a robot to any obstacle (m). The sample rows use
-        the inflated radius ``sqrt(r_obs^2 + (spacing/2)^2)`` so the exact distance to the
-        polygon edges, not only to the samples, stays >= r_obs.
-    :param r_wall: minimum distance to the workspace border (m) (linear rows, exact).
-    :param gamma: class-K gain of every barrier row ``dh/dt + gamma h >= margin``. Must satisfy
-        ``gamma * dt <= 1``: then the rows of the convex barriers (robot-robot, robot-obstacle,
-        wall) are exact in discrete time, ``h(x + dt u) >= (1 - gamma dt) h(x) >= 0``.
+    :param gamma: class-K gain of every barrier row ``dh/dt + gamma h >= margin``. Together
+        with the world's ``dt`` it must satisfy ``gamma * dt <= 1`` (checked where the two
+        meet, in the filter): then the rows of the convex barriers (robot-robot,
+        robot-obstacle, wall) are exact in discrete time, ``h(x + dt u) >= (1 - gamma dt) h(x)``.
     :param delta: LOS ellipsoid thickness (m), the semi-minor axis of the paper's MVEE. Each
         enforced edge uses ``min(delta, clearance_fraction * clearance)`` where clearance is the
         exact segment-to-obstacle distance, so an edge that is clear never has a sample inside
         its ellipsoid (the door trap) and is never penalised.
     :param clearance_fraction: see ``delta``; in (0, 1).
-    :param u_max: speed limit |u_i| <= u_max (m/s).
     :param speed_limit: ``"polygon"`` (default: an inscribed regular polygon with
         ``polygon_sides`` sides, within ``cos(pi/sides)`` of the disk, 98.1 % at 16 sides) or
         ``"box"`` (each component in +-u_max/sqrt(2): simple bounds, but only 63.7 % of the
@@ -53,9 +55,7 @@ class ShieldParams:
         working set has ~1,000 rows and clarabel takes half of daqp's time. proxqp reports
         false primal infeasibility on these problems through qpsolvers' functional API and
         needs 10-60 ms at tight tolerances (``"proxqp"`` stays available and is driven through
-        proxsuite's own API, see ``shield.qp``).
-    :param spacing: obstacle boundary sample spacing (m).
-    :param dt: control period (s) the discrete-time margins are sized for.
+        proxsuite's own API, see ``shield.qp.backends``).
     :param los_derivative: ``"paper"`` (Q treated as constant, the paper's row) or ``"exact"``
         (includes dQ/dt from the motion of both endpoints).
     :param los_margin: scale of the LOS rows' discrete-time margin
@@ -68,19 +68,12 @@ class ShieldParams:
     :param slack_weight: weight of the slack of relaxed connectivity rows in the fallback QP.
     """
 
-    r_comm: float = 0.5
-    r_safe: float = 0.04
-    r_obs: float = 0.04
-    r_wall: float = 0.02
     gamma: float = 10.0
     delta: float = 0.05
     clearance_fraction: float = 0.9
-    u_max: float = 0.2
     speed_limit: str = "polygon"
     polygon_sides: int = 16
     solver: str = "auto"
-    spacing: float = 0.02
-    dt: float = 0.033
     los_derivative: str = "paper"
     los_margin: float = 1.0
     prune: bool = True
@@ -90,75 +83,50 @@ class ShieldParams:
     slack_weight: float = 1e4
 
     def __post_init__(self):
-        positive = ("r_comm", "r_safe", "r_obs", "gamma", "delta", "u_max", "spacing", "dt")
-        for name in positive:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ConfigError(f"ShieldParams.{name} must be a finite number > 0, got {v!r}")
-        if not (math.isfinite(self.r_wall) and self.r_wall >= 0):
-            raise ConfigError(f"ShieldParams.r_wall must be >= 0, got {self.r_wall!r}")
-        if self.r_safe >= self.r_comm:
-            raise ConfigError(
-                f"ShieldParams.r_safe ({self.r_safe}) must be smaller than r_comm ({self.r_comm})"
-            )
-        if self.gamma * self.dt > 1.0 + 1e-12:
-            raise ConfigError(
-                f"ShieldParams.gamma * dt must be <= 1 for the discrete-time guarantee, got "
-                f"gamma={self.gamma}, dt={self.dt} (gamma <= {1 / self.dt:.3g})"
-            )
-        if not 0 < self.clearance_fraction < 1:
-            raise ConfigError(
-                f"ShieldParams.clearance_fraction must be in (0, 1), got {self.clearance_fraction}"
-            )
-        if self.speed_limit not in SPEED_LIMITS:
-            raise ConfigError(
-                f"ShieldParams.speed_limit must be one of {SPEED_LIMITS}, got {self.speed_limit!r}"
-            )
-        if not (isinstance(self.polygon_sides, int) and self.polygon_sides >= 4):
-            raise ConfigError(
-                f"ShieldParams.polygon_sides must be an int >= 4, got {self.polygon_sides!r}"
-            )
-        if self.los_derivative not in LOS_DERIVATIVES:
-            raise ConfigError(
-                f"ShieldParams.los_derivative must be one of {LOS_DERIVATIVES}, "
-                f"got {self.los_derivative!r}"
-            )
+        own = "ShieldParams"
+        for name in ("gamma", "delta", "slack_weight"):
+            object.__setattr__(self, name, V.number(own, name, getattr(self, name), low=0.0,
+                                                    low_open=True))
+        object.__setattr__(self, "clearance_fraction", V.number(
+            own, "clearance_fraction", self.clearance_fraction, low=0.0, high=1.0,
+            low_open=True, high_open=True))
+        object.__setattr__(self, "los_margin", V.number(own, "los_margin", self.los_margin,
+                                                        low=0.0))
+        object.__setattr__(self, "penalty", V.number(own, "penalty", self.penalty, high=0.0,
+                                                     high_open=True))
+        V.choice(own, "speed_limit", self.speed_limit, SPEED_LIMITS)
+        V.choice(own, "los_derivative", self.los_derivative, LOS_DERIVATIVES)
+        V.integer(own, "polygon_sides", self.polygon_sides, low=4)
+        V.integer(own, "max_backtracks", self.max_backtracks, low=0)
+        V.boolean(own, "prune", self.prune)
+        V.boolean(own, "verify", self.verify)
         if not isinstance(self.solver, str) or not self.solver:
             raise ConfigError(f"ShieldParams.solver must be a solver name, got {self.solver!r}")
-        if not (isinstance(self.max_backtracks, int) and self.max_backtracks >= 0):
-            raise ConfigError(
-                f"ShieldParams.max_backtracks must be an int >= 0, got {self.max_backtracks!r}"
-            )
-        if not (math.isfinite(self.los_margin) and self.los_margin >= 0):
-            raise ConfigError(f"ShieldParams.los_margin must be >= 0, got {self.los_margin!r}")
-        if not self.penalty < 0:
-            raise ConfigError(f"ShieldParams.penalty must be < 0, got {self.penalty}")
 
-    # ------------------------------------------------------------------ derived quantities
-    @property
-    def r_obs_samples(self) -> float:
-        """Radius kept from each boundary sample so the exact edge distance stays >= r_obs."""
-        return math.sqrt(self.r_obs**2 + (0.5 * self.spacing) ** 2)
+    def __getattr__(self, name: str):  # only reached for names that are not fields
+        if name in LIMIT_NAMES:
+            raise AttributeError(
+                f"ShieldParams no longer holds {name!r}, a world limit: read it from "
+                f"WorldLimits (filter.limits.{name}, env.unwrapped.limits.{name})")
+        raise AttributeError(f"'ShieldParams' object has no attribute {name!r}")
 
     @property
-    def pair_speed(self) -> float:
-        """Largest |u_i - u_j| the speed limit allows (2 u_max)."""
-        return 2.0 * self.u_max
-
-    @property
-    def range_margin(self) -> float:
-        """Constant on the range rows, ``dt (2 u_max)^2``: bounds the dropped O(dt^2) term."""
-        return self.dt * self.pair_speed**2
+    def legacy_limits(self) -> dict[str, float]:
+        """World limits given to this object in the deprecated form (empty normally)."""
+        return dict(self.__dict__.get("_legacy_limits", {}))
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
         return tuple(f.name for f in dataclasses.fields(cls))
 
     @classmethod
-    def from_dict(cls, values: dict[str, Any] | None = None, **overrides) -> ShieldParams:
+    def from_dict(cls, values: Mapping[str, Any] | None = None, **overrides) -> ShieldParams:
         """Build from a mapping; an unknown key raises :class:`ConfigError` naming it."""
+        if values is not None and not isinstance(values, Mapping):
+            raise ConfigError(f"shield parameters must be a mapping of name -> value, got "
+                              f"{type(values).__name__} {values!r}")
         merged = dict(values or {}, **overrides)
-        unknown = sorted(set(merged) - set(cls.field_names()))
+        unknown = sorted(set(merged) - set(cls.field_names()) - set(LIMIT_NAMES))
         if unknown:
             raise ConfigError(
                 f"unknown shield parameter(s) {unknown}; known: {', '.join(cls.field_names())}"
@@ -166,7 +134,76 @@ class ShieldParams:
         return cls(**merged)
 
     def replace(self, **changes) -> ShieldParams:
-        return ShieldParams.from_dict(dataclasses.asdict(self), **changes)
+        out = ShieldParams.from_dict(self.to_dict(), **changes)
+        if self.legacy_limits:
+            object.__setattr__(out, "_legacy_limits", dict(self.legacy_limits,
+                                                           **out.legacy_limits))
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
+
+
+_generated_init = ShieldParams.__init__
+
+
+def _init(self, *args, **kwargs) -> None:
+    legacy = {k: kwargs.pop(k) for k in LIMIT_NAMES if k in kwargs}
+    _generated_init(self, *args, **kwargs)
+    if legacy:
+        warnings.warn(
+            f"ShieldParams({', '.join(f'{k}=...' for k in legacy)}): world limits are no longer "
+            "filter parameters; pass WorldLimits(...) as MLCCSTFilter(..., limits=...) (this "
+            "form will be removed in 0.4)", DeprecationWarning, stacklevel=2)
+        WorldLimits.from_dict(legacy)  # validate now, name the bad value
+        if "dt" in legacy:
+            check_compatible(self, WorldLimits.from_dict(legacy))
+        object.__setattr__(self, "_legacy_limits", legacy)
+
+
+ShieldParams.__init__ = _init  # type: ignore[method-assign]
+
+
+def check_compatible(params: ShieldParams, limits: WorldLimits) -> None:
+    """Raise :class:`ConfigError` unless ``gamma * dt <= 1`` (the discrete-time guarantee)."""
+    if params.gamma * limits.dt > 1.0 + 1e-12:
+        raise ConfigError(
+            f"ShieldParams.gamma * dt must be <= 1 for the discrete-time guarantee, got "
+            f"gamma={params.gamma}, dt={limits.dt} (gamma <= {1 / limits.dt:.3g})")
+
+
+def split_params(values: Mapping[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split a mixed mapping (``mlccst --param``, run configs) into (world limits, knobs).
+
+    An unknown name raises :class:`ConfigError` listing both kinds.
+    """
+    if values is None:
+        return {}, {}
+    if not isinstance(values, Mapping):
+        raise ConfigError(f"parameters must be a mapping of name -> value, got "
+                          f"{type(values).__name__} {values!r}")
+    knobs = set(ShieldParams.field_names())
+    unknown = sorted(set(values) - knobs - set(LIMIT_NAMES))
+    if unknown:
+        raise ConfigError(f"unknown parameter(s) {unknown}; world limits: "
+                          f"{', '.join(LIMIT_NAMES)}; shield parameters: "
+                          f"{', '.join(ShieldParams.field_names())}")
+    limits = {k: v for k, v in values.items() if k in LIMIT_NAMES}
+    return limits, {k: v for k, v in values.items() if k in knobs}
+
+
+def resolve_limits(limits: WorldLimits | Mapping[str, Any] | None,
+                   legacy: Mapping[str, Any]) -> WorldLimits:
+    """The filter's :class:`WorldLimits` from what it was given (new and deprecated forms)."""
+    if limits is None:
+        return WorldLimits.from_dict(legacy)
+    if isinstance(limits, Mapping):
+        limits = WorldLimits.from_dict(limits)
+    if not isinstance(limits, WorldLimits):
+        raise ConfigError(f"limits must be WorldLimits or a dict, got {type(limits).__name__}")
+    if legacy:
+        clash = {k: v for k, v in legacy.items() if getattr(limits, k) != float(v)}
+        if clash:
+            raise ConfigError(f"world limits given twice with different values: {clash} "
+                              f"(deprecated form) vs limits={limits}")
+    return limits

@@ -34,13 +34,19 @@ positive and distinct, which sidesteps csgraph's rule that zero weights are miss
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
 from .ellipsoid import edge_frames
 
-__all__ = ["connectivity_weights", "los_weights", "spanning_tree", "tree_order"]
+if TYPE_CHECKING:  # pragma: no cover
+    from .candidates import CandidateGraph
+    from .setup import FilterSetup
+
+__all__ = ["connectivity_weights", "los_weights", "select_tree", "spanning_tree", "tree_order"]
 
 
 def connectivity_weights(x, u_hat, edges, r_comm, gamma) -> np.ndarray:
@@ -99,3 +105,15 @@ def spanning_tree(n: int, edges, groups, weights, penalised) -> np.ndarray:
     mst = minimum_spanning_tree(graph).tocoo()
     tree = np.sort(np.stack([mst.row, mst.col], axis=1).astype(np.int64), axis=1)
     return tree[np.lexsort((tree[:, 1], tree[:, 0]))]
+
+
+def select_tree(x: np.ndarray, u_hat: np.ndarray, graph: CandidateGraph, groups: np.ndarray,
+                setup: FilterSetup) -> np.ndarray:
+    """Stage 2 of the filter: the subgroup-first tree (T, 2) of the candidate graph, weighted
+    by w^d (+ w^los for the LOS methods) under the nominal control ``u_hat``."""
+    p, lim = setup.params, setup.limits
+    w = connectivity_weights(x, u_hat, graph.edges, lim.r_comm, p.gamma)
+    if setup.uses_los and setup.has_samples:
+        w = w + los_weights(x, u_hat, graph.edges, graph.delta, setup.sample_mean,
+                            setup.sample_cov, p.gamma)
+    return spanning_tree(len(x), graph.edges, groups, w, graph.penalised)

@@ -96,7 +96,8 @@ def make_parallel_env(config: TrainConfig, index: int = 0, render_mode: str | No
     from ..wrappers import MLCCSTShield
 
     env = parallel_env(**config.env_kwargs(), render_mode=render_mode)
-    env = MLCCSTShield(env, method=config.shield, correction_penalty=config.correction_penalty)
+    env = MLCCSTShield(env, method=config.shield, correction_penalty=config.correction_penalty,
+                       **config.shield_kwargs())
     return StepRecorder(env, index=index)
 
 

@@ -8,21 +8,21 @@ trained in.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+from .. import validation as V
 from ..errors import ConfigError
-from ..shield.params import METHODS, ShieldParams
+from ..shield.params import METHODS, split_params
+from ..world.dynamics import DYNAMICS
 
 __all__ = ["LEARN_FROM", "TrainConfig"]
 
 LEARN_FROM = ("nominal", "applied")
-DYNAMICS = ("single_integrator", "unicycle")
 
 
 @dataclass(frozen=True)
-class TrainConfig:
+class TrainConfig(V.ConfigMixin):
     """One PPO run with one policy shared by all robots (each robot is one vec-env slot).
 
     Environment:
@@ -40,7 +40,8 @@ class TrainConfig:
     :param correction_penalty: weight c of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
         on each robot's own correction (0 = off).
     :param disconnect_penalty: the env's penalty when the LOS graph is disconnected.
-    :param params: :class:`~mlccst_env.shield.ShieldParams` overrides, given to the env.
+    :param params: world-limit overrides (given to the env) and shield knobs (given to the
+        shield) in one mapping, as for :class:`~mlccst_env.experiments.RolloutConfig`.
 
     Run:
 
@@ -64,6 +65,8 @@ class TrainConfig:
         -2.3 gives std ~ 0.1 = u_max / 2.
     :param net_arch: hidden layer sizes of the policy and value MLPs (separate networks).
     """
+
+    config_kind = "training config"
 
     scenario: str = "paper"
     num_robots: int | None = 8
@@ -97,68 +100,39 @@ class TrainConfig:
     def __post_init__(self):
         object.__setattr__(self, "scenario", str(self.scenario))
         object.__setattr__(self, "params", dict(self.params or {}))
-        object.__setattr__(self, "net_arch", tuple(int(h) for h in self.net_arch))
-        _choice("shield", self.shield, METHODS)
-        _choice("learn_from", self.learn_from, LEARN_FROM)
-        _choice("dynamics", self.dynamics, DYNAMICS)
-        if self.num_robots is not None and not (_is_int(self.num_robots) and self.num_robots >= 2):
-            raise ConfigError(f"num_robots must be an integer >= 2, got {self.num_robots!r}")
+        try:
+            arch = tuple(int(h) for h in self.net_arch)
+        except (TypeError, ValueError):
+            raise ConfigError(f"net_arch must be layer sizes, got {self.net_arch!r}") from None
+        object.__setattr__(self, "net_arch", arch)
+        V.choice("", "shield", self.shield, METHODS)
+        V.choice("", "learn_from", self.learn_from, LEARN_FROM)
+        V.choice("", "dynamics", self.dynamics, DYNAMICS)
+        if self.num_robots is not None:
+            V.integer("", "num_robots", self.num_robots, low=2)
         for name, low in (("max_steps", 1), ("timesteps", 1), ("n_envs", 1), ("num_cpus", 0),
                           ("torch_threads", 1), ("checkpoint_freq", 0), ("n_steps", 2),
                           ("batch_size", 2), ("n_epochs", 1)):
-            v = getattr(self, name)
-            if not (_is_int(v) and v >= low):
-                raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
-        if not _is_int(self.seed):
-            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+            V.integer("", name, getattr(self, name), low=low)
+        V.integer("", "seed", self.seed, low=0)
+        V.boolean("", "progress", self.progress)
         for name in ("correction_penalty", "disconnect_penalty", "learning_rate", "ent_coef",
                      "vf_coef", "max_grad_norm"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and v >= 0):
-                raise ConfigError(f"{name} must be a number >= 0, got {v!r}")
+            V.number("", name, getattr(self, name), low=0.0)
         for name in ("gamma", "gae_lambda", "clip_range"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and 0 < v <= 1):
-                raise ConfigError(f"{name} must be in (0, 1], got {v!r}")
+            V.number("", name, getattr(self, name), low=0.0, high=1.0, low_open=True)
+        V.number("", "log_std_init", self.log_std_init)
         if not self.net_arch or min(self.net_arch) < 1:
             raise ConfigError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
-        unknown = sorted(set(self.params) - set(ShieldParams.field_names()))
-        if unknown:
-            raise ConfigError(f"unknown shield parameter(s) {unknown}; known: "
-                              f"{', '.join(ShieldParams.field_names())}")
-
-    def replace(self, **changes) -> TrainConfig:
-        return dataclasses.replace(self, **changes)
+        split_params(self.params)  # unknown names fail here
 
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mlccst_env.parallel_env` for this run."""
+        limits, _ = split_params(self.params)
         return {"scenario": self.scenario, "num_robots": self.num_robots,
                 "dynamics": self.dynamics, "max_steps": self.max_steps,
-                "params": dict(self.params), "disconnect_penalty": self.disconnect_penalty}
+                "params": limits, "disconnect_penalty": self.disconnect_penalty}
 
-    def to_dict(self) -> dict[str, Any]:
-        """Plain JSON-able dict (inverse of :meth:`from_dict`)."""
-        d = dataclasses.asdict(self)
-        d["net_arch"] = list(self.net_arch)
-        return d
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TrainConfig:
-        """Rebuild from :meth:`to_dict` output; an unknown key raises :class:`ConfigError`."""
-        if not isinstance(data, dict):
-            raise ConfigError(f"a training config must be a JSON object, got {type(data).__name__}")
-        names = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - names)
-        if unknown:
-            raise ConfigError(f"unknown training config key(s) {unknown}; known: "
-                              f"{', '.join(sorted(names))}")
-        return cls(**data)
-
-
-def _is_int(v) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _choice(name: str, value, choices) -> None:
-    if value not in choices:
-        raise ConfigError(f"unknown {name} {value!r}; choose from {', '.join(choices)}")
+    def shield_kwargs(self) -> dict[str, Any]:
+        """The shield's knobs among ``params`` (for :class:`~mlccst_env.wrappers.MLCCSTShield`)."""
+        return split_params(self.params)[1]

@@ -182,7 +182,7 @@ def _json_default(o):
 
 
 # ---------------------------------------------------------------------------- loading
-def _run_dir(model_path: Path) -> Path:
+def run_dir_of(model_path: Path) -> Path:
     """The run directory of a model (``final_model.zip`` or ``checkpoints/ppo_*.zip``)."""
     for d in (model_path.parent, model_path.parent.parent):
         if (d / SUMMARY).is_file():
@@ -194,7 +194,7 @@ def _run_dir(model_path: Path) -> Path:
 def load_summary(path: str | Path) -> dict:
     """``train_summary.json`` of a run directory or of a model file inside it."""
     p = Path(path)
-    run = p if p.is_dir() else _run_dir(p)
+    run = p if p.is_dir() else run_dir_of(p)
     return json.loads((run / SUMMARY).read_text())
 
 

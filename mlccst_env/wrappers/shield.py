@@ -16,6 +16,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from ..errors import ConfigError
 from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
+from ..world.limits import LIMIT_NAMES
 
 __all__ = ["MLCCSTShield", "ShieldStats"]
 
@@ -64,9 +65,9 @@ class MLCCSTShield(BaseParallelWrapper):
     :param method: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"``.
     :param correction_penalty: weight c >= 0 of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
         on each robot's own correction; 0 (off) by default.
-    :param params: any :class:`~mlccst_env.shield.ShieldParams` fields, on top of the env's
-        (e.g. ``solver="osqp"``); fields that change the world (``r_comm``, ``dt``, ...) must be
-        given to the env, so they are refused here.
+    :param params: :class:`~mlccst_env.shield.ShieldParams` fields (the filter's knobs, e.g.
+        ``solver="osqp"``, ``gamma=5``). The world limits (``r_comm``, ``dt``, ...) come from
+        the env, so that the env and the filter agree; naming one here is an error.
 
     ``infos[agent]["shield"]``: ``status``, ``intervened``, ``deviation`` (this robot's
     |u_i - u_hat_i|^2), ``spans_team``, ``spans_subgroup``, ``lambda2`` (the env's LOS graph
@@ -74,25 +75,19 @@ class MLCCSTShield(BaseParallelWrapper):
     the running :class:`ShieldStats`; ``last_nominal`` / ``last_applied`` the (N, 2) controls.
     """
 
-    _WORLD_FIELDS = ("r_comm", "r_safe", "r_obs", "r_wall", "u_max", "dt", "spacing")
-
     def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0, **params):
         super().__init__(env)
         base = env.unwrapped
-        clash = sorted(set(params) & set(self._WORLD_FIELDS))
+        clash = sorted(set(params) & set(LIMIT_NAMES))
         if clash:
             raise ConfigError(
-                f"shield parameters {clash} describe the world; pass them to the env as "
+                f"{clash} are world limits, not shield parameters; pass them to the env as "
                 f"params={{...}} so the env and the filter agree"
             )
         if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
             raise ConfigError(f"correction_penalty must be >= 0, got {correction_penalty!r}")
         self.correction_penalty = float(correction_penalty)
-        scenario = base.scenario
-        self.filter = MLCCSTFilter(
-            scenario.obstacles, scenario.groups, base.params.replace(**params), method=method,
-            workspace=scenario.workspace,
-        )
+        self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method, **params)
         self.method = method
         self.stats = ShieldStats()
         self.last_report: ShieldReport | None = None
@@ -101,7 +96,13 @@ class MLCCSTShield(BaseParallelWrapper):
 
     @property
     def params(self):
+        """The filter's knobs (:class:`~mlccst_env.shield.ShieldParams`)."""
         return self.filter.params
+
+    @property
+    def limits(self):
+        """The world limits the filter enforces (the env's)."""
+        return self.filter.limits
 
     def reset(self, seed=None, options=None):
         self.filter.reset()
@@ -130,18 +131,10 @@ class MLCCSTShield(BaseParallelWrapper):
                 continue
             if i == 0:
                 collided = is_collision(info["min_robot_distance"],
-                                        info["min_obstacle_distance"], self.params)
+                                        info["min_obstacle_distance"], self.limits)
                 disconnected = not (info["connected"] and info["all_subgroups_connected"])
-            info["shield"] = {
-                "status": rep.status,
-                "intervened": rep.intervened,
-                "deviation": float(dev[i]),
-                "spans_team": rep.spans_team,
-                "spans_subgroup": bool(rep.spans_subgroups[groups[i]]),
-                "lambda2": info["lambda2"],
-                "backtracks": rep.backtracks,
-            }
+            info["shield"] = dict(rep.info(i, groups[i]), lambda2=info["lambda2"])
             if self.correction_penalty and a in rew:
-                rew[a] -= self.correction_penalty * float(dev[i]) / self.params.u_max**2
+                rew[a] -= self.correction_penalty * float(dev[i]) / self.limits.u_max**2
         self.stats.add(rep, collided, disconnected)
         return obs, rew, term, trunc, infos

@@ -16,15 +16,19 @@ cached until the next :meth:`World.step`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial import cKDTree
 
-from . import graph, metrics
+from .. import graph, metrics
+from ..geometry import as_points
 from .dynamics import Dynamics, make_dynamics
-from .geometry import as_points
 from .navigation import Roadmap
-from .scenarios import Scenario, assign_targets
+from .tasks import assign_targets
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..scenarios import Scenario
 
 __all__ = ["Connectivity", "World"]
 
@@ -59,7 +63,8 @@ class Connectivity:
 class World:
     """State of the robot team in a scenario.
 
-    :param scenario: the :class:`~mlccst_env.scenarios.Scenario`.
+    :param scenario: the :class:`~mlccst_env.scenarios.Scenario` (``limits`` are its
+        :class:`~mlccst_env.world.WorldLimits`).
     :param positions: (N, 2) start positions.
     :param headings: (N,) headings (rad); zeros when ``None``.
     :param dynamics: a :class:`~mlccst_env.dynamics.Dynamics` or its name.
@@ -69,7 +74,7 @@ class World:
                  dynamics: str | Dynamics = "single_integrator"):
         n = scenario.num_robots
         self.scenario = scenario
-        self.params = scenario.params
+        self.limits = scenario.limits
         self.positions = as_points(positions, "positions", n).copy()
         self.headings = (np.zeros(n) if headings is None
                          else np.asarray(headings, dtype=float).reshape(n).copy())
@@ -80,8 +85,7 @@ class World:
         self.dynamics = make_dynamics(dynamics)
         self.targets = assign_targets(scenario, self.positions)
         self.steps = 0
-        self._lo = self.workspace[0] + self.params.r_wall
-        self._hi = self.workspace[1] - self.params.r_wall
+        self._lo, self._hi = scenario.inner_workspace
         self._samples = None
         self._sample_tree = None
         self._roadmap = None
@@ -101,9 +105,9 @@ class World:
 
     @property
     def obstacle_samples(self) -> np.ndarray:
-        """Obstacle boundary samples (F, 2) at ``params.spacing`` (cached)."""
+        """Obstacle boundary samples (F, 2) at ``limits.spacing`` (cached)."""
         if self._samples is None:
-            self._samples = self.obstacles.sample_boundary(self.params.spacing)
+            self._samples = self.obstacles.sample_boundary(self.limits.spacing)
             self._samples.setflags(write=False)
         return self._samples
 
@@ -137,7 +141,7 @@ class World:
     def los_edges(self) -> np.ndarray:
         """LOS edges (E, 2) of the current state (cached until the next step)."""
         return self._cached("los", lambda: graph.los_edges(
-            self.positions, self.obstacles, self.params.r_comm))
+            self.positions, self.obstacles, self.limits.r_comm))
 
     def los_adjacency(self) -> np.ndarray:
         """Boolean adjacency (N, N) of the LOS graph."""
@@ -159,10 +163,10 @@ class World:
             e = self.los_edges()
             n = self.num_robots
             connected = bool(graph.is_connected(n, e))
-            flags, lam = _subgroup_connectivity(self.groups, e)
+            flags, lam = graph.subgroup_connectivity(self.groups, e)
             return Connectivity(
                 connected=connected,
-                lambda2=_lambda2(n, e) if connected else 0.0,
+                lambda2=graph.algebraic_connectivity(n, e, connected=connected),
                 subgroup_connected=tuple(bool(f) for f in flags),
                 subgroup_lambda2=tuple(float(v) for v in lam),
                 min_robot_distance=metrics.min_robot_distance(self.positions),
@@ -187,32 +191,3 @@ class World:
         w._samples, w._roadmap = self._samples, self._roadmap
         w._sample_tree = self._sample_tree
         return w
-
-
-
-def _lambda2(n: int, edges: np.ndarray) -> float:
-    """lambda_2 of a graph known to be connected (same value as graph.algebraic_connectivity)."""
-    if n <= 1:
-        return 0.0
-    vals = np.linalg.eigvalsh(graph.laplacian(n, edges))
-    return float(max(vals[1], np.finfo(float).tiny))
-
-
-def _subgroup_connectivity(groups: np.ndarray, edges: np.ndarray):
-    """Same result as :func:`graph.subgroup_connectivity` with one components call in total.
-
-    The components of the graph without cross-subgroup edges are the components of the
-    subgroups' induced subgraphs, so subgroup g is connected iff its members share one label.
-    """
-    m = int(groups.max()) + 1
-    intra = edges[groups[edges[:, 0]] == groups[edges[:, 1]]] if len(edges) else edges
-    _, labels = graph.components(len(groups), intra)
-    flags = np.zeros(m, dtype=bool)
-    lam = np.zeros(m)
-    for g in range(m):  # loop over subgroups
-        members = np.flatnonzero(groups == g)
-        flags[g] = len(np.unique(labels[members])) == 1
-        if flags[g]:
-            sub, k = graph.subgraph_edges(intra, members)
-            lam[g] = _lambda2(k, sub)
-    return flags, lam

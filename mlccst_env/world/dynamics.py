@@ -28,9 +28,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .errors import ConfigError
+from ..errors import ConfigError
 
-__all__ = ["Dynamics", "SingleIntegrator", "Unicycle", "make_dynamics"]
+__all__ = ["DYNAMICS", "Dynamics", "SingleIntegrator", "Unicycle", "make_dynamics"]
+
+#: names accepted wherever a dynamics model is chosen (env, CLI, configs)
+DYNAMICS = ("single_integrator", "unicycle")
 
 
 class Dynamics:
@@ -115,4 +118,4 @@ def make_dynamics(name: str | Dynamics, **kwargs) -> Dynamics:
         return SingleIntegrator()
     if name == "unicycle":
         return Unicycle(**kwargs)
-    raise ConfigError(f"unknown dynamics {name!r}; expected 'single_integrator' or 'unicycle'")
+    raise ConfigError(f"unknown dynamics {name!r}; choose from {', '.join(DYNAMICS)}")

@@ -6,10 +6,11 @@ import numpy as np
 from gymnasium import logger, spaces
 from pettingzoo import ParallelEnv
 
-from .errors import ConfigError, InputError, UnknownAgentError
+from ..errors import ConfigError, InputError
+from ..scenarios import Scenario, load_scenario
+from ..world import DYNAMICS, World
+from . import actions as A
 from .observation import ObservationLayout, build_observations
-from .scenarios import Scenario, load_scenario
-from .world import World
 
 __all__ = ["LOSCoordinationEnv"]
 
@@ -89,11 +90,12 @@ class LOSCoordinationEnv(ParallelEnv):
     - ``dynamics="single_integrator"`` or ``"unicycle"``.
     - ``max_steps=1500``, ``render_mode=None`` (``"human"``, ``"rgb_array"``).
     - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o).
-    - ``params=None``: dict of :class:`~mlccst_env.shield.ShieldParams` overrides (unknown key
-      -> :class:`~mlccst_env.errors.ConfigError`).
+    - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
+      ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
+      :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
     - ``disconnect_penalty=0.0``.
 
-    Attributes for wrappers: ``world``, ``scenario``, ``params``, ``obs_layout`` and
+    Attributes for wrappers: ``world``, ``scenario``, ``limits``, ``obs_layout`` and
     ``enforced_edges`` (None or (E, 2) int array, drawn bold red).
 
     ## Version History
@@ -121,12 +123,11 @@ class LOSCoordinationEnv(ParallelEnv):
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
         if params is not None and not isinstance(params, dict):
-            raise ConfigError(f"params must be a dict of ShieldParams overrides, got {params!r}")
-        if dynamics not in ("single_integrator", "unicycle"):
-            raise ConfigError(
-                f"dynamics must be 'single_integrator' or 'unicycle', got {dynamics!r}")
+            raise ConfigError(f"params must be a dict of world-limit overrides, got {params!r}")
+        if dynamics not in DYNAMICS:
+            raise ConfigError(f"dynamics must be one of {', '.join(DYNAMICS)}, got {dynamics!r}")
         self.scenario = load_scenario(scenario, num_robots, **(params or {}))
-        self.params = self.scenario.params
+        self.limits = self.scenario.limits
         self.dynamics_name = dynamics
         self.max_steps = int(max_steps)
         self.render_mode = render_mode
@@ -137,7 +138,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
                                             int(obstacle_points))
-        u = self.params.u_max
+        u = self.limits.u_max
         self._action_space = spaces.Box(-u, u, shape=(2,), dtype=np.float32)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
         self._observation_space = spaces.Box(low, high, dtype=np.float32)
@@ -156,12 +157,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     # ------------------------------------------------------------------ spaces
     def _check_agent(self, agent) -> int:
-        try:
-            return self._index[agent]
-        except (KeyError, TypeError):
-            raise UnknownAgentError(
-                f"unknown agent {agent!r}; agents are robot_0 .. robot_{self.num_agents_max - 1}"
-            ) from None
+        return A.agent_index(self._index, agent)
 
     @property
     def num_agents_max(self) -> int:
@@ -218,28 +214,9 @@ class LOSCoordinationEnv(ParallelEnv):
         }
 
     def actions_to_array(self, actions: dict) -> np.ndarray:
-        """Validate an action dict and return the clipped joint array (N, 2) float64."""
-        if not isinstance(actions, dict):
-            raise InputError(f"actions must be a dict {{agent: (2,) array}}, got "
-                             f"{type(actions).__name__}")
-        u = np.zeros((self.num_agents_max, 2))
-        for agent, a in actions.items():
-            i = self._check_agent(agent)
-            if a is None:
-                continue
-            try:
-                a = np.asarray(a, dtype=float)
-            except (TypeError, ValueError):
-                raise InputError(f"action of {agent} must be numeric, got {a!r}") from None
-            if a.shape != (2,):
-                raise InputError(f"action of {agent} must have shape (2,), got {a.shape}")
-            if not np.all(np.isfinite(a)):
-                raise InputError(f"action of {agent} has a non-finite entry: {a.tolist()}")
-            u[i] = a
-        lim = float(self._action_space.high[0])
-        u = np.clip(u, -lim, lim)
-        norm = np.linalg.norm(u, axis=1, keepdims=True)
-        return u * np.minimum(1.0, lim / np.maximum(norm, 1e-300))
+        """Validate an action dict and return the joint velocity (N, 2) float64 it commands
+        (:func:`mlccst_env.envs.actions.to_velocity`)."""
+        return A.to_velocity(A.from_dict(actions, self._index), self.limits.u_max)
 
     def step(self, actions: dict):
         """Apply a dict of velocity commands; returns PettingZoo's five dicts."""
@@ -253,7 +230,7 @@ class LOSCoordinationEnv(ParallelEnv):
         w = self.world
         w.step(u)
         d = w.target_distances()
-        reward = (self._prev - d) / (self.params.dt * self.params.u_max)
+        reward = (self._prev - d) / (self.limits.dt * self.limits.u_max)
         self._prev = d
         c = w.connectivity()
         if self.disconnect_penalty:

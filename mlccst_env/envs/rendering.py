@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import require
+from ..errors import require
 
 __all__ = ["Renderer", "render_frame", "SUBGROUP_COLORS", "ENFORCED_COLOR"]
 

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
-from .geometry import Obstacles
+from ..geometry import Obstacles
 
 __all__ = ["Roadmap"]
 

@@ -6,7 +6,8 @@ import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from .errors import InputError
+from ..errors import InputError
+from . import actions as A
 from .los_coordination import LOSCoordinationEnv
 
 __all__ = ["CentralizedLOSEnv"]
@@ -23,7 +24,9 @@ class CentralizedLOSEnv(gymnasium.Env):
     ## Action Space
 
     ``Box(-u_max, u_max, (2N,), float32)``: ``action.reshape(N, 2)`` are the robots' velocity
-    commands, clipped componentwise to the box; NaN/inf raise ``InputError``.
+    commands, clipped to the box and scaled back to the speed limit ``|u_i| <= u_max`` exactly
+    as in the parallel env (:func:`mlccst_env.envs.actions.to_velocity`); NaN/inf raise
+    ``InputError``.
 
     ## Observation Space
 
@@ -65,7 +68,7 @@ class CentralizedLOSEnv(gymnasium.Env):
         ob = self.par.observation_space(self.par.possible_agents[0])
         self.observation_space = spaces.Box(np.tile(ob.low, n), np.tile(ob.high, n),
                                             dtype=np.float32)
-        u = self.par.params.u_max
+        u = self.par.limits.u_max
         self.action_space = spaces.Box(-u, u, shape=(2 * n,), dtype=np.float32)
 
     @property
@@ -98,15 +101,8 @@ class CentralizedLOSEnv(gymnasium.Env):
     def step(self, action):
         if self.par.world is None:
             raise InputError("step() called before reset()")
-        a = np.asarray(action, dtype=float)
-        if a.shape not in ((2 * self.num_robots,), (self.num_robots, 2)):
-            raise InputError(f"action must have shape ({2 * self.num_robots},) or "
-                             f"({self.num_robots}, 2), got {a.shape}")
-        if not np.all(np.isfinite(a)):
-            raise InputError("action has a non-finite entry at robot "
-                             f"{int(np.argwhere(~np.isfinite(a.reshape(-1, 2)))[0, 0])}")
-        lim = float(self.action_space.high[0])
-        _, rewards, _, truncs, _ = self.par._step_array(np.clip(a.reshape(-1, 2), -lim, lim))
+        u = A.to_velocity(A.from_array(action, self.num_robots), self.par.limits.u_max)
+        _, rewards, _, truncs, _ = self.par._step_array(u)
         reward = float(np.mean(list(rewards.values())))
         truncated = bool(truncs[self.par.possible_agents[0]])
         return self.par._obs.ravel().copy(), reward, False, truncated, self._team_info()

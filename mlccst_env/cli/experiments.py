@@ -1,9 +1,4 @@
-"""The ``mlccst`` command line: ``rollout``, ``compare`` and ``scale`` (also ``python -m
-mlccst_env``). A thin layer over :mod:`mlccst_env.experiments`; see ``docs/cli.md``.
-
-Bad input (unknown method or shield parameter, N < 2, a missing scenario file) exits with
-status 2 (option syntax) or 1 (invalid value) and one line on stderr, never a traceback.
-"""
+"""``mlccst rollout | compare | scale``: the paper's experiments (see ``docs/cli.md``)."""
 
 from __future__ import annotations
 
@@ -12,37 +7,30 @@ import json
 import sys
 from pathlib import Path
 
-from . import __version__
-from .errors import ConfigError, MLCCSTError
-from .shield.params import METHODS
+from ..errors import ConfigError
+from ..shield.params import METHODS
+from ..world.dynamics import DYNAMICS
 
-__all__ = ["build_parser", "main"]
-
-
-class _Parser(argparse.ArgumentParser):
-    """argparse with a one-line error message (no usage dump)."""
-
-    def error(self, message):
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+__all__ = ["add_commands"]
 
 
 def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
     p.add_argument("--scenario", default="paper",
-                   help="built-in scenario name (paper) or a scenario .toml file")
-    p.add_argument("--dynamics", default="single_integrator",
-                   choices=("single_integrator", "unicycle"))
+                   help="built-in scenario name (paper, scale) or a scenario .toml file")
+    p.add_argument("--dynamics", default="single_integrator", choices=DYNAMICS)
     p.add_argument("--steps", type=int, default=steps, help="control steps per episode")
     p.add_argument("--solver", default=None,
                    help="QP solver (any installed qpsolvers name; default: ShieldParams.solver)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                   help="ShieldParams override, repeatable (e.g. --param r_comm=0.6)")
+                   help="world-limit or shield-parameter override, repeatable "
+                        "(e.g. --param r_comm=0.6 --param gamma=5)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
 def _media(p: argparse.ArgumentParser) -> None:
     p.add_argument("--num-robots", type=int, default=None,
                    help="team size N (default: the scenario's, 40 for paper)")
-    p.add_argument("--seed", type=int, default=0, help="start-state seed")
+    p.add_argument("--seed", type=int, default=0, help="start-state seed (integer >= 0)")
     p.add_argument("--save-trajectory", action="store_true", help="write trajectory.npz")
     p.add_argument("--snapshots", default="", metavar="T1,T2,...",
                    help="steps to save as PNG snapshots, e.g. 1,700,1500")
@@ -53,12 +41,8 @@ def _media(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-animation", action="store_true", help="skip rollout.gif / .mp4")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mlccst", description="MLCCST multi-robot LOS connectivity "
-                     "experiments (the paper's Fig. 1, 3 and 4).")
-    parser.add_argument("--version", action="version", version=f"mlccst_env {__version__}")
-    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
-
+def add_commands(sub) -> None:
+    """Add ``rollout``, ``compare`` and ``scale`` to the subparsers ``sub``."""
     p = sub.add_parser("rollout", help="one episode: metrics.csv, summary.json, GIF, snapshots",
                        description="Run one shielded episode of the scripted task policy.")
     _common(p)
@@ -67,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/rollout", help="output directory")
     p.add_argument("--config", default=None, metavar="FILE",
                    help="rerun the 'config' of a summary.json (other run options ignored)")
+    p.set_defaults(handler=_rollout)
 
     p = sub.add_parser("compare", help="several methods on one scenario and seed (Fig. 3)",
                        description="Same scenario and seed under several methods.")
@@ -76,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
                    choices=METHODS, metavar="METHOD",
                    help=f"methods to compare (from {', '.join(METHODS)})")
     p.add_argument("--out", default="runs/compare", help="output directory")
+    p.set_defaults(handler=_compare)
 
     p = sub.add_parser("scale", help="team sizes x trials x methods, parallel (Fig. 4)",
                        description="Sweep team sizes x trials (seeds 0..T-1) x methods in "
@@ -98,11 +84,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--retry-failed", action="store_true",
                    help="rerun trials recorded as failed instead of skipping them")
     p.add_argument("--out", default="runs/scale", help="output directory")
-    return parser
+    p.set_defaults(handler=_scale)
 
 
 def _params(args) -> dict:
-    from .experiments import parse_param
+    from ..experiments import parse_param
 
     params = dict(parse_param(t) for t in args.param)
     if args.solver is not None:
@@ -111,7 +97,7 @@ def _params(args) -> dict:
 
 
 def _config(args, method: str):
-    from .experiments import RolloutConfig, parse_snapshots
+    from ..experiments import RolloutConfig, parse_snapshots
 
     return RolloutConfig(
         scenario=args.scenario, num_robots=args.num_robots, method=method,
@@ -124,13 +110,14 @@ def _config(args, method: str):
 
 def _check_scenario(config) -> None:
     """Load the scenario once so a bad file or N fails before any work starts."""
-    from .scenarios import load_scenario
+    from ..scenarios import load_scenario
 
-    load_scenario(config.scenario, config.num_robots, **config.params)
+    limit_overrides, _ = config.split_params()
+    load_scenario(config.scenario, config.num_robots, **limit_overrides)
 
 
 def _rollout(args) -> int:
-    from .experiments import RolloutConfig, run_rollout
+    from ..experiments import RolloutConfig, run_rollout
 
     if args.config:
         path = Path(args.config)
@@ -138,9 +125,11 @@ def _rollout(args) -> int:
             raise ConfigError(f"config file {str(path)!r} does not exist")
         try:
             data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise ConfigError(f"config file {str(path)!r} is not valid JSON: {exc}") from None
-        config = RolloutConfig.from_dict(data.get("config", data))
+        if isinstance(data, dict) and "config" in data:
+            data = data["config"]
+        config = RolloutConfig.from_dict(data)
     else:
         config = _config(args, args.method)
     _check_scenario(config)
@@ -157,7 +146,7 @@ def _rollout(args) -> int:
 
 
 def _compare(args) -> int:
-    from .experiments import run_compare
+    from ..experiments import run_compare
 
     config = _config(args, args.methods[0])
     _check_scenario(config)
@@ -169,7 +158,7 @@ def _compare(args) -> int:
 
 
 def _scale(args) -> int:
-    from .experiments import run_scale
+    from ..experiments import run_scale
 
     res = run_scale(args.sizes, args.trials, args.methods, args.scenario, args.steps,
                     args.dynamics, _params(args), out_dir=args.out, workers=args.workers,
@@ -185,25 +174,3 @@ def _scale(args) -> int:
               f"rerun the same command to resume", file=sys.stderr)
         return 1
     return 0
-
-
-def main(argv=None) -> int:
-    """Entry point of the ``mlccst`` console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    handler = {"rollout": _rollout, "compare": _compare, "scale": _scale}[args.command]
-    try:
-        return handler(args)
-    except MLCCSTError as exc:
-        print(f"mlccst {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
-        return 1
-    except OSError as exc:
-        print(f"mlccst {args.command}: error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print(f"mlccst {args.command}: interrupted", file=sys.stderr)
-        return 130
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -1,7 +1,7 @@
 """Every Gymnasium registration of the package (called on ``import mlccst_env``).
 
 =========================================  ==================================================
-id                                         kwargs (entry ``centralized:CentralizedLOSEnv``)
+id                                         kwargs (entry ``envs.centralized:CentralizedLOSEnv``)
 =========================================  ==================================================
 ``mlccst_env/LOSCoordination-v0``          ``scenario="paper", dynamics="single_integrator"``
 ``mlccst_env/LOSCoordinationUnicycle-v0``  ``scenario="paper", dynamics="unicycle"``
@@ -30,7 +30,7 @@ def register_envs() -> None:
             continue
         gymnasium.register(
             id=env_id,
-            entry_point="mlccst_env.centralized:CentralizedLOSEnv",
+            entry_point="mlccst_env.envs.centralized:CentralizedLOSEnv",
             kwargs=dict(kwargs),
             max_episode_steps=None,
         )

@@ -1,0 +1,67 @@
+"""The ``mlccst`` command line (also ``python -m mlccst_env``; ``train.py`` is ``mlccst train``):
+
+- ``rollout``, ``compare``, ``scale`` - the paper's experiments (:mod:`.experiments`);
+- ``train``, ``eval`` - PPO with the shield in the loop, and its evaluation (:mod:`.training`).
+
+A thin layer over :mod:`mlccst_env.experiments` and :mod:`mlccst_env.training`; every option is
+in ``docs/cli.md``. Exit status, the same for every subcommand (and ``train.py``):
+
+====  ===================================================================================
+0     success
+1     invalid value or failed run (a one-line ``mlccst <command>: error: ...`` on stderr)
+2     bad command line (unknown option, missing argument; argparse's one-line message)
+130   interrupted (Ctrl-C)
+====  ===================================================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .._version import __version__
+from ..errors import MLCCSTError
+from . import experiments, training
+
+__all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
+
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+
+
+class Parser(argparse.ArgumentParser):
+    """argparse with a one-line error message (no usage dump) and exit status 2."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = Parser(prog="mlccst", description="MLCCST multi-robot LOS connectivity: the "
+                    "paper's experiments (Fig. 1, 3, 4) and RL training with the shield.")
+    parser.add_argument("--version", action="version", version=f"mlccst_env {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=Parser)
+    experiments.add_commands(sub)
+    training.add_commands(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``mlccst`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    name = args.command
+    try:
+        return args.handler(args)
+    except MLCCSTError as exc:
+        print(f"mlccst {name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_ERROR
+    except OSError as exc:
+        print(f"mlccst {name}: error: {exc}", file=sys.stderr)
+        return EXIT_ERROR
+    except KeyboardInterrupt:
+        print(f"mlccst {name}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""Scenario files: :func:`scenario_from_dict` (the TOML table layout) and :func:`load_scenario`.
+
+The format is DESIGN.md section 5, extended by an optional per-subgroup
+``start = [[x0, y0], [x1, y1]]`` box (where ``count`` robots are drawn; the workspace when
+absent). ``[params]`` holds :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
+``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``); the filter's own knobs
+(``gamma``, ``delta``, ...) belong to the shield, not to the world, and are refused here with a
+message saying where they go.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ConfigError, ScenarioError
+from ..geometry import Obstacles
+from ..world.limits import WorldLimits
+from .builtin import BUILTIN, paper_scenario, scale_scenario
+from .spec import Behavior, Scenario, Subgroup, as_array, as_box
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover - Python 3.10
+    import tomli as tomllib
+
+__all__ = ["load_scenario", "scenario_from_dict"]
+
+_TOP_KEYS = {"name", "workspace", "dt", "params", "obstacles", "subgroups"}
+_OBSTACLE_KEYS = {"vertices"}
+_SUBGROUP_KEYS = {"behavior", "site", "radius", "count", "positions", "start"}
+_KNOB_HINT = ("; the filter's own parameters (gamma, delta, solver, ...) go to the shield: "
+              "MLCCSTShield(env, gamma=...) or `mlccst ... --param gamma=...`")
+
+
+def _limits(values: Mapping[str, Any] | None, **overrides) -> WorldLimits:
+    try:
+        return WorldLimits.from_dict(values, **overrides)
+    except ConfigError as exc:
+        msg = str(exc)
+        raise type(exc)(msg + _KNOB_HINT if msg.startswith("unknown") else msg) from None
+
+
+def _check_keys(table: Any, allowed: set, where: str) -> None:
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{where} must be a table, got {type(table).__name__}")
+    unknown = sorted(set(table) - allowed)
+    if unknown:
+        raise ScenarioError(
+            f"unknown key {where + '.' if where != 'scenario' else ''}{unknown[0]!r} in "
+            f"{where}; allowed: {sorted(allowed)}"
+        )
+
+
+def scenario_from_dict(data: Mapping, source: str = "<dict>", **limit_overrides) -> Scenario:
+    """Build a :class:`Scenario` from the TOML table layout (module docstring)."""
+    _check_keys(data, _TOP_KEYS, "scenario")
+    for key in ("workspace", "subgroups"):
+        if key not in data:
+            raise ScenarioError(f"{source}: missing required key {key!r}")
+    name = str(data.get("name", Path(source).stem))
+    workspace = as_box(data["workspace"], "workspace")
+    table = data.get("params", {})
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{source}: params must be a table ([params]), got {table!r}")
+    try:
+        limits = _limits(dict(table), **limit_overrides)
+    except ConfigError as exc:
+        raise ScenarioError(f"{source}: [params]: {exc}") from None
+    if "dt" in data:
+        try:
+            dt = WorldLimits(dt=data["dt"]).dt
+        except ConfigError as exc:
+            raise ScenarioError(f"{source}: dt: {exc}") from None
+        if "dt" in table and abs(limits.dt - dt) > 1e-12:
+            raise ScenarioError(f"{source}: dt = {dt} disagrees with params.dt = {limits.dt}")
+        if "dt" not in limit_overrides:
+            limits = limits.replace(dt=dt)
+    obstacles_tbl = data.get("obstacles", [])
+    if not isinstance(obstacles_tbl, list):
+        raise ScenarioError(f"{source}: obstacles must be an array of tables ([[obstacles]])")
+    polys = []
+    for k, ob in enumerate(obstacles_tbl):
+        _check_keys(ob, _OBSTACLE_KEYS, f"obstacles[{k}]")
+        if "vertices" not in ob:
+            raise ScenarioError(f"{source}: obstacles[{k}] is missing key 'vertices'")
+        polys.append(as_array(ob["vertices"], f"obstacles[{k}].vertices", (None, 2)))
+    obstacles = Obstacles.from_polygons(polys)
+    subs_tbl = data["subgroups"]
+    if not isinstance(subs_tbl, list) or not subs_tbl:
+        raise ScenarioError(f"{source}: subgroups must be a non-empty array of tables")
+    subs = [_subgroup(sg, f"subgroups[{k}]", source) for k, sg in enumerate(subs_tbl)]
+    sc = Scenario(name, workspace, obstacles, tuple(subs), limits)
+    given = [g.positions is not None for g in subs]
+    if any(given):  # explicit positions are checked on load (connectivity too if all are)
+        ids = np.flatnonzero(np.repeat(given, [g.count for g in subs]))
+        x = np.concatenate([g.positions for g in subs if g.positions is not None])
+        why = sc.check_positions(x, strict=False, robots=None if all(given) else ids)
+        if why:
+            raise ScenarioError(f"{source}: invalid start: {why}")
+    return sc
+
+
+def _subgroup(sg: Any, where: str, source: str) -> Subgroup:
+    _check_keys(sg, _SUBGROUP_KEYS, where)
+    for key in ("behavior", "site"):
+        if key not in sg:
+            raise ScenarioError(f"{source}: {where} is missing key {key!r}")
+    try:
+        behavior = Behavior(sg["behavior"])
+    except ValueError:
+        raise ScenarioError(
+            f"{source}: {where}.behavior: unknown behavior {sg['behavior']!r}; expected one "
+            f"of {[b.value for b in Behavior]}"
+        ) from None
+    site = as_array(sg["site"], f"{where}.site", (2,))
+    pos = None
+    if "positions" in sg:
+        pos = as_array(sg["positions"], f"{where}.positions", (None, 2))
+        if len(pos) == 0:
+            raise ScenarioError(f"{source}: {where}.positions is empty")
+    if pos is None and "count" not in sg:
+        raise ScenarioError(f"{source}: {where} needs 'positions' or 'count'")
+    count = sg.get("count", len(pos) if pos is not None else 0)
+    if not isinstance(count, int) or isinstance(count, bool) or count < 1:
+        raise ScenarioError(f"{source}: {where}.count must be an int >= 1, got {count!r}")
+    if pos is not None and count != len(pos):
+        raise ScenarioError(
+            f"{source}: {where}.count = {count} but {len(pos)} positions are given"
+        )
+    radius = sg.get("radius")
+    if behavior is Behavior.CIRCLE and radius is None:
+        raise ScenarioError(f"{source}: {where} (circle) is missing key 'radius'")
+    if behavior is Behavior.RENDEZVOUS and radius is not None:
+        raise ScenarioError(f"{source}: {where}.radius is only valid for behavior 'circle'")
+    if radius is not None and not (isinstance(radius, (int, float))
+                                   and not isinstance(radius, bool) and 0 < radius < np.inf):
+        raise ScenarioError(f"{source}: {where}.radius must be a finite number > 0, got "
+                            f"{radius!r}")
+    start = as_box(sg["start"], f"{where}.start") if "start" in sg else None
+    return Subgroup(behavior, site, count, radius, pos, start)
+
+
+def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = None,
+                  **limit_overrides) -> Scenario:
+    """A built-in scenario by name or a TOML scenario file.
+
+    :param name_or_path: ``"paper"``, ``"scale"``, a path to a ``.toml`` file, or a
+        :class:`Scenario`.
+    :param num_robots: override the robot count (split evenly over the subgroups); refused for
+        scenarios with explicit positions.
+    :param limit_overrides: :class:`~mlccst_env.world.WorldLimits` fields to override
+        (``r_comm=0.6``; an unknown name raises :class:`~mlccst_env.errors.ConfigError`).
+    """
+    if isinstance(name_or_path, Scenario):
+        sc = name_or_path
+        if limit_overrides:
+            sc = sc.with_limits(**_limits(sc.limits.to_dict(), **limit_overrides).to_dict())
+        return sc if num_robots is None else sc.with_num_robots(num_robots)
+    key = str(name_or_path)
+    if key in BUILTIN:
+        limits = _limits(None, **limit_overrides)  # validates the names with the hint
+        make = paper_scenario if key == "paper" else scale_scenario
+        return make(num_robots, **{k: v for k, v in limits.to_dict().items()
+                                   if k in limit_overrides})
+    path = Path(key)
+    if path.suffix != ".toml" and not path.exists():
+        raise ScenarioError(
+            f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN)}) nor a TOML file"
+        )
+    if not path.is_file():
+        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+    try:
+        with path.open("rb") as fh:
+            data = tomllib.load(fh)
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    try:
+        sc = scenario_from_dict(data, source=str(path), **limit_overrides)
+    except ScenarioError as exc:
+        msg = str(exc)
+        raise ScenarioError(msg if msg.startswith(str(path)) else f"{path}: {msg}") from None
+    return sc if num_robots is None else sc.with_num_robots(num_robots)

@@ -1,0 +1,143 @@
+"""Start states of a scenario: :func:`check_start` (why a start is invalid) and
+:func:`sample_start` (a valid start drawn from a seeded generator).
+
+Margins (the ``paper`` scenario's docstring lists them too):
+
+- sampled robots keep pairwise >= 2 r_safe, exact obstacle distance >= 2 r_obs and border
+  distance >= r_wall, and the draw is redone until the LOS graph (true r_comm, exact
+  occlusion) is connected globally and within every subgroup;
+- explicit positions need the safety margins only (r_safe, r_obs, r_wall) and the same
+  connectivity;
+- ``max_tries`` full draws (10 when robots cannot be placed at all), then
+  :class:`~mlccst_env.errors.ScenarioError` says why the last draw failed.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .. import graph
+from ..errors import ScenarioError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .spec import Scenario
+
+__all__ = ["check_start", "sample_start"]
+
+
+def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
+                robots: np.ndarray | None = None) -> str | None:
+    """Why positions are not a valid start of ``sc``, or ``None`` if they are.
+
+    ``x`` is (N, 2) for the whole team, or the rows of robot indices ``robots`` (then only the
+    geometric checks run, not connectivity). ``strict`` uses the sampling margins
+    (2 r_safe, 2 r_obs), otherwise the safety ones (r_safe, r_obs).
+    """
+    lim = sc.limits
+    k = 2.0 if strict else 1.0
+    lo, hi = sc.inner_workspace
+    ids = np.arange(len(x)) if robots is None else np.asarray(robots)
+    groups = sc.groups[ids]
+
+    def who(r):
+        return f"robot {ids[r]} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
+
+    out = np.flatnonzero(np.any((x < lo) | (x > hi), axis=1))
+    if len(out):
+        return f"{who(out[0])} is outside the workspace shrunk by r_wall={lim.r_wall}"
+    inside = np.flatnonzero(sc.obstacles.contains(x))
+    if len(inside):
+        return f"{who(inside[0])} is inside an obstacle"
+    d = sc.obstacles.distance(x)
+    close = np.flatnonzero(d < k * lim.r_obs)
+    if len(close):
+        i = close[0]
+        return f"{who(i)} is {d[i]:.4f} m from an obstacle (< {k * lim.r_obs})"
+    pairs = cKDTree(x).query_pairs(k * lim.r_safe, output_type="ndarray")
+    if len(pairs):
+        i, j = sorted(int(v) for v in pairs[0])
+        return (f"robots {ids[i]} and {ids[j]} are too close "
+                f"({np.linalg.norm(x[i] - x[j]):.4f} m < {k * lim.r_safe})")
+    if robots is not None:
+        return None
+    e = graph.los_edges(x, sc.obstacles, lim.r_comm)
+    flags, _ = graph.subgroup_connectivity(groups, e, lambda2=False)
+    if not np.all(flags):
+        g = int(np.flatnonzero(~flags)[0])
+        return f"the LOS graph of subgroup {g} is disconnected (r_comm={lim.r_comm})"
+    if not graph.is_connected(len(x), e):
+        return f"the global LOS graph is disconnected (r_comm={lim.r_comm})"
+    return None
+
+
+def sample_start(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
+    """A valid start (N, 2): explicit positions where given, others drawn from ``rng``.
+
+    Drawn robots are uniform in their subgroup's start box, rejected if closer than
+    2 r_safe to a placed robot, 2 r_obs to an obstacle, or r_wall to the border; a full
+    draw whose LOS graph is not connected globally and per subgroup is redrawn, up to
+    ``max_tries`` times, then :class:`ScenarioError` says why the last draw failed.
+    """
+    fixed = all(g.positions is not None for g in sc.subgroups)
+    if fixed:
+        x = np.concatenate([g.positions for g in sc.subgroups])
+        if sc.jitter > 0:  # explicit positions perturbed by the seeded generator
+            for _ in range(sc.max_tries):
+                xj = x + rng.uniform(-sc.jitter, sc.jitter, x.shape)
+                if check_start(sc, xj, strict=False) is None:
+                    return xj
+        why = check_start(sc, x, strict=False)
+        if why:
+            raise ScenarioError(f"scenario {sc.name!r}: invalid start: {why}")
+        return x.copy()
+    why = None
+    attempt = 0
+    for attempt in range(sc.max_tries):
+        drawn = _draw(sc, rng)
+        if drawn is None:
+            why = "could not place every robot collision-free in its start region"
+            if attempt >= 9:  # the regions are too small or blocked: no point retrying
+                break
+            continue
+        why = check_start(sc, drawn, strict=False)
+        if why is None:
+            return drawn
+    raise ScenarioError(
+        f"scenario {sc.name!r}: no valid start after {attempt + 1} draws; last: {why}"
+    )
+
+
+def _draw(sc: Scenario, rng: np.random.Generator) -> np.ndarray | None:
+    lim = sc.limits
+    placed = [g.positions for g in sc.subgroups if g.positions is not None]
+    acc = np.concatenate(placed) if placed else np.zeros((0, 2))
+    out = []
+    ws_lo, ws_hi = sc.inner_workspace
+    for g in sc.subgroups:  # loop over subgroups; robots are drawn in vectorised batches
+        if g.positions is not None:
+            out.append(g.positions)
+            continue
+        region = g.start if g.start is not None else sc.workspace
+        lo = np.maximum(region[0], ws_lo)
+        hi = np.minimum(region[1], ws_hi)
+        got = np.zeros((0, 2))
+        for _ in range(20):
+            need = g.count - len(got)
+            if need == 0:
+                break
+            cand = rng.uniform(lo, hi, size=(4 * need + 8, 2))
+            cand = cand[sc.obstacles.distance(cand) >= 2 * lim.r_obs]
+            for c in cand:  # greedy acceptance; a few hundred candidates at most
+                pool = np.concatenate([acc, got])
+                if len(pool) == 0 or np.min(np.linalg.norm(pool - c, axis=1)) >= 2 * lim.r_safe:
+                    got = np.concatenate([got, c[None]])
+                    if len(got) == g.count:
+                        break
+        if len(got) < g.count:
+            return None
+        acc = np.concatenate([acc, got])
+        out.append(got)
+    return np.concatenate(out)

@@ -1,0 +1,182 @@
+"""What a scenario is: :class:`Behavior`, :class:`Subgroup` and :class:`Scenario` (frozen).
+
+A scenario holds the workspace box, the obstacles, the subgroups with their tasks and start
+specifications, and the :class:`~mlccst_env.world.WorldLimits` (communication range, safety
+distances, speed limit, dt). Start states are drawn by :mod:`.sampling`; the built-ins live in
+:mod:`.builtin`, the TOML loader in :mod:`.loader`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..geometry import Obstacles
+from ..validation import is_int
+from ..world.limits import WorldLimits, inner_box
+from ..world.tasks import Behavior
+from .sampling import check_start, sample_start
+
+__all__ = ["Behavior", "Scenario", "Subgroup", "as_array", "as_box"]
+
+
+def as_array(value, key: str, shape: tuple) -> np.ndarray:
+    """``value`` as a finite float array of ``shape`` (None = any length) or ScenarioError."""
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ScenarioError(
+            f"{key} must be a numeric array of shape {shape}, got {value!r}") from None
+    ok = a.ndim == len(shape) and all(
+        s is None or s == d for s, d in zip(shape, a.shape, strict=False))
+    if not ok:
+        want = "(" + ", ".join("n" if s is None else str(s) for s in shape) + ")"
+        raise ScenarioError(f"{key} must have shape {want}, got {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ScenarioError(f"{key} has non-finite entries")
+    return a
+
+
+def as_box(value, key: str) -> np.ndarray:
+    """A (2, 2) box [lower-left, upper-right] with positive extent, or ScenarioError."""
+    a = as_array(value, key, (2, 2))
+    if not np.all(a[1] > a[0]):
+        raise ScenarioError(f"{key} must be [[x0, y0], [x1, y1]] with x1 > x0 and y1 > y0, got "
+                            f"{a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class Subgroup:
+    """One subgroup's task and start specification.
+
+    :param behavior: :class:`Behavior`.
+    :param site: task site (2,).
+    :param count: number of robots.
+    :param radius: circle radius (m), circle formation only (``None`` for rendezvous).
+    :param positions: explicit start positions (count, 2) or ``None`` (drawn in ``start``).
+    :param start: start box (2, 2) [lower-left, upper-right] or ``None`` (the workspace).
+    """
+
+    behavior: Behavior
+    site: np.ndarray
+    count: int
+    radius: float | None = None
+    positions: np.ndarray | None = None
+    start: np.ndarray | None = None
+
+    def __post_init__(self):
+        if not isinstance(self.behavior, Behavior):
+            try:
+                object.__setattr__(self, "behavior", Behavior(self.behavior))
+            except ValueError:
+                raise ScenarioError(
+                    f"unknown behavior {self.behavior!r}; expected one of "
+                    f"{[b.value for b in Behavior]}"
+                ) from None
+        if self.behavior is Behavior.CIRCLE and not (self.radius is not None and self.radius > 0):
+            raise ScenarioError(f"a circle subgroup needs radius > 0, got {self.radius!r}")
+        if not (is_int(self.count) and self.count >= 1):
+            raise ScenarioError(f"subgroup count must be an int >= 1, got {self.count!r}")
+        for name in ("site", "positions", "start"):
+            v = getattr(self, name)
+            if v is not None:
+                v = np.array(v, dtype=float)
+                v.setflags(write=False)
+                object.__setattr__(self, name, v)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A workspace with obstacles and M subgroups.
+
+    Attributes: ``name``, ``workspace`` (2, 2) lower-left / upper-right, ``obstacles``,
+    ``subgroups`` (tuple of :class:`Subgroup`), ``limits`` (:class:`WorldLimits`),
+    ``max_tries`` (full start draws before giving up) and ``jitter`` (uniform perturbation of
+    explicit start positions, m); derived ``dt``, ``num_robots``, ``num_subgroups``,
+    ``groups`` (N,), ``sites``, ``radii``, ``inner_workspace``.
+    """
+
+    name: str
+    workspace: np.ndarray
+    obstacles: Obstacles
+    subgroups: tuple[Subgroup, ...]
+    limits: WorldLimits = field(default_factory=WorldLimits)
+    max_tries: int = 200
+    jitter: float = 0.0
+
+    def __post_init__(self):
+        ws = np.array(self.workspace, dtype=float)
+        ws.setflags(write=False)
+        object.__setattr__(self, "workspace", ws)
+        if not self.subgroups:
+            raise ScenarioError("a scenario needs at least one subgroup")
+        if not isinstance(self.limits, WorldLimits):
+            raise ScenarioError(f"limits must be WorldLimits, got {type(self.limits).__name__}")
+
+    @property
+    def dt(self) -> float:
+        """Control period (s), ``limits.dt``."""
+        return self.limits.dt
+
+    @property
+    def num_robots(self) -> int:
+        return int(sum(g.count for g in self.subgroups))
+
+    @property
+    def num_subgroups(self) -> int:
+        return len(self.subgroups)
+
+    @property
+    def groups(self) -> np.ndarray:
+        """Subgroup label (N,) int of every robot, 0..M-1, robots ordered by subgroup."""
+        return np.repeat(np.arange(self.num_subgroups), [g.count for g in self.subgroups])
+
+    @property
+    def sites(self) -> np.ndarray:
+        """Task sites (M, 2)."""
+        return np.stack([g.site for g in self.subgroups])
+
+    @property
+    def radii(self) -> np.ndarray:
+        """Circle radius (M,) per subgroup, 0 for rendezvous."""
+        return np.array([g.radius or 0.0 for g in self.subgroups])
+
+    @property
+    def inner_workspace(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi): the workspace shrunk by ``limits.r_wall``, where robots may be."""
+        return inner_box(self.workspace, self.limits.r_wall)
+
+    def with_num_robots(self, n: int) -> Scenario:
+        """The same scenario with ``n`` robots split as evenly as possible over the subgroups."""
+        m = self.num_subgroups
+        if not (is_int(n) and n >= m):
+            raise ScenarioError(f"num_robots must be an int >= {m} (one per subgroup), got {n!r}")
+        if any(g.positions is not None for g in self.subgroups):
+            raise ScenarioError(
+                f"scenario {self.name!r} has explicit positions; num_robots cannot be changed"
+            )
+        counts = [n // m + (1 if k < n % m else 0) for k in range(m)]
+        subs = tuple(
+            Subgroup(g.behavior, g.site, c, g.radius, None, g.start)
+            for g, c in zip(self.subgroups, counts, strict=True)
+        )
+        return Scenario(self.name, self.workspace, self.obstacles, subs, self.limits,
+                        self.max_tries, self.jitter)
+
+    def with_limits(self, **changes) -> Scenario:
+        """The same scenario with some :class:`WorldLimits` changed (unknown name -> error)."""
+        return Scenario(self.name, self.workspace, self.obstacles, self.subgroups,
+                        self.limits.replace(**changes), self.max_tries, self.jitter)
+
+    # ------------------------------------------------------------------ start states
+    def check_positions(self, x: np.ndarray, strict: bool = False,
+                        robots: np.ndarray | None = None) -> str | None:
+        """Why positions are not a valid start, or ``None`` (see :func:`.sampling.check_start`)."""
+        return check_start(self, x, strict, robots)
+
+    def sample_positions(self, rng: np.random.Generator) -> np.ndarray:
+        """A valid start (N, 2) drawn from ``rng`` (see :func:`.sampling.sample_start`)."""
+        return sample_start(self, rng)

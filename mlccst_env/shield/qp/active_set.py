@@ -1,0 +1,147 @@
+"""The filter's projection as an exact active set: :func:`solve_projection` (speed facets on
+demand) and :func:`solve_active_set` (rows on demand), each a sequence of small QPs whose last
+solution is the full problem's (the pruning tests compare against the full QP).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..barriers import Rows
+from ..speed import SpeedSet
+from .assembly import FEASIBILITY_TOL, facet_rows, row_matrix, row_rhs, row_scale, stack, violation
+from .backends import SPARSE_NATIVE, resolve_solver, solve_qp
+from .results import QPResult
+
+__all__ = ["solve_active_set", "solve_projection"]
+
+
+def nearest_facets(u: np.ndarray, speed: SpeedSet, spread: int = 1):
+    """For each robot, the facet its direction points at and ``spread`` neighbours each side."""
+    ang = np.arctan2(u[:, 1], u[:, 0])
+    centre = np.floor(ang / (2 * np.pi / speed.sides)).astype(np.int64)  # facet k spans
+    offs = np.arange(-spread, spread + 1)                                 # [k, k+1) * 2pi/n
+    robots = np.repeat(np.arange(len(u)), len(offs))
+    return robots, (centre[:, None] + offs[None]).ravel() % speed.sides
+
+
+def solve_projection(
+    u_hat: np.ndarray,
+    rows: Rows,
+    speed: SpeedSet,
+    solver: str = "auto",
+    sparse: bool | None = None,
+    initvals: np.ndarray | None = None,
+) -> QPResult:
+    """Closest joint control to ``u_hat`` (N, 2) satisfying ``rows`` and the speed limit.
+
+    The polygon speed limit is handled as an exact active set: the QP is first solved with
+    the circumscribed box ``|u_ik| <= u_max`` (a relaxation, since the polygon lies inside it)
+    plus the facets that ``u_hat``'s direction points at for robots that would reach the limit;
+    facets the solution violates are added and the QP is solved again. The final solution
+    satisfies every facet and is optimal for a relaxation, hence for the full problem. This
+    keeps N * sides rows out of the QP (1,024 at N = 64) when only a few dozen matter.
+    """
+    n = len(u_hat)
+    solver = resolve_solver(solver, 2 * n)
+    if sparse is None:
+        sparse = solver in SPARSE_NATIVE
+    P = sp.identity(2 * n, format="csc") if sparse else np.eye(2 * n)
+    q = -u_hat.ravel()
+    g_rows, h_rows = row_matrix(rows, n, sparse), row_rhs(rows)
+    x0 = None if initvals is None else np.asarray(initvals, dtype=float).ravel()
+    if speed.kind == "box":
+        lb, ub = np.full(2 * n, -speed.box), np.full(2 * n, speed.box)
+        pairs = None
+    else:
+        lb, ub = np.full(2 * n, -speed.u_max), np.full(2 * n, speed.u_max)
+        fast = np.linalg.norm(u_hat, axis=1) >= speed.offset
+        r, f = nearest_facets(u_hat[fast], speed)
+        pairs = set(zip(np.flatnonzero(fast)[r].tolist(), f.tolist(), strict=True))
+    t_total = 0.0
+    for _ in range(speed.sides + 1):
+        if pairs:
+            pr = np.array(sorted(pairs), dtype=np.int64)
+            gs, hs = facet_rows(pr[:, 0], pr[:, 1], n, speed, sparse)
+            G, h = stack([g_rows, gs], sparse), np.concatenate([h_rows, hs])
+        else:
+            G, h = g_rows, h_rows
+        if G.shape[0] == 0:
+            G, h = None, None
+        sol = solve_qp(P, q, G, h, lb, ub, solver, x0)
+        t_total += sol.solve_time
+        if sol.x is None:
+            return QPResult.failed(sol.message, t_total)
+        x = sol.x
+        u = x.reshape(n, 2)
+        if pairs is None:
+            break
+        over = u @ speed.normals.T - speed.offset > 1e-10
+        if not over.any():
+            break
+        robots = np.flatnonzero(over.any(1))
+        r, f = nearest_facets(u[robots], speed)
+        worst = np.argmax(u[robots] @ speed.normals.T, axis=1)
+        new = set(zip(robots[r].tolist(), f.tolist(), strict=True))
+        new |= set(zip(robots.tolist(), worst.tolist(), strict=True))
+        if new <= pairs:  # cannot happen for an exact solver; do not loop forever
+            break
+        pairs |= new
+        x0 = x
+    viol = violation(u, rows, speed)
+    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+
+
+def solve_active_set(
+    u_hat: np.ndarray,
+    rows: Rows,
+    speed: SpeedSet,
+    solver: str = "auto",
+    screen: float = 0.02,
+    initvals: np.ndarray | None = None,
+) -> QPResult:
+    """:func:`solve_projection` on a working set of rows, grown until no row is violated.
+
+    Rows are screened at the separable optimum ``u0 = nearest(u_hat)`` (the projection of
+    u_hat onto the speed set): only rows with residual below ``screen`` (normalised) enter the
+    first QP, and only the robots those rows touch are variables; every other robot keeps
+    ``u0_i``. Rows the solution violates are added and the QP is solved again. The result
+    satisfies every row and is optimal for a relaxation of the full problem, hence it is the
+    full problem's solution (the pruning test compares against the full QP).
+    """
+    n = len(u_hat)
+    u0 = speed.nearest(u_hat)
+    if len(rows) == 0:
+        return QPResult(u0, True, 0.0)
+    scale = row_scale(rows)
+    work = rows.residual(u0) * scale < screen
+    t_total = 0.0
+    u = u0
+    for _ in range(len(rows) + 1):
+        if not work.any():
+            return QPResult(u, True, 0.0, t_total)
+        sub = rows.select(work)
+        robots = np.unique(np.concatenate([sub.i, sub.j[sub.j >= 0]]))
+        local = np.full(n, -1, dtype=np.int64)
+        local[robots] = np.arange(len(robots))
+        # rows on the chosen robots only; a row's other robot outside the set is impossible
+        j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
+        sub_local = Rows(local[sub.i], sub.ci, j_local,
+                         sub.cj, sub.b, sub.kind, sub.edge)
+        x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
+        res = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
+        t_total += res.solve_time
+        if res.u is None:
+            return QPResult.failed(res.message, t_total)
+        u = u0.copy()
+        u[robots] = res.u
+        violated = rows.residual(u) * scale < -FEASIBILITY_TOL
+        if not (violated & ~work).any():
+            viol = violation(u, rows, speed)
+            return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+        work |= violated
+    viol = violation(u, rows, speed)
+    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+
+

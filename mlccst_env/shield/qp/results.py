@@ -1,0 +1,44 @@
+"""Result objects of the QP layer: :class:`QPSolution` (one backend call) and
+:class:`QPResult` (the filter's projection, in robot velocities)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["QPResult", "QPSolution", "SOLVED", "INFEASIBLE", "FAILED"]
+
+SOLVED, INFEASIBLE, FAILED = "solved", "infeasible", "failed"
+
+
+@dataclass(frozen=True)
+class QPSolution:
+    """One backend call: ``x`` (n,) or None, ``status`` (``"solved"``, ``"infeasible"``,
+    ``"failed"``), a one-line ``message`` when not solved, and the solver's own time (s)."""
+
+    x: np.ndarray | None
+    status: str
+    message: str = ""
+    solve_time: float = 0.0
+
+    @property
+    def found(self) -> bool:
+        return self.status == SOLVED
+
+
+@dataclass(frozen=True)
+class QPResult:
+    """The filter's QP: ``u`` (N, 2) or None, ``found`` (u satisfies every row and the speed
+    set to FEASIBILITY_TOL), the largest violation, the solvers' summed time (s), and a
+    ``message`` saying why nothing was found."""
+
+    u: np.ndarray | None
+    found: bool
+    max_violation: float
+    solve_time: float = 0.0
+    message: str = ""
+
+    @staticmethod
+    def failed(message: str, solve_time: float = 0.0) -> QPResult:
+        return QPResult(None, False, np.inf, solve_time, message)

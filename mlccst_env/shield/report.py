@@ -1,0 +1,111 @@
+"""Stage 6 of the filter: what one call did, :class:`ShieldReport`.
+
+Statuses (:data:`STATUSES`): ``"optimal"`` (QP solved, next state verified), ``"backtracked"``
+(a shortened step was verified), ``"relaxed"`` (connectivity rows relaxed, safety hard),
+``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``). The last two fallbacks are
+:data:`FALLBACK_STATUSES`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..metrics import deviation_per_robot
+from .speed import SpeedSet
+
+__all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
+
+STATUSES = ("optimal", "backtracked", "relaxed", "zero", "unfiltered")
+FALLBACK_STATUSES = ("relaxed", "zero")
+
+
+@dataclass
+class ShieldReport:
+    """What one filter call did. Arrays are fresh copies; times are in seconds.
+
+    :ivar edges: enforced tree edges (T, 2), T <= N - 1 (T = N - 1 when the tree spans).
+    :ivar broken_edges: enforced edges (B, 2) already out of range / occluded at the call's
+        state (only possible for ``fixed``, or from a start that was not connected); no row can
+        restore them, so they get none.
+    :ivar rows_total: rows of the unpruned problem; ``rows_kept``: rows handed to the solver.
+    :ivar deviation: (1/N) sum_i |u_i - u_hat_i|^2; ``deviation_per_robot`` (N,).
+    :ivar intervened: u differs from what the speed limit alone makes of u_hat.
+    :ivar spans_team, spans_subgroups: the tree spans the team / each subgroup (M,).
+    :ivar message: why a fallback was taken (empty when optimal).
+    """
+
+    method: str
+    status: str
+    edges: np.ndarray
+    broken_edges: np.ndarray
+    rows_total: int
+    rows_kept: int
+    row_counts: dict
+    deviation: float
+    deviation_per_robot: np.ndarray
+    intervened: bool
+    spans_team: bool
+    spans_subgroups: np.ndarray
+    num_candidates: int
+    num_penalised: int
+    backtracks: int
+    time_graph: float = 0.0
+    time_tree: float = 0.0
+    time_qp: float = 0.0
+    time_total: float = 0.0
+    message: str = ""
+
+    @property
+    def fallback(self) -> bool:
+        """True when the QP could not be used as is (relaxed or zero velocity)."""
+        return self.status in FALLBACK_STATUSES
+
+    def info(self, robot: int | None = None, group: int | None = None) -> dict:
+        """The deterministic figures (no timings) for ``infos``: the team's, or with
+        ``robot`` (and its subgroup ``group``) that robot's own deviation and subgroup flag."""
+        out = {
+            "status": self.status,
+            "intervened": self.intervened,
+            "deviation": self.deviation if robot is None
+            else float(self.deviation_per_robot[robot]),
+            "spans_team": self.spans_team,
+            "backtracks": self.backtracks,
+        }
+        if robot is None:
+            out["spans_subgroups"] = bool(np.all(self.spans_subgroups))
+            out["num_broken_edges"] = len(self.broken_edges)
+        else:
+            out["spans_subgroup"] = bool(self.spans_subgroups[group])
+        return out
+
+
+def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray,
+                broken: np.ndarray, groups: np.ndarray, speed: SpeedSet, t0: float,
+                **counts) -> ShieldReport:
+    """The report of one call (``counts``: rows_total, rows_kept, row_counts, num_candidates,
+    num_penalised, backtracks, message)."""
+    dev = deviation_per_robot(u, u_hat)
+    # intervened: changed beyond what the speed limit alone does to u_hat
+    change = np.abs(u - speed.project(u_hat)).max(initial=0.0)
+    # a tree (forest) is acyclic, so its induced subgraph on a subgroup of n_m robots spans
+    # that subgroup exactly when it has n_m - 1 edges
+    num_groups = int(groups.max()) + 1
+    sizes = np.bincount(groups, minlength=num_groups)
+    gi = groups[tree[:, 0]]
+    intra = gi == groups[tree[:, 1]]
+    spans_sub = np.bincount(gi[intra], minlength=num_groups) == sizes - 1
+    return ShieldReport(
+        method=method, status=status, edges=tree.copy(), broken_edges=broken.copy(),
+        rows_total=int(counts.get("rows_total", 0)), rows_kept=int(counts.get("rows_kept", 0)),
+        row_counts=dict(counts.get("row_counts", {})),
+        deviation=float(dev.mean()), deviation_per_robot=dev,
+        intervened=bool(change > 1e-6) and status != "unfiltered",
+        spans_team=bool(len(tree) == len(u) - 1), spans_subgroups=spans_sub,
+        num_candidates=int(counts.get("num_candidates", 0)),
+        num_penalised=int(counts.get("num_penalised", 0)),
+        backtracks=int(counts.get("backtracks", 0)), message=str(counts.get("message", "")),
+        time_total=time.perf_counter() - t0,
+    )

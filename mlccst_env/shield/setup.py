@@ -1,0 +1,78 @@
+"""What the filter builds once and reuses every step: :class:`FilterSetup`.
+
+The obstacles' boundary samples with their k-d tree and moments, the speed set, the world
+limits and the filter's knobs, the shrunk workspace box, and the constants derived from them
+(sample radius, range margin, the thinnest resolvable ellipsoid). Every pipeline stage
+(:mod:`.candidates`, :mod:`.tree`, :mod:`.rows`, :mod:`.verify`) reads it; nothing mutates it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from ..geometry import Obstacles, as_points
+from ..world.limits import WorldLimits, inner_box
+from .params import ShieldParams
+from .speed import SpeedSet
+
+__all__ = ["FilterSetup"]
+
+
+@dataclass(frozen=True)
+class FilterSetup:
+    """Static data of one filter (module docstring). Build it with :meth:`build`.
+
+    :ivar samples: obstacle boundary samples (F, 2) at ``limits.spacing``.
+    :ivar sample_tree: their k-d tree (None without obstacles).
+    :ivar sample_mean, sample_cov: their mean (2,) and population covariance (2, 2) (the
+        closed form of the mean LOS weight, ``shield.tree``).
+    :ivar inner: (lo, hi) of the workspace shrunk by ``r_wall``, or None without workspace.
+    :ivar delta_floor: thinnest ellipsoid for which no obstacle edge can pass between two
+        samples unseen (``spacing < 2 w`` at the thinnest point a robot ``r_obs`` from an
+        obstacle allows).
+    """
+
+    obstacles: Obstacles
+    limits: WorldLimits
+    params: ShieldParams
+    uses_los: bool
+    speed: SpeedSet
+    samples: np.ndarray
+    sample_tree: cKDTree | None
+    sample_mean: np.ndarray
+    sample_cov: np.ndarray
+    workspace: np.ndarray | None
+    inner: tuple[np.ndarray, np.ndarray] | None
+    delta_floor: float
+
+    @classmethod
+    def build(cls, obstacles: Obstacles, limits: WorldLimits, params: ShieldParams,
+              uses_los: bool, workspace=None) -> FilterSetup:
+        samples = obstacles.sample_boundary(limits.spacing)
+        samples.setflags(write=False)
+        ws = None if workspace is None else as_points(workspace, "workspace", 2)
+        lr = limits.r_obs / limits.r_comm
+        return cls(
+            obstacles=obstacles, limits=limits, params=params, uses_los=uses_los,
+            speed=SpeedSet(limits.u_max, params.speed_limit, params.polygon_sides),
+            samples=samples,
+            sample_tree=cKDTree(samples) if len(samples) else None,
+            sample_mean=samples.mean(0) if len(samples) else np.zeros(2),
+            sample_cov=np.cov(samples.T, bias=True) if len(samples) > 1 else np.zeros((2, 2)),
+            workspace=ws,
+            inner=None if ws is None else inner_box(ws, limits.r_wall),
+            delta_floor=float(0.5 * limits.spacing / np.sqrt(max(1 - (1 - 2 * lr) ** 2,
+                                                                   1e-12))),
+        )
+
+    @property
+    def range_margin(self) -> float:
+        """Constant on the range rows, ``dt (2 u_max)^2``: bounds the dropped O(dt^2) term."""
+        return self.limits.dt * self.limits.pair_speed**2
+
+    @property
+    def has_samples(self) -> bool:
+        return len(self.samples) > 0

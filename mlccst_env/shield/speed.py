@@ -1,0 +1,79 @@
+"""The per-robot speed set U of the filter's QP: a box or an inscribed regular polygon.
+
+The true limit |u_i| <= u_max is a disk, which a QP cannot hold as linear rows; the polygon
+(default, 16 sides: 98.1 % of the disk's radius) or the box (+-u_max/sqrt 2, 63.7 % of its
+area) lies inside it, so a solution in U is always within the speed limit.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["SpeedSet"]
+
+
+@dataclass(frozen=True)
+class SpeedSet:
+    """The per-robot speed set U: a box or an inscribed regular polygon of radius u_max.
+
+    ``vertices`` (n, 2); ``normals`` (n, 2) and ``offset`` give the polygon as
+    ``normals @ u <= offset``; ``box`` is the half-width of the box (None for the polygon).
+    """
+
+    u_max: float
+    kind: str
+    sides: int
+
+    @property
+    def box(self) -> float | None:
+        return self.u_max / np.sqrt(2.0) if self.kind == "box" else None
+
+    @cached_property
+    def vertices(self) -> np.ndarray:
+        if self.kind == "box":
+            b = self.box
+            return np.array([[b, b], [-b, b], [-b, -b], [b, -b]])
+        ang = 2 * np.pi * np.arange(self.sides) / self.sides
+        return self.u_max * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+    @cached_property
+    def normals(self) -> np.ndarray:
+        ang = (2 * np.arange(self.sides) + 1) * np.pi / self.sides
+        return np.stack([np.cos(ang), np.sin(ang)], axis=1)
+
+    @property
+    def offset(self) -> float:
+        return self.u_max * np.cos(np.pi / self.sides)
+
+    def support(self, c: np.ndarray) -> np.ndarray:
+        """max_{u in U} c^T u for each row of c (R, 2)."""
+        if self.kind == "box":
+            return self.box * np.abs(c).sum(axis=1)
+        return (c @ self.vertices.T).max(axis=1)
+
+    def nearest(self, u: np.ndarray) -> np.ndarray:
+        """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution)."""
+        if self.kind == "box":
+            return np.clip(u, -self.box, self.box)
+        out = u.copy()
+        outside = np.flatnonzero((u @ self.normals.T).max(axis=1) > self.offset)
+        if len(outside):
+            w = u[outside]
+            a = self.vertices
+            ab = np.roll(a, -1, axis=0) - a
+            t = np.clip(((w[:, None] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
+            proj = a[None] + t[..., None] * ab[None]  # nearest point on each facet
+            k = np.argmin(((w[:, None] - proj) ** 2).sum(-1), axis=1)
+            out[outside] = proj[np.arange(len(w)), k]
+        return out
+
+    def project(self, u: np.ndarray) -> np.ndarray:
+        """A point of U for each row of u (N, 2): u scaled back radially until inside."""
+        if self.kind == "box":
+            return np.clip(u, -self.box, self.box)
+        worst = (u @ self.normals.T).max(axis=1)
+        scale = np.where(worst > self.offset, self.offset / np.maximum(worst, 1e-300), 1.0)
+        return u * scale[:, None]

@@ -1,0 +1,125 @@
+"""Package layout promises: light imports, lazy Gymnasium registration, one definition of the
+action semantics, the deprecated ShieldParams form, and solver failures as results."""
+
+import subprocess
+import sys
+import warnings
+
+import numpy as np
+import pytest
+
+from mlccst_env.errors import ConfigError
+from mlccst_env.geometry import Obstacles, box
+from mlccst_env.shield import MLCCSTFilter, ShieldParams
+from mlccst_env.world import WorldLimits
+
+
+def _python(code: str) -> str:
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=120, check=True)
+    return out.stdout.strip()
+
+
+def test_importing_the_filter_loads_no_rl_framework():
+    code = ("import sys, mlccst_env.shield, mlccst_env.world, mlccst_env.scenarios\n"
+            "print(sorted(m for m in ('gymnasium', 'pettingzoo', 'matplotlib', 'torch',"
+            " 'stable_baselines3') if m in sys.modules))")
+    assert _python(code) == "[]"
+
+
+@pytest.mark.parametrize("order", ["mlccst_env first", "gymnasium first"])
+def test_gymnasium_ids_are_registered_in_either_import_order(order):
+    imports = ("import mlccst_env, gymnasium" if order == "mlccst_env first"
+               else "import gymnasium, mlccst_env")
+    code = (f"{imports}\n"
+            "env = gymnasium.make('mlccst_env/LOSCoordination-v0', num_robots=4, max_steps=3)\n"
+            "print(env.reset(seed=0)[0].shape)")
+    assert _python(code) == "(208,)"
+
+
+def test_centralised_view_never_applies_more_than_u_max():
+    import gymnasium
+
+    import mlccst_env  # noqa: F401
+
+    env = gymnasium.make("mlccst_env/LOSCoordination-v0", num_robots=8, max_steps=20)
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    u_max = env.unwrapped.par.limits.u_max
+    rng = np.random.default_rng(0)
+    for k in range(20):  # box corners (the old sqrt(2) u_max bug) and random large commands
+        a = np.full(16, 0.2) if k == 0 else rng.uniform(-3, 3, 16)
+        x0, th0 = world.positions.copy(), world.headings.copy()
+        env.step(a.astype(np.float32))
+        speed = np.linalg.norm(world.positions - x0, axis=1) / world.dt
+        inside = ~np.isclose(world.positions, world.scenario.inner_workspace[0]).any(1) & \
+            ~np.isclose(world.positions, world.scenario.inner_workspace[1]).any(1)
+        assert np.all(speed[inside] <= u_max * (1 + 1e-9))
+        assert th0.shape == world.headings.shape
+    # the parallel env and the centralised view apply the same velocity to the same command
+    par = mlccst_env.parallel_env(num_robots=8)
+    par.reset(seed=0)
+    a = rng.uniform(-3, 3, (8, 2))
+    joint = par.actions_to_array({f"robot_{i}": a[i] for i in range(8)})
+    from mlccst_env.envs.actions import from_array, to_velocity
+
+    np.testing.assert_array_equal(joint, to_velocity(from_array(a.ravel(), 8), u_max))
+    assert np.linalg.norm(joint, axis=1).max() <= u_max * (1 + 1e-12)
+
+
+def test_limits_belong_to_the_world_and_the_old_form_still_works():
+    obstacles = Obstacles.from_polygons([box([-0.2, -0.5], [0.2, 0.5])])
+    new = MLCCSTFilter(obstacles, [0, 0, 1, 1], limits=WorldLimits(r_comm=0.6))
+    assert new.limits.r_comm == 0.6 and "r_comm" not in ShieldParams.field_names()
+    with pytest.warns(DeprecationWarning, match="world limits"):
+        params = ShieldParams(r_comm=0.6)
+    old = MLCCSTFilter(obstacles, [0, 0, 1, 1], params=params)
+    assert old.limits == new.limits and old.params == new.params
+    with pytest.warns(DeprecationWarning):
+        kw = MLCCSTFilter(obstacles, [0, 0, 1, 1], r_comm=0.6)
+    assert kw.limits == new.limits
+    x = np.array([[-0.5, 0.0], [-0.5, 0.3], [0.5, 0.0], [0.5, 0.3]])
+    x[1, 0], x[3, 0] = -0.45, 0.45
+    u_hat = np.array([[0.1, 0.0], [0.0, 0.1], [-0.1, 0.0], [0.0, -0.1]])
+    np.testing.assert_array_equal(old(x, u_hat)[0], new(x, u_hat)[0])
+    with pytest.raises(AttributeError, match="world limit"):
+        ShieldParams().r_comm  # noqa: B018
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        with pytest.raises(ConfigError, match="given twice"):
+            MLCCSTFilter(obstacles, [0, 0, 1, 1], params=ShieldParams(r_comm=0.7),
+                         limits=WorldLimits(r_comm=0.6))
+    with pytest.raises(ConfigError, match="gamma \\* dt"):
+        MLCCSTFilter(obstacles, [0, 0, 1, 1], gamma=40.0)  # default dt = 0.033
+
+
+def test_from_scenario_uses_the_scenarios_limits():
+    from mlccst_env.scenarios import load_scenario
+
+    sc = load_scenario("paper", num_robots=8, r_comm=0.55)
+    filt = MLCCSTFilter.from_scenario(sc, method="fixed", gamma=5.0)
+    assert filt.limits is sc.limits and filt.params.gamma == 5.0 and filt.method == "fixed"
+    assert filt.workspace is not None and filt.n == 8
+
+
+@pytest.mark.parametrize("fault", ["raise", "none", "short", "nan"])
+def test_a_failing_backend_is_a_result_not_an_exception(monkeypatch, fault):
+    from mlccst_env.shield.qp import backends
+    from mlccst_env.shield.qp.results import QPSolution
+
+    def broken(P, q, G, h, lb, ub, solver, initvals):
+        if fault == "raise":
+            raise RuntimeError("segfault-ish")
+        if fault == "none":
+            return QPSolution(None, "failed", "daqp: returned no result")
+        x = np.full(len(q) - 1 if fault == "short" else len(q), 0.0)
+        if fault == "nan":
+            x[0] = np.nan
+        return QPSolution(x, "solved")
+
+    monkeypatch.setattr(backends, "_backend", broken)
+    sol = backends.solve_qp(np.eye(4), np.zeros(4), None, None, None, None, "daqp")
+    assert sol.status == "failed" and sol.x is None and sol.message
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0])  # two robots about to collide: QP needed
+    u, rep = filt(np.array([[0.0, 0.0], [0.05, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))
+    assert rep.status == "zero" and np.all(u == 0) and "failed" in rep.message
