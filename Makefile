@@ -1,6 +1,7 @@
 # Two commands a fresh machine needs (see README):
 #   make demo   - create .venv, install, run a filtered demo rollout on the built-in scenario
 #   make test   - create .venv, install with every extra, run the test suite
+#   make lint   - ruff and mypy over the package (CI runs it before the tests)
 PYTHON ?= python3
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
@@ -28,6 +29,7 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlccst_env tests benchmarks train.py
+	$(VENV)/bin/mypy
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
