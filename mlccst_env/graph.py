@@ -91,7 +91,8 @@ def subgraph_edges(edges: np.ndarray, members: np.ndarray) -> tuple[np.ndarray, 
     n_all = int(max(edges.max(initial=-1), members.max(initial=-1))) + 1
     relabel = np.full(n_all, -1, dtype=np.int64)
     relabel[members] = np.arange(len(members))
-    keep = (relabel[edges[:, 0]] >= 0) & (relabel[edges[:, 1]] >= 0) if len(edges) else []
+    keep: np.ndarray | list[int] = (
+        (relabel[edges[:, 0]] >= 0) & (relabel[edges[:, 1]] >= 0) if len(edges) else [])
     return relabel[edges[keep]].reshape(-1, 2), len(members)
 
 

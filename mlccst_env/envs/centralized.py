@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import gymnasium
 import numpy as np
 from gymnasium import spaces
@@ -58,7 +60,7 @@ class CentralizedLOSEnv(gymnasium.Env):
       ``mlccst_env/LOSCoordinationUnicycle-v0``).
     """
 
-    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
+    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
 
     def __init__(self, render_mode: str | None = None, **kwargs):
         self.par = LOSCoordinationEnv(render_mode=render_mode, **kwargs)
@@ -79,8 +81,16 @@ class CentralizedLOSEnv(gymnasium.Env):
     def scenario(self):
         return self.par.scenario
 
+    def _team_obs(self) -> np.ndarray:
+        """The parallel env's observations (N, obs_dim), flattened (a copy)."""
+        obs = self.par._obs
+        if obs is None:
+            raise InputError("step() called before reset()")
+        return obs.ravel().copy()
+
     def _team_info(self) -> dict:
-        c = self.par.world.connectivity()
+        w = self.par._require_world("step()")
+        c = w.connectivity()
         return {
             "connected": c.connected,
             "lambda2": c.lambda2,
@@ -89,14 +99,14 @@ class CentralizedLOSEnv(gymnasium.Env):
             "subgroup_lambda2": c.subgroup_lambda2,
             "min_robot_distance": c.min_robot_distance,
             "min_obstacle_distance": c.min_obstacle_distance,
-            "task_distance": float(self.par.world.task_distance()),
-            "step": int(self.par.world.steps),
+            "task_distance": float(w.task_distance()),
+            "step": int(w.steps),
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
         self.par._reset_world(self.np_random)
-        return self.par._obs.ravel().copy(), self._team_info()
+        return self._team_obs(), self._team_info()
 
     def step(self, action):
         if self.par.world is None:
@@ -105,7 +115,7 @@ class CentralizedLOSEnv(gymnasium.Env):
         _, rewards, _, truncs, _ = self.par._step_array(u)
         reward = float(np.mean(list(rewards.values())))
         truncated = bool(truncs[self.par.possible_agents[0]])
-        return self.par._obs.ravel().copy(), reward, False, truncated, self._team_info()
+        return self._team_obs(), reward, False, truncated, self._team_info()
 
     def render(self):
         return self.par.render()

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 from gymnasium import logger, spaces
 from pettingzoo import ParallelEnv
@@ -11,6 +13,9 @@ from ..scenarios import Scenario, load_scenario
 from ..world import DYNAMICS, World
 from . import actions as A
 from .observation import ObservationLayout, build_observations
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .rendering import Renderer
 
 __all__ = ["LOSCoordinationEnv"]
 
@@ -103,7 +108,7 @@ class LOSCoordinationEnv(ParallelEnv):
     - v0: initial version.
     """
 
-    metadata = {
+    metadata: dict[str, Any] = {
         "name": "los_coordination_v0",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
@@ -152,10 +157,16 @@ class LOSCoordinationEnv(ParallelEnv):
         self.world: World | None = None
         self.enforced_edges: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
-        self._renderer = None
-        self._obs = None
+        self._renderer: Renderer | None = None
+        self._obs: np.ndarray | None = None
 
     # ------------------------------------------------------------------ spaces
+    def _require_world(self, call: str) -> World:
+        """The current episode's world; :class:`InputError` naming ``call`` before reset()."""
+        if self.world is None:
+            raise InputError(f"{call} called before reset()")
+        return self.world
+
     def _check_agent(self, agent) -> int:
         return A.agent_index(self._index, agent)
 
@@ -181,31 +192,31 @@ class LOSCoordinationEnv(ParallelEnv):
         return self._reset_world(self._rng)
 
     def _reset_world(self, rng: np.random.Generator):
-        self.world = World.from_scenario(self.scenario, rng, self.dynamics_name)
+        w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name)
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
-        self._prev = self.world.target_distances()
-        obs = self._observe()
-        infos = self._infos()
+        self._prev = w.target_distances()
+        obs = self._observe(w)
+        infos = self._infos(w)
         if self.render_mode == "human":
             self.render()
         return obs, infos
 
-    def _observe(self) -> dict:
-        self._obs = build_observations(self.world, self.obs_layout)
-        return {a: self._obs[i] for i, a in enumerate(self.possible_agents)}
+    def _observe(self, w: World) -> dict:
+        obs = self._obs = build_observations(w, self.obs_layout)
+        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
 
-    def _infos(self) -> dict:
-        c = self.world.connectivity()
-        d = self.world.target_distances()
-        g = self.world.groups
+    def _infos(self, w: World) -> dict:
+        c = w.connectivity()
+        d = w.target_distances()
+        g = w.groups
         base = {
             "connected": c.connected,
             "lambda2": c.lambda2,
             "all_subgroups_connected": all(c.subgroup_connected),
             "min_robot_distance": c.min_robot_distance,
             "min_obstacle_distance": c.min_obstacle_distance,
-            "step": int(self.world.steps),
+            "step": int(w.steps),
         }
         return {
             a: dict(base, subgroup=int(g[i]), subgroup_connected=c.subgroup_connected[g[i]],
@@ -227,7 +238,7 @@ class LOSCoordinationEnv(ParallelEnv):
         return self._step_array(self.actions_to_array(actions))
 
     def _step_array(self, u: np.ndarray):
-        w = self.world
+        w = self._require_world("step()")
         w.step(u)
         d = w.target_distances()
         reward = (self._prev - d) / (self.limits.dt * self.limits.u_max)
@@ -236,8 +247,8 @@ class LOSCoordinationEnv(ParallelEnv):
         if self.disconnect_penalty:
             sub_ok = np.asarray(c.subgroup_connected)[w.groups]
             reward = reward - self.disconnect_penalty * ~(sub_ok & c.connected)
-        obs = self._observe()
-        infos = self._infos()
+        obs = self._observe(w)
+        infos = self._infos(w)
         trunc = w.steps >= self.max_steps
         agents = self.possible_agents
         rewards = {a: float(reward[i]) for i, a in enumerate(agents)}
@@ -251,9 +262,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def state(self) -> np.ndarray:
         """Global state (6N,) float32 (class docstring)."""
-        if self.world is None:
-            raise InputError("state() called before reset()")
-        w = self.world
+        w = self._require_world("state()")
         x = w.positions
         return np.concatenate([x.ravel(), (w.targets - x).ravel(),
                                (w.waypoints() - x).ravel()]).astype(np.float32)
@@ -264,15 +273,14 @@ class LOSCoordinationEnv(ParallelEnv):
             logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                         "or 'human' to the constructor")
             return None
-        if self.world is None:
-            raise InputError("render() called before reset()")
+        world = self._require_world("render()")
         if self._renderer is None:
             from .rendering import Renderer
 
             self._renderer = Renderer(self.scenario, human=self.render_mode == "human")
         if self.render_mode == "rgb_array":
-            return self._renderer.frame(self.world, self.enforced_edges)
-        self._renderer.show(self.world, self.enforced_edges, fps=self.metadata["render_fps"])
+            return self._renderer.frame(world, self.enforced_edges)
+        self._renderer.show(world, self.enforced_edges, fps=self.metadata["render_fps"])
         return None
 
     def close(self):

@@ -9,9 +9,14 @@ frame costs one ``canvas.draw()`` (tens of milliseconds for 40 robots).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, cast
+
 import numpy as np
 
 from ..errors import require
+
+if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
 
 __all__ = ["Renderer", "render_frame", "SUBGROUP_COLORS", "ENFORCED_COLOR"]
 
@@ -85,11 +90,14 @@ class Renderer:
         """Move the artists to ``world``'s state."""
         x = world.positions
         e = world.los_edges()
-        self.los.set_segments(np.stack([x[e[:, 0]], x[e[:, 1]]], axis=1) if len(e) else [])
+        segs: np.ndarray | list = np.stack([x[e[:, 0]], x[e[:, 1]]], axis=1) if len(e) else []
+        # matplotlib's stubs want a Sequence; it documents and takes an (S, 2, 2) array
+        self.los.set_segments(segs)  # type: ignore[arg-type]
         if enforced_edges is not None and len(enforced_edges):
             f = np.asarray(enforced_edges, dtype=np.int64).reshape(-1, 2)
             f = f[(f >= 0).all(axis=1)]
-            self.enforced.set_segments(np.stack([x[f[:, 0]], x[f[:, 1]]], axis=1))
+            segs = np.stack([x[f[:, 0]], x[f[:, 1]]], axis=1)
+            self.enforced.set_segments(segs)  # type: ignore[arg-type]
         else:
             self.enforced.set_segments([])
         self.robots.set_offsets(x)
@@ -99,7 +107,8 @@ class Renderer:
         """RGB frame (H, W, 3) uint8 of ``world``."""
         self.update(world, enforced_edges, step)
         self.fig.canvas.draw()
-        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3].copy()
+        canvas = cast("FigureCanvasAgg", self.fig.canvas)  # Agg, or an Agg-based window
+        return np.asarray(canvas.buffer_rgba())[..., :3].copy()
 
     def show(self, world, enforced_edges=None, step: int | None = None, fps: float = 30) -> None:
         """Human mode: update the window (no-op display when headless)."""

@@ -58,16 +58,17 @@ class MediaWriter:
         self.renderer.close()
 
     def finish(self) -> dict[str, Path]:
-        if self.config.animation and self.frames:
+        iio = self.imageio  # set iff config.animation (the config is frozen)
+        if iio is not None and self.frames:
             stack = np.stack(self.frames)
             gif = self.out / "rollout.gif"
-            self.imageio.imwrite(gif, stack, duration=int(round(1000 / self.config.fps)),
+            iio.imwrite(gif, stack, duration=int(round(1000 / self.config.fps)),
                                  loop=0)
             self.paths["gif"] = gif
             if ffmpeg_available():  # pragma: no cover - imageio-ffmpeg is not a dependency
                 mp4 = self.out / "rollout.mp4"
-                self.imageio.imwrite(mp4, stack, fps=self.config.fps, plugin="pyav"
-                                     if importlib.util.find_spec("av") else None)
+                iio.imwrite(mp4, stack, fps=self.config.fps, plugin="pyav"
+                            if importlib.util.find_spec("av") else None)
                 self.paths["mp4"] = mp4
         self.frames = []
         return self.paths

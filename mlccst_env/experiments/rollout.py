@@ -128,6 +128,8 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
             u_hat = _actions(policy, world, obs, agents)
             obs, _, _, _, _ = shield.step({a: u_hat[i] for i, a in enumerate(agents)})
             rep = shield.last_report
+            if rep is None:  # pragma: no cover - MLCCSTShield.step() always sets it
+                raise RuntimeError("MLCCSTShield.step() left no report")
             nominal[t - 1], applied[t - 1] = shield.last_nominal, shield.last_applied
             edges = rep.edges if config.method != "none" else np.zeros((0, 2), dtype=np.int64)
             tree[t - 1, : len(edges)] = edges[: n - 1]

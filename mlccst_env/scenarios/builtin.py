@@ -52,11 +52,15 @@ def paper_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario
     limits = WorldLimits.from_dict({"dt": 0.033}, **limit_overrides)
     x0, x1 = -1.45, -0.75
     r = 0.25
+
+    def sub(behavior: Behavior, site, radius: float | None, start) -> Subgroup:
+        return Subgroup(behavior, np.array(site), 10, radius, None, np.array(start))
+
     subs = (
-        Subgroup(Behavior.RENDEZVOUS, (0.30, 0.00), 10, None, None, [[x0, 0.02], [x1, 0.42]]),
-        Subgroup(Behavior.CIRCLE, (0.70, 0.60), 10, r, None, [[x0, 0.45], [x1, 0.85]]),
-        Subgroup(Behavior.CIRCLE, (0.70, -0.60), 10, r, None, [[x0, -0.85], [x1, -0.45]]),
-        Subgroup(Behavior.CIRCLE, (1.25, 0.00), 10, r, None, [[x0, -0.42], [x1, -0.02]]),
+        sub(Behavior.RENDEZVOUS, (0.30, 0.00), None, [[x0, 0.02], [x1, 0.42]]),
+        sub(Behavior.CIRCLE, (0.70, 0.60), r, [[x0, 0.45], [x1, 0.85]]),
+        sub(Behavior.CIRCLE, (0.70, -0.60), r, [[x0, -0.85], [x1, -0.45]]),
+        sub(Behavior.CIRCLE, (1.25, 0.00), r, [[x0, -0.42], [x1, -0.02]]),
     )
     obstacles = Obstacles.from_polygons([
         box((-0.35, -1.0), (-0.05, -0.45)),

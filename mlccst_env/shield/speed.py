@@ -33,8 +33,8 @@ class SpeedSet:
 
     @cached_property
     def vertices(self) -> np.ndarray:
-        if self.kind == "box":
-            b = self.box
+        b = self.box
+        if b is not None:
             return np.array([[b, b], [-b, b], [-b, -b], [b, -b]])
         ang = 2 * np.pi * np.arange(self.sides) / self.sides
         return self.u_max * np.stack([np.cos(ang), np.sin(ang)], axis=1)
@@ -50,14 +50,16 @@ class SpeedSet:
 
     def support(self, c: np.ndarray) -> np.ndarray:
         """max_{u in U} c^T u for each row of c (R, 2)."""
-        if self.kind == "box":
-            return self.box * np.abs(c).sum(axis=1)
+        b = self.box
+        if b is not None:
+            return b * np.abs(c).sum(axis=1)
         return (c @ self.vertices.T).max(axis=1)
 
     def nearest(self, u: np.ndarray) -> np.ndarray:
         """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution)."""
-        if self.kind == "box":
-            return np.clip(u, -self.box, self.box)
+        b = self.box
+        if b is not None:
+            return np.clip(u, -b, b)
         out = u.copy()
         outside = np.flatnonzero((u @ self.normals.T).max(axis=1) > self.offset)
         if len(outside):
@@ -72,8 +74,9 @@ class SpeedSet:
 
     def project(self, u: np.ndarray) -> np.ndarray:
         """A point of U for each row of u (N, 2): u scaled back radially until inside."""
-        if self.kind == "box":
-            return np.clip(u, -self.box, self.box)
+        b = self.box
+        if b is not None:
+            return np.clip(u, -b, b)
         worst = (u @ self.normals.T).max(axis=1)
         scale = np.where(worst > self.offset, self.offset / np.maximum(worst, 1e-300), 1.0)
         return u * scale[:, None]

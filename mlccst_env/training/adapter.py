@@ -31,6 +31,8 @@ base_class="stable_baselines3")``:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
@@ -40,7 +42,10 @@ from .config import TrainConfig
 __all__ = ["SharedPolicyVecEnv", "StepRecorder", "make_parallel_env", "make_vec_env"]
 
 _SEED_KEY = "mlccst_train_seed"
-_VecEnv = require("stable_baselines3.common.vec_env", "train").VecEnv
+if TYPE_CHECKING:  # pragma: no cover
+    from stable_baselines3.common.vec_env import VecEnv as _VecEnv
+else:
+    _VecEnv = require("stable_baselines3.common.vec_env", "train").VecEnv
 
 
 class StepRecorder(BaseParallelWrapper):
@@ -150,7 +155,7 @@ class SharedPolicyVecEnv(_VecEnv):
             raise ConfigError(f"vector env has {venv.num_envs} slots, expected "
                               f"{self.num_robots} robots x {self.n_envs} copies")
         self._pending_seed: int | None = None
-        self._actions = None
+        self._actions: np.ndarray | None = None
         super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
 
     # ---- SB3 VecEnv interface
@@ -188,7 +193,7 @@ class SharedPolicyVecEnv(_VecEnv):
 
     def get_attr(self, attr_name, indices=None):
         if attr_name == "render_mode":
-            return [None] * len(self._get_indices(indices))
+            return [None] * len(list(self._get_indices(indices)))
         raise AttributeError(f"SharedPolicyVecEnv does not forward attribute {attr_name!r}")
 
     def set_attr(self, attr_name, value, indices=None) -> None:
@@ -198,7 +203,7 @@ class SharedPolicyVecEnv(_VecEnv):
         raise AttributeError(f"SharedPolicyVecEnv does not forward method {method_name!r}")
 
     def env_is_wrapped(self, wrapper_class, indices=None):
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(list(self._get_indices(indices)))
 
     # ---- ours
     def shields(self) -> list | None:

@@ -9,13 +9,20 @@ team's flags of copy k.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any, cast
+
 import numpy as np
 
 from ..errors import require
 
 __all__ = ["LearnFromApplied", "ProgressBar", "TrainingRecorder"]
 
-_BaseCallback = require("stable_baselines3.common.callbacks", "train").BaseCallback
+if TYPE_CHECKING:  # pragma: no cover
+    from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
+    from stable_baselines3.common.policies import ActorCriticPolicy
+    from tqdm.auto import tqdm as _Tqdm
+else:
+    _BaseCallback = require("stable_baselines3.common.callbacks", "train").BaseCallback
 
 _LOSS_KEYS = ("loss", "policy_gradient_loss", "value_loss", "entropy_loss", "approx_kl",
               "clip_fraction", "explained_variance", "std")
@@ -43,8 +50,9 @@ class TrainingRecorder(_BaseCallback):
     def __init__(self, num_robots: int, n_envs: int):
         super().__init__()
         self.num_robots, self.n_envs = int(num_robots), int(n_envs)
-        self.shield = {"steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
-                       "disconnections": 0, "status_counts": {}, "max_applied_speed": 0.0}
+        self.shield: dict[str, Any] = {
+            "steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
+            "disconnections": 0, "status_counts": {}, "max_applied_speed": 0.0}
         self.episodes: list[dict] = []
         self.updates: list[dict] = []
         self._ret = np.zeros(num_robots * n_envs)
@@ -97,7 +105,7 @@ class TrainingRecorder(_BaseCallback):
             return
         self._n_updates = n_updates
         values = self.logger.name_to_value
-        rec = {"timesteps": int(self.num_timesteps), "n_updates": n_updates}
+        rec: dict[str, float] = {"timesteps": int(self.num_timesteps), "n_updates": n_updates}
         rec.update({k: float(values[f"train/{k}"]) for k in _LOSS_KEYS if f"train/{k}" in values})
         self.updates.append(rec)
 
@@ -133,7 +141,8 @@ class LearnFromApplied(_BaseCallback):
         actions[...] = applied.reshape(actions.shape)  # float32 buffer, like SB3's own
         with th.no_grad():
             act = th.as_tensor(actions, device=self.model.device)
-            _, log_prob, _ = self.model.policy.evaluate_actions(self.locals["obs_tensor"], act)
+            policy = cast("ActorCriticPolicy", self.model.policy)
+            _, log_prob, _ = policy.evaluate_actions(self.locals["obs_tensor"], act)
         self.locals["log_probs"].copy_(log_prob.reshape(self.locals["log_probs"].shape))
         return True
 
@@ -150,7 +159,7 @@ class ProgressBar(_BaseCallback):
     def __init__(self, total: int, recorder: TrainingRecorder | None = None):
         super().__init__()
         self.total, self.recorder = int(total), recorder
-        self.bar = None
+        self.bar: _Tqdm | None = None
 
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm
@@ -158,7 +167,8 @@ class ProgressBar(_BaseCallback):
         self.bar = tqdm(total=self.total, unit="step", desc="PPO", dynamic_ncols=True)
 
     def _on_step(self) -> bool:
-        self.bar.update(self.training_env.num_envs)
+        if self.bar is not None:  # set by _on_training_start
+            self.bar.update(self.training_env.num_envs)
         return True
 
     def _on_rollout_end(self) -> None:

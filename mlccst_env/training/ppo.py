@@ -162,7 +162,7 @@ def _wrapper_stats(vec) -> dict | None:
 def _versions() -> dict:
     import importlib.metadata as md
 
-    out = {}
+    out: dict[str, str | None] = {}
     for pkg in ("stable_baselines3", "torch", "supersuit", "pettingzoo", "gymnasium"):
         try:
             out[pkg] = md.version(pkg)

@@ -37,7 +37,7 @@ class Roadmap:
         self.obstacles = obstacles
         self.clearance = float(clearance)
         ws = np.asarray(workspace, dtype=float)
-        nodes = []
+        offsets: list[np.ndarray] = []
         for poly in obstacles.polygons():  # loop over polygons (a handful)
             e_next = np.roll(poly, -1, axis=0) - poly
             e_prev = poly - np.roll(poly, 1, axis=0)
@@ -46,8 +46,8 @@ class Roadmap:
                 :, None]
             n_prev = np.stack([e_prev[:, 1], -e_prev[:, 0]], 1) / np.linalg.norm(e_prev, axis=1)[
                 :, None]
-            nodes.append(poly + margin * (n_next + n_prev))
-        nodes = np.concatenate(nodes) if nodes else np.zeros((0, 2))
+            offsets.append(poly + margin * (n_next + n_prev))
+        nodes = np.concatenate(offsets) if offsets else np.zeros((0, 2))
         lo, hi = ws[0] + clearance, ws[1] - clearance
         keep = np.all((nodes >= lo) & (nodes <= hi), axis=1)
         if len(nodes):
@@ -62,8 +62,8 @@ class Roadmap:
             w[i[vis], j[vis]] = d[vis]
             w[j[vis], i[vis]] = d[vis]
         self.dist = shortest_path(w, directed=False) if v else np.zeros((0, 0))
-        self._targets = None
-        self._cost = None
+        self._targets: np.ndarray | None = None
+        self._cost: np.ndarray | None = None
 
     def _sees(self, p: np.ndarray, q: np.ndarray, clearance: float) -> np.ndarray:
         """Bool (S,): segments [p, q] (S, 2) keep clearance >= ``clearance`` (> 0 if 0)."""
@@ -80,13 +80,14 @@ class Roadmap:
     def cost_to_go(self, targets: np.ndarray) -> np.ndarray:
         """Path length (V, T) from every node to every target (inf where unreachable)."""
         targets = np.asarray(targets, dtype=float)
-        if self._targets is not None and np.array_equal(self._targets, targets):
+        if (self._targets is not None and self._cost is not None
+                and np.array_equal(self._targets, targets)):
             return self._cost
         v, t = len(self.nodes), len(targets)
         cost = np.full((v, t), np.inf)
         if v and t:
-            ii, tt = np.meshgrid(np.arange(v), np.arange(t), indexing="ij")
-            ii, tt = ii.ravel(), tt.ravel()
+            gi, gt = np.meshgrid(np.arange(v), np.arange(t), indexing="ij")
+            ii, tt = gi.ravel(), gt.ravel()
             vis = self._sees(self.nodes[ii], targets[tt], self.clearance).reshape(v, t)
             last = np.where(vis, np.linalg.norm(self.nodes[:, None] - targets[None], axis=2),
                             np.inf)  # (V_w, T)

@@ -86,9 +86,9 @@ class World:
         self.targets = assign_targets(scenario, self.positions)
         self.steps = 0
         self._lo, self._hi = scenario.inner_workspace
-        self._samples = None
-        self._sample_tree = None
-        self._roadmap = None
+        self._samples: np.ndarray | None = None
+        self._sample_tree: cKDTree | None = None
+        self._roadmap: Roadmap | None = None
         self._cache: dict = {}
 
     @classmethod

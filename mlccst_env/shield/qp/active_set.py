@@ -51,8 +51,9 @@ def solve_projection(
     q = -u_hat.ravel()
     g_rows, h_rows = row_matrix(rows, n, sparse), row_rhs(rows)
     x0 = None if initvals is None else np.asarray(initvals, dtype=float).ravel()
-    if speed.kind == "box":
-        lb, ub = np.full(2 * n, -speed.box), np.full(2 * n, speed.box)
+    box = speed.box
+    if box is not None:
+        lb, ub = np.full(2 * n, -box), np.full(2 * n, box)
         pairs = None
     else:
         lb, ub = np.full(2 * n, -speed.u_max), np.full(2 * n, speed.u_max)
@@ -60,6 +61,7 @@ def solve_projection(
         r, f = nearest_facets(u_hat[fast], speed)
         pairs = set(zip(np.flatnonzero(fast)[r].tolist(), f.tolist(), strict=True))
     t_total = 0.0
+    h: np.ndarray | None
     for _ in range(speed.sides + 1):
         if pairs:
             pr = np.array(sorted(pairs), dtype=np.int64)

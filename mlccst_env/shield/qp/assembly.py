@@ -97,8 +97,9 @@ def violation(u: np.ndarray, rows: Rows, speed: SpeedSet) -> float:
     worst = 0.0
     if len(rows):
         worst = max(worst, float(np.max(-rows.residual(u), initial=0.0)))
-    if speed.kind == "box":
-        worst = max(worst, float(np.max(np.abs(u) - speed.box, initial=0.0)))
+    box = speed.box
+    if box is not None:
+        worst = max(worst, float(np.max(np.abs(u) - box, initial=0.0)))
     else:
         worst = max(worst, float(np.max(u @ speed.normals.T - speed.offset, initial=0.0)))
     return worst

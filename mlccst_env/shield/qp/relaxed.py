@@ -55,8 +55,9 @@ def solve_relaxed(
     h = np.concatenate([row_rhs(hard_rows), row_rhs(soft_rows)] + ([hs] if hs is not None else []))
     lb = np.concatenate([np.full(2 * n, -np.inf), np.zeros(ns)])
     ub = np.full(nv, np.inf)
-    if speed.kind == "box":
-        lb[: 2 * n], ub[: 2 * n] = -speed.box, speed.box
+    box = speed.box
+    if box is not None:
+        lb[: 2 * n], ub[: 2 * n] = -box, box
     sol = solve_qp(P, q, G, h, lb, ub, solver, None)
     if sol.x is None:
         return QPResult.failed(sol.message, sol.solve_time)
