@@ -123,3 +123,87 @@ def test_a_failing_backend_is_a_result_not_an_exception(monkeypatch, fault):
     filt = MLCCSTFilter(Obstacles.empty(), [0, 0])  # two robots about to collide: QP needed
     u, rep = filt(np.array([[0.0, 0.0], [0.05, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))
     assert rep.status == "zero" and np.all(u == 0) and "failed" in rep.message
+
+
+def _import_graph():
+    """Static graph of intra-package imports (module and function level, not TYPE_CHECKING)."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "mlccst_env"
+    modules = {}
+    for path in root.rglob("*.py"):
+        rel = path.relative_to(root.parent).with_suffix("")
+        parts = list(rel.parts)
+        is_pkg = parts[-1] == "__init__"
+        if is_pkg:
+            parts = parts[:-1]
+        modules[".".join(parts)] = (path, is_pkg)
+
+    def resolve(name):  # a module name, or its parent when it names an attribute
+        while name and name not in modules:
+            name = name.rpartition(".")[0]
+        return name
+
+    graph = {}
+    for name, (path, is_pkg) in modules.items():
+        tree = ast.parse(path.read_text())
+        skip = set()
+        for node in ast.walk(tree):
+            if isinstance(node, ast.If) and "TYPE_CHECKING" in ast.unparse(node.test):
+                skip |= {id(n) for n in ast.walk(node)}
+        package = name if is_pkg else name.rpartition(".")[0]
+        targets = set()
+        for node in ast.walk(tree):
+            if id(node) in skip:
+                continue
+            if isinstance(node, ast.ImportFrom):
+                base = package
+                for _ in range(node.level - 1):
+                    base = base.rpartition(".")[0]
+                mod = (f"{base}.{node.module}" if node.module else base) if node.level \
+                    else (node.module or "")
+                for alias in node.names:
+                    targets.add(resolve(f"{mod}.{alias.name}"))
+            elif isinstance(node, ast.Import):
+                targets |= {resolve(a.name) for a in node.names}
+        own = {name.rsplit(".", k)[0] for k in range(name.count(".") + 1)}
+        edges = set()
+        for t in targets:
+            # importing a.b.c runs a and a.b first, unless the importer is already inside them
+            while t and t.startswith("mlccst_env") and t not in own:
+                edges.add(t)
+                t = t.rpartition(".")[0]
+        graph[name] = edges
+    return graph
+
+
+def test_the_package_has_no_import_cycle():
+    graph = _import_graph()
+    index, low, stack, on, cycles = {}, {}, [], set(), []
+
+    def visit(v):  # Tarjan's strongly connected components
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in graph.get(v, ()):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                cycles.append(sorted(comp))
+
+    for v in graph:
+        if v not in index:
+            visit(v)
+    assert cycles == []

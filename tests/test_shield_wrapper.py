@@ -59,6 +59,9 @@ def test_world_parameters_must_go_to_the_env():
 
 def test_bad_actions_are_refused_before_the_filter():
     env = make()
+    with pytest.raises(InputError, match="before reset"):
+        env.step({})
+    assert env.filter.calls == 0
     env.reset(seed=0)
     agents = env.unwrapped.possible_agents
     with pytest.raises(InputError, match="shape"):
@@ -67,6 +70,13 @@ def test_bad_actions_are_refused_before_the_filter():
         env.step({agents[0]: np.array([np.nan, 0.0])})
     with pytest.raises(UnknownAgentError, match="robot_99"):
         env.step({"robot_99": np.zeros(2)})
+    assert env.filter.calls == 0
+    while env.agents:
+        env.step({})
+    calls = env.filter.calls
+    with pytest.raises(InputError, match="episode is over"):
+        env.step({})
+    assert env.filter.calls == calls  # refused after truncation without running the filter
 
 
 def test_unicycle_env_is_filtered_too():

@@ -229,12 +229,17 @@ class LOSCoordinationEnv(ParallelEnv):
         (:func:`mlccst_env.envs.actions.to_velocity`)."""
         return A.to_velocity(A.from_dict(actions, self._index), self.limits.u_max)
 
-    def step(self, actions: dict):
-        """Apply a dict of velocity commands; returns PettingZoo's five dicts."""
-        if self.world is None:
-            raise InputError("step() called before reset()")
+    def check_can_step(self) -> World:
+        """The world a step would advance; :class:`InputError` before ``reset()`` or after the
+        episode ended (wrappers call it before doing any work of their own)."""
+        world = self._require_world("step()")
         if not self.agents:
             raise InputError("the episode is over (truncated); call reset()")
+        return world
+
+    def step(self, actions: dict):
+        """Apply a dict of velocity commands; returns PettingZoo's five dicts."""
+        self.check_can_step()
         return self._step_array(self.actions_to_array(actions))
 
     def _step_array(self, u: np.ndarray):

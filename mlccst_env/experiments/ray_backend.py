@@ -32,9 +32,12 @@ import socket
 from collections.abc import Callable, Sequence
 from contextlib import suppress
 from itertools import islice
+from typing import TYPE_CHECKING
 
 from ..errors import ConfigError, require
-from .scale import TrialSpec
+
+if TYPE_CHECKING:  # pragma: no cover - the trial type only; scale.py imports this module
+    from .scale import TrialSpec
 
 __all__ = ["run_ray"]
 

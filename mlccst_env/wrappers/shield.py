@@ -115,8 +115,9 @@ class MLCCSTShield(BaseParallelWrapper):
 
     def step(self, actions):
         base = self.unwrapped
+        world = base.check_can_step()  # before reset() / after the end: refused, no filter call
         u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN
-        u, rep = self.filter(base.world.positions, u_hat)
+        u, rep = self.filter(world.positions, u_hat)
         self.last_report, self.last_nominal, self.last_applied = rep, u_hat, u
         base.enforced_edges = rep.edges if self.method != "none" else None
         agents = list(base.possible_agents)
