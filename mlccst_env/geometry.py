@@ -274,6 +274,27 @@ class Obstacles:
         d = self.distance_to_boundary(x, cap)
         return np.where(self.contains(x), 0.0, d)
 
+    def signed_distance(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
+        """Signed distance (n,) to the union of the polygons: the exact distance outside, minus
+        the depth (distance to the boundary) inside; ``cap`` where it is at least ``cap``
+        (the depth inside is only exact up to ``cap`` as well, then ``-cap``)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        d = self.distance_to_boundary(x, cap)
+        return np.where(self.contains(x), -d, d)
+
+    def nearest_boundary_point(self, x: np.ndarray) -> np.ndarray:
+        """The nearest point (n, 2) on any polygon edge to each point of ``x`` (n, 2)
+        (``x`` itself without obstacles)."""
+        x = np.asarray(x, dtype=float).reshape(-1, 2)
+        if self.num_polygons == 0 or len(x) == 0:
+            return x.copy()
+        a, b = self.edge_start[None], self.edge_end[None]  # (1, E, 2): a few edges per query
+        ab = b - a
+        t = np.clip(((x[:, None] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), _EPS), 0, 1)
+        proj = a + t[..., None] * ab
+        k = np.argmin(((x[:, None] - proj) ** 2).sum(-1), axis=1)
+        return proj[np.arange(len(x)), k]
+
     # ------------------------------------------------------------------ segment queries
     def near_edges(self, p: np.ndarray, q: np.ndarray, pad: float = 0.0):
         """Pairs (segment index (P,), polygon-edge index (P,)) whose bounding boxes, the

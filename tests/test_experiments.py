@@ -67,10 +67,12 @@ def test_summary_config_reruns_to_the_same_numbers(short_run, tmp_path):
 def test_trajectory_npz_contract(short_run):
     res, out = short_run
     z = np.load(out / "trajectory.npz")
-    assert set(z.files) == {"positions", "nominal", "applied", "groups", "tree_edges",
-                            "obstacle_vertices", "obstacle_offsets", "r_comm", "r_safe",
-                            "r_obs", "dt"}
+    assert set(z.files) == {"positions", "headings", "bodies", "nominal", "applied", "groups",
+                            "tree_edges", "obstacle_vertices", "obstacle_offsets", "r_comm",
+                            "r_safe", "r_obs", "dt"}
     assert z["positions"].shape == (T + 1, N, 2) and z["positions"].dtype == np.float64
+    assert z["headings"].shape == (T + 1, N) and z["bodies"].shape == (T + 1, N, 2)
+    np.testing.assert_array_equal(z["bodies"], z["positions"])  # single integrator
     assert z["nominal"].shape == z["applied"].shape == (T, N, 2)
     assert z["groups"].shape == (N,) and np.issubdtype(z["groups"].dtype, np.integer)
     e = z["tree_edges"]

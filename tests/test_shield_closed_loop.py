@@ -26,7 +26,7 @@ def run(method, dynamics="single_integrator", steps=STEPS):
         u_hat = policy.team_action(world)
         _, _, _, _, infos = env.step({a: u_hat[i] for i, a in enumerate(base.possible_agents)})
         rep = env.last_report
-        x = world.positions
+        x = world.bodies  # the guarantees are the bodies' (the positions for the integrator)
         info = infos["robot_0"]
         out["min_robot"] = min(out["min_robot"], info["min_robot_distance"])
         out["min_obstacle"] = min(out["min_obstacle"], info["min_obstacle_distance"])

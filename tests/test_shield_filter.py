@@ -8,9 +8,11 @@ from mlccst_env.geometry import Obstacles, box
 from mlccst_env.graph import los_edges
 from mlccst_env.shield import MLCCSTFilter, ShieldParams
 from mlccst_env.shield.candidates import candidate_graph
+from mlccst_env.shield.motion import RobotState
 from mlccst_env.shield.rows import problem_rows
 from mlccst_env.shield.speed import SpeedSet
 from mlccst_env.shield.tree import select_tree
+from mlccst_env.shield.verify import check_state
 
 OBSTACLES = Obstacles.from_polygons([box([-0.2, -0.6], [0.0, 0.1]), box([0.3, 0.2], [0.5, 0.7])])
 WORKSPACE = np.array([[-1.2, -1.0], [1.2, 1.0]])
@@ -47,7 +49,9 @@ def test_pruned_and_unpruned_give_the_same_u(speed_limit, derivative):
         # u1 satisfies every unpruned row and the speed limit
         graph = candidate_graph(x, full.setup)
         tree = select_tree(x, u_hat, graph, full.groups, full.setup)
-        rows, _ = problem_rows(x, tree, graph.thickness_of(tree), full.setup)
+        state = RobotState.of(x, None, full.dynamics)
+        base = check_state(x, tree[:0], full.setup)
+        rows = problem_rows(state, tree, graph.thickness_of(tree), full.setup, base).rows
         assert rows.residual(u1).min() >= -1e-7
         assert np.all(np.linalg.norm(u1, axis=1) <= full.limits.u_max + 1e-9)
 

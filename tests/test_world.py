@@ -72,12 +72,42 @@ def test_connectivity_matches_brute_force(world):
 def test_unicycle_world_and_samples():
     sc = load_scenario("paper", num_robots=8)
     w = World.from_scenario(sc, np.random.default_rng(0), dynamics="unicycle")
-    x0 = w.positions.copy()
-    w.step(np.full((8, 2), 0.1))
-    assert np.allclose(w.positions, x0 + 0.033 * 0.1)  # exact look-ahead mapping
+    x0, c0, th0 = w.positions.copy(), w.bodies.copy(), w.headings.copy()
+    # sampled starts are valid for the bodies; points are l ahead of them
+    assert sc.check_positions(c0) is None
+    h0 = np.stack([np.cos(th0), np.sin(th0)], 1)
+    np.testing.assert_allclose(x0, c0 + 0.05 * h0)
+    u = np.random.default_rng(1).uniform(-0.2, 0.2, (8, 2))
+    u *= 0.2 / np.maximum(np.linalg.norm(u, axis=1, keepdims=True), 0.2)  # |u| <= u_max
+    w.step(u)
+    # the body moves exactly dt (u . h) h; the point exactly sideways, at most 0.44 mm short
+    v = np.einsum("ik,ik->i", u, h0)
+    np.testing.assert_allclose(w.bodies, c0 + 0.033 * v[:, None] * h0, atol=1e-15)
+    n0 = np.stack([-h0[:, 1], h0[:, 0]], 1)
+    err = w.positions - (x0 + 0.033 * u)
+    np.testing.assert_allclose(np.einsum("ik,ik->i", err, n0), 0.0, atol=1e-15)
+    assert np.all(np.einsum("ik,ik->i", err, h0) <= 1e-15)
+    assert np.linalg.norm(err, axis=1).max() <= 0.05 * (1 - np.cos(np.arcsin(0.033 * 0.2 / 0.05)))
+    assert w.dynamics.last_clipped == 0
     s = w.obstacle_samples
     assert s is w.obstacle_samples and s.shape[1] == 2
     assert np.allclose(sc.obstacles.distance(s), 0.0)
+
+
+def test_a_state_whose_bodies_are_unsafe_is_refused_naming_the_robots():
+    from mlccst_env.errors import ScenarioError
+
+    sc = load_scenario("paper", num_robots=8)
+    w = World.from_scenario(sc, np.random.default_rng(0), dynamics="unicycle")
+    x, th = w.positions.copy(), w.headings.copy()
+    th[3] = np.arctan2(*(w.bodies[2] - x[3])[::-1])  # body 3 moved onto body 2
+    x[3] = w.bodies[2] + 0.05 * np.array([np.cos(th[3]), np.sin(th[3])])
+    with pytest.raises(ScenarioError, match="robots 2 and 3 are too close"):
+        World(sc, x, th, "unicycle")
+    inside = w.positions.copy()
+    inside[5] = [-0.2, 0.0]  # inside the middle box of the door column
+    with pytest.raises(ScenarioError, match="robot 5 .* inside an obstacle"):
+        World(sc, inside, None, "single_integrator")
 
 
 def test_waypoints_lead_around_obstacles(world):

@@ -77,8 +77,11 @@ class Renderer:
             ax.plot(*sub.site, marker="X", ms=10, color=_color(g), mec="black", zorder=5)
         self.los = LineCollection([], colors=[LOS_COLOR], linewidths=0.6, zorder=3)
         self.enforced = LineCollection([], colors=[ENFORCED_COLOR], linewidths=2.5, zorder=4)
+        # unicycles: a short line from each body to its controlled (look-ahead) point
+        self.heading = LineCollection([], colors=["black"], linewidths=1.0, zorder=6)
         ax.add_collection(self.los)
         ax.add_collection(self.enforced)
+        ax.add_collection(self.heading)
         colors = [_color(int(g)) for g in scenario.groups]
         self.robots = ax.scatter(np.zeros(scenario.num_robots), np.zeros(scenario.num_robots),
                                  s=28, c=colors, edgecolors="black", linewidths=0.5, zorder=6)
@@ -87,9 +90,11 @@ class Renderer:
         self.ax = ax
 
     def update(self, world, enforced_edges=None, step: int | None = None) -> None:
-        """Move the artists to ``world``'s state."""
-        x = world.positions
+        """Move the artists to ``world``'s state (robots drawn at their bodies)."""
+        x = world.bodies
         e = world.los_edges()
+        if world.dynamics.projection_distance > 0:
+            self.heading.set_segments(np.stack([x, world.positions], axis=1))  # type: ignore[arg-type]
         segs: np.ndarray | list = np.stack([x[e[:, 0]], x[e[:, 1]]], axis=1) if len(e) else []
         # matplotlib's stubs want a Sequence; it documents and takes an (S, 2, 2) array
         self.los.set_segments(segs)  # type: ignore[arg-type]

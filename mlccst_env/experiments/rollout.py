@@ -116,6 +116,10 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
 
     positions = np.empty((steps + 1, n, 2))
     positions[0] = world.positions
+    headings = np.empty((steps + 1, n))
+    headings[0] = world.headings
+    bodies = np.empty((steps + 1, n, 2))
+    bodies[0] = world.bodies
     nominal = np.empty((steps, n, 2))
     applied = np.empty((steps, n, 2))
     tree = np.full((steps, max(n - 1, 0), 2), -1, dtype=np.int64)
@@ -133,7 +137,7 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
             nominal[t - 1], applied[t - 1] = shield.last_nominal, shield.last_applied
             edges = rep.edges if config.method != "none" else np.zeros((0, 2), dtype=np.int64)
             tree[t - 1, : len(edges)] = edges[: n - 1]
-            positions[t] = world.positions
+            positions[t], headings[t], bodies[t] = world.positions, world.headings, world.bodies
             records.append(_record(t, world, rep, limits, len(edges)))
             if media is not None:
                 media.observe(world, edges, t)
@@ -146,7 +150,8 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
 
     obstacles = scenario.obstacles
     trajectory = {
-        "positions": positions, "nominal": nominal, "applied": applied,
+        "positions": positions, "headings": headings, "bodies": bodies,
+        "nominal": nominal, "applied": applied,
         "groups": np.asarray(scenario.groups, dtype=np.int64), "tree_edges": tree,
         "obstacle_vertices": np.asarray(obstacles.vertices, dtype=float),
         "obstacle_offsets": np.asarray(obstacles.offsets, dtype=np.int64),

@@ -24,6 +24,12 @@ concave; its O(dt^2) remainder ``-dt^2 |u_i-u_j|^2 >= -dt^2 (2 u_max)^2`` is cov
 constant margin. The LOS margin ``m_los = los_margin (dt 2 u_max / delta_ij)^2`` covers the
 curvature of h_los along the step; the filter also verifies the next state exactly.
 
+Unicycle bodies (:func:`body_rows`): a body moves by exactly ``c+ = c + dt (u . h) h`` with the
+heading h (``world.dynamics``), so a row written on the body positions with coefficients c for
+the body velocity becomes, in u, ``(h h^T c_i) . u_i + (h h^T c_j) . u_j <= b``, and the convex
+rows stay exact in discrete time. Bodies move no faster than the points, so the pruning radii
+hold as they are.
+
 Pruning: a row is implied by the speed limit when ``max_{u in U} c_i^T u_i + c_j^T u_j <= b``
 (support function of U), and is dropped: the feasible set, hence the QP's solution, does not
 change. The neighbour searches use radii outside of which every row is provably implied, so
@@ -47,11 +53,13 @@ from scipy.spatial import cKDTree
 from .ellipsoid import edge_frames, los_barrier
 from .speed import SpeedSet
 
-__all__ = ["HARD_KINDS", "KIND_NAMES", "Rows", "build_rows", "los_rows", "obstacle_rows",
-           "range_rows", "safety_rows", "wall_rows"]
+__all__ = ["HARD_KINDS", "KIND_NAMES", "Rows", "body_rows", "build_rows", "los_rows",
+           "obstacle_rows", "range_rows", "safety_rows", "wall_rows"]
 
-SAFETY, OBSTACLE, WALL, RANGE, LOS = 0, 1, 2, 3, 4
-KIND_NAMES = ("safety", "obstacle", "wall", "range", "los")
+SAFETY, OBSTACLE, WALL, RANGE, LOS, RECOVERY = 0, 1, 2, 3, 4, 5
+KIND_NAMES = ("safety", "obstacle", "wall", "range", "los", "recovery")
+#: rows kept hard in the relaxed fallback QP (recovery rows, for states that are already
+#: unsafe, are soft there: see ``shield.recovery``)
 HARD_KINDS = (SAFETY, OBSTACLE, WALL)
 
 
@@ -222,6 +230,22 @@ def los_rows(
     h, gi, gj = los_barrier(samples[o], xi[e_idx], xj[e_idx], delta_e[e_idx], derivative)
     b = gamma * h - margin_e[e_idx]
     return Rows.make(edges[e_idx, 0], -gi, edges[e_idx, 1], -gj, b, LOS, e_idx)
+
+
+def body_rows(rows: Rows, dirs: np.ndarray) -> Rows:
+    """Rows on body positions, in terms of the controls u of unicycles with unit headings
+    ``dirs`` (N, 2) (module docstring)."""
+    hi = dirs[rows.i]
+    ci_h = np.einsum("rk,rk->r", rows.ci, hi)
+    two = rows.j >= 0
+    hj = dirs[np.where(two, rows.j, 0)]
+    cj_h = np.where(two, np.einsum("rk,rk->r", rows.cj, hj), 0.0)
+    # a row whose gradient is orthogonal to the headings does not constrain u: drop it when
+    # u = 0 satisfies it (kept, it would be 0 <= b with b tightened below 0 by round-off)
+    before = np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1))
+    keep = (np.abs(ci_h) + np.abs(cj_h) > 1e-9 * before) | (rows.b < 0)
+    return Rows(rows.i[keep], hi[keep] * ci_h[keep, None], rows.j[keep],
+                hj[keep] * cj_h[keep, None], rows.b[keep], rows.kind[keep], rows.edge[keep])
 
 
 def build_rows(x, parts: list[Rows], speed: SpeedSet, prune: bool) -> tuple[Rows, int]:

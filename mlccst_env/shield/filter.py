@@ -1,6 +1,8 @@
 """The MLCCST filter (the paper's Algorithm 1) made exact in discrete time: the orchestration.
 
-One call, ``u, report = filt(x, u_hat)``, runs the pipeline, one module per stage:
+One call, ``u, report = filt(x, u_hat)`` (unicycles: ``filt(x, u_hat, headings=theta)``), runs
+the pipeline, one module per stage, on the robots' *bodies* (:mod:`.motion`: the points
+themselves for the single integrator, ``l`` behind the look-ahead points for unicycles):
 
 1. :mod:`.candidates` - candidate edges within the *true* ``r_comm``, exactly occlusion-free
    (``mccst``: range only), each with its own ellipsoid thickness;
@@ -16,8 +18,10 @@ One call, ``u, report = filt(x, u_hat)``, runs the pipeline, one module per stag
 6. :mod:`.report` - :class:`ShieldReport`.
 
 Fallbacks never raise: an infeasible or failed QP is retried with slack on the connectivity
-rows (safety stays hard, status ``"relaxed"``), then zero velocity (``"zero"``). Bad input
-(shapes, NaN, wrong group labels) raises :class:`~mlccst_env.errors.InputError`.
+rows (safety stays hard, status ``"relaxed"``), then zero velocity (``"zero"``). A state that is
+already unsafe is reported (``report.unsafe_*``, status ``"recovering"``) and steered back
+(:mod:`.recovery`). Bad input (shapes, NaN, wrong group labels) raises
+:class:`~mlccst_env.errors.InputError`.
 """
 
 from __future__ import annotations
@@ -31,16 +35,19 @@ import numpy as np
 from .. import validation as V
 from ..errors import ConfigError, InputError
 from ..geometry import Obstacles, as_points
+from ..world.dynamics import Dynamics, make_dynamics
 from ..world.limits import WorldLimits
 from .barriers import Rows
 from .candidates import CandidateGraph, candidate_graph, edge_thickness
+from .motion import RobotState
 from .params import METHODS, ShieldParams, check_compatible, resolve_limits
 from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
+from .recovery import describe
 from .report import ShieldReport, make_report
 from .rows import problem_rows
 from .setup import FilterSetup
 from .tree import select_tree
-from .verify import edge_failures, verify_step
+from .verify import StateCheck, check_state, edge_failures, verify_step
 
 __all__ = ["MLCCSTFilter", "ShieldReport"]
 
@@ -70,6 +77,9 @@ class MLCCSTFilter:
     :param limits: the world's :class:`~mlccst_env.world.WorldLimits` (or a dict of them):
         r_comm, r_safe, r_obs, r_wall, u_max, dt, spacing. Defaults when omitted.
         (Deprecated: the same names given as keyword overrides or inside ``params``.)
+    :param dynamics: ``"single_integrator"`` (default), ``"unicycle"`` or a
+        :class:`~mlccst_env.world.Dynamics`. For unicycles ``x`` are the look-ahead points, the
+        call needs ``headings``, and every guarantee is for the bodies.
 
     Example::
 
@@ -80,7 +90,8 @@ class MLCCSTFilter:
     """
 
     def __init__(self, obstacles, groups, params=None, method: str = "mlccst", workspace=None,
-                 limits: WorldLimits | Mapping | None = None, **overrides):
+                 limits: WorldLimits | Mapping | None = None,
+                 dynamics: str | Dynamics | None = None, **overrides):
         V.choice("", "method", method, METHODS)
         if params is None or isinstance(params, Mapping):
             params = ShieldParams.from_dict(params or {}, **overrides)
@@ -107,18 +118,21 @@ class MLCCSTFilter:
         self.n = len(g)
         self.num_groups = int(g.max()) + 1
         self.uses_los = method in ("mlccst", "fixed")
-        self.setup = FilterSetup.build(obstacles, self.limits, params, self.uses_los, workspace)
+        self.dynamics = make_dynamics(dynamics or "single_integrator")
+        self.setup = FilterSetup.build(obstacles, self.limits, params, self.uses_los, workspace,
+                                       self.dynamics)
         self._fixed_tree: np.ndarray | None = None
         self._last_u: np.ndarray | None = None
         self.calls = 0
 
     @classmethod
     def from_scenario(cls, scenario, method: str = "mlccst", params=None,
-                      **overrides) -> MLCCSTFilter:
+                      dynamics: str | Dynamics | None = None, **overrides) -> MLCCSTFilter:
         """The filter for a :class:`~mlccst_env.scenarios.Scenario`: its obstacles, subgroups,
         workspace and world limits; ``params`` / keyword overrides are the filter's knobs."""
         return cls(scenario.obstacles, scenario.groups, params, method,
-                   workspace=scenario.workspace, limits=scenario.limits, **overrides)
+                   workspace=scenario.workspace, limits=scenario.limits, dynamics=dynamics,
+                   **overrides)
 
     @property
     def obstacles(self) -> Obstacles:
@@ -143,31 +157,36 @@ class MLCCSTFilter:
         self._last_u = None
         self.calls = 0
 
-    def __call__(self, x, u_hat) -> tuple[np.ndarray, ShieldReport]:
+    def __call__(self, x, u_hat, headings=None) -> tuple[np.ndarray, ShieldReport]:
+        """Filter the nominal joint control ``u_hat`` (N, 2) at controlled points ``x`` (N, 2)
+        (and ``headings`` (N,) for unicycles); returns ``(u, report)``."""
         x = as_points(x, "x", self.n)
         u_hat = as_points(u_hat, "u_hat", self.n)
+        state = RobotState.of(x, headings, self.dynamics)
         t0 = time.perf_counter()
         self.calls += 1
         empty = np.zeros((0, 2), dtype=np.int64)
         if self.method == "none":
             return u_hat.copy(), make_report(self.method, "unfiltered", u_hat, u_hat, empty,
                                              empty, self.groups, self.speed, t0)
-        graph = candidate_graph(x, self.setup)
+        c = state.bodies
+        base = check_state(c, empty, self.setup)
+        graph = candidate_graph(c, self.setup)
         t1 = time.perf_counter()
-        tree, delta, broken = self._tree(x, u_hat, graph)
+        tree, delta, broken = self._tree(c, state.body_velocity(u_hat), graph)
         broken_edges = tree[broken]
         t2 = time.perf_counter()
-        plan = self._plan(x, u_hat, tree[~broken], delta[~broken])
+        plan = self._plan(state, u_hat, tree[~broken], delta[~broken], base)
         # a step that breaks an enforced edge: re-plan the tree without the edges it broke
         # (mlccst only; the tree may change every step), keep whichever step verifies best
         for _ in range(2):
             if not (plan.backtracks and self.method == "mlccst" and len(plan.failed)):
                 break
             graph = graph.without(plan.failed)
-            tree2, delta2, _ = self._tree(x, u_hat, graph)
+            tree2, delta2, _ = self._tree(c, state.body_velocity(u_hat), graph)
             if len(tree2) < len(tree):
                 break  # without those edges the tree would not span what it spanned
-            plan2 = self._plan(x, u_hat, tree2, delta2)
+            plan2 = self._plan(state, u_hat, tree2, delta2, base)
             if plan2.backtracks >= plan.backtracks:
                 break
             tree, plan = tree2, plan2
@@ -178,29 +197,42 @@ class MLCCSTFilter:
                           rows_total=plan.total, rows_kept=len(plan.rows),
                           row_counts=plan.rows.counts(), num_candidates=len(graph),
                           num_penalised=int(graph.penalised.sum()), backtracks=plan.backtracks,
-                          message=plan.message)
+                          message=plan.message, unsafe=base)
         rep.time_graph, rep.time_tree, rep.time_qp = t1 - t0, t2 - t1, t3 - t2
         return plan.u, rep
 
     # ------------------------------------------------------------------ stages
-    def _tree(self, x, u_hat, graph: CandidateGraph):
-        """(tree (T, 2), thickness (T,), broken (T,) bool): the enforced edges this call."""
+    def _tree(self, bodies, v_hat, graph: CandidateGraph):
+        """(tree (T, 2), thickness (T,), broken (T,) bool): the enforced edges this call, for
+        bodies (N, 2) moving at ``v_hat`` (N, 2) under the nominal control."""
         if self.method == "fixed" and self._fixed_tree is not None:
             tree = self._fixed_tree
-            delta, _ = edge_thickness(x, tree, self.setup)
-            return tree, delta, edge_failures(x, tree, self.setup)
-        tree = select_tree(x, u_hat, graph, self.groups, self.setup)
+            delta, _ = edge_thickness(bodies, tree, self.setup)
+            return tree, delta, edge_failures(bodies, tree, self.setup)
+        tree = select_tree(bodies, v_hat, graph, self.groups, self.setup)
         if self.method == "fixed":
             self._fixed_tree = tree
         return tree, graph.thickness_of(tree), np.zeros(len(tree), dtype=bool)
 
-    def _plan(self, x, u_hat, live: np.ndarray, delta: np.ndarray) -> _Plan:
+    def _plan(self, state: RobotState, u_hat, live: np.ndarray, delta: np.ndarray,
+              base: StateCheck) -> _Plan:
         """Rows for the intact tree edges ``live``, the QP (with its fallbacks) and the exact
         check of the step."""
         p, setup = self.params, self.setup
-        rows, total = problem_rows(x, live, delta, setup)
+        problem = problem_rows(state, live, delta, setup, base)
+        rows, total = problem.rows, problem.total
         solve = solve_active_set if p.prune else solve_projection
-        res = solve(u_hat, rows, setup.speed, p.solver, initvals=self._last_u)
+        target = u_hat
+        if problem.slide is not None:
+            # unicycles: a body can only move along its heading, so a robot driving straight at
+            # an obstacle or a neighbour would stop there (the rows leave its turn free, but
+            # nothing asks for one). First the bodies' motion as if they could slide (the same
+            # rows before the body map); then the closest admissible u to *that*, whose
+            # sideways part turns each robot toward the sliding direction.
+            slid = solve(u_hat, problem.slide, setup.speed, p.solver)
+            if slid.found and slid.u is not None:
+                target = slid.u
+        res = solve(target, rows, setup.speed, p.solver, initvals=self._last_u)
         status, message = "optimal", ""
         if not res.found:
             first = res.message
@@ -216,10 +248,13 @@ class MLCCSTFilter:
                        + "; zero velocity")
         backtracks, failed = 0, live[:0]
         if p.verify and status != "zero":
-            v = verify_step(x, u, live, setup)
+            v = verify_step(state, u, live, setup, base)
             u, backtracks, failed = v.step, v.halvings, v.failed_edges
             if not v.passed:
                 status, message = "zero", "no verified step; zero velocity"
             elif backtracks and status == "optimal":
                 status = "backtracked"
+        if base.unsafe:  # say so, whatever the QP did; "recovering" when it solved
+            status = "recovering" if status in ("optimal", "backtracked") else status
+            message = "; ".join(m for m in (describe(base), message) if m)
         return _Plan(u, status, message, rows, total, backtracks, failed)

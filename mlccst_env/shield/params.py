@@ -21,12 +21,14 @@ from .. import validation as V
 from ..errors import ConfigError
 from ..world.limits import LIMIT_NAMES, WorldLimits
 
-__all__ = ["LOS_DERIVATIVES", "METHODS", "SPEED_LIMITS", "ShieldParams", "check_compatible",
+__all__ = ["LOS_DERIVATIVES", "METHODS", "SPEED_LIMITS", "UNICYCLE_ROWS", "ShieldParams",
+           "check_compatible",
            "resolve_limits", "split_params"]
 
 METHODS = ("mlccst", "fixed", "mccst", "none")
 SPEED_LIMITS = ("box", "polygon")
 LOS_DERIVATIVES = ("paper", "exact")
+UNICYCLE_ROWS = ("body", "inflate")
 
 
 @dataclass(frozen=True)
@@ -64,6 +66,16 @@ class ShieldParams:
     :param verify: check the predicted next state exactly (collisions, range, occlusion of
         enforced edges) and scale the step back if a row's linearisation was not enough.
     :param max_backtracks: how many halvings of the step ``verify`` may try before zero velocity.
+    :param unicycle_rows: how the rows protect unicycle *bodies* (the guarantees are owed to
+        the body centres, not to the look-ahead points the controls move): ``"body"``
+        (default, chosen by measurement, README "Design decisions"): every row is written on
+        the body positions and their motion ``c+ = c + dt (u . h) h + e h`` (linear in u for
+        the current heading, the forward term ``e`` in the margin); ``"inflate"``
+        (Robotarium's construction): safety, obstacle and wall rows on the look-ahead points
+        with radii grown by ``2 l`` / ``l``, range and LOS rows on the bodies.
+    :param recovery_speed: fraction of u_max at which a state that is already unsafe (robots
+        closer than r_safe, inside or too near an obstacle, outside the workspace) is asked
+        to recover along its violated barrier (``shield.recovery``).
     :param penalty: the paper's epsilon: weight of an edge with a sample inside its ellipsoid.
     :param slack_weight: weight of the slack of relaxed connectivity rows in the fallback QP.
     """
@@ -79,6 +91,8 @@ class ShieldParams:
     prune: bool = True
     verify: bool = True
     max_backtracks: int = 4
+    unicycle_rows: str = "body"
+    recovery_speed: float = 0.5
     penalty: float = -1e6
     slack_weight: float = 1e4
 
@@ -96,6 +110,9 @@ class ShieldParams:
                                                      high_open=True))
         V.choice(own, "speed_limit", self.speed_limit, SPEED_LIMITS)
         V.choice(own, "los_derivative", self.los_derivative, LOS_DERIVATIVES)
+        V.choice(own, "unicycle_rows", self.unicycle_rows, UNICYCLE_ROWS)
+        object.__setattr__(self, "recovery_speed", V.number(
+            own, "recovery_speed", self.recovery_speed, low=0.0, high=1.0, low_open=True))
         V.integer(own, "polygon_sides", self.polygon_sides, low=4)
         V.integer(own, "max_backtracks", self.max_backtracks, low=0)
         V.boolean(own, "prune", self.prune)

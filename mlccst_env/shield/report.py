@@ -1,15 +1,17 @@
 """Stage 6 of the filter: what one call did, :class:`ShieldReport`.
 
 Statuses (:data:`STATUSES`): ``"optimal"`` (QP solved, next state verified), ``"backtracked"``
-(a shortened step was verified), ``"relaxed"`` (connectivity rows relaxed, safety hard),
-``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``). The last two fallbacks are
-:data:`FALLBACK_STATUSES`.
+(a shortened step was verified), ``"recovering"`` (the state was already unsafe - robots
+closer than r_safe, inside or too near an obstacle, outside the workspace - and the QP steers
+back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"`` (connectivity rows
+relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``).
+``relaxed`` and ``zero`` are the fallbacks (:data:`FALLBACK_STATUSES`).
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -18,7 +20,7 @@ from .speed import SpeedSet
 
 __all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
 
-STATUSES = ("optimal", "backtracked", "relaxed", "zero", "unfiltered")
+STATUSES = ("optimal", "backtracked", "recovering", "relaxed", "zero", "unfiltered")
 FALLBACK_STATUSES = ("relaxed", "zero")
 
 
@@ -34,7 +36,10 @@ class ShieldReport:
     :ivar deviation: (1/N) sum_i |u_i - u_hat_i|^2; ``deviation_per_robot`` (N,).
     :ivar intervened: u differs from what the speed limit alone makes of u_hat.
     :ivar spans_team, spans_subgroups: the tree spans the team / each subgroup (M,).
-    :ivar message: why a fallback was taken (empty when optimal).
+    :ivar message: why a fallback was taken or what was already unsafe (empty when optimal).
+    :ivar unsafe_pairs: robot pairs (P, 2) already closer than r_safe at the call's state;
+        ``unsafe_obstacle``: robots (K,) inside or within r_obs of an obstacle;
+        ``unsafe_wall``: robots (W,) outside the shrunk workspace (all empty normally).
     """
 
     method: str
@@ -57,6 +62,15 @@ class ShieldReport:
     time_qp: float = 0.0
     time_total: float = 0.0
     message: str = ""
+    unsafe_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
+    unsafe_obstacle: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    unsafe_wall: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def unsafe(self) -> bool:
+        """The call's state already broke a safety limit (see ``unsafe_*``)."""
+        return bool(len(self.unsafe_pairs) or len(self.unsafe_obstacle)
+                    or len(self.unsafe_wall))
 
     @property
     def fallback(self) -> bool:
@@ -86,12 +100,17 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
                 broken: np.ndarray, groups: np.ndarray, speed: SpeedSet, t0: float,
                 **counts) -> ShieldReport:
     """The report of one call (``counts``: rows_total, rows_kept, row_counts, num_candidates,
-    num_penalised, backtracks, message)."""
+    num_penalised, backtracks, message, and ``unsafe``: the call state's
+    :class:`~mlccst_env.shield.verify.StateCheck`)."""
     dev = deviation_per_robot(u, u_hat)
     # intervened: changed beyond what the speed limit alone does to u_hat
     change = np.abs(u - speed.project(u_hat)).max(initial=0.0)
     # a tree (forest) is acyclic, so its induced subgraph on a subgroup of n_m robots spans
     # that subgroup exactly when it has n_m - 1 edges
+    unsafe = counts.get("unsafe")
+    extra = {} if unsafe is None or not unsafe.unsafe else {
+        "unsafe_pairs": unsafe.pairs.copy(), "unsafe_obstacle": unsafe.obstacle_robots,
+        "unsafe_wall": unsafe.wall_robots}
     num_groups = int(groups.max()) + 1
     sizes = np.bincount(groups, minlength=num_groups)
     gi = groups[tree[:, 0]]
@@ -107,5 +126,5 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
         num_candidates=int(counts.get("num_candidates", 0)),
         num_penalised=int(counts.get("num_penalised", 0)),
         backtracks=int(counts.get("backtracks", 0)), message=str(counts.get("message", "")),
-        time_total=time.perf_counter() - t0,
+        time_total=time.perf_counter() - t0, **extra,
     )

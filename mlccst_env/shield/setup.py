@@ -1,19 +1,22 @@
 """What the filter builds once and reuses every step: :class:`FilterSetup`.
 
 The obstacles' boundary samples with their k-d tree and moments, the speed set, the world
-limits and the filter's knobs, the shrunk workspace box, and the constants derived from them
-(sample radius, range margin, the thinnest resolvable ellipsoid). Every pipeline stage
-(:mod:`.candidates`, :mod:`.tree`, :mod:`.rows`, :mod:`.verify`) reads it; nothing mutates it.
+limits, the robots' dynamics and the filter's knobs, the shrunk workspace box, and the
+constants derived from them (sample radius, range margin, the thinnest resolvable
+ellipsoid). Every pipeline stage (:mod:`.candidates`, :mod:`.tree`,
+:mod:`.rows`, :mod:`.verify`) reads it; nothing mutates it.
 """
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import Obstacles, as_points
+from ..world.dynamics import Dynamics
 from ..world.limits import WorldLimits, inner_box
 from .params import ShieldParams
 from .speed import SpeedSet
@@ -33,6 +36,8 @@ class FilterSetup:
     :ivar delta_floor: thinnest ellipsoid for which no obstacle edge can pass between two
         samples unseen (``spacing < 2 w`` at the thinnest point a robot ``r_obs`` from an
         obstacle allows).
+    :ivar dynamics: the robots' dynamics; unicycles (``projection_distance > 0``) get their
+        rows on the bodies (``params.unicycle_rows``).
     """
 
     obstacles: Obstacles
@@ -47,10 +52,11 @@ class FilterSetup:
     workspace: np.ndarray | None
     inner: tuple[np.ndarray, np.ndarray] | None
     delta_floor: float
+    dynamics: Dynamics
 
     @classmethod
     def build(cls, obstacles: Obstacles, limits: WorldLimits, params: ShieldParams,
-              uses_los: bool, workspace=None) -> FilterSetup:
+              uses_los: bool, workspace, dynamics: Dynamics) -> FilterSetup:
         samples = obstacles.sample_boundary(limits.spacing)
         samples.setflags(write=False)
         ws = None if workspace is None else as_points(workspace, "workspace", 2)
@@ -66,11 +72,23 @@ class FilterSetup:
             inner=None if ws is None else inner_box(ws, limits.r_wall),
             delta_floor=float(0.5 * limits.spacing / np.sqrt(max(1 - (1 - 2 * lr) ** 2,
                                                                    1e-12))),
+            dynamics=copy.copy(dynamics),  # its own: stepping it must not touch the world's
         )
 
     @property
+    def unicycle(self) -> bool:
+        """The controlled points are not the bodies (rows go on the bodies)."""
+        return self.dynamics.projection_distance > 0
+
+    @property
+    def inflate(self) -> bool:
+        """Unicycle safety rows on the look-ahead points with grown radii."""
+        return self.unicycle and self.params.unicycle_rows == "inflate"
+
+    @property
     def range_margin(self) -> float:
-        """Constant on the range rows, ``dt (2 u_max)^2``: bounds the dropped O(dt^2) term."""
+        """Constant on the range rows, ``dt (2 u_max)^2``: bounds the dropped O(dt^2) term
+        (bodies move at most ``dt u_max`` per step too)."""
         return self.limits.dt * self.limits.pair_speed**2
 
     @property

@@ -1,12 +1,15 @@
 """Stage 5 of the filter: the exact check of the predicted next state, :func:`verify_step`.
 
 The barrier rows are linearised (the range and LOS ones only approximately in discrete time),
-so the step ``x + dt u`` is checked by exact geometry: no *new* robot pair closer than
-r_safe, no robot within r_obs of a polygon, none outside the shrunk workspace, and every
-enforced edge in range and (LOS methods) occlusion-free. A failing step is halved up to
-``max_backtracks`` times; if none passes, zero velocity keeps the state, and with it every
-exact property, unchanged. :func:`edge_failures` is the same edge test on its own (the
-``fixed`` method uses it for edges already broken at the call's state).
+so the step is checked by exact geometry on the robots' *bodies* at the next state (the exact
+dynamics, so unicycle bodies are checked where they really go): no robot pair newly closer than
+r_safe, no robot newly within r_obs of a polygon, none newly outside the shrunk workspace, no
+violation that the state already had made worse, and every enforced edge in range and (LOS
+methods) occlusion-free. A failing step is halved up to ``max_backtracks`` times; if none
+passes, zero velocity keeps the state, and with it every exact property, unchanged.
+:func:`edge_failures` is the same edge test on its own (the ``fixed`` method uses it for edges
+already broken at the call's state); :func:`check_state` at the call's state is also what
+:mod:`.recovery` reads to see a state that is already unsafe.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..geometry import GEOM_TOL
+from .motion import RobotState
 from .setup import FilterSetup
 
 __all__ = ["StateCheck", "Verification", "check_state", "edge_failures", "verify_step"]
@@ -24,24 +28,63 @@ __all__ = ["StateCheck", "Verification", "check_state", "edge_failures", "verify
 
 @dataclass(frozen=True)
 class StateCheck:
-    """Violations at one state: a robot pair closer than r_safe (``collision``), a robot
-    within r_obs of an obstacle (``obstacle``), outside the shrunk workspace (``wall``), and
-    per enforced edge (T,) out of range / occluded (``edges``)."""
+    """Safety figures of the bodies at one state.
 
-    collision: bool
-    obstacle: bool
-    wall: bool
+    :ivar pairs: robot pairs (P, 2) closer than r_safe, with their distances ``pair_dist``.
+    :ivar obstacle_sd: signed distance (N,) of each body to the obstacles, capped at r_obs
+        (negative inside); ``obstacle_sd < r_obs`` is a violation.
+    :ivar wall_margin: (N,) smallest distance of each body to the shrunk workspace's sides
+        (negative outside; ``inf`` without a workspace).
+    :ivar edges: per enforced edge (T,): out of range / occluded.
+    """
+
+    pairs: np.ndarray
+    pair_dist: np.ndarray
+    obstacle_sd: np.ndarray
+    wall_margin: np.ndarray
     edges: np.ndarray
-
-    def new_since(self, base: StateCheck) -> StateCheck:
-        """The violations of this state that ``base`` did not already have (edges kept)."""
-        return StateCheck(self.collision and not base.collision,
-                          self.obstacle and not base.obstacle,
-                          self.wall and not base.wall, self.edges)
+    r_obs: float
 
     @property
-    def any(self) -> bool:
-        return bool(self.collision or self.obstacle or self.wall or self.edges.any())
+    def obstacle_robots(self) -> np.ndarray:
+        return np.flatnonzero(self.obstacle_sd < self.r_obs - GEOM_TOL)
+
+    @property
+    def wall_robots(self) -> np.ndarray:
+        return np.flatnonzero(self.wall_margin < -GEOM_TOL)
+
+    @property
+    def unsafe(self) -> bool:
+        """Some body already breaks a safety limit."""
+        return bool(len(self.pairs) or len(self.obstacle_robots) or len(self.wall_robots))
+
+    def failures_since(self, base: StateCheck) -> bool:
+        """Whether this (next) state has a violation ``base`` did not have, a violation of
+        ``base`` got worse (by more than the round-off tolerance), or a broken edge."""
+        if self.edges.any():
+            return True
+        if len(self.pairs):
+            old, key = _pair_keys(base.pairs), _pair_keys(self.pairs)  # both ascending
+            pos = np.searchsorted(old, key)
+            known = pos < len(old)
+            known[known] = old[pos[known]] == key[known]
+            if not known.all():
+                return True
+            if np.any(self.pair_dist < base.pair_dist[pos] - GEOM_TOL):
+                return True
+        limit = self.r_obs - GEOM_TOL
+        bad = self.obstacle_sd < limit
+        if np.any(bad & ((base.obstacle_sd >= limit) | (self.obstacle_sd < base.obstacle_sd
+                                                          - GEOM_TOL))):
+            return True
+        bad = self.wall_margin < -GEOM_TOL
+        return bool(np.any(bad & ((base.wall_margin >= -GEOM_TOL)
+                                  | (self.wall_margin < base.wall_margin - GEOM_TOL))))
+
+
+def _pair_keys(pairs: np.ndarray) -> np.ndarray:
+    """One integer key per pair (P, 2) with i < j (ascending for pairs from check_state)."""
+    return pairs[:, 0] * (1 << 32) + pairs[:, 1]
 
 
 @dataclass(frozen=True)
@@ -56,49 +99,53 @@ class Verification:
     passed: bool
 
 
-def edge_failures(x: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> np.ndarray:
-    """Bool (T,): enforced edge (T, 2) out of range, or (LOS methods) occluded, at x."""
+def edge_failures(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> np.ndarray:
+    """Bool (T,): enforced edge (T, 2) out of range, or (LOS methods) occluded, at ``bodies``."""
     if len(edges) == 0:
         return np.zeros(0, dtype=bool)
-    xi, xj = x[edges[:, 0]], x[edges[:, 1]]
+    xi, xj = bodies[edges[:, 0]], bodies[edges[:, 1]]
     bad = np.linalg.norm(xi - xj, axis=1) > setup.limits.r_comm + GEOM_TOL
     if setup.uses_los:
         bad |= setup.obstacles.segments_occluded(xi, xj)
     return bad
 
 
-def check_state(x: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> StateCheck:
-    """Exact violations at positions x (N, 2) for enforced ``edges`` (T, 2)."""
+def check_state(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> StateCheck:
+    """Exact safety figures of ``bodies`` (N, 2) and the state of enforced ``edges`` (T, 2)."""
     lim = setup.limits
-    close = cKDTree(x).query_pairs(lim.r_safe - GEOM_TOL, output_type="ndarray")
-    obstacle = False
+    pairs = cKDTree(bodies).query_pairs(lim.r_safe - GEOM_TOL, output_type="ndarray")
+    pairs = np.sort(pairs.reshape(-1, 2).astype(np.int64), axis=1)
+    pairs = pairs[np.argsort(_pair_keys(pairs))]
+    dist = np.linalg.norm(bodies[pairs[:, 0]] - bodies[pairs[:, 1]], axis=1)
+    n = len(bodies)
     if setup.obstacles.num_polygons:
-        near = setup.obstacles.distance(x, cap=lim.r_obs) < lim.r_obs - GEOM_TOL
-        obstacle = bool(np.any(near))
-    wall = False
+        sd = setup.obstacles.signed_distance(bodies, cap=lim.r_obs)
+    else:
+        sd = np.full(n, lim.r_obs)
     if setup.inner is not None:
         lo, hi = setup.inner
-        wall = bool(np.any((x < lo - GEOM_TOL) | (x > hi + GEOM_TOL)))
-    return StateCheck(len(close) > 0, obstacle, wall, edge_failures(x, edges, setup))
+        wall = np.minimum(bodies - lo, hi - bodies).min(axis=1)
+    else:
+        wall = np.full(n, np.inf)
+    return StateCheck(pairs, dist, sd, wall, edge_failures(bodies, edges, setup), lim.r_obs)
 
 
-def verify_step(x: np.ndarray, u: np.ndarray, tree: np.ndarray,
-                setup: FilterSetup) -> Verification:
-    """Check ``x + dt u`` exactly (module docstring); halve u until it passes.
+def verify_step(state: RobotState, u: np.ndarray, tree: np.ndarray, setup: FilterSetup,
+                base: StateCheck) -> Verification:
+    """Check the step of u exactly (module docstring); halve u until it passes.
 
-    At x itself every live tree edge is in range and clear (candidates are, broken fixed
-    edges were dropped), so only the safety flags can already be set there: only violations
-    that x does not already have count.
+    ``base`` is :func:`check_state` at the call's state (no edges): only what it does not
+    already have counts, and none of its violations may get worse. At the call's state every
+    live tree edge is in range and clear (candidates are, broken fixed edges were dropped).
     """
     p, dt = setup.params, setup.limits.dt
-    base = check_state(x, tree[:0], setup)
     step = u
     failed = tree[:0]
     for k in range(p.max_backtracks + 1):
-        bad = check_state(x + dt * step, tree, setup).new_since(base)
+        nxt = check_state(state.next_bodies(step, setup.dynamics, dt), tree, setup)
         if k == 0:
-            failed = tree[bad.edges]
-        if not bad.any:
+            failed = tree[nxt.edges]
+        if not nxt.failures_since(base):
             return Verification(step, k, failed, True)
         step = 0.5 * step
     return Verification(np.zeros_like(u), p.max_backtracks + 1, failed, False)

@@ -4,22 +4,24 @@ Both models are driven by a planar velocity command ``u`` (N, 2) for each robot'
 point*, which is the point the simulator reports as the robot's position:
 
 - :class:`SingleIntegrator`: ``x+ = x + dt u``.
-- :class:`Unicycle`: state (center c, heading theta); the controlled point is the look-ahead
-  point ``p = c + l (cos theta, sin theta)`` at projection distance ``l``. The body is Euler
-  integrated with the heading of the start of the step,
-  ``c+ = c + dt v h(theta)``, ``theta+ = theta + dt omega``. The mapping from ``u`` to
-  ``(v, omega)`` is the *exact discrete* version of the usual single-integrator-to-unicycle map:
-  with ``n`` the unit normal of the heading,
+- :class:`Unicycle`: state (body centre c, heading theta); the controlled point is the
+  look-ahead point ``p = c + l (cos theta, sin theta)`` at projection distance ``l``. The body
+  is Euler integrated with the heading of the start of the step,
+  ``c+ = c + dt v h(theta)``, ``theta+ = theta + dt omega``, with the single-integrator map
+  (``n`` the unit normal of the heading)
 
-      dtheta = arcsin(dt (u . n) / l),  omega = dtheta / dt,
-      v = u . h + l (1 - cos dtheta) / dt,
+      v = u . h,   dtheta = arcsin(dt (u . n) / l),   omega = dtheta / dt.
 
-  which makes the look-ahead point land exactly on ``p + dt u``. (The continuous-time map
-  ``v = u . h, omega = (u . n) / l`` is recovered as dt -> 0.) The angular speed is clipped to
-  ``max_angular_velocity``; with the defaults (l = 0.05 m, dt = 0.033 s, |u| <= 0.2 m/s) the
-  clip is never active because ``arcsin(dt u_max / l) / dt = 4.0 rad/s < 4.5 rad/s``, so the
-  controlled point follows the single integrator exactly and the shield's discrete-time
-  guarantees carry over. When the clip is active, :attr:`Unicycle.last_clipped` says so.
+  So the *body* moves exactly ``dt (u . h) h``, linear in u for the current heading: that is
+  what the shield's rows on the bodies use, and why they are exact in discrete time. The
+  look-ahead point lands on ``p + dt u - l (1 - cos dtheta) h``: exact sideways, at most
+  ``l (1 - cos arcsin(dt u_max / l)) = 0.44 mm`` short along the heading with the defaults.
+  (Adding that term to v instead would put the point exactly on ``p + dt u``, but then the
+  body would also move forward whenever the robot turns, so a robot pressed against another
+  could not turn in place.) The angular speed is clipped to ``max_angular_velocity``; with the
+  defaults (l = 0.05 m, dt = 0.033 s, |u| <= 0.2 m/s) the clip is never active because
+  ``arcsin(dt u_max / l) / dt = 4.0 rad/s < 4.5 rad/s``. When it is,
+  :attr:`Unicycle.last_clipped` says so; the body still moves exactly ``dt (u . h) h``.
 """
 
 from __future__ import annotations
@@ -37,9 +39,15 @@ DYNAMICS = ("single_integrator", "unicycle")
 
 
 class Dynamics:
-    """Interface: ``step(positions, headings, u, dt) -> (positions, headings)``."""
+    """Interface: ``step(positions, headings, u, dt) -> (positions, headings)``.
+
+    ``positions`` are the controlled points; the robots' bodies, where they collide and carry
+    their radios, are :meth:`body_centers` (the same points for the single integrator).
+    """
 
     name: str = "dynamics"
+    #: distance l from the body centre to the controlled point (0: they coincide)
+    projection_distance: float = 0.0
 
     def step(self, positions, headings, u, dt):  # pragma: no cover - interface
         raise NotImplementedError
@@ -47,6 +55,11 @@ class Dynamics:
     def body_centers(self, positions, headings):
         """Centers of the robots' bodies (N, 2); equal to the positions unless overridden."""
         return positions
+
+    def controlled_points(self, bodies, headings):
+        """Inverse of :meth:`body_centers`: the controlled points of bodies (N, 2)."""
+        return bodies
+
 
 
 @dataclass(frozen=True)
@@ -81,7 +94,7 @@ class Unicycle(Dynamics):
             )
 
     def velocities(self, headings, u, dt):
-        """(v (N,), omega (N,)) realising ``u`` for the look-ahead point over one step."""
+        """(v (N,), omega (N,)) of the command ``u`` over one step (module docstring)."""
         l = self.projection_distance
         h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         n = np.stack([-h[:, 1], h[:, 0]], axis=1)
@@ -90,8 +103,7 @@ class Unicycle(Dynamics):
         lim = self.max_angular_velocity * dt
         self.last_clipped = int(np.count_nonzero(np.abs(dtheta) > lim))
         dtheta = np.clip(dtheta, -lim, lim)
-        v = np.einsum("ij,ij->i", u, h) + l * (1.0 - np.cos(dtheta)) / dt
-        return v, dtheta / dt
+        return np.einsum("ij,ij->i", u, h), dtheta / dt
 
     def step(self, positions, headings, u, dt):
         l = self.projection_distance
@@ -106,6 +118,10 @@ class Unicycle(Dynamics):
     def body_centers(self, positions, headings):
         h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
         return positions - self.projection_distance * h
+
+    def controlled_points(self, bodies, headings):
+        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
+        return bodies + self.projection_distance * h
 
 
 def make_dynamics(name: str | Dynamics, **kwargs) -> Dynamics:

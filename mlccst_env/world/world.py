@@ -22,6 +22,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import graph, metrics
+from ..errors import InputError, ScenarioError
 from ..geometry import as_points
 from .dynamics import Dynamics, make_dynamics
 from .navigation import Roadmap
@@ -65,13 +66,16 @@ class World:
 
     :param scenario: the :class:`~mlccst_env.scenarios.Scenario` (``limits`` are its
         :class:`~mlccst_env.world.WorldLimits`).
-    :param positions: (N, 2) start positions.
+    :param positions: (N, 2) controlled points.
     :param headings: (N,) headings (rad); zeros when ``None``.
-    :param dynamics: a :class:`~mlccst_env.dynamics.Dynamics` or its name.
+    :param dynamics: a :class:`~mlccst_env.world.Dynamics` or its name.
+    :param check: refuse a state whose bodies already break a safety limit (robots closer than
+        r_safe, within r_obs of an obstacle, outside the shrunk workspace) with a
+        :class:`~mlccst_env.errors.ScenarioError` naming the robots.
     """
 
     def __init__(self, scenario: Scenario, positions, headings=None,
-                 dynamics: str | Dynamics = "single_integrator"):
+                 dynamics: str | Dynamics = "single_integrator", check: bool = True):
         n = scenario.num_robots
         self.scenario = scenario
         self.limits = scenario.limits
@@ -83,6 +87,8 @@ class World:
         self.workspace = scenario.workspace
         self.dt = scenario.dt
         self.dynamics = make_dynamics(dynamics)
+        if not np.all(np.isfinite(self.headings)):
+            raise InputError("headings has a non-finite entry")
         self.targets = assign_targets(scenario, self.positions)
         self.steps = 0
         self._lo, self._hi = scenario.inner_workspace
@@ -90,14 +96,23 @@ class World:
         self._sample_tree: cKDTree | None = None
         self._roadmap: Roadmap | None = None
         self._cache: dict = {}
+        if check:
+            why = scenario.check_positions(self.bodies, strict=False,
+                                           robots=np.arange(n))
+            if why:
+                raise ScenarioError(f"invalid state of the robots' bodies: {why}")
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, rng: np.random.Generator,
                       dynamics: str | Dynamics = "single_integrator") -> World:
-        """Start positions from ``scenario.sample_positions(rng)``, headings uniform from rng."""
-        x = scenario.sample_positions(rng)
+        """A valid start: the *bodies* from ``scenario.sample_positions(rng)`` (collision-free
+        with margins, LOS connected globally and per subgroup), headings uniform from rng, and
+        the controlled points where the dynamics puts them (the bodies themselves for the single
+        integrator)."""
+        bodies = scenario.sample_positions(rng)
         th = rng.uniform(-np.pi, np.pi, size=scenario.num_robots)
-        return cls(scenario, x, th, dynamics)
+        dyn = make_dynamics(dynamics)
+        return cls(scenario, dyn.controlled_points(bodies, th), th, dyn, check=False)
 
     @property
     def num_robots(self) -> int:
@@ -124,11 +139,20 @@ class World:
             self._roadmap = Roadmap(self.obstacles, self.workspace)
         return self._roadmap
 
+    @property
+    def bodies(self) -> np.ndarray:
+        """Body centres (N, 2) (the positions for the single integrator; cached)."""
+        return self._cached("bodies", lambda: self.dynamics.body_centers(self.positions,
+                                                                         self.headings))
+
     def step(self, u) -> None:
-        """Apply controls ``u`` (N, 2) for one period ``dt``, then clip to the workspace."""
+        """Apply controls ``u`` (N, 2) for one period ``dt``, then clip the bodies to the
+        workspace shrunk by ``r_wall``."""
         u = as_points(u, "u", self.num_robots)
         x, th = self.dynamics.step(self.positions, self.headings, u, self.dt)
-        self.positions = np.clip(x, self._lo, self._hi)
+        dyn = self.dynamics
+        bodies = np.clip(dyn.body_centers(x, th), self._lo, self._hi)
+        self.positions = dyn.controlled_points(bodies, th)
         self.headings = th
         self.steps += 1
         self._cache = {}
@@ -139,9 +163,9 @@ class World:
         return self._cache[key]
 
     def los_edges(self) -> np.ndarray:
-        """LOS edges (E, 2) of the current state (cached until the next step)."""
+        """LOS edges (E, 2) between the bodies (cached until the next step)."""
         return self._cached("los", lambda: graph.los_edges(
-            self.positions, self.obstacles, self.limits.r_comm))
+            self.bodies, self.obstacles, self.limits.r_comm))
 
     def los_adjacency(self) -> np.ndarray:
         """Boolean adjacency (N, N) of the LOS graph."""
@@ -158,7 +182,7 @@ class World:
         return self._cached("wp", lambda: self.roadmap.waypoints(self.positions, self.targets))
 
     def connectivity(self) -> Connectivity:
-        """Connectivity and safety figures of the current state (cached)."""
+        """Connectivity and safety figures of the bodies (cached until the next step)."""
         def build():
             e = self.los_edges()
             n = self.num_robots
@@ -169,8 +193,8 @@ class World:
                 lambda2=graph.algebraic_connectivity(n, e, connected=connected),
                 subgroup_connected=tuple(bool(f) for f in flags),
                 subgroup_lambda2=tuple(float(v) for v in lam),
-                min_robot_distance=metrics.min_robot_distance(self.positions),
-                min_obstacle_distance=metrics.min_obstacle_distance(self.positions,
+                min_robot_distance=metrics.min_robot_distance(self.bodies),
+                min_obstacle_distance=metrics.min_obstacle_distance(self.bodies,
                                                                     self.obstacles),
                 num_edges=int(len(e)),
             )
@@ -185,7 +209,7 @@ class World:
         return metrics.task_distance(self.positions, self.scenario, per_subgroup)
 
     def copy(self) -> World:
-        w = World(self.scenario, self.positions, self.headings, self.dynamics)
+        w = World(self.scenario, self.positions, self.headings, self.dynamics, check=False)
         w.targets = self.targets.copy()
         w.steps = self.steps
         w._samples, w._roadmap = self._samples, self._roadmap

@@ -87,7 +87,8 @@ class MLCCSTShield(BaseParallelWrapper):
         if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
             raise ConfigError(f"correction_penalty must be >= 0, got {correction_penalty!r}")
         self.correction_penalty = float(correction_penalty)
-        self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method, **params)
+        self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method,
+                                                 dynamics=base.dynamics_name, **params)
         self.method = method
         self.stats = ShieldStats()
         self.last_report: ShieldReport | None = None
@@ -117,7 +118,7 @@ class MLCCSTShield(BaseParallelWrapper):
         base = self.unwrapped
         world = base.check_can_step()  # before reset() / after the end: refused, no filter call
         u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN
-        u, rep = self.filter(world.positions, u_hat)
+        u, rep = self.filter(world.positions, u_hat, world.headings)
         self.last_report, self.last_nominal, self.last_applied = rep, u_hat, u
         base.enforced_edges = rep.edges if self.method != "none" else None
         agents = list(base.possible_agents)

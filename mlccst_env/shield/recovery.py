@@ -1,0 +1,110 @@
+"""States that are already unsafe: rows that steer back instead of making the QP infeasible.
+
+The standalone filter is called from other simulators and real robots, so it can be handed a
+state that already breaks a safety limit: robots closer than r_safe (even at the same point),
+a robot inside an obstacle or nearer than r_obs, a robot outside the shrunk workspace. A
+barrier row with ``h < 0`` asks for ``dh/dt >= -gamma h > 0``, often more than the speed limit
+allows (and nothing at all when two robots coincide: the gradient is zero), so the QP would be
+infeasible and every robot would stop. Instead (:func:`recovery_rows`):
+
+- every hard row violated at u = 0 (``b < 0``) asks for recovery at a bounded rate: its
+  right-hand side is raised to ``-recovery_speed * u_max * |c|`` (move out along the row's
+  normal at that speed), and it becomes a ``recovery`` row, soft in the relaxed fallback, so the
+  robots the violation does not involve always keep a feasible QP;
+- two robots at the same point get a deterministic separating direction (their headings'
+  difference for unicycles, else a golden-angle direction per robot index);
+- a robot inside an obstacle drops its boundary-sample rows (they would push it deeper) for
+  one row toward the nearest exit point of the boundary.
+
+The exact next-state check (:mod:`.verify`) accepts a step only if no violation gets worse and
+no new one appears, so recovery never costs the robots that were safe.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .barriers import HARD_KINDS, OBSTACLE, RECOVERY, SAFETY, Rows
+from .motion import RobotState
+from .setup import FilterSetup
+from .verify import StateCheck
+
+__all__ = ["COINCIDENT", "describe", "recovery_rows"]
+
+COINCIDENT = 1e-9  # m: closer than this, a pair's own direction is not usable
+_GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
+
+
+def recovery_rows(rows: Rows, state: RobotState, base: StateCheck,
+                  setup: FilterSetup) -> Rows:
+    """``rows`` (on the bodies, before the body transform) with violated hard rows turned into
+    recovery rows (module docstring). Returns ``rows`` itself when nothing is violated."""
+    violated = np.isin(rows.kind, HARD_KINDS) & (rows.b < 0)
+    inside = np.flatnonzero(base.obstacle_sd < 0)
+    if not violated.any() and len(inside) == 0:
+        return rows
+    s = setup.params.recovery_speed * setup.limits.u_max
+    ci, cj, b = rows.ci.copy(), rows.cj.copy(), rows.b.copy()
+    kind = rows.kind.copy()
+    # coincident pairs: the gradient vanishes, use a deterministic separating direction
+    two = rows.j >= 0
+    pair = violated & (rows.kind == SAFETY) & two
+    if pair.any():
+        d = state.bodies[rows.i[pair]] - state.bodies[rows.j[pair]]
+        close = np.linalg.norm(d, axis=1) < COINCIDENT
+        if close.any():
+            idx = np.flatnonzero(pair)[close]
+            dhat = _separating(rows.i[idx], rows.j[idx], state)
+            ci[idx], cj[idx] = -dhat, dhat
+    norm = np.sqrt((ci**2).sum(1) + (cj**2).sum(1))
+    b[violated] = np.maximum(b[violated], -s * norm[violated])
+    kind[violated] = RECOVERY
+    keep = ~(np.isin(rows.i, inside) & (rows.kind == OBSTACLE))
+    out = Rows(rows.i[keep], ci[keep], rows.j[keep], cj[keep], b[keep], kind[keep],
+               rows.edge[keep])
+    if len(inside) == 0:
+        return out
+    exit_dir = _exit_directions(state.bodies[inside], setup)
+    extra = Rows.make(inside, -exit_dir, None, None, np.full(len(inside), -s), RECOVERY)
+    return Rows.concat([out, extra])
+
+
+def _separating(i: np.ndarray, j: np.ndarray, state: RobotState) -> np.ndarray:
+    """Unit directions (P, 2) along which robot i leaves robot j (deterministic)."""
+    if state.dirs is not None:  # unicycles can only drive along their headings
+        d = state.dirs[i] - state.dirs[j]
+        same = np.linalg.norm(d, axis=1) < 1e-6
+        d[same] = state.dirs[i[same]]
+    else:
+        ang_i, ang_j = _GOLDEN * i, _GOLDEN * j
+        d = np.stack([np.cos(ang_i) - np.cos(ang_j), np.sin(ang_i) - np.sin(ang_j)], axis=1)
+    return d / np.linalg.norm(d, axis=1, keepdims=True)
+
+
+def _exit_directions(x: np.ndarray, setup: FilterSetup) -> np.ndarray:
+    """Unit directions (K, 2) from points inside obstacles to their nearest boundary point."""
+    q = setup.obstacles.nearest_boundary_point(x)
+    d = q - x
+    n = np.linalg.norm(d, axis=1, keepdims=True)
+    flat = n[:, 0] < 1e-12  # on the boundary: leave away from the polygon's vertex mean
+    if flat.any():
+        centre = setup.obstacles.vertices.mean(0)
+        d[flat] = x[flat] - centre
+        n[flat] = np.maximum(np.linalg.norm(d[flat], axis=1, keepdims=True), 1e-12)
+    return d / n
+
+
+def describe(base: StateCheck) -> str:
+    """One line naming the robots of an unsafe state (empty when safe)."""
+    parts = []
+    for (i, j), dist in zip(base.pairs[:5].tolist(), base.pair_dist[:5].tolist(), strict=True):
+        parts.append(f"robots {i} and {j} {dist:.4f} m apart (< r_safe)")
+    inside = np.flatnonzero(base.obstacle_sd < 0)
+    if len(inside):
+        parts.append(f"robot(s) {inside[:5].tolist()} inside an obstacle")
+    near = np.setdiff1d(base.obstacle_robots, inside)
+    if len(near):
+        parts.append(f"robot(s) {near[:5].tolist()} within r_obs of an obstacle")
+    if len(base.wall_robots):
+        parts.append(f"robot(s) {base.wall_robots[:5].tolist()} outside the workspace")
+    return "state already unsafe: " + "; ".join(parts) if parts else ""
