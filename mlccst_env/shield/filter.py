@@ -252,9 +252,13 @@ class MLCCSTFilter:
             u, backtracks, failed = v.step, v.halvings, v.failed_edges
             if not v.passed:
                 status, message = "zero", "no verified step; zero velocity"
+            elif len(v.stopped):
+                status = "stopped" if status == "optimal" else status
+                message = "; ".join(m for m in (message, f"robots {v.stopped[:10].tolist()} "
+                                                "stopped: no verified step of theirs") if m)
             elif backtracks and status == "optimal":
                 status = "backtracked"
         if base.unsafe:  # say so, whatever the QP did; "recovering" when it solved
-            status = "recovering" if status in ("optimal", "backtracked") else status
+            status = "recovering" if status in ("optimal", "backtracked", "stopped") else status
             message = "; ".join(m for m in (describe(base), message) if m)
         return _Plan(u, status, message, rows, total, backtracks, failed)

@@ -13,8 +13,14 @@ infeasible and every robot would stop. Instead (:func:`recovery_rows`):
   robots the violation does not involve always keep a feasible QP;
 - two robots at the same point get a deterministic separating direction (their headings'
   difference for unicycles, else a golden-angle direction per robot index);
-- a robot inside an obstacle drops its boundary-sample rows (they would push it deeper) for
-  one row toward the nearest exit point of the boundary.
+- a robot inside an obstacle, or outside but nearer than r_obs, drops its violated
+  boundary-sample rows (inside, all of them: they would push it deeper; outside, a dozen rows
+  each asking to leave its own sample at full rate can contradict each other) for one row
+  away from the nearest boundary point (toward the nearest exit when inside).
+
+Unicycle bodies move only along their headings, so after the body map (:func:`clamp_recovery`)
+a recovery row asks for that rate along the heading's share of its direction only; the
+filter's sliding target turns the robot toward the direction first.
 
 The exact next-state check (:mod:`.verify`) accepts a step only if no violation gets worse and
 no new one appears, so recovery never costs the robots that were safe.
@@ -29,7 +35,7 @@ from .motion import RobotState
 from .setup import FilterSetup
 from .verify import StateCheck
 
-__all__ = ["COINCIDENT", "describe", "recovery_rows"]
+__all__ = ["COINCIDENT", "clamp_recovery", "describe", "recovery_rows"]
 
 COINCIDENT = 1e-9  # m: closer than this, a pair's own direction is not usable
 _GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
@@ -40,8 +46,9 @@ def recovery_rows(rows: Rows, state: RobotState, base: StateCheck,
     """``rows`` (on the bodies, before the body transform) with violated hard rows turned into
     recovery rows (module docstring). Returns ``rows`` itself when nothing is violated."""
     violated = np.isin(rows.kind, HARD_KINDS) & (rows.b < 0)
+    near = base.obstacle_robots  # inside, or within r_obs of, an obstacle
     inside = np.flatnonzero(base.obstacle_sd < 0)
-    if not violated.any() and len(inside) == 0:
+    if not violated.any() and len(near) == 0:
         return rows
     s = setup.params.recovery_speed * setup.limits.u_max
     ci, cj, b = rows.ci.copy(), rows.cj.copy(), rows.b.copy()
@@ -56,17 +63,32 @@ def recovery_rows(rows: Rows, state: RobotState, base: StateCheck,
             idx = np.flatnonzero(pair)[close]
             dhat = _separating(rows.i[idx], rows.j[idx], state)
             ci[idx], cj[idx] = -dhat, dhat
+            b[idx] = -np.inf  # leave at the recovery speed (clamped below)
     norm = np.sqrt((ci**2).sum(1) + (cj**2).sum(1))
     b[violated] = np.maximum(b[violated], -s * norm[violated])
     kind[violated] = RECOVERY
-    keep = ~(np.isin(rows.i, inside) & (rows.kind == OBSTACLE))
+    obstacle = rows.kind == OBSTACLE
+    drop = obstacle & (np.isin(rows.i, inside) | (np.isin(rows.i, near) & violated))
+    keep = ~drop
     out = Rows(rows.i[keep], ci[keep], rows.j[keep], cj[keep], b[keep], kind[keep],
                rows.edge[keep])
-    if len(inside) == 0:
+    if len(near) == 0:
         return out
-    exit_dir = _exit_directions(state.bodies[inside], setup)
-    extra = Rows.make(inside, -exit_dir, None, None, np.full(len(inside), -s), RECOVERY)
+    away = _away_directions(state.bodies[near], base.obstacle_sd[near] < 0, setup)
+    extra = Rows.make(near, -away, None, None, np.full(len(near), -s), RECOVERY)
     return Rows.concat([out, extra])
+
+
+def clamp_recovery(rows: Rows, setup: FilterSetup) -> Rows:
+    """Recovery rows after the unicycle body map asked for at most the recovery speed along
+    their (now shorter) coefficient vector: ``b >= -recovery_speed u_max |c|``."""
+    rec = rows.kind == RECOVERY
+    if not rec.any():
+        return rows
+    s = setup.params.recovery_speed * setup.limits.u_max
+    norm = np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1))
+    b = np.where(rec, np.maximum(rows.b, -s * norm), rows.b)
+    return Rows(rows.i, rows.ci, rows.j, rows.cj, b, rows.kind, rows.edge)
 
 
 def _separating(i: np.ndarray, j: np.ndarray, state: RobotState) -> np.ndarray:
@@ -81,10 +103,11 @@ def _separating(i: np.ndarray, j: np.ndarray, state: RobotState) -> np.ndarray:
     return d / np.linalg.norm(d, axis=1, keepdims=True)
 
 
-def _exit_directions(x: np.ndarray, setup: FilterSetup) -> np.ndarray:
-    """Unit directions (K, 2) from points inside obstacles to their nearest boundary point."""
+def _away_directions(x: np.ndarray, inside: np.ndarray, setup: FilterSetup) -> np.ndarray:
+    """Unit directions (K, 2) away from the obstacles for points near them: from the nearest
+    boundary point outward, or toward it for points ``inside`` (K,) an obstacle."""
     q = setup.obstacles.nearest_boundary_point(x)
-    d = q - x
+    d = np.where(inside[:, None], q - x, x - q)
     n = np.linalg.norm(d, axis=1, keepdims=True)
     flat = n[:, 0] < 1e-12  # on the boundary: leave away from the polygon's vertex mean
     if flat.any():

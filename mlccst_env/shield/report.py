@@ -1,7 +1,9 @@
 """Stage 6 of the filter: what one call did, :class:`ShieldReport`.
 
 Statuses (:data:`STATUSES`): ``"optimal"`` (QP solved, next state verified), ``"backtracked"``
-(a shortened step was verified), ``"recovering"`` (the state was already unsafe - robots
+(a shortened step was verified), ``"stopped"`` (no shortened step passed; the robots its
+failures involve were held at zero velocity and the others' step verified, named in
+``message``), ``"recovering"`` (the state was already unsafe - robots
 closer than r_safe, inside or too near an obstacle, outside the workspace - and the QP steers
 back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"`` (connectivity rows
 relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``).
@@ -20,7 +22,7 @@ from .speed import SpeedSet
 
 __all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
 
-STATUSES = ("optimal", "backtracked", "recovering", "relaxed", "zero", "unfiltered")
+STATUSES = ("optimal", "backtracked", "stopped", "recovering", "relaxed", "zero", "unfiltered")
 FALLBACK_STATUSES = ("relaxed", "zero")
 
 

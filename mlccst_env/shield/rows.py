@@ -18,7 +18,7 @@ import numpy as np
 
 from . import barriers as B
 from .motion import RobotState
-from .recovery import recovery_rows
+from .recovery import clamp_recovery, recovery_rows
 from .setup import FilterSetup
 from .verify import StateCheck
 
@@ -100,7 +100,7 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     slide = None
     if state.dirs is not None:
         slide = None if setup.inflate else rows
-        rows = hold_connectivity(B.body_rows(rows, state.dirs))
+        rows = clamp_recovery(hold_connectivity(B.body_rows(rows, state.dirs)), setup)
     if point_parts:
         rows = B.Rows.concat([rows, recovery_rows(B.Rows.concat(point_parts), state,
                                                   base, setup)])

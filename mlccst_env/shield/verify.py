@@ -58,28 +58,28 @@ class StateCheck:
         """Some body already breaks a safety limit."""
         return bool(len(self.pairs) or len(self.obstacle_robots) or len(self.wall_robots))
 
-    def failures_since(self, base: StateCheck) -> bool:
-        """Whether this (next) state has a violation ``base`` did not have, a violation of
-        ``base`` got worse (by more than the round-off tolerance), or a broken edge."""
-        if self.edges.any():
-            return True
+    def failures_since(self, base: StateCheck, tree: np.ndarray) -> np.ndarray:
+        """Robots (sorted, unique) of every failure of this (next) state against ``base``: a
+        violation ``base`` did not have, a violation of ``base`` that got worse (by more than
+        the round-off tolerance), a broken enforced edge of ``tree``. Empty: the step is good."""
+        out = [tree[self.edges].ravel()]
         if len(self.pairs):
             old, key = _pair_keys(base.pairs), _pair_keys(self.pairs)  # both ascending
             pos = np.searchsorted(old, key)
             known = pos < len(old)
             known[known] = old[pos[known]] == key[known]
-            if not known.all():
-                return True
-            if np.any(self.pair_dist < base.pair_dist[pos] - GEOM_TOL):
-                return True
+            worse = ~known
+            worse[known] = self.pair_dist[known] < base.pair_dist[pos[known]] - GEOM_TOL
+            out.append(self.pairs[worse].ravel())
         limit = self.r_obs - GEOM_TOL
-        bad = self.obstacle_sd < limit
-        if np.any(bad & ((base.obstacle_sd >= limit) | (self.obstacle_sd < base.obstacle_sd
-                                                          - GEOM_TOL))):
-            return True
-        bad = self.wall_margin < -GEOM_TOL
-        return bool(np.any(bad & ((base.wall_margin >= -GEOM_TOL)
-                                  | (self.wall_margin < base.wall_margin - GEOM_TOL))))
+        bad = (self.obstacle_sd < limit) & ((base.obstacle_sd >= limit)
+                                            | (self.obstacle_sd < base.obstacle_sd - GEOM_TOL))
+        out.append(np.flatnonzero(bad))
+        bad = (self.wall_margin < -GEOM_TOL) & ((base.wall_margin >= -GEOM_TOL)
+                                                | (self.wall_margin < base.wall_margin
+                                                   - GEOM_TOL))
+        out.append(np.flatnonzero(bad))
+        return np.unique(np.concatenate(out).astype(np.int64))
 
 
 def _pair_keys(pairs: np.ndarray) -> np.ndarray:
@@ -89,14 +89,16 @@ def _pair_keys(pairs: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Verification:
-    """Result of :func:`verify_step`: the verified ``step`` (N, 2) (zero if none passed), the
-    ``halvings`` it took (``max_backtracks + 1`` when none passed) and the enforced edges
-    (F, 2) the full step would have broken."""
+    """Result of :func:`verify_step`: the verified ``step`` (N, 2), the ``halvings`` it took
+    (``max_backtracks + 1`` when none passed), the enforced edges (F, 2) the full step would
+    have broken, ``passed`` (some step was verified) and ``stopped``: robots (S,) held at zero
+    velocity because no shortened step of theirs passed while the others' full step did."""
 
     step: np.ndarray
     halvings: int
     failed_edges: np.ndarray
     passed: bool
+    stopped: np.ndarray
 
 
 def edge_failures(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> np.ndarray:
@@ -141,11 +143,26 @@ def verify_step(state: RobotState, u: np.ndarray, tree: np.ndarray, setup: Filte
     p, dt = setup.params, setup.limits.dt
     step = u
     failed = tree[:0]
+    none = np.zeros(0, dtype=np.int64)
+    culprits = none
     for k in range(p.max_backtracks + 1):
         nxt = check_state(state.next_bodies(step, setup.dynamics, dt), tree, setup)
+        bad = nxt.failures_since(base, tree)
         if k == 0:
             failed = tree[nxt.edges]
-        if not nxt.failures_since(base):
-            return Verification(step, k, failed, True)
+            culprits = bad
+        if len(bad) == 0:
+            return Verification(step, k, failed, True, none)
         step = 0.5 * step
-    return Verification(np.zeros_like(u), p.max_backtracks + 1, failed, False)
+    # no shortened step passed: stop only the robots the failures involve (zero velocity
+    # keeps their part of the state, and so every exact property of it), let the rest move
+    stopped = culprits
+    for _ in range(3):
+        step = u.copy()
+        step[stopped] = 0.0
+        nxt = check_state(state.next_bodies(step, setup.dynamics, dt), tree, setup)
+        bad = nxt.failures_since(base, tree)
+        if len(bad) == 0:
+            return Verification(step, p.max_backtracks + 1, failed, True, stopped)
+        stopped = np.union1d(stopped, bad)
+    return Verification(np.zeros_like(u), p.max_backtracks + 1, failed, False, none)
