@@ -49,7 +49,7 @@ def test_robots_closer_than_r_safe_do_not_get_closer_and_recover():
     x = np.array([[0.0, 0.0], [0.02, 0.0], [0.5, 0.5]])
     u_hat = np.array([[0.2, 0.0], [-0.2, 0.0], [0.1, 0.0]])  # driven into each other
     gaps = []
-    for _, u, rep, c in run(filt, x, None, u_hat, 40):
+    for _, u, _rep, c in run(filt, x, None, u_hat, 40):
         gaps.append(np.linalg.norm(c[0] - c[1]))
         assert np.linalg.norm(u[2] - u_hat[2]) < 1e-6
     assert np.all(np.diff(gaps) >= -1e-12) and gaps[-1] >= 0.04 - 1e-9
@@ -65,7 +65,7 @@ def test_a_robot_inside_an_obstacle_is_named_and_leaves_it(dynamics):
     u_hat = np.array([[0.1, 0.0], [0.0, 0.0]])  # nominal drives it deeper
     depth = []
     out_at = None
-    for t, u, rep, c in run(filt, x, th, u_hat, 150):
+    for t, _u, rep, c in run(filt, x, th, u_hat, 150):
         sd = OBS.signed_distance(c[:1])[0]
         depth.append(sd)
         if t == 0:
