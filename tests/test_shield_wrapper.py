@@ -87,6 +87,12 @@ def test_unicycle_env_is_filtered_too():
         _, _, _, _, infos = env.step({a: np.array([0.2, 0.1]) for a in agents})
     assert env.stats.fallbacks == 0 and env.stats.collisions == 0
     assert infos[agents[0]]["connected"]
+    # the figures are the bodies', not the look-ahead points'
+    world = env.unwrapped.world
+    c = world.bodies
+    d = np.linalg.norm(c[:, None] - c[None], axis=2) + 9 * np.eye(len(c))
+    assert infos[agents[0]]["min_robot_distance"] == pytest.approx(d.min())
+    assert not np.allclose(c, world.positions)
 
 
 def test_render_draws_the_kept_tree():

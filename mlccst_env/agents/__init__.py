@@ -1,5 +1,13 @@
-"""Scripted nominal policies (team-level and SB3-style per-agent call shapes)."""
+"""Nominal policies (team-level ``team_action(world)`` and SB3-style ``predict``):
 
+- :mod:`.scripted` - the task policies (:class:`TaskPolicy`: rendezvous and circle formation),
+  :class:`ZeroPolicy`, :class:`RandomPolicy`;
+- :mod:`.stress` - adversarial commands for testing a safety filter.
+"""
+
+from .base import Policy
 from .scripted import RandomPolicy, TaskPolicy, ZeroPolicy, saturate
+from .stress import RandomHeadingPolicy, ScatterPolicy, TowardObstaclesPolicy
 
-__all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
+__all__ = ["Policy", "RandomHeadingPolicy", "RandomPolicy", "ScatterPolicy", "TaskPolicy",
+           "TowardObstaclesPolicy", "ZeroPolicy", "saturate"]

@@ -30,9 +30,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..envs.observation import ObservationLayout
-from ..errors import InputError
 from ..world.limits import saturate
 from ..world.tasks import Behavior
+from .base import Policy
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..scenarios import Scenario
@@ -40,37 +40,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
 
 
-class _Policy:
-    """Shared plumbing: layout handling and the SB3 ``predict`` signature."""
-
-    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None):
-        self.scenario = scenario
-        self.u_max = scenario.limits.u_max
-        self.layout = layout or ObservationLayout(scenario.num_subgroups)
-
-    def _act_obs(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
-        raise NotImplementedError
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """SB3-style call: action for one observation, a batch, or a dict of them."""
-        if isinstance(observation, dict):
-            keys = list(observation)
-            batch = np.stack([np.asarray(observation[a], dtype=float) for a in keys])
-            act = self.predict(batch, state, episode_start, deterministic)[0]
-            return {a: act[i] for i, a in enumerate(keys)}, state
-        obs = np.asarray(observation, dtype=float)
-        single = obs.ndim == 1
-        batch = obs[None] if single else obs
-        if batch.ndim != 2 or batch.shape[1] != self.layout.dim:
-            raise InputError(
-                f"observation must have shape ({self.layout.dim},) or (B, {self.layout.dim}), "
-                f"got {obs.shape}"
-            )
-        act = self._act_obs(batch).astype(np.float32)
-        return (act[0] if single else act), state
-
-
-class TaskPolicy(_Policy):
+class TaskPolicy(Policy):
     """Biased rendezvous / circle formation per subgroup (module docstring).
 
     :param scenario: gives each subgroup's behaviour and ``u_max``.
@@ -117,7 +87,7 @@ class TaskPolicy(_Policy):
         return saturate(u, self.u_max)
 
 
-class ZeroPolicy(_Policy):
+class ZeroPolicy(Policy):
     """Zero velocity for every robot."""
 
     def team_action(self, world) -> np.ndarray:
@@ -127,7 +97,7 @@ class ZeroPolicy(_Policy):
         return np.zeros((len(obs), 2))
 
 
-class RandomPolicy(_Policy):
+class RandomPolicy(Policy):
     """Uniform random velocities in the action box ``[-u_max, u_max]^2``, seeded.
 
     :param seed: seed of the policy's own ``numpy.random.Generator``.

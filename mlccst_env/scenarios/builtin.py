@@ -1,4 +1,6 @@
-"""Built-in scenarios: ``paper`` (the paper's Fig. 1) and the constant-density ``scale`` family.
+"""Built-in scenarios: ``paper`` (the paper's Fig. 1), the constant-density ``scale`` family,
+and the TOML files shipped in ``scenarios/data/`` (:data:`FILE_SCENARIOS`: ``narrow_doors`` -
+staggered doors 0.14 m wide, ``concave`` - a U and an L), loadable by name.
 
 Built-in ``paper`` scenario (the set-up of the paper's Fig. 1):
 
@@ -33,6 +35,7 @@ different sites pass different doors, so straight edges between them cross the o
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 
@@ -42,9 +45,18 @@ from ..validation import is_int
 from ..world.limits import WorldLimits
 from .spec import Behavior, Scenario, Subgroup
 
-__all__ = ["BUILTIN", "list_scenarios", "paper_scenario", "scale_scenario"]
+__all__ = ["BUILTIN", "FILE_SCENARIOS", "list_scenarios", "paper_scenario", "scale_scenario",
+           "scenario_file"]
 
 BUILTIN = ("paper", "scale")
+_DATA = Path(__file__).with_name("data")
+#: scenario files shipped with the package, by name (``load_scenario("narrow_doors")``)
+FILE_SCENARIOS = tuple(sorted(p.stem for p in _DATA.glob("*.toml")))
+
+
+def scenario_file(name: str) -> Path:
+    """Path of the shipped scenario file ``name`` (one of :data:`FILE_SCENARIOS`)."""
+    return _DATA / f"{name}.toml"
 
 
 def paper_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario:
@@ -118,5 +130,5 @@ def scale_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario
 
 
 def list_scenarios() -> tuple[str, ...]:
-    """Names of the built-in scenarios."""
-    return BUILTIN
+    """Names of the built-in scenarios (code and shipped files)."""
+    return BUILTIN + FILE_SCENARIOS

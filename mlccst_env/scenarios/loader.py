@@ -20,7 +20,7 @@ import numpy as np
 from ..errors import ConfigError, ScenarioError
 from ..geometry import Obstacles
 from ..world.limits import WorldLimits
-from .builtin import BUILTIN, paper_scenario, scale_scenario
+from .builtin import BUILTIN, FILE_SCENARIOS, paper_scenario, scale_scenario, scenario_file
 from .spec import Behavior, Scenario, Subgroup, as_array, as_box
 
 if sys.version_info >= (3, 11):
@@ -149,8 +149,8 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
                   **limit_overrides) -> Scenario:
     """A built-in scenario by name or a TOML scenario file.
 
-    :param name_or_path: ``"paper"``, ``"scale"``, a path to a ``.toml`` file, or a
-        :class:`Scenario`.
+    :param name_or_path: ``"paper"``, ``"scale"``, a shipped file's name (``"narrow_doors"``,
+        ``"concave"``), a path to a ``.toml`` file, or a :class:`Scenario`.
     :param num_robots: override the robot count (split evenly over the subgroups); refused for
         scenarios with explicit positions.
     :param limit_overrides: :class:`~mlccst_env.world.WorldLimits` fields to override
@@ -167,10 +167,11 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
         make = paper_scenario if key == "paper" else scale_scenario
         return make(num_robots, **{k: v for k, v in limits.to_dict().items()
                                    if k in limit_overrides})
-    path = Path(key)
+    path = scenario_file(key) if key in FILE_SCENARIOS else Path(key)
     if path.suffix != ".toml" and not path.exists():
         raise ScenarioError(
-            f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN)}) nor a TOML file"
+            f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN + FILE_SCENARIOS)}) "
+            f"nor a TOML file"
         )
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} does not exist")

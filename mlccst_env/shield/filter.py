@@ -44,7 +44,7 @@ from .params import METHODS, ShieldParams, check_compatible, resolve_limits
 from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
 from .recovery import describe
 from .report import ShieldReport, make_report
-from .rows import problem_rows
+from .rows import hold_connectivity, problem_rows
 from .setup import FilterSetup
 from .tree import select_tree
 from .verify import StateCheck, check_state, edge_failures, verify_step
@@ -216,8 +216,16 @@ class MLCCSTFilter:
 
     def _plan(self, state: RobotState, u_hat, live: np.ndarray, delta: np.ndarray,
               base: StateCheck) -> _Plan:
-        """Rows for the intact tree edges ``live``, the QP (with its fallbacks) and the exact
-        check of the step."""
+        """Rows for the intact tree edges ``live``, the QP with its tiers, and the exact check
+        of the step.
+
+        Tiers, each only when the one before is infeasible (or, for ``held``, not verified):
+        the QP as posed (status ``optimal``, ``backtracked``, ``stopped``); the QP with the
+        connectivity rows that zero velocity violates asking for recovery at no more than
+        ``recovery_speed * u_max`` instead of ``gamma |h|`` (``held``: a barrier the robots
+        cannot restore at the paper's rate; the step is still verified exactly); the QP with
+        slack on the connectivity rows (``relaxed``); zero velocity (``zero``).
+        """
         p, setup = self.params, self.setup
         problem = problem_rows(state, live, delta, setup, base)
         rows, total = problem.rows, problem.total
@@ -232,33 +240,59 @@ class MLCCSTFilter:
             slid = solve(u_hat, problem.slide, setup.speed, p.solver)
             if slid.found and slid.u is not None:
                 target = slid.u
+        notes: list[str] = []
         res = solve(target, rows, setup.speed, p.solver, initvals=self._last_u)
-        status, message = "optimal", ""
-        if not res.found:
-            first = res.message
-            res = solve_relaxed(u_hat, rows, setup.speed, p.solver, p.slack_weight)
-            status = "relaxed"
-            message = ("QP infeasible or failed" + (f" ({first})" if first else "")
-                       + "; connectivity rows relaxed")
+        plan = None
         if res.found and res.u is not None:
-            u = setup.speed.project(res.u)
+            plan, _ = self._checked(state, res.u, live, base, "optimal", rows, total)
         else:
-            u, status = np.zeros_like(u_hat), "zero"
-            message = ("QP and relaxed QP failed" + (f" ({res.message})" if res.message else "")
-                       + "; zero velocity")
-        backtracks, failed = 0, live[:0]
-        if p.verify and status != "zero":
-            v = verify_step(state, u, live, setup, base)
-            u, backtracks, failed = v.step, v.halvings, v.failed_edges
-            if not v.passed:
-                status, message = "zero", "no verified step; zero velocity"
-            elif len(v.stopped):
-                status = "stopped" if status == "optimal" else status
-                message = "; ".join(m for m in (message, f"robots {v.stopped[:10].tolist()} "
-                                                "stopped: no verified step of theirs") if m)
-            elif backtracks and status == "optimal":
-                status = "backtracked"
+            notes.append(f"QP infeasible or failed ({res.message})" if res.message
+                         else "QP infeasible or failed")
+            held = hold_connectivity(rows, rate=p.recovery_speed * setup.limits.u_max)
+            res = solve(target, held, setup.speed, p.solver, initvals=self._last_u)
+            clean = False
+            if res.found and res.u is not None:
+                plan, clean = self._checked(state, res.u, live, base, "held", held, total)
+                if not clean:  # not verified as it is: the relaxed QP may be
+                    notes.append("held QP not verified")
+            if not clean:
+                res = solve_relaxed(u_hat, rows, setup.speed, p.solver, p.slack_weight)
+                if res.found and res.u is not None:
+                    relaxed, _ = self._checked(state, res.u, live, base, "relaxed", rows,
+                                               total)
+                    if plan is None or relaxed.status != "zero":
+                        plan = relaxed
+                    notes.append("connectivity rows relaxed")
+                else:
+                    notes.append(f"relaxed QP failed ({res.message})" if res.message
+                                 else "relaxed QP failed")
+        if plan is None:
+            plan = _Plan(np.zeros_like(u_hat), "zero", "zero velocity", rows, total, 0,
+                         live[:0])
+        message = "; ".join(m for m in (*notes, plan.message) if m)
+        status = plan.status
         if base.unsafe:  # say so, whatever the QP did; "recovering" when it solved
             status = "recovering" if status in ("optimal", "backtracked", "stopped") else status
             message = "; ".join(m for m in (describe(base), message) if m)
-        return _Plan(u, status, message, rows, total, backtracks, failed)
+        return _Plan(plan.u, status, message, plan.rows, total, plan.backtracks, plan.failed)
+
+    def _checked(self, state: RobotState, u_qp: np.ndarray, live: np.ndarray,
+                 base: StateCheck, status: str, rows: Rows, total: int) -> tuple[_Plan, bool]:
+        """The QP's u, inside the speed set, checked exactly (``verify``): the plan of one
+        tier (status ``status``, or ``backtracked`` / ``stopped`` / ``zero``) and whether its
+        step passed for every robot."""
+        p, setup = self.params, self.setup
+        u = setup.speed.project(u_qp)
+        if not p.verify:
+            return _Plan(u, status, "", rows, total, 0, live[:0]), True
+        v = verify_step(state, u, live, setup, base)
+        if not v.passed:
+            return _Plan(v.step, "zero", "no verified step; zero velocity", rows, total,
+                         v.halvings, v.failed_edges), False
+        if len(v.stopped):
+            note = f"robots {v.stopped[:10].tolist()} stopped: no verified step of theirs"
+            return _Plan(v.step, "stopped" if status == "optimal" else status, note, rows,
+                         total, v.halvings, v.failed_edges), False
+        backtracked = v.halvings and status == "optimal"
+        return _Plan(v.step, "backtracked" if backtracked else status, "", rows, total,
+                     v.halvings, v.failed_edges), True

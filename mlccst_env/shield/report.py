@@ -3,7 +3,9 @@
 Statuses (:data:`STATUSES`): ``"optimal"`` (QP solved, next state verified), ``"backtracked"``
 (a shortened step was verified), ``"stopped"`` (no shortened step passed; the robots its
 failures involve were held at zero velocity and the others' step verified, named in
-``message``), ``"recovering"`` (the state was already unsafe - robots
+``message``), ``"held"`` (unicycles: the QP was infeasible as posed; solved with the
+connectivity rows that zero velocity violated held at "no worse"; the next state is still
+verified exactly), ``"recovering"`` (the state was already unsafe - robots
 closer than r_safe, inside or too near an obstacle, outside the workspace - and the QP steers
 back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"`` (connectivity rows
 relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``).
@@ -22,7 +24,8 @@ from .speed import SpeedSet
 
 __all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
 
-STATUSES = ("optimal", "backtracked", "stopped", "recovering", "relaxed", "zero", "unfiltered")
+STATUSES = ("optimal", "backtracked", "stopped", "held", "recovering", "relaxed", "zero",
+            "unfiltered")
 FALLBACK_STATUSES = ("relaxed", "zero")
 
 

@@ -100,7 +100,10 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     slide = None
     if state.dirs is not None:
         slide = None if setup.inflate else rows
-        rows = clamp_recovery(hold_connectivity(B.body_rows(rows, state.dirs)), setup)
+        # unicycles: LOS rows held (a body moving only along its heading often cannot make a
+        # sample leave a penalised edge's ellipsoid at rate gamma |h|); range rows too, but
+        # only when the QP is infeasible otherwise (``filter``): measured, README
+        rows = clamp_recovery(hold_connectivity(B.body_rows(rows, state.dirs), (B.LOS,)), setup)
     if point_parts:
         rows = B.Rows.concat([rows, recovery_rows(B.Rows.concat(point_parts), state,
                                                   base, setup)])
@@ -110,14 +113,17 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     return Problem(rows, total, slide)
 
 
-def hold_connectivity(rows: B.Rows) -> B.Rows:
-    """Range and LOS rows that zero velocity violates (``b < 0``: an edge at the range limit
-    with its margin, a sample inside a penalised edge's ellipsoid) held at ``b = 0``: the
-    barrier may not get worse, but need not recover at the rate ``gamma |h|`` the row asks
-    for, which a unicycle body (moving only along its heading) often cannot meet. The exact
-    check of the next state keeps every enforced edge in range and clear regardless."""
-    conn = np.isin(rows.kind, (B.RANGE, B.LOS)) & (rows.b < 0)
+def hold_connectivity(rows: B.Rows, kinds: tuple[int, ...] = (B.RANGE, B.LOS),
+                      rate: float = 0.0) -> B.Rows:
+    """Connectivity rows of ``kinds`` that zero velocity violates (``b < 0``: an edge at the
+    range limit with its margin, a sample inside a penalised edge's ellipsoid) asking for
+    recovery at no more than ``rate`` along their unit normal (``b >= -rate |c|``; ``rate =
+    0``: "no worse") instead of ``gamma |h|``, which may be more than the robots can do (a
+    unicycle body moves only along its heading). The exact check of the next state keeps
+    every enforced edge in range and clear regardless."""
+    conn = np.isin(rows.kind, kinds) & (rows.b < 0)
     if not conn.any():
         return rows
-    return B.Rows(rows.i, rows.ci, rows.j, rows.cj, np.where(conn, 0.0, rows.b), rows.kind,
-                  rows.edge)
+    floor = -rate * np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1))
+    return B.Rows(rows.i, rows.ci, rows.j, rows.cj, np.where(conn, np.maximum(rows.b, floor),
+                                                             rows.b), rows.kind, rows.edge)

@@ -1,0 +1,47 @@
+"""The call shapes every policy of the package has (:class:`Policy`)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..envs.observation import ObservationLayout
+from ..errors import InputError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..scenarios import Scenario
+
+__all__ = ["Policy"]
+
+
+class Policy:
+    """Base of the package's policies: the scenario's speed limit and observation layout, and
+    the SB3 ``predict`` call shape over :meth:`_act_obs`; subclasses also give
+    ``team_action(world) -> (N, 2)``."""
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None):
+        self.scenario = scenario
+        self.u_max = scenario.limits.u_max
+        self.layout = layout or ObservationLayout(scenario.num_subgroups)
+
+    def _act_obs(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """SB3-style call: action for one observation, a batch, or a dict of them."""
+        if isinstance(observation, dict):
+            keys = list(observation)
+            batch = np.stack([np.asarray(observation[a], dtype=float) for a in keys])
+            act = self.predict(batch, state, episode_start, deterministic)[0]
+            return {a: act[i] for i, a in enumerate(keys)}, state
+        obs = np.asarray(observation, dtype=float)
+        single = obs.ndim == 1
+        batch = obs[None] if single else obs
+        if batch.ndim != 2 or batch.shape[1] != self.layout.dim:
+            raise InputError(
+                f"observation must have shape ({self.layout.dim},) or (B, {self.layout.dim}), "
+                f"got {obs.shape}"
+            )
+        act = self._act_obs(batch).astype(np.float32)
+        return (act[0] if single else act), state
