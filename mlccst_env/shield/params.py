@@ -28,7 +28,7 @@ __all__ = ["LOS_DERIVATIVES", "METHODS", "SPEED_LIMITS", "UNICYCLE_ROWS", "Shiel
 METHODS = ("mlccst", "fixed", "mccst", "none")
 SPEED_LIMITS = ("box", "polygon")
 LOS_DERIVATIVES = ("paper", "exact")
-UNICYCLE_ROWS = ("body", "inflate")
+UNICYCLE_ROWS = ("body", "body_direct", "inflate")
 
 
 @dataclass(frozen=True)
@@ -69,10 +69,13 @@ class ShieldParams:
     :param unicycle_rows: how the rows protect unicycle *bodies* (the guarantees are owed to
         the body centres, not to the look-ahead points the controls move): ``"body"``
         (default, chosen by measurement, README "Design decisions"): every row is written on
-        the body positions and their motion ``c+ = c + dt (u . h) h + e h`` (linear in u for
-        the current heading, the forward term ``e`` in the margin); ``"inflate"``
-        (Robotarium's construction): safety, obstacle and wall rows on the look-ahead points
-        with radii grown by ``2 l`` / ``l``, range and LOS rows on the bodies.
+        the body positions and their motion ``c+ = c + dt (u . h) h`` (linear in u for the
+        current heading), projected from a sliding target (the same rows as if the bodies
+        could move sideways) so that blocked robots turn; ``"body_direct"``: the same rows
+        projected from the nominal itself (a robot whose nominal points straight at a
+        neighbour stops); ``"inflate"`` (Robotarium's construction): safety, obstacle and
+        wall rows on the look-ahead points with radii grown by ``2 l`` / ``l``, range and LOS
+        rows on the bodies.
     :param recovery_speed: fraction of u_max at which a state that is already unsafe (robots
         closer than r_safe, inside or too near an obstacle, outside the workspace) is asked
         to recover along its violated barrier (``shield.recovery``).

@@ -99,7 +99,7 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     rows = recovery_rows(B.Rows.concat(body_parts), state, base, setup)
     slide = None
     if state.dirs is not None:
-        slide = None if setup.inflate else rows
+        slide = rows if setup.params.unicycle_rows == "body" else None
         # unicycles: LOS rows held (a body moving only along its heading often cannot make a
         # sample leave a penalised edge's ellipsoid at rate gamma |h|); range rows too, but
         # only when the QP is infeasible otherwise (``filter``): measured, README
