@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import require
+from .records import atomic_path
 
 __all__ = ["METHOD_COLORS", "compare_figure", "scale_figure", "snapshot_grid"]
 
@@ -80,7 +81,8 @@ def _finish(fig, axes, titles, xlabel: str, legend_size: int, path, dpi: int) ->
         ax.legend(fontsize=legend_size)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
     return path
 
 
@@ -141,5 +143,6 @@ def snapshot_grid(images: Mapping[str, Sequence[tuple[int, str | Path]]], path: 
                 ax.set_title(f"t = {t} ({_label(m)})", fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path, dpi=dpi)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=dpi)
     return path
