@@ -1,19 +1,18 @@
 """The ``mlccst`` command line: ``rollout``, ``compare`` and ``scale`` (also ``python -m
 mlccst_env``). A thin layer over :mod:`mlccst_env.experiments`; see ``docs/cli.md``.
 
-Bad input (unknown method or shield parameter, N < 2, a missing scenario file) exits with
-status 2 (option syntax) or 1 (invalid value) and one line on stderr, never a traceback.
+Bad input (unknown method or shield parameter, N < 2, a missing scenario file, an ``--out``
+holding another run, a damaged sweep file) exits with status 2 (option syntax) or 1 (invalid
+value) and one line on stderr, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
 from . import __version__
-from .errors import ConfigError, MLCCSTError
+from .errors import MLCCSTError
 from .shield.params import METHODS
 
 __all__ = ["build_parser", "main"]
@@ -37,6 +36,9 @@ def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="ShieldParams override, repeatable (e.g. --param r_comm=0.6)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (it is kept until the new one is "
+                   "complete); without it such an --out is refused")
 
 
 def _media(p: argparse.ArgumentParser) -> None:
@@ -129,22 +131,22 @@ def _check_scenario(config) -> None:
     load_scenario(config.scenario, config.num_robots, **config.params)
 
 
+def _note(args, skipped) -> None:
+    """One stderr line per missing extra whose outputs were skipped."""
+    from .experiments.media import skipped_lines
+
+    for line in skipped_lines(skipped):
+        print(f"mlccst {args.command}: {line}", file=sys.stderr)
+
+
 def _rollout(args) -> int:
     from .experiments import RolloutConfig, run_rollout
 
-    if args.config:
-        path = Path(args.config)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        try:
-            data = json.loads(path.read_text())
-        except json.JSONDecodeError as exc:
-            raise ConfigError(f"config file {str(path)!r} is not valid JSON: {exc}") from None
-        config = RolloutConfig.from_dict(data.get("config", data))
-    else:
-        config = _config(args, args.method)
+    config = RolloutConfig.from_file(args.config) if args.config else _config(args, args.method)
     _check_scenario(config)
-    res = run_rollout(config, out_dir=args.out, progress=not args.quiet)
+    res = run_rollout(config, out_dir=args.out, progress=not args.quiet,
+                      overwrite=args.overwrite)
+    _note(args, res.skipped)
     agg = res.summary["aggregates"]
     print(f"{config.method}: N={res.summary['num_robots']} steps={agg['steps']} "
           f"filter {agg['mean_filter_ms']:.2f} ms/step, min D robots "
@@ -161,10 +163,12 @@ def _compare(args) -> int:
 
     config = _config(args, args.methods[0])
     _check_scenario(config)
-    res = run_compare(config, args.methods, out_dir=args.out, progress=not args.quiet)
+    res = run_compare(config, args.methods, out_dir=args.out, progress=not args.quiet,
+                      overwrite=args.overwrite)
+    _note(args, res.skipped)
     print(res.markdown, end="")
-    print(f"wrote compare.png, compare.md, compare.json and one directory per method to "
-          f"{args.out}")
+    print(f"wrote {', '.join(sorted(p.name for p in res.paths.values()))} and one directory "
+          f"per method to {args.out}")
     return 0
 
 

@@ -32,7 +32,8 @@ def test_rollout_command_and_rerun_from_summary(tmp_path, capsys):
     rc = main(["rollout", "--config", str(out / "summary.json"), "--out", str(tmp_path / "b"),
                "--quiet"])
     assert rc == 0
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "filter_ms"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("filter_ms", "run_id")}  # noqa: E731
+                          for r in rows]
     assert strip(read_csv(out / "metrics.csv")) == strip(read_csv(tmp_path / "b" / "metrics.csv"))
 
 

@@ -19,6 +19,7 @@ from mlccst_env.experiments import (
     run_rollout,
     run_scale,
     run_trial,
+    verify_run,
 )
 from mlccst_env.experiments import scale as scale_mod
 
@@ -39,10 +40,15 @@ def test_rollout_writes_every_file(short_run):
                  "snapshot_t0000.png", "snapshot_t0001.png", f"snapshot_t{T:04d}.png"):
         assert (out / name).is_file() and (out / name).stat().st_size > 0, name
     rows = read_csv(out / "metrics.csv")
-    assert len(rows) == T and list(rows[0]) == list(METRIC_COLUMNS)
+    assert len(rows) == T and list(rows[0]) == [*METRIC_COLUMNS, "run_id"]
     assert [r["step"] for r in rows] == list(range(1, T + 1))
     summary = json.loads((out / "summary.json").read_text())
     assert summary["versions"]["mlccst_env"]
+    # one run id ties the files together, and run.json lists them
+    assert {r["run_id"] for r in rows} == {summary["run_id"]} == {res.run_id}
+    assert str(np.load(out / "trajectory.npz")["run_id"]) == res.run_id
+    manifest = verify_run(out)
+    assert manifest["run_id"] == res.run_id and "metrics.csv" in manifest["files"]
     agg = summary["aggregates"]
     for key in ("mean_filter_ms", "min_robot_distance", "min_obstacle_distance",
                 "final_task_distance", "min_lambda2", "mean_perturbation",
@@ -59,7 +65,7 @@ def test_summary_config_reruns_to_the_same_numbers(short_run, tmp_path):
                         progress=False)
     assert comparable(again.summary) == comparable(summary)
     a, b = read_csv(out / "metrics.csv"), read_csv(tmp_path / "metrics.csv")
-    drop = ("filter_ms",)
+    drop = ("filter_ms", "run_id")
     assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
            [{k: v for k, v in r.items() if k not in drop} for r in b]
 
@@ -69,7 +75,8 @@ def test_trajectory_npz_contract(short_run):
     z = np.load(out / "trajectory.npz")
     assert set(z.files) == {"positions", "nominal", "applied", "groups", "tree_edges",
                             "obstacle_vertices", "obstacle_offsets", "r_comm", "r_safe",
-                            "r_obs", "dt"}
+                            "r_obs", "dt", "run_id"}
+    assert z["run_id"].shape == () and z["run_id"].dtype.kind == "U"
     assert z["positions"].shape == (T + 1, N, 2) and z["positions"].dtype == np.float64
     assert z["nominal"].shape == z["applied"].shape == (T, N, 2)
     assert z["groups"].shape == (N,) and np.issubdtype(z["groups"].dtype, np.integer)

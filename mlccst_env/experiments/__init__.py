@@ -13,12 +13,18 @@ notebook needs no pandas::
     res = run_rollout(RolloutConfig(num_robots=16, steps=300, method="mlccst"), out_dir="runs/a")
     res.summary["aggregates"]["disconnected_steps"], res.records[-1]["task_distance"]
 
+Output directories hold one run each, written all-or-nothing with one run id in every file
+(:mod:`.outputs`; ``overwrite=True`` replaces an earlier run); sweeps append to ``scale.csv``
+and stop promptly on Ctrl-C / SIGTERM (:mod:`.workers`). Optional extras (``viz``) only add
+figures: without them those are skipped and listed in the results' ``skipped``/``omitted``.
+
 The ``mlccst`` command line (``mlccst_env.cli``) is a thin layer over these functions.
 """
 
 from .compare import DEFAULT_METHODS, CompareResult, run_compare
 from .config import RolloutConfig, parse_param, parse_snapshots
-from .records import read_csv
+from .outputs import RunDirError, verify_run
+from .records import OutputError, read_csv
 from .rollout import METRIC_COLUMNS, RolloutResult, comparable, run_rollout, summarize
 from .scale import (
     DEFAULT_SIZES,
@@ -37,8 +43,10 @@ __all__ = [
     "METRIC_COLUMNS",
     "TRIAL_COLUMNS",
     "CompareResult",
+    "OutputError",
     "RolloutConfig",
     "RolloutResult",
+    "RunDirError",
     "ScaleResult",
     "TrialSpec",
     "aggregate",
@@ -52,4 +60,5 @@ __all__ = [
     "run_scale",
     "run_trial",
     "summarize",
+    "verify_run",
 ]

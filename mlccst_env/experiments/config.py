@@ -9,6 +9,7 @@ writes the same files; they never change the numbers.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -57,9 +58,17 @@ class RolloutConfig:
     snapshots: tuple = ()
 
     def __post_init__(self):
+        if not isinstance(self.scenario, (str, os.PathLike)):
+            raise ConfigError(f"scenario must be a name or a file path, got {self.scenario!r}")
         object.__setattr__(self, "scenario", str(self.scenario))
+        if not isinstance(self.params or {}, dict):
+            raise ConfigError(f"params must be a dict of shield parameters, got {self.params!r}")
         object.__setattr__(self, "params", dict(self.params or {}))
-        object.__setattr__(self, "snapshots", tuple(int(s) for s in self.snapshots))
+        snaps = self.snapshots
+        if isinstance(snaps, (str, bytes)) or not isinstance(snaps, (list, tuple)) or \
+                not all(_is_int(t) for t in snaps):
+            raise ConfigError(f"snapshots must be a list of step numbers, got {snaps!r}")
+        object.__setattr__(self, "snapshots", tuple(int(s) for s in snaps))
         if self.method not in METHODS:
             raise ConfigError(f"unknown method {self.method!r}; choose from {', '.join(METHODS)}")
         if self.dynamics not in DYNAMICS:
@@ -71,8 +80,11 @@ class RolloutConfig:
             v = getattr(self, name)
             if not (_is_int(v) and v >= low):
                 raise ConfigError(f"{name} must be an integer >= {low}, got {v!r}")
-        if not _is_int(self.seed):
-            raise ConfigError(f"seed must be an integer, got {self.seed!r}")
+        if not (_is_int(self.seed) and 0 <= self.seed < 2**63):
+            raise ConfigError(f"seed must be an integer >= 0, got {self.seed!r}")
+        for name in ("save_trajectory", "animation"):
+            if not isinstance(getattr(self, name), bool):
+                raise ConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         bad = [s for s in self.snapshots if not 0 <= s <= self.steps]
         if bad:
             raise ConfigError(f"snapshot steps {bad} are outside 0..{self.steps}")
@@ -101,6 +113,31 @@ class RolloutConfig:
             raise ConfigError(f"unknown rollout config key(s) {unknown}; known: "
                               f"{', '.join(sorted(names))}")
         return cls(**data)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> RolloutConfig:
+        """The config stored in a ``summary.json`` (its ``"config"``) or a bare config JSON.
+
+        :raises ConfigError: a missing or unreadable file, invalid JSON, or JSON that is not
+            an object / holds a bad config; the message names the file.
+        """
+        from .records import read_json
+
+        data = read_json(path, "config file")
+        if isinstance(data, dict) and "config" in data:
+            data = data["config"]
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {str(path)!r} must hold a JSON object (a "
+                              f"summary.json or its 'config'), got a {_json_type(data)}")
+        try:
+            return cls.from_dict(data)
+        except ConfigError as exc:
+            raise ConfigError(f"config file {str(path)!r}: {exc}") from None
+
+
+def _json_type(v) -> str:
+    return {list: "list", str: "string", int: "number", float: "number", bool: "boolean",
+            type(None): "null"}.get(type(v), type(v).__name__)
 
 
 def _is_int(v) -> bool:

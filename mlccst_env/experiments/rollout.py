@@ -22,16 +22,20 @@ from ..los_coordination_v0 import parallel_env
 from ..metrics import is_collision
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
-from .records import write_csv, write_json
+from .media import Skipped, plan_media
+from .outputs import Staging, new_run_id
+from .records import atomic_path, write_csv, write_json
 
-__all__ = ["METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable", "run_rollout",
-           "summarize"]
+__all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable",
+           "run_rollout", "simulate", "summarize"]
 
 METRIC_COLUMNS = (
     "step", "min_robot_distance", "min_obstacle_distance", "task_distance", "lambda2",
     "min_subgroup_lambda2", "connected", "subgroups_connected", "perturbation", "filter_ms",
     "status", "num_enforced", "rows_kept", "rows_total", "backtracks", "collision",
 )
+#: columns of ``metrics.csv``: the per-step metrics plus the run id (the same in every row)
+METRICS_CSV_COLUMNS = (*METRIC_COLUMNS, "run_id")
 #: summary keys that depend on the machine (wall clock), excluded from rerun comparisons
 TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "wall_time_s")
 
@@ -46,6 +50,7 @@ class RolloutResult:
     :ivar paths: files written, by kind (``metrics``, ``summary``, ``trajectory``, ``gif``,
         ``mp4``, ``snapshot_t0001``, ...); empty without ``out_dir``.
     :ivar trajectory: the arrays of DESIGN.md section 5 (always kept in memory).
+    :ivar skipped: outputs left out for a missing optional extra (:class:`~.media.Skipped`).
     """
 
     config: RolloutConfig
@@ -53,6 +58,11 @@ class RolloutResult:
     summary: dict
     paths: dict[str, Path] = field(default_factory=dict)
     trajectory: dict[str, np.ndarray] = field(default_factory=dict)
+    skipped: list[Skipped] = field(default_factory=list)
+
+    @property
+    def run_id(self) -> str:
+        return self.summary["run_id"]
 
 
 def _actions(policy, world, obs: dict, agents: list[str]) -> np.ndarray:
@@ -65,8 +75,8 @@ def _actions(policy, world, obs: dict, agents: list[str]) -> np.ndarray:
     return np.asarray(u, dtype=float).reshape(len(agents), 2)
 
 
-def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
-                progress: bool = True) -> RolloutResult:
+def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool = True,
+                overwrite: bool = False) -> RolloutResult:
     """Run one episode of ``config`` and (with ``out_dir``) write its files.
 
     :param config: the :class:`RolloutConfig` (scenario, N, method, dynamics, steps, seed,
@@ -77,18 +87,38 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
         takes the stacked agent observations (N, obs_dim) float32, in ``possible_agents``
         order, and returns (N, 2) velocity commands in m/s (clipped to the action box by the
         env). Default: ``TaskPolicy(scenario)``. ``team_action`` wins when both exist.
-    :param out_dir: directory to write into (created): ``metrics.csv``, ``summary.json``,
+    :param out_dir: the run directory: ``metrics.csv``, ``summary.json``, ``run.json``,
         ``trajectory.npz`` (``config.save_trajectory``), ``rollout.gif`` / ``.mp4``
-        (``config.animation``), ``snapshot_tNNNN.png`` (``config.snapshots``). ``None``:
-        write nothing, compute everything.
+        (``config.animation``; skipped with a note without the ``viz`` extra),
+        ``snapshot_tNNNN.png`` (``config.snapshots``). All or nothing: the run is built in a
+        hidden sibling and swapped in complete (:mod:`.outputs`). ``None``: write nothing,
+        compute everything.
     :param progress: show a tqdm progress bar over the steps.
+    :param overwrite: replace a run already in ``out_dir`` (else that is refused); a
+        directory with foreign files is refused regardless.
     :returns: :class:`RolloutResult` (records, summary, paths, trajectory arrays).
     :raises ~mlccst_env.errors.MLCCSTError: bad configuration (unknown method, scenario,
-        parameter, N too small); never for an infeasible QP (that is a recorded fallback).
+        parameter, N too small), an ``out_dir`` holding another run (:class:`~.outputs.
+        RunDirError`), snapshots without the ``viz`` extra, a disk error naming the file
+        (:class:`~.records.OutputError`); never for an infeasible QP (a recorded fallback).
     """
+    if out_dir is None:
+        return simulate(config, policy, None, new_run_id(), False, progress)
+    animation, skipped = plan_media(config)
+    with Staging(out_dir, "rollout", overwrite) as st:
+        res = simulate(config, policy, st.path, st.run_id, animation, progress, skipped)
+        st.commit()
+    res.paths = {k: st.final(p) for k, p in res.paths.items()}
+    return res
+
+
+def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, animation: bool,
+             progress: bool = True, skipped: list[Skipped] | None = None) -> RolloutResult:
+    """The episode behind :func:`run_rollout`, writing straight into ``out`` (a staging dir
+    the caller owns; ``None``: nothing) with ``run_id`` in every file; ``animation`` as
+    decided by :func:`~.media.plan_media`."""
     from tqdm.auto import tqdm
 
-    out = None if out_dir is None else Path(out_dir)
     env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
                        dynamics=config.dynamics, max_steps=config.steps,
                        params=dict(config.params))
@@ -103,14 +133,15 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
         policy = TaskPolicy(scenario, base.obs_layout)
     agents = list(base.possible_agents)
     n, steps = len(agents), config.steps
+    skipped = list(skipped or [])
 
     media = None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-        if config.animation or config.snapshots:
+        if animation or config.snapshots:
             from .media import MediaWriter
 
-            media = MediaWriter(scenario, config, out)
+            media = MediaWriter(scenario, config, out, animation=animation)
             media.observe(world, None, 0)
 
     positions = np.empty((steps + 1, n, 2))
@@ -152,6 +183,7 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
         "r_obs": np.float64(params.r_obs), "dt": np.float64(scenario.dt),
     }
     summary = {
+        "run_id": run_id,
         "config": config.to_dict(),
         "scenario_name": scenario.name,
         "num_robots": n,
@@ -163,15 +195,19 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None,
     }
     paths: dict[str, Path] = {}
     if out is not None:
-        paths["metrics"] = write_csv(out / "metrics.csv", records, METRIC_COLUMNS)
+        paths["metrics"] = write_csv(out / "metrics.csv",
+                                     ({**r, "run_id": run_id} for r in records),
+                                     METRICS_CSV_COLUMNS)
         if config.save_trajectory:
             paths["trajectory"] = out / "trajectory.npz"
-            np.savez_compressed(paths["trajectory"], **trajectory)
+            with atomic_path(paths["trajectory"]) as tmp:
+                np.savez_compressed(tmp, **trajectory, run_id=np.array(run_id))
         if media is not None:
             paths.update(media.finish())
         summary["files"] = {k: p.name for k, p in paths.items()}
+        summary["skipped"] = [s.file for s in skipped]
         paths["summary"] = write_json(out / "summary.json", summary)
-    return RolloutResult(config, records, summary, paths, trajectory)
+    return RolloutResult(config, records, summary, paths, trajectory, skipped)
 
 
 def _record(t, world, rep, u, u_hat, params, num_enforced) -> dict:
