@@ -42,7 +42,7 @@ from ..errors import ConfigError
 from .records import OutputError, fsync_dir, read_json, write_json
 
 __all__ = ["MARKERS", "RUN_FILE", "OutState", "RunDirError", "Staging", "check_out",
-           "inspect_out", "new_run_id", "verify_run"]
+           "inspect_out", "new_run_id", "recover", "resolve_out", "verify_run"]
 
 RUN_FILE = "run.json"
 #: files whose presence marks a directory as holding a run (see the module docstring)
@@ -69,6 +69,12 @@ class OutState:
     state: str
     kind: str | None = None
     run_id: str | None = None
+
+
+def resolve_out(out: str | Path) -> Path:
+    """The absolute ``--out``; a symlink is followed, so the swap replaces the real folder."""
+    out = Path(out).absolute()
+    return out.resolve() if out.is_symlink() else out
 
 
 def inspect_out(out: str | Path) -> OutState:
@@ -202,7 +208,7 @@ class Staging:
 
     def __init__(self, out: str | Path, kind: str, overwrite: bool = False,
                  run_id: str | None = None):
-        self.out = Path(out).absolute()
+        self.out = resolve_out(out)
         self.kind, self.overwrite = kind, overwrite
         self.run_id = run_id or new_run_id()
         self.path = self.out.with_name(f".{self.out.name}.mlccst-{os.getpid()}-"

@@ -32,9 +32,9 @@ import numpy as np
 
 from ..errors import ConfigError, MLCCSTError
 
-__all__ = ["CsvAppender", "CsvLines", "OutputError", "atomic_path", "check_unlocked", "fsync_dir",
-           "jsonable", "markdown_table", "read_csv", "read_csv_lines", "read_json", "write_csv",
-           "write_json", "write_text"]
+__all__ = ["CsvAppender", "CsvLines", "ForeignHeaderError", "OutputError", "atomic_path",
+           "check_unlocked", "fsync_dir", "jsonable", "markdown_table", "read_csv",
+           "read_csv_lines", "read_json", "write_csv", "write_json", "write_text"]
 
 
 class OutputError(MLCCSTError, OSError):
@@ -46,6 +46,10 @@ class OutputError(MLCCSTError, OSError):
     def __init__(self, path: str | Path, reason: str):
         super().__init__(f"cannot write {path}: {reason}")
         self.path, self.reason = Path(path), reason
+
+
+class ForeignHeaderError(ConfigError):
+    """A CSV to append to starts with another header than expected."""
 
 
 def _reason(exc: OSError) -> str:
@@ -106,13 +110,15 @@ def _cell(v: Any) -> Any:
         return repr(float(v))
     if isinstance(v, np.integer):
         return int(v)
+    if isinstance(v, str):
+        return " ".join(v.splitlines())  # one record per line, always
     return v
 
 
 def _line(values: Sequence[Any]) -> str:
     buf = io.StringIO()
-    csv.writer(buf).writerow(values)
-    return buf.getvalue().replace("\r\n", "\n")
+    csv.writer(buf, lineterminator="\n").writerow(values)
+    return buf.getvalue()
 
 
 def write_csv(path: str | Path, rows: Iterable[dict], columns: Sequence[str]) -> Path:
@@ -157,7 +163,7 @@ class CsvAppender:
                     self.columns = header
                 else:
                     shown = ",".join(header or [])[:80]
-                    raise ConfigError(
+                    raise ForeignHeaderError(
                         f"{self.path} has a foreign header ({shown!r}), not the columns "
                         f"{','.join(columns)[:80]}...; it was not written by this sweep")
                 if lines.cut:
