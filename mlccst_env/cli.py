@@ -3,7 +3,8 @@ mlccst_env``). A thin layer over :mod:`mlccst_env.experiments`; see ``docs/cli.m
 
 Bad input (unknown method or shield parameter, N < 2, a missing scenario file, an ``--out``
 holding another run, a damaged sweep file) exits with status 2 (option syntax) or 1 (invalid
-value) and one line on stderr, never a traceback.
+value) and one line on stderr, never a traceback. Ctrl-C / SIGTERM / SIGHUP exit with
+128 + the signal number after the cleanup described in ``docs/cli.md``.
 """
 
 from __future__ import annotations
@@ -178,11 +179,22 @@ def _scale(args) -> int:
     res = run_scale(args.sizes, args.trials, args.methods, args.scenario, args.steps,
                     args.dynamics, _params(args), out_dir=args.out, workers=args.workers,
                     backend=args.backend, retry_failed=args.retry_failed,
-                    progress=not args.quiet, address=args.address)
+                    progress=not args.quiet, address=args.address, overwrite=args.overwrite)
+    _note(args, res.omitted)
+    if res.replaced:
+        print(f"mlccst scale: the sweep in {args.out} had other settings and no ok trial; "
+              f"replaced it (run {res.replaced} -> {res.run_id})", file=sys.stderr)
+    if res.ignored:
+        print(f"mlccst scale: {res.ignored} line(s) of {args.out}/scale.csv do not count "
+              f"(cut by a kill, damaged, superseded or repeated)", file=sys.stderr)
     print(res.markdown, end="")
     failed = sum(r["status"] != "ok" for r in res.rows)
     print(f"{res.ran} trials run, {res.skipped} already in {args.out}/scale.csv, "
           f"{failed} failed (see the error column)")
+    if res.rows and failed == len(res.rows):
+        first = next(r["error"] for r in res.rows if r["status"] != "ok")
+        print(f"mlccst scale: error: every trial failed (first: {first})", file=sys.stderr)
+        return 1
     if res.not_run:
         lost = "the Ray runtime went away" if args.backend == "ray" else "a worker process died"
         print(f"mlccst scale: error: {lost}; {res.not_run} trials did not run, "
@@ -193,20 +205,25 @@ def _scale(args) -> int:
 
 def main(argv=None) -> int:
     """Entry point of the ``mlccst`` console script; returns the exit status."""
+    from .experiments.workers import handle_signals
+
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = {"rollout": _rollout, "compare": _compare, "scale": _scale}[args.command]
     try:
-        return handler(args)
+        with handle_signals():
+            return handler(args)
     except MLCCSTError as exc:
         print(f"mlccst {args.command}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return 1
     except OSError as exc:
         print(f"mlccst {args.command}: error: {exc}", file=sys.stderr)
         return 1
-    except KeyboardInterrupt:
-        print(f"mlccst {args.command}: interrupted", file=sys.stderr)
-        return 130
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)
+        why = str(exc) or "interrupted"
+        print(f"mlccst {args.command}: {why}", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":  # pragma: no cover

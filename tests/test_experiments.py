@@ -8,8 +8,8 @@ import pytest
 from mlccst_env.agents import TaskPolicy
 from mlccst_env.errors import ConfigError, MLCCSTError
 from mlccst_env.experiments import (
+    CSV_COLUMNS,
     METRIC_COLUMNS,
-    TRIAL_COLUMNS,
     RolloutConfig,
     TrialSpec,
     comparable,
@@ -163,7 +163,8 @@ def test_scale_tiny_and_resume(tmp_path, monkeypatch):
     res = run_scale(**GRID, out_dir=tmp_path, backend="serial", progress=False)
     assert res.ran == 8 and res.skipped == 0
     rows = read_csv(tmp_path / "scale.csv")
-    assert len(rows) == 8 and list(rows[0]) == list(TRIAL_COLUMNS)
+    assert len(rows) == 8 and list(rows[0]) == list(CSV_COLUMNS)
+    assert {r["run_id"] for r in rows} == {res.run_id}
     assert all(r["status"] == "ok" for r in rows)
     assert (tmp_path / "scale.png").stat().st_size > 0
     assert "± " in (tmp_path / "scale.md").read_text()

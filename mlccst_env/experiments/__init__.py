@@ -27,6 +27,7 @@ from .outputs import RunDirError, verify_run
 from .records import OutputError, read_csv
 from .rollout import METRIC_COLUMNS, RolloutResult, comparable, run_rollout, summarize
 from .scale import (
+    CSV_COLUMNS,
     DEFAULT_SIZES,
     TRIAL_COLUMNS,
     ScaleResult,
@@ -36,13 +37,16 @@ from .scale import (
     run_scale,
     run_trial,
 )
+from .workers import Interrupted
 
 __all__ = [
+    "CSV_COLUMNS",
     "DEFAULT_METHODS",
     "DEFAULT_SIZES",
     "METRIC_COLUMNS",
     "TRIAL_COLUMNS",
     "CompareResult",
+    "Interrupted",
     "OutputError",
     "RolloutConfig",
     "RolloutResult",

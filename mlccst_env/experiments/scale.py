@@ -7,15 +7,24 @@ tests and debugging) or ``"ray"`` (one Ray task per trial on a local runtime or 
 ``address``, :mod:`.ray_backend`, ``docs/cluster.md``; needs ``pip install 'mlccst_env[ray]'``).
 Every backend gives the same per-trial metrics for the same spec (timing columns aside).
 
-Files in ``OUT``: ``scale.csv`` (one row per finished trial, :data:`TRIAL_COLUMNS`, appended and
-flushed as each trial finishes), ``scale.json`` (the sweep's fixed settings, checked on resume),
-``scale.png`` (five panels, mean +- std over the ok trials) and ``scale.md`` (the table).
+Files in ``OUT`` (:mod:`.sweepfiles`): ``scale.json`` (the sweep's run id and fixed settings,
+checked on resume), ``scale.csv`` (append-only: one flushed, fsynced row per finished trial,
+:data:`CSV_COLUMNS` = :data:`TRIAL_COLUMNS` plus ``run_id``; never rewritten), ``scale.png``
+(five panels, mean +- std over the ok trials; skipped without the ``viz`` extra) and
+``scale.md`` (the table), both rewritten atomically at the end of every call.
 
 Resume: a rerun with the same ``out_dir`` skips every (size, seed, method) already in
 ``scale.csv``, so a killed sweep loses only the trials that were running. Failed trials (an
 exception inside the trial) are recorded with ``status="failed"`` and the error, and are
-skipped on resume too unless ``retry_failed=True``. Sizes, trials and methods may grow
-between runs; the scenario, steps, dynamics and shield parameters may not.
+skipped on resume too unless ``retry_failed=True`` (the new row is appended; the last row of a
+trial counts). Sizes, trials and methods may grow between runs; the scenario, steps, dynamics
+and shield parameters may not, except while the sweep has no ok trial (then a sweep with the
+new settings replaces it). The solver is checked before anything is written.
+
+Interrupts (:mod:`.workers`): Ctrl-C, SIGTERM or SIGHUP stop the sweep within about a second on
+every backend: queued trials are cancelled, worker processes terminated, every finished row is
+kept, and :class:`~.workers.Interrupted` (a ``KeyboardInterrupt``) is raised. Workers die with
+their parent, so even kill -9 of the main process leaves none behind.
 
 Timing note: with several workers the trials share the CPU cores, so ``mean_filter_ms`` is
 comparable across sizes and methods of one sweep, not an isolated single-core figure.
@@ -24,10 +33,9 @@ comparable across sizes and methods of one sweep, not an isolated single-core fi
 from __future__ import annotations
 
 import os
+import signal
 import time
 from collections.abc import Iterable, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -35,13 +43,17 @@ import numpy as np
 
 from ..errors import ConfigError, require
 from ..scenarios import load_scenario
-from ..shield.params import METHODS
+from ..shield.params import METHODS, ShieldParams
+from ..shield.qp import check_solver
 from .compare import DEFAULT_METHODS
 from .config import RolloutConfig
-from .records import CsvAppender, markdown_table, read_csv, write_csv, write_json
+from .media import Skipped, optional
+from .records import markdown_table, write_text
+from .sweepfiles import open_sweep
+from .workers import Interrupted, handle_signals, run_pool
 
-__all__ = ["BACKENDS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult", "TRIAL_COLUMNS",
-           "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
+__all__ = ["BACKENDS", "CSV_COLUMNS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult",
+           "TRIAL_COLUMNS", "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
 
 DEFAULT_SIZES = (16, 24, 32, 40, 48, 56, 64)
 BACKENDS = ("process", "serial", "ray")
@@ -51,6 +63,8 @@ METRIC_KEYS = ("mean_filter_ms", "min_robot_distance", "min_obstacle_distance",
                "mean_perturbation", "fallbacks", "collisions")
 TRIAL_COLUMNS = ("size", "seed", "method", "status", "error", "steps", *METRIC_KEYS[:1],
                  "max_filter_ms", *METRIC_KEYS[1:], "wall_time_s")
+#: the ``scale.csv`` header: a trial row plus the sweep's run id
+CSV_COLUMNS = (*TRIAL_COLUMNS, "run_id")
 
 
 @dataclass(frozen=True)
@@ -110,7 +124,8 @@ def run_trial(spec: TrialSpec) -> dict:
 def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenario: str = "paper",
                steps: int = 1500, dynamics: str = "single_integrator",
                params: dict | None = None) -> list[TrialSpec]:
-    """The grid sizes x seeds 0..trials-1 x methods, validated."""
+    """The grid sizes x seeds 0..trials-1 x methods, validated (scenario, N, parameters and
+    the QP solver, so a bad one fails here rather than in every trial)."""
     sizes, methods = [int(s) for s in sizes], list(methods)
     if not sizes or any(s < 2 for s in sizes):
         raise ConfigError(f"team sizes must be integers >= 2, got {sizes}")
@@ -126,6 +141,11 @@ def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenar
         TrialSpec(n, 0, methods[0], str(scenario), steps, dynamics,
                   dict(params or {})).rollout_config()
         load_scenario(str(scenario), n, **dict(params or {}))
+    if any(m != "none" for m in methods):
+        solver = dict(params or {}).get("solver", ShieldParams().solver)
+        if not isinstance(solver, str):
+            raise ConfigError(f"solver must be a solver name, got {solver!r}")
+        check_solver(solver)
     return specs
 
 
@@ -138,6 +158,11 @@ class ScaleResult:
     :ivar ran: trials run by this call; ``skipped``: trials found finished in ``scale.csv``.
     :ivar not_run: trials lost to a broken worker pool or a lost Ray runtime (rerun to
         resume them).
+    :ivar run_id: the sweep's run id (``None`` in memory or for a pre-run-id sweep).
+    :ivar ignored: ``scale.csv`` lines that did not count (:class:`~.sweepfiles.Sweep`).
+    :ivar replaced: the run id of a sweep with other settings and no ok trial that this call
+        replaced by a new one, else ``None``.
+    :ivar omitted: outputs left out for a missing optional extra (``scale.png``).
     """
 
     rows: list[dict]
@@ -147,6 +172,10 @@ class ScaleResult:
     skipped: int
     not_run: int = 0
     paths: dict[str, Path] = field(default_factory=dict)
+    run_id: str | None = None
+    ignored: int = 0
+    replaced: str | None = None
+    omitted: list[Skipped] = field(default_factory=list)
 
 
 def _sweep_settings(spec: TrialSpec) -> dict:
@@ -160,7 +189,7 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
               params: dict | None = None, out_dir=None, workers: int | None = None,
               backend: str = "process", retry_failed: bool = False,
               progress: bool = True, figure: bool = True,
-              address: str | None = None) -> ScaleResult:
+              address: str | None = None, overwrite: bool = False) -> ScaleResult:
     """Run the sweep (module docstring); returns rows, per-(size, method) stats and counts.
 
     :param workers: processes for ``backend="process"`` (default ``os.cpu_count()``); for
@@ -169,11 +198,13 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
     :param address: Ray cluster to join (``"HEAD:6379"``, ``"auto"``); only with
         ``backend="ray"``, ``None`` starts a local Ray runtime.
     :param out_dir: directory for ``scale.csv`` & co; ``None`` keeps everything in memory
-        (no resume).
-    :param figure: draw ``scale.png`` (with ``out_dir``).
+        (no resume). A directory holding another kind of run, or foreign files, is refused.
+    :param figure: draw ``scale.png`` (with ``out_dir``; skipped without the ``viz`` extra).
+    :param overwrite: discard the run in ``out_dir`` and start the sweep afresh (the earlier
+        run stays until the new, empty sweep is in place).
+    :raises ~.workers.Interrupted: (a ``KeyboardInterrupt``) on Ctrl-C / SIGTERM / SIGHUP,
+        after keeping every finished row.
     """
-    from tqdm.auto import tqdm
-
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(BACKENDS)}")
     if address is not None and backend != "ray":
@@ -184,79 +215,81 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
         raise ConfigError(f"workers must be an integer >= 1, got {workers!r}")
     specs = make_specs(sizes, trials, methods, scenario, steps, dynamics, params)
     settings = _sweep_settings(specs[0])
-    out = None if out_dir is None else Path(out_dir)
-    old: list[dict] = []
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
-        meta = out / "scale.json"
-        if meta.exists():
-            import json
+    with handle_signals():
+        sweep = None if out_dir is None else open_sweep(out_dir, settings, CSV_COLUMNS,
+                                                        TRIAL_COLUMNS, overwrite)
+        try:
+            old = [] if sweep is None else sweep.rows
+            done = {(int(r["size"]), int(r["seed"]), str(r["method"])) for r in old
+                    if r["status"] == "ok" or not retry_failed}
+            pending = [s for s in specs if s.key not in done]
+            redo = {s.key for s in pending}
+            old = [r for r in old if (r["size"], r["seed"], r["method"]) not in redo]
+            new: list[dict] = []
+            not_run = _run(pending, sweep, backend, workers, address, progress, new)
+        except KeyboardInterrupt as exc:
+            where = "" if sweep is None else f" and kept in {sweep.out / 'scale.csv'}"
+            raise Interrupted(getattr(exc, "signum", signal.SIGINT),
+                              f"interrupted by {signal.Signals(getattr(exc, 'signum', 2)).name}"
+                              f"; {len(new)} trial(s) finished{where}; rerun the same command "
+                              f"to resume") from None
+        finally:
+            if sweep is not None:
+                sweep.close()
+    rows = old + new
+    stats = aggregate(rows)
+    md = scale_markdown(stats, settings)
+    res = ScaleResult(rows, stats, md, len(new), len(specs) - len(pending), not_run)
+    if sweep is not None:
+        out = sweep.out
+        res.run_id, res.ignored, res.replaced = sweep.run_id, sweep.ignored, sweep.replaced
+        res.paths["csv"] = out / "scale.csv"
+        if stats and figure:
+            from .plots import scale_figure
 
-            prev = json.loads(meta.read_text()).get("settings")
-            if prev is not None and prev != settings:
-                raise ConfigError(
-                    f"{out} holds a sweep with other settings ({prev}); use another --out")
-        write_json(meta, {"settings": settings})
-        old = read_csv(out / "scale.csv")
-        if retry_failed and any(r["status"] != "ok" for r in old):
-            old = [r for r in old if r["status"] == "ok"]
-            write_csv(out / "scale.csv", old, TRIAL_COLUMNS)
-        if old:  # rewrite cleanly (drops a line cut by a kill)
-            write_csv(out / "scale.csv", old, TRIAL_COLUMNS)
-    done = {(int(r["size"]), int(r["seed"]), str(r["method"])) for r in old}
-    pending = [s for s in specs if s.key not in done]
-    new: list[dict] = []
-    appender = CsvAppender(out / "scale.csv", TRIAL_COLUMNS) if out is not None else None
+            r_safe = load_scenario(str(scenario), specs[0].size,
+                                   **dict(params or {})).params.r_safe
+            fig, skip = optional("scale.png", "viz", scale_figure, stats, out / "scale.png",
+                                 r_safe)
+            if fig is not None:
+                res.paths["figure"] = fig
+            else:
+                res.omitted.append(skip)
+        res.paths["markdown"] = write_text(out / "scale.md", md)
+    return res
+
+
+def _run(pending, sweep, backend, workers, address, progress, new: list[dict]) -> int:
+    """Run the pending trials on ``backend``, logging each row as it finishes (to ``sweep``
+    and ``new``); returns how many did not run (a lost worker pool or Ray runtime)."""
+    from tqdm.auto import tqdm
+
     bar = tqdm(total=len(pending), disable=not progress, unit="trial", desc="scale")
 
     def finish(row):
-        new.append(row)
-        if appender is not None:
-            appender.append(row)
+        new.append(row if sweep is None else sweep.append(row))
         bar.update(1)
         bar.set_postfix_str(f"N={row['size']} {row['method']} seed={row['seed']} "
                             f"{row['status']}")
 
     not_run = 0
     try:
-        if backend == "ray":
+        if not pending:
+            pass  # a finished sweep starts no worker or runtime
+        elif backend == "ray":
             from .ray_backend import run_ray
 
-            if pending:  # a finished sweep does not start a runtime
-                not_run = run_ray(pending, run_trial, finish, workers, address)
+            not_run = run_ray(pending, run_trial, finish, workers, address)
         elif backend == "serial" or workers == 1:
             for spec in pending:
                 finish(run_trial(spec))
         else:
-            workers = workers or os.cpu_count() or 1
             # large trials first, so the last stragglers are short ones
             order = sorted(pending, key=lambda s: -s.size)
-            with ProcessPoolExecutor(max_workers=min(workers, max(len(order), 1))) as pool:
-                futures = {pool.submit(run_trial, s): s for s in order}
-                try:
-                    for fut in as_completed(futures):
-                        finish(fut.result())
-                except BrokenProcessPool:
-                    not_run = len(pending) - len(new)
+            not_run = run_pool(order, run_trial, finish, workers or os.cpu_count() or 1)
     finally:
         bar.close()
-        if appender is not None:
-            appender.close()
-    rows = old + new
-    stats = aggregate(rows)
-    md = scale_markdown(stats, settings)
-    paths: dict[str, Path] = {}
-    if out is not None:
-        from .plots import scale_figure
-
-        paths["csv"] = out / "scale.csv"
-        if stats and figure:
-            r_safe = load_scenario(str(scenario), specs[0].size,
-                                   **dict(params or {})).params.r_safe
-            paths["figure"] = scale_figure(stats, out / "scale.png", r_safe)
-        (out / "scale.md").write_text(md)
-        paths["markdown"] = out / "scale.md"
-    return ScaleResult(rows, stats, md, len(new), len(specs) - len(pending), not_run, paths)
+    return not_run
 
 
 def aggregate(rows: Sequence[dict]) -> list[dict]:

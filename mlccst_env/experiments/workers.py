@@ -1,0 +1,185 @@
+"""Interrupts and worker processes of the sweeps: prompt stop, no orphans, no lost rows.
+
+- :func:`handle_signals` turns SIGTERM and SIGHUP into :class:`Interrupted` (a
+  ``KeyboardInterrupt``, like Ctrl-C's SIGINT) in the main thread, so every backend and the
+  output staging clean up the same way whichever signal stopped the run.
+- :func:`run_pool` runs trials in a ``ProcessPoolExecutor`` whose workers ignore SIGINT (the
+  parent decides) and die with their parent (:func:`die_with_parent`: ``prctl(PR_SET_PDEATHSIG,
+  SIGKILL)`` on Linux, else a thread polling the parent). On an interrupt it cancels the
+  queued trials, terminates the workers at once instead of waiting for running trials, hands
+  every trial that did finish to ``finish`` and re-raises: the exit comes within about a second
+  and only the trials that were running are lost.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from contextlib import contextmanager, suppress
+
+__all__ = ["Interrupted", "die_with_parent", "handle_signals", "run_pool"]
+
+_SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+_PR_SET_PDEATHSIG = 1
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by a signal (SIGINT, SIGTERM, SIGHUP); ``signum`` says which.
+
+    A ``KeyboardInterrupt``, so ``except Exception`` (a trial's failure handler) never swallows
+    it. The CLI exits with ``128 + signum``.
+    """
+
+    def __init__(self, signum: int = signal.SIGINT, message: str = ""):
+        super().__init__(message or f"interrupted by {signal.Signals(signum).name}")
+        self.signum = int(signum)
+
+
+def _raise(signum, frame):
+    raise Interrupted(signum)
+
+
+@contextmanager
+def handle_signals() -> Iterator[None]:
+    """Within the block, SIGTERM / SIGHUP raise :class:`Interrupted` in the main thread (a
+    no-op in other threads, where handlers cannot be installed). Old handlers are restored."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = {s: signal.signal(s, _raise) for s in _SIGNALS}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def die_with_parent(parent_pid: int, use_prctl: bool = True, poll: float = 0.25) -> str:
+    """Make this process exit when ``parent_pid`` dies; returns the mechanism used.
+
+    Linux: ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` (the kernel kills us with the parent).
+    Elsewhere, or with ``use_prctl=False``: a daemon thread that ``os._exit``\\ s within
+    ``poll`` seconds once we are re-parented or ``parent_pid`` is gone. Either way a parent
+    that died before the call is noticed at once.
+    """
+    ppid = os.getppid()
+    how = "thread"
+    if use_prctl and sys.platform.startswith("linux"):
+        with suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
+                how = "prctl"
+    if not _alive(parent_pid) or (ppid == 1 and parent_pid != 1):
+        os._exit(1)
+    if how == "thread":
+        def watch():
+            while os.getppid() == ppid and _alive(parent_pid):
+                time.sleep(poll)
+            os._exit(1)
+
+        threading.Thread(target=watch, name="mlccst-parent-watch", daemon=True).start()
+    return how
+
+
+def _worker_init(parent_pid: int) -> None:
+    """Pool worker start-up: the parent handles Ctrl-C; die with the parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    for s in _SIGNALS:
+        signal.signal(s, signal.SIG_DFL)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, *_SIGNALS})
+    die_with_parent(parent_pid)
+
+
+@contextmanager
+def _signals_blocked() -> Iterator[None]:
+    """Block SIGINT/SIGTERM while workers are forked, so none dies of Ctrl-C before its
+    initializer ignores it (a pending signal reaches the parent when the block ends)."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, *_SIGNALS})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
+
+
+def _stop(pool: ProcessPoolExecutor, procs: list) -> None:
+    """Cancel what is queued, terminate the workers now, reap them (no zombies)."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        with suppress(Exception):
+            p.terminate()
+    deadline = time.monotonic() + 2.0
+    for p in procs:
+        with suppress(Exception):
+            p.join(max(deadline - time.monotonic(), 0.05))
+            if p.is_alive():
+                p.kill()
+                p.join(1.0)
+
+
+def run_pool(specs: Sequence, trial: Callable, finish: Callable[[dict], None],
+             workers: int) -> int:
+    """Run ``trial(spec)`` in ``workers`` processes, ``finish(row)`` as each ends (any order).
+
+    :returns: the number of specs that did not run because a worker process died (the pool
+        broke); ``0`` normally.
+    :raises KeyboardInterrupt: (or :class:`Interrupted`) after stopping the workers and
+        finishing every completed trial (module docstring).
+    """
+    pool = ProcessPoolExecutor(max_workers=max(1, min(workers, len(specs))),
+                               initializer=_worker_init, initargs=(os.getpid(),))
+    futures: dict[Future, object] = {}
+    handled: set[Future] = set()
+
+    def harvest(done, strict: bool = True) -> None:
+        for fut in done:
+            if fut in handled or fut.cancelled() or isinstance(fut.exception(),
+                                                                 BrokenProcessPool):
+                continue
+            handled.add(fut)
+            if strict:
+                finish(fut.result())  # a trial that raised (not run_trial's way) propagates
+            elif fut.exception() is None:
+                finish(fut.result())
+
+    try:
+        with _signals_blocked():
+            for s in specs:
+                futures[pool.submit(trial, s)] = s
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            broken = [f for f in done if isinstance(f.exception(), BrokenProcessPool)]
+            harvest(done)
+            if broken:
+                raise broken[0].exception()
+    except BrokenProcessPool:
+        harvest([f for f in futures if f.done()])
+        _stop(pool, list((pool._processes or {}).values()))
+        return len(specs) - len(handled)
+    except BaseException:
+        _stop(pool, list((pool._processes or {}).values()))
+        harvest([f for f in futures if f.done()], strict=False)
+        raise
+    pool.shutdown(wait=True)
+    return 0
