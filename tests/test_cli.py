@@ -65,6 +65,9 @@ def test_compare_and_scale_commands(tmp_path, capsys):
     (["scale", "--scenario", "missing.toml", "--trials", "1", "--sizes", "6"], "missing.toml"),
     (["rollout", "--config", "no_such_summary.json"], "does not exist"),
     (["rollout", "--steps", "ten"], "invalid int"),
+    (["rollout", "--seed", "-1", "--steps", "2"], "seed must be an integer >= 0"),
+    (["compare", "--seed", "-1", "--steps", "2"], "seed must be an integer >= 0"),
+    (["scale", "--sizes", "6", "--trials", "1", "--solver", "nosuch"], "not installed"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_bad_options_fail_with_one_line(tmp_path, capsys, args, words):
