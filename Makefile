@@ -6,7 +6,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean
+.PHONY: demo test bench lint clean core-check
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -28,6 +28,33 @@ bench: $(STAMP)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlccst_env tests benchmarks train.py
+
+# The three commands on the core install (no extras, no torch), as after `pip install mlccst_env`:
+# figures and GIFs are skipped with one line naming the extra; an explicit --snapshots errors.
+CORE_VENV ?= .venv-core
+CORE_OUT  ?= runs/core-check
+CORE      := $(CORE_VENV)/bin/mlccst
+
+$(CORE_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(CORE_VENV)
+	echo '*' > $(CORE_VENV)/.gitignore
+	$(CORE_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(CORE_VENV)/bin/python -m pip install --quiet -e .
+	touch $@
+
+core-check: $(CORE_VENV)/.installed
+	$(CORE_VENV)/bin/python -c "import importlib.util as u, sys; \
+		extra = [m for m in ('matplotlib', 'imageio', 'torch', 'ray', 'osqp') if u.find_spec(m)]; \
+		sys.exit(f'not a core install, has {extra}' if extra else 0)"
+	$(CORE) rollout --num-robots 6 --steps 20 --save-trajectory --quiet --overwrite \
+		--out $(CORE_OUT)/rollout
+	$(CORE) compare --num-robots 6 --steps 20 --methods mlccst mccst --quiet --overwrite \
+		--out $(CORE_OUT)/compare
+	$(CORE) scale --sizes 6 8 --trials 1 --methods mlccst mccst --steps 20 --workers 2 \
+		--quiet --overwrite --out $(CORE_OUT)/scale
+	if $(CORE) rollout --num-robots 6 --steps 2 --snapshots 1 --quiet --overwrite \
+		--out $(CORE_OUT)/snapshots; then echo 'core-check: --snapshots must fail'; exit 1; fi
+	@echo "core-check: rollout, compare and scale ran on the core install"
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
