@@ -179,6 +179,54 @@ def test_thread_fallback_kills_a_worker_whose_parent_died(tmp_path):
             os.kill(child, signal.SIGKILL)
 
 
+_run_trial = scale_mod.run_trial
+
+
+def crash_on_mccst(spec):
+    """A trial whose worker process dies (module level: the pool pickles it by name)."""
+    if spec.method == "mccst":
+        os._exit(3)
+    return _run_trial(spec)
+
+
+def test_a_dead_worker_loses_only_unfinished_trials(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(scale_mod, "run_trial", crash_on_mccst)
+    kw = dict(sizes=(6,), trials=2, methods=("mlccst",), steps=4, out_dir=tmp_path / "s",
+              workers=2, backend="process", progress=False, figure=False)
+    assert run_scale(**kw).ran == 2  # healthy trials
+    res = run_scale(**dict(kw, methods=("mlccst", "mccst")))
+    assert res.not_run == 2 and res.ran == 0 and len(res.rows) == 2
+    monkeypatch.undo()
+    res = run_scale(**dict(kw, methods=("mlccst", "mccst")))
+    assert (res.ran, res.skipped, res.not_run) == (2, 2, 0)
+    assert len(read_csv(tmp_path / "s" / "scale.csv")) == 4
+
+
+@needs_proc
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_interrupted_rollout_removes_its_staging_dir(tmp_path, sig):
+    out = tmp_path / "r"
+    run_rollout(RolloutConfig(num_robots=6, steps=3, animation=False), out_dir=out,
+                progress=False)
+    before = _fingerprint(out)
+    with (tmp_path / "err").open("w") as err:
+        p = subprocess.Popen([*MLCCST, "rollout", "--num-robots", "12", "--steps", "2000",
+                              "--no-animation", "--overwrite", "--out", str(out), "--quiet"],
+                             start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        assert _wait_for(lambda: any(tmp_path.glob(".r.mlccst-*.tmp")), 60)
+        os.killpg(p.pid, sig)
+        p.wait(timeout=30)
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+    assert p.returncode == 128 + sig
+    line = _one_line((tmp_path / "err").read_text(), "rollout")
+    assert line.startswith("mlccst rollout: interrupted")
+    assert _fingerprint(out) == before and not list(tmp_path.glob(".r.*"))
+
+
 # --- item 2: atomic run directories --------------------------------------------------------
 
 DRIVER = r'''

@@ -206,6 +206,8 @@ def _lock(fd: int, path: Path) -> None:
     except BlockingIOError:
         raise ConfigError(f"{path} is in use by another running process (a sweep into the "
                           f"same --out?); wait for it or use another --out") from None
+    except OSError:  # no locks on this file system (ENOLCK on some NFS): go on unlocked
+        pass
 
 
 def check_unlocked(path: str | Path) -> None:
