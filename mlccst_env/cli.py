@@ -186,7 +186,7 @@ def _scale(args) -> int:
               f"replaced it (run {res.replaced} -> {res.run_id})", file=sys.stderr)
     if res.ignored:
         print(f"mlccst scale: {res.ignored} line(s) of {args.out}/scale.csv do not count "
-              f"(cut by a kill, damaged, superseded or repeated)", file=sys.stderr)
+              f"(cut by a kill, damaged, of another run, or a trial logged again)", file=sys.stderr)
     print(res.markdown, end="")
     failed = sum(r["status"] != "ok" for r in res.rows)
     print(f"{res.ran} trials run, {res.skipped} already in {args.out}/scale.csv, "

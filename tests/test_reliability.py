@@ -179,6 +179,24 @@ def test_thread_fallback_kills_a_worker_whose_parent_died(tmp_path):
             os.kill(child, signal.SIGKILL)
 
 
+def test_a_signal_waits_for_the_critical_section_to_end():
+    from mlccst_env.experiments.workers import Interrupted, deferred_signals, handle_signals
+
+    done = []
+    with pytest.raises(Interrupted) as info, handle_signals():
+        with deferred_signals():
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(0.05)  # the handler has run by now, and held the signal back
+            done.append("row written and counted")
+    assert done and info.value.signum == signal.SIGTERM
+    old = signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with handle_signals():  # an ignored signal (nohup) stays ignored
+            assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGHUP, old)
+
+
 _run_trial = scale_mod.run_trial
 
 

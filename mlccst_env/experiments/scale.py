@@ -50,7 +50,7 @@ from .config import RolloutConfig
 from .media import Skipped, optional
 from .records import markdown_table, write_text
 from .sweepfiles import open_sweep
-from .workers import Interrupted, handle_signals, run_pool
+from .workers import Interrupted, deferred_signals, handle_signals, run_pool
 
 __all__ = ["BACKENDS", "CSV_COLUMNS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult",
            "TRIAL_COLUMNS", "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
@@ -267,7 +267,8 @@ def _run(pending, sweep, backend, workers, address, progress, new: list[dict]) -
     bar = tqdm(total=len(pending), disable=not progress, unit="trial", desc="scale")
 
     def finish(row):
-        new.append(row if sweep is None else sweep.append(row))
+        with deferred_signals():  # on disk and counted, or neither
+            new.append(row if sweep is None else sweep.append(row))
         bar.update(1)
         bar.set_postfix_str(f"N={row['size']} {row['method']} seed={row['seed']} "
                             f"{row['status']}")

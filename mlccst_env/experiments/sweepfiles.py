@@ -52,7 +52,7 @@ class Sweep:
 
     :ivar rows: the rows of this sweep already in ``scale.csv`` (one per trial, last wins).
     :ivar ignored: ``scale.csv`` lines that do not count (cut or damaged lines, rows of other
-        or superseded run ids, repeated trials).
+        run ids, earlier rows of a trial logged again).
     :ivar replaced: the run id of the sweep (with no ok trial) that this call replaced
         because its settings differed (``"unknown"`` for a pre-run-id sweep), else ``None``.
     """

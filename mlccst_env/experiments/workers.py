@@ -1,8 +1,9 @@
 """Interrupts and worker processes of the sweeps: prompt stop, no orphans, no lost rows.
 
-- :func:`handle_signals` turns SIGTERM and SIGHUP into :class:`Interrupted` (a
-  ``KeyboardInterrupt``, like Ctrl-C's SIGINT) in the main thread, so every backend and the
-  output staging clean up the same way whichever signal stopped the run.
+- :func:`handle_signals` turns SIGINT, SIGTERM and SIGHUP into :class:`Interrupted` (a
+  ``KeyboardInterrupt``) in the main thread, so every backend and the output staging clean up
+  the same way whichever signal stopped the run; :func:`deferred_signals` holds a signal back
+  until a critical section (logging one finished row, the cleanup) is done.
 - :func:`run_pool` runs trials in a ``ProcessPoolExecutor`` whose workers ignore SIGINT (the
   parent decides) and die with their parent (:func:`die_with_parent`: ``prctl(PR_SET_PDEATHSIG,
   SIGKILL)`` on Linux, else a thread polling the parent). On an interrupt it cancels the
@@ -24,9 +25,11 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, suppress
 
-__all__ = ["Interrupted", "die_with_parent", "handle_signals", "run_pool"]
+__all__ = ["Interrupted", "deferred_signals", "die_with_parent", "handle_signals", "run_pool"]
 
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
+_deferring = 0  # depth of deferred_signals() blocks (main thread only)
+_pending: int | None = None
 _PR_SET_PDEATHSIG = 1
 
 
@@ -43,17 +46,38 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _raise(signum, frame):
+    global _pending
+    if _deferring:
+        _pending = signum
+        return
     raise Interrupted(signum)
 
 
 @contextmanager
+def deferred_signals() -> Iterator[None]:
+    """A signal handled by :func:`handle_signals` that arrives inside the block is raised
+    when the block ends, so the block (e.g. writing a row and counting it) runs whole."""
+    global _deferring, _pending
+    _deferring += 1
+    try:
+        yield
+    finally:
+        _deferring -= 1
+        if not _deferring and _pending is not None:
+            signum, _pending = _pending, None
+            raise Interrupted(signum)
+
+
+@contextmanager
 def handle_signals() -> Iterator[None]:
-    """Within the block, SIGTERM / SIGHUP raise :class:`Interrupted` in the main thread (a
-    no-op in other threads, where handlers cannot be installed). Old handlers are restored."""
+    """Within the block, SIGINT / SIGTERM / SIGHUP raise :class:`Interrupted` in the main
+    thread (a no-op in other threads, where handlers cannot be installed). A signal that is
+    ignored (``nohup``, a background job) stays ignored. Old handlers are restored."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = {s: signal.signal(s, _raise) for s in _SIGNALS}
+    old = {s: signal.signal(s, _raise) for s in (signal.SIGINT, *_SIGNALS)
+           if signal.getsignal(s) is not signal.SIG_IGN}
     try:
         yield
     finally:
@@ -123,7 +147,9 @@ def _signals_blocked() -> Iterator[None]:
 
 
 def _stop(pool: ProcessPoolExecutor, procs: list) -> None:
-    """Cancel what is queued, terminate the workers now, reap them (no zombies)."""
+    """Cancel what is queued, terminate the workers now, reap them (no zombies), and let the
+    pool's manager thread collect results already sent (at most a second)."""
+    manager = getattr(pool, "_executor_manager_thread", None)
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
         with suppress(Exception):
@@ -135,6 +161,8 @@ def _stop(pool: ProcessPoolExecutor, procs: list) -> None:
             if p.is_alive():
                 p.kill()
                 p.join(1.0)
+    if manager is not None:
+        manager.join(1.0)  # it reads what is left in the result pipe, then sees the pool broken
 
 
 def run_pool(specs: Sequence, trial: Callable, finish: Callable[[dict], None],
@@ -178,8 +206,9 @@ def run_pool(specs: Sequence, trial: Callable, finish: Callable[[dict], None],
         _stop(pool, list((pool._processes or {}).values()))
         return len(specs) - len(handled)
     except BaseException:
-        _stop(pool, list((pool._processes or {}).values()))
-        harvest([f for f in futures if f.done()], strict=False)
+        with deferred_signals():  # a second Ctrl-C must not cut the cleanup short
+            _stop(pool, list((pool._processes or {}).values()))
+            harvest([f for f in futures if f.done()], strict=False)
         raise
     pool.shutdown(wait=True)
     return 0
