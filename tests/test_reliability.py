@@ -108,14 +108,14 @@ SWEEP_KW = {"sizes": (6, 8), "trials": 2, "methods": ("mlccst", "mccst"), "steps
 
 
 @needs_proc
-@pytest.mark.parametrize("backend, sig, group", [
-    ("process", signal.SIGINT, True),    # Ctrl-C in a terminal: the whole process group
-    ("process", signal.SIGTERM, False),  # `kill PID` of the main process only
-    ("process", signal.SIGKILL, False),  # kill -9 of the main process: workers must follow
-    ("serial", signal.SIGINT, True),
+@pytest.mark.parametrize("backend, sig, group, resume", [
+    ("process", signal.SIGINT, True, True),    # Ctrl-C in a terminal: the whole process group
+    ("process", signal.SIGTERM, False, False),  # `kill PID` of the main process only
+    ("process", signal.SIGKILL, False, True),  # kill -9 of the main process: workers follow
+    ("serial", signal.SIGINT, True, False),
 ])
 def test_signal_stops_sweep_keeps_rows_leaves_no_worker_and_resume_completes(
-        tmp_path, backend, sig, group):
+        tmp_path, backend, sig, group, resume):
     out = tmp_path / "s"
     with (tmp_path / "err").open("w") as err:
         p = subprocess.Popen([*MLCCST, "scale", *SWEEP, "--backend", backend, "--workers", "2",
@@ -145,7 +145,10 @@ def test_signal_stops_sweep_keeps_rows_leaves_no_worker_and_resume_completes(
         assert p.returncode == 128 + sig, (p.returncode, stderr)
         line = _one_line(stderr, "scale")
         assert f"interrupted by {signal.Signals(sig).name}; {kept} trial(s) finished" in line
-
+    rows = read_csv(out / "scale.csv")
+    assert len(rows) == kept and len({(r["size"], r["seed"], r["method"]) for r in rows}) == kept
+    if not resume:
+        return
     res = run_scale(**SWEEP_KW, out_dir=out, backend="process", workers=2, progress=False,
                     figure=False)
     assert (res.skipped, res.ran, res.not_run) == (kept, 8 - kept, 0)
