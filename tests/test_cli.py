@@ -32,7 +32,8 @@ def test_rollout_command_and_rerun_from_summary(tmp_path, capsys):
     rc = main(["rollout", "--config", str(out / "summary.json"), "--out", str(tmp_path / "b"),
                "--quiet"])
     assert rc == 0
-    strip = lambda rows: [{k: v for k, v in r.items() if k != "filter_ms"} for r in rows]  # noqa: E731
+    strip = lambda rows: [{k: v for k, v in r.items() if k not in ("filter_ms", "run_id")}  # noqa: E731
+                          for r in rows]
     assert strip(read_csv(out / "metrics.csv")) == strip(read_csv(tmp_path / "b" / "metrics.csv"))
 
 
@@ -64,6 +65,9 @@ def test_compare_and_scale_commands(tmp_path, capsys):
     (["scale", "--scenario", "missing.toml", "--trials", "1", "--sizes", "6"], "missing.toml"),
     (["rollout", "--config", "no_such_summary.json"], "does not exist"),
     (["rollout", "--steps", "ten"], "invalid int"),
+    (["rollout", "--seed", "-1", "--steps", "2"], "seed must be an integer >= 0"),
+    (["compare", "--seed", "-1", "--steps", "2"], "seed must be an integer >= 0"),
+    (["scale", "--sizes", "6", "--trials", "1", "--solver", "nosuch"], "not installed"),
     (["frobnicate"], "invalid choice"),
 ])
 def test_bad_options_fail_with_one_line(tmp_path, capsys, args, words):

@@ -10,7 +10,8 @@ in ``docs/cli.md``. Exit status, the same for every subcommand (and ``train.py``
 0     success
 1     invalid value or failed run (a one-line ``mlccst <command>: error: ...`` on stderr)
 2     bad command line (unknown option, missing argument; argparse's one-line message)
-130   interrupted (Ctrl-C)
+128+s stopped by signal s after the cleanup of ``docs/cli.md``: 130 Ctrl-C (SIGINT), 143
+      SIGTERM, 129 SIGHUP (finished sweep rows are kept, workers terminated)
 ====  ===================================================================================
 """
 
@@ -25,7 +26,7 @@ from . import experiments, training
 
 __all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
 
-EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK, EXIT_ERROR, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130  # 128 + SIGINT
 
 
 class Parser(argparse.ArgumentParser):
@@ -48,19 +49,23 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of the ``mlccst`` console script; returns the exit status."""
+    from ..experiments.workers import handle_signals
+
     args = build_parser().parse_args(argv)
     name = args.command
     try:
-        return args.handler(args)
+        with handle_signals():  # SIGINT / SIGTERM / SIGHUP -> Interrupted, cleanup, exit
+            return args.handler(args)
     except MLCCSTError as exc:
         print(f"mlccst {name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_ERROR
     except OSError as exc:
         print(f"mlccst {name}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
-    except KeyboardInterrupt:
-        print(f"mlccst {name}: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as exc:
+        signum = getattr(exc, "signum", 2)
+        print(f"mlccst {name}: {str(exc) or 'interrupted'}", file=sys.stderr)
+        return 128 + signum
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
-from pathlib import Path
 
-from ..errors import ConfigError
 from ..shield.params import METHODS
 from ..world.dynamics import DYNAMICS
 
@@ -25,6 +22,9 @@ def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
                    help="world-limit or shield-parameter override, repeatable "
                         "(e.g. --param r_comm=0.6 --param gamma=5)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the run already in --out (it is kept until the new one is "
+                   "complete); without it such an --out is refused")
 
 
 def _media(p: argparse.ArgumentParser) -> None:
@@ -116,24 +116,22 @@ def _check_scenario(config) -> None:
     load_scenario(config.scenario, config.num_robots, **limit_overrides)
 
 
+def _note(args, skipped) -> None:
+    """One stderr line per missing extra whose outputs were skipped."""
+    from ..experiments.media import skipped_lines
+
+    for line in skipped_lines(skipped):
+        print(f"mlccst {args.command}: {line}", file=sys.stderr)
+
+
 def _rollout(args) -> int:
     from ..experiments import RolloutConfig, run_rollout
 
-    if args.config:
-        path = Path(args.config)
-        if not path.is_file():
-            raise ConfigError(f"config file {str(path)!r} does not exist")
-        try:
-            data = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise ConfigError(f"config file {str(path)!r} is not valid JSON: {exc}") from None
-        if isinstance(data, dict) and "config" in data:
-            data = data["config"]
-        config = RolloutConfig.from_dict(data)
-    else:
-        config = _config(args, args.method)
+    config = RolloutConfig.from_file(args.config) if args.config else _config(args, args.method)
     _check_scenario(config)
-    res = run_rollout(config, out_dir=args.out, progress=not args.quiet)
+    res = run_rollout(config, out_dir=args.out, progress=not args.quiet,
+                      overwrite=args.overwrite)
+    _note(args, res.skipped)
     agg = res.summary["aggregates"]
     print(f"{config.method}: N={res.summary['num_robots']} steps={agg['steps']} "
           f"filter {agg['mean_filter_ms']:.2f} ms/step, min D robots "
@@ -150,10 +148,12 @@ def _compare(args) -> int:
 
     config = _config(args, args.methods[0])
     _check_scenario(config)
-    res = run_compare(config, args.methods, out_dir=args.out, progress=not args.quiet)
+    res = run_compare(config, args.methods, out_dir=args.out, progress=not args.quiet,
+                      overwrite=args.overwrite)
+    _note(args, res.skipped)
     print(res.markdown, end="")
-    print(f"wrote compare.png, compare.md, compare.json and one directory per method to "
-          f"{args.out}")
+    print(f"wrote {', '.join(sorted(p.name for p in res.paths.values()))} and one directory "
+          f"per method to {args.out}")
     return 0
 
 
@@ -163,11 +163,22 @@ def _scale(args) -> int:
     res = run_scale(args.sizes, args.trials, args.methods, args.scenario, args.steps,
                     args.dynamics, _params(args), out_dir=args.out, workers=args.workers,
                     backend=args.backend, retry_failed=args.retry_failed,
-                    progress=not args.quiet, address=args.address)
+                    progress=not args.quiet, address=args.address, overwrite=args.overwrite)
+    _note(args, res.omitted)
+    if res.replaced:
+        print(f"mlccst scale: the sweep in {args.out} had other settings and no ok trial; "
+              f"replaced it (run {res.replaced} -> {res.run_id})", file=sys.stderr)
+    if res.ignored:
+        print(f"mlccst scale: {res.ignored} line(s) of {args.out}/scale.csv do not count "
+              f"(cut by a kill, damaged, of another run, or a trial logged again)", file=sys.stderr)
     print(res.markdown, end="")
     failed = sum(r["status"] != "ok" for r in res.rows)
     print(f"{res.ran} trials run, {res.skipped} already in {args.out}/scale.csv, "
           f"{failed} failed (see the error column)")
+    if res.rows and failed == len(res.rows):
+        first = next(r["error"] for r in res.rows if r["status"] != "ok")
+        print(f"mlccst scale: error: every trial failed (first: {first})", file=sys.stderr)
+        return 1
     if res.not_run:
         lost = "the Ray runtime went away" if args.backend == "ray" else "a worker process died"
         print(f"mlccst scale: error: {lost}; {res.not_run} trials did not run, "

@@ -77,6 +77,8 @@ def add_commands(sub) -> None:
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default=None, help="output directory (default <run dir>/eval)")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the rollouts of an earlier evaluation in --out")
     p.set_defaults(handler=_eval)
 
 
@@ -118,7 +120,7 @@ def _eval(args) -> int:
     out = Path(args.out) if args.out else run_dir / "eval"
     res = evaluate(model, seeds=seeds, steps=args.steps, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
-                   progress=not args.no_progress)
+                   progress=not args.no_progress, overwrite=args.overwrite)
     print(f"{res['model']}: shield={res['method']}, seeds {res['seeds']}, "
           f"{res['rollout_config']['steps']} steps, mean over seeds")
     print(format_table(res))

@@ -9,6 +9,7 @@ writes the same files; they never change the numbers.
 from __future__ import annotations
 
 import dataclasses
+import os
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,20 +62,24 @@ class RolloutConfig(V.ConfigMixin):
     snapshots: tuple = ()
 
     def __post_init__(self):
+        if not isinstance(self.scenario, (str, os.PathLike)):
+            raise ConfigError(f"scenario must be a name or a file path, got {self.scenario!r}")
         object.__setattr__(self, "scenario", str(self.scenario))
+        if not isinstance(self.params or {}, dict):
+            raise ConfigError(f"params must be a dict of parameters, got {self.params!r}")
         object.__setattr__(self, "params", dict(self.params or {}))
-        try:
-            snaps = tuple(int(s) for s in self.snapshots)
-        except (TypeError, ValueError):
-            raise ConfigError(f"snapshots must be step numbers, got {self.snapshots!r}") from None
-        object.__setattr__(self, "snapshots", snaps)
+        snaps = self.snapshots
+        if isinstance(snaps, (str, bytes)) or not isinstance(snaps, (list, tuple)) or \
+                not all(V.is_int(t) for t in snaps):
+            raise ConfigError(f"snapshots must be a list of step numbers, got {snaps!r}")
+        object.__setattr__(self, "snapshots", tuple(int(s) for s in snaps))
         V.choice("", "method", self.method, METHODS)
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)
         for name, low in (("steps", 1), ("frame_stride", 1), ("frame_width", 64), ("fps", 1)):
             V.integer("", name, getattr(self, name), low=low)
-        V.integer("", "seed", self.seed, low=0)
+        V.integer("", "seed", self.seed, low=0, high=2**63 - 1)
         V.boolean("", "save_trajectory", self.save_trajectory)
         V.boolean("", "animation", self.animation)
         bad = [s for s in self.snapshots if not 0 <= s <= self.steps]
@@ -85,6 +90,31 @@ class RolloutConfig(V.ConfigMixin):
     def split_params(self) -> tuple[dict[str, Any], dict[str, Any]]:
         """(world-limit overrides for the env, shield knobs for the wrapper)."""
         return split_params(self.params)
+
+    @classmethod
+    def from_file(cls, path: str | os.PathLike) -> RolloutConfig:
+        """The config stored in a ``summary.json`` (its ``"config"``) or a bare config JSON.
+
+        :raises ConfigError: a missing or unreadable file, invalid JSON, or JSON that is not
+            an object / holds a bad config; the message names the file.
+        """
+        from .records import read_json
+
+        data = read_json(path, "config file")
+        if isinstance(data, dict) and "config" in data:
+            data = data["config"]
+        if not isinstance(data, dict):
+            raise ConfigError(f"config file {str(path)!r} must hold a JSON object (a "
+                              f"summary.json or its 'config'), got a {_json_type(data)}")
+        try:
+            return cls.from_dict(data)
+        except ConfigError as exc:
+            raise ConfigError(f"config file {str(path)!r}: {exc}") from None
+
+
+def _json_type(v) -> str:
+    return {list: "list", str: "string", int: "number", float: "number", bool: "boolean",
+            type(None): "null"}.get(type(v), type(v).__name__)
 
 
 def parse_param(text: str) -> tuple[str, Any]:

@@ -8,7 +8,6 @@ nominal controller.
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -25,7 +24,7 @@ COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "disconnected_steps
 
 def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
              shield: str | None = None, out_dir: str | Path | None = None,
-             animation: bool = True, progress: bool = True) -> dict:
+             animation: bool = True, progress: bool = True, overwrite: bool = False) -> dict:
     """Roll out the trained model and the scripted policy on ``seeds``; return the comparison.
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
@@ -35,6 +34,8 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     :param out_dir: where the rollouts go (``trained_seed<S>/``, ``scripted_seed<S>/``,
         ``eval_summary.json``); ``None`` writes nothing.
     :param animation: write ``rollout.gif`` for the first seed of each policy.
+    :param overwrite: replace the rollouts of an earlier evaluation in ``out_dir`` (without it
+        a used rollout folder is refused, as for ``mlccst rollout``).
     :returns: ``{"config", "seeds", "per_seed": [...], "mean": {policy: {key: value}}}``.
     """
     from ..experiments import RolloutConfig, run_rollout
@@ -53,7 +54,8 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
         cfg = base.replace(seed=int(seed), animation=bool(animation and k == 0))
         for name, policy in policies.items():
             sub = out / f"{name}_seed{seed}" if out is not None else None
-            res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress)
+            res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
+                              overwrite=overwrite)
             agg = res.summary["aggregates"]
             per_seed.append({"policy": name, "seed": int(seed),
                              **{key: agg.get(key) for key in COMPARE_KEYS}})
@@ -62,9 +64,11 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
               "seeds": [int(s) for s in seeds], "per_seed": per_seed, "mean": mean}
     if out is not None:
+        from ..experiments.records import write_json, write_text
+
         out.mkdir(parents=True, exist_ok=True)
-        (out / "eval_summary.json").write_text(json.dumps(result, indent=1))
-        (out / "comparison.md").write_text(format_table(result) + "\n")
+        write_json(out / "eval_summary.json", result)
+        write_text(out / "comparison.md", format_table(result) + "\n")
     return result
 
 
