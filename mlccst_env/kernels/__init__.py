@@ -1,0 +1,79 @@
+"""Compiled (numba, nopython) kernels for the filter's hot geometry and row building.
+
+README
+======
+
+Every kernel is ``@njit(cache=True, nogil=True, error_model="numpy")`` without fastmath and
+reproduces a numpy oracle of the package (booleans bit-for-bit, floats to the last bit or
+1e-12; ``tests/test_kernels.py`` compares them on random and degenerate inputs). One call does
+one pass over the data, so at small N the call count, not the arithmetic, is what costs.
+
+Modules (one job each):
+
+- ``geometry``: ``segments_occluded``, ``segment_clearance``, ``point_distance``,
+  ``contains`` (oracle ``geometry.Obstacles``), on the packed tuple of
+  :func:`prepare_obstacles`;
+- ``pairs``: ``pairs_within`` (``graph.range_edges``), ``points_near`` (cKDTree
+  ``sparse_distance_matrix`` against the boundary samples);
+- ``candidates``: ``candidate_graph`` (``MLCCSTFilter._candidates``: range pairs, exact
+  occlusion, clearance, thickness, penalty in one call), ``candidate_edges``,
+  ``edge_thickness`` (``_thickness`` for given edges);
+- ``rows``: ``barrier_rows`` (``shield.barriers`` row builders + ``build_rows`` pruning);
+- ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
+
+Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
+``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
+``vp = verify_params(...)``. These are plain tuples / arrays (a namedtuple argument costs
+~0.7 us more per call).
+
+Inputs must be C-contiguous float64 (points, ``(n, 2)``) and int64 (edges, ``(E, 2)``):
+numba compiles one specialisation per argument type, so a float32, Fortran-ordered or sliced
+array silently triggers a fresh compile (seconds) instead of an error.
+
+Cold JIT: see ``benchmarks/bench_kernels.py`` (the report of the kernels branch has the
+figures). The on-disk cache lives in ``mlccst_env/kernels/__pycache__`` (or under
+``NUMBA_CACHE_DIR``). Numba keys a cached function on its own source file only, so a kernel
+that inlined an edited helper of another module would load stale: importing this package
+compares a hash of all its sources with a stamp in the cache directory and clears the
+directory's ``.nbi`` / ``.nbc`` files when they differ (``_cache``).
+"""
+
+from ._cache import invalidate_stale
+from ._grid import sample_grid
+from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .geometry import (
+    OBSTACLE_FIELDS,
+    contains,
+    point_distance,
+    prepare_obstacles,
+    segment_clearance,
+    segments_occluded,
+)
+from .pairs import pairs_within, points_near
+from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
+from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
+
+invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
+
+__all__ = [
+    "OBSTACLE_FIELDS",
+    "ROW_PARAMS",
+    "VERIFY_PARAMS",
+    "barrier_rows",
+    "candidate_edges",
+    "candidate_graph",
+    "contains",
+    "edge_thickness",
+    "pairs_within",
+    "point_distance",
+    "points_near",
+    "prepare_obstacles",
+    "row_params",
+    "sample_grid",
+    "segment_clearance",
+    "segments_occluded",
+    "speed_args",
+    "verify_params",
+    "verify_step",
+    "violations",
+]
