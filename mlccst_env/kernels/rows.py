@@ -61,9 +61,9 @@ def support(cx, cy, box, verts) -> float:
 
 
 @njit(**HELPER)
-def _push(fv, iv, count, ci0, ci1, cj0, cj1, b, i, j, kind, edge, sample, prune, box, verts):
-    """Append one row unless ``prune`` and it is implied; returns (fv, iv, count)."""
-    if prune:
+def _push(fv, iv, count, ci0, ci1, cj0, cj1, b, i, j, kind, edge, sample, drop, box, verts):
+    """Append one row unless ``drop`` and it is implied; returns (fv, iv, count)."""
+    if drop:
         s = support(ci0, ci1, box, verts)
         if j >= 0:
             s = s + support(cj0, cj1, box, verts)
@@ -92,7 +92,7 @@ def _los_radius(length, delta, u_max, gamma, margin, exact) -> float:
 @njit(**JIT)
 def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e: np.ndarray,
                  sgrid, rp: np.ndarray, box: float, verts: np.ndarray, wall: bool, los: bool,
-                 exact: bool, prune: bool):
+                 exact: bool, prune: bool, keep_implied: bool = False):
     """All rows of one QP: ``(i, ci, j, cj, b, kind, edge, sample)``.
 
     Inputs: ``x`` (N, 2) float64; ``edges`` (T, 2) int64 the enforced edges (range rows, and
@@ -100,7 +100,9 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
     margin; ``sgrid`` the boundary samples (:func:`sample_grid`); ``rp`` (:func:`row_params`,
     with the workspace of the wall rows, built when ``wall``); ``box, verts``
     (:func:`speed_args`); ``exact`` the LOS derivative ("exact", else "paper"); ``prune``:
-    search radii and implied rows dropped (else every row, O(N^2 + N F + T F)).
+    search radii and implied rows dropped (else every row, O(N^2 + N F + T F));
+    ``keep_implied``: with ``prune``, keep the implied rows found within the radii (the
+    oracle's row tables before ``build_rows``; for tests and diagnostics).
 
     Outputs (R rows): ``i``, ``j`` (R,) int64 (``j = -1`` single-robot rows), ``ci``, ``cj``
     (R, 2), ``b`` (R,), ``kind`` (R,) int8 (``barriers.KIND_NAMES``), ``edge`` (R,) int64 (index
@@ -118,6 +120,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
     k_safety, k_obstacle, k_wall = np.int64(SAFETY), np.int64(OBSTACLE), np.int64(WALL)
     k_range, k_los = np.int64(RANGE), np.int64(LOS)
     zero = np.float64(0.0)
+    drop = prune and not keep_implied
     # robot-robot: |d|^2 - r_safe^2, d = x_i - x_j
     radius = (4 * u_max + math.sqrt(16 * (u_max * u_max) + 4 * (gamma * gamma) * (r_safe * r_safe))
               ) / (2 * gamma) if prune else np.inf
@@ -130,7 +133,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
             dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
             b = gamma * ((dx * dx + dy * dy) - r_safe * r_safe)
             fv, iv, count = _push(fv, iv, count, -2 * dx, -2 * dy, 2 * dx, 2 * dy, b,
-                                  i, j, k_safety, none, none, prune, box, verts)
+                                  i, j, k_safety, none, none, drop, box, verts)
     # robot-sample: |x_i - x_o|^2 - r_obs^2
     if f:
         radius = (2 * u_max + math.sqrt(4 * (u_max * u_max) + 4 * (gamma * gamma) * (r_obs * r_obs))
@@ -147,7 +150,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
                         if d2 <= r2:
                             fv, iv, count = _push(fv, iv, count, -2 * dx, -2 * dy, zero, zero,
                                                   gamma * (d2 - r_obs * r_obs), i, none,
-                                                  k_obstacle, none, sidx[t], prune, box, verts)
+                                                  k_obstacle, none, sidx[t], drop, box, verts)
     # walls, per robot: x - lo_x, y - lo_y, hi_x - x, hi_y - y (each minus r_wall) >= 0
     if wall:
         lo0, lo1, hi0, hi1 = rp[7] + r_wall, rp[8] + r_wall, rp[9] - r_wall, rp[10] - r_wall
@@ -162,14 +165,14 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
                 else:
                     c0x, c0y, h = 0.0, 1.0, hi1 - x[i, 1]
                 fv, iv, count = _push(fv, iv, count, c0x, c0y, zero, zero, gamma * h,
-                                      i, none, k_wall, none, none, prune, box, verts)
+                                      i, none, k_wall, none, none, drop, box, verts)
     # range: r_comm^2 - |d|^2 for every enforced edge
     for e in range(edges.shape[0]):
         i, j = edges[e, 0], edges[e, 1]
         dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
         b = gamma * (r_comm * r_comm - (dx * dx + dy * dy)) - range_margin
         fv, iv, count = _push(fv, iv, count, 2 * dx, 2 * dy, -2 * dx, -2 * dy, b,
-                              i, j, k_range, np.int64(e), none, prune, box, verts)
+                              i, j, k_range, np.int64(e), none, drop, box, verts)
     # LOS: s^T Q s - 1 for the samples within each edge's search radius
     if los and f and edges.shape[0]:
         radius_e = np.empty(edges.shape[0])
@@ -199,7 +202,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
                         gix, giy, gjx, gjy = los_gradients(a, bb, big_l, ex, ey, inv_d2, exact)
                         fv, iv, count = _push(fv, iv, count, -gix, -giy, -gjx, -gjy,
                                               gamma * h - margin_e[e], i, j, k_los, np.int64(e),
-                                              sidx[t], prune, box, verts)
+                                              sidx[t], drop, box, verts)
     return _split(fv, iv, count)
 
 
