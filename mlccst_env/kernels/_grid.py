@@ -16,17 +16,22 @@ import numpy as np
 from numba import njit
 
 # Options of every kernel: no GIL needed, IEEE division (x / 0 gives inf / nan instead of
-# raising), no fastmath (results bit-for-bit reproducible). Only the public kernels are cached
-# on disk: a cached kernel holds its helpers' machine code, so helpers are compiled only when
-# a kernel is, and without the Python / C-function wrappers nothing calls (measured: caching
-# helpers too, or keeping their wrappers, costs 15-25 % more cold compile time; numba-IR
-# inlining of helpers ("inline": "always") costs 10x).
+# raising), no fastmath (results bit-for-bit reproducible). Only the public kernels (JIT) are
+# cached on disk: a cached kernel holds its helpers' machine code, so helpers are compiled
+# only when a kernel is, and without the Python / C-function wrappers nothing calls
+# (measured: caching helpers too, or keeping their wrappers, costs 15-25 % more cold compile
+# time; numba-IR inlining ("inline": "always") costs 10x). Helpers that only read and write
+# existing arrays (READ) are compiled without the reference-counting runtime: otherwise every
+# array they take from a tuple is incref'd / decref'd per call (atomic calls that numba's
+# refcount pruning often fails to remove after inlining; measured 2.5x on point_distance).
+# Helpers that allocate (HELPER) keep it.
 JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
 HELPER = {"cache": False, "nogil": True, "error_model": "numpy", "no_cpython_wrapper": True,
           "no_cfunc_wrapper": True}
+READ = {**HELPER, "_nrt": False}
 
 
-@njit(**HELPER)
+@njit(**READ)
 def cell_of(v: float, origin: float, cell: float, n: int) -> int:
     """Cell index of coordinate ``v`` along one axis, clamped to [0, n - 1] (monotone in v;
     -inf and nan map to 0, +inf to n - 1)."""

@@ -11,20 +11,20 @@ import math
 
 from numba import njit
 
-from ._grid import HELPER
+from ._grid import READ
 
 _EPS = 1e-12  # geometry._EPS (point_segment_distance's denominator floor)
 _BOX_SLACK = 1e-12  # segments_intersect's bounding-box slack
 
 
-@njit(**HELPER)
+@njit(**READ)
 def _on_seg(ox, oy, ex, ey, tx, ty, d, scale) -> bool:
     return (abs(d) <= scale
             and tx >= min(ox, ex) - _BOX_SLACK and tx <= max(ox, ex) + _BOX_SLACK
             and ty >= min(oy, ey) - _BOX_SLACK and ty <= max(oy, ey) + _BOX_SLACK)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def seg_intersect(px, py, qx, qy, ax, ay, bx, by) -> bool:
     """Closed segments [p, q] and [a, b] meet: ``geometry.segments_intersect`` for one pair.
 
@@ -46,7 +46,7 @@ def seg_intersect(px, py, qx, qy, ax, ay, bx, by) -> bool:
             or _on_seg(ax, ay, bx, by, qx, qy, d4, scale))
 
 
-@njit(**HELPER)
+@njit(**READ)
 def point_seg_dist(x, y, ax, ay, bx, by) -> float:
     """``geometry.point_segment_distance`` for one point and segment: |x - proj| with the
     projection parameter t = clip((x - a).(b - a) / max(|b - a|^2, 1e-12), 0, 1)."""
@@ -59,7 +59,7 @@ def point_seg_dist(x, y, ax, ay, bx, by) -> float:
     return math.sqrt(dx * dx + dy * dy)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) -> float:
     """``geometry.segment_segment_distance`` for one pair: 0 where they meet, else the least of
     the four endpoint-to-segment distances."""
@@ -70,7 +70,7 @@ def seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) -> float:
 
 
 # ---------------------------------------------------------------------- LOS ellipsoid
-@njit(**HELPER)
+@njit(**READ)
 def edge_frame(xi, yi, xj, yj):
     """``ellipsoid.edge_frames`` for one edge: midpoint (p0x, p0y), length |x_j - x_i| and unit
     axis (ex, ey) = (x_j - x_i) / max(length, 1e-12); the normal is (-ey, ex)."""
@@ -80,7 +80,7 @@ def edge_frame(xi, yi, xj, yj):
     return 0.5 * (xi + xj), 0.5 * (yi + yj), length, dx / inv, dy / inv
 
 
-@njit(**HELPER)
+@njit(**READ)
 def los_value(sx, sy, length, ex, ey, inv_d2):
     """(h, a, b, L) of ``ellipsoid.los_barrier`` for offset s = x_o - p0 from the midpoint:
     a = s.e, b = s.n, L = max(length, 1e-12), h = 4 a^2 / L^2 + b^2 / delta^2 - 1."""
@@ -91,7 +91,7 @@ def los_value(sx, sy, length, ex, ey, inv_d2):
     return h, a, b, big_l
 
 
-@njit(**HELPER)
+@njit(**READ)
 def los_gradients(a, b, big_l, ex, ey, inv_d2, exact):
     """dh/dx_i and dh/dx_j (gix, giy, gjx, gjy) of ``ellipsoid.los_barrier``: the paper's
     -Q s for both, or with ``exact`` the terms of dQ/dx (module docstring of ellipsoid)."""

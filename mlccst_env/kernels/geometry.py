@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 from ..geometry import Obstacles
-from ._grid import HELPER, JIT, box_grid, cell_of
+from ._grid import HELPER, JIT, READ, box_grid, cell_of
 from ._primitives import point_seg_dist, seg_intersect, seg_seg_dist
 
 __all__ = ["OBSTACLE_FIELDS", "contains", "point_distance", "prepare_obstacles",
@@ -60,7 +60,7 @@ def scratch(obs) -> np.ndarray:
     return np.empty(max(obs[2].shape[0] - 1, 1), dtype=np.int64)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def polys_in_box(lo0, lo1, hi0, hi1, obs, buf) -> int:
     """Write into ``buf`` every polygon whose closed bounding box overlaps [lo, hi]; return the
     count. Each polygon is reported once: only from the cell of the overlap's lower corner."""
@@ -86,7 +86,7 @@ def polys_in_box(lo0, lo1, hi0, hi1, obs, buf) -> int:
     return count
 
 
-@njit(**HELPER)
+@njit(**READ)
 def contains_point(x, y, obs, buf) -> bool:
     """``Obstacles.contains`` for one point: odd crossing number of some polygon whose box
     holds the point, or within 1e-12 of one of its edges (closed sets)."""
@@ -107,7 +107,7 @@ def contains_point(x, y, obs, buf) -> bool:
     return False
 
 
-@njit(**HELPER)
+@njit(**READ)
 def boundary_distance(x, y, cap, obs, buf) -> float:
     """``Obstacles.distance_to_boundary`` for one point: min(cap, distance to every edge of
     every polygon whose box meets [x - cap, x + cap]); inf without polygons."""
@@ -122,7 +122,7 @@ def boundary_distance(x, y, cap, obs, buf) -> float:
     return d
 
 
-@njit(**HELPER)
+@njit(**READ)
 def distance_one(x, y, cap, obs, buf) -> float:
     """``Obstacles.distance`` for one point: 0 inside (or on) a polygon, else the capped
     boundary distance."""
@@ -131,7 +131,7 @@ def distance_one(x, y, cap, obs, buf) -> float:
     return boundary_distance(x, y, cap, obs, buf)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def occluded(px, py, qx, qy, obs, buf) -> bool:
     """``Obstacles.segments_occluded`` for one segment: it meets a near edge (boxes overlap,
     closed test) or, crossing none, its endpoint p is inside a polygon."""
@@ -151,7 +151,7 @@ def occluded(px, py, qx, qy, obs, buf) -> bool:
     return contains_point(px, py, obs, buf)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def clearance(px, py, qx, qy, cap, clear, obs, buf) -> float:
     """``Obstacles.segment_clearance`` for one segment: min(cap, segment-segment distance to
     every edge whose box meets the segment's box grown by cap), 0 if occluded (unless

@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._grid import HELPER, JIT, cell_of, point_grid, reserve, reserve2
+from ._grid import HELPER, JIT, READ, cell_of, point_grid, reserve, reserve2
 
 __all__ = ["pairs_within", "points_near"]
 
@@ -29,7 +29,7 @@ def robot_grid(x: np.ndarray, r: float):
     return point_grid(x, r * _CELL_PAD)
 
 
-@njit(**HELPER)
+@njit(**READ)
 def neighbours(x: np.ndarray, grid, i: int, r2: float, buf: np.ndarray) -> int:
     """Write the robots j > i with |x_i - x_j|^2 <= r2 into ``buf`` (n,), ascending; return
     their count. ``grid`` from :func:`robot_grid` with radius >= sqrt(r2)."""
@@ -80,7 +80,7 @@ def pairs_within(x: np.ndarray, r: float) -> np.ndarray:
     return out[:count].copy()
 
 
-@njit(**HELPER)
+@njit(**READ)
 def sample_cells(qx: float, qy: float, r: float, sgrid):
     """Cell range (c0, c1, r0, r1) of the sample grid covering the disc of radius ``r`` about
     (qx, qy), padded so round-off cannot lose a sample at distance exactly r."""

@@ -18,7 +18,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._grid import HELPER, JIT, reserve2
+from ._grid import HELPER, JIT, READ, reserve2
 from ._primitives import edge_frame, los_gradients, los_value
 from .pairs import neighbours, robot_grid, sample_cells
 
@@ -49,7 +49,7 @@ def speed_args(speed) -> tuple[float, np.ndarray]:
     return (float(box) if box is not None else 0.0), verts
 
 
-@njit(**HELPER)
+@njit(**READ)
 def support(cx, cy, box, verts) -> float:
     """``SpeedSet.support`` of one row c: max over U of c . u."""
     if box > 0.0:
@@ -60,23 +60,31 @@ def support(cx, cy, box, verts) -> float:
     return s
 
 
-@njit(**HELPER)
-def _push(fv, iv, count, ci0, ci1, cj0, cj1, b, i, j, kind, edge, sample, drop, box, verts):
-    """Append one row unless ``drop`` and it is implied; returns (fv, iv, count)."""
+@njit(**READ)
+def _put(fv, iv, count, ci0, ci1, cj0, cj1, b, i, j, kind, edge, sample, drop, box, verts):
+    """Store one row at ``count`` (the caller reserved room) unless ``drop`` and it is implied;
+    return the new count."""
     if drop:
         s = support(ci0, ci1, box, verts)
         if j >= 0:
             s = s + support(cj0, cj1, box, verts)
         if s <= b:
-            return fv, iv, count
-    if count == fv.shape[0]:
-        fv, iv = reserve2(fv, count + 1), reserve2(iv, count + 1)
+            return count
     fv[count, 0], fv[count, 1], fv[count, 2], fv[count, 3], fv[count, 4] = ci0, ci1, cj0, cj1, b
     iv[count, 0], iv[count, 1], iv[count, 2], iv[count, 3], iv[count, 4] = i, j, kind, edge, sample
-    return fv, iv, count + 1
+    return count + 1
 
 
-@njit(**HELPER)
+@njit(**READ)
+def _cells_load(c0, c1, q0, q1, nx, start) -> int:
+    """Number of samples in the cells [c0, c1] x [q0, q1] (room to reserve before a scan)."""
+    m = 0
+    for cy in range(q0, q1 + 1):
+        m += start[cy * nx + c1 + 1] - start[cy * nx + c0]
+    return m
+
+
+@njit(**READ)
 def _los_radius(length, delta, u_max, gamma, margin, exact) -> float:
     """``barriers.los_search_radius`` for one edge."""
     big_l = max(length, 1e-9)
@@ -115,7 +123,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
     f = pts.shape[0]
     fv = np.empty((max(8 * n, 16), 5))
     iv = np.empty((fv.shape[0], 5), dtype=np.int64)
-    # typed (non-literal) constants: a literal argument would compile _push once per value
+    # typed (non-literal) constants: a literal argument would compile _put once per value
     count, none = np.int64(0), np.int64(-1)
     k_safety, k_obstacle, k_wall = np.int64(SAFETY), np.int64(OBSTACLE), np.int64(WALL)
     k_range, k_los = np.int64(RANGE), np.int64(LOS)
@@ -128,11 +136,12 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
     nbuf = np.empty(n, dtype=np.int64)
     for i in range(n):
         m = neighbours(x, grid, i, radius * radius, nbuf)
+        fv, iv = reserve2(fv, count + m), reserve2(iv, count + m)
         for t in range(m):
             j = nbuf[t]
             dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
             b = gamma * ((dx * dx + dy * dy) - r_safe * r_safe)
-            fv, iv, count = _push(fv, iv, count, -2 * dx, -2 * dy, 2 * dx, 2 * dy, b,
+            count = _put(fv, iv, count, -2 * dx, -2 * dy, 2 * dx, 2 * dy, b,
                                   i, j, k_safety, none, none, drop, box, verts)
     # robot-sample: |x_i - x_o|^2 - r_obs^2
     if f:
@@ -142,18 +151,21 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
         for i in range(n):
             xi, yi = x[i, 0], x[i, 1]
             c0, c1, q0, q1 = sample_cells(xi, yi, radius, sgrid)
+            room = count + _cells_load(c0, c1, q0, q1, nx, start)
+            fv, iv = reserve2(fv, room), reserve2(iv, room)
             for cy in range(q0, q1 + 1):
                 for g in range(cy * nx + c0, cy * nx + c1 + 1):
                     for t in range(start[g], start[g + 1]):
                         dx, dy = xi - pts[t, 0], yi - pts[t, 1]
                         d2 = dx * dx + dy * dy
                         if d2 <= r2:
-                            fv, iv, count = _push(fv, iv, count, -2 * dx, -2 * dy, zero, zero,
+                            count = _put(fv, iv, count, -2 * dx, -2 * dy, zero, zero,
                                                   gamma * (d2 - r_obs * r_obs), i, none,
                                                   k_obstacle, none, sidx[t], drop, box, verts)
     # walls, per robot: x - lo_x, y - lo_y, hi_x - x, hi_y - y (each minus r_wall) >= 0
     if wall:
         lo0, lo1, hi0, hi1 = rp[7] + r_wall, rp[8] + r_wall, rp[9] - r_wall, rp[10] - r_wall
+        fv, iv = reserve2(fv, count + 4 * n), reserve2(iv, count + 4 * n)
         for i in range(n):
             for side in range(4):
                 if side == 0:
@@ -164,14 +176,15 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
                     c0x, c0y, h = 1.0, 0.0, hi0 - x[i, 0]
                 else:
                     c0x, c0y, h = 0.0, 1.0, hi1 - x[i, 1]
-                fv, iv, count = _push(fv, iv, count, c0x, c0y, zero, zero, gamma * h,
+                count = _put(fv, iv, count, c0x, c0y, zero, zero, gamma * h,
                                       i, none, k_wall, none, none, drop, box, verts)
     # range: r_comm^2 - |d|^2 for every enforced edge
+    fv, iv = reserve2(fv, count + edges.shape[0]), reserve2(iv, count + edges.shape[0])
     for e in range(edges.shape[0]):
         i, j = edges[e, 0], edges[e, 1]
         dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
         b = gamma * (r_comm * r_comm - (dx * dx + dy * dy)) - range_margin
-        fv, iv, count = _push(fv, iv, count, 2 * dx, 2 * dy, -2 * dx, -2 * dy, b,
+        count = _put(fv, iv, count, 2 * dx, 2 * dy, -2 * dx, -2 * dy, b,
                               i, j, k_range, np.int64(e), none, drop, box, verts)
     # LOS: s^T Q s - 1 for the samples within each edge's search radius
     if los and f and edges.shape[0]:
@@ -190,6 +203,8 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
             p0x, p0y, length, ex, ey = edge_frame(x[i, 0], x[i, 1], x[j, 0], x[j, 1])
             inv_d2 = 1.0 / (delta_e[e] * delta_e[e])
             c0, c1, q0, q1 = sample_cells(p0x, p0y, radius_e[e], sgrid)
+            room = count + _cells_load(c0, c1, q0, q1, nx, start)
+            fv, iv = reserve2(fv, room), reserve2(iv, room)
             for cy in range(q0, q1 + 1):
                 for g in range(cy * nx + c0, cy * nx + c1 + 1):
                     for t in range(start[g], start[g + 1]):
@@ -200,7 +215,7 @@ def barrier_rows(x: np.ndarray, edges: np.ndarray, delta_e: np.ndarray, margin_e
                             continue
                         h, a, bb, big_l = los_value(sx, sy, length, ex, ey, inv_d2)
                         gix, giy, gjx, gjy = los_gradients(a, bb, big_l, ex, ey, inv_d2, exact)
-                        fv, iv, count = _push(fv, iv, count, -gix, -giy, -gjx, -gjy,
+                        count = _put(fv, iv, count, -gix, -giy, -gjx, -gjy,
                                               gamma * h - margin_e[e], i, j, k_los, np.int64(e),
                                               sidx[t], drop, box, verts)
     return _split(fv, iv, count)
