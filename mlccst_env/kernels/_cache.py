@@ -45,11 +45,13 @@ def invalidate_stale(dispatcher) -> bool:
     except OSError:
         pass
     removed = False
-    for name in (os.listdir(path) if os.path.isdir(path) else []):
-        if name.endswith((".nbi", ".nbc")):
-            with contextlib.suppress(OSError):
-                os.remove(os.path.join(path, name))
-                removed = True
+    names = os.listdir(path) if os.path.isdir(path) else []
+    for ext in (".nbi", ".nbc"):  # indexes first: a process then sees a miss, not a lost file
+        for name in names:
+            if name.endswith(ext):
+                with contextlib.suppress(OSError):
+                    os.remove(os.path.join(path, name))
+                    removed = True
     with contextlib.suppress(OSError):
         tmp = f"{stamp}.{os.getpid()}"
         with open(tmp, "w") as fh:
