@@ -421,6 +421,33 @@ def test_violations_at_the_tolerance_boundaries(offset):
                                       filt._violations(xs, t))
 
 
+@pytest.mark.parametrize("n", [1, 2, 9])
+def test_filter_stages_without_obstacles(n):
+    ws = np.array([[0.0, 0.0], [1.0, 1.0]])
+    filt = MLCCSTFilter(Obstacles.empty(), np.zeros(n, dtype=int), workspace=ws)
+    p = filt.params
+    obs, sgrid = packed_for(filt)
+    vp = K.verify_params(p.r_safe, p.r_obs, p.r_wall, p.r_comm, GEOM_TOL, ws)
+    rng = np.random.default_rng(n)
+    x = rng.uniform(0.1, 0.9, (n, 2))
+    x[-1] = x[0]  # coincident robots (n = 1: the same robot)
+    want = filt._candidates(x)
+    edges, delta, pen, _ = K.candidate_graph(x, p.r_comm, obs, sgrid, True, 0.05, 0.9,
+                                             filt.delta_floor, p.delta)
+    np.testing.assert_array_equal(edges, want.edges)
+    np.testing.assert_array_equal(delta, want.delta)
+    np.testing.assert_array_equal(pen, want.penalised)
+    tree = edges[: n - 1].copy()
+    np.testing.assert_array_equal(K.violations(x, tree, obs, vp, True, True),
+                                  filt._violations(x, tree))
+    u = rng.normal(0, 1.0, x.shape)
+    step, k, failed = K.verify_step(x, u, tree, obs, vp, True, True, p.dt, p.max_backtracks)
+    w_step, w_k, w_failed = filt._verify(x, u, tree)
+    assert k == w_k
+    np.testing.assert_array_equal(step, w_step)
+    np.testing.assert_array_equal(tree[failed], w_failed)
+
+
 def test_violations_flag_every_kind():
     obs = K.prepare_obstacles(OBSTACLES["unit_box"])
     vp = K.verify_params(0.04, 0.04, 0.0, 0.5, GEOM_TOL, np.array([[-2.0, -2.0], [3.0, 3.0]]))
