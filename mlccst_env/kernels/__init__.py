@@ -24,18 +24,27 @@ Modules (one job each):
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
 ``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
 ``vp = verify_params(...)``. These are plain tuples / arrays (a namedtuple argument costs
-~0.7 us more per call).
+~0.7 us more per call). Per call: a tuple argument costs ~0.45 us of dispatch, every returned
+array ~0.35 us (``barrier_rows`` returns eight).
 
-Inputs must be C-contiguous float64 (points, ``(n, 2)``) and int64 (edges, ``(E, 2)``):
-numba compiles one specialisation per argument type, so a float32, Fortran-ordered or sliced
-array silently triggers a fresh compile (seconds) instead of an error.
+Inputs must be C-contiguous, writable float64 (points ``(n, 2)``, per-edge ``(E,)``) and int64
+(edges ``(E, 2)``): numba compiles one specialisation per argument type, so a float32,
+Fortran-ordered, sliced or read-only array (``Obstacles`` arrays and ``Scenario.workspace`` are
+read-only; the packers copy them) silently triggers a fresh compile (seconds), not an error.
+Kernels hold no state and release the GIL, so they are thread-safe.
 
-Cold JIT: see ``benchmarks/bench_kernels.py`` (the report of the kernels branch has the
-figures). The on-disk cache lives in ``mlccst_env/kernels/__pycache__`` (or under
-``NUMBA_CACHE_DIR``). Numba keys a cached function on its own source file only, so a kernel
-that inlined an edited helper of another module would load stale: importing this package
-compares a hash of all its sources with a stamp in the cache directory and clears the
-directory's ``.nbi`` / ``.nbc`` files when they differ (``_cache``).
+Cold JIT (``benchmarks/bench_kernels.py``, 2 shared cores under load ~3): compiling the three
+kernels of one filter call (``candidate_graph``, ``barrier_rows``, ``verify_step``) takes
+11-15 s wall (~10 s CPU) the first time on a machine, the other kernels 4-8 s more; with the
+on-disk cache warm the same first calls take 0.03-0.06 s (plus ~0.2 s to import numba).
+``python -m mlccst_env.kernels`` (module ``warmup``) compiles everything once; run it at
+install time so ``make demo`` never compiles.
+The cache lives in ``mlccst_env/kernels/__pycache__`` (or under ``NUMBA_CACHE_DIR``); parallel
+processes (pytest-xdist) may compile concurrently, numba writes cache files atomically. Numba
+keys a cached function on its own source file only, so a kernel that inlined an edited helper
+of another module would load stale: importing this package compares a hash of all its sources
+with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc`` files when
+they differ (``_cache``).
 """
 
 from ._cache import invalidate_stale
