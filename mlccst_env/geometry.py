@@ -5,8 +5,9 @@ closed sets: a segment that touches an obstacle's boundary counts as occluded, a
 the boundary is at distance 0.
 
 The central object is :class:`Obstacles`, an immutable set of simple polygons with their edges
-stacked once into arrays ``edge_start`` / ``edge_end`` of shape (E, 2), so every query is one
-broadcast over (queries x edges).
+stacked once into arrays ``edge_start`` / ``edge_end`` of shape (E, 2). Its queries run as
+compiled kernels (:mod:`mlccst_env.kernels`, one pass, polygon boxes as a prefilter); their
+numpy oracles are in ``tests/oracles.py``.
 """
 
 from __future__ import annotations
@@ -34,8 +35,9 @@ GEOM_TOL = 1e-9
 
 
 def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:
-    """Return ``x`` as a finite float array of shape (n, 2) or raise :class:`InputError`."""
-    a = np.asarray(x, dtype=float)
+    """Return ``x`` as a finite C-contiguous float64 array of shape (n, 2) (the layout the
+    compiled kernels take) or raise :class:`InputError`."""
+    a = np.ascontiguousarray(x, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 2 or (n is not None and a.shape[0] != n):
         want = f"({n}, 2)" if n is not None else "(n, 2)"
         raise InputError(f"{name} must have shape {want}, got {a.shape}")
@@ -43,6 +45,24 @@ def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:
         bad = np.argwhere(~np.isfinite(a))[0]
         raise InputError(f"{name} has a non-finite entry at index {tuple(int(v) for v in bad)}")
     return a
+
+
+def _points(x) -> np.ndarray:
+    """``x`` as the C-contiguous float64 (n, 2) array the kernels are compiled for."""
+    return np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+
+
+_KERNELS = None
+
+
+def _kernels():
+    """The compiled kernel package (imported on first use: it loads numba)."""
+    global _KERNELS
+    if _KERNELS is None:
+        from . import kernels
+
+        _KERNELS = kernels
+    return _KERNELS
 
 
 def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -217,78 +237,43 @@ class Obstacles:
         t = (np.arange(len(edge_of)) - first[edge_of]) / pieces[edge_of]
         return a[edge_of] + t[:, None] * (b - a)[edge_of]
 
-    # ------------------------------------------------------------------ candidate pairs
-    def _pairs_by_box(self, lo: np.ndarray, hi: np.ndarray):
-        """(query index (P,), polygon-edge index (P,)) for every edge of every polygon whose
-        bounding box overlaps the query box [lo_s, hi_s] (two-level: polygons, then edges)."""
-        plo, phi = self.bounds()
-        hit = ((lo[:, None, 0] <= phi[None, :, 0]) & (hi[:, None, 0] >= plo[None, :, 0])
-               & (lo[:, None, 1] <= phi[None, :, 1]) & (hi[:, None, 1] >= plo[None, :, 1]))
-        qi, k = np.nonzero(hit)
-        counts = self.offsets[k + 1] - self.offsets[k]
-        qi = np.repeat(qi, counts)
-        start = np.repeat(self.offsets[k] - np.concatenate([[0], np.cumsum(counts)[:-1]]),
-                          counts)
-        return qi, start + np.arange(len(qi))
+    # ------------------------------------------------------------------ compiled queries
+    def kernel_arrays(self) -> tuple:
+        """The packed arrays the compiled kernels take (built once per obstacle set; see
+        :func:`mlccst_env.kernels.prepare_obstacles`)."""
+        cached = self.__dict__.get("_kernel_arrays")
+        if cached is None:
+            cached = _kernels().prepare_obstacles(self)
+            self.__dict__["_kernel_arrays"] = cached  # frozen dataclass: a private cache entry
+        return cached
 
     # ------------------------------------------------------------------ point queries
     def contains(self, x: np.ndarray) -> np.ndarray:
-        """Bool (n,): point lies in the closed union of the polygons (crossing-number test)."""
-        x = np.asarray(x, dtype=float).reshape(-1, 2)
-        if self.num_polygons == 0:
-            return np.zeros(len(x), dtype=bool)
-        qi, ei = self._pairs_by_box(x, x)
-        a, b = self.edge_start[ei], self.edge_end[ei]
-        px, py = x[qi, 0], x[qi, 1]
-        straddle = (a[:, 1] > py) != (b[:, 1] > py)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            xint = a[:, 0] + (py - a[:, 1]) * (b[:, 0] - a[:, 0]) / (b[:, 1] - a[:, 1])
-        crossing = straddle & (px < xint)
-        counts = np.zeros((len(x), self.num_polygons), dtype=np.int64)
-        np.add.at(counts, (qi, self.edge_polygon[ei]), crossing.astype(np.int64))
-        inside = np.any(counts % 2 == 1, axis=1)
-        on_edge = np.zeros(len(x), dtype=bool)
-        on_edge[qi[point_segment_distance(x[qi], a, b) <= 1e-12]] = True
-        return inside | on_edge
-
-    def distance_to_boundary(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
-        """Distance (n,) from each point to the nearest polygon edge, or ``cap`` where that is
-        at least ``cap`` (then only edges within ``cap`` are looked at); inf without obstacles."""
-        x = np.asarray(x, dtype=float).reshape(-1, 2)
-        if self.num_polygons == 0:
-            return np.full(len(x), np.inf)
-        if np.isfinite(cap):
-            qi, ei = self._pairs_by_box(x - cap, x + cap)
-        else:
-            qi, ei = (a.ravel() for a in np.meshgrid(np.arange(len(x)),
-                                                     np.arange(len(self.edge_start)),
-                                                     indexing="ij"))
-        d = np.full(len(x), cap, dtype=float)
-        np.minimum.at(d, qi, point_segment_distance(x[qi], self.edge_start[ei], self.edge_end[ei]))
-        return d
+        """Bool (n,): point lies in the closed union of the polygons (crossing number, and
+        within 1e-12 of an edge counts as on it)."""
+        return _kernels().contains(_points(x), self.kernel_arrays())
 
     def distance(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
         """Exact distance (n,) from each point to the union of the polygons (0 inside), or
-        ``cap`` where it is at least ``cap`` (fast for a small cap: only near edges are used)."""
-        x = np.asarray(x, dtype=float).reshape(-1, 2)
-        d = self.distance_to_boundary(x, cap)
-        return np.where(self.contains(x), 0.0, d)
+        ``cap`` where it is at least ``cap`` (fast for a small cap: only near edges are used);
+        inf without obstacles."""
+        return _kernels().point_distance(_points(x), self.kernel_arrays(), float(cap))
 
     def signed_distance(self, x: np.ndarray, cap: float = np.inf) -> np.ndarray:
         """Signed distance (n,) to the union of the polygons: the exact distance outside, minus
         the depth (distance to the boundary) inside; ``cap`` where it is at least ``cap``
-        (the depth inside is only exact up to ``cap`` as well, then ``-cap``)."""
-        x = np.asarray(x, dtype=float).reshape(-1, 2)
-        d = self.distance_to_boundary(x, cap)
-        return np.where(self.contains(x), -d, d)
+        (the depth inside is only exact up to ``cap`` as well, then ``-cap``); inf without
+        obstacles."""
+        return _kernels().signed_distance(_points(x), self.kernel_arrays(), float(cap))
 
     def nearest_boundary_point(self, x: np.ndarray) -> np.ndarray:
         """The nearest point (n, 2) on any polygon edge to each point of ``x`` (n, 2)
-        (``x`` itself without obstacles)."""
+        (``x`` itself without obstacles). Plain numpy over every edge: for the rare paths
+        (recovery from unsafe states, stress policies), not the per-step ones."""
         x = np.asarray(x, dtype=float).reshape(-1, 2)
         if self.num_polygons == 0 or len(x) == 0:
             return x.copy()
-        a, b = self.edge_start[None], self.edge_end[None]  # (1, E, 2): a few edges per query
+        a, b = self.edge_start[None], self.edge_end[None]
         ab = b - a
         t = np.clip(((x[:, None] - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), _EPS), 0, 1)
         proj = a + t[..., None] * ab
@@ -296,36 +281,10 @@ class Obstacles:
         return proj[np.arange(len(x)), k]
 
     # ------------------------------------------------------------------ segment queries
-    def near_edges(self, p: np.ndarray, q: np.ndarray, pad: float = 0.0):
-        """Pairs (segment index (P,), polygon-edge index (P,)) whose bounding boxes, the
-        segment's grown by ``pad``, overlap: the only edges a segment query has to look at."""
-        lo = np.minimum(p, q) - pad
-        hi = np.maximum(p, q) + pad
-        si, ei = self._pairs_by_box(lo, hi)
-        a, b = self.edge_start[ei], self.edge_end[ei]
-        elo, ehi = np.minimum(a, b), np.maximum(a, b)
-        keep = np.all((lo[si] <= ehi) & (hi[si] >= elo), axis=1)
-        return si[keep], ei[keep]
-
     def segments_occluded(self, p: np.ndarray, q: np.ndarray) -> np.ndarray:
-        """Bool (S,): the closed segment [p_s, q_s] meets some polygon.
-
-        A segment meets a simple polygon iff it crosses or touches the polygon's boundary, or
-        lies wholly inside it (then its endpoint is inside). ``p, q`` are (S, 2).
-        """
-        p = np.asarray(p, dtype=float).reshape(-1, 2)
-        q = np.asarray(q, dtype=float).reshape(-1, 2)
-        if self.num_polygons == 0 or len(p) == 0:
-            return np.zeros(len(p), dtype=bool)
-        si, ei = self.near_edges(p, q)
-        crossing = segments_intersect(p[si], q[si], self.edge_start[ei], self.edge_end[ei])
-        hit = np.zeros(len(p), dtype=bool)
-        hit[si[crossing]] = True
-        # no boundary crossing: the segment is inside a polygon iff its endpoint is
-        rest = ~hit
-        if np.any(rest):
-            hit[rest] = self.contains(p[rest])
-        return hit
+        """Bool (S,): the closed segment [p_s, q_s] meets some polygon (crosses or touches a
+        boundary, or lies inside a polygon). ``p, q`` are (S, 2)."""
+        return _kernels().segments_occluded(_points(p), _points(q), self.kernel_arrays())
 
     def segment_clearance(self, p: np.ndarray, q: np.ndarray, cap: float = np.inf,
                           clear: bool = False) -> np.ndarray:
@@ -333,22 +292,8 @@ class Obstacles:
         occluded), or ``cap`` where it is at least ``cap`` (only edges within ``cap`` of the
         segment's bounding box are looked at, which is what makes a finite cap fast).
         ``clear=True`` promises the segments are known to be occlusion-free (skips that test)."""
-        p = np.asarray(p, dtype=float).reshape(-1, 2)
-        q = np.asarray(q, dtype=float).reshape(-1, 2)
-        if self.num_polygons == 0:
-            return np.full(len(p), cap)
-        if np.isfinite(cap):
-            si, ei = self.near_edges(p, q, pad=cap)
-        else:
-            si, ei = (a.ravel() for a in np.meshgrid(np.arange(len(p)),
-                                                     np.arange(len(self.edge_start)),
-                                                     indexing="ij"))
-        dist = segment_segment_distance(p[si], q[si], self.edge_start[ei], self.edge_end[ei])
-        d = np.full(len(p), cap, dtype=float)
-        np.minimum.at(d, si, dist)
-        if clear:
-            return d
-        return np.where(self.segments_occluded(p, q), 0.0, d)
+        return _kernels().segment_clearance(_points(p), _points(q), self.kernel_arrays(),
+                                            float(cap), bool(clear))
 
 
 def box(lo: Sequence[float], hi: Sequence[float]) -> np.ndarray:

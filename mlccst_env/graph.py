@@ -11,9 +11,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
-from scipy.spatial import cKDTree
 
-from .geometry import Obstacles
+from .geometry import Obstacles, _kernels, _points
 
 __all__ = [
     "algebraic_connectivity",
@@ -28,22 +27,14 @@ __all__ = [
 
 
 def range_edges(x: np.ndarray, r_comm: float) -> np.ndarray:
-    """Pairs (E, 2) with ``|x_i - x_j| <= r_comm`` (neighbour search, no all-pairs matrix)."""
-    if len(x) < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs = cKDTree(x).query_pairs(r_comm, output_type="ndarray").astype(np.int64)
-    if len(pairs) == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    pairs.sort(axis=1)
-    return pairs[np.lexsort((pairs[:, 1], pairs[:, 0]))]
+    """Pairs (E, 2) with ``|x_i - x_j| <= r_comm`` (a compiled grid search, O(N))."""
+    return _kernels().pairs_within(_points(x), float(r_comm))
 
 
 def los_edges(x: np.ndarray, obstacles: Obstacles, r_comm: float) -> np.ndarray:
-    """Edges (E, 2) of the LOS graph: within ``r_comm`` and not occluded (exact test)."""
-    e = range_edges(x, r_comm)
-    if len(e) == 0 or obstacles.num_polygons == 0:
-        return e
-    return e[~obstacles.segments_occluded(x[e[:, 0]], x[e[:, 1]])]
+    """Edges (E, 2) of the LOS graph: within ``r_comm`` and not occluded (exact test), in one
+    compiled pass."""
+    return _kernels().candidate_edges(_points(x), float(r_comm), obstacles.kernel_arrays(), True)
 
 
 def laplacian(n: int, edges: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:

@@ -117,8 +117,15 @@ def test_a_failing_backend_is_a_result_not_an_exception(monkeypatch, fault):
             x[0] = np.nan
         return QPSolution(x, "solved")
 
+    def broken_raw(H, q, A, bupper, blower):  # the working-set path's direct daqp call
+        return broken(H, q, A, bupper, None, blower, "daqp", None)
+
     monkeypatch.setattr(backends, "_backend", broken)
+    monkeypatch.setattr(backends, "_daqp_raw", broken_raw)
     sol = backends.solve_qp(np.eye(4), np.zeros(4), None, None, None, None, "daqp")
+    assert sol.status == "failed" and sol.x is None and sol.message
+    z = np.zeros((0, 4))
+    sol = backends.solve_daqp_bounds(np.eye(4), np.zeros(4), z, np.ones(4), -np.ones(4))
     assert sol.status == "failed" and sol.x is None and sol.message
     filt = MLCCSTFilter(Obstacles.empty(), [0, 0])  # two robots about to collide: QP needed
     u, rep = filt(np.array([[0.0, 0.0], [0.05, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))

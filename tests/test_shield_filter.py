@@ -48,7 +48,7 @@ def test_pruned_and_unpruned_give_the_same_u(speed_limit, derivative):
         np.testing.assert_allclose(u1, u2, atol=1e-5)
         # u1 satisfies every unpruned row and the speed limit
         graph = candidate_graph(x, full.setup)
-        tree = select_tree(x, u_hat, graph, full.groups, full.setup)
+        tree, _ = select_tree(x, u_hat, graph, full.groups, full.setup)
         state = RobotState.of(x, None, full.dynamics)
         base = check_state(x, tree[:0], full.setup)
         rows = problem_rows(state, tree, graph.thickness_of(tree), full.setup, base).rows

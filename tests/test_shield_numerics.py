@@ -3,15 +3,16 @@
 import itertools
 
 import numpy as np
+import oracles as O
 import pytest
+from oracles import los_weights
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import minimum_spanning_tree
 
 from mlccst_env.graph import is_connected, subgraph_edges
-from mlccst_env.shield import barriers as B
 from mlccst_env.shield.ellipsoid import ellipsoid_matrix, los_barrier
 from mlccst_env.shield.speed import SpeedSet
-from mlccst_env.shield.tree import los_weights, spanning_tree
+from mlccst_env.shield.tree import spanning_tree
 
 
 def khachiyan_mvee(points, tol=1e-10, max_iter=200000):
@@ -68,17 +69,17 @@ def test_every_barrier_row_is_the_time_derivative_of_its_h():
         np.testing.assert_allclose(rows.residual(u), _fd(h_fn, x, u) + gamma * h_fn(x) - m,
                                    rtol=1e-6, atol=1e-7)
 
-    safety = B.safety_rows(x, 0.1, gamma, 0.2, prune=False)
+    safety = O.safety_rows(x, 0.1, gamma, 0.2, prune=False)
     check(safety, lambda y: ((y[safety.i] - y[safety.j]) ** 2).sum(1) - 0.01)
-    obst = B.obstacle_rows(x, samples, 0.1, gamma, 0.2, prune=False)
+    obst = O.obstacle_rows(x, samples, 0.1, gamma, 0.2, prune=False)
     o_of = np.tile(np.arange(len(samples)), n)
     check(obst, lambda y: ((y[obst.i] - samples[o_of]) ** 2).sum(1) - 0.01)
-    walls = B.wall_rows(x, ws[0] + 0.05, ws[1] - 0.05, gamma)
+    walls = O.wall_rows(x, ws[0] + 0.05, ws[1] - 0.05, gamma)
     check(walls, lambda y: np.concatenate([y - ws[0] - 0.05, ws[1] - 0.05 - y], 1).ravel())
-    rng_rows = B.range_rows(x, edges, 1.5, gamma, margin=0.01)
+    rng_rows = O.range_rows(x, edges, 1.5, gamma, margin=0.01)
     check(rng_rows, lambda y: 1.5**2 - ((y[edges[:, 0]] - y[edges[:, 1]]) ** 2).sum(1))
     delta = np.array([0.05, 0.1, 0.2])
-    los = B.los_rows(x, edges, delta, samples, gamma, 0.2, np.zeros(3), "exact", prune=False)
+    los = O.los_rows(x, edges, delta, samples, gamma, 0.2, np.zeros(3), "exact", prune=False)
 
     def h_los(y):
         xo = samples[np.tile(np.arange(9), 3)]

@@ -30,6 +30,9 @@ the body velocity becomes, in u, ``(h h^T c_i) . u_i + (h h^T c_j) . u_j <= b``,
 rows stay exact in discrete time. Bodies move no faster than the points, so the pruning radii
 hold as they are.
 
+The rows are built by one compiled kernel, :func:`mlccst_env.kernels.barrier_rows` (its numpy
+oracle, a builder per row kind, is in ``tests/oracles.py``).
+
 Pruning: a row is implied by the speed limit when ``max_{u in U} c_i^T u_i + c_j^T u_j <= b``
 (support function of U), and is dropped: the feasible set, hence the QP's solution, does not
 change. The neighbour searches use radii outside of which every row is provably implied, so
@@ -48,13 +51,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from .ellipsoid import edge_frames, los_barrier
 from .speed import SpeedSet
 
-__all__ = ["HARD_KINDS", "KIND_NAMES", "Rows", "body_rows", "build_rows", "los_rows",
-           "obstacle_rows", "range_rows", "safety_rows", "wall_rows"]
+__all__ = ["HARD_KINDS", "KIND_NAMES", "Rows", "body_rows", "build_rows"]
 
 SAFETY, OBSTACLE, WALL, RANGE, LOS, RECOVERY = 0, 1, 2, 3, 4, 5
 KIND_NAMES = ("safety", "obstacle", "wall", "range", "los", "recovery")
@@ -123,113 +123,6 @@ class Rows:
     def counts(self) -> dict[str, int]:
         c = np.bincount(self.kind, minlength=len(KIND_NAMES))
         return dict(zip(KIND_NAMES, c.tolist(), strict=True))
-
-
-# ---------------------------------------------------------------------- radii for pruning
-def _pair_radius(u_max, gamma, r):
-    return (4 * u_max + np.sqrt(16 * u_max**2 + 4 * gamma**2 * r**2)) / (2 * gamma)
-
-
-def _point_radius(u_max, gamma, r):
-    return (2 * u_max + np.sqrt(4 * u_max**2 + 4 * gamma**2 * r**2)) / (2 * gamma)
-
-
-def los_search_radius(length, delta, u_max, gamma, margin, derivative):
-    """Radius (E,) around each edge midpoint outside which every LOS row is implied."""
-    L = np.maximum(length, 1e-9)
-    C = 2 * u_max * np.maximum(2.0 / L, 1.0 / delta)
-    K = 0.0 if derivative == "paper" else 2 * u_max * (2.0 / L + 0.5 / delta + 2 * delta / L**2)
-    a = gamma - K
-    with np.errstate(divide="ignore", invalid="ignore"):
-        rho = (C + np.sqrt(C**2 + 4 * a * (gamma + margin))) / (2 * a)
-    rho = np.where(a > 0, rho, np.inf)
-    return rho * np.maximum(0.5 * L, delta)
-
-
-# ---------------------------------------------------------------------- row builders
-def safety_rows(x, r_safe, gamma, u_max, prune: bool) -> Rows:
-    """Robot-robot rows for every pair (pairs beyond the pruning radius never built)."""
-    n = len(x)
-    if prune:
-        pairs = cKDTree(x).query_pairs(_pair_radius(u_max, gamma, r_safe), output_type="ndarray")
-        pairs = pairs.reshape(-1, 2)
-    else:
-        pairs = np.stack(np.triu_indices(n, k=1), axis=1)
-    i, j = pairs[:, 0], pairs[:, 1]
-    d = x[i] - x[j]
-    h = (d * d).sum(1) - r_safe**2
-    return Rows.make(i, -2 * d, j, 2 * d, gamma * h, SAFETY)
-
-
-def obstacle_rows(x, samples, r, gamma, u_max, prune: bool, sample_tree=None) -> Rows:
-    """Robot-to-boundary-sample rows (only samples within the pruning radius when pruning)."""
-    n, f = len(x), len(samples)
-    if f == 0:
-        return Rows.concat([])
-    if prune:
-        tree = sample_tree if sample_tree is not None else cKDTree(samples)
-        m = cKDTree(x).sparse_distance_matrix(
-            tree, _point_radius(u_max, gamma, r), output_type="ndarray"
-        )
-        i, o = m["i"].astype(np.int64), m["j"].astype(np.int64)
-    else:
-        i, o = (a.ravel() for a in np.meshgrid(np.arange(n), np.arange(f), indexing="ij"))
-    d = x[i] - samples[o]
-    h = (d * d).sum(1) - r**2
-    return Rows.make(i, -2 * d, None, None, gamma * h, OBSTACLE)
-
-
-def wall_rows(x, lo, hi, gamma) -> Rows:
-    """Four rows per robot keeping it inside the box [lo, hi] (each (2,)): the workspace
-    shrunk by ``r_wall`` (:func:`mlccst_env.world.inner_box`)."""
-    n = len(x)
-    i = np.repeat(np.arange(n), 4)
-    eye = np.array([[-1.0, 0.0], [0.0, -1.0], [1.0, 0.0], [0.0, 1.0]])
-    c = np.tile(eye, (n, 1))
-    h = np.concatenate([x - lo, hi - x], axis=1).ravel()
-    return Rows.make(i, c, None, None, gamma * h, WALL)
-
-
-def range_rows(x, edges, r_comm, gamma, margin) -> Rows:
-    """Range rows for enforced edges (E, 2)."""
-    i, j = edges[:, 0], edges[:, 1]
-    d = x[i] - x[j]
-    h = r_comm**2 - (d * d).sum(1)
-    return Rows.make(i, 2 * d, j, -2 * d, gamma * h - margin, RANGE, np.arange(len(edges)))
-
-
-def los_rows(
-    x, edges, delta_e, samples, gamma, u_max, margin_e, derivative, prune: bool, sample_tree=None
-) -> Rows:
-    """LOS rows for enforced edges (E, 2) with per-edge thickness ``delta_e`` (E,).
-
-    ``margin_e`` (E,) is each edge's constant m_los. Rows for (edge, sample) pairs outside the
-    edge's search radius are never built when pruning.
-    """
-    e_count, f = len(edges), len(samples)
-    if e_count == 0 or f == 0:
-        return Rows.concat([])
-    xi, xj = x[edges[:, 0]], x[edges[:, 1]]
-    p0, length, _, _ = edge_frames(xi, xj)
-    if prune:
-        radius = los_search_radius(length, delta_e, u_max, gamma, margin_e, derivative)
-        tree = sample_tree if sample_tree is not None else cKDTree(samples)
-        finite = np.isfinite(radius)
-        r_max = float(radius[finite].max()) if np.any(finite) else 0.0
-        m = cKDTree(p0).sparse_distance_matrix(tree, r_max, output_type="ndarray")
-        e_idx, o = m["i"].astype(np.int64), m["j"].astype(np.int64)
-        keep = m["v"] <= radius[e_idx]
-        e_idx, o = e_idx[keep], o[keep]
-        if not np.all(finite):  # edges with no finite radius see every sample
-            fin = finite[e_idx]
-            inf_e = np.flatnonzero(~finite)
-            e_idx = np.concatenate([e_idx[fin], np.repeat(inf_e, f)])
-            o = np.concatenate([o[fin], np.tile(np.arange(f), len(inf_e))])
-    else:
-        e_idx, o = (a.ravel() for a in np.meshgrid(np.arange(e_count), np.arange(f), indexing="ij"))
-    h, gi, gj = los_barrier(samples[o], xi[e_idx], xj[e_idx], delta_e[e_idx], derivative)
-    b = gamma * h - margin_e[e_idx]
-    return Rows.make(edges[e_idx, 0], -gi, edges[e_idx, 1], -gj, b, LOS, e_idx)
 
 
 def body_rows(rows: Rows, dirs: np.ndarray) -> Rows:

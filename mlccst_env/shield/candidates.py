@@ -12,10 +12,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from ..graph import range_edges
-from .ellipsoid import los_barrier
+from .. import kernels as K
 from .setup import FilterSetup
 
 __all__ = ["CandidateGraph", "candidate_graph", "edge_thickness", "rows_in"]
@@ -28,10 +26,6 @@ class CandidateGraph:
     edges: np.ndarray
     delta: np.ndarray
     penalised: np.ndarray
-
-    def __post_init__(self):
-        for name in ("edges", "delta", "penalised"):
-            getattr(self, name).setflags(write=False)
 
     def __len__(self) -> int:
         return len(self.edges)
@@ -47,15 +41,12 @@ class CandidateGraph:
 
 
 def candidate_graph(x: np.ndarray, setup: FilterSetup) -> CandidateGraph:
-    """The candidate graph at positions x (N, 2) (module docstring)."""
-    lim = setup.limits
-    edges = range_edges(x, lim.r_comm)
-    if not setup.uses_los:
-        z = np.zeros(len(edges))
-        return CandidateGraph(edges, z + setup.params.delta, z.astype(bool))
-    occluded = setup.obstacles.segments_occluded(x[edges[:, 0]], x[edges[:, 1]])
-    edges = edges[~occluded]
-    delta, penalised = edge_thickness(x, edges, setup)
+    """The candidate graph at positions x (N, 2) (module docstring), in one compiled pass
+    (:func:`mlccst_env.kernels.candidate_graph`)."""
+    p = setup.params
+    edges, delta, penalised, _ = K.candidate_graph(
+        x, setup.limits.r_comm, setup.kernel_obstacles, setup.kernel_samples, setup.uses_los,
+        p.delta / p.clearance_fraction, p.clearance_fraction, setup.delta_floor, p.delta)
     return CandidateGraph(edges, delta, penalised)
 
 
@@ -69,30 +60,13 @@ def edge_thickness(x: np.ndarray, edges: np.ndarray,
     see an obstacle corner through, about 2 cm by default) no boundary sample is inside;
     only those clamped edges are tested sample by sample. An edge with a sample inside is
     penalised (the paper's epsilon): ranked last in its block, and its LOS rows push the
-    segment away from that sample.
+    segment away from that sample. (Compiled: :func:`mlccst_env.kernels.edge_thickness`.)
     """
     p = setup.params
-    if len(edges) == 0 or setup.sample_tree is None:
-        return np.full(len(edges), p.delta), np.zeros(len(edges), dtype=bool)
-    xi, xj = x[edges[:, 0]], x[edges[:, 1]]
-    cap = p.delta / p.clearance_fraction  # larger clearances give delta anyway
-    clearance = setup.obstacles.segment_clearance(xi, xj, cap=cap, clear=setup.uses_los)
-    thin = p.clearance_fraction * clearance
-    delta = np.clip(thin, setup.delta_floor, p.delta)
-    penalised = np.zeros(len(edges), dtype=bool)
-    clamped = np.flatnonzero(thin < setup.delta_floor)
-    if len(clamped):
-        p0 = 0.5 * (xi[clamped] + xj[clamped])
-        reach = np.maximum(0.5 * np.linalg.norm(xj[clamped] - xi[clamped], axis=1),
-                           delta[clamped])
-        m = cKDTree(p0).sparse_distance_matrix(setup.sample_tree, float(reach.max()),
-                                               output_type="ndarray")
-        e_idx, o = m["i"].astype(np.int64), m["j"].astype(np.int64)
-        keep = m["v"] <= reach[e_idx]
-        e_idx, o = clamped[e_idx[keep]], o[keep]
-        if len(e_idx):
-            h, _, _ = los_barrier(setup.samples[o], xi[e_idx], xj[e_idx], delta[e_idx])
-            penalised[e_idx[h < 0]] = True
+    _, delta, penalised = K.edge_thickness(
+        x, np.ascontiguousarray(edges, dtype=np.int64), setup.kernel_obstacles,
+        setup.kernel_samples, p.delta / p.clearance_fraction, p.clearance_fraction,
+        setup.delta_floor, p.delta, setup.uses_los)
     return delta, penalised
 
 

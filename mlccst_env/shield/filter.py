@@ -47,7 +47,7 @@ from .report import ShieldReport, make_report
 from .rows import hold_connectivity, problem_rows
 from .setup import FilterSetup
 from .tree import select_tree
-from .verify import StateCheck, check_state, edge_failures, verify_step
+from .verify import StateCheck, base_check, edge_failures, verify_step
 
 __all__ = ["MLCCSTFilter", "ShieldReport"]
 
@@ -117,6 +117,7 @@ class MLCCSTFilter:
         self.groups = g.astype(np.int64)
         self.n = len(g)
         self.num_groups = int(g.max()) + 1
+        self._sizes = np.bincount(self.groups, minlength=self.num_groups)
         self.uses_los = method in ("mlccst", "fixed")
         self.dynamics = make_dynamics(dynamics or "single_integrator")
         self.setup = FilterSetup.build(obstacles, self.limits, params, self.uses_los, workspace,
@@ -170,13 +171,16 @@ class MLCCSTFilter:
             return u_hat.copy(), make_report(self.method, "unfiltered", u_hat, u_hat, empty,
                                              empty, self.groups, self.speed, t0)
         c = state.bodies
-        base = check_state(c, empty, self.setup)
+        base = base_check(c, self.setup)
         graph = candidate_graph(c, self.setup)
         t1 = time.perf_counter()
         tree, delta, broken = self._tree(c, state.body_velocity(u_hat), graph)
-        broken_edges = tree[broken]
+        if broken is None:
+            broken_edges, live, live_delta = empty, tree, delta
+        else:
+            broken_edges, live, live_delta = tree[broken], tree[~broken], delta[~broken]
         t2 = time.perf_counter()
-        plan = self._plan(state, u_hat, tree[~broken], delta[~broken], base)
+        plan = self._plan(state, u_hat, live, live_delta, base)
         # a step that breaks an enforced edge: re-plan the tree without the edges it broke
         # (mlccst only; the tree may change every step), keep whichever step verifies best
         for _ in range(2):
@@ -193,7 +197,7 @@ class MLCCSTFilter:
         self._last_u = plan.u.ravel().copy()
         t3 = time.perf_counter()
         rep = make_report(self.method, plan.status, plan.u, u_hat, tree, broken_edges,
-                          self.groups, self.speed, t0,
+                          self.groups, self.speed, t0, sizes=self._sizes,
                           rows_total=plan.total, rows_kept=len(plan.rows),
                           row_counts=plan.rows.counts(), num_candidates=len(graph),
                           num_penalised=int(graph.penalised.sum()), backtracks=plan.backtracks,
@@ -203,16 +207,17 @@ class MLCCSTFilter:
 
     # ------------------------------------------------------------------ stages
     def _tree(self, bodies, v_hat, graph: CandidateGraph):
-        """(tree (T, 2), thickness (T,), broken (T,) bool): the enforced edges this call, for
-        bodies (N, 2) moving at ``v_hat`` (N, 2) under the nominal control."""
+        """(tree (T, 2), thickness (T,), broken (T,) bool or None: none broken): the enforced
+        edges this call, for bodies (N, 2) moving at ``v_hat`` (N, 2) under the nominal
+        control."""
         if self.method == "fixed" and self._fixed_tree is not None:
             tree = self._fixed_tree
             delta, _ = edge_thickness(bodies, tree, self.setup)
             return tree, delta, edge_failures(bodies, tree, self.setup)
-        tree = select_tree(bodies, v_hat, graph, self.groups, self.setup)
+        tree, index = select_tree(bodies, v_hat, graph, self.groups, self.setup)
         if self.method == "fixed":
             self._fixed_tree = tree
-        return tree, graph.thickness_of(tree), np.zeros(len(tree), dtype=bool)
+        return tree, graph.delta[index], None
 
     def _plan(self, state: RobotState, u_hat, live: np.ndarray, delta: np.ndarray,
               base: StateCheck) -> _Plan:

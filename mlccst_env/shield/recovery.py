@@ -45,7 +45,10 @@ def recovery_rows(rows: Rows, state: RobotState, base: StateCheck,
                   setup: FilterSetup) -> Rows:
     """``rows`` (on the bodies, before the body transform) with violated hard rows turned into
     recovery rows (module docstring). Returns ``rows`` itself when nothing is violated."""
-    violated = np.isin(rows.kind, HARD_KINDS) & (rows.b < 0)
+    negative = rows.b < 0
+    if not base.unsafe and not negative.any():
+        return rows  # the common case: nothing to recover from
+    violated = (rows.kind <= max(HARD_KINDS)) & negative  # HARD_KINDS are the first codes
     near = base.obstacle_robots  # inside, or within r_obs of, an obstacle
     inside = np.flatnonzero(base.obstacle_sd < 0)
     if not violated.any() and len(near) == 0:

@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..metrics import deviation_per_robot
+from .. import kernels as K
 from .speed import SpeedSet
 
 __all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
@@ -107,20 +107,19 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
     """The report of one call (``counts``: rows_total, rows_kept, row_counts, num_candidates,
     num_penalised, backtracks, message, and ``unsafe``: the call state's
     :class:`~mlccst_env.shield.verify.StateCheck`)."""
-    dev = deviation_per_robot(u, u_hat)
-    # intervened: changed beyond what the speed limit alone does to u_hat
-    change = np.abs(u - speed.project(u_hat)).max(initial=0.0)
+    # deviation per robot; intervened: changed beyond what the speed limit alone does to u_hat;
     # a tree (forest) is acyclic, so its induced subgraph on a subgroup of n_m robots spans
-    # that subgroup exactly when it has n_m - 1 edges
+    # that subgroup exactly when it has n_m - 1 edges (one compiled pass)
+    sizes = counts.get("sizes")
+    if sizes is None:
+        sizes = np.bincount(groups, minlength=int(groups.max()) + 1)
+    box, _, normals, offset = speed._kernel_args
+    dev, change, spans_sub = K.report_figures(u, u_hat, tree, groups, sizes, box, normals,
+                                              offset)
     unsafe = counts.get("unsafe")
     extra = {} if unsafe is None or not unsafe.unsafe else {
         "unsafe_pairs": unsafe.pairs.copy(), "unsafe_obstacle": unsafe.obstacle_robots,
         "unsafe_wall": unsafe.wall_robots}
-    num_groups = int(groups.max()) + 1
-    sizes = np.bincount(groups, minlength=num_groups)
-    gi = groups[tree[:, 0]]
-    intra = gi == groups[tree[:, 1]]
-    spans_sub = np.bincount(gi[intra], minlength=num_groups) == sizes - 1
     return ShieldReport(
         method=method, status=status, edges=tree.copy(), broken_edges=broken.copy(),
         rows_total=int(counts.get("rows_total", 0)), rows_kept=int(counts.get("rows_kept", 0)),

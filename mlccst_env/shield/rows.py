@@ -16,6 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .. import kernels as K
 from . import barriers as B
 from .motion import RobotState
 from .recovery import clamp_recovery, recovery_rows
@@ -47,25 +48,32 @@ def los_margin(delta: np.ndarray, setup: FilterSetup) -> np.ndarray:
                       0.5 * p.gamma * h_min)
 
 
-def _safety_parts(x: np.ndarray, setup: FilterSetup, grow: float) -> tuple[list[B.Rows], int]:
-    """Robot-robot, obstacle and wall rows on positions x, every radius grown by ``grow``
-    (per robot: pairs keep ``r_safe + 2 grow``)."""
-    p, lim = setup.params, setup.limits
-    n, f = len(x), len(setup.samples)
-    u = lim.u_max
-    parts = [B.safety_rows(x, lim.r_safe + 2 * grow, p.gamma, u, p.prune)]
-    total = n * (n - 1) // 2
-    if f:
-        r = lim.r_obs_samples if grow == 0 else math.sqrt(
-            (lim.r_obs + grow) ** 2 + (0.5 * lim.spacing) ** 2)
-        parts.append(B.obstacle_rows(x, setup.samples, r, p.gamma, u, p.prune,
-                                     setup.sample_tree))
-        total += n * f
-    if setup.inner is not None:
-        lo, hi = setup.inner
-        parts.append(B.wall_rows(x, lo + grow, hi - grow, p.gamma))
-        total += 4 * n
-    return parts, total
+def _kernel_rows(x: np.ndarray, tree: np.ndarray, delta: np.ndarray, setup: FilterSetup,
+                 rp: np.ndarray | None = None) -> B.Rows:
+    """Every barrier row on positions x (safety, obstacle samples, walls; range and LOS for
+    ``tree``), pruned, in one compiled pass (:func:`mlccst_env.kernels.barrier_rows`)."""
+    p = setup.params
+    box, verts = setup.kernel_speed
+    los = setup.uses_los and setup.has_samples and len(tree) > 0
+    tree = np.ascontiguousarray(tree, dtype=np.int64).reshape(-1, 2)
+    delta = np.ascontiguousarray(delta, dtype=np.float64)
+    margin = los_margin(delta, setup) if los else delta
+    i, ci, j, cj, b, kind, edge, _ = K.barrier_rows(
+        x, tree, delta, margin, setup.kernel_samples,
+        setup.kernel_rows if rp is None else rp, box, verts, setup.inner is not None, los,
+        p.los_derivative == "exact", p.prune)
+    return B.Rows(i, ci, j, cj, b, kind, edge)
+
+
+def _grown_rows(setup: FilterSetup) -> np.ndarray:
+    """Row parameters with Robotarium's radii (``unicycle_rows="inflate"``): pairs
+    ``r_safe + 2 l``, samples ``sqrt((r_obs + l)^2 + (spacing / 2)^2)``, walls ``r_wall + l``."""
+    lim, grow = setup.limits, setup.dynamics.projection_distance
+    rp = setup.kernel_rows.copy()
+    rp[0] = lim.r_safe + 2 * grow
+    rp[1] = math.sqrt((lim.r_obs + grow) ** 2 + (0.5 * lim.spacing) ** 2)
+    rp[6] = lim.r_wall + grow
+    return rp
 
 
 def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: FilterSetup,
@@ -78,38 +86,26 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     :param base: :func:`~mlccst_env.shield.verify.check_state` at this state (what is already
         unsafe).
     """
-    p, lim = setup.params, setup.limits
+    p = setup.params
     c = state.bodies
-    f = len(setup.samples)
-    if setup.inflate:
-        point_parts, total = _safety_parts(state.points, setup,
-                                           setup.dynamics.projection_distance)
-        body_parts: list[B.Rows] = []
-    else:
-        body_parts, total = _safety_parts(c, setup, 0.0)
-        point_parts = []
-    if len(tree):
-        body_parts.append(B.range_rows(c, tree, lim.r_comm, p.gamma, setup.range_margin))
-        total += len(tree)
-        if setup.uses_los and f:
-            body_parts.append(B.los_rows(c, tree, delta, setup.samples, p.gamma,
-                                         lim.u_max, los_margin(delta, setup),
-                                         p.los_derivative, p.prune, setup.sample_tree))
-            total += len(tree) * f
-    rows = recovery_rows(B.Rows.concat(body_parts), state, base, setup)
+    n, f = len(c), len(setup.samples)
+    total = n * (n - 1) // 2 + n * f + (4 * n if setup.inner is not None else 0) + len(tree)
+    if setup.uses_los and f:
+        total += len(tree) * f
+    rows = recovery_rows(_kernel_rows(c, tree, delta, setup), state, base, setup)
     slide = None
     if state.dirs is not None:
-        slide = rows if setup.params.unicycle_rows == "body" else None
+        slide = rows if p.unicycle_rows == "body" else None
         # unicycles: LOS rows held (a body moving only along its heading often cannot make a
         # sample leave a penalised edge's ellipsoid at rate gamma |h|); range rows too, but
         # only when the QP is infeasible otherwise (``filter``): measured, README
         rows = clamp_recovery(hold_connectivity(B.body_rows(rows, state.dirs), (B.LOS,)), setup)
-    if point_parts:
-        rows = B.Rows.concat([rows, recovery_rows(B.Rows.concat(point_parts), state,
-                                                  base, setup)])
-    rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
-    if slide is not None:
-        slide, _ = B.build_rows(c, [slide], setup.speed, p.prune)
+        if setup.inflate:  # plus the point rows with grown radii (the body ones are implied)
+            points = _kernel_rows(state.points, tree[:0], delta[:0], setup, _grown_rows(setup))
+            rows = B.Rows.concat([rows, recovery_rows(points, state, base, setup)])
+        rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
+    elif base.unsafe:  # recovery raised some right-hand sides: drop what became implied
+        rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
     return Problem(rows, total, slide)
 
 

@@ -15,7 +15,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..geometry import Obstacles, as_points
+from .. import kernels as K
+from ..geometry import GEOM_TOL, Obstacles, as_points
 from ..world.dynamics import Dynamics
 from ..world.limits import WorldLimits, inner_box
 from .params import ShieldParams
@@ -38,6 +39,8 @@ class FilterSetup:
         obstacle allows).
     :ivar dynamics: the robots' dynamics; unicycles (``projection_distance > 0``) get their
         rows on the bodies (``params.unicycle_rows``).
+    :ivar kernel_*: the same data packed for the compiled kernels (:mod:`mlccst_env.kernels`):
+        obstacle arrays, the samples' cell list, row / speed-set / check parameters.
     """
 
     obstacles: Obstacles
@@ -53,6 +56,11 @@ class FilterSetup:
     inner: tuple[np.ndarray, np.ndarray] | None
     delta_floor: float
     dynamics: Dynamics
+    kernel_obstacles: tuple
+    kernel_samples: tuple
+    kernel_rows: np.ndarray
+    kernel_speed: tuple
+    kernel_verify: np.ndarray
 
     @classmethod
     def build(cls, obstacles: Obstacles, limits: WorldLimits, params: ShieldParams,
@@ -61,9 +69,10 @@ class FilterSetup:
         samples.setflags(write=False)
         ws = None if workspace is None else as_points(workspace, "workspace", 2)
         lr = limits.r_obs / limits.r_comm
+        speed = SpeedSet(limits.u_max, params.speed_limit, params.polygon_sides)
         return cls(
             obstacles=obstacles, limits=limits, params=params, uses_los=uses_los,
-            speed=SpeedSet(limits.u_max, params.speed_limit, params.polygon_sides),
+            speed=speed,
             samples=samples,
             sample_tree=cKDTree(samples) if len(samples) else None,
             sample_mean=samples.mean(0) if len(samples) else np.zeros(2),
@@ -73,6 +82,14 @@ class FilterSetup:
             delta_floor=float(0.5 * limits.spacing / np.sqrt(max(1 - (1 - 2 * lr) ** 2,
                                                                    1e-12))),
             dynamics=copy.copy(dynamics),  # its own: stepping it must not touch the world's
+            kernel_obstacles=obstacles.kernel_arrays(),
+            kernel_samples=K.sample_grid(samples),
+            kernel_rows=K.row_params(limits.r_safe, limits.r_obs_samples, limits.r_comm,
+                                     params.gamma, limits.u_max,
+                                     limits.dt * limits.pair_speed**2, limits.r_wall, ws),
+            kernel_speed=K.speed_args(speed),
+            kernel_verify=K.verify_params(limits.r_safe, limits.r_obs, limits.r_wall,
+                                          limits.r_comm, GEOM_TOL, ws),
         )
 
     @property
@@ -89,7 +106,7 @@ class FilterSetup:
     def range_margin(self) -> float:
         """Constant on the range rows, ``dt (2 u_max)^2``: bounds the dropped O(dt^2) term
         (bodies move at most ``dt u_max`` per step too)."""
-        return self.limits.dt * self.limits.pair_speed**2
+        return float(self.kernel_rows[5])
 
     @property
     def has_samples(self) -> bool:

@@ -12,6 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
+from ..geometry import _kernels
+
 __all__ = ["SpeedSet"]
 
 
@@ -55,28 +57,29 @@ class SpeedSet:
             return b * np.abs(c).sum(axis=1)
         return (c @ self.vertices.T).max(axis=1)
 
+    @cached_property
+    def _kernel_args(self) -> tuple:
+        box = self.box
+        return (0.0 if box is None else float(box), np.ascontiguousarray(self.vertices),
+                np.ascontiguousarray(self.normals), float(self.offset))
+
     def nearest(self, u: np.ndarray) -> np.ndarray:
-        """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution)."""
-        b = self.box
-        if b is not None:
-            return np.clip(u, -b, b)
-        out = u.copy()
-        outside = np.flatnonzero((u @ self.normals.T).max(axis=1) > self.offset)
-        if len(outside):
-            w = u[outside]
-            a = self.vertices
-            ab = np.roll(a, -1, axis=0) - a
-            t = np.clip(((w[:, None] - a[None]) * ab[None]).sum(-1) / (ab * ab).sum(-1), 0, 1)
-            proj = a[None] + t[..., None] * ab[None]  # nearest point on each facet
-            k = np.argmin(((w[:, None] - proj) ** 2).sum(-1), axis=1)
-            out[outside] = proj[np.arange(len(w)), k]
-        return out
+        """Euclidean projection (N, 2) of each row of u onto U (the separable QP's solution;
+        compiled, :func:`mlccst_env.kernels.speed_nearest`)."""
+        box, verts, normals, offset = self._kernel_args
+        return _kernels().speed_nearest(np.ascontiguousarray(u, dtype=np.float64), box, verts,
+                                        normals, offset)
 
     def project(self, u: np.ndarray) -> np.ndarray:
-        """A point of U for each row of u (N, 2): u scaled back radially until inside."""
-        b = self.box
-        if b is not None:
-            return np.clip(u, -b, b)
-        worst = (u @ self.normals.T).max(axis=1)
-        scale = np.where(worst > self.offset, self.offset / np.maximum(worst, 1e-300), 1.0)
-        return u * scale[:, None]
+        """A point of U for each row of u (N, 2): u scaled back radially until inside
+        (compiled, :func:`mlccst_env.kernels.speed_project`)."""
+        box, _, normals, offset = self._kernel_args
+        return _kernels().speed_project(np.ascontiguousarray(u, dtype=np.float64), box, normals,
+                                        offset)
+
+    def excess(self, u: np.ndarray) -> float:
+        """How far the farthest row of u (N, 2) is outside U (0 when all are inside)."""
+        box = self.box
+        if box is not None:
+            return float(np.max(np.abs(u) - box, initial=0.0))
+        return float(np.max(u @ self.normals.T - self.offset, initial=0.0))

@@ -15,15 +15,17 @@ already broken at the call's state); :func:`check_state` at the call's state is 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
-from scipy.spatial import cKDTree
 
+from .. import kernels as K
 from ..geometry import GEOM_TOL
 from .motion import RobotState
 from .setup import FilterSetup
 
-__all__ = ["StateCheck", "Verification", "check_state", "edge_failures", "verify_step"]
+__all__ = ["StateCheck", "Verification", "base_check", "check_state", "edge_failures",
+           "verify_step"]
 
 
 @dataclass(frozen=True)
@@ -45,15 +47,24 @@ class StateCheck:
     edges: np.ndarray
     r_obs: float
 
-    @property
+    @classmethod
+    def safe(cls, n: int, r_obs: float) -> StateCheck:
+        """The figures of a state known to break no limit (the fast path's base)."""
+        none = np.zeros((0, 2), dtype=np.int64)
+        out = cls(none, np.zeros(0), np.full(n, np.inf), np.full(n, np.inf),
+                  np.zeros(0, dtype=bool), r_obs)
+        out.__dict__["unsafe"] = False  # known: skip the flatnonzero calls
+        return out
+
+    @cached_property
     def obstacle_robots(self) -> np.ndarray:
         return np.flatnonzero(self.obstacle_sd < self.r_obs - GEOM_TOL)
 
-    @property
+    @cached_property
     def wall_robots(self) -> np.ndarray:
         return np.flatnonzero(self.wall_margin < -GEOM_TOL)
 
-    @property
+    @cached_property
     def unsafe(self) -> bool:
         """Some body already breaks a safety limit."""
         return bool(len(self.pairs) or len(self.obstacle_robots) or len(self.wall_robots))
@@ -112,12 +123,21 @@ def edge_failures(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> 
     return bad
 
 
+def base_check(bodies: np.ndarray, setup: FilterSetup) -> StateCheck:
+    """:func:`check_state` at the call's state: one compiled pass says whether anything is
+    broken (:func:`mlccst_env.kernels.violations`), and only then the full figures."""
+    none = np.zeros((0, 2), dtype=np.int64)
+    flags = K.violations(bodies, none, setup.kernel_obstacles, setup.kernel_verify,
+                         setup.inner is not None, False)
+    if flags.any():
+        return check_state(bodies, none, setup)
+    return StateCheck.safe(len(bodies), setup.limits.r_obs)
+
+
 def check_state(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> StateCheck:
     """Exact safety figures of ``bodies`` (N, 2) and the state of enforced ``edges`` (T, 2)."""
     lim = setup.limits
-    pairs = cKDTree(bodies).query_pairs(lim.r_safe - GEOM_TOL, output_type="ndarray")
-    pairs = np.sort(pairs.reshape(-1, 2).astype(np.int64), axis=1)
-    pairs = pairs[np.argsort(_pair_keys(pairs))]
+    pairs = K.pairs_within(bodies, lim.r_safe - GEOM_TOL)  # i < j, lexicographic
     dist = np.linalg.norm(bodies[pairs[:, 0]] - bodies[pairs[:, 1]], axis=1)
     n = len(bodies)
     if setup.obstacles.num_polygons:
@@ -141,9 +161,17 @@ def verify_step(state: RobotState, u: np.ndarray, tree: np.ndarray, setup: Filte
     live tree edge is in range and clear (candidates are, broken fixed edges were dropped).
     """
     p, dt = setup.params, setup.limits.dt
+    none = np.zeros(0, dtype=np.int64)
+    if not base.unsafe:  # one compiled pass: the halving loop on the bodies' exact motion
+        v = np.ascontiguousarray(state.body_velocity(u), dtype=np.float64)
+        step_v, k, failed_mask = K.verify_step(
+            state.bodies, v, np.ascontiguousarray(tree, dtype=np.int64).reshape(-1, 2),
+            setup.kernel_obstacles, setup.kernel_verify, setup.inner is not None,
+            setup.uses_los, dt, p.max_backtracks)
+        if k <= p.max_backtracks:
+            return Verification(u * 0.5**k, int(k), tree[failed_mask], True, none)
     step = u
     failed = tree[:0]
-    none = np.zeros(0, dtype=np.int64)
     culprits = none
     for k in range(p.max_backtracks + 1):
         nxt = check_state(state.next_bodies(step, setup.dynamics, dt), tree, setup)

@@ -8,9 +8,19 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
+from ... import kernels as K
 from ..barriers import Rows
 from ..speed import SpeedSet
-from .assembly import FEASIBILITY_TOL, facet_rows, row_matrix, row_rhs, row_scale, stack, violation
+from . import backends
+from .assembly import (
+    FEASIBILITY_TOL,
+    ROW_TIGHTENING,
+    facet_rows,
+    row_matrix,
+    row_rhs,
+    stack,
+    violation,
+)
 from .backends import SPARSE_NATIVE, resolve_solver, solve_qp
 from .results import QPResult
 
@@ -95,6 +105,49 @@ def solve_projection(
     return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
 
 
+def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.ndarray, k: int,
+                  speed: SpeedSet) -> tuple[np.ndarray | None, str, float]:
+    """:func:`solve_projection` for the k working robots, assembled by one compiled call and
+    solved by daqp directly (the same facet active set, in compiled steps). Returns
+    (u (k, 2) or None, message, solve time)."""
+    box = speed.box
+    normals, offset = speed.normals, speed.offset
+    if box is not None:
+        bound, fr, ff = float(box), _NO_FACETS, _NO_FACETS
+    else:
+        bound = float(speed.u_max)
+        fr, ff, _ = K.facet_update(u_hat, _NO_FACETS, _NO_FACETS, normals, offset, 1, True)
+    H = _eye(2 * k)
+    q = -u_hat.ravel()
+    t_total = 0.0
+    uk = u_hat
+    for _ in range(speed.sides + 1):
+        A, bu, bl = K.dense_problem(rows.i, rows.ci, rows.j, rows.cj, rows.b, work, local, k,
+                                    fr, ff, normals, offset, bound, ROW_TIGHTENING)
+        sol = backends.solve_daqp_bounds(H, q, A, bu, bl)
+        t_total += sol.solve_time
+        if sol.x is None:
+            return None, sol.message, t_total
+        uk = sol.x.reshape(k, 2)
+        if box is not None:
+            break
+        fr, ff, added = K.facet_update(uk, fr, ff, normals, offset, 1, False)
+        if not added:  # no facet violated (or, impossible for an exact solver, none new)
+            break
+    return uk, "", t_total
+
+
+_NO_FACETS = np.zeros(0, dtype=np.int64)
+_EYES: dict[int, np.ndarray] = {}
+
+
+def _eye(m: int) -> np.ndarray:
+    eye = _EYES.get(m)
+    if eye is None:
+        eye = _EYES[m] = np.eye(m)
+    return eye
+
+
 def solve_active_set(
     u_hat: np.ndarray,
     rows: Rows,
@@ -110,40 +163,46 @@ def solve_active_set(
     first QP, and only the robots those rows touch are variables; every other robot keeps
     ``u0_i``. Rows the solution violates are added and the QP is solved again. The result
     satisfies every row and is optimal for a relaxation of the full problem, hence it is the
-    full problem's solution (the pruning test compares against the full QP).
+    full problem's solution (the pruning test compares against the full QP). With daqp (the
+    ``auto`` choice up to 400 variables) each working-set QP is assembled in one compiled call
+    and handed to daqp directly.
     """
     n = len(u_hat)
+    u_hat = np.ascontiguousarray(u_hat, dtype=np.float64)
     u0 = speed.nearest(u_hat)
     if len(rows) == 0:
         return QPResult(u0, True, 0.0)
-    scale = row_scale(rows)
-    work = rows.residual(u0) * scale < screen
+    res = K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u0)
+    work = res < screen
     t_total = 0.0
     u = u0
     for _ in range(len(rows) + 1):
         if not work.any():
             return QPResult(u, True, 0.0, t_total)
-        sub = rows.select(work)
-        robots = np.unique(np.concatenate([sub.i, sub.j[sub.j >= 0]]))
-        local = np.full(n, -1, dtype=np.int64)
-        local[robots] = np.arange(len(robots))
-        # rows on the chosen robots only; a row's other robot outside the set is impossible
-        j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
-        sub_local = Rows(local[sub.i], sub.ci, j_local,
-                         sub.cj, sub.b, sub.kind, sub.edge)
-        x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
-        res = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
-        t_total += res.solve_time
-        if res.u is None:
-            return QPResult.failed(res.message, t_total)
+        robots, local = K.touched(rows.i, rows.j, work, n)
+        k = len(robots)
+        if resolve_solver(solver, 2 * k) == "daqp":
+            uk, message, t = _daqp_working(u_hat[robots], rows, work, local, k, speed)
+            t_total += t
+            if uk is None:
+                return QPResult.failed(message, t_total)
+        else:
+            sub = rows.select(work)
+            j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
+            sub_local = Rows(local[sub.i], sub.ci, j_local, sub.cj, sub.b, sub.kind, sub.edge)
+            x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
+            sol = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
+            t_total += sol.solve_time
+            if sol.u is None:
+                return QPResult.failed(sol.message, t_total)
+            uk = sol.u
         u = u0.copy()
-        u[robots] = res.u
-        violated = rows.residual(u) * scale < -FEASIBILITY_TOL
+        u[robots] = uk
+        res = K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u)
+        violated = res < -FEASIBILITY_TOL
         if not (violated & ~work).any():
-            viol = violation(u, rows, speed)
+            viol = max(float(-res.min()), speed.excess(u))
             return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
         work |= violated
-    viol = violation(u, rows, speed)
+    viol = max(float(-res.min()), speed.excess(u))
     return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
-
-

@@ -20,7 +20,7 @@ from ...errors import ConfigError
 from .results import FAILED, INFEASIBLE, SOLVED, QPSolution
 
 __all__ = ["AUTO_DENSE_MAX_VARS", "SPARSE_NATIVE", "check_solver", "resolve_solver",
-           "solve_qp"]
+           "solve_daqp_bounds", "solve_qp"]
 
 # Tight tolerances: the rows encode h(x+) >= 0 exactly, so the solver must respect them.
 SOLVER_OPTIONS = {
@@ -109,9 +109,44 @@ def _solve_proxqp(P, q, G, h, lb, ub, initvals) -> QPSolution:
                       float(qp.results.info.solve_time) * 1e-6)
 
 
+def _daqp_raw(H, q, A, bupper, blower) -> QPSolution:
+    """daqp in its own form: ``min 1/2 x^T H x + q^T x`` s.t. ``blower <= [x_:ms; A x] <=
+    bupper`` (the first ``len(bupper) - len(A)`` entries bound x itself)."""
+    import daqp
+
+    x, _, exitflag, info = daqp.solve(H, q, A, bupper, blower,
+                                      np.zeros(len(bupper), dtype=np.intc),
+                                      **SOLVER_OPTIONS["daqp"])
+    if exitflag <= 0:
+        return QPSolution(None, INFEASIBLE if exitflag == -1 else FAILED,
+                          f"daqp: exit flag {exitflag}")
+    return QPSolution(x, SOLVED, "", float(info.get("solve_time", 0.0)))
+
+
+def _solve_daqp(P, q, G, h, lb, ub, initvals) -> QPSolution:
+    """daqp called directly for dense problems (qpsolvers' per-call checks cost more than the
+    solve at the filter's sizes); the same settings as through qpsolvers."""
+    n = len(q)
+    m = 0 if G is None else G.shape[0]
+    ms = 0 if ub is None else n
+    bupper = np.empty(ms + m)
+    blower = np.full(ms + m, -1e30)
+    if ms:
+        bupper[:ms] = ub
+        blower[:ms] = lb
+    if m:
+        bupper[ms:] = h
+    A = G if m else np.zeros((0, n))
+    return _daqp_raw(np.ascontiguousarray(P, dtype=np.float64),
+                     np.ascontiguousarray(q, dtype=np.float64),
+                     np.ascontiguousarray(A, dtype=np.float64), bupper, blower)
+
+
 def _backend(P, q, G, h, lb, ub, solver, initvals) -> QPSolution:
     if solver == "proxqp":
         return _solve_proxqp(P, q, G, h, lb, ub, initvals)
+    if solver == "daqp" and not (sp.issparse(P) or sp.issparse(G)):
+        return _solve_daqp(P, q, G, h, lb, ub, initvals)
     problem = qpsolvers.Problem(P, q, G, h, lb=lb, ub=ub)
     sol = qpsolvers.solve_problem(problem, solver=solver, initvals=initvals,
                                   **_options(solver, initvals is not None))
@@ -128,8 +163,21 @@ def solve_qp(P, q, G, h, lb, ub, solver: str, initvals=None) -> QPSolution:
     Never raises: a backend exception or an unusable answer (None, wrong length, NaN/inf)
     becomes status ``"failed"`` with a one-line message.
     """
+    return _guarded(solver, len(q), _backend, P, q, G, h, lb, ub, solver, initvals)
+
+
+def solve_daqp_bounds(H, q, A, bupper, blower) -> QPSolution:
+    """daqp on a problem already in its own form (C-contiguous float64 ``H`` (n, n), ``q``
+    (n,), ``A`` (m, n), ``bupper`` / ``blower`` (n + m,): the first n entries bound x, the
+    rest A x), as the compiled working-set assembly builds it. Never raises, like
+    :func:`solve_qp`."""
+    return _guarded("daqp", len(q), _daqp_raw, H, q, A, bupper, blower)
+
+
+def _guarded(solver: str, n: int, fn, *args) -> QPSolution:
+    """``fn(*args)`` with every exception and unusable answer turned into a failure."""
     try:
-        sol = _backend(P, q, G, h, lb, ub, solver, initvals)
+        sol = fn(*args)
     except Exception as exc:  # noqa: BLE001 - any backend crash becomes a reported failure
         return QPSolution(None, FAILED, f"{solver} raised {type(exc).__name__}: "
                           f"{' '.join(str(exc).split())[:200]}")
@@ -140,9 +188,9 @@ def solve_qp(P, q, G, h, lb, ub, solver: str, initvals=None) -> QPSolution:
         x = np.asarray(x, dtype=float).reshape(-1)
     except (TypeError, ValueError):
         return QPSolution(None, FAILED, f"{solver} returned a non-numeric solution")
-    if x.shape != (len(q),):
+    if x.shape != (n,):
         return QPSolution(None, FAILED, f"{solver} returned a solution of length {x.size}, "
-                          f"expected {len(q)}")
+                          f"expected {n}")
     if not np.all(np.isfinite(x)):
         return QPSolution(None, FAILED, f"{solver} returned a non-finite solution")
     return QPSolution(x, SOLVED, "", sol.solve_time)

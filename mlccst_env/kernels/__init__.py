@@ -1,0 +1,112 @@
+"""Compiled (numba, nopython) kernels for the filter's hot geometry and row building.
+
+README
+======
+
+Every kernel is ``@njit(cache=True, nogil=True, error_model="numpy")`` without fastmath and
+reproduces a numpy oracle of the package (booleans bit-for-bit, floats to the last bit or
+1e-12; ``tests/test_kernels.py`` compares them on random and degenerate inputs). One call does
+one pass over the data, so at small N the call count, not the arithmetic, is what costs.
+
+Modules (one job each):
+
+- ``geometry``: ``segments_occluded``, ``segment_clearance``, ``point_distance``,
+  ``contains`` (oracle ``geometry.Obstacles``), on the packed tuple of
+  :func:`prepare_obstacles`;
+- ``pairs``: ``pairs_within`` (``graph.range_edges``), ``points_near`` (cKDTree
+  ``sparse_distance_matrix`` against the boundary samples);
+- ``candidates``: ``candidate_graph`` (``MLCCSTFilter._candidates``: range pairs, exact
+  occlusion, clearance, thickness, penalty in one call), ``candidate_edges``,
+  ``edge_thickness`` (``_thickness`` for given edges);
+- ``rows``: ``barrier_rows`` (``shield.barriers`` row builders + ``build_rows`` pruning);
+- ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal of ``shield.tree``);
+- ``qp``: ``speed_nearest``, ``speed_project``, ``row_residuals``, ``touched``,
+  ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
+- ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
+
+Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
+``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
+``vp = verify_params(...)``. These are plain tuples / arrays (a namedtuple argument costs
+~0.7 us more per call). Per call: a tuple argument costs ~0.45 us of dispatch, every returned
+array ~0.35 us (``barrier_rows`` returns eight).
+
+Inputs must be C-contiguous, writable float64 (points ``(n, 2)``, per-edge ``(E,)``) and int64
+(edges ``(E, 2)``): numba compiles one specialisation per argument type, so a float32,
+Fortran-ordered, sliced or read-only array (``Obstacles`` arrays and ``Scenario.workspace`` are
+read-only; the packers copy them) silently triggers a fresh compile (seconds), not an error.
+Kernels hold no state and release the GIL, so they are thread-safe.
+
+Cold JIT (``benchmarks/bench_kernels.py``, 2 shared cores under load ~3): compiling the three
+kernels of one filter call (``candidate_graph``, ``barrier_rows``, ``verify_step``) takes
+11-15 s wall (~10 s CPU) the first time on a machine, the other kernels 4-8 s more; with the
+on-disk cache warm the same first calls take 0.03-0.06 s (plus ~0.2 s to import numba).
+``python -m mlccst_env.kernels`` (module ``warmup``) compiles everything once; run it at
+install time so ``make demo`` never compiles.
+The cache lives in ``mlccst_env/kernels/__pycache__`` (or under ``NUMBA_CACHE_DIR``); parallel
+processes (pytest-xdist) may compile concurrently, numba writes cache files atomically. Numba
+keys a cached function on its own source file only, so a kernel that inlined an edited helper
+of another module would load stale: importing this package compares a hash of all its sources
+with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc`` files when
+they differ (``_cache``).
+"""
+
+from ._cache import invalidate_stale
+from ._grid import sample_grid
+from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .geometry import (
+    OBSTACLE_FIELDS,
+    contains,
+    point_distance,
+    prepare_obstacles,
+    segment_clearance,
+    segments_occluded,
+    signed_distance,
+)
+from .pairs import pairs_within, points_near
+from .qp import (
+    dense_problem,
+    facet_update,
+    report_figures,
+    row_residuals,
+    speed_nearest,
+    speed_project,
+    touched,
+)
+from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
+from .tree import spanning_tree, tree_weights
+from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
+
+invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
+
+__all__ = [
+    "OBSTACLE_FIELDS",
+    "ROW_PARAMS",
+    "VERIFY_PARAMS",
+    "barrier_rows",
+    "candidate_edges",
+    "candidate_graph",
+    "contains",
+    "dense_problem",
+    "facet_update",
+    "edge_thickness",
+    "pairs_within",
+    "point_distance",
+    "points_near",
+    "prepare_obstacles",
+    "report_figures",
+    "row_residuals",
+    "row_params",
+    "sample_grid",
+    "segment_clearance",
+    "segments_occluded",
+    "signed_distance",
+    "spanning_tree",
+    "speed_args",
+    "speed_nearest",
+    "speed_project",
+    "touched",
+    "tree_weights",
+    "verify_params",
+    "verify_step",
+    "violations",
+]

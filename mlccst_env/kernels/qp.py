@@ -1,0 +1,226 @@
+"""The QP layer's small dense helpers, compiled: the speed set's projections, the rows'
+residuals and the dense working-set problem handed to daqp.
+
+Oracles (``tests/oracles.py`` / the package's numpy maths): ``SpeedSet.nearest`` (Euclidean
+projection onto the box or the polygon), ``SpeedSet.project`` (radial scaling into it),
+``Rows.residual`` scaled by ``1 / |row|`` (``qp.assembly.row_scale``), and the dense
+``row_matrix`` / ``row_rhs`` / ``facet_rows`` assembly of ``qp.assembly``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from ._grid import JIT
+
+__all__ = ["dense_problem", "row_residuals", "speed_nearest", "speed_project", "touched"]
+
+
+@njit(**JIT)
+def speed_nearest(u: np.ndarray, box: float, verts: np.ndarray, normals: np.ndarray,
+                  offset: float) -> np.ndarray:
+    """Euclidean projection (N, 2) of each row of u onto the speed set: the box ``|u_k| <=
+    box`` when ``box > 0``, else the polygon of ``verts`` (n, 2) / ``normals . u <= offset``."""
+    n = u.shape[0]
+    out = u.copy()
+    if box > 0.0:
+        for i in range(n):
+            out[i, 0] = min(max(u[i, 0], -box), box)
+            out[i, 1] = min(max(u[i, 1], -box), box)
+        return out
+    m = verts.shape[0]
+    for i in range(n):
+        worst = -np.inf
+        for f in range(m):
+            worst = max(worst, normals[f, 0] * u[i, 0] + normals[f, 1] * u[i, 1])
+        if not worst > offset:
+            continue
+        best, bx, by = np.inf, 0.0, 0.0
+        for f in range(m):  # nearest point on each facet [v_f, v_{f+1}]
+            ax, ay = verts[f, 0], verts[f, 1]
+            g = f + 1 if f + 1 < m else 0
+            abx, aby = verts[g, 0] - ax, verts[g, 1] - ay
+            t = ((u[i, 0] - ax) * abx + (u[i, 1] - ay) * aby) / (abx * abx + aby * aby)
+            t = min(max(t, 0.0), 1.0)
+            px, py = ax + t * abx, ay + t * aby
+            d = (u[i, 0] - px) ** 2 + (u[i, 1] - py) ** 2
+            if d < best:
+                best, bx, by = d, px, py
+        out[i, 0], out[i, 1] = bx, by
+    return out
+
+
+@njit(**JIT)
+def speed_project(u: np.ndarray, box: float, normals: np.ndarray, offset: float) -> np.ndarray:
+    """A point of the speed set for each row of u (N, 2): clipped to the box, or scaled back
+    radially into the polygon."""
+    n = u.shape[0]
+    out = u.copy()
+    for i in range(n):
+        if box > 0.0:
+            out[i, 0] = min(max(u[i, 0], -box), box)
+            out[i, 1] = min(max(u[i, 1], -box), box)
+            continue
+        worst = -np.inf
+        for f in range(normals.shape[0]):
+            worst = max(worst, normals[f, 0] * u[i, 0] + normals[f, 1] * u[i, 1])
+        if worst > offset:
+            s = offset / max(worst, 1e-300)
+            out[i, 0], out[i, 1] = u[i, 0] * s, u[i, 1] * s
+    return out
+
+
+@njit(**JIT)
+def row_residuals(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, b: np.ndarray,
+                  u: np.ndarray) -> np.ndarray:
+    """``(b - ci . u_i - cj . u_j) / |row|`` (R,) at the joint control u (N, 2): >= 0 where
+    the row holds, in the units of the unit-norm rows the solvers get."""
+    r_count = b.shape[0]
+    out = np.empty(r_count)
+    for r in range(r_count):
+        lhs = ci[r, 0] * u[i[r], 0] + ci[r, 1] * u[i[r], 1]
+        norm = ci[r, 0] * ci[r, 0] + ci[r, 1] * ci[r, 1]
+        if j[r] >= 0:
+            lhs += cj[r, 0] * u[j[r], 0] + cj[r, 1] * u[j[r], 1]
+            norm += cj[r, 0] * cj[r, 0] + cj[r, 1] * cj[r, 1]
+        out[r] = (b[r] - lhs) / max(math.sqrt(norm), 1e-12)
+    return out
+
+
+@njit(**JIT)
+def touched(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int):
+    """(robots (k,) int64 ascending, local (n,) int64: index in robots or -1) of the robots
+    the working rows touch."""
+    mark = np.zeros(n, dtype=np.bool_)
+    for r in range(work.shape[0]):
+        if work[r]:
+            mark[i[r]] = True
+            if j[r] >= 0:
+                mark[j[r]] = True
+    robots = np.flatnonzero(mark)
+    local = np.full(n, -1, dtype=np.int64)
+    for t in range(robots.shape[0]):
+        local[robots[t]] = t
+    return robots, local
+
+
+@njit(**JIT)
+def dense_problem(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, b: np.ndarray,
+                  work: np.ndarray, local: np.ndarray, k: int, fr: np.ndarray, ff: np.ndarray,
+                  normals: np.ndarray, offset: float, bound: float, tighten: float):
+    """The dense working-set QP's constraints for daqp on the k robots of ``local``:
+    ``(A (m, 2k), bupper (2k + m,), blower (2k + m,))`` with the simple bounds
+    ``|u| <= bound`` first, then every working row scaled to unit norm and tightened by
+    ``tighten``, then the facet rows ``normals[ff] . u_fr <= offset`` (``fr`` local robot
+    indices)."""
+    m_rows = 0
+    for r in range(work.shape[0]):
+        if work[r]:
+            m_rows += 1
+    m = m_rows + fr.shape[0]
+    nv = 2 * k
+    A = np.zeros((m, nv))
+    bu = np.empty(nv + m)
+    bl = np.full(nv + m, -1e30)
+    for v in range(nv):
+        bu[v], bl[v] = bound, -bound
+    t = 0
+    for r in range(work.shape[0]):
+        if not work[r]:
+            continue
+        norm = ci[r, 0] * ci[r, 0] + ci[r, 1] * ci[r, 1]
+        if j[r] >= 0:
+            norm += cj[r, 0] * cj[r, 0] + cj[r, 1] * cj[r, 1]
+        s = 1.0 / max(math.sqrt(norm), 1e-12)
+        a = local[i[r]]
+        A[t, 2 * a] += ci[r, 0] * s
+        A[t, 2 * a + 1] += ci[r, 1] * s
+        if j[r] >= 0:
+            c = local[j[r]]
+            A[t, 2 * c] += cj[r, 0] * s
+            A[t, 2 * c + 1] += cj[r, 1] * s
+        bu[nv + t] = b[r] * s - tighten
+        t += 1
+    for q in range(fr.shape[0]):
+        A[t, 2 * fr[q]] = normals[ff[q], 0]
+        A[t, 2 * fr[q] + 1] = normals[ff[q], 1]
+        bu[nv + t] = offset
+        t += 1
+    return A, bu, bl
+
+
+@njit(**JIT)
+def report_figures(u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray, groups: np.ndarray,
+                   sizes: np.ndarray, box: float, normals: np.ndarray, offset: float):
+    """The report's figures of one call: ``(|u_i - u_hat_i|^2 (N,), the largest change of u
+    beyond what the speed limit alone does to u_hat, spans (M,) bool: the tree's edges inside
+    subgroup m number sizes[m] - 1)``."""
+    n = u.shape[0]
+    dev = np.empty(n)
+    lim = speed_project(u_hat, box, normals, offset)
+    change = 0.0
+    for i in range(n):
+        d0, d1 = u[i, 0] - u_hat[i, 0], u[i, 1] - u_hat[i, 1]
+        dev[i] = d0 * d0 + d1 * d1
+        change = max(change, abs(u[i, 0] - lim[i, 0]), abs(u[i, 1] - lim[i, 1]))
+    m = sizes.shape[0]
+    intra = np.zeros(m, dtype=np.int64)
+    for e in range(tree.shape[0]):
+        g = groups[tree[e, 0]]
+        if g == groups[tree[e, 1]]:
+            intra[g] += 1
+    spans = np.empty(m, dtype=np.bool_)
+    for g in range(m):
+        spans[g] = intra[g] == sizes[g] - 1
+    return dev, change, spans
+
+
+@njit(**JIT)
+def facet_update(u: np.ndarray, fr: np.ndarray, ff: np.ndarray, normals: np.ndarray,
+                 offset: float, spread: int, first: bool):
+    """The polygon's facets for the working-set QP: ``(fr, ff, added)``.
+
+    ``first``: for every robot with ``|u_r| >= offset`` the facet its direction points at and
+    ``spread`` neighbours each side (``qp.active_set.nearest_facets``). Otherwise: to the
+    pairs (``fr``, ``ff``) add, for every robot whose u violates a facet by more than 1e-10,
+    those facets around its direction and its most violated facet; ``added`` says whether
+    any pair is new.
+    """
+    sides = normals.shape[0]
+    n = u.shape[0]
+    have = np.zeros((n, sides), dtype=np.bool_)
+    for q in range(fr.shape[0]):
+        have[fr[q], ff[q]] = True
+    out_r = list(fr)
+    out_f = list(ff)
+    added = False
+    width = 2.0 * np.pi / sides
+    for r in range(n):
+        if first:
+            if not math.sqrt(u[r, 0] ** 2 + u[r, 1] ** 2) >= offset:
+                continue
+        else:
+            worst, wf = -np.inf, 0
+            for f in range(sides):
+                s = normals[f, 0] * u[r, 0] + normals[f, 1] * u[r, 1]
+                if s > worst:
+                    worst, wf = s, f
+            if not worst - offset > 1e-10:
+                continue
+            if not have[r, wf]:
+                have[r, wf] = True
+                out_r.append(r)
+                out_f.append(wf)
+                added = True
+        centre = int(math.floor(math.atan2(u[r, 1], u[r, 0]) / width))
+        for o in range(-spread, spread + 1):
+            f = (centre + o) % sides
+            if not have[r, f]:
+                have[r, f] = True
+                out_r.append(r)
+                out_f.append(f)
+                added = True
+    return np.array(out_r, dtype=np.int64), np.array(out_f, dtype=np.int64), added
