@@ -24,8 +24,15 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q
 
+# Quick pass of the three speed benchmarks (small sizes, few rounds; see benchmarks/README.md
+# for the full runs). BASELINE=<git ref> adds the before column measured in the same run:
+#   make bench BASELINE=bccb3dd
+BENCH_BASE = $(if $(BASELINE),--baseline $(BASELINE))
 bench: $(STAMP)
-	$(PY) benchmarks/bench_shield.py
+	$(PY) -c "import mpe2" 2>/dev/null || $(PY) -m pip install --quiet -e '.[bench]'
+	$(PY) benchmarks/bench_filter.py --sizes 8 64 256 --calls 60 --rounds 3 $(BENCH_BASE)
+	$(PY) benchmarks/bench_env.py --seconds 0.3 --rounds 3 $(BENCH_BASE)
+	$(PY) benchmarks/bench_ppo.py --timesteps 4096 --rounds 1 $(BENCH_BASE)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlccst_env tests benchmarks train.py
