@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray]'
+	# compile the numba kernels once into their on-disk cache (~30 s), so no run compiles
+	$(PY) -m mlccst_env.kernels
 	touch $(STAMP)
 
 demo: $(STAMP)
@@ -49,6 +51,7 @@ $(CORE_VENV)/.installed: pyproject.toml
 	echo '*' > $(CORE_VENV)/.gitignore
 	$(CORE_VENV)/bin/python -m pip install --quiet --upgrade pip
 	$(CORE_VENV)/bin/python -m pip install --quiet -e .
+	$(CORE_VENV)/bin/python -m mlccst_env.kernels
 	touch $@
 
 core-check: $(CORE_VENV)/.installed

@@ -24,7 +24,17 @@ from .geometry import (
     signed_distance,
 )
 from .pairs import pairs_within, points_near
+from .qp import (
+    dense_problem,
+    facet_update,
+    report_figures,
+    row_residuals,
+    speed_nearest,
+    speed_project,
+    touched,
+)
 from .rows import barrier_rows, row_params
+from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 
 FILTER_KERNELS = ("candidate_graph", "barrier_rows", "verify_step")
@@ -32,7 +42,9 @@ FILTER_KERNELS = ("candidate_graph", "barrier_rows", "verify_step")
 
 def warmup(which: str = "all") -> dict[str, float]:
     """Seconds (wall) of the first call of each kernel in this process: ``"filter"`` the
-    three kernels of one filter call (:data:`FILTER_KERNELS`), ``"all"`` every kernel."""
+    three kernels of one filter call (:data:`FILTER_KERNELS`), ``"all"`` every kernel, then
+    (``"rollout"``) a few filtered env steps of every method, both dynamics and both speed
+    sets, so every argument type the package passes is compiled too."""
     obstacles = Obstacles.from_polygons([box((0.4, 0.4), (0.6, 0.6))])
     obs = prepare_obstacles(obstacles)
     samples = obstacles.sample_boundary(0.05)
@@ -62,6 +74,23 @@ def warmup(which: str = "all") -> dict[str, float]:
         "contains": lambda: contains(x, obs),
         "pairs_within": lambda: pairs_within(x, 0.5),
         "points_near": lambda: points_near(x, sgrid, 0.1),
+        "tree_weights": lambda: tree_weights(x, x, edges, d, 0.5, 10.0, x[0], np.eye(2), True),
+        "spanning_tree": lambda: spanning_tree(4, edges, np.zeros(4, dtype=np.int64), d,
+                                               np.zeros(2, dtype=np.bool_)),
+        "speed_nearest": lambda: speed_nearest(x, 0.0, verts, verts, 0.1),
+        "speed_project": lambda: speed_project(x, 0.0, verts, 0.1),
+        "row_residuals": lambda: row_residuals(edges[:, 0].copy(), x[:2].copy(),
+                                               edges[:, 1].copy(), x[:2].copy(), d, x),
+        "touched": lambda: touched(edges[:, 0].copy(), edges[:, 1].copy(),
+                                   np.ones(2, dtype=np.bool_), 4),
+        "dense_problem": lambda: dense_problem(
+            edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(), x[:2].copy(), d,
+            np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),
+            edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
+        "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
+                                                 np.array([4]), 0.0, verts, 0.1),
+        "facet_update": lambda: facet_update(x, edges[:, 0].copy(), edges[:, 1].copy(), verts,
+                                             0.1, 1, False),
     }
     names = FILTER_KERNELS if which == "filter" else tuple(calls)
     out = {}
@@ -69,4 +98,21 @@ def warmup(which: str = "all") -> dict[str, float]:
         t0 = time.perf_counter()
         calls[name]()
         out[name] = time.perf_counter() - t0
+    if which in ("all", "rollout"):
+        t0 = time.perf_counter()
+        _rollouts()
+        out["rollout"] = time.perf_counter() - t0
     return out
+
+
+def _rollouts() -> None:
+    """A few filtered steps of every method x dynamics x speed set on the built-in scenario
+    (the package's own calls, so every specialisation it uses is in the cache)."""
+    from ..experiments import RolloutConfig, run_rollout
+
+    for dynamics in ("single_integrator", "unicycle"):
+        for method in ("mlccst", "mccst", "fixed"):
+            for speed_limit in ("polygon", "box"):
+                config = RolloutConfig(num_robots=8, method=method, dynamics=dynamics, steps=3,
+                                       params={"speed_limit": speed_limit})
+                run_rollout(config, progress=False)
