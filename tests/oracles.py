@@ -497,3 +497,100 @@ def report_figures(u, u_hat, tree, groups, speed):
     counts = np.bincount(groups[tree[intra, 0]], minlength=m) if len(tree) else np.zeros(m)
     spans = counts == np.bincount(groups, minlength=m) - 1
     return dev, change, spans
+
+
+# ---------------------------------------------------------------------- env figures
+def roadmap_waypoints(rm, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Next waypoint (N, 2) for robots ``x`` heading for ``targets`` on the
+    :class:`~mlccst_env.world.navigation.Roadmap` ``rm`` (its 0.2 numpy code)."""
+    x = np.asarray(x, dtype=float)
+    targets = np.asarray(targets, dtype=float)
+    out = targets.copy()
+    obs = rm.obstacles
+    if obs.num_polygons == 0 or len(rm.nodes) == 0:
+        return out
+
+    def clear(p, q, c):
+        if c > 0:
+            return segment_clearance(obs, p, q, cap=c) >= c
+        return ~segments_occluded(obs, p, q)
+
+    inside_all = contains(obs, x)
+    direct = clear(x, targets, rm.clearance) & ~inside_all
+    rest = np.flatnonzero(~direct)
+    if len(rest) == 0:
+        return out
+    uniq, inv = np.unique(targets[rest], axis=0, return_inverse=True)
+    ctg = rm.cost_to_go(uniq)[:, inv.ravel()].T  # (n, V)
+    n, v = len(rest), len(rm.nodes)
+    rr = np.repeat(rest, v)
+    vv = np.tile(np.arange(v), n)
+    inside = inside_all[rest]
+    reach = np.linalg.norm(x[rest][:, None] - rm.nodes[None], axis=2) + ctg
+    ok_s = clear(x[rr], rm.nodes[vv], rm.clearance).reshape(n, v)
+    use = np.where(ok_s & ~inside[:, None], reach, np.inf)
+    none = np.flatnonzero(~np.isfinite(use).any(axis=1))
+    if len(none):  # pressed against an obstacle: any non-occluded node
+        r2, v2 = np.repeat(rest[none], v), np.tile(np.arange(v), len(none))
+        ok_l = clear(x[r2], rm.nodes[v2], 0.0).reshape(len(none), v)
+        use[none] = np.where(ok_l, reach[none], np.inf)
+    best = np.argmin(use, axis=1)
+    ok = np.isfinite(use[np.arange(n), best])
+    out[rest[ok]] = rm.nodes[best[ok]]
+    return out
+
+
+def build_observations(world, layout) -> np.ndarray:
+    """Observations (N, dim) float32 of every robot of ``world`` (the 0.2 numpy code, cKDTree
+    k-nearest searches; ``world.waypoints()`` supplies the waypoints)."""
+    x = world.positions
+    n, k, ko = len(x), layout.neighbours, layout.obstacle_points
+    obs = np.zeros((n, layout.dim))
+    obs[:, layout.slice("position")] = x
+    obs[np.arange(n), layout._start("subgroup") + world.groups] = 1.0
+    obs[:, layout.slice("target")] = world.targets - x
+    obs[:, layout.slice("waypoint")] = world.waypoints() - x
+    kk = min(k, n - 1)
+    if kk > 0:
+        _, idx = cKDTree(x).query(x, k=kk + 1)
+        idx = idx[:, 1:]  # drop self (distinct positions)
+        rows = np.zeros((n, k, 5))
+        rows[:, :kk, :2] = x[idx] - x[:, None]
+        rows[:, :kk, 2] = 1.0
+        rows[:, :kk, 3] = world.groups[idx] == world.groups[:, None]
+        e = los_edges(world.bodies, world.obstacles, world.limits.r_comm)
+        adj = np.zeros((n, n), dtype=bool)
+        adj[e[:, 0], e[:, 1]] = adj[e[:, 1], e[:, 0]] = True
+        rows[:, :kk, 4] = adj[np.arange(n)[:, None], idx]
+        obs[:, layout.slice("neighbours")] = rows.reshape(n, 5 * k)
+    samples = world.obstacle_samples
+    kp = min(ko, len(samples))
+    if kp > 0:
+        _, idx = cKDTree(samples).query(x, k=kp)
+        idx = idx.reshape(n, kp)
+        rows = np.zeros((n, ko, 3))
+        rows[:, :kp, :2] = samples[idx] - x[:, None]
+        rows[:, :kp, 2] = 1.0
+        obs[:, layout.slice("obstacle_points")] = rows.reshape(n, 3 * ko)
+    return obs.astype(np.float32)
+
+
+def team_figures(world):
+    """(edges, connected, lambda2, subgroup flags, subgroup lambda2, min robot distance,
+    min obstacle distance) of ``world``'s bodies by the numpy graph functions and cKDTree."""
+    from mlccst_env import graph
+
+    b = world.bodies
+    e = los_edges(b, world.obstacles, world.limits.r_comm)
+    n = len(b)
+    connected = graph.is_connected(n, e)
+    lam = graph.algebraic_connectivity(n, e)
+    flags, sub_lam = graph.subgroup_connectivity(world.groups, e)
+    if n >= 2:
+        d, _ = cKDTree(b).query(b, k=2)
+        min_robot = float(d[:, 1].min())
+    else:
+        min_robot = np.inf
+    min_obs = float(distance(world.obstacles, b).min()) if world.obstacles.num_polygons \
+        else np.inf
+    return e, connected, lam, flags, sub_lam, min_robot, min_obs

@@ -1,4 +1,4 @@
-"""Fixed-size per-robot observations, built for the whole team at once (vectorised).
+"""Fixed-size per-robot observations, built for the whole team at once (one compiled call).
 
 Layout (``obs_dim = 6 + M + 5 K + 3 K_o``; the env's class docstring has the table):
 
@@ -22,7 +22,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
+
+from ..geometry import _kernels
 
 __all__ = ["ObservationLayout", "build_observations"]
 
@@ -79,32 +80,9 @@ class ObservationLayout:
 
 
 def build_observations(world, layout: ObservationLayout) -> np.ndarray:
-    """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`)."""
-    x = world.positions
-    n, k, ko = len(x), layout.neighbours, layout.obstacle_points
-    obs = np.zeros((n, layout.dim))
-    obs[:, layout.slice("position")] = x
-    obs[np.arange(n), layout._start("subgroup") + world.groups] = 1.0
-    obs[:, layout.slice("target")] = world.targets - x
-    obs[:, layout.slice("waypoint")] = world.waypoints() - x
-    kk = min(k, n - 1)
-    if kk > 0:
-        _, idx = cKDTree(x).query(x, k=kk + 1)
-        idx = idx[:, 1:]  # drop self (distinct positions; ties keep self first)
-        rows = np.zeros((n, k, 5))
-        rows[:, :kk, :2] = x[idx] - x[:, None]
-        rows[:, :kk, 2] = 1.0
-        rows[:, :kk, 3] = world.groups[idx] == world.groups[:, None]
-        rows[:, :kk, 4] = world.los_adjacency()[np.arange(n)[:, None], idx]
-        obs[:, layout.slice("neighbours")] = rows.reshape(n, 5 * k)
-    samples = world.obstacle_samples
-    kp = min(ko, len(samples))
-    if kp > 0:
-        _, idx = world.sample_tree.query(x, k=kp)
-        idx = idx.reshape(n, kp)
-        rows = np.zeros((n, ko, 3))
-        rows[:, :kp, :2] = samples[idx] - x[:, None]
-        rows[:, :kp, 2] = 1.0
-        obs[:, layout.slice("obstacle_points")] = rows.reshape(n, 3 * ko)
-    return obs.astype(np.float32)
-
+    """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
+    compiled call (:func:`mlccst_env.kernels.observations`): k nearest robots and boundary
+    samples by distance (ties by index), the LOS flag from the world's LOS edges."""
+    return _kernels().observations(world.positions, world.groups, layout.num_subgroups,
+                                   world.targets, world.waypoints(), world.los_edges(),
+                                   world.sample_grid, layout.neighbours, layout.obstacle_points)

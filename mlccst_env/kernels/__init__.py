@@ -22,6 +22,8 @@ Modules (one job each):
 - ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal of ``shield.tree``);
 - ``qp``: ``speed_nearest``, ``speed_project``, ``row_residuals``, ``touched``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
+- ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
+  ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
@@ -73,6 +75,7 @@ from .qp import (
     touched,
 )
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
+from .team import observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
 
@@ -87,8 +90,9 @@ __all__ = [
     "candidate_graph",
     "contains",
     "dense_problem",
-    "facet_update",
     "edge_thickness",
+    "facet_update",
+    "observations",
     "pairs_within",
     "point_distance",
     "points_near",
@@ -104,9 +108,11 @@ __all__ = [
     "speed_args",
     "speed_nearest",
     "speed_project",
+    "team_figures",
     "touched",
     "tree_weights",
     "verify_params",
     "verify_step",
     "violations",
+    "waypoints",
 ]

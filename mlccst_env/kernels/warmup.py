@@ -34,6 +34,7 @@ from .qp import (
     touched,
 )
 from .rows import barrier_rows, row_params
+from .team import observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 
@@ -89,6 +90,11 @@ def warmup(which: str = "all") -> dict[str, float]:
             edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, 0.1),
+        "team_figures": lambda: team_figures(x, np.zeros(4, dtype=np.int64), 1, obs, 0.5, True),
+        "observations": lambda: observations(x, np.zeros(4, dtype=np.int64), 1, x, x, edges,
+                                             sgrid, 6, 4),
+        "waypoints": lambda: waypoints(x, x[::-1].copy(), np.zeros(4, dtype=np.int64), verts,
+                                       np.zeros((4, 1)), obs, 0.05),
         "facet_update": lambda: facet_update(x, edges[:, 0].copy(), edges[:, 1].copy(), verts,
                                              0.1, 1, False),
     }

@@ -24,7 +24,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.csgraph import shortest_path
 
-from ..geometry import Obstacles
+from ..geometry import Obstacles, _kernels
 
 __all__ = ["Roadmap"]
 
@@ -95,34 +95,23 @@ class Roadmap:
         self._targets, self._cost = targets.copy(), cost
         return cost
 
-    def waypoints(self, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
-        """Next waypoint (N, 2) for robots ``x`` (N, 2) heading for ``targets`` (N, 2)."""
-        x = np.asarray(x, dtype=float)
-        targets = np.asarray(targets, dtype=float)
-        out = targets.copy()
-        if self.obstacles.num_polygons == 0 or len(self.nodes) == 0:
-            return out
-        inside_all = self.obstacles.contains(x)
-        direct = self._clear(x, targets, self.clearance) & ~inside_all
-        rest = np.flatnonzero(~direct)
-        if len(rest) == 0:
-            return out
-        # cost-to-go per distinct target (robots of a rendezvous group share one)
-        uniq, inv = np.unique(targets[rest], axis=0, return_inverse=True)
-        ctg = self.cost_to_go(uniq)[:, inv.ravel()].T  # (n, V)
-        n, v = len(rest), len(self.nodes)
-        rr = np.repeat(rest, v)
-        vv = np.tile(np.arange(v), n)
-        inside = inside_all[rest]
-        reach = np.linalg.norm(x[rest][:, None] - self.nodes[None], axis=2) + ctg
-        ok_s = self._clear(x[rr], self.nodes[vv], self.clearance).reshape(n, v)
-        use = np.where(ok_s & ~inside[:, None], reach, np.inf)
-        none = np.flatnonzero(~np.isfinite(use).any(axis=1))
-        if len(none):  # pressed against an obstacle: any non-occluded node
-            r2, v2 = np.repeat(rest[none], v), np.tile(np.arange(v), len(none))
-            ok_l = self._clear(x[r2], self.nodes[v2], 0.0).reshape(len(none), v)
-            use[none] = np.where(ok_l, reach[none], np.inf)
-        best = np.argmin(use, axis=1)
-        ok = np.isfinite(use[np.arange(n), best])
-        out[rest[ok]] = self.nodes[best[ok]]
-        return out
+    def target_table(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(column (N,) int64 of each target in the cost table, cost-to-go (V, T) of every
+        node to every distinct target): what :meth:`waypoints` needs about ``targets`` (N, 2);
+        compute it once while the targets stay the same."""
+        uniq, inv = np.unique(np.asarray(targets, dtype=float), axis=0, return_inverse=True)
+        cost = np.ascontiguousarray(self.cost_to_go(uniq), dtype=np.float64)
+        return inv.ravel().astype(np.int64), cost
+
+    def waypoints(self, x: np.ndarray, targets: np.ndarray,
+                  table: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Next waypoint (N, 2) for robots ``x`` (N, 2) heading for ``targets`` (N, 2), in
+        one compiled call (:func:`mlccst_env.kernels.waypoints`); ``table`` is
+        :meth:`target_table` of ``targets`` (computed here when not given)."""
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+        targets = np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 2)
+        if table is None:
+            table = self.target_table(targets)
+        tidx, cost = table
+        return _kernels().waypoints(x, targets, tidx, self.nodes, cost,
+                                    self.obstacles.kernel_arrays(), self.clearance)

@@ -9,8 +9,10 @@ never reaches the clip; an unfiltered one slides along the border. Obstacles are
 by the world: without a filter robots may drive through them (``connectivity()`` reports the
 exact distance, 0 inside).
 
-The LOS edges, the connectivity figures and the waypoints are computed once per state and
-cached until the next :meth:`World.step`.
+The LOS edges and the connectivity figures come from one compiled call per state
+(:func:`mlccst_env.kernels.team_figures`), the waypoints from another; both are cached until
+the next :meth:`World.step`. What depends only on the scenario (boundary samples, roadmap) is
+built once per scenario (:mod:`.scene`), the roadmap's cost-to-go once per episode.
 """
 
 from __future__ import annotations
@@ -21,11 +23,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .. import graph, metrics
+from .. import metrics
 from ..errors import InputError, ScenarioError
-from ..geometry import as_points
+from ..geometry import _kernels, as_points
 from .dynamics import Dynamics, make_dynamics
 from .navigation import Roadmap
+from .scene import Scene, scene
 from .tasks import assign_targets
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -82,7 +85,7 @@ class World:
         self.positions = as_points(positions, "positions", n).copy()
         self.headings = (np.zeros(n) if headings is None
                          else np.asarray(headings, dtype=float).reshape(n).copy())
-        self.groups = scenario.groups
+        self.groups = np.ascontiguousarray(scenario.groups, dtype=np.int64)
         self.obstacles = scenario.obstacles
         self.workspace = scenario.workspace
         self.dt = scenario.dt
@@ -92,9 +95,8 @@ class World:
         self.targets = assign_targets(scenario, self.positions)
         self.steps = 0
         self._lo, self._hi = scenario.inner_workspace
-        self._samples: np.ndarray | None = None
-        self._sample_tree: cKDTree | None = None
-        self._roadmap: Roadmap | None = None
+        self._scene: Scene = scene(scenario)
+        self._waypoint_table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._cache: dict = {}
         if check:
             why = scenario.check_positions(self.bodies, strict=False,
@@ -120,24 +122,24 @@ class World:
 
     @property
     def obstacle_samples(self) -> np.ndarray:
-        """Obstacle boundary samples (F, 2) at ``limits.spacing`` (cached)."""
-        if self._samples is None:
-            self._samples = self.obstacles.sample_boundary(self.limits.spacing)
-            self._samples.setflags(write=False)
-        return self._samples
+        """Obstacle boundary samples (F, 2) at ``limits.spacing`` (read-only, built once per
+        scenario)."""
+        return self._scene.samples
 
     @property
     def sample_tree(self) -> cKDTree:
-        """k-d tree over :attr:`obstacle_samples` (cached)."""
-        if self._sample_tree is None:
-            self._sample_tree = cKDTree(self.obstacle_samples)
-        return self._sample_tree
+        """k-d tree over :attr:`obstacle_samples` (built once per scenario)."""
+        return self._scene.sample_tree
+
+    @property
+    def sample_grid(self) -> tuple:
+        """Cell list of :attr:`obstacle_samples` for the compiled searches."""
+        return self._scene.sample_grid
 
     @property
     def roadmap(self) -> Roadmap:
-        if self._roadmap is None:
-            self._roadmap = Roadmap(self.obstacles, self.workspace)
-        return self._roadmap
+        """The navigation roadmap (built once per scenario)."""
+        return self._scene.roadmap
 
     @property
     def bodies(self) -> np.ndarray:
@@ -164,8 +166,7 @@ class World:
 
     def los_edges(self) -> np.ndarray:
         """LOS edges (E, 2) between the bodies (cached until the next step)."""
-        return self._cached("los", lambda: graph.los_edges(
-            self.bodies, self.obstacles, self.limits.r_comm))
+        return self._figures()[0]
 
     def los_adjacency(self) -> np.ndarray:
         """Boolean adjacency (N, N) of the LOS graph."""
@@ -179,26 +180,36 @@ class World:
 
     def waypoints(self) -> np.ndarray:
         """Next navigation waypoint (N, 2) toward each robot's target (see navigation)."""
-        return self._cached("wp", lambda: self.roadmap.waypoints(self.positions, self.targets))
+        return self._cached("wp", self._waypoints)
+
+    def _waypoints(self) -> np.ndarray:
+        table = self._waypoint_table
+        if table is None or not np.array_equal(table[0], self.targets):
+            # once per episode (the targets are fixed), not once per step
+            targets = np.array(self.targets, dtype=np.float64)
+            table = self._waypoint_table = (targets, *self.roadmap.target_table(targets))
+        targets, tidx, cost = table
+        return self.roadmap.waypoints(self.positions, targets, (tidx, cost))
+
+    def _figures(self) -> tuple:
+        """The compiled team figures of the bodies (:func:`mlccst_env.kernels.team_figures`)."""
+        fig = self._cache.get("fig")
+        if fig is None:
+            fig = self._cache["fig"] = _kernels().team_figures(
+                self.bodies, self.groups, self.scenario.num_subgroups,
+                self.obstacles.kernel_arrays(), self.limits.r_comm, True)
+        return fig
 
     def connectivity(self) -> Connectivity:
         """Connectivity and safety figures of the bodies (cached until the next step)."""
-        def build():
-            e = self.los_edges()
-            n = self.num_robots
-            connected = bool(graph.is_connected(n, e))
-            flags, lam = graph.subgroup_connectivity(self.groups, e)
-            return Connectivity(
-                connected=connected,
-                lambda2=graph.algebraic_connectivity(n, e, connected=connected),
-                subgroup_connected=tuple(bool(f) for f in flags),
-                subgroup_lambda2=tuple(float(v) for v in lam),
-                min_robot_distance=metrics.min_robot_distance(self.bodies),
-                min_obstacle_distance=metrics.min_obstacle_distance(self.bodies,
-                                                                    self.obstacles),
-                num_edges=int(len(e)),
-            )
-        return self._cached("conn", build)
+        c = self._cache.get("conn")
+        if c is None:
+            edges, connected, lam, flags, sub_lam, min_robot, min_obs = self._figures()
+            c = self._cache["conn"] = Connectivity(
+                connected=connected, lambda2=lam, subgroup_connected=tuple(flags.tolist()),
+                subgroup_lambda2=tuple(sub_lam.tolist()), min_robot_distance=min_robot,
+                min_obstacle_distance=min_obs, num_edges=len(edges))
+        return c
 
     def target_distances(self) -> np.ndarray:
         """Distance (N,) of each robot to its own target (site or circle slot)."""
@@ -212,6 +223,5 @@ class World:
         w = World(self.scenario, self.positions, self.headings, self.dynamics, check=False)
         w.targets = self.targets.copy()
         w.steps = self.steps
-        w._samples, w._roadmap = self._samples, self._roadmap
-        w._sample_tree = self._sample_tree
+        w._waypoint_table = self._waypoint_table
         return w

@@ -1,0 +1,129 @@
+"""The env's compiled per-step figures (mlccst_env.kernels.team) against their numpy oracles
+(``tests/oracles.py``): LOS graph, connectivity flags, lambda_2, distances, observations
+(k nearest by cKDTree) and roadmap waypoints, on the built-in scenarios at several sizes,
+jittered (colliding, disconnected, inside-obstacle) states and tiny teams."""
+
+from __future__ import annotations
+
+import numpy as np
+import oracles as O
+import pytest
+
+from mlccst_env import kernels as K
+from mlccst_env.envs.observation import ObservationLayout, build_observations
+from mlccst_env.geometry import Obstacles
+from mlccst_env.scenarios import Scenario, load_scenario
+from mlccst_env.world import World
+
+CASES = [("paper", 40), ("paper", 8), ("scale", 64), ("scale", 200), ("narrow_doors", None),
+         ("concave", None)]
+
+
+def worlds(name, n, dynamics="single_integrator", count=4):
+    """The seeded start, then copies jittered harder and harder (collisions, robots inside
+    obstacles, broken LOS), all valid World states (no check)."""
+    sc = load_scenario(name, num_robots=n)
+    rng = np.random.default_rng(0)
+    w0 = World.from_scenario(sc, rng, dynamics)
+    out = [w0]
+    for k in range(1, count):
+        x = w0.positions + rng.normal(0, 0.1 * k, w0.positions.shape)
+        w = World(sc, x, w0.headings, dynamics, check=False)
+        w.targets = w0.targets.copy()
+        out.append(w)
+    return out
+
+
+def assert_figures_equal(got, want):
+    edges, connected, lam, flags, sub_lam, min_robot, min_obs = got
+    np.testing.assert_array_equal(edges, want[0])
+    assert connected == want[1]
+    assert lam == pytest.approx(want[2], rel=1e-12, abs=1e-12)
+    np.testing.assert_array_equal(flags, want[3])
+    np.testing.assert_allclose(sub_lam, want[4], rtol=1e-12, atol=1e-12)
+    assert min_robot == pytest.approx(want[5], rel=1e-15)
+    assert min_obs == want[6]
+
+
+@pytest.mark.parametrize(("name", "n"), CASES)
+@pytest.mark.parametrize("dynamics", ["single_integrator", "unicycle"])
+def test_team_figures_match_oracle(name, n, dynamics):
+    seen = set()
+    for w in worlds(name, n, dynamics):
+        want = O.team_figures(w)
+        assert_figures_equal(w._figures(), want)
+        c = w.connectivity()
+        assert c.connected == want[1] and c.num_edges == len(want[0])
+        assert c.subgroup_connected == tuple(bool(f) for f in want[3])
+        seen.add((bool(want[1]), bool(np.all(want[3]))))
+    assert (True, True) in seen and len(seen) > 1  # connected and broken states both met
+
+
+def test_team_figures_tiny_teams_and_no_obstacles():
+    packed = K.prepare_obstacles(Obstacles.empty())
+    for x, groups, m in [(np.zeros((0, 2)), np.zeros(0, dtype=np.int64), 1),
+                         (np.array([[0.0, 0.0]]), np.zeros(1, dtype=np.int64), 1),
+                         (np.array([[0.0, 0.0], [3.0, 0.0]]), np.array([0, 1]), 2),
+                         (np.array([[0.0, 0.0], [0.3, 0.0], [0.3, 0.0]]), np.array([0, 0, 0]), 1)]:
+        edges, connected, lam, flags, sub_lam, min_robot, min_obs = K.team_figures(
+            x, groups, m, packed, 0.5, True)
+        n = len(x)
+        assert min_obs == np.inf
+        assert connected == (n <= 1 or len(edges) >= n - 1)
+        if n == 2:  # out of range: two singleton subgroups, connected each, not together
+            assert not connected and lam == 0.0 and flags.tolist() == [True, True]
+            assert min_robot == 3.0
+        if n == 3:  # coincident robots: distance 0, a triangle, lambda_2 = 3
+            assert min_robot == 0.0 and lam == pytest.approx(3.0)
+        if n < 2:
+            assert min_robot == np.inf and lam == 0.0
+    lam = K.team_figures(np.array([[0.0, 0.0], [0.3, 0.0]]), np.zeros(2, dtype=np.int64), 1,
+                         packed, 0.5, False)[2]
+    assert lam == 0.0  # skipped on request
+
+
+@pytest.mark.parametrize(("name", "n"), CASES)
+@pytest.mark.parametrize(("k", "ko"), [(6, 4), (3, 0), (60, 9)])
+def test_observations_match_oracle(name, n, k, ko):
+    for w in worlds(name, n):
+        layout = ObservationLayout(w.scenario.num_subgroups, k, ko)
+        got = build_observations(w, layout)
+        assert got.dtype == np.float32 and got.shape == (w.num_robots, layout.dim)
+        np.testing.assert_array_equal(got, O.build_observations(w, layout))
+
+
+def test_observations_without_obstacles_or_neighbours():
+    sc = load_scenario("paper", num_robots=8)
+    bare = Scenario("bare", sc.workspace, Obstacles.empty(), sc.subgroups, sc.limits)
+    w = World.from_scenario(bare, np.random.default_rng(1))
+    layout = ObservationLayout(bare.num_subgroups, 6, 4)
+    got = build_observations(w, layout)
+    np.testing.assert_array_equal(got, O.build_observations(w, layout))
+    assert not got[:, layout.slice("obstacle_points")].any()  # all padding
+    one = K.observations(np.zeros((1, 2)), np.zeros(1, dtype=np.int64), 1, np.ones((1, 2)),
+                         np.ones((1, 2)), np.zeros((0, 2), dtype=np.int64),
+                         K.sample_grid(np.zeros((0, 2))), 6, 4)
+    assert one.shape == (1, 6 + 1 + 30 + 12) and one[0, 7:].sum() == 0  # no neighbours
+
+
+@pytest.mark.parametrize(("name", "n"), CASES)
+def test_waypoints_match_oracle(name, n):
+    some_detour = False
+    for w in worlds(name, n, count=6):
+        got = w.waypoints()
+        want = O.roadmap_waypoints(w.roadmap, w.positions, w.targets)
+        np.testing.assert_array_equal(got, want)
+        np.testing.assert_array_equal(w.roadmap.waypoints(w.positions, w.targets), want)
+        some_detour |= bool(np.any(got != w.targets))
+    if w.obstacles.num_polygons:
+        assert some_detour  # the roadmap was used, not only straight pulls
+
+
+def test_waypoint_table_follows_the_targets():
+    w = worlds("paper", 8, count=1)[0]
+    first = w.waypoints().copy()
+    w.targets = w.targets[::-1].copy()
+    w._cache.clear()
+    np.testing.assert_array_equal(w.waypoints(),
+                                  O.roadmap_waypoints(w.roadmap, w.positions, w.targets))
+    assert first.shape == w.targets.shape
