@@ -45,11 +45,22 @@ def _find(parent: np.ndarray, a: int) -> int:
 @njit(**HELPER)
 def _lambda2(members: np.ndarray, local: np.ndarray, edges: np.ndarray, groups: np.ndarray,
              g: int) -> float:
-    """lambda_2 of the graph induced on ``members`` (k,) (``local`` maps a robot to its index
-    there or -1); only edges inside subgroup ``g`` count (g < 0: every edge)."""
+    """lambda_2 of the connected graph induced on ``members`` (k,) (``local`` maps a robot to
+    its index there or -1); only edges inside subgroup ``g`` count (g < 0: every edge).
+    Closed forms for k <= 3, else ``eigvalsh`` of the dense Laplacian."""
     k = members.shape[0]
     if k <= 1:
         return 0.0
+    if k <= 3:  # connected (the caller checks): K2 -> 2; path P3 -> 1, triangle K3 -> 3
+        if k == 2:
+            return 2.0
+        count = 0
+        for e in range(edges.shape[0]):
+            i, j = edges[e, 0], edges[e, 1]
+            if (g < 0 or (groups[i] == g and groups[j] == g)) and local[i] >= 0 \
+                    and local[j] >= 0:
+                count += 1
+        return 3.0 if count == 3 else 1.0
     lap = np.zeros((k, k))
     for e in range(edges.shape[0]):
         i, j = edges[e, 0], edges[e, 1]
@@ -175,15 +186,24 @@ def _offer(d2: float, t: int, ids: np.ndarray, k: int, count: int, best_d: np.nd
 
 
 @njit(**READ)
+def _box_d2(px: float, py: float, x0: float, x1: float, y0: float, y1: float) -> float:
+    dx = max(x0 - px, 0.0, px - x1)
+    dy = max(y0 - py, 0.0, py - y1)
+    return dx * dx + dy * dy
+
+
+@njit(**READ)
 def _nearest(px: float, py: float, k: int, skip: int, pts: np.ndarray, ids: np.ndarray,
              start: np.ndarray, ox: float, oy: float, cell: float, nx: int, ny: int,
              best_d: np.ndarray, best_t: np.ndarray) -> int:
     """The k rows of ``pts`` (P, 2) nearest (px, py), skipping the row whose id is ``skip``;
     ``pts`` is listed by cell (cell g holds rows ``start[g]:start[g + 1]``) and ``ids`` (P,)
-    breaks ties. Searches rings of cells around the query's cell until the k-th distance is
-    below the next ring's. Writes squared distances / rows to ``best_d`` / ``best_t``;
-    returns how many were found."""
+    breaks ties. Searches growing squares of cells around the query's cell until the k-th
+    distance is below the distance to every cell outside the square (the four slabs of the
+    grid beyond its sides, so a query far outside the grid stops as early as one inside).
+    Writes squared distances / rows to ``best_d`` / ``best_t``; returns how many were found."""
     cx, cy = cell_of(px, ox, cell, nx), cell_of(py, oy, cell, ny)
+    gx1, gy1 = ox + nx * cell, oy + ny * cell
     count = 0
     ring = 0
     while True:
@@ -198,11 +218,20 @@ def _nearest(px: float, py: float, k: int, skip: int, pts: np.ndarray, ids: np.n
                         continue
                     dx, dy = pts[t, 0] - px, pts[t, 1] - py
                     count = _offer(dx * dx + dy * dy, t, ids, k, count, best_d, best_t)
-        if ring >= max(nx, ny):
+        lo_x, hi_x, lo_y, hi_y = cx - ring, cx + ring, cy - ring, cy + ring
+        bound = np.inf  # squared distance to the nearest cell not yet searched
+        if hi_x < nx - 1:
+            bound = min(bound, _box_d2(px, py, ox + (hi_x + 1) * cell, gx1, oy, gy1))
+        if lo_x > 0:
+            bound = min(bound, _box_d2(px, py, ox, ox + lo_x * cell, oy, gy1))
+        if hi_y < ny - 1:
+            bound = min(bound, _box_d2(px, py, ox, gx1, oy + (hi_y + 1) * cell, gy1))
+        if lo_y > 0:
+            bound = min(bound, _box_d2(px, py, ox, gx1, oy, oy + lo_y * cell))
+        if bound == np.inf:
             return count
-        # every point of ring + 1 and beyond is at least ring * cell away
-        reach = (ring - 1e-9) * cell
-        if count == k and reach > 0.0 and best_d[k - 1] < reach * reach:
+        # (1 - 1e-9): a point on a cell border may be binned into the next cell by round-off
+        if count == k and best_d[k - 1] < bound * (1.0 - 1e-9):
             return count
         ring += 1
 
@@ -287,6 +316,27 @@ def _sees(px, py, qx, qy, c, obs, buf) -> bool:
     return not occluded(px, py, qx, qy, obs, buf)
 
 
+@njit(**READ)
+def _first_seen(px, py, reach, nodes, c, obs, buf, tested) -> int:
+    """The node of least ``reach`` (ties: lowest index) that (px, py) sees (:func:`_sees`
+    with clearance c), or -1: nodes are tested in order of reach, so usually one or two
+    clearance tests decide."""
+    v_count = reach.shape[0]
+    for v in range(v_count):
+        tested[v] = False
+    for _ in range(v_count):
+        best, bv = np.inf, -1
+        for v in range(v_count):
+            if not tested[v] and reach[v] < best:
+                best, bv = reach[v], v
+        if bv < 0:  # only unreachable (inf) nodes left
+            return -1
+        if _sees(px, py, nodes[bv, 0], nodes[bv, 1], c, obs, buf):
+            return bv
+        tested[bv] = True
+    return -1
+
+
 @njit(**JIT)
 def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.ndarray,
               ctg: np.ndarray, obs, c: float) -> np.ndarray:
@@ -302,24 +352,21 @@ def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.nd
         return out
     buf = scratch(obs)
     v_count = nodes.shape[0]
+    reach = np.empty(v_count)
+    tested = np.empty(v_count, dtype=np.bool_)
     for i in range(n):
         px, py = x[i, 0], x[i, 1]
         inside = contains_point(px, py, obs, buf)
         if not inside and _sees(px, py, targets[i, 0], targets[i, 1], c, obs, buf):
             continue
-        best, bv = np.inf, -1
+        for v in range(v_count):
+            dx, dy = px - nodes[v, 0], py - nodes[v, 1]
+            reach[v] = math.sqrt(dx * dx + dy * dy) + ctg[v, tidx[i]]
+        bv = -1
         if not inside:
-            for v in range(v_count):
-                dx, dy = px - nodes[v, 0], py - nodes[v, 1]
-                reach = math.sqrt(dx * dx + dy * dy) + ctg[v, tidx[i]]
-                if reach < best and _sees(px, py, nodes[v, 0], nodes[v, 1], c, obs, buf):
-                    best, bv = reach, v
+            bv = _first_seen(px, py, reach, nodes, c, obs, buf, tested)
         if bv < 0:  # pressed against (or inside) an obstacle: any unoccluded node
-            for v in range(v_count):
-                dx, dy = px - nodes[v, 0], py - nodes[v, 1]
-                reach = math.sqrt(dx * dx + dy * dy) + ctg[v, tidx[i]]
-                if reach < best and not occluded(px, py, nodes[v, 0], nodes[v, 1], obs, buf):
-                    best, bv = reach, v
+            bv = _first_seen(px, py, reach, nodes, 0.0, obs, buf, tested)
         if bv >= 0:
             out[i, 0], out[i, 1] = nodes[bv, 0], nodes[bv, 1]
     return out
