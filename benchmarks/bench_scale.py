@@ -83,14 +83,14 @@ def env_throughput(steps=300):
     from mlccst_env.agents import TaskPolicy
     from mlccst_env.wrappers import MLCCSTShield
 
-    env = MLCCSTShield(parallel_env(scenario="paper", num_robots=40, max_steps=steps + 1))
+    env = MLCCSTShield(parallel_env(scenario="paper", num_robots=40, max_cycles=steps + 1))
     env.reset(seed=0)
     base = env.unwrapped
     policy = TaskPolicy(base.scenario)
     t0 = time.perf_counter()
     for _ in range(steps):
         u = policy.team_action(base.world)
-        env.step({a: u[i] for i, a in enumerate(base.possible_agents)})
+        env.step(base.velocity_to_action(u))
     rate = steps / (time.perf_counter() - t0)
     print(f"\nShielded env, paper, N = 40, scripted nominal: {rate:.0f} env steps/s "
           f"(filter {env.stats.as_dict()['mean_filter_ms']:.2f} ms/step)")

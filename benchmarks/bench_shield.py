@@ -23,7 +23,7 @@ warnings.filterwarnings("ignore")
 
 
 def collect_states(n, count, stride=5, scenario="paper", seed=0):
-    env = MLCCSTShield(parallel_env(scenario=scenario, num_robots=n, max_steps=count * stride))
+    env = MLCCSTShield(parallel_env(scenario=scenario, num_robots=n, max_cycles=count * stride))
     env.reset(seed=seed)
     base = env.unwrapped
     policy = TaskPolicy(base.scenario)
@@ -32,7 +32,7 @@ def collect_states(n, count, stride=5, scenario="paper", seed=0):
         u = policy.team_action(base.world)
         if k % stride == 0:
             states.append((base.world.positions.copy(), u.copy()))
-        env.step({a: u[i] for i, a in enumerate(base.possible_agents)})
+        env.step(base.velocity_to_action(u))
     return base, states
 
 

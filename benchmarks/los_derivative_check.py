@@ -23,7 +23,7 @@ warnings.filterwarnings("ignore")
 
 
 def run(steps, n, dynamics, **params):
-    env = MLCCSTShield(parallel_env(scenario="paper", num_robots=n, max_steps=steps,
+    env = MLCCSTShield(parallel_env(scenario="paper", num_robots=n, max_cycles=steps,
                                     dynamics=dynamics), method="mlccst", **params)
     env.reset(seed=0)
     base = env.unwrapped
@@ -31,7 +31,7 @@ def run(steps, n, dynamics, **params):
     broken = steps_broken = disconnected = 0
     for _ in range(steps):
         u = policy.team_action(world)
-        _, _, _, _, infos = env.step({a: u[i] for i, a in enumerate(base.possible_agents)})
+        _, _, _, _, infos = env.step(base.velocity_to_action(u))
         e = env.last_report.edges
         x = world.positions
         bad = (np.linalg.norm(x[e[:, 0]] - x[e[:, 1]], axis=1) > base.limits.r_comm) | (

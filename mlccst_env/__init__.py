@@ -2,7 +2,7 @@
 
 Importing the package is light (numpy and scipy only); the environment names below load
 PettingZoo and Gymnasium on first use, and the Gymnasium ids are registered as soon as
-Gymnasium is imported (``gymnasium.make("mlccst_env/LOSCoordination-v0")``).
+Gymnasium is imported (``gymnasium.make("mlccst_env/LOSCoordination-v1")``).
 
 Package map: ``scenarios`` (what a task is) -> ``world`` (limits, dynamics, state) ->
 ``envs`` (PettingZoo / Gymnasium plumbing) ; ``shield`` (the filter: candidates -> tree -> rows
@@ -27,13 +27,15 @@ __all__ = [
     "__version__",
     "env",
     "los_coordination_v0",
+    "los_coordination_v1",
     "parallel_env",
 ]
 
 _LAZY = {
-    "env": ("los_coordination_v0", "env"),
-    "parallel_env": ("los_coordination_v0", "parallel_env"),
+    "env": ("los_coordination_v1", "env"),
+    "parallel_env": ("los_coordination_v1", "parallel_env"),
     "los_coordination_v0": ("los_coordination_v0", None),
+    "los_coordination_v1": ("los_coordination_v1", None),
     "MLCCSTShield": ("wrappers", "MLCCSTShield"),
     "MLCCSTFilter": ("shield", "MLCCSTFilter"),
     "ShieldParams": ("shield", "ShieldParams"),

@@ -1,15 +1,16 @@
-"""``los_coordination_v0``: versioned entry points of :class:`LOSCoordinationEnv`.
+"""``los_coordination_v0`` (deprecated): the env with v0's m/s actions.
 
-- ``parallel_env(**kwargs)``: the PettingZoo ParallelEnv;
-- ``env(**kwargs)``: the AEC version (``parallel_to_aec``, which adds PettingZoo's
-  ``OrderEnforcingWrapper``). No ``AssertOutOfBoundsWrapper``: the env clips out-of-box
-  actions itself (documented behaviour) and raises package errors on bad ones;
-- ``raw_env``: the env class.
-
-Keyword arguments are those of :class:`~mlccst_env.envs.LOSCoordinationEnv`.
+``parallel_env(**kwargs)`` / ``env(**kwargs)`` warn (``DeprecationWarning``) and build
+:class:`~mlccst_env.envs.LOSCoordinationEnv` with ``action_scale="velocity"``: per agent
+``Box(-u_max, u_max, (2,))``, the action is the velocity in m/s. Everything else is v1's,
+including the unicycle map ``v = u . h`` (the 0.1 map is not kept) and ``max_cycles``.
+``metadata["name"]`` of the instances is ``"los_coordination_v0"``. Use
+:mod:`mlccst_env.los_coordination_v1` (``mlccst_env.parallel_env``) for new code.
 """
 
 from __future__ import annotations
+
+import warnings
 
 from pettingzoo.utils.conversions import parallel_to_aec
 
@@ -19,12 +20,24 @@ __all__ = ["env", "parallel_env", "raw_env"]
 
 raw_env = LOSCoordinationEnv
 
+_MESSAGE = ("los_coordination_v0 is deprecated: use los_coordination_v1 (mlccst_env.parallel_env),"
+            " whose actions are in [-1, 1] and scaled by u_max; v0 keeps m/s actions "
+            "(action_scale='velocity')")
+
+
+def _v0(kwargs: dict) -> LOSCoordinationEnv:
+    warnings.warn(_MESSAGE, DeprecationWarning, stacklevel=3)
+    kwargs.setdefault("action_scale", "velocity")
+    par = LOSCoordinationEnv(**kwargs)
+    par.metadata = dict(par.metadata, name="los_coordination_v0")
+    return par
+
 
 def parallel_env(**kwargs) -> LOSCoordinationEnv:
-    """The parallel environment."""
-    return LOSCoordinationEnv(**kwargs)
+    """The parallel environment with m/s actions (deprecated)."""
+    return _v0(kwargs)
 
 
 def env(**kwargs):
-    """The AEC environment (PettingZoo's converter with its order-enforcing wrapper)."""
-    return parallel_to_aec(LOSCoordinationEnv(**kwargs))
+    """The AEC environment with m/s actions (deprecated)."""
+    return parallel_to_aec(_v0(kwargs))

@@ -15,7 +15,7 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "number"]
+__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "number", "renamed", "seed"]
 
 
 def is_int(v: Any) -> bool:
@@ -80,6 +80,32 @@ def choice(owner: str, name: str, v: Any, choices: Iterable[str]) -> str:
     return v
 
 
+def seed(where: str, v: Any) -> int | None:
+    """A seed: ``None`` or an integer >= 0 (numpy integers too; not a bool, float or string)."""
+    if v is None:
+        return None
+    if not (is_int(v) and v >= 0):
+        raise ConfigError(f"{where}: seed must be None or an integer >= 0, got {v!r}")
+    return int(v)
+
+
+def renamed(where: str, new_name: str, new: Any, old_name: str, old: Any, default: Any) -> Any:
+    """The value of a keyword renamed from ``old_name`` to ``new_name`` (``None`` = not given).
+
+    The old name still works with a :class:`DeprecationWarning`; giving both is an error.
+    """
+    import warnings
+
+    if old is None:
+        return default if new is None else new
+    if new is not None:
+        raise ConfigError(f"{where}: {old_name} is the deprecated name of {new_name}; give "
+                          f"only {new_name}, got both ({new_name}={new!r}, {old_name}={old!r})")
+    warnings.warn(f"{where}: {old_name} is deprecated, use {new_name}", DeprecationWarning,
+                  stacklevel=3)
+    return old
+
+
 class ConfigMixin:
     """``replace`` / ``to_dict`` / ``from_dict`` for the frozen run configurations
     (:class:`~mlccst_env.experiments.RolloutConfig`,
@@ -88,6 +114,8 @@ class ConfigMixin:
 
     #: what the config is called in messages
     config_kind = "config"
+    #: old key -> new key, still read by :meth:`from_dict` with a DeprecationWarning
+    renamed_keys: dict[str, str] = {}
 
     def replace(self, **changes):
         import dataclasses
@@ -103,7 +131,8 @@ class ConfigMixin:
 
     @classmethod
     def from_dict(cls, data):
-        """Rebuild from :meth:`to_dict` output; an unknown key raises :class:`ConfigError`."""
+        """Rebuild from :meth:`to_dict` output; an unknown key raises :class:`ConfigError`, a
+        renamed one (:attr:`renamed_keys`) is read with a :class:`DeprecationWarning`."""
         import dataclasses
         from collections.abc import Mapping
 
@@ -111,6 +140,11 @@ class ConfigMixin:
             raise ConfigError(f"a {cls.config_kind} must be a JSON object (a mapping), got "
                               f"{type(data).__name__}")
         names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
+        data = dict(data)
+        for old, new in cls.renamed_keys.items():
+            if old in data:
+                data[new] = renamed(cls.config_kind, new, data.get(new), old, data.pop(old),
+                                    None)
         unknown = sorted(set(data) - names)
         if unknown:
             raise ConfigError(f"unknown {cls.config_kind} key(s) {unknown}; known: "

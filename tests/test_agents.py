@@ -44,9 +44,9 @@ def test_per_agent_predict_matches_team_action_with_full_neighbourhood():
     for _ in range(40):
         obs = build_observations(world, layout)
         u_team = policy.team_action(world)
-        u_obs, state = policy.predict(obs)
+        u_obs, state = policy.predict(obs)  # env actions: velocity / u_max
         assert state is None and u_obs.dtype == np.float32 and u_obs.shape == (12, 2)
-        assert np.allclose(u_obs, u_team, atol=1e-5)
+        assert np.allclose(u_obs * sc.limits.u_max, u_team, atol=1e-6)
         one, _ = policy.predict(obs[3], deterministic=True)
         assert one.shape == (2,) and np.allclose(one, u_obs[3])
         world.step(u_team + rng.normal(0, 0.05, (12, 2)))
@@ -66,3 +66,7 @@ def test_zero_and_random_policies():
     b = RandomPolicy(sc, seed=1).team_action(world)
     assert np.array_equal(a, b) and np.all(np.abs(a) <= sc.limits.u_max)
     assert RandomPolicy(sc, seed=1).predict(obs[0])[0].shape == (2,)
+    unit = RandomPolicy(sc, seed=1).predict(obs)[0]
+    vel = RandomPolicy(sc, seed=1, action_scale="velocity").predict(obs)[0]
+    assert np.abs(unit).max() <= 1 and np.abs(unit).max() > 0.5
+    np.testing.assert_allclose(vel, unit * sc.limits.u_max, rtol=1e-6)

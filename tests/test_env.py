@@ -5,30 +5,30 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test
 
 import mlccst_env
-from mlccst_env import los_coordination_v0
+from mlccst_env import los_coordination_v1
 from mlccst_env.errors import ConfigError, InputError, MLCCSTError, ScenarioError, UnknownAgentError
 
 
 def test_parallel_api():
-    parallel_api_test(los_coordination_v0.parallel_env(max_steps=40), num_cycles=50)
+    parallel_api_test(los_coordination_v1.parallel_env(max_cycles=40), num_cycles=50)
 
 
 def test_parallel_api_unicycle_small():
-    parallel_api_test(mlccst_env.parallel_env(num_robots=6, dynamics="unicycle", max_steps=30),
+    parallel_api_test(mlccst_env.parallel_env(num_robots=6, dynamics="unicycle", max_cycles=30),
                       num_cycles=40)
 
 
 def test_aec_api():
-    api_test(mlccst_env.env(num_robots=8, max_steps=20), num_cycles=30)
+    api_test(mlccst_env.env(num_robots=8, max_cycles=20), num_cycles=30)
 
 
 def rollout(seed, steps=200, action_seed=7, **kw):
-    env = los_coordination_v0.parallel_env(**kw)
+    env = los_coordination_v1.parallel_env(**kw)
     rng = np.random.default_rng(action_seed)
     obs, infos = env.reset(seed=seed)
     out = [(obs, infos)]
     for _ in range(steps):
-        acts = {a: rng.uniform(-0.2, 0.2, 2).astype(np.float32) for a in env.agents}
+        acts = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
         out.append(env.step(acts))
     return out
 
@@ -52,7 +52,7 @@ def test_determinism_exact_over_200_steps():
 
 
 def test_reset_without_seed_continues_generator():
-    env = los_coordination_v0.parallel_env()
+    env = los_coordination_v1.parallel_env()
     o1, _ = env.reset(seed=5)
     o2, _ = env.reset()
     o3, _ = env.reset(seed=5)
@@ -63,11 +63,13 @@ def test_reset_without_seed_continues_generator():
 
 
 def test_spaces_infos_state_reward_truncation():
-    env = los_coordination_v0.parallel_env(max_steps=3)
-    assert env.metadata["name"] == "los_coordination_v0"
+    env = los_coordination_v1.parallel_env(max_cycles=3)
+    assert env.metadata["name"] == "los_coordination_v1"
     s = env.observation_space("robot_0")
-    assert s is env.observation_space("robot_39") and s.shape == (52,)
-    assert env.action_space("robot_1") is env.action_space("robot_2")
+    assert s == env.observation_space("robot_39") and s.shape == (52,)
+    assert s is env.observation_space("robot_0") is env.observation_spaces["robot_0"]
+    a1, a2 = env.action_space("robot_1"), env.action_space("robot_2")
+    assert a1 == a2 and np.all(a1.low == -1) and np.all(a1.high == 1)
     obs, infos = env.reset(seed=0)
     assert all(obs[a] in s for a in env.agents)
     assert env.state().shape == env.state_space.shape == (240,)
@@ -78,8 +80,10 @@ def test_spaces_infos_state_reward_truncation():
     assert info["connected"] and info["lambda2"] > 0
     d0 = env.world.target_distances()
     u = env.world.targets - env.world.positions
-    u = 0.1 * u / np.linalg.norm(u, axis=1, keepdims=True)
-    obs, rew, term, trunc, infos = env.step({a: u[i] for i, a in enumerate(env.agents)})
+    u = 0.1 * u / np.linalg.norm(u, axis=1, keepdims=True)  # m/s
+    actions = env.velocity_to_action(u)
+    assert np.allclose(actions["robot_3"], u[3] / 0.2)
+    obs, rew, term, trunc, infos = env.step(actions)
     d1 = env.world.target_distances()
     assert np.allclose([rew[a] for a in env.possible_agents], (d0 - d1) / (0.033 * 0.2))
     assert not any(term.values()) and not any(trunc.values())
@@ -90,20 +94,93 @@ def test_spaces_infos_state_reward_truncation():
         env.step({})
 
 
-def test_actions_clipped_to_the_speed_limit():
-    env = los_coordination_v0.parallel_env()
+@pytest.mark.parametrize("scale, k", [("unit", 1.0), ("velocity", 5.0)])
+def test_actions_clipped_to_the_speed_limit(scale, k):
+    """(5, -5) clips to the box corner, (0.5, 1.5) to (0.5, 1) in unit actions; times u_max
+    they are (0.2, -0.2) and (0.1, 0.2) m/s, scaled back to |u| = u_max = 0.2. The velocity
+    scale (v0) takes the same commands in m/s."""
+    env = los_coordination_v1.parallel_env(action_scale=scale)
     env.reset(seed=0)
     x0 = env.world.positions.copy()
-    env.step({"robot_0": np.array([5.0, -5.0]), "robot_1": np.array([0.1, 0.3])})
-    # the box clips to (0.2, -0.2), whose norm 0.283 is then scaled back to u_max = 0.2
+    env.step({"robot_0": np.array([5.0, -5.0]), "robot_1": np.array([0.5, 1.5]) / k})
     assert np.allclose(env.world.positions[0], x0[0] + 0.033 * np.array([0.2, -0.2]) / np.sqrt(2))
     assert np.allclose(env.world.positions[1], x0[1] + 0.033 * np.array([0.1, 0.2]) * (
         0.2 / np.hypot(0.1, 0.2)))
     assert np.allclose(env.world.positions[2:], x0[2:])
 
 
+def test_velocity_to_action_round_trip():
+    from mlccst_env.envs.actions import to_velocity, velocity_to_action
+    from mlccst_env.world.limits import saturate
+
+    rng = np.random.default_rng(0)
+    u = rng.uniform(-0.3, 0.3, (50, 2))  # some beyond the speed limit: saturated radially
+    for scale in ("unit", "velocity"):
+        back = to_velocity(velocity_to_action(u, 0.2, scale), 0.2, scale)
+        np.testing.assert_allclose(back, saturate(u, 0.2), rtol=1e-15)
+    assert np.abs(velocity_to_action(u, 0.2, "unit")).max() <= 1.0
+    with pytest.raises(ConfigError, match="action_scale"):
+        los_coordination_v1.parallel_env(action_scale="m/s")
+
+
+def test_one_space_object_per_agent():
+    env = los_coordination_v1.parallel_env(num_robots=8)
+    spaces_ = [env.action_space(a) for a in env.possible_agents]
+    assert len({id(s) for s in spaces_}) == 8
+    assert len({id(env.observation_space(a)) for a in env.possible_agents}) == 8
+    env.action_space("robot_0").seed(0)
+    first = env.action_space("robot_1").sample()
+    env.action_space("robot_0").seed(0)  # reseeding robot_0 leaves robot_1's stream alone
+    assert not np.array_equal(env.action_space("robot_1").sample(), first)
+    env.action_space("robot_1").seed(1)
+    env.action_space("robot_2").seed(1)
+    assert np.array_equal(env.action_space("robot_1").sample(),
+                          env.action_space("robot_2").sample())
+
+
+def test_v0_module_warns_and_takes_velocities():
+    with pytest.warns(DeprecationWarning, match="los_coordination_v0 is deprecated"):
+        env = mlccst_env.los_coordination_v0.parallel_env(num_robots=8, max_cycles=4)
+    assert env.metadata["name"] == "los_coordination_v0" and env.action_scale == "velocity"
+    assert env.action_space("robot_0").high.tolist() == pytest.approx([0.2, 0.2])
+    assert mlccst_env.parallel_env is los_coordination_v1.parallel_env
+    with pytest.warns(DeprecationWarning):
+        aec = mlccst_env.los_coordination_v0.env(num_robots=8)
+    assert aec.unwrapped.action_scale == "velocity"
+
+
+def test_max_steps_is_a_deprecated_alias_of_max_cycles():
+    with pytest.warns(DeprecationWarning, match="max_steps is deprecated, use max_cycles"):
+        env = mlccst_env.parallel_env(num_robots=8, max_steps=7)
+    assert env.max_cycles == 7
+    with pytest.warns(DeprecationWarning):
+        assert env.max_steps == 7
+    with pytest.raises(ConfigError, match="give only max_cycles"):
+        mlccst_env.parallel_env(num_robots=8, max_cycles=5, max_steps=7)
+    for bad in (0, 2.5, "10", True):
+        with pytest.raises(ConfigError, match="max_cycles"):
+            mlccst_env.parallel_env(num_robots=8, max_cycles=bad)
+
+
+def test_max_cycles_test_passes_raw_and_shielded():
+    import types
+
+    from pettingzoo.test import max_cycles_test
+    from pettingzoo.utils.conversions import parallel_to_aec
+
+    from mlccst_env.wrappers import MLCCSTShield
+
+    max_cycles_test(los_coordination_v1)  # the module itself: every other kwarg has a default
+
+    def shielded(max_cycles):
+        return MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=max_cycles))
+
+    max_cycles_test(types.SimpleNamespace(
+        parallel_env=shielded, env=lambda max_cycles: parallel_to_aec(shielded(max_cycles))))
+
+
 def test_bad_input_raises_package_errors():
-    env = los_coordination_v0.parallel_env()
+    env = los_coordination_v1.parallel_env()
     with pytest.raises(InputError, match="before reset"):
         env.step({"robot_0": np.zeros(2)})
     env.reset(seed=0)
@@ -119,13 +196,13 @@ def test_bad_input_raises_package_errors():
     with pytest.raises(UnknownAgentError, match="drone_1"):
         env.observation_space("drone_1")
     with pytest.raises(ConfigError, match="unknown world limit.*warp"):
-        los_coordination_v0.parallel_env(params={"warp": 1.0})
+        los_coordination_v1.parallel_env(params={"warp": 1.0})
     with pytest.raises(ConfigError, match="gamma.*go to the shield"):  # a filter knob
-        los_coordination_v0.parallel_env(params={"gamma": 5.0})
+        los_coordination_v1.parallel_env(params={"gamma": 5.0})
     with pytest.raises(ConfigError, match="dynamics"):
-        los_coordination_v0.parallel_env(dynamics="hovercraft")
+        los_coordination_v1.parallel_env(dynamics="hovercraft")
     with pytest.raises(ConfigError, match="render_mode"):
-        los_coordination_v0.parallel_env(render_mode="ascii")
+        los_coordination_v1.parallel_env(render_mode="ascii")
 
 
 def test_scenario_file_kwarg(tmp_path):
@@ -133,10 +210,10 @@ def test_scenario_file_kwarg(tmp_path):
     p.write_text('workspace = [[-1, -1], [1, 1]]\nwind = 3\n[[subgroups]]\n'
                  'behavior = "rendezvous"\nsite = [0, 0]\ncount = 3\n')
     with pytest.raises(ScenarioError, match="wind"):
-        los_coordination_v0.parallel_env(scenario=str(p))
+        los_coordination_v1.parallel_env(scenario=str(p))
     p.write_text('workspace = [[-1, -1], [1, 1]]\n[[subgroups]]\n'
                  'behavior = "rendezvous"\nsite = [0, 0]\ncount = 3\n')
-    env = los_coordination_v0.parallel_env(scenario=str(p), neighbours=4, obstacle_points=2)
+    env = los_coordination_v1.parallel_env(scenario=str(p), neighbours=4, obstacle_points=2)
     obs, _ = env.reset(seed=0)
     assert obs["robot_0"].shape == (6 + 1 + 20 + 6,)
     nb = env.obs_layout.split(obs["robot_0"])["neighbours"]
@@ -146,7 +223,7 @@ def test_scenario_file_kwarg(tmp_path):
 
 def test_render_rgb_array():
     pytest.importorskip("matplotlib")
-    env = los_coordination_v0.parallel_env(render_mode="rgb_array")
+    env = los_coordination_v1.parallel_env(render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (420, 640, 3) and frame.dtype == np.uint8
@@ -165,7 +242,7 @@ def test_render_rgb_array():
 
 def test_render_human_headless_does_not_crash():
     pytest.importorskip("matplotlib")
-    env = los_coordination_v0.parallel_env(render_mode="human", num_robots=4, max_steps=2)
+    env = los_coordination_v1.parallel_env(render_mode="human", num_robots=4, max_cycles=2)
     env.reset(seed=0)
     env.step({})
     env.close()

@@ -113,6 +113,9 @@ def test_sb3_style_policy_gets_stacked_observations():
     res = run_rollout(cfg, policy=Model(load_scenario("paper", N)), progress=False)
     assert len(res.records) == 5 and seen == [(N, 52)] * 5
     assert res.paths == {}
+    # predict gives env actions ([-1, 1]); the env scales them by u_max: full speed at the start
+    speed = np.linalg.norm(res.trajectory["nominal"][0], axis=1)
+    assert speed.max() == pytest.approx(0.2)
 
 
 @pytest.mark.parametrize("kwargs, match", [

@@ -32,7 +32,7 @@ def test_gymnasium_ids_are_registered_in_either_import_order(order):
     imports = ("import mlccst_env, gymnasium" if order == "mlccst_env first"
                else "import gymnasium, mlccst_env")
     code = (f"{imports}\n"
-            "env = gymnasium.make('mlccst_env/LOSCoordination-v0', num_robots=4, max_steps=3)\n"
+            "env = gymnasium.make('mlccst_env/LOSCoordination-v1', num_robots=4, max_cycles=3)\n"
             "print(env.reset(seed=0)[0].shape)")
     assert _python(code) == "(208,)"
 
@@ -42,13 +42,13 @@ def test_centralised_view_never_applies_more_than_u_max():
 
     import mlccst_env  # noqa: F401
 
-    env = gymnasium.make("mlccst_env/LOSCoordination-v0", num_robots=8, max_steps=20)
+    env = gymnasium.make("mlccst_env/LOSCoordination-v1", num_robots=8, max_cycles=20)
     env.reset(seed=0)
     world = env.unwrapped.world
     u_max = env.unwrapped.par.limits.u_max
     rng = np.random.default_rng(0)
     for k in range(20):  # box corners (the old sqrt(2) u_max bug) and random large commands
-        a = np.full(16, 0.2) if k == 0 else rng.uniform(-3, 3, 16)
+        a = np.full(16, 1.0) if k == 0 else rng.uniform(-3, 3, 16)
         x0, th0 = world.positions.copy(), world.headings.copy()
         env.step(a.astype(np.float32))
         speed = np.linalg.norm(world.positions - x0, axis=1) / world.dt

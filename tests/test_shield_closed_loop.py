@@ -14,7 +14,7 @@ STEPS = 1500
 
 
 def run(method, dynamics="single_integrator", steps=STEPS):
-    env = MLCCSTShield(parallel_env(scenario="paper", dynamics=dynamics, max_steps=steps),
+    env = MLCCSTShield(parallel_env(scenario="paper", dynamics=dynamics, max_cycles=steps),
                        method=method)
     env.reset(seed=0)
     base = env.unwrapped
@@ -24,7 +24,7 @@ def run(method, dynamics="single_integrator", steps=STEPS):
            "perturbation": 0.0, "min_robot": np.inf, "min_obstacle": np.inf}
     for _ in range(steps):
         u_hat = policy.team_action(world)
-        _, _, _, _, infos = env.step({a: u_hat[i] for i, a in enumerate(base.possible_agents)})
+        _, _, _, _, infos = env.step(base.velocity_to_action(u_hat))
         rep = env.last_report
         x = world.bodies  # the guarantees are the bodies' (the positions for the integrator)
         info = infos["robot_0"]

@@ -71,7 +71,8 @@ def test_report_fields_describe_the_call():
     assert rep.deviation == pytest.approx(np.mean(((u - u_hat) ** 2).sum(1)))
     assert rep.rows_kept <= rep.rows_total and sum(rep.row_counts.values()) == rep.rows_kept
     assert rep.time_total >= rep.time_qp >= 0
-    assert set(rep.info()) >= {"status", "intervened", "deviation", "spans_team"}
+    assert set(rep.info()) >= {"shield_status", "shield_intervened", "shield_deviation",
+                               "shield_spans_team"}
 
 
 def test_fixed_keeps_its_first_tree_until_reset():

@@ -1,4 +1,5 @@
-"""The PettingZoo shield wrapper: API compliance, infos, reward option, both dynamics."""
+"""The PettingZoo shield wrapper: API compliance, flat infos from reset on, reward option,
+both dynamics, both action scales."""
 
 import numpy as np
 import pytest
@@ -6,11 +7,19 @@ from pettingzoo.test import parallel_api_test
 
 from mlccst_env import parallel_env
 from mlccst_env.errors import ConfigError, InputError, UnknownAgentError
+from mlccst_env.shield.report import (
+    INFO_KEYS,
+    NO_STATUS,
+    STATUS_CODES,
+    STATUSES,
+    neutral_info,
+    status_name,
+)
 from mlccst_env.wrappers import MLCCSTShield
 
 
 def make(method="mlccst", **kw):
-    return MLCCSTShield(parallel_env(num_robots=8, max_steps=40), method=method, **kw)
+    return MLCCSTShield(parallel_env(num_robots=8, max_cycles=40), method=method, **kw)
 
 
 @pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst", "none"])
@@ -18,20 +27,67 @@ def test_shielded_env_passes_parallel_api_test(method):
     parallel_api_test(make(method), num_cycles=30)
 
 
+def test_status_codes_follow_the_status_table():
+    assert STATUS_CODES == {s: k for k, s in enumerate(STATUSES)} and NO_STATUS == -1
+    assert [status_name(k) for k in range(len(STATUSES))] == list(STATUSES)
+    assert status_name(np.float32(5.0)) == "relaxed" and status_name(-1) == "reset"
+    with pytest.raises(ValueError, match="not a shield status code"):
+        status_name(2.5)
+
+
+def _flat_numeric(info):
+    return all(isinstance(v, (bool, int, float)) for v in info.values())
+
+
+@pytest.mark.parametrize("method", ["mlccst", "none"])
+def test_infos_are_flat_numeric_and_present_from_reset(method):
+    env = make(method)
+    _, infos = env.reset(seed=1)
+    agents = env.unwrapped.possible_agents
+    keys = set(infos[agents[0]])
+    assert set(INFO_KEYS) <= keys and "shield" not in keys
+    for a in agents:  # neutral values at reset, the same keys for every agent
+        assert set(infos[a]) == keys and _flat_numeric(infos[a])
+        assert {k: infos[a][k] for k in INFO_KEYS} == neutral_info()
+    for _ in range(3):
+        _, _, _, _, infos = env.step({a: np.array([1.0, 0.0]) for a in agents})
+        for a in agents:
+            assert set(infos[a]) == keys and _flat_numeric(infos[a])
+    rep = env.last_report
+    assert infos[agents[0]]["shield_status"] == STATUS_CODES[rep.status]
+    assert rep.status == ("optimal" if method == "mlccst" else "unfiltered")
+
+
 def test_infos_carry_the_shield_figures_and_timings_stay_on_the_wrapper():
     env = make()
     env.reset(seed=1)
     agents = env.unwrapped.possible_agents
-    _, _, _, _, infos = env.step({a: np.array([0.2, 0.0]) for a in agents})
-    sh = infos[agents[0]]["shield"]
-    assert set(sh) == {"status", "intervened", "deviation", "spans_team", "spans_subgroup",
-                       "lambda2", "backtracks"}
-    assert sh["status"] == "optimal" and sh["spans_team"]
-    assert not any("time" in k for k in sh)
+    _, _, _, _, infos = env.step({a: np.array([1.0, 0.0]) for a in agents})
+    info = infos[agents[0]]
+    sh = {k: info[k] for k in INFO_KEYS}
+    assert sh["shield_status"] == STATUS_CODES["optimal"] and sh["shield_spans_team"]
+    assert sh["shield_num_edges"] == 7 and not sh["shield_fallback"]
+    assert not any("time" in k for k in info)
     assert env.last_report.time_total > 0 and env.stats.steps == 1
+    assert env.last_report.status == "optimal"  # the string stays on the wrapper's report
     np.testing.assert_array_equal(env.unwrapped.enforced_edges, env.last_report.edges)
-    per_robot = [infos[a]["shield"]["deviation"] for a in agents]
+    per_robot = [infos[a]["shield_deviation"] for a in agents]
     assert np.mean(per_robot) == pytest.approx(env.last_report.deviation)
+    env.reset(seed=2)
+    assert env.last_report is None
+
+
+@pytest.mark.parametrize("scale", ["unit", "velocity"])
+def test_the_filtered_command_reaches_the_env_in_its_own_action_scale(scale):
+    env = MLCCSTShield(parallel_env(num_robots=8, max_cycles=10, action_scale=scale))
+    env.reset(seed=0)
+    world = env.unwrapped.world
+    bound = env.action_space("robot_0").high[0]
+    for _ in range(10):
+        x0 = world.positions.copy()
+        env.step({a: np.array([bound, 0.3 * bound]) for a in env.possible_agents})
+        np.testing.assert_allclose(world.positions - x0, world.dt * env.last_applied, atol=1e-15)
+        assert np.linalg.norm(env.last_nominal, axis=1).max() == pytest.approx(0.2)
 
 
 def test_correction_penalty_lowers_the_reward_by_the_robots_own_correction():
@@ -41,12 +97,12 @@ def test_correction_penalty_lowers_the_reward_by_the_robots_own_correction():
         env = make(correction_penalty=c)
         env.reset(seed=3)
         agents = env.unwrapped.possible_agents
-        actions = {a: np.array([0.2, 0.2]) for a in agents}
+        actions = {a: np.array([1.0, 1.0]) for a in agents}
         _, rew, _, _, infos = env.step(actions)
         rewards.append((rew, infos, env.limits.u_max))
     (r0, _, _), (r1, infos, u_max) = rewards
     for a in r0:
-        expect = r0[a] - 2.0 * infos[a]["shield"]["deviation"] / u_max**2
+        expect = r0[a] - 2.0 * infos[a]["shield_deviation"] / u_max**2
         assert r1[a] == pytest.approx(expect)
     with pytest.raises(ConfigError, match="correction_penalty"):
         make(correction_penalty=-1)
@@ -80,11 +136,11 @@ def test_bad_actions_are_refused_before_the_filter():
 
 
 def test_unicycle_env_is_filtered_too():
-    env = MLCCSTShield(parallel_env(num_robots=8, max_steps=20, dynamics="unicycle"))
+    env = MLCCSTShield(parallel_env(num_robots=8, max_cycles=20, dynamics="unicycle"))
     env.reset(seed=0)
     agents = env.unwrapped.possible_agents
     for _ in range(20):
-        _, _, _, _, infos = env.step({a: np.array([0.2, 0.1]) for a in agents})
+        _, _, _, _, infos = env.step({a: np.array([1.0, 0.5]) for a in agents})
     assert env.stats.fallbacks == 0 and env.stats.collisions == 0
     assert infos[agents[0]]["connected"]
     # the figures are the bodies', not the look-ahead points'
@@ -96,7 +152,7 @@ def test_unicycle_env_is_filtered_too():
 
 
 def test_render_draws_the_kept_tree():
-    env = MLCCSTShield(parallel_env(num_robots=8, max_steps=5, render_mode="rgb_array"))
+    env = MLCCSTShield(parallel_env(num_robots=8, max_cycles=5, render_mode="rgb_array"))
     env.reset(seed=0)
     agents = env.unwrapped.possible_agents
     env.step({a: np.zeros(2) for a in agents})

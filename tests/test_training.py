@@ -23,7 +23,7 @@ from mlccst_env.training.adapter import make_vec_env  # noqa: E402
 N = 4
 OBS_DIM = 52
 U_MAX = 0.2
-SMOKE = TrainConfig(num_robots=N, max_steps=64, timesteps=2048, n_steps=128, batch_size=256,
+SMOKE = TrainConfig(num_robots=N, max_cycles=64, timesteps=2048, n_steps=128, batch_size=256,
                     n_epochs=2, checkpoint_freq=1024, shield="mlccst", progress=False, seed=3)
 
 
@@ -62,7 +62,7 @@ def smoke(tmp_path_factory):
 # ---------------------------------------------------------------------------- adapter
 @pytest.mark.parametrize("n_envs,num_cpus", [(1, 0), (3, 0), (2, 2)])
 def test_adapter_shapes(n_envs, num_cpus):
-    cfg = TrainConfig(num_robots=N, max_steps=5, n_envs=n_envs, num_cpus=num_cpus)
+    cfg = TrainConfig(num_robots=N, max_cycles=5, n_envs=n_envs, num_cpus=num_cpus)
     vec = make_vec_env(cfg)
     try:
         slots = N * n_envs
@@ -71,16 +71,21 @@ def test_adapter_shapes(n_envs, num_cpus):
         obs = vec.reset()
         assert obs.shape == (slots, OBS_DIM) and obs.dtype == np.float32
         for t in range(5):
-            obs, rew, dones, infos = vec.step(np.full((slots, 2), 0.05, dtype=np.float32))
+            obs, rew, dones, infos = vec.step(np.full((slots, 2), 0.25, dtype=np.float32))
             assert obs.shape == (slots, OBS_DIM) and obs.dtype == np.float32
             assert rew.shape == (slots,) and rew.dtype == np.float32
             assert dones.shape == (slots,) and dones.dtype == bool
-            assert len(infos) == slots and all("train" in i and "shield" in i for i in infos)
+            assert len(infos) == slots and all("train" in i and "shield_status" in i
+                                               for i in infos)
             assert dones.all() == (t == 4)
         for info in infos:  # the time limit is a truncation: SB3 bootstraps the value
             assert info["TimeLimit.truncated"] is True
             assert info["terminal_observation"].shape == (OBS_DIM,)
             assert info["train"]["applied"].shape == (2,)
+            # the final step's figures survive SuperSuit's merge of the reset infos
+            assert info["train"]["status"] == "optimal" and info["shield_status"] == -1
+            np.testing.assert_allclose(info["train"]["applied_action"] * U_MAX,
+                                       info["train"]["applied"])
     finally:
         vec.close()
 
@@ -88,7 +93,7 @@ def test_adapter_shapes(n_envs, num_cpus):
 def test_adapter_seeding_independent_of_process_layout():
     starts = []
     for num_cpus in (0, 2):
-        vec = make_vec_env(TrainConfig(num_robots=N, max_steps=5, n_envs=2, num_cpus=num_cpus))
+        vec = make_vec_env(TrainConfig(num_robots=N, max_cycles=5, n_envs=2, num_cpus=num_cpus))
         vec.seed(11)
         starts.append(vec.reset())
         vec.close()
@@ -108,11 +113,13 @@ def test_smoke_training_writes_files(smoke):
     assert TrainConfig.from_dict(s["config"]) == SMOKE
     assert s["timesteps"] == 2048 and s["team_steps"] == 2048 // N
     assert s["wall_time_s"] > 0
-    assert len(s["episodes"]) == 2048 // N // SMOKE.max_steps
-    assert all(e["length"] == SMOKE.max_steps for e in s["episodes"])
+    assert len(s["episodes"]) == 2048 // N // SMOKE.max_cycles
+    assert all(e["length"] == SMOKE.max_cycles for e in s["episodes"])
     assert len(s["updates"]) == 2048 // (SMOKE.n_steps * N)
     for key in ("intervened_fraction", "fallbacks", "collisions", "disconnections"):
         assert key in s["shield"]
+    assert sum(s["shield"]["status_counts"].values()) == s["team_steps"]
+    assert set(s["shield"]["status_counts"]) <= {"optimal", "backtracked", "held"}
 
 
 def test_smoke_training_is_safe(smoke):
@@ -133,7 +140,7 @@ def test_saved_model_reloads_and_predicts(smoke):
     policy = TrainedPolicy(out / "final_model.zip")
     obs = np.zeros((N, OBS_DIM), dtype=np.float32)
     act, _ = policy.predict(obs)
-    assert act.shape == (N, 2) and np.all(np.abs(act) <= U_MAX)
+    assert act.shape == (N, 2) and np.all(np.abs(act) <= 1) and policy.bound == 1.0
     one, _ = policy.predict(obs[0])
     assert one.shape == (2,)
     policy, env = load_trained(out)  # the README's three lines
@@ -175,15 +182,15 @@ def test_learn_from_sets_buffer_actions(learn_from):
     buf = model.rollout_buffer
     # (n_steps, slots, 2) -> SB3's flattened buffer order (slot-major after swap_and_flatten)
     applied = np.stack(check.applied).swapaxes(0, 1).reshape(-1, 2)
-    if learn_from == "applied":
-        np.testing.assert_allclose(buf.actions.reshape(-1, 2), applied, atol=1e-6)
+    if learn_from == "applied":  # the buffer holds env actions: the applied m/s over u_max
+        np.testing.assert_allclose(buf.actions.reshape(-1, 2), applied / U_MAX, atol=1e-6)
         obs = th.as_tensor(buf.observations.reshape(-1, OBS_DIM))
         act = th.as_tensor(buf.actions.reshape(-1, 2))
         with th.no_grad():  # the policy has been updated since: recompute is not equal, but finite
             assert th.isfinite(model.policy.evaluate_actions(obs, act)[1]).all()
         assert np.isfinite(buf.log_probs).all()
     else:
-        assert np.abs(buf.actions).max() > U_MAX  # raw Gaussian samples, not the applied ones
+        assert np.abs(buf.actions).max() > 1  # raw Gaussian samples, not the applied ones
 
 
 # ---------------------------------------------------------------------------- CLI / config
@@ -219,5 +226,43 @@ def test_config_rejects_bad_values():
 def test_scripted_return_reference():
     from mlccst_env.training.evaluate import scripted_return
 
-    r = scripted_return(TrainConfig(num_robots=N, max_steps=10), seeds=(0,))
+    r = scripted_return(TrainConfig(num_robots=N, max_cycles=10), seeds=(0,))
     assert 0 < r <= 10  # progress reward is at most 1 per step
+    assert r > 5  # the scripted policy moves at full speed: its m/s reach the env as such
+
+
+def test_max_steps_is_a_deprecated_alias(tmp_path, capsys):
+    with pytest.warns(DeprecationWarning, match="max_steps is deprecated"):
+        assert TrainConfig(max_steps=64).max_cycles == 64
+    old = SMOKE.to_dict()
+    old["max_steps"] = old.pop("max_cycles")  # a 0.1 train_summary.json
+    with pytest.warns(DeprecationWarning, match="max_steps is deprecated"):
+        assert TrainConfig.from_dict(old) == SMOKE
+    with pytest.raises(ConfigError, match="give only max_cycles"):
+        TrainConfig.from_dict(dict(old, max_cycles=10))
+    assert SMOKE.replace(seed=4).max_cycles == SMOKE.max_cycles
+    rc = mlccst_main(["train", "--max-steps", "0", "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "--max-steps is deprecated, use --max-cycles" in err
+    assert "max_cycles must be an integer >= 1, got 0" in err
+    assert mlccst_main(["train", "--max-cycles", "3", "--max-steps", "3"]) == 1
+
+
+def test_log_std_init_is_half_the_speed_limit_in_unit_actions():
+    import math
+
+    assert math.exp(TrainConfig().log_std_init) == pytest.approx(0.5, abs=0.01)
+
+
+def test_a_model_trained_on_v0_velocities_is_rescaled_to_unit_actions():
+    from gymnasium import spaces
+
+    class V0Model:  # what a 0.1 run saved: Box(-u_max, u_max)
+        action_space = spaces.Box(-U_MAX, U_MAX, (2,), np.float32)
+
+        def predict(self, obs, deterministic=True):
+            return np.full((len(obs), 2), 0.1, dtype=np.float32), None
+
+    policy = TrainedPolicy(V0Model())
+    act, _ = policy.predict(np.zeros((3, OBS_DIM), dtype=np.float32))
+    np.testing.assert_allclose(act, 0.5)  # 0.1 m/s = half the speed limit

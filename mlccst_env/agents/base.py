@@ -6,6 +6,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from ..envs.actions import check_action_scale, velocity_to_action
 from ..envs.observation import ObservationLayout
 from ..errors import InputError
 
@@ -18,18 +19,27 @@ __all__ = ["Policy"]
 class Policy:
     """Base of the package's policies: the scenario's speed limit and observation layout, and
     the SB3 ``predict`` call shape over :meth:`_act_obs`; subclasses also give
-    ``team_action(world) -> (N, 2)``."""
+    ``team_action(world) -> (N, 2)``.
 
-    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None):
+    Units: ``team_action`` returns physical velocities (m/s); ``predict`` returns env actions,
+    what ``env.step`` takes: ``velocity / u_max`` in ``[-1, 1]`` for ``action_scale="unit"``
+    (``los_coordination_v1``, the default), m/s for ``"velocity"`` (v0)
+    (:func:`mlccst_env.envs.actions.velocity_to_action`).
+    """
+
+    def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None, *,
+                 action_scale: str = "unit"):
         self.scenario = scenario
         self.u_max = scenario.limits.u_max
         self.layout = layout or ObservationLayout(scenario.num_subgroups)
+        self.action_scale = check_action_scale(action_scale)
 
     def _act_obs(self, obs: np.ndarray) -> np.ndarray:  # pragma: no cover - interface
         raise NotImplementedError
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """SB3-style call: action for one observation, a batch, or a dict of them."""
+        """SB3-style call: env action (float32) for one observation, a batch, or a dict of
+        them (class docstring for the units)."""
         if isinstance(observation, dict):
             keys = list(observation)
             batch = np.stack([np.asarray(observation[a], dtype=float) for a in keys])
@@ -43,5 +53,6 @@ class Policy:
                 f"observation must have shape ({self.layout.dim},) or (B, {self.layout.dim}), "
                 f"got {obs.shape}"
             )
-        act = self._act_obs(batch).astype(np.float32)
+        act = velocity_to_action(self._act_obs(batch), self.u_max,
+                                 self.action_scale).astype(np.float32)
         return (act[0] if single else act), state

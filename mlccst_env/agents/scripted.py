@@ -5,7 +5,9 @@ Every policy has two call shapes:
 - team level, from the world state: ``policy.team_action(world) -> (N, 2)``;
 - per agent, SB3 style: ``policy.predict(observation, state=None, episode_start=None,
   deterministic=True) -> (action, state)`` with ``observation`` one agent's (obs_dim,) vector,
-  a batch (B, obs_dim), or a dict {agent: obs} (then the action is a dict too).
+  a batch (B, obs_dim), or a dict {agent: obs} (then the action is a dict too). The action is
+  the env's (``[-1, 1]`` = velocity / u_max with the default ``action_scale="unit"``), while
+  ``team_action`` returns m/s.
 
 Nominal controls (all saturated to ``|u_i| <= u_max`` by scaling the vector):
 
@@ -49,8 +51,8 @@ class TaskPolicy(Policy):
     """
 
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
-                 k_p: float = 2.0, k_c: float = 1.0):
-        super().__init__(scenario, layout)
+                 k_p: float = 2.0, k_c: float = 1.0, *, action_scale: str = "unit"):
+        super().__init__(scenario, layout, action_scale=action_scale)
         self.k_p, self.k_c = float(k_p), float(k_c)
         self._rendezvous = np.array(
             [g.behavior is Behavior.RENDEZVOUS for g in scenario.subgroups])
@@ -98,14 +100,15 @@ class ZeroPolicy(Policy):
 
 
 class RandomPolicy(Policy):
-    """Uniform random velocities in the action box ``[-u_max, u_max]^2``, seeded.
+    """Uniform random velocities in the box ``[-u_max, u_max]^2`` (actions: the whole action
+    box), seeded.
 
     :param seed: seed of the policy's own ``numpy.random.Generator``.
     """
 
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
-                 seed: int | None = None):
-        super().__init__(scenario, layout)
+                 seed: int | None = None, *, action_scale: str = "unit"):
+        super().__init__(scenario, layout, action_scale=action_scale)
         self.rng = np.random.default_rng(seed)
 
     def team_action(self, world) -> np.ndarray:

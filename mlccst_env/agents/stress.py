@@ -43,8 +43,9 @@ class TowardObstaclesPolicy(Policy):
 class ScatterPolicy(Policy):
     """Each subgroup g at full speed along angle ``2 pi g / M + offset``."""
 
-    def __init__(self, scenario, layout=None, offset: float = 0.0):
-        super().__init__(scenario, layout)
+    def __init__(self, scenario, layout=None, offset: float = 0.0, *,
+                 action_scale: str = "unit"):
+        super().__init__(scenario, layout, action_scale=action_scale)
         m = scenario.num_subgroups
         ang = 2 * np.pi * np.arange(m) / m + offset
         self.directions = self.u_max * np.stack([np.cos(ang), np.sin(ang)], axis=1)
@@ -59,8 +60,9 @@ class ScatterPolicy(Policy):
 class RandomHeadingPolicy(Policy):
     """Full speed in a random direction per robot, redrawn every ``hold`` calls (seeded)."""
 
-    def __init__(self, scenario, layout=None, seed: int | None = None, hold: int = 10):
-        super().__init__(scenario, layout)
+    def __init__(self, scenario, layout=None, seed: int | None = None, hold: int = 10, *,
+                 action_scale: str = "unit"):
+        super().__init__(scenario, layout, action_scale=action_scale)
         self.rng = np.random.default_rng(seed)
         self.hold = int(hold)
         self._calls = 0

@@ -6,7 +6,9 @@ is ``mlccst eval MODEL ARGS`` (:func:`train_py_main`).
 
 from __future__ import annotations
 
+import argparse
 import json
+import sys
 
 from ..errors import ConfigError
 from ..shield.params import METHODS
@@ -30,8 +32,11 @@ def add_commands(sub) -> None:
     env.add_argument("--num-robots", type=int, default=_DEFAULT.num_robots,
                      help="team size N (default %(default)s)")
     env.add_argument("--dynamics", default=_DEFAULT.dynamics, choices=DYNAMICS)
-    env.add_argument("--max-steps", type=int, default=_DEFAULT.max_steps,
-                     help="episode length in control steps (default %(default)s)")
+    env.add_argument("--max-cycles", type=int, default=None,
+                     help=f"episode length in control steps (default {_DEFAULT.max_cycles})")
+    # the 0.1 name, kept working (with a note on stderr) but no longer listed
+    env.add_argument("--max-steps", dest="max_steps", type=int, default=None,
+                     help=argparse.SUPPRESS)
     env.add_argument("--shield", default=_DEFAULT.shield, choices=METHODS,
                      help="filter in the loop (default %(default)s)")
     env.add_argument("--learn-from", default=_DEFAULT.learn_from, choices=LEARN_FROM,
@@ -73,7 +78,7 @@ def add_commands(sub) -> None:
     p.add_argument("--seeds", "--eval-seeds", dest="seeds", default="100,101,102",
                    help="comma-separated start-state seeds (default %(default)s)")
     p.add_argument("--steps", "--eval-steps", dest="steps", type=int, default=None,
-                   help="episode length (default: the training max_steps)")
+                   help="episode length (default: the training max_cycles)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default=None, help="output directory (default <run dir>/eval)")
@@ -85,9 +90,17 @@ def add_commands(sub) -> None:
 def _train(args) -> int:
     from ..training.ppo import train
 
+    max_cycles = args.max_cycles
+    if args.max_steps is not None:
+        if max_cycles is not None:
+            raise ConfigError("--max-steps is the deprecated name of --max-cycles; give only "
+                              "--max-cycles")
+        print("mlccst train: --max-steps is deprecated, use --max-cycles", file=sys.stderr)
+        max_cycles = args.max_steps
     config = TrainConfig(
         scenario=args.scenario, num_robots=args.num_robots, dynamics=args.dynamics,
-        max_steps=args.max_steps, shield=args.shield, learn_from=args.learn_from,
+        max_cycles=_DEFAULT.max_cycles if max_cycles is None else max_cycles,
+        shield=args.shield, learn_from=args.learn_from,
         correction_penalty=args.correction_penalty,
         disconnect_penalty=args.disconnect_penalty, timesteps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, num_cpus=args.num_cpus, torch_threads=args.torch_threads,

@@ -1,7 +1,7 @@
 """The environments: PettingZoo parallel env, its observation and rendering, the Gymnasium view.
 
-- :mod:`.los_coordination` - :class:`LOSCoordinationEnv` (``los_coordination_v0``);
-- :mod:`.actions` - agents' actions -> joint velocity command (one definition for both views);
+- :mod:`.los_coordination` - :class:`LOSCoordinationEnv` (``los_coordination_v1``);
+- :mod:`.actions` - actions <-> joint velocity command, the action scales (one definition);
 - :mod:`.observation` - per-robot observation layout, built for the team at once;
 - :mod:`.rendering` - matplotlib frames (extra ``viz``);
 - :mod:`.centralized` - :class:`CentralizedLOSEnv`, the single-agent Gymnasium view;

@@ -1,10 +1,22 @@
-"""From agents' actions to the joint velocity command (N, 2): the one definition both env
-views (PettingZoo parallel, centralised Gymnasium) use.
+"""From agents' actions to the joint velocity command (N, 2), and back: the one definition both
+env views (PettingZoo parallel, centralised Gymnasium), the shield wrapper and the policies use.
 
-An action is a planar velocity command (m/s). It is clipped componentwise to the action box
-``[-u_max, u_max]^2`` and then scaled back radially to the speed limit ``|u_i| <= u_max``
-(the box's corners would allow sqrt(2) u_max): :func:`to_velocity`. Wrong shapes, NaN/inf and
-unknown agents raise package errors before anything moves.
+Two action scales (:data:`ACTION_SCALES`, the env's ``action_scale=``):
+
+=============  =================  ==========================================================
+scale          action box         velocity commanded (m/s)
+=============  =================  ==========================================================
+``"unit"``     ``[-1, 1]^2``      ``u_max * a`` (``los_coordination_v1``, the default; the
+                                  RL libraries' convention: SB3's ``check_env`` is silent,
+                                  unit-variance exploration noise does not saturate)
+``"velocity"`` ``[-u_max, u_max]^2``  ``a`` itself (``los_coordination_v0``)
+=============  =================  ==========================================================
+
+Either way the action is clipped componentwise to its box and the velocity is then scaled back
+radially to the speed limit ``|u_i| <= u_max`` (the box's corners would allow sqrt(2) u_max):
+:func:`to_velocity`. :func:`velocity_to_action` is its inverse on the speed disk (a physical
+command in m/s, e.g. ``TaskPolicy.team_action(world)``, -> what ``env.step`` takes).
+Wrong shapes, NaN/inf and unknown agents raise package errors before anything moves.
 """
 
 from __future__ import annotations
@@ -13,15 +25,46 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from ..errors import InputError, UnknownAgentError
+from ..errors import ConfigError, InputError, UnknownAgentError
 from ..world.limits import saturate
 
-__all__ = ["agent_index", "from_array", "from_dict", "to_velocity"]
+__all__ = ["ACTION_SCALES", "action_bound", "agent_index", "check_action_scale", "from_array",
+           "from_dict", "to_velocity", "velocity_to_action"]
+
+ACTION_SCALES = ("unit", "velocity")
 
 
-def to_velocity(u: np.ndarray, u_max: float) -> np.ndarray:
-    """Joint command (N, 2): ``u`` clipped to the action box, then saturated to ``u_max``."""
-    return saturate(np.clip(u, -u_max, u_max), u_max)
+def check_action_scale(scale) -> str:
+    """``scale`` if it is one of :data:`ACTION_SCALES`, else :class:`ConfigError`."""
+    if not (isinstance(scale, str) and scale in ACTION_SCALES):
+        raise ConfigError(f"action_scale must be one of {', '.join(map(repr, ACTION_SCALES))}, "
+                          f"got {scale!r}")
+    return scale
+
+
+def action_bound(u_max: float, scale: str = "unit") -> float:
+    """Half-width of the action box: 1 (``"unit"``) or ``u_max`` (``"velocity"``)."""
+    return 1.0 if check_action_scale(scale) == "unit" else float(u_max)
+
+
+def to_velocity(action: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:
+    """Velocity (..., 2) in m/s of validated actions: clipped to the action box, multiplied
+    by ``u_max`` for the unit scale, then saturated to ``|u_i| <= u_max``."""
+    if check_action_scale(scale) == "unit":
+        return saturate(np.clip(action, -1.0, 1.0) * u_max, u_max)
+    return saturate(np.clip(action, -u_max, u_max), u_max)
+
+
+def velocity_to_action(u: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:
+    """The action (..., 2) float64 that commands velocity ``u`` (m/s, saturated to ``u_max``
+    first): ``u / u_max`` for the unit scale, ``u`` for ``"velocity"``.
+
+    ``to_velocity(velocity_to_action(u))`` is ``u`` up to one rounding (relative 1e-16) for
+    every ``|u| <= u_max``; float64, so the shield hands its certified command to the env
+    without a float32 rounding.
+    """
+    u = saturate(np.asarray(u, dtype=float), u_max)
+    return u / u_max if check_action_scale(scale) == "unit" else u
 
 
 def agent_index(index: Mapping[str, int], agent) -> int:

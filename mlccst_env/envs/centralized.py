@@ -1,18 +1,24 @@
-"""A centralised single-agent Gymnasium view of ``los_coordination_v0`` (joint action)."""
+"""A centralised single-agent Gymnasium view of ``los_coordination_v1`` (joint action), with
+or without the MLCCST shield in it."""
 
 from __future__ import annotations
 
-from typing import Any
+import warnings
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
 from gymnasium import spaces
 
-from ..errors import InputError
+from .. import validation as V
+from ..errors import ConfigError, InputError
 from . import actions as A
 from .los_coordination import LOSCoordinationEnv
 
-__all__ = ["CentralizedLOSEnv"]
+if TYPE_CHECKING:  # pragma: no cover
+    from ..wrappers import MLCCSTShield
+
+__all__ = ["CentralizedLOSEnv", "make_v0"]
 
 
 class CentralizedLOSEnv(gymnasium.Env):
@@ -20,15 +26,17 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     ## Description
 
-    The same task as :class:`~mlccst_env.los_coordination.LOSCoordinationEnv` (see there),
-    seen by one agent that commands every robot at once.
+    The same task as :class:`~mlccst_env.envs.LOSCoordinationEnv` (see there), seen by one
+    agent that commands every robot at once. With ``shield="mlccst"`` (or ``"fixed"``,
+    ``"mccst"``, ``"none"``: the method names of :class:`~mlccst_env.wrappers.MLCCSTShield`)
+    every joint action goes through the filter first, exactly as in the shielded parallel env.
 
     ## Action Space
 
-    ``Box(-u_max, u_max, (2N,), float32)``: ``action.reshape(N, 2)`` are the robots' velocity
-    commands, clipped to the box and scaled back to the speed limit ``|u_i| <= u_max`` exactly
-    as in the parallel env (:func:`mlccst_env.envs.actions.to_velocity`); NaN/inf raise
-    ``InputError``.
+    ``Box(-1, 1, (2N,), float32)``: ``action.reshape(N, 2)`` are the robots' commands as
+    fractions of ``u_max``, clipped to the box and scaled back to the speed limit
+    ``|u_i| <= u_max`` exactly as in the parallel env (:func:`mlccst_env.envs.actions.to_velocity`;
+    ``action_scale="velocity"``: ``Box(-u_max, u_max)`` in m/s); NaN/inf raise ``InputError``.
 
     ## Observation Space
 
@@ -37,41 +45,64 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     ## Rewards
 
-    The mean over robots of the parallel env's per-robot rewards.
+    The mean over robots of the parallel env's per-robot rewards (with a shield: of the
+    shielded env's, including its ``correction_penalty`` term).
 
     ## Starting State / Episode End
 
-    As the parallel env; ``truncated`` after ``max_steps``, never ``terminated``.
+    As the parallel env; ``truncated`` after ``max_cycles``, never ``terminated``; a step
+    after that raises ``InputError`` (call ``reset()``).
 
     ## Info
 
     The team figures: ``connected``, ``lambda2``, ``all_subgroups_connected``,
     ``subgroup_connected`` and ``subgroup_lambda2`` (tuples over subgroups),
     ``min_robot_distance``, ``min_obstacle_distance``, ``task_distance`` (mean distance to the
-    task regions), ``step``.
+    task regions), ``step``. With a shield also the team's flat ``shield_*`` figures
+    (:data:`~mlccst_env.shield.report.TEAM_INFO_KEYS`: status code, intervened, fallback,
+    unsafe, mean deviation, spans_team / spans_subgroups, backtracks, edge counts), neutral at
+    reset; the full report is ``env.unwrapped.shield.last_report``.
 
     ## Arguments
 
-    Those of the parallel env.
+    Those of the parallel env, plus ``shield=None`` (a method name), ``shield_params=None``
+    (the filter's knobs, :class:`~mlccst_env.shield.ShieldParams` fields) and
+    ``correction_penalty=0.0`` (as for ``MLCCSTShield``).
 
     ## Version History
 
-    - v0: initial version (ids ``mlccst_env/LOSCoordination-v0`` and
-      ``mlccst_env/LOSCoordinationUnicycle-v0``).
+    - v1: actions in ``[-1, 1]`` scaled by ``u_max``; the v1 unicycle map; ``max_cycles``;
+      ``shield=`` (ids ``mlccst_env/LOSCoordination-v1``, ``...Unicycle-v1``).
+    - v0: initial version, m/s actions (ids ``mlccst_env/LOSCoordination-v0`` and
+      ``mlccst_env/LOSCoordinationUnicycle-v0``, still registered; they warn).
     """
 
     metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 30}
 
-    def __init__(self, render_mode: str | None = None, **kwargs):
+    def __init__(self, render_mode: str | None = None, shield: str | None = None,
+                 shield_params: dict | None = None, correction_penalty: float = 0.0, **kwargs):
         self.par = LOSCoordinationEnv(render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         n = self.par.num_agents_max
         self.num_robots = n
+        self.shield: MLCCSTShield | None = None
+        if shield is not None:
+            from ..wrappers import MLCCSTShield
+
+            if shield_params is not None and not isinstance(shield_params, dict):
+                raise ConfigError(f"shield_params must be a dict of filter knobs, got "
+                                  f"{shield_params!r}")
+            self.shield = MLCCSTShield(self.par, method=shield,
+                                       correction_penalty=correction_penalty,
+                                       **(shield_params or {}))
+        elif shield_params or correction_penalty:
+            raise ConfigError("shield_params and correction_penalty need shield=METHOD "
+                              "(e.g. shield='mlccst')")
         ob = self.par.observation_space(self.par.possible_agents[0])
         self.observation_space = spaces.Box(np.tile(ob.low, n), np.tile(ob.high, n),
                                             dtype=np.float32)
-        u = self.par.limits.u_max
-        self.action_space = spaces.Box(-u, u, shape=(2 * n,), dtype=np.float32)
+        bound = A.action_bound(self.par.limits.u_max, self.par.action_scale)
+        self.action_space = spaces.Box(-bound, bound, shape=(2 * n,), dtype=np.float32)
 
     @property
     def world(self):
@@ -91,7 +122,7 @@ class CentralizedLOSEnv(gymnasium.Env):
     def _team_info(self) -> dict:
         w = self.par._require_world("step()")
         c = w.connectivity()
-        return {
+        info: dict[str, Any] = {
             "connected": c.connected,
             "lambda2": c.lambda2,
             "all_subgroups_connected": all(c.subgroup_connected),
@@ -102,17 +133,29 @@ class CentralizedLOSEnv(gymnasium.Env):
             "task_distance": float(w.task_distance()),
             "step": int(w.steps),
         }
+        if self.shield is not None:
+            from ..shield.report import neutral_info
+
+            rep = self.shield.last_report
+            info.update(neutral_info(team=True) if rep is None else rep.info())
+        return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=seed)
+        super().reset(seed=V.seed("reset()", seed))
+        if self.shield is not None:
+            self.shield.reset_filter()
         self.par._reset_world(self.np_random)
         return self._team_obs(), self._team_info()
 
     def step(self, action):
-        if self.par.world is None:
-            raise InputError("step() called before reset()")
-        u = A.to_velocity(A.from_array(action, self.num_robots), self.par.limits.u_max)
-        _, rewards, _, truncs, _ = self.par._step_array(u)
+        self.par.check_can_step()  # before reset() / after truncation: InputError
+        a = A.from_array(action, self.num_robots)
+        if self.shield is None:
+            u = A.to_velocity(a, self.par.limits.u_max, self.par.action_scale)
+            _, rewards, _, truncs, _ = self.par._step_array(u)
+        else:
+            agents = self.par.possible_agents
+            _, rewards, _, truncs, _ = self.shield.step({g: a[i] for i, g in enumerate(agents)})
         reward = float(np.mean(list(rewards.values())))
         truncated = bool(truncs[self.par.possible_agents[0]])
         return self._team_obs(), reward, False, truncated, self._team_info()
@@ -122,3 +165,12 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     def close(self):
         self.par.close()
+
+
+def make_v0(**kwargs) -> CentralizedLOSEnv:
+    """Entry point of the deprecated ``...-v0`` ids: m/s actions (``action_scale="velocity"``)."""
+    warnings.warn("the mlccst_env/...-v0 Gymnasium ids are deprecated: use -v1, whose actions "
+                  "are in [-1, 1] and scaled by u_max (v0 keeps m/s actions)",
+                  DeprecationWarning, stacklevel=2)
+    kwargs.setdefault("action_scale", "velocity")
+    return CentralizedLOSEnv(**kwargs)

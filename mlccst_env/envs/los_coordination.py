@@ -1,4 +1,4 @@
-"""The PettingZoo parallel environment ``los_coordination_v0`` (see :class:`LOSCoordinationEnv`)."""
+"""The PettingZoo parallel environment ``los_coordination_v1`` (see :class:`LOSCoordinationEnv`)."""
 
 from __future__ import annotations
 
@@ -8,6 +8,7 @@ import numpy as np
 from gymnasium import logger, spaces
 from pettingzoo import ParallelEnv
 
+from .. import validation as V
 from ..errors import ConfigError, InputError
 from ..scenarios import Scenario, load_scenario
 from ..world import DYNAMICS, World
@@ -35,13 +36,17 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Action Space
 
-    Per agent ``Box(-u_max, u_max, (2,), float32)``: the planar velocity command (m/s) of the
-    robot's controlled point (single integrator; for the unicycle, the look-ahead point).
-    Actions are clipped componentwise to the box and then scaled back radially to the speed
-    limit ``|u_i| <= u_max`` (the box's corners would allow sqrt(2) u_max). ``None`` or a missing
-    agent means
-    zero velocity. Wrong shapes and NaN/inf raise :class:`~mlccst_env.errors.InputError`, an
-    unknown agent :class:`~mlccst_env.errors.UnknownAgentError`.
+    Per agent ``Box(-1, 1, (2,), float32)`` (one Box object per agent): the planar velocity
+    command of the robot's controlled point (single integrator; for the unicycle, the
+    look-ahead point) as a fraction of the speed limit, ``u_i = u_max a_i`` m/s. Actions are
+    clipped componentwise to the box and the velocity is then scaled back radially to the speed
+    limit ``|u_i| <= u_max`` (the box's corners would allow sqrt(2) u_max). With
+    ``action_scale="velocity"`` the Box is ``[-u_max, u_max]^2`` and the action is the velocity
+    in m/s (v0's semantics). :meth:`velocity_to_action` turns a physical command (m/s, e.g.
+    ``TaskPolicy.team_action(world)``) into the action dict (:mod:`mlccst_env.envs.actions`).
+    ``None`` or a missing agent means zero velocity. Wrong shapes and NaN/inf raise
+    :class:`~mlccst_env.errors.InputError`, an unknown agent
+    :class:`~mlccst_env.errors.UnknownAgentError`.
 
     ## Observation Space
 
@@ -65,9 +70,9 @@ class LOSCoordinationEnv(ParallelEnv):
 
     Per robot and step: ``r_i = (d_i(t) - d_i(t+1)) / (dt u_max) - c [disconnected]`` where
     ``d_i`` is the Euclidean distance to the robot's target (site or circle slot), so the
-    progress term lies in [-1, 1] for admissible actions; ``c = disconnect_penalty`` (default
-    0) applies when the global LOS graph or the robot's subgroup LOS graph is disconnected
-    after the step.
+    progress term lies in [-1, 1] for admissible actions; ``c = disconnect_penalty`` (a finite
+    number >= 0, default 0) applies when the global LOS graph or the robot's subgroup LOS graph
+    is disconnected after the step.
 
     ## Starting State
 
@@ -78,52 +83,66 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Episode End
 
-    No termination. Truncation for every agent after ``max_steps`` steps (default 1500, the
-    paper's horizon), after which ``agents`` is empty.
+    No termination. Truncation for every agent after ``max_cycles`` steps (default 1500, the
+    paper's horizon), after which ``agents`` is empty (the last step's dicts still hold every
+    agent, as ``pettingzoo.test.max_cycles_test`` asks).
 
     ## Info
 
     ``infos[agent]``: ``connected``, ``lambda2`` (global LOS graph), ``subgroup_connected``,
     ``subgroup_lambda2`` (the agent's subgroup), ``all_subgroups_connected``,
     ``min_robot_distance``, ``min_obstacle_distance`` (team, exact), ``target_distance``
-    (own), ``subgroup``, ``step``. Plain Python scalars, deterministic (nothing wall-clock).
+    (own), ``subgroup``, ``step``. Plain Python scalars (bool, int, float), the same keys for
+    every agent at reset and at every step, deterministic (nothing wall-clock), so TorchRL's
+    ``PettingZooWrapper`` specs them. ``MLCCSTShield`` adds its flat ``shield_*`` keys.
 
     ## Arguments
 
     - ``scenario="paper"``: built-in name, TOML path, or a Scenario.
     - ``num_robots=None``: override the robot count (split evenly over the subgroups).
     - ``dynamics="single_integrator"`` or ``"unicycle"``.
-    - ``max_steps=1500``, ``render_mode=None`` (``"human"``, ``"rgb_array"``).
+    - ``max_cycles=1500``: episode length (``max_steps=`` is its deprecated alias).
+    - ``action_scale="unit"``: ``[-1, 1]`` actions times ``u_max``; ``"velocity"``: m/s.
+    - ``render_mode=None`` (``"human"``, ``"rgb_array"``).
     - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
     - ``disconnect_penalty=0.0``.
 
-    Attributes for wrappers: ``world``, ``scenario``, ``limits``, ``obs_layout`` and
-    ``enforced_edges`` (None or (E, 2) int array, drawn bold red).
+    Attributes for wrappers: ``world``, ``scenario``, ``limits``, ``obs_layout``,
+    ``action_scale``, ``max_cycles`` and ``enforced_edges`` (None or (E, 2) int array, drawn
+    bold red); :meth:`subgroup_map` (agents by subgroup, e.g. a TorchRL ``group_map``).
 
     ## Version History
 
-    - v0: initial version.
+    - v1: actions in ``[-1, 1]`` scaled by ``u_max`` (``action_scale="unit"``); the unicycle
+      map ``v = u . h`` (the body moves exactly ``dt (u . h) h``); ``max_cycles`` is the
+      episode-length keyword; one action / observation space object per agent.
+    - v0: initial version (m/s actions; ``los_coordination_v0`` still builds it, with the v1
+      unicycle map, and warns).
     """
 
     metadata: dict[str, Any] = {
-        "name": "los_coordination_v0",
+        "name": "los_coordination_v1",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
         "is_parallelizable": True,
     }
 
     def __init__(self, scenario: str | Scenario = "paper", num_robots: int | None = None,
-                 dynamics: str = "single_integrator", max_steps: int = 1500,
+                 dynamics: str = "single_integrator", max_cycles: int | None = None,
                  render_mode: str | None = None, neighbours: int = 6, obstacle_points: int = 4,
-                 params: dict | None = None, disconnect_penalty: float = 0.0):
+                 params: dict | None = None, disconnect_penalty: float = 0.0,
+                 action_scale: str = "unit", max_steps: int | None = None):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
-        if not (isinstance(max_steps, (int, np.integer)) and max_steps >= 1):
-            raise ConfigError(f"max_steps must be an int >= 1, got {max_steps!r}")
+        max_cycles = V.renamed("los_coordination", "max_cycles", max_cycles, "max_steps",
+                               max_steps, 1500)
+        V.integer("", "max_cycles", max_cycles, low=1)
+        self.action_scale = A.check_action_scale(action_scale)
+        V.number("", "disconnect_penalty", disconnect_penalty, low=0.0)
         for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points)):
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
@@ -134,7 +153,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.scenario = load_scenario(scenario, num_robots, **(params or {}))
         self.limits = self.scenario.limits
         self.dynamics_name = dynamics
-        self.max_steps = int(max_steps)
+        self.max_cycles = int(max_cycles)
         self.render_mode = render_mode
         self.disconnect_penalty = float(disconnect_penalty)
         n = self.scenario.num_robots
@@ -143,17 +162,18 @@ class LOSCoordinationEnv(ParallelEnv):
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
                                             int(obstacle_points))
-        u = self.limits.u_max
-        self._action_space = spaces.Box(-u, u, shape=(2,), dtype=np.float32)
+        bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
-        self._observation_space = spaces.Box(low, high, dtype=np.float32)
         ws = self.scenario.workspace
         span = float(np.max(ws[1] - ws[0]))
         s_low = np.concatenate([np.tile(ws[0], n), np.full(4 * n, -span)]).astype(np.float32)
         s_high = np.concatenate([np.tile(ws[1], n), np.full(4 * n, span)]).astype(np.float32)
         self.state_space = spaces.Box(s_low, s_high, dtype=np.float32)
-        self.observation_spaces = {a: self._observation_space for a in self.possible_agents}
-        self.action_spaces = {a: self._action_space for a in self.possible_agents}
+        # one object per agent: seeding one agent's space must not reseed the others
+        self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32)
+                                   for a in self.possible_agents}
+        self.action_spaces = {a: spaces.Box(-bound, bound, shape=(2,), dtype=np.float32)
+                              for a in self.possible_agents}
         self.world: World | None = None
         self.enforced_edges: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
@@ -174,19 +194,38 @@ class LOSCoordinationEnv(ParallelEnv):
     def num_agents_max(self) -> int:
         return len(self.possible_agents)
 
+    @property
+    def max_steps(self) -> int:
+        """Deprecated name of :attr:`max_cycles`."""
+        import warnings
+
+        warnings.warn("max_steps is deprecated, use max_cycles", DeprecationWarning,
+                      stacklevel=2)
+        return self.max_cycles
+
     def observation_space(self, agent):
-        """The one observation Box, the same object for every agent and call."""
+        """The agent's own observation Box (equal for all agents, one object each)."""
         self._check_agent(agent)
-        return self._observation_space
+        return self.observation_spaces[agent]
 
     def action_space(self, agent):
-        """The one action Box, the same object for every agent and call."""
+        """The agent's own action Box (equal for all agents, one object each)."""
         self._check_agent(agent)
-        return self._action_space
+        return self.action_spaces[agent]
+
+    def subgroup_map(self, prefix: str = "subgroup") -> dict[str, list[str]]:
+        """Agents by subgroup, ``{"subgroup_0": ["robot_0", ...], ...}`` (known before reset;
+        pass it as TorchRL's ``PettingZooWrapper(group_map=...)``)."""
+        out: dict[str, list[str]] = {}
+        for a, g in zip(self.possible_agents, self.scenario.groups, strict=True):
+            out.setdefault(f"{prefix}_{int(g)}", []).append(a)
+        return out
 
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
-        """Start an episode; a seed makes a new generator, no seed continues the current one."""
+        """Start an episode; a seed (an integer >= 0) makes a new generator, no seed continues
+        the current one."""
+        seed = V.seed("reset()", seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
         return self._reset_world(self._rng)
@@ -225,9 +264,20 @@ class LOSCoordinationEnv(ParallelEnv):
         }
 
     def actions_to_array(self, actions: dict) -> np.ndarray:
-        """Validate an action dict and return the joint velocity (N, 2) float64 it commands
-        (:func:`mlccst_env.envs.actions.to_velocity`)."""
-        return A.to_velocity(A.from_dict(actions, self._index), self.limits.u_max)
+        """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it
+        commands (:func:`mlccst_env.envs.actions.to_velocity`)."""
+        return A.to_velocity(A.from_dict(actions, self._index), self.limits.u_max,
+                             self.action_scale)
+
+    def velocity_to_action(self, u: np.ndarray) -> dict:
+        """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``
+        (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes."""
+        u = np.asarray(u, dtype=float)
+        n = len(self.possible_agents)
+        if u.shape != (n, 2):
+            raise InputError(f"joint velocity must have shape ({n}, 2), got {u.shape}")
+        a = A.velocity_to_action(u, self.limits.u_max, self.action_scale)
+        return {agent: a[i] for i, agent in enumerate(self.possible_agents)}
 
     def check_can_step(self) -> World:
         """The world a step would advance; :class:`InputError` before ``reset()`` or after the
@@ -238,7 +288,7 @@ class LOSCoordinationEnv(ParallelEnv):
         return world
 
     def step(self, actions: dict):
-        """Apply a dict of velocity commands; returns PettingZoo's five dicts."""
+        """Apply a dict of actions (class docstring); returns PettingZoo's five dicts."""
         self.check_can_step()
         return self._step_array(self.actions_to_array(actions))
 
@@ -254,7 +304,7 @@ class LOSCoordinationEnv(ParallelEnv):
             reward = reward - self.disconnect_penalty * ~(sub_ok & c.connected)
         obs = self._observe(w)
         infos = self._infos(w)
-        trunc = w.steps >= self.max_steps
+        trunc = w.steps >= self.max_cycles
         agents = self.possible_agents
         rewards = {a: float(reward[i]) for i, a in enumerate(agents)}
         terminations = {a: False for a in agents}

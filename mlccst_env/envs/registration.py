@@ -1,14 +1,20 @@
-"""Every Gymnasium registration of the package (called on ``import mlccst_env``).
+"""Every Gymnasium registration of the package (made when Gymnasium is imported, see
+``mlccst_env/_gym_hook.py``).
 
 =========================================  ==================================================
-id                                         kwargs (entry ``envs.centralized:CentralizedLOSEnv``)
+id                                         kwargs
 =========================================  ==================================================
-``mlccst_env/LOSCoordination-v0``          ``scenario="paper", dynamics="single_integrator"``
-``mlccst_env/LOSCoordinationUnicycle-v0``  ``scenario="paper", dynamics="unicycle"``
+``mlccst_env/LOSCoordination-v1``          ``scenario="paper", dynamics="single_integrator"``
+``mlccst_env/LOSCoordinationUnicycle-v1``  ``scenario="paper", dynamics="unicycle"``
+``mlccst_env/LOSCoordination-v0``          deprecated (warns): v1 with m/s actions
+``mlccst_env/LOSCoordinationUnicycle-v0``  deprecated (warns): v1 unicycle with m/s actions
 =========================================  ==================================================
 
-Truncation at ``max_steps`` is done by the env itself, so no ``TimeLimit`` is added.
-PettingZoo (1.24-1.28) has no registry; use ``mlccst_env.los_coordination_v0`` there.
+Entry point ``envs.centralized:CentralizedLOSEnv`` (v0: ``envs.centralized:make_v0``, which
+sets ``action_scale="velocity"``). Any keyword of the env passes through ``gymnasium.make``,
+including ``shield="mlccst"`` (``"fixed"``, ``"mccst"``, ``"none"``), ``shield_params={...}``
+and ``max_cycles``. Truncation at ``max_cycles`` is done by the env itself, so no ``TimeLimit``
+is added. PettingZoo (1.24-1.28) has no registry; use ``mlccst_env.los_coordination_v1`` there.
 """
 
 from __future__ import annotations
@@ -17,20 +23,24 @@ import gymnasium
 
 __all__ = ["GYM_IDS", "register_envs"]
 
+_V1 = "mlccst_env.envs.centralized:CentralizedLOSEnv"
+_V0 = "mlccst_env.envs.centralized:make_v0"
+
+#: id -> (entry point, kwargs)
 GYM_IDS = {
-    "mlccst_env/LOSCoordination-v0": {"scenario": "paper", "dynamics": "single_integrator"},
-    "mlccst_env/LOSCoordinationUnicycle-v0": {"scenario": "paper", "dynamics": "unicycle"},
+    "mlccst_env/LOSCoordination-v1": (_V1, {"scenario": "paper",
+                                            "dynamics": "single_integrator"}),
+    "mlccst_env/LOSCoordinationUnicycle-v1": (_V1, {"scenario": "paper", "dynamics": "unicycle"}),
+    "mlccst_env/LOSCoordination-v0": (_V0, {"scenario": "paper",
+                                            "dynamics": "single_integrator"}),
+    "mlccst_env/LOSCoordinationUnicycle-v0": (_V0, {"scenario": "paper", "dynamics": "unicycle"}),
 }
 
 
 def register_envs() -> None:
     """Register the ids above (idempotent)."""
-    for env_id, kwargs in GYM_IDS.items():
+    for env_id, (entry_point, kwargs) in GYM_IDS.items():
         if env_id in gymnasium.registry:
             continue
-        gymnasium.register(
-            id=env_id,
-            entry_point="mlccst_env.envs.centralized:CentralizedLOSEnv",
-            kwargs=dict(kwargs),
-            max_episode_steps=None,
-        )
+        gymnasium.register(id=env_id, entry_point=entry_point, kwargs=dict(kwargs),
+                           max_episode_steps=None)

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..los_coordination_v0 import parallel_env
+from ..los_coordination_v1 import parallel_env
 from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
 from ..wrappers import MLCCSTShield
@@ -66,14 +66,15 @@ class RolloutResult:
         return self.summary["run_id"]
 
 
-def _actions(policy, world, obs: dict, agents: list[str]) -> np.ndarray:
-    """Nominal joint control (N, 2) from a scripted or an SB3-style policy."""
+def _actions(policy, env, obs: dict, agents: list[str]) -> dict:
+    """The nominal action dict from a scripted policy (``team_action``, m/s, converted with
+    ``env.velocity_to_action``) or an SB3-style one (``predict``: env actions)."""
     if hasattr(policy, "team_action"):
-        u = policy.team_action(world)
-    else:
-        batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
-        u, _ = policy.predict(batch, deterministic=True)
-    return np.asarray(u, dtype=float).reshape(len(agents), 2)
+        return env.velocity_to_action(policy.team_action(env.world))
+    batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
+    act, _ = policy.predict(batch, deterministic=True)
+    act = np.asarray(act, dtype=float).reshape(len(agents), 2)
+    return {a: act[i] for i, a in enumerate(agents)}
 
 
 def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool = True,
@@ -86,8 +87,10 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         (N, 2)`` (scripted, e.g. :class:`~mlccst_env.agents.TaskPolicy`), or an SB3-style
         model with ``predict(observations, deterministic=True) -> (actions, state)`` that
         takes the stacked agent observations (N, obs_dim) float32, in ``possible_agents``
-        order, and returns (N, 2) velocity commands in m/s (clipped to the action box by the
-        env). Default: ``TaskPolicy(scenario)``. ``team_action`` wins when both exist.
+        order, and returns (N, 2) env actions (``los_coordination_v1``: ``[-1, 1]``, times
+        u_max m/s; clipped to the action box by the env), like a trained SB3 policy or the
+        package policies' ``predict``. Default: ``TaskPolicy(scenario)``. ``team_action``
+        (m/s) wins when both exist.
     :param out_dir: the run directory: ``metrics.csv``, ``summary.json``, ``run.json``,
         ``trajectory.npz`` (``config.save_trajectory``), ``rollout.gif`` / ``.mp4``
         (``config.animation``; skipped with a note without the ``viz`` extra),
@@ -122,7 +125,7 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
 
     limit_overrides, knobs = config.split_params()
     env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
-                       dynamics=config.dynamics, max_steps=config.steps, params=limit_overrides)
+                       dynamics=config.dynamics, max_cycles=config.steps, params=limit_overrides)
     shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
     scenario, limits = base.scenario, base.limits
@@ -160,8 +163,7 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
                desc=f"{config.method} N={n} seed={config.seed}")
     try:
         for t in range(1, steps + 1):
-            u_hat = _actions(policy, world, obs, agents)
-            obs, _, _, _, _ = shield.step({a: u_hat[i] for i, a in enumerate(agents)})
+            obs, _, _, _, _ = shield.step(_actions(policy, base, obs, agents))
             rep = shield.last_report
             if rep is None:  # pragma: no cover - MLCCSTShield.step() always sets it
                 raise RuntimeError("MLCCSTShield.step() left no report")

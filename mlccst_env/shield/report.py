@@ -10,6 +10,35 @@ closer than r_safe, inside or too near an obstacle, outside the workspace - and 
 back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"`` (connectivity rows
 relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``).
 ``relaxed`` and ``zero`` are the fallbacks (:data:`FALLBACK_STATUSES`).
+
+Flat infos (:meth:`ShieldReport.info`, what ``MLCCSTShield`` puts into ``infos[agent]``): numeric
+scalars only, so every RL framework can spec them (TorchRL stores each as float32). The status
+is an integer code (:data:`STATUS_CODES`, the order of :data:`STATUSES`; :data:`NO_STATUS` = -1
+before the first filter call of an episode; :func:`status_name` decodes):
+
+====  ===============
+code  status
+====  ===============
+-1    (reset: no filter call yet)
+0     ``optimal``
+1     ``backtracked``
+2     ``stopped``
+3     ``held``
+4     ``recovering``
+5     ``relaxed``
+6     ``zero``
+7     ``unfiltered``
+====  ===============
+
+Per robot (:data:`INFO_KEYS`): ``shield_status``, ``shield_intervened`` (the team's command
+was changed beyond the speed limit), ``shield_fallback``, ``shield_unsafe`` (the call's state
+already broke a safety limit), ``shield_deviation`` (this robot's ``|u_i - u_hat_i|^2``),
+``shield_spans_team``, ``shield_spans_subgroup`` (this robot's subgroup), ``shield_backtracks``,
+``shield_num_edges`` (enforced tree edges), ``shield_num_broken_edges``. The team's
+(:data:`TEAM_INFO_KEYS`, the centralised Gymnasium view) has ``shield_deviation`` = the team
+mean and ``shield_spans_subgroups`` (every subgroup) instead of ``shield_spans_subgroup``.
+:func:`neutral_info` gives the same keys with the values of "nothing filtered yet" (status -1,
+flags False, numbers 0) for ``reset()``.
 """
 
 from __future__ import annotations
@@ -22,11 +51,44 @@ import numpy as np
 from ..metrics import deviation_per_robot
 from .speed import SpeedSet
 
-__all__ = ["FALLBACK_STATUSES", "STATUSES", "ShieldReport", "make_report"]
+__all__ = ["FALLBACK_STATUSES", "INFO_KEYS", "NO_STATUS", "STATUSES", "STATUS_CODES",
+           "TEAM_INFO_KEYS", "ShieldReport", "make_report", "neutral_info", "status_name"]
 
 STATUSES = ("optimal", "backtracked", "stopped", "held", "recovering", "relaxed", "zero",
             "unfiltered")
 FALLBACK_STATUSES = ("relaxed", "zero")
+#: integer code of each status in the flat infos (``infos[agent]["shield_status"]``)
+STATUS_CODES: dict[str, int] = {name: code for code, name in enumerate(STATUSES)}
+#: ``shield_status`` before the first filter call of an episode (the reset infos)
+NO_STATUS = -1
+
+#: per-robot flat info keys and their neutral (reset) values
+_NEUTRAL: dict[str, bool | int | float] = {
+    "shield_status": NO_STATUS, "shield_intervened": False, "shield_fallback": False,
+    "shield_unsafe": False, "shield_deviation": 0.0, "shield_spans_team": False,
+    "shield_spans_subgroup": False, "shield_backtracks": 0, "shield_num_edges": 0,
+    "shield_num_broken_edges": 0}
+INFO_KEYS: tuple[str, ...] = tuple(_NEUTRAL)
+TEAM_INFO_KEYS: tuple[str, ...] = tuple(
+    "shield_spans_subgroups" if k == "shield_spans_subgroup" else k for k in INFO_KEYS)
+
+
+def status_name(code: int) -> str:
+    """The status of a ``shield_status`` code (``"reset"`` for :data:`NO_STATUS`); accepts the
+    float32 TorchRL stores."""
+    c = int(code)
+    if c == NO_STATUS:
+        return "reset"
+    if not 0 <= c < len(STATUSES) or c != code:
+        raise ValueError(f"not a shield status code: {code!r} (codes: {STATUS_CODES})")
+    return STATUSES[c]
+
+
+def neutral_info(team: bool = False) -> dict:
+    """The flat info keys (:data:`INFO_KEYS`, or :data:`TEAM_INFO_KEYS` with ``team``) with
+    their reset values: status :data:`NO_STATUS`, flags False, numbers 0."""
+    return {k: _NEUTRAL["shield_spans_subgroup" if k == "shield_spans_subgroups" else k]
+            for k in (TEAM_INFO_KEYS if team else INFO_KEYS)}
 
 
 @dataclass
@@ -82,22 +144,33 @@ class ShieldReport:
         """True when the QP could not be used as is (relaxed or zero velocity)."""
         return self.status in FALLBACK_STATUSES
 
+    @property
+    def status_code(self) -> int:
+        """:data:`STATUS_CODES` of :attr:`status`."""
+        return STATUS_CODES[self.status]
+
     def info(self, robot: int | None = None, group: int | None = None) -> dict:
-        """The deterministic figures (no timings) for ``infos``: the team's, or with
-        ``robot`` (and its subgroup ``group``) that robot's own deviation and subgroup flag."""
-        out = {
-            "status": self.status,
-            "intervened": self.intervened,
-            "deviation": self.deviation if robot is None
+        """The flat, numeric, deterministic figures (no timings) for ``infos`` (module
+        docstring): the team's (:data:`TEAM_INFO_KEYS`), or with ``robot`` (and its subgroup
+        ``group``) that robot's (:data:`INFO_KEYS`: own deviation and subgroup flag)."""
+        out: dict[str, bool | int | float] = {
+            "shield_status": self.status_code,
+            "shield_intervened": bool(self.intervened),
+            "shield_fallback": self.fallback,
+            "shield_unsafe": self.unsafe,
+            "shield_deviation": float(self.deviation) if robot is None
             else float(self.deviation_per_robot[robot]),
-            "spans_team": self.spans_team,
-            "backtracks": self.backtracks,
+            "shield_spans_team": bool(self.spans_team),
         }
         if robot is None:
-            out["spans_subgroups"] = bool(np.all(self.spans_subgroups))
-            out["num_broken_edges"] = len(self.broken_edges)
+            out["shield_spans_subgroups"] = bool(np.all(self.spans_subgroups))
         else:
-            out["spans_subgroup"] = bool(self.spans_subgroups[group])
+            if group is None:
+                raise ValueError("info(robot) needs the robot's subgroup too: info(robot, group)")
+            out["shield_spans_subgroup"] = bool(self.spans_subgroups[group])
+        out["shield_backtracks"] = int(self.backtracks)
+        out["shield_num_edges"] = len(self.edges)
+        out["shield_num_broken_edges"] = len(self.broken_edges)
         return out
 
 

@@ -25,8 +25,13 @@ base_class="stable_baselines3")``:
 - ``infos[slot]["TimeLimit.truncated"]`` at the time limit, so SB3 bootstraps the value of the
   final observation instead of treating truncation as a terminal state;
 - the final step's infos survive the auto-reset (SuperSuit merges the reset infos over them,
-  so ``infos[slot]["connected"]`` at a done step describes the *new* episode); the shield
-  figures of the step are in ``infos[slot]["train"]`` (:class:`StepRecorder`).
+  so ``infos[slot]["connected"]`` and the flat ``shield_*`` keys at a done step describe the
+  *new* episode); the figures of the step itself are in ``infos[slot]["train"]``
+  (:class:`StepRecorder`).
+
+This is also the answer to SuperSuit's generic recipe (``concat_vec_envs_v1(...,
+base_class="stable_baselines3")``), which can be neither seeded (``ConcatVecEnv`` has no
+``seed``: ``PPO(..., seed=0)`` raises ``AttributeError``) nor bootstrapped at the time limit.
 """
 
 from __future__ import annotations
@@ -51,10 +56,11 @@ else:
 class StepRecorder(BaseParallelWrapper):
     """Outermost wrapper of a shielded env: puts each step's shield figures into the infos.
 
-    ``infos[agent]["train"]`` = ``{"applied": (2,) float64, "nominal": (2,) float64,
-    "intervened", "fallback", "collided", "disconnected"}``; the four flags are the team's for
-    that step, taken as increments of the :class:`~mlccst_env.wrappers.ShieldStats` (so they use
-    exactly the shield's definitions).
+    ``infos[agent]["train"]`` = ``{"applied": (2,) float64 m/s, "nominal": (2,) float64 m/s,
+    "applied_action": (2,) float64 (the applied velocity as an env action, in the policy's
+    units), "status": str, "intervened", "fallback", "collided", "disconnected"}``; the four
+    flags are the team's for that step, taken as increments of the
+    :class:`~mlccst_env.wrappers.ShieldStats` (so they use exactly the shield's definitions).
 
     :param env: an :class:`~mlccst_env.wrappers.MLCCSTShield`.
     :param index: the copy's index k; a reset with ``options={"mlccst_train_seed": s}`` seeds
@@ -85,9 +91,12 @@ class StepRecorder(BaseParallelWrapper):
         flags = {key: getattr(stats, name) > b
                  for (key, name), b in zip(self._FLAGS, before, strict=True)}
         u, u_hat = self.env.last_applied, self.env.last_nominal
+        act = self.env.unwrapped.velocity_to_action(u)
+        status = self.env.last_report.status
         for i, agent in enumerate(self.env.possible_agents):
             if agent in infos:
-                infos[agent]["train"] = dict(flags, applied=u[i].copy(), nominal=u_hat[i].copy())
+                infos[agent]["train"] = dict(flags, status=status, applied=u[i].copy(),
+                                             nominal=u_hat[i].copy(), applied_action=act[agent])
         return obs, rew, term, trunc, infos
 
 

@@ -28,9 +28,10 @@ _LOSS_KEYS = ("loss", "policy_gradient_loss", "value_loss", "entropy_loss", "app
               "clip_fraction", "explained_variance", "std")
 
 
-def _applied(infos) -> np.ndarray:
-    """Applied actions (slots, 2) float64 from the step's infos."""
-    return np.stack([np.asarray(info["train"]["applied"], dtype=float) for info in infos])
+def _applied(infos, key: str = "applied") -> np.ndarray:
+    """Applied velocities (m/s; ``key="applied_action"``: as env actions) (slots, 2) float64
+    from the step's infos."""
+    return np.stack([np.asarray(info["train"][key], dtype=float) for info in infos])
 
 
 class TrainingRecorder(_BaseCallback):
@@ -76,7 +77,7 @@ class TrainingRecorder(_BaseCallback):
             s["fallbacks"] += int(t["fallback"])
             s["collisions"] += int(t["collided"])
             s["disconnections"] += int(t["disconnected"])
-            status = info["shield"]["status"]
+            status = t["status"]  # the step's (the flat shield_* keys may be the reset's)
             s["status_counts"][status] = s["status_counts"].get(status, 0) + 1
             self._len[k] += 1
             self._ep_int[k] += int(t["intervened"])
@@ -130,13 +131,14 @@ class LearnFromApplied(_BaseCallback):
     SB3's ``collect_rollouts`` calls the callbacks after ``env.step`` and before
     ``rollout_buffer.add(obs, actions, ..., log_probs)``; this callback overwrites those two
     arrays in place (``self.locals["actions"]``, ``self.locals["log_probs"]``) with the applied
-    action u* and ``log pi_old(u* | s)``. It depends on those local names of SB3's
+    action u* (as an env action, ``infos[slot]["train"]["applied_action"]``, the policy's own
+    units) and ``log pi_old(u* | s)``. It depends on those local names of SB3's
     ``OnPolicyAlgorithm.collect_rollouts`` (tested in ``tests/test_training.py``).
     """
 
     def _on_step(self) -> bool:
         th = require("torch", "train")
-        applied = _applied(self.locals["infos"])
+        applied = _applied(self.locals["infos"], "applied_action")
         actions = self.locals["actions"]
         actions[...] = applied.reshape(actions.shape)  # float32 buffer, like SB3's own
         with th.no_grad():

@@ -8,7 +8,7 @@ trained in.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import InitVar, dataclass, field
 from typing import Any
 
 from .. import validation as V
@@ -30,8 +30,10 @@ class TrainConfig(V.ConfigMixin):
     :param scenario: built-in scenario name (``"paper"``) or a TOML file path.
     :param num_robots: team size N (``None``: the scenario's own count, 40 for ``paper``).
     :param dynamics: ``"single_integrator"`` or ``"unicycle"``.
-    :param max_steps: episode length in control steps (short episodes, 200-400, learn faster:
-        more start states per timestep and a shorter credit-assignment horizon).
+    :param max_cycles: episode length in control steps (short episodes, 200-400, learn faster:
+        more start states per timestep and a shorter credit-assignment horizon). The old name
+        ``max_steps`` is accepted (constructor and :meth:`from_dict`, so old
+        ``train_summary.json`` files load) with a ``DeprecationWarning``.
     :param shield: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"`` (the filter in the loop
         during training *and* evaluation).
     :param learn_from: ``"nominal"`` (default: PPO stores the action the policy sampled; the
@@ -60,18 +62,22 @@ class TrainConfig(V.ConfigMixin):
 
     :param n_steps, batch_size, n_epochs, learning_rate, gamma, gae_lambda, clip_range,
         ent_coef, vf_coef, max_grad_norm: as in :class:`stable_baselines3.PPO`.
-    :param log_std_init: initial log standard deviation of the Gaussian policy. The action box
-        is +-u_max = +-0.2 m/s, so SB3's default 0 (std 1) would saturate almost every sample;
-        -2.3 gives std ~ 0.1 = u_max / 2.
+    :param log_std_init: initial log standard deviation of the Gaussian policy, in action
+        units. Actions are in [-1, 1] (times u_max m/s), so SB3's default 0 (std 1) would
+        put about a third of the samples outside the box, where the env clips them (and most
+        of the rest on a pushed-out speed), with a policy that cannot yet move on purpose;
+        -0.7 gives std ~ 0.5 = half the speed limit, the same physical exploration (0.1 m/s)
+        as v0's -2.3 on the +-0.2 m/s box (docs/training.md).
     :param net_arch: hidden layer sizes of the policy and value MLPs (separate networks).
     """
 
     config_kind = "training config"
+    renamed_keys = {"max_steps": "max_cycles"}
 
     scenario: str = "paper"
     num_robots: int | None = 8
     dynamics: str = "single_integrator"
-    max_steps: int = 300
+    max_cycles: int = 300
     shield: str = "mlccst"
     learn_from: str = "nominal"
     correction_penalty: float = 0.0
@@ -94,11 +100,18 @@ class TrainConfig(V.ConfigMixin):
     ent_coef: float = 0.0
     vf_coef: float = 0.5
     max_grad_norm: float = 0.5
-    log_std_init: float = -2.3
+    log_std_init: float = -0.7
     net_arch: tuple = (64, 64)
+    max_steps: InitVar[int | None] = None  # deprecated name of max_cycles
 
-    def __post_init__(self):
+    def __post_init__(self, max_steps: int | None = None):
+        if max_steps is not None:
+            given = None if self.max_cycles == 300 else self.max_cycles
+            object.__setattr__(self, "max_cycles", V.renamed(
+                self.config_kind, "max_cycles", given, "max_steps", max_steps, None))
         object.__setattr__(self, "scenario", str(self.scenario))
+        if not isinstance(self.params or {}, dict):
+            raise ConfigError(f"params must be a dict of parameters, got {self.params!r}")
         object.__setattr__(self, "params", dict(self.params or {}))
         try:
             arch = tuple(int(h) for h in self.net_arch)
@@ -110,7 +123,7 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)
-        for name, low in (("max_steps", 1), ("timesteps", 1), ("n_envs", 1), ("num_cpus", 0),
+        for name, low in (("max_cycles", 1), ("timesteps", 1), ("n_envs", 1), ("num_cpus", 0),
                           ("torch_threads", 1), ("checkpoint_freq", 0), ("n_steps", 2),
                           ("batch_size", 2), ("n_epochs", 1)):
             V.integer("", name, getattr(self, name), low=low)
@@ -130,7 +143,7 @@ class TrainConfig(V.ConfigMixin):
         """Keyword arguments of :func:`mlccst_env.parallel_env` for this run."""
         limits, _ = split_params(self.params)
         return {"scenario": self.scenario, "num_robots": self.num_robots,
-                "dynamics": self.dynamics, "max_steps": self.max_steps,
+                "dynamics": self.dynamics, "max_cycles": self.max_cycles,
                 "params": limits, "disconnect_penalty": self.disconnect_penalty}
 
     def shield_kwargs(self) -> dict[str, Any]:

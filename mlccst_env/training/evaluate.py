@@ -29,7 +29,7 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
     :param seeds: start-state seeds (default 100-102: not the training seeds 0, 1, ...).
-    :param steps: episode length (default: the training ``max_steps``).
+    :param steps: episode length (default: the training ``max_cycles``).
     :param shield: shield method (default: the training one).
     :param out_dir: where the rollouts go (``trained_seed<S>/``, ``scripted_seed<S>/``,
         ``eval_summary.json``); ``None`` writes nothing.
@@ -46,7 +46,7 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     method = shield or config.shield
     base = RolloutConfig(scenario=config.scenario, num_robots=config.num_robots,
                          method=method, dynamics=config.dynamics,
-                         steps=int(steps or config.max_steps), params=dict(config.params))
+                         steps=int(steps or config.max_cycles), params=dict(config.params))
     policies = {"trained": TrainedPolicy(model_path), "scripted": None}
     out = Path(out_dir) if out_dir is not None else None
     per_seed = []
@@ -87,8 +87,8 @@ def scripted_return(config: TrainConfig, seeds=(0, 1, 2)) -> float:
         policy = TaskPolicy(base.scenario, base.obs_layout)
         total = 0.0
         while env.agents:
-            u = policy.team_action(base.world)
-            obs, rew, _, _, _ = env.step({a: u[i] for i, a in enumerate(env.possible_agents)})
+            u = policy.team_action(base.world)  # m/s -> the env's actions
+            obs, rew, _, _, _ = env.step(base.velocity_to_action(u))
             total += float(np.mean(list(rew.values())))
         returns.append(total)
     return float(np.mean(returns))

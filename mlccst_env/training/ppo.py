@@ -203,7 +203,10 @@ class TrainedPolicy:
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` takes one
     robot's observation (obs_dim,), a batch (B, obs_dim) or a dict {agent: obs} and returns
-    ``(action, state)``, the action clipped to the action box (a dict for a dict input).
+    ``(action, state)``: env actions of ``los_coordination_v1`` (in [-1, 1], times u_max m/s),
+    clipped to the action box (a dict for a dict input). A model trained on v0's m/s box
+    ``[-u_max, u_max]`` is rescaled to that box (its output divided by u_max), so old runs
+    still evaluate.
 
     :param model: an SB3 model, or the path of a saved one.
     """
@@ -216,16 +219,27 @@ class TrainedPolicy:
                 raise InputError(f"no saved model at {path}")
             model = sb3.PPO.load(str(path), device="cpu")
         self.model = model
+        high = np.asarray(getattr(model.action_space, "high", 1.0), dtype=float)
+        low = np.asarray(getattr(model.action_space, "low", -1.0), dtype=float)
+        if not (np.allclose(high, -low) and np.all(high > 0)):
+            raise ConfigError(f"the model's action space {model.action_space} is not a "
+                              f"symmetric box; not a policy of this package")
+        #: the model's action bound: 1 (v1), u_max (a model trained on v0's m/s box)
+        self.bound = float(np.max(high))
+
+    def _unit(self, act):
+        return act if self.bound == 1.0 else np.asarray(act, dtype=np.float32) / self.bound
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         if isinstance(observation, dict):
             keys = list(observation)
             batch = np.stack([np.asarray(observation[a], dtype=np.float32) for a in keys])
             act, _ = self.model.predict(batch, deterministic=deterministic)
+            act = self._unit(act)
             return {a: act[i] for i, a in enumerate(keys)}, state
         act, _ = self.model.predict(np.asarray(observation, dtype=np.float32),
                                     deterministic=deterministic)
-        return act, state
+        return self._unit(act), state
 
 
 def load_trained(path: str | Path, shield: str | None = None, render_mode: str | None = None):

@@ -1,9 +1,13 @@
 """PettingZoo parallel wrapper that filters the joint action through :class:`MLCCSTFilter`.
 
-The wrapper is a thin adapter: it collects the agents' actions as the nominal joint control
-u_hat, calls the filter on the current positions, steps the wrapped env with the filtered
-u*, and adds the filter's deterministic figures to ``infos[agent]["shield"]``. Timings stay on
-the wrapper (``last_report``, ``stats``) because PettingZoo's seed test compares infos exactly.
+The wrapper is a thin adapter: it turns the agents' actions into the nominal joint velocity
+u_hat (m/s, the env's own action semantics), calls the filter on the current positions, steps
+the wrapped env with the actions that command the filtered u*, and adds the filter's
+deterministic figures to ``infos[agent]`` as flat ``shield_*`` keys (numeric, the same keys
+for every agent from ``reset()`` on; :mod:`mlccst_env.shield.report` has the table and the
+status codes). Timings and the full :class:`ShieldReport` (status string, edges, message)
+stay on the wrapper (``last_report``, ``stats``), because PettingZoo's seed test compares
+infos exactly.
 """
 
 from __future__ import annotations
@@ -16,6 +20,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from ..errors import ConfigError
 from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
+from ..shield.report import neutral_info
 from ..world.limits import LIMIT_NAMES
 
 __all__ = ["MLCCSTShield", "ShieldStats"]
@@ -69,10 +74,15 @@ class MLCCSTShield(BaseParallelWrapper):
         ``solver="osqp"``, ``gamma=5``). The world limits (``r_comm``, ``dt``, ...) come from
         the env, so that the env and the filter agree; naming one here is an error.
 
-    ``infos[agent]["shield"]``: ``status``, ``intervened``, ``deviation`` (this robot's
-    |u_i - u_hat_i|^2), ``spans_team``, ``spans_subgroup``, ``lambda2`` (the env's LOS graph
-    after the step), ``backtracks``. ``last_report`` is the last :class:`ShieldReport`; ``stats``
-    the running :class:`ShieldStats`; ``last_nominal`` / ``last_applied`` the (N, 2) controls.
+    ``infos[agent]`` gets, beside the env's own keys, ``shield_status`` (integer code:
+    :data:`~mlccst_env.shield.report.STATUS_CODES`, -1 at reset), ``shield_intervened``,
+    ``shield_fallback``, ``shield_unsafe``, ``shield_deviation`` (this robot's
+    |u_i - u_hat_i|^2), ``shield_spans_team``, ``shield_spans_subgroup``,
+    ``shield_backtracks``, ``shield_num_edges``, ``shield_num_broken_edges``
+    (:data:`~mlccst_env.shield.report.INFO_KEYS`), with neutral values in the reset infos.
+    ``last_report`` is the last :class:`ShieldReport` (``status`` as a string, edges,
+    message, timings); ``stats`` the running :class:`ShieldStats`; ``last_nominal`` /
+    ``last_applied`` the (N, 2) velocities in m/s (nominal and applied).
     """
 
     def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0, **params):
@@ -106,10 +116,20 @@ class MLCCSTShield(BaseParallelWrapper):
         return self.filter.limits
 
     def reset(self, seed=None, options=None):
+        self.reset_filter()
+        obs, infos = self.env.reset(seed=seed, options=options)
+        for info in infos.values():
+            info.update(neutral_info())
+        return obs, infos
+
+    def reset_filter(self) -> None:
+        """Forget the episode's filter state (tree, last report) without resetting the env;
+        :meth:`reset` calls it (the centralised Gymnasium view too). ``last_nominal`` /
+        ``last_applied`` keep the controls of the last step taken (a vector env resets right
+        after it)."""
         self.filter.reset()
         self.unwrapped.enforced_edges = None
         self.last_report = None
-        return self.env.reset(seed=seed, options=options)
 
     def reset_stats(self) -> None:
         self.stats = ShieldStats()
@@ -117,12 +137,15 @@ class MLCCSTShield(BaseParallelWrapper):
     def step(self, actions):
         base = self.unwrapped
         world = base.check_can_step()  # before reset() / after the end: refused, no filter call
-        u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN
+        u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN; m/s
         u, rep = self.filter(world.positions, u_hat, world.headings)
-        self.last_report, self.last_nominal, self.last_applied = rep, u_hat, u
+        filtered = base.velocity_to_action(u)  # the env's own action scale
+        # what the env applies: u up to one rounding of the scale (float64 throughout)
+        self.last_report, self.last_nominal = rep, u_hat
+        self.last_applied = base.actions_to_array(filtered)
         base.enforced_edges = rep.edges if self.method != "none" else None
         agents = list(base.possible_agents)
-        obs, rew, term, trunc, infos = self.env.step({a: u[i] for i, a in enumerate(agents)})
+        obs, rew, term, trunc, infos = self.env.step(filtered)
         dev = rep.deviation_per_robot
         groups = base.world.groups
         collided = False
@@ -135,7 +158,7 @@ class MLCCSTShield(BaseParallelWrapper):
                 collided = is_collision(info["min_robot_distance"],
                                         info["min_obstacle_distance"], self.limits)
                 disconnected = not (info["connected"] and info["all_subgroups_connected"])
-            info["shield"] = dict(rep.info(i, groups[i]), lambda2=info["lambda2"])
+            info.update(rep.info(i, int(groups[i])))
             if self.correction_penalty and a in rew:
                 rew[a] -= self.correction_penalty * float(dev[i]) / self.limits.u_max**2
         self.stats.add(rep, collided, disconnected)
