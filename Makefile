@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray]'
+	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray,torchrl]'
 	touch $(STAMP)
 
 demo: $(STAMP)
