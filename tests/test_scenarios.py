@@ -158,6 +158,10 @@ positions = [[0.5, 0.0]]
 def test_sampled_infeasible_start_refused(tmp_path):
     text = GOOD.replace("start = [[-1.4, -0.6], [-0.9, 0.2]]",
                         "start = [[-1.4, -0.6], [-1.39, -0.59]]")
+    with pytest.raises(ScenarioError, match=r"count = 8: at most 1 robots fit"):
+        load_scenario(write(tmp_path, text))  # cannot fit: refused on load, before sampling
+    text = GOOD.replace("start = [[-1.4, -0.6], [-0.9, 0.2]]",  # room, but inside the obstacle
+                        "start = [[-0.15, -0.45], [0.15, 0.45]]")
     sc = load_scenario(write(tmp_path, text))
     with pytest.raises(ScenarioError, match="no valid start after"):
         sc.sample_positions(np.random.default_rng(0))

@@ -28,7 +28,9 @@ class RolloutConfig(V.ConfigMixin):
     """One episode of the nominal task policy through one shield method.
 
     :param scenario: built-in scenario name (``"paper"``) or a TOML file path.
-    :param num_robots: team size N >= 2 (``None``: the scenario's own count).
+    :param num_robots: team size N (``None``: the scenario's own count); at least one robot
+        per subgroup, so N >= 4 for the built-ins ``paper`` and ``scale`` (the scenario says
+        its minimum when loaded).
     :param method: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"``.
     :param dynamics: ``"single_integrator"`` or ``"unicycle"``.
     :param steps: number of control steps T >= 1.

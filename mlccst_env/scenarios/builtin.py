@@ -9,8 +9,8 @@ quantity                       default
 =============================  ===========================================================
 workspace                      [-1.6, 1.6] x [-1.0, 1.0] m (Robotarium scale)
 dt                             0.033 s
-num_robots N                   40 (any N >= 4; split as evenly as possible, first groups
-                               get the remainder)
+num_robots N                   40 (any N >= 4, one per subgroup; split as evenly as
+                               possible, first groups get the remainder)
 subgroups M                    4
 subgroup 0                     biased rendezvous at site 1 = (0.30, 0.00)
 subgroup 1                     circle formation, radius 0.25, around site 2 = (0.70, 0.60)
@@ -98,7 +98,13 @@ def scale_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario
     off every grid edge), and M = 4 subgroups are the four vertical strips of the grid:
     strip 0 does biased rendezvous to its strip's centre, strips 1-3 circle formation around
     theirs (radius a quarter of the strip width). Cost per robot is comparable across N
-    (``benchmarks/bench_scale.py``). Default N = 256.
+    (``benchmarks/bench_scale.py``). Default N = 256; any N >= 4 (one robot per subgroup).
+
+    Strips are the columns ``c`` with ``4 c // side`` = strip; where that leaves a strip
+    empty (N < 16 and N in 17-20, 26-30, 37-42: the filled columns are fewer than the side),
+    the filled columns are split instead (``4 c // columns``), and with fewer than 4 filled
+    columns (N <= 12) the grid is 4 columns wide, one per subgroup (a wider than tall box).
+    Every N that had 4 non-empty strips keeps exactly its layout.
     """
     n = 256 if num_robots is None else num_robots
     if not (is_int(n) and n >= 4):
@@ -106,14 +112,25 @@ def scale_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario
     limits = WorldLimits.from_dict({"dt": 0.033}, **limit_overrides)
     side_n = int(math.ceil(math.sqrt(n)))
     h = SCALE_SPACING
-    width = side_n * h
+    rows_n = side_n
     cols = np.arange(n) // side_n  # fill column by column
     rows = np.arange(n) % side_n
-    x = np.stack([(cols + 0.5) * h, (rows + 0.5) * h], axis=1)
     strip = np.minimum(cols * 4 // side_n, 3)
+    if len(np.unique(strip)) < 4:  # too few filled columns for the side: split those
+        filled = int(cols.max()) + 1
+        if filled >= 4:
+            strip = cols * 4 // filled
+        else:  # 4 columns, one subgroup each, as even as possible
+            counts = [n // 4 + (1 if k < n % 4 else 0) for k in range(4)]
+            cols = np.repeat(np.arange(4), counts)
+            rows = np.concatenate([np.arange(c) for c in counts])
+            strip, rows_n = cols, max(counts)
+    width = max(side_n, int(cols.max()) + 1) * h
+    x = np.stack([(cols + 0.5) * h, (rows + 0.5) * h], axis=1)
     # one box per 4 x 4 cells, centred on a grid-cell corner between four robots
-    centres = [((i + 2) * h, (j + 2) * h) for i in range(0, side_n - 3, SCALE_BLOCK)
-               for j in range(0, side_n - 3, SCALE_BLOCK)]
+    side_x = int(round(width / h))
+    centres = [((i + 2) * h, (j + 2) * h) for i in range(0, side_x - 3, SCALE_BLOCK)
+               for j in range(0, rows_n - 3, SCALE_BLOCK)]
     boxes = [box((cx - 0.06, cy - 0.06), (cx + 0.06, cy + 0.06)) for cx, cy in centres]
     subs = []
     for g in range(4):
@@ -125,7 +142,7 @@ def scale_scenario(num_robots: int | None = None, **limit_overrides) -> Scenario
         beh = Behavior.RENDEZVOUS if g == 0 else Behavior.CIRCLE
         radius = None if g == 0 else max(0.25 * (hi[0] - lo[0] + h), 0.2)
         subs.append(Subgroup(beh, site, len(members), radius, members))
-    return Scenario("scale", np.array([[0.0, 0.0], [width, side_n * h]]),
+    return Scenario("scale", np.array([[0.0, 0.0], [width, rows_n * h]]),
                     Obstacles.from_polygons(boxes), tuple(subs), limits, jitter=SCALE_JITTER)
 
 

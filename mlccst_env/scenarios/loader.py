@@ -180,6 +180,12 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
             data = tomllib.load(fh)
     except tomllib.TOMLDecodeError as exc:
         raise ScenarioError(f"scenario file {str(path)!r} is not valid TOML: {exc}") from None
+    except UnicodeDecodeError as exc:  # TOML is UTF-8 by definition
+        raise ScenarioError(
+            f"scenario file {str(path)!r} is not UTF-8 text (byte {exc.object[exc.start]:#04x} "
+            f"at offset {exc.start}); TOML files must be UTF-8, re-save it as UTF-8") from None
+    except OSError as exc:
+        raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc}") from None
     try:
         sc = scenario_from_dict(data, source=str(path), **limit_overrides)
     except ScenarioError as exc:

@@ -19,7 +19,12 @@ from ..world.limits import WorldLimits, inner_box
 from ..world.tasks import Behavior
 from .sampling import check_start, sample_start
 
-__all__ = ["Behavior", "Scenario", "Subgroup", "as_array", "as_box"]
+__all__ = ["MAX_COORDINATE", "Behavior", "Scenario", "Subgroup", "as_array", "as_box",
+           "capacity"]
+
+#: largest workspace coordinate magnitude (m): observations are float32, and distances and
+#: rewards must stay finite
+MAX_COORDINATE = 1e6
 
 
 def as_array(value, key: str, shape: tuple) -> np.ndarray:
@@ -45,7 +50,16 @@ def as_box(value, key: str) -> np.ndarray:
     if not np.all(a[1] > a[0]):
         raise ScenarioError(f"{key} must be [[x0, y0], [x1, y1]] with x1 > x0 and y1 > y0, got "
                             f"{a.tolist()}")
+    if np.abs(a).max() > MAX_COORDINATE:
+        raise ScenarioError(f"{key} {a.tolist()} has a coordinate beyond +-{MAX_COORDINATE:g} m")
     return a
+
+
+def capacity(lo: np.ndarray, hi: np.ndarray, spacing: float) -> int:
+    """Most points a box [lo, hi] can hold pairwise >= ``spacing`` apart (Groemer's bound for a
+    convex domain: ``2 A / (sqrt 3 d^2) + P / (2 d) + 1``), so a larger count cannot be drawn."""
+    w, h = np.maximum(np.asarray(hi, float) - np.asarray(lo, float), 0.0)
+    return int(2.0 * w * h / (np.sqrt(3.0) * spacing**2) + (w + h) / spacing + 1.0)
 
 
 @dataclass(frozen=True)
@@ -108,13 +122,54 @@ class Scenario:
     jitter: float = 0.0
 
     def __post_init__(self):
-        ws = np.array(self.workspace, dtype=float)
+        ws = as_box(self.workspace, "workspace").copy()
         ws.setflags(write=False)
         object.__setattr__(self, "workspace", ws)
         if not self.subgroups:
             raise ScenarioError("a scenario needs at least one subgroup")
         if not isinstance(self.limits, WorldLimits):
             raise ScenarioError(f"limits must be WorldLimits, got {type(self.limits).__name__}")
+        self._check_layout()
+
+    def _check_layout(self) -> None:
+        """Refuse what cannot run: an empty shrunk workspace, a site outside it, a circle
+        larger than the workspace, a start box outside it, more robots than can fit."""
+        lo, hi = self.inner_workspace
+        ws = self.workspace
+        if not np.all(hi > lo):
+            raise ScenarioError(f"the workspace {ws.tolist()} shrunk by r_wall="
+                                f"{self.limits.r_wall} m is empty; lower r_wall or widen it")
+        diagonal = float(np.linalg.norm(ws[1] - ws[0]))
+        d = 2.0 * self.limits.r_safe  # the sampling margin (sampling.py)
+        sampled = 0
+        for k, g in enumerate(self.subgroups):
+            where = f"subgroups[{k}]"
+            if g.site.shape != (2,) or not np.all(np.isfinite(g.site)):
+                raise ScenarioError(f"{where}.site must be a finite (x, y), got {g.site.tolist()}")
+            if np.any(g.site < ws[0]) or np.any(g.site > ws[1]):
+                raise ScenarioError(f"{where}.site {g.site.tolist()} is outside the workspace "
+                                    f"{ws.tolist()}")
+            if g.radius is not None and not g.radius <= diagonal:
+                raise ScenarioError(f"{where}.radius = {g.radius!r} m is larger than the "
+                                    f"workspace's diagonal ({diagonal:.4g} m): no circle slot "
+                                    f"can be inside it")
+            if g.positions is not None:
+                continue
+            region = ws if g.start is None else as_box(g.start, f"{where}.start")
+            rlo, rhi = np.maximum(region[0], lo), np.minimum(region[1], hi)
+            if not np.all(rhi > rlo):
+                raise ScenarioError(f"{where}.start {region.tolist()} does not overlap the "
+                                    f"workspace shrunk by r_wall ({[lo.tolist(), hi.tolist()]})")
+            most = capacity(rlo, rhi, d)
+            if g.count > most:
+                raise ScenarioError(
+                    f"{where}.count = {g.count}: at most {most} robots fit in its start region "
+                    f"{[rlo.tolist(), rhi.tolist()]} at the sampling spacing 2 r_safe = {d:g} m")
+            sampled += g.count
+        most = capacity(lo, hi, d)
+        if sampled > most:
+            raise ScenarioError(f"{sampled} robots to draw: at most {most} fit in the workspace "
+                                f"at the sampling spacing 2 r_safe = {d:g} m")
 
     @property
     def dt(self) -> float:

@@ -28,7 +28,8 @@ class TrainConfig(V.ConfigMixin):
     Environment:
 
     :param scenario: built-in scenario name (``"paper"``) or a TOML file path.
-    :param num_robots: team size N (``None``: the scenario's own count, 40 for ``paper``).
+    :param num_robots: team size N (``None``: the scenario's own count, 40 for ``paper``); at
+        least one robot per subgroup (N >= 4 for ``paper`` and ``scale``).
     :param dynamics: ``"single_integrator"`` or ``"unicycle"``.
     :param max_cycles: episode length in control steps (short episodes, 200-400, learn faster:
         more start states per timestep and a shorter credit-assignment horizon). The old name
