@@ -67,6 +67,8 @@ def test_adapter_shapes(n_envs, num_cpus):
     try:
         slots = N * n_envs
         assert vec.num_envs == slots and vec.num_robots == N and vec.n_envs == n_envs
+        box = vec.action_space  # exactly [-1, 1]: what SB3's checker asks of an action Box
+        assert np.all(box.low == -1) and np.all(box.high == 1) and box.shape == (2,)
         vec.seed(7)
         obs = vec.reset()
         assert obs.shape == (slots, OBS_DIM) and obs.dtype == np.float32
