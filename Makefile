@@ -9,12 +9,12 @@ STAMP  := $(VENV)/.installed
 
 .PHONY: demo test bench lint clean core-check
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
-	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray]'
+	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray,torchrl]'
 	# compile the numba kernels once into their on-disk cache (~30 s), so no run compiles
 	$(PY) -m mlccst_env.kernels
 	touch $(STAMP)
