@@ -8,6 +8,8 @@ from __future__ import annotations
 import numpy as np
 import oracles as O
 import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
 from mlccst_env import kernels as K
 from mlccst_env.geometry import Obstacles
@@ -133,7 +135,7 @@ def random_rows(rng, n, r):
                 np.full(r, -1, dtype=np.int64))
 
 
-def test_row_residuals_and_touched_match_oracle():
+def test_row_residuals_and_row_components_match_oracle():
     rng = np.random.default_rng(2)
     n = 12
     rows = random_rows(rng, n, 60)
@@ -141,12 +143,25 @@ def test_row_residuals_and_touched_match_oracle():
     scale = 1.0 / np.maximum(np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1)), 1e-12)
     np.testing.assert_allclose(K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u),
                                rows.residual(u) * scale, **TOL)
-    work = rng.random(60) < 0.3
-    robots, local = K.touched(rows.i, rows.j, work, n)
-    want = np.unique(np.concatenate([rows.i[work], rows.j[work][rows.j[work] >= 0]]))
-    np.testing.assert_array_equal(robots, want)
-    assert (local[robots] == np.arange(len(robots))).all()
-    assert (np.delete(local, robots) == -1).all()
+    for frac in (0.05, 0.15, 0.3, 1.0):  # from many small blocks to one
+        work = rng.random(60) < frac
+        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n)
+        want = np.unique(np.concatenate([rows.i[work], rows.j[work][rows.j[work] >= 0]]))
+        np.testing.assert_array_equal(np.sort(robots), want)
+        assert (np.delete(local, robots) == -1).all()
+        # oracle blocks: scipy's connected components of the working rows' robot graph
+        two = work & (rows.j >= 0)
+        _, label = connected_components(coo_matrix(
+            (np.ones(two.sum()), (rows.i[two], rows.j[two])), shape=(n, n)), directed=False)
+        blocks = [robots[start[c]:start[c + 1]] for c in range(len(start) - 1)]
+        assert [b.min() for b in blocks] == sorted(b.min() for b in blocks)
+        for c, b in enumerate(blocks):
+            assert (np.diff(b) > 0).all() and (local[b] == np.arange(len(b))).all()
+            assert len(np.unique(label[b])) == 1  # one component per block
+            assert set(np.flatnonzero(np.isin(label, label[b[0]]))) >= set(b)
+            assert (row_block[work & np.isin(rows.i, b)] == c).all()
+        assert len({int(label[b[0]]) for b in blocks}) == len(blocks)
+        assert (row_block[~work] == -1).all()
 
 
 @pytest.mark.parametrize("speed", SPEEDS[:2], ids=["box", "oct"])
@@ -157,7 +172,10 @@ def test_dense_problem_matches_assembly(speed):
     n = 10
     rows = random_rows(rng, n, 40)
     work = rng.random(40) < 0.5
-    robots, local = K.touched(rows.i, rows.j, work, n)
+    robots, _, local, _ = K.row_components(rows.i, rows.j, work, n)
+    local = np.full(n, -1)
+    local[np.sort(robots)] = np.arange(len(robots))  # all working robots as one problem
+    robots = np.sort(robots)
     k = len(robots)
     sub = rows.select(work)
     j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)

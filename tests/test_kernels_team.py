@@ -127,3 +127,20 @@ def test_waypoint_table_follows_the_targets():
     np.testing.assert_array_equal(w.waypoints(),
                                   O.roadmap_waypoints(w.roadmap, w.positions, w.targets))
     assert first.shape == w.targets.shape
+
+
+def test_clip_saturate_matches_to_velocity_oracle():
+    from mlccst_env.envs.actions import to_velocity
+    from mlccst_env.world.limits import saturate
+
+    rng = np.random.default_rng(3)
+    a = np.concatenate([rng.normal(0, 1.5, (300, 2)), [[0.0, 0.0], [1.0, 1.0], [-5.0, 0.2]]])
+    u_max = 0.2
+    want_unit = saturate(np.clip(a, -1.0, 1.0) * u_max, u_max)
+    want_vel = saturate(np.clip(a, -u_max, u_max), u_max)
+    np.testing.assert_array_equal(K.clip_saturate(a, 1.0, u_max, u_max), want_unit)
+    np.testing.assert_array_equal(K.clip_saturate(a, u_max, 1.0, u_max), want_vel)
+    np.testing.assert_array_equal(to_velocity(a, u_max, "unit"), want_unit)
+    np.testing.assert_array_equal(to_velocity(a.reshape(3, -1, 2), u_max, "velocity"),
+                                  want_vel.reshape(3, -1, 2))
+    assert np.linalg.norm(want_unit, axis=1).max() <= u_max * (1 + 1e-15)

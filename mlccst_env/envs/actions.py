@@ -26,6 +26,7 @@ from collections.abc import Mapping
 import numpy as np
 
 from ..errors import ConfigError, InputError, UnknownAgentError
+from ..geometry import _kernels
 from ..world.limits import saturate
 
 __all__ = ["ACTION_SCALES", "action_bound", "agent_index", "check_action_scale", "from_array",
@@ -49,10 +50,16 @@ def action_bound(u_max: float, scale: str = "unit") -> float:
 
 def to_velocity(action: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:
     """Velocity (..., 2) in m/s of validated actions: clipped to the action box, multiplied
-    by ``u_max`` for the unit scale, then saturated to ``|u_i| <= u_max``."""
+    by ``u_max`` for the unit scale, then saturated to ``|u_i| <= u_max`` (one compiled
+    pass, :func:`mlccst_env.kernels.clip_saturate`)."""
+    a = np.asarray(action, dtype=np.float64)
+    flat = np.ascontiguousarray(a.reshape(-1, 2))
+    u_max = float(u_max)
     if check_action_scale(scale) == "unit":
-        return saturate(np.clip(action, -1.0, 1.0) * u_max, u_max)
-    return saturate(np.clip(action, -u_max, u_max), u_max)
+        out = _kernels().clip_saturate(flat, 1.0, u_max, u_max)
+    else:
+        out = _kernels().clip_saturate(flat, u_max, 1.0, u_max)
+    return out.reshape(a.shape)
 
 
 def velocity_to_action(u: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:
@@ -78,13 +85,21 @@ def agent_index(index: Mapping[str, int], agent) -> int:
 
 
 def from_dict(actions, index: Mapping[str, int]) -> np.ndarray:
-    """Validated raw joint action (N, 2) float64 from ``{agent: (2,) array}``.
+    """Validated raw joint action (N, 2) float64 from ``{agent: (2,) array}``; ``index``
+    maps each agent to its robot, in robot order (``{"robot_0": 0, ...}``).
 
     ``None`` or a missing agent means zero velocity.
     """
     if not isinstance(actions, Mapping):
         raise InputError(f"actions must be a dict {{agent: (2,) array}}, got "
                          f"{type(actions).__name__}")
+    if len(actions) == len(index):  # the usual case, every agent acts: one conversion
+        try:
+            u = np.array([actions[a] for a in index], dtype=np.float64)
+        except (KeyError, TypeError, ValueError):
+            u = None  # an unknown agent, None, a bad shape or value: the checks below say which
+        if u is not None and u.shape == (len(index), 2) and np.isfinite(u).all():
+            return u
     u = np.zeros((len(index), 2))
     for agent, a in actions.items():
         i = agent_index(index, agent)

@@ -294,7 +294,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def _step_array(self, u: np.ndarray):
         w = self._require_world("step()")
-        w.step(u)
+        w.step(u, checked=True)  # u comes from actions_to_array or the shield: validated
         d = w.target_distances()
         reward = (self._prev - d) / (self.limits.dt * self.limits.u_max)
         self._prev = d

@@ -20,7 +20,7 @@ Modules (one job each):
   ``edge_thickness`` (``_thickness`` for given edges);
 - ``rows``: ``barrier_rows`` (``shield.barriers`` row builders + ``build_rows`` pruning);
 - ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal of ``shield.tree``);
-- ``qp``: ``speed_nearest``, ``speed_project``, ``row_residuals``, ``touched``,
+- ``qp``: ``speed_nearest``, ``speed_project``, ``row_residuals``, ``row_components``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
@@ -69,13 +69,13 @@ from .qp import (
     dense_problem,
     facet_update,
     report_figures,
+    row_components,
     row_residuals,
     speed_nearest,
     speed_project,
-    touched,
 )
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
-from .team import observations, team_figures, waypoints
+from .team import clip_saturate, observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
 
@@ -87,6 +87,7 @@ __all__ = [
     "VERIFY_PARAMS",
     "barrier_rows",
     "candidate_edges",
+    "clip_saturate",
     "candidate_graph",
     "contains",
     "dense_problem",
@@ -98,6 +99,7 @@ __all__ = [
     "points_near",
     "prepare_obstacles",
     "report_figures",
+    "row_components",
     "row_residuals",
     "row_params",
     "sample_grid",
@@ -109,7 +111,6 @@ __all__ = [
     "speed_nearest",
     "speed_project",
     "team_figures",
-    "touched",
     "tree_weights",
     "verify_params",
     "verify_step",

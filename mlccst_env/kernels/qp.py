@@ -16,7 +16,8 @@ from numba import njit
 
 from ._grid import JIT
 
-__all__ = ["dense_problem", "row_residuals", "speed_nearest", "speed_project", "touched"]
+__all__ = ["dense_problem", "facet_update", "report_figures", "row_components",
+           "row_residuals", "speed_nearest", "speed_project"]
 
 
 @njit(**JIT)
@@ -91,20 +92,65 @@ def row_residuals(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, 
 
 
 @njit(**JIT)
-def touched(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int):
-    """(robots (k,) int64 ascending, local (n,) int64: index in robots or -1) of the robots
-    the working rows touch."""
+def row_components(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int):
+    """The independent blocks of the working-set QP: robots linked by a working row (one
+    that holds two robots) share a block, and with the separable objective ``|u - u_hat|^2``
+    and per-robot speed limits the blocks' QPs are independent. Returns ``(robots (k,) int64
+    of the touched robots grouped by block, ascending within one, start (C + 1,) int64 the
+    block boundaries in robots, local (n,) int64 each robot's index within its block or -1,
+    row_block (R,) int64 each working row's block or -1)``; blocks ordered by their lowest
+    robot."""
+    parent = np.arange(n)
     mark = np.zeros(n, dtype=np.bool_)
     for r in range(work.shape[0]):
-        if work[r]:
-            mark[i[r]] = True
-            if j[r] >= 0:
-                mark[j[r]] = True
-    robots = np.flatnonzero(mark)
+        if not work[r]:
+            continue
+        a = i[r]
+        mark[a] = True
+        if j[r] >= 0:
+            b = j[r]
+            mark[b] = True
+            while parent[a] != a:
+                parent[a] = parent[parent[a]]
+                a = parent[a]
+            while parent[b] != b:
+                parent[b] = parent[parent[b]]
+                b = parent[b]
+            if a != b:
+                parent[max(a, b)] = min(a, b)
+    block = np.full(n, -1, dtype=np.int64)
+    count = 0
+    root_block = np.full(n, -1, dtype=np.int64)
+    for v in range(n):  # roots are the lowest robot of their block: blocks in that order
+        if not mark[v]:
+            continue
+        a = v
+        while parent[a] != a:
+            a = parent[a]
+        if root_block[a] < 0:
+            root_block[a] = count
+            count += 1
+        block[v] = root_block[a]
+    start = np.zeros(count + 1, dtype=np.int64)
+    for v in range(n):
+        if block[v] >= 0:
+            start[block[v] + 1] += 1
+    for c in range(count):
+        start[c + 1] += start[c]
+    fill = start[:-1].copy()
+    robots = np.empty(start[count], dtype=np.int64)
     local = np.full(n, -1, dtype=np.int64)
-    for t in range(robots.shape[0]):
-        local[robots[t]] = t
-    return robots, local
+    for v in range(n):
+        c = block[v]
+        if c >= 0:
+            robots[fill[c]] = v
+            local[v] = fill[c] - start[c]
+            fill[c] += 1
+    row_block = np.full(work.shape[0], -1, dtype=np.int64)
+    for r in range(work.shape[0]):
+        if work[r]:
+            row_block[r] = block[i[r]]
+    return robots, start, local, row_block
 
 
 @njit(**JIT)

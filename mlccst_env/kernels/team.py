@@ -9,7 +9,9 @@ Oracles (``tests/oracles.py``, the package's numpy code before these kernels):
   ``metrics.min_obstacle_distance`` (``Obstacles.distance``);
 - :func:`observations`: ``envs.observation.build_observations`` (cKDTree k-nearest robots and
   boundary samples; ties broken by index);
-- :func:`waypoints`: ``world.navigation.Roadmap.waypoints`` on a cost-to-go table.
+- :func:`waypoints`: ``world.navigation.Roadmap.waypoints`` on a cost-to-go table;
+- :func:`clip_saturate`: ``envs.actions.to_velocity`` (clip to the action box, scale,
+  saturate to the speed limit; ``np.clip`` and ``world.limits.saturate``).
 
 Connectivity is decided by a union-find over the edges; lambda_2 is ``numpy.linalg.eigvalsh``
 of the dense Laplacian (as the oracle), exactly 0.0 for a disconnected graph.
@@ -26,7 +28,7 @@ from ._grid import HELPER, JIT, READ, cell_of, point_grid, reserve2
 from .geometry import clearance, contains_point, distance_one, occluded, scratch
 from .pairs import neighbours, robot_grid
 
-__all__ = ["observations", "team_figures", "waypoints"]
+__all__ = ["clip_saturate", "observations", "team_figures", "waypoints"]
 
 _TINY = np.finfo(np.float64).tiny
 # k-nearest searches switch from all pairs to a cell list above this many points
@@ -369,4 +371,19 @@ def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.nd
             bv = _first_seen(px, py, reach, nodes, 0.0, obs, buf, tested)
         if bv >= 0:
             out[i, 0], out[i, 1] = nodes[bv, 0], nodes[bv, 1]
+    return out
+
+
+# ---------------------------------------------------------------------- actions
+@njit(**JIT)
+def clip_saturate(a: np.ndarray, bound: float, scale: float, u_max: float) -> np.ndarray:
+    """Velocity (N, 2) of the actions ``a`` (N, 2): each component clipped to
+    [-bound, bound], times ``scale``, then the row scaled down to norm <= ``u_max``."""
+    n = a.shape[0]
+    out = np.empty((n, 2))
+    for i in range(n):
+        c0 = min(max(a[i, 0], -bound), bound) * scale
+        c1 = min(max(a[i, 1], -bound), bound) * scale
+        f = min(1.0, u_max / max(math.sqrt(c0 * c0 + c1 * c1), 1e-300))
+        out[i, 0], out[i, 1] = c0 * f, c1 * f
     return out

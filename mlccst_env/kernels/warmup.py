@@ -28,10 +28,10 @@ from .qp import (
     dense_problem,
     facet_update,
     report_figures,
+    row_components,
     row_residuals,
     speed_nearest,
     speed_project,
-    touched,
 )
 from .rows import barrier_rows, row_params
 from .team import observations, team_figures, waypoints
@@ -82,8 +82,8 @@ def warmup(which: str = "all") -> dict[str, float]:
         "speed_project": lambda: speed_project(x, 0.0, verts, 0.1),
         "row_residuals": lambda: row_residuals(edges[:, 0].copy(), x[:2].copy(),
                                                edges[:, 1].copy(), x[:2].copy(), d, x),
-        "touched": lambda: touched(edges[:, 0].copy(), edges[:, 1].copy(),
-                                   np.ones(2, dtype=np.bool_), 4),
+        "row_components": lambda: row_components(edges[:, 0].copy(), edges[:, 1].copy(),
+                                                 np.ones(2, dtype=np.bool_), 4),
         "dense_problem": lambda: dense_problem(
             edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(), x[:2].copy(), d,
             np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),

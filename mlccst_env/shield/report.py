@@ -173,6 +173,20 @@ class ShieldReport:
         out["shield_num_broken_edges"] = len(self.broken_edges)
         return out
 
+    def robot_infos(self, groups: np.ndarray) -> list[dict]:
+        """``[info(i, groups[i]) for every robot i]``, the team's figures computed once."""
+        status, intervened = self.status_code, bool(self.intervened)
+        fallback, unsafe, spans = self.fallback, self.unsafe, bool(self.spans_team)
+        back, n_e, n_b = int(self.backtracks), len(self.edges), len(self.broken_edges)
+        sub = self.spans_subgroups.tolist()
+        return [{"shield_status": status, "shield_intervened": intervened,
+                 "shield_fallback": fallback, "shield_unsafe": unsafe,
+                 "shield_deviation": d, "shield_spans_team": spans,
+                 "shield_spans_subgroup": sub[g], "shield_backtracks": back,
+                 "shield_num_edges": n_e, "shield_num_broken_edges": n_b}
+                for d, g in zip(self.deviation_per_robot.tolist(), groups.tolist(),
+                                strict=True)]
+
 
 def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray,
                 broken: np.ndarray, groups: np.ndarray, speed: SpeedSet, t0: float,

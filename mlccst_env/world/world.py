@@ -147,10 +147,12 @@ class World:
         return self._cached("bodies", lambda: self.dynamics.body_centers(self.positions,
                                                                          self.headings))
 
-    def step(self, u) -> None:
+    def step(self, u, checked: bool = False) -> None:
         """Apply controls ``u`` (N, 2) for one period ``dt``, then clip the bodies to the
-        workspace shrunk by ``r_wall``."""
-        u = as_points(u, "u", self.num_robots)
+        workspace shrunk by ``r_wall``. ``checked=True``: the caller has validated ``u``
+        (float64, finite, (N, 2)), as the env's action conversion does."""
+        if not checked:
+            u = as_points(u, "u", self.num_robots)
         x, th = self.dynamics.step(self.positions, self.headings, u, self.dt)
         dyn = self.dynamics
         bodies = np.clip(dyn.body_centers(x, th), self._lo, self._hi)

@@ -139,27 +139,31 @@ class MLCCSTShield(BaseParallelWrapper):
         world = base.check_can_step()  # before reset() / after the end: refused, no filter call
         u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN; m/s
         u, rep = self.filter(world.positions, u_hat, world.headings)
-        filtered = base.velocity_to_action(u)  # the env's own action scale
-        # what the env applies: u up to one rounding of the scale (float64 throughout)
         self.last_report, self.last_nominal = rep, u_hat
-        self.last_applied = base.actions_to_array(filtered)
         base.enforced_edges = rep.edges if self.method != "none" else None
-        agents = list(base.possible_agents)
-        obs, rew, term, trunc, infos = self.env.step(filtered)
-        dev = rep.deviation_per_robot
-        groups = base.world.groups
-        collided = False
-        disconnected = False
-        for i, a in enumerate(agents):
+        if self.env is base:  # nothing in between: the env applies the certified u exactly
+            self.last_applied = u
+            obs, rew, term, trunc, infos = base._step_array(u)
+        else:  # through the wrappers in between, in the env's own action scale
+            filtered = base.velocity_to_action(u)
+            # what the env applies: u up to one rounding of the scale (float64 throughout)
+            self.last_applied = base.actions_to_array(filtered)
+            obs, rew, term, trunc, infos = self.env.step(filtered)
+        agents = base.possible_agents
+        first = infos.get(agents[0]) if infos else None
+        collided = disconnected = False
+        if first is not None:
+            collided = is_collision(first["min_robot_distance"],
+                                    first["min_obstacle_distance"], self.limits)
+            disconnected = not (first["connected"] and first["all_subgroups_connected"])
+        for a, extra in zip(agents, rep.robot_infos(base.world.groups), strict=True):
             info = infos.get(a)
-            if info is None:
-                continue
-            if i == 0:
-                collided = is_collision(info["min_robot_distance"],
-                                        info["min_obstacle_distance"], self.limits)
-                disconnected = not (info["connected"] and info["all_subgroups_connected"])
-            info.update(rep.info(i, int(groups[i])))
-            if self.correction_penalty and a in rew:
-                rew[a] -= self.correction_penalty * float(dev[i]) / self.limits.u_max**2
+            if info is not None:
+                info.update(extra)
+        if self.correction_penalty:
+            scale = self.correction_penalty / self.limits.u_max**2
+            for a, d in zip(agents, rep.deviation_per_robot.tolist(), strict=True):
+                if a in rew:
+                    rew[a] -= scale * d
         self.stats.add(rep, collided, disconnected)
         return obs, rew, term, trunc, infos

@@ -161,9 +161,12 @@ def solve_active_set(
     Rows are screened at the separable optimum ``u0 = nearest(u_hat)`` (the projection of
     u_hat onto the speed set): only rows with residual below ``screen`` (normalised) enter the
     first QP, and only the robots those rows touch are variables; every other robot keeps
-    ``u0_i``. Rows the solution violates are added and the QP is solved again. The result
-    satisfies every row and is optimal for a relaxation of the full problem, hence it is the
-    full problem's solution (the pruning test compares against the full QP). With daqp (the
+    ``u0_i``. The objective is separable and each row holds one or two robots, so the robots
+    linked by working rows form independent blocks, each solved as its own small QP
+    (:func:`mlccst_env.kernels.row_components`; dense active-set cost grows like k^3). Rows
+    the solution violates are added and the QP is solved again. The result satisfies every row
+    and is optimal for a relaxation of the full problem, hence it is the full problem's
+    solution (the pruning test compares against the full QP). With daqp (the
     ``auto`` choice up to 400 variables) each working-set QP is assembled in one compiled call
     and handed to daqp directly.
     """
@@ -179,25 +182,30 @@ def solve_active_set(
     for _ in range(len(rows) + 1):
         if not work.any():
             return QPResult(u, True, 0.0, t_total)
-        robots, local = K.touched(rows.i, rows.j, work, n)
-        k = len(robots)
-        if resolve_solver(solver, 2 * k) == "daqp":
-            uk, message, t = _daqp_working(u_hat[robots], rows, work, local, k, speed)
-            t_total += t
-            if uk is None:
-                return QPResult.failed(message, t_total)
-        else:
-            sub = rows.select(work)
-            j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
-            sub_local = Rows(local[sub.i], sub.ci, j_local, sub.cj, sub.b, sub.kind, sub.edge)
-            x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[robots]
-            sol = solve_projection(u_hat[robots], sub_local, speed, solver, initvals=x0)
-            t_total += sol.solve_time
-            if sol.u is None:
-                return QPResult.failed(sol.message, t_total)
-            uk = sol.u
         u = u0.copy()
-        u[robots] = uk
+        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n)
+        for c in range(len(start) - 1):  # independent blocks: one small QP each
+            members = robots[start[c]:start[c + 1]]
+            k = len(members)
+            block_rows = row_block == c if len(start) > 2 else work
+            if resolve_solver(solver, 2 * k) == "daqp":
+                uk, message, t = _daqp_working(u_hat[members], rows, block_rows, local, k,
+                                               speed)
+                t_total += t
+                if uk is None:
+                    return QPResult.failed(message, t_total)
+            else:
+                sub = rows.select(block_rows)
+                j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
+                sub_local = Rows(local[sub.i], sub.ci, j_local, sub.cj, sub.b, sub.kind,
+                                 sub.edge)
+                x0 = None if initvals is None else np.asarray(initvals).reshape(n, 2)[members]
+                sol = solve_projection(u_hat[members], sub_local, speed, solver, initvals=x0)
+                t_total += sol.solve_time
+                if sol.u is None:
+                    return QPResult.failed(sol.message, t_total)
+                uk = sol.u
+            u[members] = uk
         res = K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u)
         violated = res < -FEASIBILITY_TOL
         if not (violated & ~work).any():
