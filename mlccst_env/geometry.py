@@ -41,7 +41,7 @@ def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:
     if a.ndim != 2 or a.shape[1] != 2 or (n is not None and a.shape[0] != n):
         want = f"({n}, 2)" if n is not None else "(n, 2)"
         raise InputError(f"{name} must have shape {want}, got {a.shape}")
-    if not np.all(np.isfinite(a)):
+    if not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0]
         raise InputError(f"{name} has a non-finite entry at index {tuple(int(v) for v in bad)}")
     return a

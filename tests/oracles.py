@@ -470,6 +470,14 @@ def speed_project(speed, u: np.ndarray) -> np.ndarray:
     return u * scale[:, None]
 
 
+def speed_excess(speed, u: np.ndarray) -> float:
+    """How far the farthest row of u is outside the speed set (0 inside; 0.2 SpeedSet)."""
+    b = speed.box
+    if b is not None:
+        return float(np.max(np.abs(u) - b, initial=0.0))
+    return float(np.max(u @ speed.normals.T - speed.offset, initial=0.0))
+
+
 def facet_pairs(u: np.ndarray, speed, pairs: set | None, spread: int = 1) -> set:
     """The (robot, facet) pairs of ``qp.active_set.solve_projection``'s active set: the
     first set (``pairs`` None) or ``pairs`` grown by the facets u violates."""

@@ -123,6 +123,7 @@ def test_speed_projections_match_oracle(speed):
     np.testing.assert_allclose(speed.nearest(u), O.speed_nearest(speed, u), **TOL)
     np.testing.assert_allclose(speed.project(u), O.speed_project(speed, u), **TOL)
     assert speed.excess(speed.nearest(u)) <= 1e-12 < speed.excess(3 * u)
+    assert speed.excess(3 * u) == pytest.approx(O.speed_excess(speed, 3 * u), abs=1e-15)
 
 
 def random_rows(rng, n, r):
@@ -135,14 +136,43 @@ def random_rows(rng, n, r):
                 np.full(r, -1, dtype=np.int64))
 
 
-def test_row_residuals_and_row_components_match_oracle():
+@pytest.mark.parametrize("speed", SPEEDS[:2], ids=["box", "oct"])
+def test_screen_rows_and_qp_check_match_oracle(speed):
+    """Working-set screening and the post-solve check against Rows.residual / row_scale and
+    SpeedSet.excess."""
     rng = np.random.default_rng(2)
     n = 12
     rows = random_rows(rng, n, 60)
-    u = rng.normal(size=(n, 2))
-    scale = 1.0 / np.maximum(np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1)), 1e-12)
-    np.testing.assert_allclose(K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u),
-                               rows.residual(u) * scale, **TOL)
+    box_w, _ = K.speed_args(speed)
+    for spread in (0.2, 1.0, 3.0):
+        u = rng.normal(0, spread * speed.u_max, (n, 2))
+        scale = 1.0 / np.maximum(np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1)), 1e-12)
+        res = rows.residual(u) * scale
+        for screen in (0.02, 0.5):
+            np.testing.assert_array_equal(
+                K.screen_rows(rows.i, rows.ci, rows.j, rows.cj, rows.b, u, screen), res < screen)
+        work = rng.random(60) < 0.5
+        before = work.copy()
+        new, viol = K.qp_check(rows.i, rows.ci, rows.j, rows.cj, rows.b, u, work, 1e-7, box_w,
+                               speed.normals, speed.offset)
+        bad = res < -1e-7
+        np.testing.assert_array_equal(work, before | bad)  # violated rows joined, in place
+        assert new == bool((bad & ~before).any())
+        want = max(float(-res.min()), O.speed_excess(speed, u))
+        assert viol == pytest.approx(want, rel=1e-12, abs=1e-15)
+        assert speed.excess(u) == pytest.approx(O.speed_excess(speed, u), abs=1e-15)
+
+
+def test_los_margins_match_the_formula():
+    delta = np.random.default_rng(0).uniform(0.01, 0.05, 50)
+    want = np.minimum(0.5 * (0.033 * 0.4 / delta) ** 2, 0.3)
+    np.testing.assert_array_equal(K.los_margins(delta, 0.5, 0.033 * 0.4, 0.3), want)
+
+
+def test_row_components_match_connected_components():
+    rng = np.random.default_rng(2)
+    n = 12
+    rows = random_rows(rng, n, 60)
     for frac in (0.05, 0.15, 0.3, 1.0):  # from many small blocks to one
         work = rng.random(60) < frac
         robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n)
@@ -229,8 +259,9 @@ def test_report_figures_match_oracle(speed):
                  np.zeros((0, 2), dtype=np.int64)):
         tree = tree.astype(np.int64)
         box_w, _ = K.speed_args(speed)
-        dev, change, spans = K.report_figures(u, u_hat, tree, groups, sizes, box_w,
-                                              speed.normals, speed.offset)
+        dev, mean, change, spans = K.report_figures(u, u_hat, tree, groups, sizes, box_w,
+                                                    speed.normals, speed.offset)
+        assert mean == pytest.approx(dev.mean(), rel=1e-15)
         w_dev, w_change, w_spans = O.report_figures(u, u_hat, tree, groups, speed)
         np.testing.assert_allclose(dev, w_dev, **TOL)
         assert change == pytest.approx(w_change, abs=1e-15)

@@ -20,7 +20,8 @@ Modules (one job each):
   ``edge_thickness`` (``_thickness`` for given edges);
 - ``rows``: ``barrier_rows`` (``shield.barriers`` row builders + ``build_rows`` pruning);
 - ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal of ``shield.tree``);
-- ``qp``: ``speed_nearest``, ``speed_project``, ``row_residuals``, ``row_components``,
+- ``qp``: ``speed_nearest``, ``speed_project``, ``speed_excess``, ``screen_rows``, ``qp_check``,
+  ``row_components``, ``los_margins``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
@@ -68,9 +69,12 @@ from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
     facet_update,
+    los_margins,
+    qp_check,
     report_figures,
     row_components,
-    row_residuals,
+    screen_rows,
+    speed_excess,
     speed_nearest,
     speed_project,
 )
@@ -93,21 +97,24 @@ __all__ = [
     "dense_problem",
     "edge_thickness",
     "facet_update",
+    "los_margins",
     "observations",
     "pairs_within",
     "point_distance",
     "points_near",
     "prepare_obstacles",
+    "qp_check",
     "report_figures",
     "row_components",
-    "row_residuals",
     "row_params",
     "sample_grid",
+    "screen_rows",
     "segment_clearance",
     "segments_occluded",
     "signed_distance",
     "spanning_tree",
     "speed_args",
+    "speed_excess",
     "speed_nearest",
     "speed_project",
     "team_figures",

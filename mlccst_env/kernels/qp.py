@@ -3,7 +3,8 @@ residuals and the dense working-set problem handed to daqp.
 
 Oracles (``tests/oracles.py`` / the package's numpy maths): ``SpeedSet.nearest`` (Euclidean
 projection onto the box or the polygon), ``SpeedSet.project`` (radial scaling into it),
-``Rows.residual`` scaled by ``1 / |row|`` (``qp.assembly.row_scale``), and the dense
+``Rows.residual`` scaled by ``1 / |row|`` (``qp.assembly.row_scale``: :func:`screen_rows`,
+:func:`qp_check`), and the dense
 ``row_matrix`` / ``row_rhs`` / ``facet_rows`` assembly of ``qp.assembly``.
 """
 
@@ -14,10 +15,11 @@ import math
 import numpy as np
 from numba import njit
 
-from ._grid import JIT
+from ._grid import JIT, READ
 
-__all__ = ["dense_problem", "facet_update", "report_figures", "row_components",
-           "row_residuals", "speed_nearest", "speed_project"]
+__all__ = ["dense_problem", "facet_update", "los_margins", "qp_check", "report_figures",
+           "row_components", "screen_rows", "speed_excess", "speed_nearest",
+           "speed_project"]
 
 
 @njit(**JIT)
@@ -74,20 +76,72 @@ def speed_project(u: np.ndarray, box: float, normals: np.ndarray, offset: float)
     return out
 
 
+@njit(**READ)
+def _excess_one(u0: float, u1: float, box: float, normals: np.ndarray, offset: float) -> float:
+    if box > 0.0:
+        return max(abs(u0) - box, abs(u1) - box)
+    worst = -np.inf
+    for f in range(normals.shape[0]):
+        worst = max(worst, normals[f, 0] * u0 + normals[f, 1] * u1 - offset)
+    return worst
+
+
 @njit(**JIT)
-def row_residuals(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, b: np.ndarray,
-                  u: np.ndarray) -> np.ndarray:
-    """``(b - ci . u_i - cj . u_j) / |row|`` (R,) at the joint control u (N, 2): >= 0 where
-    the row holds, in the units of the unit-norm rows the solvers get."""
-    r_count = b.shape[0]
-    out = np.empty(r_count)
-    for r in range(r_count):
-        lhs = ci[r, 0] * u[i[r], 0] + ci[r, 1] * u[i[r], 1]
-        norm = ci[r, 0] * ci[r, 0] + ci[r, 1] * ci[r, 1]
-        if j[r] >= 0:
-            lhs += cj[r, 0] * u[j[r], 0] + cj[r, 1] * u[j[r], 1]
-            norm += cj[r, 0] * cj[r, 0] + cj[r, 1] * cj[r, 1]
-        out[r] = (b[r] - lhs) / max(math.sqrt(norm), 1e-12)
+def speed_excess(u: np.ndarray, box: float, normals: np.ndarray, offset: float) -> float:
+    """How far the farthest row of u (N, 2) is outside the speed set (0 when all are in)."""
+    worst = 0.0
+    for r in range(u.shape[0]):
+        worst = max(worst, _excess_one(u[r, 0], u[r, 1], box, normals, offset))
+    return worst
+
+
+@njit(**READ)
+def _residual(r, i, ci, j, cj, b, u) -> float:
+    lhs = ci[r, 0] * u[i[r], 0] + ci[r, 1] * u[i[r], 1]
+    norm = ci[r, 0] * ci[r, 0] + ci[r, 1] * ci[r, 1]
+    if j[r] >= 0:
+        lhs += cj[r, 0] * u[j[r], 0] + cj[r, 1] * u[j[r], 1]
+        norm += cj[r, 0] * cj[r, 0] + cj[r, 1] * cj[r, 1]
+    return (b[r] - lhs) / max(math.sqrt(norm), 1e-12)
+
+
+@njit(**JIT)
+def screen_rows(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, b: np.ndarray,
+                u: np.ndarray, screen: float) -> np.ndarray:
+    """Bool (R,): the rows whose normalised residual at u (:func:`row_residuals`) is below
+    ``screen`` (the first working set)."""
+    out = np.empty(b.shape[0], dtype=np.bool_)
+    for r in range(b.shape[0]):
+        out[r] = _residual(r, i, ci, j, cj, b, u) < screen
+    return out
+
+
+@njit(**JIT)
+def qp_check(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, b: np.ndarray,
+             u: np.ndarray, work: np.ndarray, tol: float, box: float, normals: np.ndarray,
+             offset: float):
+    """After a working-set solve: ``(new, violation)``: whether a row outside ``work`` is
+    violated by more than ``tol`` (normalised), and the largest violation of any row or of
+    the speed set at u. Adds the violated rows to ``work`` (in place)."""
+    new = False
+    worst = speed_excess(u, box, normals, offset)
+    for r in range(b.shape[0]):
+        res = _residual(r, i, ci, j, cj, b, u)
+        worst = max(worst, -res)
+        if res < -tol:
+            if not work[r]:
+                new = True
+                work[r] = True
+    return new, worst
+
+
+@njit(**JIT)
+def los_margins(delta: np.ndarray, weight: float, reach: float, cap: float) -> np.ndarray:
+    """``min(weight (reach / delta)^2, cap)`` (E,): the LOS rows' curvature margin
+    (``shield.rows.los_margin``, the same operations)."""
+    out = np.empty(delta.shape[0])
+    for e in range(delta.shape[0]):
+        out[e] = min(weight * (reach / delta[e]) ** 2, cap)
     return out
 
 
@@ -201,16 +255,18 @@ def dense_problem(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, 
 @njit(**JIT)
 def report_figures(u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray, groups: np.ndarray,
                    sizes: np.ndarray, box: float, normals: np.ndarray, offset: float):
-    """The report's figures of one call: ``(|u_i - u_hat_i|^2 (N,), the largest change of u
-    beyond what the speed limit alone does to u_hat, spans (M,) bool: the tree's edges inside
-    subgroup m number sizes[m] - 1)``."""
+    """The report's figures of one call: ``(|u_i - u_hat_i|^2 (N,), their mean, the largest
+    change of u beyond what the speed limit alone does to u_hat, spans (M,) bool: the tree's
+    edges inside subgroup m number sizes[m] - 1)``."""
     n = u.shape[0]
     dev = np.empty(n)
     lim = speed_project(u_hat, box, normals, offset)
     change = 0.0
+    total = 0.0
     for i in range(n):
         d0, d1 = u[i, 0] - u_hat[i, 0], u[i, 1] - u_hat[i, 1]
         dev[i] = d0 * d0 + d1 * d1
+        total += dev[i]
         change = max(change, abs(u[i, 0] - lim[i, 0]), abs(u[i, 1] - lim[i, 1]))
     m = sizes.shape[0]
     intra = np.zeros(m, dtype=np.int64)
@@ -221,7 +277,7 @@ def report_figures(u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray, groups: n
     spans = np.empty(m, dtype=np.bool_)
     for g in range(m):
         spans[g] = intra[g] == sizes[g] - 1
-    return dev, change, spans
+    return dev, total / n if n else np.nan, change, spans
 
 
 @njit(**JIT)

@@ -27,14 +27,17 @@ from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
     facet_update,
+    los_margins,
+    qp_check,
     report_figures,
     row_components,
-    row_residuals,
+    screen_rows,
+    speed_excess,
     speed_nearest,
     speed_project,
 )
 from .rows import barrier_rows, row_params
-from .team import observations, team_figures, waypoints
+from .team import clip_saturate, observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 
@@ -80,8 +83,13 @@ def warmup(which: str = "all") -> dict[str, float]:
                                                np.zeros(2, dtype=np.bool_)),
         "speed_nearest": lambda: speed_nearest(x, 0.0, verts, verts, 0.1),
         "speed_project": lambda: speed_project(x, 0.0, verts, 0.1),
-        "row_residuals": lambda: row_residuals(edges[:, 0].copy(), x[:2].copy(),
-                                               edges[:, 1].copy(), x[:2].copy(), d, x),
+        "screen_rows": lambda: screen_rows(edges[:, 0].copy(), x[:2].copy(),
+                                           edges[:, 1].copy(), x[:2].copy(), d, x, 0.02),
+        "qp_check": lambda: qp_check(edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(),
+                                     x[:2].copy(), d, x, np.zeros(2, dtype=np.bool_), 1e-7,
+                                     0.0, verts, 0.1),
+        "speed_excess": lambda: speed_excess(x, 0.0, verts, 0.1),
+        "los_margins": lambda: los_margins(d, 0.5, 0.01, 1.0),
         "row_components": lambda: row_components(edges[:, 0].copy(), edges[:, 1].copy(),
                                                  np.ones(2, dtype=np.bool_), 4),
         "dense_problem": lambda: dense_problem(
@@ -90,6 +98,7 @@ def warmup(which: str = "all") -> dict[str, float]:
             edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, 0.1),
+        "clip_saturate": lambda: clip_saturate(x, 1.0, 0.2, 0.2),
         "team_figures": lambda: team_figures(x, np.zeros(4, dtype=np.int64), 1, obs, 0.5, True),
         "observations": lambda: observations(x, np.zeros(4, dtype=np.int64), 1, x, x, edges,
                                              sgrid, 6, 4),

@@ -201,8 +201,8 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
     if sizes is None:
         sizes = np.bincount(groups, minlength=int(groups.max()) + 1)
     box, _, normals, offset = speed._kernel_args
-    dev, change, spans_sub = K.report_figures(u, u_hat, tree, groups, sizes, box, normals,
-                                              offset)
+    dev, mean, change, spans_sub = K.report_figures(u, u_hat, tree, groups, sizes, box,
+                                                    normals, offset)
     unsafe = counts.get("unsafe")
     extra = {} if unsafe is None or not unsafe.unsafe else {
         "unsafe_pairs": unsafe.pairs.copy(), "unsafe_obstacle": unsafe.obstacle_robots,
@@ -211,7 +211,7 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
         method=method, status=status, edges=tree.copy(), broken_edges=broken.copy(),
         rows_total=int(counts.get("rows_total", 0)), rows_kept=int(counts.get("rows_kept", 0)),
         row_counts=dict(counts.get("row_counts", {})),
-        deviation=float(dev.mean()), deviation_per_robot=dev,
+        deviation=mean, deviation_per_robot=dev,
         intervened=bool(change > 1e-6) and status != "unfiltered",
         spans_team=bool(len(tree) == len(u) - 1), spans_subgroups=spans_sub,
         num_candidates=int(counts.get("num_candidates", 0)),

@@ -44,8 +44,8 @@ def los_margin(delta: np.ndarray, setup: FilterSetup) -> np.ndarray:
     clearance_fraction^2 - 1`` there), so u = 0 always satisfies the row."""
     p, lim = setup.params, setup.limits
     h_min = 1.0 / p.clearance_fraction**2 - 1.0
-    return np.minimum(p.los_margin * (lim.dt * lim.pair_speed / delta) ** 2,
-                      0.5 * p.gamma * h_min)
+    return K.los_margins(np.ascontiguousarray(delta, dtype=np.float64), float(p.los_margin),
+                         float(lim.dt * lim.pair_speed), float(0.5 * p.gamma * h_min))
 
 
 def _kernel_rows(x: np.ndarray, tree: np.ndarray, delta: np.ndarray, setup: FilterSetup,

@@ -29,7 +29,7 @@ class SpeedSet:
     kind: str
     sides: int
 
-    @property
+    @cached_property
     def box(self) -> float | None:
         return self.u_max / np.sqrt(2.0) if self.kind == "box" else None
 
@@ -46,9 +46,9 @@ class SpeedSet:
         ang = (2 * np.arange(self.sides) + 1) * np.pi / self.sides
         return np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
-    @property
+    @cached_property
     def offset(self) -> float:
-        return self.u_max * np.cos(np.pi / self.sides)
+        return float(self.u_max * np.cos(np.pi / self.sides))
 
     def support(self, c: np.ndarray) -> np.ndarray:
         """max_{u in U} c^T u for each row of c (R, 2)."""
@@ -78,8 +78,8 @@ class SpeedSet:
                                         offset)
 
     def excess(self, u: np.ndarray) -> float:
-        """How far the farthest row of u (N, 2) is outside U (0 when all are inside)."""
-        box = self.box
-        if box is not None:
-            return float(np.max(np.abs(u) - box, initial=0.0))
-        return float(np.max(u @ self.normals.T - self.offset, initial=0.0))
+        """How far the farthest row of u (N, 2) is outside U (0 when all are inside;
+        compiled, :func:`mlccst_env.kernels.speed_excess`)."""
+        box, _, normals, offset = self._kernel_args
+        return _kernels().speed_excess(np.ascontiguousarray(u, dtype=np.float64), box, normals,
+                                       offset)

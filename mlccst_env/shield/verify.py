@@ -24,6 +24,9 @@ from ..geometry import GEOM_TOL
 from .motion import RobotState
 from .setup import FilterSetup
 
+_NO_EDGES = np.zeros((0, 2), dtype=np.int64)
+_SAFE: dict[tuple[int, float], StateCheck] = {}
+
 __all__ = ["StateCheck", "Verification", "base_check", "check_state", "edge_failures",
            "verify_step"]
 
@@ -49,11 +52,16 @@ class StateCheck:
 
     @classmethod
     def safe(cls, n: int, r_obs: float) -> StateCheck:
-        """The figures of a state known to break no limit (the fast path's base)."""
-        none = np.zeros((0, 2), dtype=np.int64)
-        out = cls(none, np.zeros(0), np.full(n, np.inf), np.full(n, np.inf),
-                  np.zeros(0, dtype=bool), r_obs)
-        out.__dict__["unsafe"] = False  # known: skip the flatnonzero calls
+        """The figures of a state known to break no limit (the fast path's base); one
+        read-only object per (n, r_obs), shared by every call."""
+        out = _SAFE.get((n, r_obs))
+        if out is None:
+            arrays = (np.zeros((0, 2), dtype=np.int64), np.zeros(0), np.full(n, np.inf),
+                      np.full(n, np.inf), np.zeros(0, dtype=bool))
+            for a in arrays:
+                a.setflags(write=False)
+            out = _SAFE[(n, r_obs)] = cls(*arrays, r_obs)
+            out.__dict__["unsafe"] = False  # known: skip the flatnonzero calls
         return out
 
     @cached_property
@@ -126,11 +134,10 @@ def edge_failures(bodies: np.ndarray, edges: np.ndarray, setup: FilterSetup) -> 
 def base_check(bodies: np.ndarray, setup: FilterSetup) -> StateCheck:
     """:func:`check_state` at the call's state: one compiled pass says whether anything is
     broken (:func:`mlccst_env.kernels.violations`), and only then the full figures."""
-    none = np.zeros((0, 2), dtype=np.int64)
-    flags = K.violations(bodies, none, setup.kernel_obstacles, setup.kernel_verify,
+    flags = K.violations(bodies, _NO_EDGES, setup.kernel_obstacles, setup.kernel_verify,
                          setup.inner is not None, False)
     if flags.any():
-        return check_state(bodies, none, setup)
+        return check_state(bodies, _NO_EDGES, setup)
     return StateCheck.safe(len(bodies), setup.limits.r_obs)
 
 

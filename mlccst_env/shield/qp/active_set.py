@@ -175,9 +175,9 @@ def solve_active_set(
     u0 = speed.nearest(u_hat)
     if len(rows) == 0:
         return QPResult(u0, True, 0.0)
-    res = K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u0)
-    work = res < screen
-    t_total = 0.0
+    work = K.screen_rows(rows.i, rows.ci, rows.j, rows.cj, rows.b, u0, screen)
+    box, _, normals, offset = speed._kernel_args
+    t_total, viol = 0.0, np.inf
     u = u0
     for _ in range(len(rows) + 1):
         if not work.any():
@@ -206,11 +206,8 @@ def solve_active_set(
                     return QPResult.failed(sol.message, t_total)
                 uk = sol.u
             u[members] = uk
-        res = K.row_residuals(rows.i, rows.ci, rows.j, rows.cj, rows.b, u)
-        violated = res < -FEASIBILITY_TOL
-        if not (violated & ~work).any():
-            viol = max(float(-res.min()), speed.excess(u))
+        new, viol = K.qp_check(rows.i, rows.ci, rows.j, rows.cj, rows.b, u, work,
+                               FEASIBILITY_TOL, box, normals, offset)  # grows work
+        if not new:
             return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
-        work |= violated
-    viol = max(float(-res.min()), speed.excess(u))
-    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
+    return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)  # not reached: rows run out

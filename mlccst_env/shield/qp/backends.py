@@ -184,13 +184,14 @@ def _guarded(solver: str, n: int, fn, *args) -> QPSolution:
     if sol.status != SOLVED:
         return sol
     x = sol.x
-    try:
-        x = np.asarray(x, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        return QPSolution(None, FAILED, f"{solver} returned a non-numeric solution")
+    if not (type(x) is np.ndarray and x.dtype == np.float64 and x.ndim == 1):
+        try:
+            x = np.asarray(x, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            return QPSolution(None, FAILED, f"{solver} returned a non-numeric solution")
     if x.shape != (n,):
         return QPSolution(None, FAILED, f"{solver} returned a solution of length {x.size}, "
                           f"expected {n}")
-    if not np.all(np.isfinite(x)):
+    if not np.isfinite(x).all():
         return QPSolution(None, FAILED, f"{solver} returned a non-finite solution")
-    return QPSolution(x, SOLVED, "", sol.solve_time)
+    return sol if x is sol.x else QPSolution(x, SOLVED, "", sol.solve_time)
