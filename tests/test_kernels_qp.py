@@ -175,7 +175,7 @@ def test_row_components_match_connected_components():
     rows = random_rows(rng, n, 60)
     for frac in (0.05, 0.15, 0.3, 1.0):  # from many small blocks to one
         work = rng.random(60) < frac
-        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n)
+        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n, 1)
         want = np.unique(np.concatenate([rows.i[work], rows.j[work][rows.j[work] >= 0]]))
         np.testing.assert_array_equal(np.sort(robots), want)
         assert (np.delete(local, robots) == -1).all()
@@ -192,6 +192,20 @@ def test_row_components_match_connected_components():
             assert (row_block[work & np.isin(rows.i, b)] == c).all()
         assert len({int(label[b[0]]) for b in blocks}) == len(blocks)
         assert (row_block[~work] == -1).all()
+        # packed: whole blocks, in order, at most `batch` robots unless one block is bigger
+        for batch in (3, 5, n):
+            r2, s2, l2, rb2 = K.row_components(rows.i, rows.j, work, n, batch)
+            packs = [r2[s2[c]:s2[c + 1]] for c in range(len(s2) - 1)]
+            np.testing.assert_array_equal(np.sort(r2), np.sort(robots))
+            for c, pack in enumerate(packs):
+                whole = [b for b in blocks if np.isin(b, pack).any()]
+                assert sum(len(b) for b in whole) == len(pack)  # no block split
+                assert len(pack) <= batch or len(whole) == 1
+                assert (np.diff(pack) > 0).all()
+                assert (l2[pack] == np.arange(len(pack))).all()
+                assert (rb2[work & np.isin(rows.i, pack)] == c).all()
+            if batch == n:
+                assert len(packs) == (1 if blocks else 0)
 
 
 @pytest.mark.parametrize("speed", SPEEDS[:2], ids=["box", "oct"])
@@ -202,7 +216,7 @@ def test_dense_problem_matches_assembly(speed):
     n = 10
     rows = random_rows(rng, n, 40)
     work = rng.random(40) < 0.5
-    robots, _, local, _ = K.row_components(rows.i, rows.j, work, n)
+    robots, _, local, _ = K.row_components(rows.i, rows.j, work, n, n)
     local = np.full(n, -1)
     local[np.sort(robots)] = np.arange(len(robots))  # all working robots as one problem
     robots = np.sort(robots)

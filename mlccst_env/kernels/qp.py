@@ -146,14 +146,16 @@ def los_margins(delta: np.ndarray, weight: float, reach: float, cap: float) -> n
 
 
 @njit(**JIT)
-def row_components(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int):
-    """The independent blocks of the working-set QP: robots linked by a working row (one
-    that holds two robots) share a block, and with the separable objective ``|u - u_hat|^2``
-    and per-robot speed limits the blocks' QPs are independent. Returns ``(robots (k,) int64
-    of the touched robots grouped by block, ascending within one, start (C + 1,) int64 the
-    block boundaries in robots, local (n,) int64 each robot's index within its block or -1,
-    row_block (R,) int64 each working row's block or -1)``; blocks ordered by their lowest
-    robot."""
+def row_components(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int, batch: int):
+    """The independent blocks of the working-set QP, packed into batches: robots linked by a
+    working row (one that holds two robots) share a block, and with the separable objective
+    ``|u - u_hat|^2`` and per-robot speed limits the blocks' QPs are independent. Consecutive
+    blocks (ordered by their lowest robot) are packed into one batch while it holds at most
+    ``batch`` robots (a bigger block is a batch of its own): one solver call per batch, so
+    small blocks cost no call each and big ones never meet. Returns ``(robots (k,) int64 of
+    the touched robots grouped by batch, ascending within one, start (C + 1,) int64 the
+    batch boundaries in robots, local (n,) int64 each robot's index within its batch or -1,
+    row_batch (R,) int64 each working row's batch or -1)``."""
     parent = np.arange(n)
     mark = np.zeros(n, dtype=np.bool_)
     for r in range(work.shape[0]):
@@ -185,26 +187,37 @@ def row_components(i: np.ndarray, j: np.ndarray, work: np.ndarray, n: int):
             root_block[a] = count
             count += 1
         block[v] = root_block[a]
-    start = np.zeros(count + 1, dtype=np.int64)
+    size = np.zeros(count, dtype=np.int64)
     for v in range(n):
         if block[v] >= 0:
-            start[block[v] + 1] += 1
+            size[block[v]] += 1
+    batch_of = np.empty(count, dtype=np.int64)
+    batches, filled = 0, 0
     for c in range(count):
-        start[c + 1] += start[c]
+        if batches == 0 or filled + size[c] > batch:
+            batches += 1
+            filled = 0
+        batch_of[c] = batches - 1
+        filled += size[c]
+    start = np.zeros(batches + 1, dtype=np.int64)
+    for c in range(count):
+        start[batch_of[c] + 1] += size[c]
+    for b in range(batches):
+        start[b + 1] += start[b]
     fill = start[:-1].copy()
-    robots = np.empty(start[count], dtype=np.int64)
+    robots = np.empty(start[batches], dtype=np.int64)
     local = np.full(n, -1, dtype=np.int64)
     for v in range(n):
-        c = block[v]
-        if c >= 0:
-            robots[fill[c]] = v
-            local[v] = fill[c] - start[c]
-            fill[c] += 1
-    row_block = np.full(work.shape[0], -1, dtype=np.int64)
+        if block[v] >= 0:
+            b = batch_of[block[v]]
+            robots[fill[b]] = v
+            local[v] = fill[b] - start[b]
+            fill[b] += 1
+    row_batch = np.full(work.shape[0], -1, dtype=np.int64)
     for r in range(work.shape[0]):
         if work[r]:
-            row_block[r] = block[i[r]]
-    return robots, start, local, row_block
+            row_batch[r] = batch_of[block[i[r]]]
+    return robots, start, local, row_batch
 
 
 @njit(**JIT)

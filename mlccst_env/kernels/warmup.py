@@ -91,7 +91,7 @@ def warmup(which: str = "all") -> dict[str, float]:
         "speed_excess": lambda: speed_excess(x, 0.0, verts, 0.1),
         "los_margins": lambda: los_margins(d, 0.5, 0.01, 1.0),
         "row_components": lambda: row_components(edges[:, 0].copy(), edges[:, 1].copy(),
-                                                 np.ones(2, dtype=np.bool_), 4),
+                                                 np.ones(2, dtype=np.bool_), 4, 16),
         "dense_problem": lambda: dense_problem(
             edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(), x[:2].copy(), d,
             np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),

@@ -138,6 +138,10 @@ def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.nda
 
 
 _NO_FACETS = np.zeros(0, dtype=np.int64)
+#: robots per working-set QP when packing independent blocks (``kernels.row_components``):
+#: a solver call costs ~20 us of Python at any size, a dense solve grows like k^3, so small
+#: blocks share a call and large ones get their own (measured, benchmarks/bench_filter.py)
+BATCH_ROBOTS = 16
 _EYES: dict[int, np.ndarray] = {}
 
 
@@ -183,8 +187,9 @@ def solve_active_set(
         if not work.any():
             return QPResult(u, True, 0.0, t_total)
         u = u0.copy()
-        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n)
-        for c in range(len(start) - 1):  # independent blocks: one small QP each
+        robots, start, local, row_block = K.row_components(rows.i, rows.j, work, n,
+                                                           BATCH_ROBOTS)
+        for c in range(len(start) - 1):  # independent batches of blocks: one QP each
             members = robots[start[c]:start[c + 1]]
             k = len(members)
             block_rows = row_block == c if len(start) > 2 else work
