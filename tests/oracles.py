@@ -602,3 +602,15 @@ def team_figures(world):
     min_obs = float(distance(world.obstacles, b).min()) if world.obstacles.num_polygons \
         else np.inf
     return e, connected, lam, flags, sub_lam, min_robot, min_obs
+
+
+def greedy_accept(cand: np.ndarray, pool: np.ndarray, need: int, min_dist: float) -> np.ndarray:
+    """Indices of the candidates accepted in order (the 0.2 start sampler's loop)."""
+    got: list[int] = []
+    for c in range(len(cand)):
+        placed = np.concatenate([pool, cand[got]]) if got else pool
+        if len(placed) == 0 or np.min(np.linalg.norm(placed - cand[c], axis=1)) >= min_dist:
+            got.append(c)
+            if len(got) == need:
+                break
+    return np.array(got, dtype=np.int64)

@@ -144,3 +144,28 @@ def test_clip_saturate_matches_to_velocity_oracle():
     np.testing.assert_array_equal(to_velocity(a.reshape(3, -1, 2), u_max, "velocity"),
                                   want_vel.reshape(3, -1, 2))
     assert np.linalg.norm(want_unit, axis=1).max() <= u_max * (1 + 1e-15)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_greedy_accept_matches_the_sampler_loop(seed):
+    rng = np.random.default_rng(seed)
+    cand = rng.uniform(0, 1, (80, 2))
+    cand[5] = cand[3]  # a duplicate is refused
+    for pool, need, d in [(np.zeros((0, 2)), 30, 0.08), (rng.uniform(0, 1, (20, 2)), 50, 0.1),
+                          (rng.uniform(0, 1, (5, 2)), 3, 0.05)]:
+        got = K.greedy_accept(cand, pool, need, d)
+        np.testing.assert_array_equal(got, O.greedy_accept(cand, pool, need, d))
+        assert len(got) <= need
+    assert len(K.greedy_accept(cand, cand[:0].copy(), 0, 0.1)) == 0  # nothing needed
+
+
+def test_sampled_starts_are_valid_and_reproducible():
+    for name, n in [("paper", 40), ("scale", 64), ("narrow_doors", None)]:
+        sc = load_scenario(name, num_robots=n)
+        a = sc.sample_positions(np.random.default_rng(3))
+        b = sc.sample_positions(np.random.default_rng(3))
+        np.testing.assert_array_equal(a, b)
+        assert sc.check_positions(a, strict=False, robots=None) is None
+        w = World(sc, a)
+        c = w.connectivity()
+        assert c.connected and all(c.subgroup_connected)

@@ -102,9 +102,10 @@ def _main(args, capsys) -> tuple[int, str, str]:
 
 # --- item 1: signals to a sweep -------------------------------------------------------------
 
-# 8 trials of ~0.5 s: after the first row there are seconds of work left to interrupt
-SWEEP = ["--sizes", "6", "8", "--trials", "2", "--methods", "mlccst", "mccst", "--steps", "150"]
-SWEEP_KW = {"sizes": (6, 8), "trials": 2, "methods": ("mlccst", "mccst"), "steps": 150}
+# long enough that the sweep is still running when the signal lands (a trial takes ~0.1 s)
+SWEEP = ["--sizes", "6", "8", "--trials", "4", "--methods", "mlccst", "mccst", "--steps", "600"]
+SWEEP_KW = {"sizes": (6, 8), "trials": 4, "methods": ("mlccst", "mccst"), "steps": 600}
+SWEEP_TRIALS = 16
 
 
 @needs_proc
@@ -137,7 +138,7 @@ def test_signal_stops_sweep_keeps_rows_leaves_no_worker_and_resume_completes(
     assert elapsed < 5.0  # the requirement is about a second; generous on a loaded machine
     assert _wait_for(lambda: all(_gone(w) for w in workers), 5.0), "a worker outlived the sweep"
     kept = _rows(out / "scale.csv")
-    assert 1 <= before <= kept < 8  # nothing finished is thrown away; it did stop early
+    assert 1 <= before <= kept < SWEEP_TRIALS  # nothing finished is lost; it did stop early
     stderr = (tmp_path / "err").read_text()
     if sig == signal.SIGKILL:
         assert p.returncode == -signal.SIGKILL
@@ -151,10 +152,10 @@ def test_signal_stops_sweep_keeps_rows_leaves_no_worker_and_resume_completes(
         return
     res = run_scale(**SWEEP_KW, out_dir=out, backend="process", workers=2, progress=False,
                     figure=False)
-    assert (res.skipped, res.ran, res.not_run) == (kept, 8 - kept, 0)
+    assert (res.skipped, res.ran, res.not_run) == (kept, SWEEP_TRIALS - kept, 0)
     rows = read_csv(out / "scale.csv")
     keys = [(r["size"], r["seed"], r["method"]) for r in rows]
-    assert len(keys) == len(set(keys)) == 8  # no duplicate, nothing missing
+    assert len(keys) == len(set(keys)) == SWEEP_TRIALS  # no duplicate, nothing missing
     assert {r["run_id"] for r in rows} == {res.run_id} and all(r["status"] == "ok" for r in rows)
 
 

@@ -159,6 +159,7 @@ class LOSCoordinationEnv(ParallelEnv):
         n = self.scenario.num_robots
         self.possible_agents = [f"robot_{i}" for i in range(n)]
         self._index = {a: i for i, a in enumerate(self.possible_agents)}
+        self._group_list = [int(g) for g in self.scenario.groups]
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
                                             int(obstacle_points))
@@ -247,8 +248,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def _infos(self, w: World) -> dict:
         c = w.connectivity()
-        d = w.target_distances()
-        g = w.groups
+        sub_ok, sub_lam = c.subgroup_connected, c.subgroup_lambda2
         base = {
             "connected": c.connected,
             "lambda2": c.lambda2,
@@ -257,11 +257,16 @@ class LOSCoordinationEnv(ParallelEnv):
             "min_obstacle_distance": c.min_obstacle_distance,
             "step": int(w.steps),
         }
-        return {
-            a: dict(base, subgroup=int(g[i]), subgroup_connected=c.subgroup_connected[g[i]],
-                    subgroup_lambda2=c.subgroup_lambda2[g[i]], target_distance=float(d[i]))
-            for i, a in enumerate(self.possible_agents)
-        }
+        out = {}
+        for a, g, d in zip(self.possible_agents, self._group_list,
+                           w.target_distances().tolist(), strict=True):
+            info = base.copy()  # cheaper than dict(base, **...) for 8-64 agents
+            info["subgroup"] = g
+            info["subgroup_connected"] = sub_ok[g]
+            info["subgroup_lambda2"] = sub_lam[g]
+            info["target_distance"] = d
+            out[a] = info
+        return out
 
     def actions_to_array(self, actions: dict) -> np.ndarray:
         """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it

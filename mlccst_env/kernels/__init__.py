@@ -25,6 +25,7 @@ Modules (one job each):
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
+- ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
@@ -79,6 +80,7 @@ from .qp import (
     speed_project,
 )
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
+from .starts import greedy_accept
 from .team import clip_saturate, observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
@@ -97,6 +99,7 @@ __all__ = [
     "dense_problem",
     "edge_thickness",
     "facet_update",
+    "greedy_accept",
     "los_margins",
     "observations",
     "pairs_within",

@@ -116,8 +116,8 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
     min_robot = math.sqrt(best) if n >= 2 else np.inf
     min_obs = np.inf
     if obs[2].shape[0] > 1:
-        for i in range(n):
-            min_obs = min(min_obs, distance_one(x[i, 0], x[i, 1], np.inf, obs, pbuf))
+        for i in range(n):  # capped at the smallest so far: far polygons are skipped
+            min_obs = min(min_obs, distance_one(x[i, 0], x[i, 1], min_obs, obs, pbuf))
     # connectivity: all edges, then only the intra-subgroup ones
     parent = np.arange(n)
     comps = n

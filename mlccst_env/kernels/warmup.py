@@ -37,6 +37,7 @@ from .qp import (
     speed_project,
 )
 from .rows import barrier_rows, row_params
+from .starts import greedy_accept
 from .team import clip_saturate, observations, team_figures, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
@@ -98,6 +99,7 @@ def warmup(which: str = "all") -> dict[str, float]:
             edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, 0.1),
+        "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),
         "clip_saturate": lambda: clip_saturate(x, 1.0, 0.2, 0.2),
         "team_figures": lambda: team_figures(x, np.zeros(4, dtype=np.int64), 1, obs, 0.5, True),
         "observations": lambda: observations(x, np.zeros(4, dtype=np.int64), 1, x, x, edges,

@@ -19,8 +19,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy.spatial import cKDTree
 
-from .. import graph
 from ..errors import ScenarioError
+from ..geometry import _kernels
 
 if TYPE_CHECKING:  # pragma: no cover
     from .spec import Scenario
@@ -63,12 +63,13 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
                 f"({np.linalg.norm(x[i] - x[j]):.4f} m < {k * lim.r_safe})")
     if robots is not None:
         return None
-    e = graph.los_edges(x, sc.obstacles, lim.r_comm)
-    flags, _ = graph.subgroup_connectivity(groups, e, lambda2=False)
+    _, connected, _, flags, _, _, _ = _kernels().team_figures(
+        np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(groups, dtype=np.int64),
+        sc.num_subgroups, sc.obstacles.kernel_arrays(), float(lim.r_comm), False)
     if not np.all(flags):
         g = int(np.flatnonzero(~flags)[0])
         return f"the LOS graph of subgroup {g} is disconnected (r_comm={lim.r_comm})"
-    if not graph.is_connected(len(x), e):
+    if not connected:
         return f"the global LOS graph is disconnected (r_comm={lim.r_comm})"
     return None
 
@@ -130,12 +131,10 @@ def _draw(sc: Scenario, rng: np.random.Generator) -> np.ndarray | None:
                 break
             cand = rng.uniform(lo, hi, size=(4 * need + 8, 2))
             cand = cand[sc.obstacles.distance(cand) >= 2 * lim.r_obs]
-            for c in cand:  # greedy acceptance; a few hundred candidates at most
-                pool = np.concatenate([acc, got])
-                if len(pool) == 0 or np.min(np.linalg.norm(pool - c, axis=1)) >= 2 * lim.r_safe:
-                    got = np.concatenate([got, c[None]])
-                    if len(got) == g.count:
-                        break
+            # greedy acceptance in draw order (one compiled pass over the candidates)
+            keep = _kernels().greedy_accept(cand, np.concatenate([acc, got]), need,
+                                            2 * lim.r_safe)
+            got = np.concatenate([got, cand[keep]])
         if len(got) < g.count:
             return None
         acc = np.concatenate([acc, got])

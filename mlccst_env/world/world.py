@@ -214,8 +214,12 @@ class World:
         return c
 
     def target_distances(self) -> np.ndarray:
-        """Distance (N,) of each robot to its own target (site or circle slot)."""
-        return np.linalg.norm(self.positions - self.targets, axis=1)
+        """Distance (N,) of each robot to its own target (site or circle slot; cached until
+        the next step)."""
+        d = self._cache.get("dist")
+        if d is None:
+            d = self._cache["dist"] = np.linalg.norm(self.positions - self.targets, axis=1)
+        return d
 
     def task_distance(self, per_subgroup: bool = False):
         """Average distance to the task region (see :func:`metrics.task_distance`)."""
