@@ -244,7 +244,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def _observe(self, w: World) -> dict:
         obs = self._obs = build_observations(w, self.obs_layout)
-        return {a: obs[i] for i, a in enumerate(self.possible_agents)}
+        return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
 
     def _infos(self, w: World) -> dict:
         c = w.connectivity()
@@ -311,9 +311,9 @@ class LOSCoordinationEnv(ParallelEnv):
         infos = self._infos(w)
         trunc = w.steps >= self.max_cycles
         agents = self.possible_agents
-        rewards = {a: float(reward[i]) for i, a in enumerate(agents)}
-        terminations = {a: False for a in agents}
-        truncations = {a: trunc for a in agents}
+        rewards = dict(zip(agents, reward.tolist(), strict=True))
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, trunc)
         if trunc:
             self.agents = []
         if self.render_mode == "human":

@@ -39,7 +39,7 @@ from ..world.dynamics import Dynamics, make_dynamics
 from ..world.limits import WorldLimits
 from .barriers import Rows
 from .candidates import CandidateGraph, candidate_graph, edge_thickness
-from .motion import RobotState
+from .motion import RobotState, check_headings
 from .params import METHODS, ShieldParams, check_compatible, resolve_limits
 from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
 from .recovery import describe
@@ -161,8 +161,17 @@ class MLCCSTFilter:
     def __call__(self, x, u_hat, headings=None) -> tuple[np.ndarray, ShieldReport]:
         """Filter the nominal joint control ``u_hat`` (N, 2) at controlled points ``x`` (N, 2)
         (and ``headings`` (N,) for unicycles); returns ``(u, report)``."""
-        x = as_points(x, "x", self.n)
-        u_hat = as_points(u_hat, "u_hat", self.n)
+        if headings is not None:
+            headings = check_headings(headings, self.n)
+        return self.filter_checked(as_points(x, "x", self.n), as_points(u_hat, "u_hat", self.n),
+                                   headings)
+
+    def filter_checked(self, x: np.ndarray, u_hat: np.ndarray,
+                       headings=None) -> tuple[np.ndarray, ShieldReport]:
+        """:meth:`__call__` for inputs already validated (finite C-contiguous float64 (N, 2),
+        as the env's state and action conversion give them): what the wrappers call."""
+        if self.dynamics.projection_distance == 0:
+            headings = None  # the single integrator has no use for them
         state = RobotState.of(x, headings, self.dynamics)
         t0 = time.perf_counter()
         self.calls += 1

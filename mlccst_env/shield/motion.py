@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import InputError
 from ..world.dynamics import Dynamics
 
-__all__ = ["RobotState"]
+__all__ = ["RobotState", "check_headings"]
 
 
 @dataclass(frozen=True)
@@ -33,12 +33,12 @@ class RobotState:
     def of(cls, points: np.ndarray, headings, dynamics: Dynamics) -> RobotState:
         """The state of ``points`` (validated) with ``headings`` (needed for unicycles)."""
         if dynamics.projection_distance == 0:
-            return cls(points, None if headings is None else _headings(headings, len(points)),
+            return cls(points, None if headings is None else check_headings(headings, len(points)),
                        points, None)
         if headings is None:
             raise InputError("headings (N,) are needed to filter unicycles: "
                              "filt(x, u_hat, headings=theta)")
-        th = _headings(headings, len(points))
+        th = check_headings(headings, len(points))
         dirs = np.stack([np.cos(th), np.sin(th)], axis=1)
         return cls(points, th, dynamics.body_centers(points, th), dirs)
 
@@ -57,7 +57,7 @@ class RobotState:
         return dynamics.body_centers(x, th_next)
 
 
-def _headings(headings, n: int) -> np.ndarray:
+def check_headings(headings, n: int) -> np.ndarray:
     th = np.asarray(headings, dtype=float)
     if th.shape != (n,):
         raise InputError(f"headings must have shape ({n},), got {th.shape}")

@@ -155,7 +155,7 @@ class World:
             u = as_points(u, "u", self.num_robots)
         x, th = self.dynamics.step(self.positions, self.headings, u, self.dt)
         dyn = self.dynamics
-        bodies = np.clip(dyn.body_centers(x, th), self._lo, self._hi)
+        bodies = np.minimum(np.maximum(dyn.body_centers(x, th), self._lo), self._hi)  # clip
         self.positions = dyn.controlled_points(bodies, th)
         self.headings = th
         self.steps += 1
@@ -186,9 +186,10 @@ class World:
 
     def _waypoints(self) -> np.ndarray:
         table = self._waypoint_table
-        if table is None or not np.array_equal(table[0], self.targets):
-            # once per episode (the targets are fixed), not once per step
-            targets = np.array(self.targets, dtype=np.float64)
+        if table is None or table[0] is not self.targets:
+            # once per episode (the targets are fixed), not once per step; a new targets
+            # array (assigned, not edited in place) gets a new table
+            targets = self.targets
             table = self._waypoint_table = (targets, *self.roadmap.target_table(targets))
         targets, tidx, cost = table
         return self.roadmap.waypoints(self.positions, targets, (tidx, cost))

@@ -138,7 +138,7 @@ class MLCCSTShield(BaseParallelWrapper):
         base = self.unwrapped
         world = base.check_can_step()  # before reset() / after the end: refused, no filter call
         u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN; m/s
-        u, rep = self.filter(world.positions, u_hat, world.headings)
+        u, rep = self.filter.filter_checked(world.positions, u_hat, world.headings)
         self.last_report, self.last_nominal = rep, u_hat
         base.enforced_edges = rep.edges if self.method != "none" else None
         if self.env is base:  # nothing in between: the env applies the certified u exactly
