@@ -169,3 +169,17 @@ def test_sampled_starts_are_valid_and_reproducible():
         w = World(sc, a)
         c = w.connectivity()
         assert c.connected and all(c.subgroup_connected)
+
+
+@pytest.mark.parametrize(("name", "n"), [("paper", 8), ("scale", 64), ("concave", None)])
+def test_team_step_fills_the_same_figures(name, n):
+    """World.observe (one team_step call) caches exactly what the separate kernels give."""
+    for w in worlds(name, n, "unicycle"):
+        layout = ObservationLayout(w.scenario.num_subgroups)
+        got = w.observe(layout.neighbours, layout.obstacle_points)
+        np.testing.assert_array_equal(got, O.build_observations(w, layout))
+        assert_figures_equal(w._cache["fig"], O.team_figures(w))
+        np.testing.assert_array_equal(w._cache["wp"],
+                                      O.roadmap_waypoints(w.roadmap, w.positions, w.targets))
+        np.testing.assert_array_equal(w.target_distances(),
+                                      np.linalg.norm(w.positions - w.targets, axis=1))

@@ -23,8 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..geometry import _kernels
-
 __all__ = ["ObservationLayout", "build_observations"]
 
 
@@ -81,8 +79,7 @@ class ObservationLayout:
 
 def build_observations(world, layout: ObservationLayout) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
-    compiled call (:func:`mlccst_env.kernels.observations`): k nearest robots and boundary
-    samples by distance (ties by index), the LOS flag from the world's LOS edges."""
-    return _kernels().observations(world.positions, world.groups, layout.num_subgroups,
-                                   world.targets, world.waypoints(), world.los_edges(),
-                                   world.sample_grid, layout.neighbours, layout.obstacle_points)
+    compiled call with the rest of the state's figures (:meth:`World.observe`,
+    :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by
+    distance (ties by index), the LOS flag from the world's LOS edges."""
+    return world.observe(layout.neighbours, layout.obstacle_points)

@@ -81,7 +81,7 @@ from .qp import (
 )
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
 from .starts import greedy_accept
-from .team import clip_saturate, observations, team_figures, waypoints
+from .team import clip_saturate, observations, team_figures, team_step, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
 
@@ -121,6 +121,7 @@ __all__ = [
     "speed_nearest",
     "speed_project",
     "team_figures",
+    "team_step",
     "tree_weights",
     "verify_params",
     "verify_step",

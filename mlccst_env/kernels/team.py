@@ -10,6 +10,8 @@ Oracles (``tests/oracles.py``, the package's numpy code before these kernels):
 - :func:`observations`: ``envs.observation.build_observations`` (cKDTree k-nearest robots and
   boundary samples; ties broken by index);
 - :func:`waypoints`: ``world.navigation.Roadmap.waypoints`` on a cost-to-go table;
+- :func:`team_step`: the three above and the target distances in one call (what the env
+  needs after every step);
 - :func:`clip_saturate`: ``envs.actions.to_velocity`` (clip to the action box, scale,
   saturate to the speed limit; ``np.clip`` and ``world.limits.saturate``).
 
@@ -28,7 +30,7 @@ from ._grid import HELPER, JIT, READ, cell_of, point_grid, reserve2
 from .geometry import clearance, contains_point, distance_one, occluded, scratch
 from .pairs import neighbours, robot_grid
 
-__all__ = ["clip_saturate", "observations", "team_figures", "waypoints"]
+__all__ = ["clip_saturate", "observations", "team_figures", "team_step", "waypoints"]
 
 _TINY = np.finfo(np.float64).tiny
 # k-nearest searches switch from all pairs to a cell list above this many points
@@ -372,6 +374,26 @@ def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.nd
         if bv >= 0:
             out[i, 0], out[i, 1] = nodes[bv, 0], nodes[bv, 1]
     return out
+
+
+# ---------------------------------------------------------------------- one call per step
+@njit(**JIT)
+def team_step(bodies: np.ndarray, x: np.ndarray, targets: np.ndarray, groups: np.ndarray,
+              m: int, obs, r_comm: float, tidx: np.ndarray, nodes: np.ndarray,
+              ctg: np.ndarray, clear: float, sgrid, k: int, ko: int):
+    """Everything the env reads after a step, in one call: ``(*team_figures(bodies),
+    waypoints (N, 2), observations (N, dim) float32, target distances (N,))`` for bodies,
+    controlled points ``x`` and their targets (see :func:`team_figures`, :func:`waypoints`,
+    :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``)."""
+    edges, connected, lam, flags, sub_lam, min_robot, min_obs = team_figures(
+        bodies, groups, m, obs, r_comm, True)
+    wp = waypoints(x, targets, tidx, nodes, ctg, obs, clear)
+    out = observations(x, groups, m, targets, wp, edges, sgrid, k, ko)
+    dist = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        dx, dy = x[i, 0] - targets[i, 0], x[i, 1] - targets[i, 1]
+        dist[i] = math.sqrt(dx * dx + dy * dy)
+    return edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, out, dist
 
 
 # ---------------------------------------------------------------------- actions

@@ -38,7 +38,7 @@ from .qp import (
 )
 from .rows import barrier_rows, row_params
 from .starts import greedy_accept
-from .team import clip_saturate, observations, team_figures, waypoints
+from .team import clip_saturate, observations, team_figures, team_step, waypoints
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 
@@ -100,6 +100,9 @@ def warmup(which: str = "all") -> dict[str, float]:
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, 0.1),
         "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),
+        "team_step": lambda: team_step(x, x, x[::-1].copy(), np.zeros(4, dtype=np.int64), 1,
+                                       obs, 0.5, np.zeros(4, dtype=np.int64), verts,
+                                       np.zeros((4, 1)), 0.05, sgrid, 6, 4),
         "clip_saturate": lambda: clip_saturate(x, 1.0, 0.2, 0.2),
         "team_figures": lambda: team_figures(x, np.zeros(4, dtype=np.int64), 1, obs, 0.5, True),
         "observations": lambda: observations(x, np.zeros(4, dtype=np.int64), 1, x, x, edges,

@@ -184,15 +184,34 @@ class World:
         """Next navigation waypoint (N, 2) toward each robot's target (see navigation)."""
         return self._cached("wp", self._waypoints)
 
-    def _waypoints(self) -> np.ndarray:
+    def _table(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(targets, column of each in the cost table, cost-to-go (V, T)) for the waypoints:
+        once per episode (the targets are fixed), not once per step; a new targets array
+        (assigned, not edited in place) gets a new table."""
         table = self._waypoint_table
         if table is None or table[0] is not self.targets:
-            # once per episode (the targets are fixed), not once per step; a new targets
-            # array (assigned, not edited in place) gets a new table
-            targets = self.targets
+            targets = self.targets = np.ascontiguousarray(self.targets, dtype=np.float64)
             table = self._waypoint_table = (targets, *self.roadmap.target_table(targets))
-        targets, tidx, cost = table
+        return table
+
+    def _waypoints(self) -> np.ndarray:
+        targets, tidx, cost = self._table()
         return self.roadmap.waypoints(self.positions, targets, (tidx, cost))
+
+    def observe(self, neighbours: int, points: int) -> np.ndarray:
+        """Observations (N, 6 + M + 5 ``neighbours`` + 3 ``points``) float32
+        (:mod:`mlccst_env.envs.observation`), computed in one compiled call together with
+        the LOS graph, the connectivity figures, the waypoints and the target distances,
+        which are cached for this state (:func:`mlccst_env.kernels.team_step`)."""
+        rm = self.roadmap
+        table = self._table()
+        fig = _kernels().team_step(
+            self.bodies, self.positions, table[0], self.groups, self.scenario.num_subgroups,
+            self.obstacles.kernel_arrays(), self.limits.r_comm, table[1], rm.nodes, table[2],
+            rm.clearance, self.sample_grid, neighbours, points)
+        cache = self._cache
+        cache["fig"], cache["wp"], cache["dist"] = fig[:7], fig[7], fig[9]
+        return fig[8]
 
     def _figures(self) -> tuple:
         """The compiled team figures of the bodies (:func:`mlccst_env.kernels.team_figures`)."""
