@@ -49,3 +49,19 @@ def require(module: str, extra: str):
         raise MissingDependencyError(
             f"{module!r} is needed for this feature: pip install 'mlccst_env[{extra}]'"
         ) from exc
+
+
+def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
+    """The ``KeyboardInterrupt`` (e.g. a signal handler's) that ``exc`` was raised from, if
+    any. A handler that raises while C code runs Python on its behalf - numba's dispatcher
+    boxing a kernel's result - reaches the caller as ``SystemError("... returned a result
+    with an exception set")`` chained to it: every broad ``except Exception`` handler of the
+    package re-raises that interrupt instead of recording a failure."""
+    seen: set[int] = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return e
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return None

@@ -232,7 +232,7 @@ def test_interrupted_rollout_removes_its_staging_dir(tmp_path, sig):
                 progress=False)
     before = _fingerprint(out)
     with (tmp_path / "err").open("w") as err:
-        p = subprocess.Popen([*MLCCST, "rollout", "--num-robots", "12", "--steps", "2000",
+        p = subprocess.Popen([*MLCCST, "rollout", "--num-robots", "12", "--steps", "100000",
                               "--no-animation", "--overwrite", "--out", str(out), "--quiet"],
                              start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
     try:
@@ -347,7 +347,7 @@ def test_kill9_mid_rollout_cli_leaves_the_earlier_run(tmp_path):
     run_rollout(RolloutConfig(num_robots=8, steps=10, save_trajectory=True, animation=False),
                 out_dir=out, progress=False)
     before = _fingerprint(out)
-    p = subprocess.Popen([*MLCCST, "rollout", "--num-robots", "12", "--steps", "2000",
+    p = subprocess.Popen([*MLCCST, "rollout", "--num-robots", "12", "--steps", "100000",
                           "--save-trajectory", "--no-animation", "--overwrite", "--out",
                           str(out), "--quiet"], start_new_session=True,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -643,3 +643,52 @@ def test_core_install_explicit_snapshots_still_error(tmp_path, capsys, no_viz, c
         run_rollout(RolloutConfig(num_robots=6, steps=4, snapshots=(1,)), out_dir=tmp_path / "o",
                     progress=False)
 
+
+
+# --- a signal that surfaces through C code ----------------------------------------------------
+
+def _through_c(signum=signal.SIGINT):
+    """What numba's dispatcher does with a signal handler's exception raised while it boxes
+    a kernel's result: SystemError chained to it."""
+    from mlccst_env.experiments.workers import Interrupted
+
+    try:
+        raise Interrupted(signum)
+    except Interrupted as exc:
+        raise SystemError("CPUDispatcher(...) returned a result with an exception set") from exc
+
+
+def test_interrupt_chained_in_a_system_error_stops_the_trial_not_records_it(monkeypatch):
+    from mlccst_env.errors import interrupt_of
+    from mlccst_env.experiments import rollout as rollout_mod
+    from mlccst_env.experiments.workers import Interrupted
+
+    try:
+        _through_c()
+    except SystemError as exc:
+        assert isinstance(interrupt_of(exc), Interrupted)
+    assert interrupt_of(ValueError("plain")) is None
+    monkeypatch.setattr(rollout_mod, "run_rollout", lambda *a, **k: _through_c())
+    spec = scale_mod.make_specs([6], 1, ["mlccst"], steps=5)[0]
+    with pytest.raises(Interrupted):
+        scale_mod.run_trial(spec)
+    monkeypatch.setattr(rollout_mod, "run_rollout", lambda *a, **k: 1 / 0)
+    assert scale_mod.run_trial(spec)["status"] == "failed"  # a real failure is still data
+
+
+def test_interrupt_chained_in_a_system_error_is_not_a_solver_failure(monkeypatch):
+    import numpy as np
+
+    from mlccst_env.shield.qp import backends
+
+    monkeypatch.setattr(backends, "_backend", lambda *a: _through_c())
+    with pytest.raises(KeyboardInterrupt):
+        backends.solve_qp(np.eye(2), np.zeros(2), None, None, None, None, "daqp")
+
+
+def test_cli_exits_128_plus_signal_for_an_interrupt_through_c(monkeypatch, capsys):
+    import mlccst_env.experiments as exp
+
+    monkeypatch.setattr(exp, "run_rollout", lambda *a, **k: _through_c(signal.SIGTERM))
+    assert main(["rollout", "--num-robots", "6", "--steps", "2", "--quiet"]) == 128 + 15
+    assert "interrupted by SIGTERM" in capsys.readouterr().err

@@ -21,7 +21,7 @@ import argparse
 import sys
 
 from .._version import __version__
-from ..errors import MLCCSTError
+from ..errors import MLCCSTError, interrupt_of
 from . import experiments, training
 
 __all__ = ["EXIT_ERROR", "EXIT_INTERRUPTED", "EXIT_OK", "EXIT_USAGE", "build_parser", "main"]
@@ -63,9 +63,18 @@ def main(argv=None) -> int:
         print(f"mlccst {name}: error: {exc}", file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt as exc:
-        signum = getattr(exc, "signum", 2)
-        print(f"mlccst {name}: {str(exc) or 'interrupted'}", file=sys.stderr)
-        return 128 + signum
+        return _interrupted(name, exc)
+    except Exception as exc:
+        interrupt = interrupt_of(exc)  # a signal that surfaced through C code
+        if interrupt is None:
+            raise
+        return _interrupted(name, interrupt)
+
+
+def _interrupted(name: str, exc: KeyboardInterrupt) -> int:
+    signum = getattr(exc, "signum", 2)
+    print(f"mlccst {name}: {str(exc) or 'interrupted'}", file=sys.stderr)
+    return 128 + signum
 
 
 if __name__ == "__main__":  # pragma: no cover

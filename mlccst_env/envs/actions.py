@@ -30,7 +30,7 @@ from ..geometry import _kernels
 from ..world.limits import saturate
 
 __all__ = ["ACTION_SCALES", "action_bound", "agent_index", "check_action_scale", "from_array",
-           "from_dict", "to_velocity", "velocity_to_action"]
+           "from_dict", "to_velocity", "velocity_map", "velocity_to_action"]
 
 ACTION_SCALES = ("unit", "velocity")
 
@@ -48,18 +48,20 @@ def action_bound(u_max: float, scale: str = "unit") -> float:
     return 1.0 if check_action_scale(scale) == "unit" else float(u_max)
 
 
+def velocity_map(u_max: float, scale: str = "unit") -> tuple[float, float, float]:
+    """(bound, factor, u_max): the arguments of :func:`mlccst_env.kernels.clip_saturate`
+    that :func:`to_velocity` applies (clip to +-bound, times factor, saturate to u_max)."""
+    u_max = float(u_max)
+    return (1.0, u_max, u_max) if check_action_scale(scale) == "unit" else (u_max, 1.0, u_max)
+
+
 def to_velocity(action: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:
     """Velocity (..., 2) in m/s of validated actions: clipped to the action box, multiplied
     by ``u_max`` for the unit scale, then saturated to ``|u_i| <= u_max`` (one compiled
     pass, :func:`mlccst_env.kernels.clip_saturate`)."""
     a = np.asarray(action, dtype=np.float64)
     flat = np.ascontiguousarray(a.reshape(-1, 2))
-    u_max = float(u_max)
-    if check_action_scale(scale) == "unit":
-        out = _kernels().clip_saturate(flat, 1.0, u_max, u_max)
-    else:
-        out = _kernels().clip_saturate(flat, u_max, 1.0, u_max)
-    return out.reshape(a.shape)
+    return _kernels().clip_saturate(flat, *velocity_map(u_max, scale)).reshape(a.shape)
 
 
 def velocity_to_action(u: np.ndarray, u_max: float, scale: str = "unit") -> np.ndarray:

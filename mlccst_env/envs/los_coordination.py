@@ -10,6 +10,7 @@ from pettingzoo import ParallelEnv
 
 from .. import validation as V
 from ..errors import ConfigError, InputError
+from ..geometry import _kernels
 from ..scenarios import Scenario, load_scenario
 from ..world import DYNAMICS, World
 from . import actions as A
@@ -152,6 +153,7 @@ class LOSCoordinationEnv(ParallelEnv):
             raise ConfigError(f"dynamics must be one of {', '.join(DYNAMICS)}, got {dynamics!r}")
         self.scenario = load_scenario(scenario, num_robots, **(params or {}))
         self.limits = self.scenario.limits
+        self._velocity_map = A.velocity_map(self.limits.u_max, self.action_scale)
         self.dynamics_name = dynamics
         self.max_cycles = int(max_cycles)
         self.render_mode = render_mode
@@ -271,8 +273,8 @@ class LOSCoordinationEnv(ParallelEnv):
     def actions_to_array(self, actions: dict) -> np.ndarray:
         """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it
         commands (:func:`mlccst_env.envs.actions.to_velocity`)."""
-        return A.to_velocity(A.from_dict(actions, self._index), self.limits.u_max,
-                             self.action_scale)
+        # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
+        return _kernels().clip_saturate(A.from_dict(actions, self._index), *self._velocity_map)
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``

@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, require
+from ..errors import ConfigError, interrupt_of, require
 from ..scenarios import load_scenario
 from ..shield.params import METHODS, ShieldParams, split_params
 from ..shield.qp import check_solver
@@ -103,6 +103,9 @@ def run_trial(spec: TrialSpec) -> dict:
     try:
         res = run_rollout(spec.rollout_config(), out_dir=None, progress=False)
     except Exception as exc:  # noqa: BLE001 - a trial's failure is data, recorded in the row
+        interrupt = interrupt_of(exc)
+        if interrupt is not None:  # a signal, not a failure of the trial
+            raise interrupt from None
         msg = " ".join(str(exc).split())
         row.update(status="failed", error=f"{type(exc).__name__}: {msg}"[:500],
                    wall_time_s=time.perf_counter() - start)

@@ -16,7 +16,7 @@ import numpy as np
 import qpsolvers
 import scipy.sparse as sp
 
-from ...errors import ConfigError
+from ...errors import ConfigError, interrupt_of
 from .results import FAILED, INFEASIBLE, SOLVED, QPSolution
 
 __all__ = ["AUTO_DENSE_MAX_VARS", "SPARSE_NATIVE", "check_solver", "resolve_solver",
@@ -179,6 +179,9 @@ def _guarded(solver: str, n: int, fn, *args) -> QPSolution:
     try:
         sol = fn(*args)
     except Exception as exc:  # noqa: BLE001 - any backend crash becomes a reported failure
+        interrupt = interrupt_of(exc)
+        if interrupt is not None:  # a signal, not a solver failure
+            raise interrupt from None
         return QPSolution(None, FAILED, f"{solver} raised {type(exc).__name__}: "
                           f"{' '.join(str(exc).split())[:200]}")
     if sol.status != SOLVED:
