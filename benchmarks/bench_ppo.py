@@ -11,7 +11,7 @@ What it measures, interleaved round by round in one process (plus the baseline w
   copy of the defaults if it is not importable: n_steps 256, batch 512, 10 epochs, 64-64 MLPs,
   log_std_init -2.3; ``device="cpu"``, the config's torch threads and seed) on a ``VecEnv``
   subclass with the trainer's observation / action spaces and ``num_envs`` (8 robots x 2
-  copies = 16 slots) that returns zeros at once, truncating every slot each ``max_steps`` steps
+  copies = 16 slots) that returns zeros at once, truncating every slot each ``max_cycles`` steps
   as the real env does, under the same ``VecMonitor``. Its timesteps/s is what PPO itself costs
   on this machine: no shielded env can beat it.
 
@@ -142,7 +142,7 @@ def ceiling(num_robots: int, n_envs: int, timesteps: int, seed: int) -> dict:
     probe.close()
     kwargs, source = _ppo_kwargs(config, slots)
     torch.set_num_threads(config.torch_threads)
-    env = VecMonitor(_zero_vec_env_class()(slots, obs_space, act_space, config.max_steps))
+    env = VecMonitor(_zero_vec_env_class()(slots, obs_space, act_space, getattr(config, "max_cycles", None) or config.max_steps))
     model = PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0, **kwargs)
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, progress_bar=False)

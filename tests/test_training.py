@@ -268,3 +268,42 @@ def test_a_model_trained_on_v0_velocities_is_rescaled_to_unit_actions():
     policy = TrainedPolicy(V0Model())
     act, _ = policy.predict(np.zeros((3, OBS_DIM), dtype=np.float32))
     np.testing.assert_allclose(act, 0.5)  # 0.1 m/s = half the speed limit
+
+
+def test_in_process_copies_step_exactly_as_supersuit():
+    """The array backend (num_cpus 0) and SuperSuit's route give the same observations,
+    rewards, dones and infos, through an auto-reset and the seeding of both copies."""
+    from supersuit.vector import MakeCPUAsyncConstructor
+
+    from mlccst_env.training.adapter import _CopyFactory
+    from mlccst_env.training.vector import InProcessCopies
+
+    cfg = TrainConfig(num_robots=8, n_envs=2, max_cycles=6, progress=False)
+    fast = InProcessCopies([_CopyFactory(cfg, k).parallel for k in range(2)])
+    slow = MakeCPUAsyncConstructor(0)([_CopyFactory(cfg, k) for k in range(2)],
+                                      fast.observation_space, fast.action_space)
+    opts = {"mlccst_train_seed": 3}
+    o1, i1 = fast.reset(options=opts)
+    o2, i2 = slow.reset(options=opts)
+    np.testing.assert_array_equal(o1, o2)
+    assert i1 == i2
+    rng = np.random.default_rng(0)
+    dones = 0
+    for _ in range(14):  # two auto-resets of both copies
+        a = rng.uniform(-1, 1, (16, 2)).astype(np.float32)
+        r1, r2 = fast.step(a), slow.step(a)
+        for x, y in zip(r1[:4], r2[:4], strict=True):
+            np.testing.assert_array_equal(x, y)
+            assert x.dtype == y.dtype
+        for x, y in zip(r1[4], r2[4], strict=True):
+            assert x.keys() == y.keys()
+            for key in x:
+                if key in ("train", "terminal_observation"):
+                    continue
+                assert x[key] == y[key], key
+            np.testing.assert_equal(x.get("terminal_observation"), y.get("terminal_observation"))
+            assert x["train"]["status"] == y["train"]["status"]
+            np.testing.assert_array_equal(x["train"]["applied"], y["train"]["applied"])
+        dones += int(r1[3].all())
+    assert dones == 2
+    assert len(fast.shields()) == 2

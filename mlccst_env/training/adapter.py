@@ -12,11 +12,12 @@ policy acts for all robots. With N robots and ``n_envs`` copies the vec env has
 
 The rest of :mod:`mlccst_env.training` only uses :func:`make_vec_env` and the
 :class:`SharedPolicyVecEnv` attributes (``num_robots``, ``n_envs``, ``num_envs``,
-``shields()``), so the backend can be swapped when PettingZoo retires SuperSuit. The current
-backend is SuperSuit's ``pettingzoo_env_to_vec_env_v1`` (one Markov vector env per copy) and
-the constructor behind ``concat_vec_envs_v1`` (in-process concatenation, or worker
-processes when ``num_cpus >= 2``). What this module adds over ``concat_vec_envs_v1(...,
-base_class="stable_baselines3")``:
+``shields()``), so the backend can be swapped when PettingZoo retires SuperSuit. Two
+backends with the same semantics: in this process (``num_cpus`` 0 or 1, the default) the
+copies are stepped on arrays by :class:`~.vector.InProcessCopies`; with worker processes
+(``num_cpus >= 2``) by SuperSuit's ``pettingzoo_env_to_vec_env_v1`` (one Markov vector env
+per copy) under the constructor behind ``concat_vec_envs_v1``. What this module adds over
+``concat_vec_envs_v1(..., base_class="stable_baselines3")``:
 
 - one factory per copy instead of cloudpickled clones of one env (each copy is built fresh,
   knows its index, and no solver state is pickled);
@@ -41,6 +42,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from ..envs.actions import velocity_to_action
 from ..errors import ConfigError, require
 from .config import TrainConfig
 
@@ -90,13 +92,15 @@ class StepRecorder(BaseParallelWrapper):
         obs, rew, term, trunc, infos = self.env.step(actions)
         flags = {key: getattr(stats, name) > b
                  for (key, name), b in zip(self._FLAGS, before, strict=True)}
-        u, u_hat = self.env.last_applied, self.env.last_nominal
-        act = self.env.unwrapped.velocity_to_action(u)
+        base = self.env.unwrapped
+        u = np.array(self.env.last_applied)  # one copy each; the infos hold row views of it
+        u_hat = np.array(self.env.last_nominal)
+        act = velocity_to_action(u, base.limits.u_max, base.action_scale)
         status = self.env.last_report.status
         for i, agent in enumerate(self.env.possible_agents):
             if agent in infos:
-                infos[agent]["train"] = dict(flags, status=status, applied=u[i].copy(),
-                                             nominal=u_hat[i].copy(), applied_action=act[agent])
+                infos[agent]["train"] = dict(flags, status=status, applied=u[i],
+                                             nominal=u_hat[i], applied_action=act[i])
         return obs, rew, term, trunc, infos
 
 
@@ -123,23 +127,35 @@ class _CopyFactory:
 
     def __call__(self):
         ss = require("supersuit", "train")
-        return ss.pettingzoo_env_to_vec_env_v1(make_parallel_env(self.config, self.index))
+        return ss.pettingzoo_env_to_vec_env_v1(self.parallel())
+
+    def parallel(self):
+        """The copy as a parallel env (what :class:`~.vector.InProcessCopies` steps)."""
+        return make_parallel_env(self.config, self.index)
 
 
 def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int | None = None):
     """A :class:`SharedPolicyVecEnv` of ``n_envs`` copies (default ``config.n_envs``).
 
     :param num_cpus: worker processes (default ``config.num_cpus``); 0 or 1 keeps every copy
-        in this process (then :meth:`SharedPolicyVecEnv.shields` reaches the wrappers).
+        in this process, stepped on arrays (:class:`~.vector.InProcessCopies`, the semantics
+        of SuperSuit's route without its per-step conversions; then
+        :meth:`SharedPolicyVecEnv.shields` reaches the wrappers); 2 or more runs the copies in
+        SuperSuit's worker processes.
     """
     n_envs = config.n_envs if n_envs is None else int(n_envs)
     num_cpus = config.num_cpus if num_cpus is None else int(num_cpus)
     if n_envs < 1 or num_cpus < 0:
         raise ConfigError(f"need n_envs >= 1 and num_cpus >= 0, got {n_envs}, {num_cpus}")
     require("supersuit", "train")
+    factories = [_CopyFactory(config, k) for k in range(n_envs)]
+    if min(num_cpus, n_envs) <= 1:
+        from .vector import InProcessCopies
+
+        venv = InProcessCopies([f.parallel for f in factories])
+        return SharedPolicyVecEnv(venv, num_robots=venv.num_robots, n_envs=n_envs)
     from supersuit.vector import MakeCPUAsyncConstructor
 
-    factories = [_CopyFactory(config, k) for k in range(n_envs)]
     probe = make_parallel_env(config)
     agent = probe.possible_agents[0]
     obs_space, act_space = probe.observation_space(agent), probe.action_space(agent)
@@ -217,6 +233,8 @@ class SharedPolicyVecEnv(_VecEnv):
     # ---- ours
     def shields(self) -> list | None:
         """The :class:`MLCCSTShield` of every copy when in-process, else ``None``."""
+        if hasattr(self.venv, "shields"):
+            return self.venv.shields()
         copies = getattr(self.venv, "vec_envs", None)
         if copies is None:
             return None
