@@ -26,6 +26,7 @@ from .config import RolloutConfig
 from .media import Skipped, plan_media
 from .outputs import Staging, new_run_id
 from .records import atomic_path, write_csv, write_json
+from .workers import check_signals
 
 __all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable",
            "run_rollout", "simulate", "summarize"]
@@ -163,6 +164,7 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
                desc=f"{config.method} N={n} seed={config.seed}")
     try:
         for t in range(1, steps + 1):
+            check_signals()  # a signal whose exception a finaliser swallowed (workers.py)
             obs, _, _, _, _ = shield.step(_actions(policy, base, obs, agents))
             rep = shield.last_report
             if rep is None:  # pragma: no cover - MLCCSTShield.step() always sets it

@@ -50,7 +50,7 @@ from .config import RolloutConfig
 from .media import Skipped, optional
 from .records import markdown_table, write_text
 from .sweepfiles import open_sweep
-from .workers import Interrupted, deferred_signals, handle_signals, run_pool
+from .workers import Interrupted, check_signals, deferred_signals, handle_signals, run_pool
 
 __all__ = ["BACKENDS", "CSV_COLUMNS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult",
            "TRIAL_COLUMNS", "TrialSpec", "aggregate", "make_specs", "run_scale", "run_trial"]
@@ -287,6 +287,7 @@ def _run(pending, sweep, backend, workers, address, progress, new: list[dict]) -
             not_run = run_ray(pending, run_trial, finish, workers, address)
         elif backend == "serial" or workers == 1:
             for spec in pending:
+                check_signals()
                 finish(run_trial(spec))
         else:
             # large trials first, so the last stragglers are short ones

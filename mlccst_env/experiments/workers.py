@@ -25,11 +25,14 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, suppress
 
-__all__ = ["Interrupted", "deferred_signals", "die_with_parent", "handle_signals", "run_pool"]
+__all__ = ["Interrupted", "check_signals", "deferred_signals", "die_with_parent", "handle_signals",
+           "run_pool"]
 
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 _deferring = 0  # depth of deferred_signals() blocks (main thread only)
 _pending: int | None = None
+_fired: int | None = None  # the last signal handled inside handle_signals() (main thread only)
+_handling = 0  # depth of handle_signals() blocks
 _PR_SET_PDEATHSIG = 1
 
 
@@ -46,11 +49,25 @@ class Interrupted(KeyboardInterrupt):
 
 
 def _raise(signum, frame):
-    global _pending
+    global _pending, _fired
+    _fired = signum
     if _deferring:
         _pending = signum
         return
     raise Interrupted(signum)
+
+
+def check_signals() -> None:
+    """Raise :class:`Interrupted` if a signal was handled but its exception got lost.
+
+    Python runs a signal handler at the next bytecode of the main thread, wherever that is; when
+    it is a finaliser (``__del__`` of an object the garbage collector frees, e.g. llvmlite's
+    objects behind numba) the interpreter prints "Exception ignored in ..." and drops the
+    ``Interrupted``. Long loops (a rollout's steps, a sweep's trials) call this once per
+    iteration, so such a signal still stops the run at the next step. A no-op outside
+    :func:`handle_signals` and when no signal came."""
+    if _fired is not None and not _deferring:
+        raise Interrupted(_fired)
 
 
 @contextmanager
@@ -73,14 +90,19 @@ def handle_signals() -> Iterator[None]:
     """Within the block, SIGINT / SIGTERM / SIGHUP raise :class:`Interrupted` in the main
     thread (a no-op in other threads, where handlers cannot be installed). A signal that is
     ignored (``nohup``, a background job) stays ignored. Old handlers are restored."""
+    global _handling, _fired
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     old = {s: signal.signal(s, _raise) for s in (signal.SIGINT, *_SIGNALS)
            if signal.getsignal(s) is not signal.SIG_IGN}
+    _handling += 1
     try:
         yield
     finally:
+        _handling -= 1
+        if not _handling:
+            _fired = None
         for s, h in old.items():
             signal.signal(s, h)
 
@@ -197,6 +219,7 @@ def run_pool(specs: Sequence, trial: Callable, finish: Callable[[dict], None],
         pending = set(futures)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            check_signals()
             broken = [f for f in done if isinstance(f.exception(), BrokenProcessPool)]
             harvest(done)
             if broken:

@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Any, cast
 import numpy as np
 
 from ..errors import require
+from ..experiments.workers import check_signals
 
 __all__ = ["LearnFromApplied", "ProgressBar", "TrainingRecorder"]
 
@@ -62,6 +63,7 @@ class TrainingRecorder(_BaseCallback):
         self._n_updates = 0
 
     def _on_step(self) -> bool:
+        check_signals()  # a Ctrl-C whose exception a finaliser dropped still stops training
         infos = self.locals["infos"]
         rewards = np.asarray(self.locals["rewards"], dtype=float)
         dones = np.asarray(self.locals["dones"], dtype=bool)
