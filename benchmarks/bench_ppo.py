@@ -142,7 +142,8 @@ def ceiling(num_robots: int, n_envs: int, timesteps: int, seed: int) -> dict:
     probe.close()
     kwargs, source = _ppo_kwargs(config, slots)
     torch.set_num_threads(config.torch_threads)
-    env = VecMonitor(_zero_vec_env_class()(slots, obs_space, act_space, getattr(config, "max_cycles", None) or config.max_steps))
+    cycles = getattr(config, "max_cycles", None) or config.max_steps  # older refs: max_steps
+    env = VecMonitor(_zero_vec_env_class()(slots, obs_space, act_space, cycles))
     model = PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0, **kwargs)
     t0 = time.perf_counter()
     model.learn(total_timesteps=timesteps, progress_bar=False)
