@@ -497,9 +497,10 @@ def facet_pairs(u: np.ndarray, speed, pairs: set | None, spread: int = 1) -> set
 
 
 def report_figures(u, u_hat, tree, groups, speed):
-    """(|u_i - u_hat_i|^2, largest change beyond the speed limit, spans per subgroup)."""
+    """(|u_i - u_hat_i|^2, each robot's largest change beyond the speed limit, spans per
+    subgroup)."""
     dev = ((u - u_hat) ** 2).sum(1)
-    change = float(np.max(np.abs(u - speed_project(speed, u_hat)), initial=0.0))
+    change = np.abs(u - speed_nearest(speed, u_hat)).max(1)
     m = int(groups.max()) + 1
     intra = groups[tree[:, 0]] == groups[tree[:, 1]] if len(tree) else np.zeros(0, bool)
     counts = np.bincount(groups[tree[intra, 0]], minlength=m) if len(tree) else np.zeros(m)

@@ -268,17 +268,20 @@ def test_report_figures_match_oracle(speed):
     groups = np.repeat(np.arange(3), 4)
     u_hat = rng.normal(0, speed.u_max, (n, 2))
     u = speed.nearest(u_hat + rng.normal(0, 0.1, u_hat.shape))
+    u[:3] = O.speed_nearest(speed, u_hat[:3])  # three robots only speed-limited: not corrected
     sizes = np.bincount(groups)
     for tree in (np.array([[0, 1], [1, 2], [2, 3], [4, 5], [5, 6], [3, 4], [8, 9]]),
                  np.zeros((0, 2), dtype=np.int64)):
         tree = tree.astype(np.int64)
         box_w, _ = K.speed_args(speed)
         dev, mean, change, spans = K.report_figures(u, u_hat, tree, groups, sizes, box_w,
-                                                    speed.normals, speed.offset)
+                                                    speed.vertices, speed.normals, speed.offset)
         assert mean == pytest.approx(dev.mean(), rel=1e-15)
         w_dev, w_change, w_spans = O.report_figures(u, u_hat, tree, groups, speed)
         np.testing.assert_allclose(dev, w_dev, **TOL)
-        assert change == pytest.approx(w_change, abs=1e-15)
+        np.testing.assert_allclose(change, w_change, rtol=0, atol=1e-15)
+        same = np.flatnonzero(change <= 1e-6).tolist()
+        assert change.shape == (n,) and same[:3] == [0, 1, 2] and len(same) < n
         np.testing.assert_array_equal(spans, w_spans)
     assert spans.tolist() == [False, False, False]
 

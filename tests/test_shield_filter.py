@@ -163,3 +163,19 @@ def test_speed_polygon_is_inside_the_disk():
     s = SpeedSet(0.2, "polygon", 16)
     assert np.all(np.linalg.norm(s.vertices, axis=1) <= 0.2 + 1e-15)
     assert s.offset == pytest.approx(0.2 * np.cos(np.pi / 16))
+
+
+@pytest.mark.parametrize("angle", [0.1, 0.3, 0.7, 1.2])
+def test_only_the_speed_limit_is_not_an_intervention(angle):
+    """A full-speed command between two vertices of the speed polygon is only projected onto
+    it (what the speed limit alone does): not an intervention, nobody corrected. Before 0.3 the
+    reference was the radial scaling, which differs by up to 3e-3 m/s, so every full-speed step
+    counted as corrected; a command a safety row changes still is."""
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0])
+    d = 0.2 * np.array([np.cos(angle), np.sin(angle)])
+    u, rep = filt(np.array([[0.0, 0.0], [0.3, 0.0]]), np.array([d, d]))
+    assert rep.rows_kept == 0 and not rep.intervened and not rep.corrected.any()
+    assert np.abs(u - d).max() > 5e-4  # it was projected (the polygon is inside the disk)
+    u, rep = filt(np.array([[0.0, 0.0], [0.08, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))
+    assert rep.intervened and rep.corrected.tolist() == [True, True]
+    assert rep.info(0, 0)["shield_corrected"] and rep.info()["shield_num_corrected"] == 2

@@ -108,6 +108,33 @@ def test_correction_penalty_lowers_the_reward_by_the_robots_own_correction():
         make(correction_penalty=-1)
 
 
+def test_intervention_penalty_charges_each_corrected_robot_once():
+    """-b on the reward of every robot whose own command the filter changed, nothing on the
+    others; with both terms the costs add (three envs stepped in lockstep: the penalties do
+    not change the dynamics)."""
+    envs = [make(correction_penalty=c, intervention_penalty=b)
+            for c, b in ((0.0, 0.0), (0.0, 0.5), (2.0, 0.5))]
+    for env in envs:
+        env.reset(seed=3)
+    agents = envs[0].unwrapped.possible_agents
+    rng = np.random.default_rng(0)
+    checked = 0
+    for _ in range(40):
+        actions = {a: rng.uniform(-1, 1, 2) for a in agents}
+        (_, r0, _, _, _), (_, r1, _, _, infos), (_, r2, _, _, _) = (e.step(actions)
+                                                                    for e in envs)
+        corrected = {a for a in agents if infos[a]["shield_corrected"]}
+        for a in agents:
+            assert r1[a] == pytest.approx(r0[a] - 0.5 * (a in corrected))
+            assert r2[a] == pytest.approx(
+                r1[a] - 2.0 * infos[a]["shield_deviation"] / envs[0].limits.u_max**2)
+        checked += 0 < len(corrected) < len(agents)
+    assert checked  # some step had corrected and uncorrected robots
+    for bad in (-1, float("nan"), True, "1"):
+        with pytest.raises(ConfigError, match="intervention_penalty"):
+            make(intervention_penalty=bad)
+
+
 def test_world_parameters_must_go_to_the_env():
     with pytest.raises(ConfigError, match="r_comm"):
         make(r_comm=1.0)

@@ -44,6 +44,9 @@ def add_commands(sub) -> None:
                           "the shield's applied one (default %(default)s; docs/training.md)")
     env.add_argument("--correction-penalty", type=float, default=_DEFAULT.correction_penalty,
                      help="reward weight c of -c |u_i - u_hat_i|^2 / u_max^2 (default 0)")
+    env.add_argument("--intervention-penalty", type=float,
+                     default=_DEFAULT.intervention_penalty,
+                     help="reward -b on each step the shield corrected the robot (default 0)")
     env.add_argument("--disconnect-penalty", type=float, default=_DEFAULT.disconnect_penalty)
     run = p.add_argument_group("training")
     run.add_argument("--timesteps", type=int, default=_DEFAULT.timesteps,
@@ -102,6 +105,7 @@ def _train(args) -> int:
         max_cycles=_DEFAULT.max_cycles if max_cycles is None else max_cycles,
         shield=args.shield, learn_from=args.learn_from,
         correction_penalty=args.correction_penalty,
+        intervention_penalty=args.intervention_penalty,
         disconnect_penalty=args.disconnect_penalty, timesteps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, num_cpus=args.num_cpus, torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq, n_steps=args.n_steps, batch_size=args.batch_size,

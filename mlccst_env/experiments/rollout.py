@@ -34,7 +34,7 @@ __all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResul
 METRIC_COLUMNS = (
     "step", "min_robot_distance", "min_obstacle_distance", "task_distance", "lambda2",
     "min_subgroup_lambda2", "connected", "subgroups_connected", "perturbation", "filter_ms",
-    "status", "num_enforced", "rows_kept", "rows_total", "backtracks", "collision",
+    "status", "intervened", "num_enforced", "rows_kept", "rows_total", "backtracks", "collision",
 )
 #: columns of ``metrics.csv``: the per-step metrics plus the run id (the same in every row)
 METRICS_CSV_COLUMNS = (*METRIC_COLUMNS, "run_id")
@@ -237,6 +237,7 @@ def _record(t, world, rep, limits, num_enforced) -> dict:
         "perturbation": rep.deviation,
         "filter_ms": 1e3 * rep.time_total,
         "status": rep.status,
+        "intervened": bool(rep.intervened),
         "num_enforced": int(num_enforced),
         "rows_kept": int(rep.rows_kept),
         "rows_total": int(rep.rows_total),
@@ -275,6 +276,7 @@ def summarize(records: list[dict]) -> dict:
         "subgroup_disconnected_steps": int(np.sum(~sub)),
         "collision_steps": int(col("collision").sum()),
         "fallbacks": int(sum(s in FALLBACK_STATUSES for s in statuses)),
+        "intervened_steps": int(col("intervened").sum()),
         "backtracks": int(col("backtracks").sum()),
     }
 

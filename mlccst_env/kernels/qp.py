@@ -267,20 +267,25 @@ def dense_problem(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray, 
 
 @njit(**JIT)
 def report_figures(u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray, groups: np.ndarray,
-                   sizes: np.ndarray, box: float, normals: np.ndarray, offset: float):
-    """The report's figures of one call: ``(|u_i - u_hat_i|^2 (N,), their mean, the largest
-    change of u beyond what the speed limit alone does to u_hat, spans (M,) bool: the tree's
-    edges inside subgroup m number sizes[m] - 1)``."""
+                   sizes: np.ndarray, box: float, verts: np.ndarray, normals: np.ndarray,
+                   offset: float):
+    """The report's figures of one call: ``(|u_i - u_hat_i|^2 (N,), their mean, change (N,):
+    each robot's largest component change of u beyond what the speed limit alone does to
+    u_hat, spans (M,) bool: the tree's edges inside subgroup m number sizes[m] - 1)``. What the
+    speed limit alone does is the filter's answer with no other row: the Euclidean projection
+    onto the speed set (:func:`speed_nearest`), not the radial scaling of
+    :func:`speed_project` (a full-speed command between two polygon vertices differs by up to
+    3e-3 m/s, which counted every such step as corrected)."""
     n = u.shape[0]
     dev = np.empty(n)
-    lim = speed_project(u_hat, box, normals, offset)
-    change = 0.0
+    lim = speed_nearest(u_hat, box, verts, normals, offset)
+    change = np.empty(n)
     total = 0.0
     for i in range(n):
         d0, d1 = u[i, 0] - u_hat[i, 0], u[i, 1] - u_hat[i, 1]
         dev[i] = d0 * d0 + d1 * d1
         total += dev[i]
-        change = max(change, abs(u[i, 0] - lim[i, 0]), abs(u[i, 1] - lim[i, 1]))
+        change[i] = max(abs(u[i, 0] - lim[i, 0]), abs(u[i, 1] - lim[i, 1]))
     m = sizes.shape[0]
     intra = np.zeros(m, dtype=np.int64)
     for e in range(tree.shape[0]):

@@ -98,7 +98,7 @@ def warmup(which: str = "all") -> dict[str, float]:
             np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),
             edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
-                                                 np.array([4]), 0.0, verts, 0.1),
+                                                 np.array([4]), 0.0, verts, verts, 0.1),
         "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),
         "team_step": lambda: team_step(x, x, x[::-1].copy(), np.zeros(4, dtype=np.int64), 1,
                                        obs, 0.5, np.zeros(4, dtype=np.int64), verts,

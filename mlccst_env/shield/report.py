@@ -31,12 +31,15 @@ code  status
 ====  ===============
 
 Per robot (:data:`INFO_KEYS`): ``shield_status``, ``shield_intervened`` (the team's command
-was changed beyond the speed limit), ``shield_fallback``, ``shield_unsafe`` (the call's state
-already broke a safety limit), ``shield_deviation`` (this robot's ``|u_i - u_hat_i|^2``),
+was changed beyond the speed limit), ``shield_corrected`` (this robot's was),
+``shield_fallback``, ``shield_unsafe`` (the call's state already broke a safety limit),
+``shield_deviation`` (this robot's ``|u_i - u_hat_i|^2``),
 ``shield_spans_team``, ``shield_spans_subgroup`` (this robot's subgroup), ``shield_backtracks``,
 ``shield_num_edges`` (enforced tree edges), ``shield_num_broken_edges``. The team's
 (:data:`TEAM_INFO_KEYS`, the centralised Gymnasium view) has ``shield_deviation`` = the team
-mean and ``shield_spans_subgroups`` (every subgroup) instead of ``shield_spans_subgroup``.
+mean, ``shield_num_corrected`` (how many robots were corrected) instead of
+``shield_corrected`` and ``shield_spans_subgroups`` (every subgroup) instead of
+``shield_spans_subgroup``.
 :func:`neutral_info` gives the same keys with the values of "nothing filtered yet" (status -1,
 flags False, numbers 0) for ``reset()``.
 """
@@ -51,8 +54,9 @@ import numpy as np
 from .. import kernels as K
 from .speed import SpeedSet
 
-__all__ = ["FALLBACK_STATUSES", "INFO_KEYS", "NO_STATUS", "STATUSES", "STATUS_CODES",
-           "TEAM_INFO_KEYS", "ShieldReport", "make_report", "neutral_info", "status_name"]
+__all__ = ["CORRECTED_TOL", "FALLBACK_STATUSES", "INFO_KEYS", "NO_STATUS", "STATUSES",
+           "STATUS_CODES", "TEAM_INFO_KEYS", "ShieldReport", "make_report", "neutral_info",
+           "status_name"]
 
 STATUSES = ("optimal", "backtracked", "stopped", "held", "recovering", "relaxed", "zero",
             "unfiltered")
@@ -62,15 +66,21 @@ STATUS_CODES: dict[str, int] = {name: code for code, name in enumerate(STATUSES)
 #: ``shield_status`` before the first filter call of an episode (the reset infos)
 NO_STATUS = -1
 
+#: a robot counts as corrected when a component of its command changed by more than this (m/s)
+#: beyond what the speed limit alone does to it
+CORRECTED_TOL = 1e-6
+
 #: per-robot flat info keys and their neutral (reset) values
 _NEUTRAL: dict[str, bool | int | float] = {
-    "shield_status": NO_STATUS, "shield_intervened": False, "shield_fallback": False,
+    "shield_status": NO_STATUS, "shield_intervened": False, "shield_corrected": False,
+    "shield_fallback": False,
     "shield_unsafe": False, "shield_deviation": 0.0, "shield_spans_team": False,
     "shield_spans_subgroup": False, "shield_backtracks": 0, "shield_num_edges": 0,
     "shield_num_broken_edges": 0}
 INFO_KEYS: tuple[str, ...] = tuple(_NEUTRAL)
-TEAM_INFO_KEYS: tuple[str, ...] = tuple(
-    "shield_spans_subgroups" if k == "shield_spans_subgroup" else k for k in INFO_KEYS)
+_TEAM_NAMES = {"shield_spans_subgroup": "shield_spans_subgroups",
+               "shield_corrected": "shield_num_corrected"}
+TEAM_INFO_KEYS: tuple[str, ...] = tuple(_TEAM_NAMES.get(k, k) for k in INFO_KEYS)
 
 
 def status_name(code: int) -> str:
@@ -87,8 +97,10 @@ def status_name(code: int) -> str:
 def neutral_info(team: bool = False) -> dict:
     """The flat info keys (:data:`INFO_KEYS`, or :data:`TEAM_INFO_KEYS` with ``team``) with
     their reset values: status :data:`NO_STATUS`, flags False, numbers 0."""
-    return {k: _NEUTRAL["shield_spans_subgroup" if k == "shield_spans_subgroups" else k]
-            for k in (TEAM_INFO_KEYS if team else INFO_KEYS)}
+    if not team:
+        return dict(_NEUTRAL)
+    return {_TEAM_NAMES.get(k, k): 0 if k == "shield_corrected" else v
+            for k, v in _NEUTRAL.items()}
 
 
 @dataclass
@@ -101,7 +113,9 @@ class ShieldReport:
         restore them, so they get none.
     :ivar rows_total: rows of the unpruned problem; ``rows_kept``: rows handed to the solver.
     :ivar deviation: (1/N) sum_i |u_i - u_hat_i|^2; ``deviation_per_robot`` (N,).
-    :ivar intervened: u differs from what the speed limit alone makes of u_hat.
+    :ivar intervened: u differs from what the speed limit alone makes of u_hat (some robot's
+        command changed by more than 1e-6 m/s in a component); ``corrected`` (N,) bool says
+        whose.
     :ivar spans_team, spans_subgroups: the tree spans the team / each subgroup (M,).
     :ivar message: why a fallback was taken or what was already unsafe (empty when optimal).
     :ivar unsafe_pairs: robot pairs (P, 2) already closer than r_safe at the call's state;
@@ -119,6 +133,7 @@ class ShieldReport:
     deviation: float
     deviation_per_robot: np.ndarray
     intervened: bool
+    corrected: np.ndarray
     spans_team: bool
     spans_subgroups: np.ndarray
     num_candidates: int
@@ -156,6 +171,8 @@ class ShieldReport:
         out: dict[str, bool | int | float] = {
             "shield_status": self.status_code,
             "shield_intervened": bool(self.intervened),
+            **({"shield_num_corrected": int(np.count_nonzero(self.corrected))} if robot is None
+               else {"shield_corrected": bool(self.corrected[robot])}),
             "shield_fallback": self.fallback,
             "shield_unsafe": self.unsafe,
             "shield_deviation": float(self.deviation) if robot is None
@@ -180,12 +197,12 @@ class ShieldReport:
         back, n_e, n_b = int(self.backtracks), len(self.edges), len(self.broken_edges)
         sub = self.spans_subgroups.tolist()
         return [{"shield_status": status, "shield_intervened": intervened,
-                 "shield_fallback": fallback, "shield_unsafe": unsafe,
+                 "shield_corrected": c, "shield_fallback": fallback, "shield_unsafe": unsafe,
                  "shield_deviation": d, "shield_spans_team": spans,
                  "shield_spans_subgroup": sub[g], "shield_backtracks": back,
                  "shield_num_edges": n_e, "shield_num_broken_edges": n_b}
-                for d, g in zip(self.deviation_per_robot.tolist(), groups.tolist(),
-                                strict=True)]
+                for d, c, g in zip(self.deviation_per_robot.tolist(), self.corrected.tolist(),
+                                   groups.tolist(), strict=True)]
 
 
 def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree: np.ndarray,
@@ -200,9 +217,10 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
     sizes = counts.get("sizes")
     if sizes is None:
         sizes = np.bincount(groups, minlength=int(groups.max()) + 1)
-    box, _, normals, offset = speed._kernel_args
-    dev, mean, change, spans_sub = K.report_figures(u, u_hat, tree, groups, sizes, box,
+    box, verts, normals, offset = speed._kernel_args
+    dev, mean, change, spans_sub = K.report_figures(u, u_hat, tree, groups, sizes, box, verts,
                                                     normals, offset)
+    corrected = (change > CORRECTED_TOL) & (status != "unfiltered")
     unsafe = counts.get("unsafe")
     extra = {} if unsafe is None or not unsafe.unsafe else {
         "unsafe_pairs": unsafe.pairs.copy(), "unsafe_obstacle": unsafe.obstacle_robots,
@@ -212,7 +230,7 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
         rows_total=int(counts.get("rows_total", 0)), rows_kept=int(counts.get("rows_kept", 0)),
         row_counts=dict(counts.get("row_counts", {})),
         deviation=mean, deviation_per_robot=dev,
-        intervened=bool(change > 1e-6) and status != "unfiltered",
+        intervened=bool(corrected.any()), corrected=corrected,
         spans_team=bool(len(tree) == len(u) - 1), spans_subgroups=spans_sub,
         num_candidates=int(counts.get("num_candidates", 0)),
         num_penalised=int(counts.get("num_penalised", 0)),

@@ -115,6 +115,7 @@ def make_parallel_env(config: TrainConfig, index: int = 0, render_mode: str | No
 
     env = parallel_env(**config.env_kwargs(), render_mode=render_mode)
     env = MLCCSTShield(env, method=config.shield, correction_penalty=config.correction_penalty,
+                       intervention_penalty=config.intervention_penalty,
                        **config.shield_kwargs())
     return StepRecorder(env, index=index)
 

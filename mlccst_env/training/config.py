@@ -42,6 +42,8 @@ class TrainConfig(V.ConfigMixin):
         the rollout buffer, with its log-probability recomputed). See ``docs/training.md``.
     :param correction_penalty: weight c of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
         on each robot's own correction (0 = off).
+    :param intervention_penalty: weight b of the reward term ``-b`` on each step the shield
+        corrected the robot's own command (0 = off; :class:`~mlccst_env.wrappers.MLCCSTShield`).
     :param disconnect_penalty: the env's penalty when the LOS graph is disconnected.
     :param params: world-limit overrides (given to the env) and shield knobs (given to the
         shield) in one mapping, as for :class:`~mlccst_env.experiments.RolloutConfig`.
@@ -82,6 +84,7 @@ class TrainConfig(V.ConfigMixin):
     shield: str = "mlccst"
     learn_from: str = "nominal"
     correction_penalty: float = 0.0
+    intervention_penalty: float = 0.0
     disconnect_penalty: float = 0.0
     params: dict = field(default_factory=dict)
     timesteps: int = 200_000
@@ -130,8 +133,8 @@ class TrainConfig(V.ConfigMixin):
             V.integer("", name, getattr(self, name), low=low)
         V.integer("", "seed", self.seed, low=0)
         V.boolean("", "progress", self.progress)
-        for name in ("correction_penalty", "disconnect_penalty", "learning_rate", "ent_coef",
-                     "vf_coef", "max_grad_norm"):
+        for name in ("correction_penalty", "intervention_penalty", "disconnect_penalty",
+                     "learning_rate", "ent_coef", "vf_coef", "max_grad_norm"):
             V.number("", name, getattr(self, name), low=0.0)
         for name in ("gamma", "gae_lambda", "clip_range"):
             V.number("", name, getattr(self, name), low=0.0, high=1.0, low_open=True)

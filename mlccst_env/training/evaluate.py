@@ -19,18 +19,23 @@ __all__ = ["COMPARE_KEYS", "evaluate", "format_table", "scripted_return"]
 
 #: aggregates of ``run_rollout`` compared (lower is better except lambda2)
 COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "disconnected_steps",
-                "collision_steps", "fallbacks", "mean_perturbation", "min_lambda2")
+                "collision_steps", "fallbacks", "intervened_steps", "mean_perturbation",
+                "min_lambda2")
 
 
 def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
              shield: str | None = None, out_dir: str | Path | None = None,
-             animation: bool = True, progress: bool = True, overwrite: bool = False) -> dict:
+             animation: bool = True, progress: bool = True, overwrite: bool = False,
+             num_robots: int | None = None) -> dict:
     """Roll out the trained model and the scripted policy on ``seeds``; return the comparison.
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
     :param seeds: start-state seeds (default 100-102: not the training seeds 0, 1, ...).
     :param steps: episode length (default: the training ``max_cycles``).
     :param shield: shield method (default: the training one).
+    :param num_robots: team size (default: the training one). The policy is shared by all
+        robots and its observation does not depend on N, so a model trained at N = 8 drives a
+        team of 16 as is (``docs/training.md`` reports how it transfers).
     :param out_dir: where the rollouts go (``trained_seed<S>/``, ``scripted_seed<S>/``,
         ``eval_summary.json``); ``None`` writes nothing.
     :param animation: write ``rollout.gif`` for the first seed of each policy.
@@ -44,7 +49,7 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     model_path = path / FINAL_MODEL if path.is_dir() else path
     config = TrainConfig.from_dict(load_summary(path)["config"])
     method = shield or config.shield
-    base = RolloutConfig(scenario=config.scenario, num_robots=config.num_robots,
+    base = RolloutConfig(scenario=config.scenario, num_robots=num_robots or config.num_robots,
                          method=method, dynamics=config.dynamics,
                          steps=int(steps or config.max_cycles), params=dict(config.params))
     policies = {"trained": TrainedPolicy(model_path), "scripted": None}

@@ -70,6 +70,10 @@ class MLCCSTShield(BaseParallelWrapper):
     :param method: ``"mlccst"``, ``"fixed"``, ``"mccst"`` or ``"none"``.
     :param correction_penalty: weight c >= 0 of the reward term ``-c |u_i - u_hat_i|^2 / u_max^2``
         on each robot's own correction; 0 (off) by default.
+    :param intervention_penalty: weight b >= 0 of the reward term ``-b`` on each step the
+        filter corrected this robot's command (``shield_corrected``: changed beyond what the
+        speed limit alone does); 0 (off) by default. Unlike the quadratic term it does not
+        vanish for small corrections, which is what the intervention rate counts.
     :param params: :class:`~mlccst_env.shield.ShieldParams` fields (the filter's knobs, e.g.
         ``solver="osqp"``, ``gamma=5``). The world limits (``r_comm``, ``dt``, ...) come from
         the env, so that the env and the filter agree; naming one here is an error.
@@ -85,7 +89,8 @@ class MLCCSTShield(BaseParallelWrapper):
     ``last_applied`` the (N, 2) velocities in m/s (nominal and applied).
     """
 
-    def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0, **params):
+    def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0,
+                 intervention_penalty: float = 0.0, **params):
         super().__init__(env)
         base = env.unwrapped
         clash = sorted(set(params) & set(LIMIT_NAMES))
@@ -94,9 +99,13 @@ class MLCCSTShield(BaseParallelWrapper):
                 f"{clash} are world limits, not shield parameters; pass them to the env as "
                 f"params={{...}} so the env and the filter agree"
             )
-        if not (np.isfinite(correction_penalty) and correction_penalty >= 0):
-            raise ConfigError(f"correction_penalty must be >= 0, got {correction_penalty!r}")
+        for name, value in (("correction_penalty", correction_penalty),
+                            ("intervention_penalty", intervention_penalty)):
+            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
+                    or not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
         self.correction_penalty = float(correction_penalty)
+        self.intervention_penalty = float(intervention_penalty)
         self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method,
                                                  dynamics=base.dynamics_name, **params)
         self.method = method
@@ -160,10 +169,11 @@ class MLCCSTShield(BaseParallelWrapper):
             info = infos.get(a)
             if info is not None:
                 info.update(extra)
-        if self.correction_penalty:
-            scale = self.correction_penalty / self.limits.u_max**2
-            for a, d in zip(agents, rep.deviation_per_robot.tolist(), strict=True):
+        if self.correction_penalty or self.intervention_penalty:
+            cost = (self.correction_penalty / self.limits.u_max**2) * rep.deviation_per_robot \
+                + self.intervention_penalty * rep.corrected
+            for a, c in zip(agents, cost.tolist(), strict=True):
                 if a in rew:
-                    rew[a] -= scale * d
+                    rew[a] -= c
         self.stats.add(rep, collided, disconnected)
         return obs, rew, term, trunc, infos
