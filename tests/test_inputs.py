@@ -96,6 +96,8 @@ def test_latin1_file_is_named_not_a_traceback(tmp_path, capsys):
     ("workspace = [[-1.0, -1.0], [1.0, 1.0]]", "workspace = [[-1e300, -1.0], [1.0, 1.0]]",
      "beyond"),
     ("[[subgroups]]", "[params]\nr_wall = 1.5\n[[subgroups]]", "shrunk by r_wall=1.5 m is empty"),
+    ("count = 3", "count = true", r"subgroups\[0\].count must be an int >= 1, got True"),
+    ("count = 3", "count = 0", r"subgroups\[0\].count must be an int >= 1, got 0"),
 ])
 def test_scenario_files_that_cannot_run_are_refused(tmp_path, capsys, old, new, words):
     path = toml(tmp_path, old=old, new=new)
@@ -196,3 +198,42 @@ def test_a_valid_penalty_gives_finite_rewards():
 def test_every_error_here_is_an_mlccst_error():
     for exc in (ConfigError, ScenarioError):
         assert issubclass(exc, MLCCSTError)
+
+
+# --- the rest of the reliability review's items 5-6 (issue 13) ---------------------------
+@pytest.mark.parametrize("knob, value, words", [
+    ("slack_weight", 0, "slack_weight must be a finite number > 0, got 0"),
+    ("slack_weight", -1.0, "slack_weight must be a finite number > 0, got -1.0"),
+    ("prune", "no", "prune must be true or false, got 'no'"),
+    ("gamma", float("nan"), "gamma must be a finite number"),
+])
+def test_bad_shield_knobs_are_refused(knob, value, words):
+    with pytest.raises(ConfigError, match=words):
+        MLCCSTShield(mlccst_env.parallel_env(num_robots=8), **{knob: value})
+
+
+@pytest.mark.parametrize("n", [0, 3])
+def test_too_few_robots_says_how_many_are_needed(n):
+    with pytest.raises(ScenarioError, match=f"num_robots must be an int >= 4 .*got {n}"):
+        mlccst_env.parallel_env(num_robots=n)
+
+
+def test_shielded_step_before_reset_or_after_the_end_is_refused_without_filtering():
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=1))
+    with pytest.raises(MLCCSTError, match=r"step\(\) called before reset\(\)"):
+        env.step({})
+    env.reset(seed=0)
+    actions = {a: np.zeros(2) for a in env.possible_agents}
+    env.step(actions)
+    steps = env.stats.steps
+    with pytest.raises(MLCCSTError, match="the episode is over"):
+        env.step(actions)
+    assert env.stats.steps == steps and env.last_report is not None  # the filter did not run
+
+
+def test_the_smallest_paper_team_runs_in_every_command(tmp_path):
+    """docs: N >= 4 for paper and scale (one robot per subgroup); N = 4 runs everywhere."""
+    assert main(["rollout", "--num-robots", "4", "--steps", "3", "--no-animation",
+                 "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert main(["scale", "--sizes", "4", "--trials", "1", "--steps", "3",
+                 "--methods", "mlccst", "--out", str(tmp_path / "s"), "--quiet"]) == 0

@@ -723,3 +723,59 @@ def test_a_signal_lost_in_a_finaliser_still_stops_the_rollout_and_the_sweep():
         assert err.value.signum == signal.SIGINT
     check_signals()  # outside handle_signals the flag is gone: nothing raised
     run_rollout(cfg, out_dir=None, progress=False)
+
+
+# --- item 3: a faulty solver inside a shielded rollout ---------------------------------------
+
+@pytest.mark.parametrize("fault", ["none", "bare-none", "short", "nan", "raise", "bare-array"])
+def test_faulty_solver_inside_env_step_falls_back_and_stays_safe(monkeypatch, fault):
+    """Every other solver call answers badly (None, a bare None, a short or NaN solution, an
+    exception, a bare array of the right length); env.step never raises, each bad answer that
+    was needed becomes a counted fallback, and the team stays collision-free and connected."""
+    import numpy as np
+
+    import mlccst_env
+    from mlccst_env.agents import TaskPolicy
+    from mlccst_env.shield.qp import backends
+    from mlccst_env.shield.qp.results import QPSolution
+    from mlccst_env.wrappers import MLCCSTShield
+
+    calls = {"n": 0}
+    real_backend, real_raw = backends._backend, backends._daqp_raw
+
+    def bad(n, good):
+        calls["n"] += 1
+        if calls["n"] % 2:
+            return good()
+        if fault == "none":
+            return QPSolution(None, "failed", "no result")
+        if fault == "bare-none":
+            return None
+        if fault == "raise":
+            raise RuntimeError("solver crashed")
+        x = np.full(n - 1 if fault == "short" else n, np.nan if fault == "nan" else 0.0)
+        return x if fault == "bare-array" else QPSolution(x, "solved")
+
+    monkeypatch.setattr(backends, "_backend", lambda P, q, *a: bad(
+        len(q), lambda: real_backend(P, q, *a)))
+    monkeypatch.setattr(backends, "_daqp_raw", lambda H, q, *a: bad(
+        len(q), lambda: real_raw(H, q, *a)))
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=120))
+    env.reset(seed=1)
+    base = env.unwrapped
+    policy = TaskPolicy(base.scenario, base.obs_layout)
+    statuses = []
+    while env.agents:
+        _, _, _, _, infos = env.step(base.velocity_to_action(policy.team_action(base.world)))
+        statuses.append(env.last_report.status)
+        c = base.world.connectivity()
+        assert c.connected and all(c.subgroup_connected)
+        assert c.min_robot_distance >= base.limits.r_safe - 1e-9
+        assert c.min_obstacle_distance >= base.limits.r_obs - 1e-9
+    assert calls["n"] > 10  # the solver was needed
+    fallbacks = sum(s in ("relaxed", "zero") for s in statuses)
+    assert env.stats.fallbacks == fallbacks
+    if fault == "bare-array":  # a right-length answer is used as a solution: no fallback
+        assert fallbacks == 0
+    else:
+        assert fallbacks > 0 and "zero" in statuses

@@ -11,6 +11,7 @@ from mlccst_env.shield.candidates import candidate_graph
 from mlccst_env.shield.motion import RobotState
 from mlccst_env.shield.rows import problem_rows
 from mlccst_env.shield.speed import SpeedSet
+from mlccst_env.world import WorldLimits
 from mlccst_env.shield.tree import select_tree
 from mlccst_env.shield.verify import check_state
 
@@ -99,9 +100,8 @@ def test_mccst_tree_may_cross_obstacles_but_mlccst_never_does():
 def test_infeasible_qp_falls_back_and_reports():
     # the nominal drives two robots apart; the range row cannot hold (edge already at the limit
     # and beyond after the margin): the filter must not raise, and it says what it did.
-    p = ShieldParams(r_comm=0.5)
     x = np.array([[0.0, 0.0], [0.4999999, 0.0], [-0.2, 0.9]])
-    filt = MLCCSTFilter(Obstacles.empty(), [0, 0, 0], p)
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0, 0], limits=WorldLimits(r_comm=0.5))
     u, rep = filt(x, np.array([[-0.2, 0.0], [0.2, 0.0], [0.0, 0.0]]))
     assert rep.status in ("optimal", "backtracked", "relaxed", "zero")
     assert np.all(np.isfinite(u))
@@ -144,7 +144,10 @@ def test_bad_configuration_is_refused():
     with pytest.raises(ConfigError, match="not installed"):
         MLCCSTFilter(Obstacles.empty(), [0, 1], solver="nosuchsolver")
     with pytest.raises(ConfigError, match="gamma \\* dt"):
-        ShieldParams(gamma=100.0, dt=0.033)
+        MLCCSTFilter(Obstacles.empty(), [0, 1], limits=WorldLimits(dt=0.033), gamma=100.0)
+    with pytest.warns(DeprecationWarning, match="world limits"), \
+            pytest.raises(ConfigError, match="gamma \\* dt"):
+        ShieldParams(gamma=100.0, dt=0.033)  # the 0.2 form still checks the pair
     with pytest.raises(ConfigError, match="speed_limit"):
         ShieldParams(speed_limit="disk")
 

@@ -184,6 +184,10 @@ def _guarded(solver: str, n: int, fn, *args) -> QPSolution:
             raise interrupt from None
         return QPSolution(None, FAILED, f"{solver} raised {type(exc).__name__}: "
                           f"{' '.join(str(exc).split())[:200]}")
+    if sol is None:  # qpsolvers' way of saying "no solution"
+        return QPSolution(None, FAILED, f"{solver} returned no result")
+    if not isinstance(sol, QPSolution):  # a bare solution vector
+        sol = QPSolution(sol, SOLVED)
     if sol.status != SOLVED:
         return sol
     x = sol.x
