@@ -11,9 +11,9 @@ from mlccst_env.shield.candidates import candidate_graph
 from mlccst_env.shield.motion import RobotState
 from mlccst_env.shield.rows import problem_rows
 from mlccst_env.shield.speed import SpeedSet
-from mlccst_env.world import WorldLimits
 from mlccst_env.shield.tree import select_tree
 from mlccst_env.shield.verify import check_state
+from mlccst_env.world import WorldLimits
 
 OBSTACLES = Obstacles.from_polygons([box([-0.2, -0.6], [0.0, 0.1]), box([0.3, 0.2], [0.5, 0.7])])
 WORKSPACE = np.array([[-1.2, -1.0], [1.2, 1.0]])
