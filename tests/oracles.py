@@ -615,3 +615,20 @@ def greedy_accept(cand: np.ndarray, pool: np.ndarray, need: int, min_dist: float
             if len(got) == need:
                 break
     return np.array(got, dtype=np.int64)
+
+
+def held_edge_features(x, edges, h, r_comm):
+    """The held-edge observation block (N, h, 4), one robot and one edge at a time."""
+    n = len(x)
+    out = np.zeros((n, h, 4), dtype=np.float32)
+    for i in range(n):
+        rows = []
+        for a, b in np.asarray(edges).reshape(-1, 2).tolist():
+            if i in (a, b):
+                j = b if a == i else a
+                d = x[j] - x[i]
+                rows.append((r_comm - float(np.hypot(*d)), j, d))
+        rows.sort(key=lambda r: (r[0], r[1]))
+        for k, (margin, _, d) in enumerate(rows[:h]):
+            out[i, k] = (d[0], d[1], margin, 1.0)
+    return out

@@ -246,3 +246,50 @@ def test_render_human_headless_does_not_crash():
     env.reset(seed=0)
     env.step({})
     env.close()
+
+
+def test_held_edge_block_matches_its_oracle():
+    import oracles as O
+
+    from mlccst_env.envs.observation import held_edge_features
+
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-1, 1, (9, 2))
+    star = np.array([[0, k] for k in range(1, 6)] + [[6, 7], [7, 8], [5, 8]])
+    for edges, h in ((star, 3), (star, 1), (star[:2], 4), (np.zeros((0, 2), int), 2)):
+        got = held_edge_features(x, edges, h, 0.6)
+        np.testing.assert_allclose(got, O.held_edge_features(x, edges, h, 0.6), atol=1e-6)
+    assert held_edge_features(x, None, 2, 0.6).shape == (9, 2, 4)
+    assert not held_edge_features(x, None, 2, 0.6).any()
+
+
+def test_held_edges_observe_the_tree_the_shield_kept():
+    from mlccst_env.wrappers import MLCCSTShield
+
+    plain = mlccst_env.parallel_env(num_robots=8, max_cycles=20)
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=20, held_edges=3))
+    base = env.unwrapped
+    layout = base.obs_layout
+    assert layout.dim == plain.unwrapped.obs_layout.dim + 12 == 64
+    assert env.observation_space("robot_0").shape == (64,)
+    obs, _ = env.reset(seed=2)
+    plain_obs, _ = plain.reset(seed=2)
+    assert not layout.split(obs["robot_0"])["held_edges"].any()  # no tree yet at reset
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        actions = {a: rng.uniform(-1, 1, 2).astype(np.float32) for a in env.agents}
+        obs, *_ = env.step(actions)
+        plain_obs, *_ = plain.step(actions)
+    edges, x = env.last_report.edges, base.world.positions
+    assert len(edges) == 7
+    for i, a in enumerate(env.possible_agents):
+        held = layout.split(obs[a])["held_edges"]
+        partners = {int(b if a_ == i else a_) for a_, b in edges.tolist() if i in (a_, b)}
+        assert int(held[:, 3].sum()) == min(3, len(partners))
+        for dx, dy, margin, _ in held[held[:, 3] == 1]:
+            assert margin == pytest.approx(base.limits.r_comm - np.hypot(dx, dy), abs=1e-6)
+            j = int(np.argmin(np.linalg.norm(x - (x[i] + [dx, dy]), axis=1)))
+            assert j in partners
+        assert np.all(np.diff(held[held[:, 3] == 1, 2]) >= 0)  # tightest first
+    low, high = env.observation_space("robot_0").low, env.observation_space("robot_0").high
+    assert all(np.all((o >= low) & (o <= high)) for o in obs.values())

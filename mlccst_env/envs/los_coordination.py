@@ -51,8 +51,8 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Observation Space
 
-    Per agent ``Box(low, high, (6 + M + 5K + 3K_o,), float32)``; 52 with the defaults
-    (M = 4, K = 6, K_o = 4). Relative vectors are ``other - own`` in metres, world frame.
+    Per agent ``Box(low, high, (6 + M + 5K + 3K_o + 4H,), float32)``; 52 with the defaults
+    (M = 4, K = 6, K_o = 4, H = 0). Relative vectors are ``other - own`` in metres, world frame.
 
     | index                  | size  | observation                                           |
     |------------------------|-------|-------------------------------------------------------|
@@ -63,6 +63,9 @@ class LOSCoordinationEnv(ParallelEnv):
     | 6+M:6+M+5K             | 5K    | K nearest robots, nearest first: dx, dy, valid,       |
     |                        |       | same_subgroup, los (flags 0/1; padding rows all 0)    |
     | 6+M+5K:6+M+5K+3K_o     | 3K_o  | K_o nearest obstacle boundary samples: dx, dy, valid  |
+    | 6+M+5K+3K_o: ... +4H   | 4H    | H tightest edges of the tree the shield held in the   |
+    |                        |       | last step: dx, dy, margin = r_comm - dist, valid      |
+    |                        |       | (zero without a shield and at reset; H = 0: absent)   |
 
     ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all
     vectors to the targets (2N), all vectors to the waypoints (2N), robots in index order.
@@ -105,7 +108,8 @@ class LOSCoordinationEnv(ParallelEnv):
     - ``max_cycles=1500``: episode length (``max_steps=`` is its deprecated alias).
     - ``action_scale="unit"``: ``[-1, 1]`` actions times ``u_max``; ``"velocity"``: m/s.
     - ``render_mode=None`` (``"human"``, ``"rgb_array"``).
-    - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o).
+    - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o), ``held_edges=0`` (H; 3 is what the
+      shipped policy uses, ``docs/training.md``).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -135,7 +139,8 @@ class LOSCoordinationEnv(ParallelEnv):
                  dynamics: str = "single_integrator", max_cycles: int | None = None,
                  render_mode: str | None = None, neighbours: int = 6, obstacle_points: int = 4,
                  params: dict | None = None, disconnect_penalty: float = 0.0,
-                 action_scale: str = "unit", max_steps: int | None = None):
+                 action_scale: str = "unit", max_steps: int | None = None,
+                 held_edges: int = 0):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -144,7 +149,8 @@ class LOSCoordinationEnv(ParallelEnv):
         V.integer("", "max_cycles", max_cycles, low=1)
         self.action_scale = A.check_action_scale(action_scale)
         V.number("", "disconnect_penalty", disconnect_penalty, low=0.0)
-        for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points)):
+        for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points),
+                       ("held_edges", held_edges)):
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
         if params is not None and not isinstance(params, dict):
@@ -164,7 +170,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self._group_list = [int(g) for g in self.scenario.groups]
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
-                                            int(obstacle_points))
+                                            int(obstacle_points), int(held_edges))
         bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
         ws = self.scenario.workspace
@@ -245,7 +251,7 @@ class LOSCoordinationEnv(ParallelEnv):
         return obs, infos
 
     def _observe(self, w: World) -> dict:
-        obs = self._obs = build_observations(w, self.obs_layout)
+        obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges)
         return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
 
     def _infos(self, w: World) -> dict:

@@ -1,6 +1,6 @@
 """Fixed-size per-robot observations, built for the whole team at once (one compiled call).
 
-Layout (``obs_dim = 6 + M + 5 K + 3 K_o``; the env's class docstring has the table):
+Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H``; the env's class docstring has the table):
 
 =====================  =====  ===========================================================
 slice                  size   content
@@ -12,9 +12,17 @@ slice                  size   content
 ``neighbours``         5 K    K nearest robots, nearest first, each (dx, dy, valid,
                               same_subgroup, los); padded rows are all zero
 ``obstacle_points``    3 K_o  K_o nearest obstacle boundary samples, each (dx, dy, valid)
+``held_edges``         4 H    the robot's H tightest edges of the tree the shield enforced
+                              in the step just taken, each (dx, dy, margin, valid) with
+                              ``margin = r_comm - |dx, dy|`` (m), smallest margin first;
+                              padded rows all zero (H = 0 by default: no block)
 =====================  =====  ===========================================================
 
-Relative vectors are ``other - own``.
+Relative vectors are ``other - own``. The held edges tell a policy which of its links the
+shield is keeping and how close each is to the range limit, i.e. where its command is about to
+be corrected; the partner of a stretched link is often not among the K nearest robots. They
+come from ``env.enforced_edges`` (set by :class:`~mlccst_env.wrappers.MLCCSTShield`; none
+without a shield and in the reset observation, where the block is all zero).
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ObservationLayout", "build_observations"]
+__all__ = ["ObservationLayout", "build_observations", "held_edge_features"]
 
 
 @dataclass(frozen=True)
@@ -33,20 +41,28 @@ class ObservationLayout:
     num_subgroups: int
     neighbours: int = 6
     obstacle_points: int = 4
+    held_edges: int = 0
+
+    @property
+    def base_dim(self) -> int:
+        """Size without the held-edge block (what the compiled observation kernel fills)."""
+        return 6 + self.num_subgroups + 5 * self.neighbours + 3 * self.obstacle_points
 
     @property
     def dim(self) -> int:
-        return 6 + self.num_subgroups + 5 * self.neighbours + 3 * self.obstacle_points
+        return self.base_dim + 4 * self.held_edges
 
     def _start(self, name: str) -> int:
         m, k = self.num_subgroups, self.neighbours
         return {"position": 0, "subgroup": 2, "target": 2 + m, "waypoint": 4 + m,
-                "neighbours": 6 + m, "obstacle_points": 6 + m + 5 * k}[name]
+                "neighbours": 6 + m, "obstacle_points": 6 + m + 5 * k,
+                "held_edges": self.base_dim}[name]
 
     def slice(self, name: str) -> slice:
         size = {"position": 2, "subgroup": self.num_subgroups, "target": 2, "waypoint": 2,
                 "neighbours": 5 * self.neighbours,
-                "obstacle_points": 3 * self.obstacle_points}[name]
+                "obstacle_points": 3 * self.obstacle_points,
+                "held_edges": 4 * self.held_edges}[name]
         s = self._start(name)
         return slice(s, s + size)
 
@@ -59,6 +75,7 @@ class ObservationLayout:
         out["neighbours"] = obs[..., self.slice("neighbours")].reshape(*lead, self.neighbours, 5)
         out["obstacle_points"] = obs[..., self.slice("obstacle_points")].reshape(
             *lead, self.obstacle_points, 3)
+        out["held_edges"] = obs[..., self.slice("held_edges")].reshape(*lead, self.held_edges, 4)
         return out
 
     def bounds(self, workspace: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -74,12 +91,48 @@ class ObservationLayout:
             low[nb + c], high[nb + c] = 0.0, 1.0
         op = np.arange(self.obstacle_points) * 3 + self._start("obstacle_points")
         low[op + 2], high[op + 2] = 0.0, 1.0
+        he = np.arange(self.held_edges) * 4 + self._start("held_edges")
+        low[he + 3], high[he + 3] = 0.0, 1.0
         return low.astype(np.float32), high.astype(np.float32)
 
 
-def build_observations(world, layout: ObservationLayout) -> np.ndarray:
+def build_observations(world, layout: ObservationLayout,
+                       edges: np.ndarray | None = None) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
     compiled call with the rest of the state's figures (:meth:`World.observe`,
     :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by
-    distance (ties by index), the LOS flag from the world's LOS edges."""
-    return world.observe(layout.neighbours, layout.obstacle_points)
+    distance (ties by index), the LOS flag from the world's LOS edges; then, when the layout
+    has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`)."""
+    obs = world.observe(layout.neighbours, layout.obstacle_points)
+    if not layout.held_edges:
+        return obs
+    held = held_edge_features(world.positions, edges, layout.held_edges, world.limits.r_comm)
+    return np.concatenate([obs, held.reshape(len(obs), -1)], axis=1)
+
+
+def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int,
+                       r_comm: float) -> np.ndarray:
+    """The held-edge block (N, h, 4) float32 (module docstring) of positions ``x`` (N, 2)
+    and tree ``edges`` (T, 2) (``None``: no tree, all zero): for each robot its h incident
+    edges with the smallest ``r_comm - |x_j - x_i|``, as ``(dx, dy, margin, 1)``, ties by
+    partner index. Vectorised over the edges (one sort), no Python loop."""
+    n = len(x)
+    out = np.zeros((n, h, 4), dtype=np.float32)
+    if edges is None or len(edges) == 0 or h == 0:
+        return out
+    e = np.asarray(edges, dtype=np.int64)
+    own = np.concatenate([e[:, 0], e[:, 1]])
+    other = np.concatenate([e[:, 1], e[:, 0]])
+    d = x[other] - x[own]
+    margin = r_comm - np.hypot(d[:, 0], d[:, 1])
+    order = np.lexsort((other, margin, own))  # by robot, then tightest first, then partner
+    own, d, margin = own[order], d[order], margin[order]
+    first = np.searchsorted(own, own)  # index of each robot's first entry
+    rank = np.arange(len(own)) - first
+    keep = rank < h
+    own, rank = own[keep], rank[keep]
+    out[own, rank, 0] = d[keep, 0]
+    out[own, rank, 1] = d[keep, 1]
+    out[own, rank, 2] = margin[keep]
+    out[own, rank, 3] = 1.0
+    return out

@@ -91,7 +91,9 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         order, and returns (N, 2) env actions (``los_coordination_v1``: ``[-1, 1]``, times
         u_max m/s; clipped to the action box by the env), like a trained SB3 policy or the
         package policies' ``predict``. Default: ``TaskPolicy(scenario)``. ``team_action``
-        (m/s) wins when both exist.
+        (m/s) wins when both exist. A policy's ``env_options`` dict (a
+        :class:`~mlccst_env.training.TrainedPolicy` trained with ``held_edges``) is passed to
+        the env, so it gets the observation it was trained on.
     :param out_dir: the run directory: ``metrics.csv``, ``summary.json``, ``run.json``,
         ``trajectory.npz`` (``config.save_trajectory``), ``rollout.gif`` / ``.mp4``
         (``config.animation``; skipped with a note without the ``viz`` extra),
@@ -126,7 +128,8 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
 
     limit_overrides, knobs = config.split_params()
     env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
-                       dynamics=config.dynamics, max_cycles=config.steps, params=limit_overrides)
+                       dynamics=config.dynamics, max_cycles=config.steps, params=limit_overrides,
+                       **getattr(policy, "env_options", {}))
     shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
     scenario, limits = base.scenario, base.limits

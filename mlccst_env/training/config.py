@@ -44,6 +44,9 @@ class TrainConfig(V.ConfigMixin):
         on each robot's own correction (0 = off).
     :param intervention_penalty: weight b of the reward term ``-b`` on each step the shield
         corrected the robot's own command (0 = off; :class:`~mlccst_env.wrappers.MLCCSTShield`).
+    :param held_edges: H, the observation's block of the robot's H tightest held tree edges
+        (``los_coordination`` ``held_edges``; 0 = the default 52-d observation, 3 for the
+        shipped policy). Stored with the run, so evaluation builds the same observation.
     :param disconnect_penalty: the env's penalty when the LOS graph is disconnected.
     :param params: world-limit overrides (given to the env) and shield knobs (given to the
         shield) in one mapping, as for :class:`~mlccst_env.experiments.RolloutConfig`.
@@ -85,6 +88,7 @@ class TrainConfig(V.ConfigMixin):
     learn_from: str = "nominal"
     correction_penalty: float = 0.0
     intervention_penalty: float = 0.0
+    held_edges: int = 0
     disconnect_penalty: float = 0.0
     params: dict = field(default_factory=dict)
     timesteps: int = 200_000
@@ -127,9 +131,9 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)
-        for name, low in (("max_cycles", 1), ("timesteps", 1), ("n_envs", 1), ("num_cpus", 0),
-                          ("torch_threads", 1), ("checkpoint_freq", 0), ("n_steps", 2),
-                          ("batch_size", 2), ("n_epochs", 1)):
+        for name, low in (("max_cycles", 1), ("held_edges", 0), ("timesteps", 1), ("n_envs", 1),
+                          ("num_cpus", 0), ("torch_threads", 1), ("checkpoint_freq", 0),
+                          ("n_steps", 2), ("batch_size", 2), ("n_epochs", 1)):
             V.integer("", name, getattr(self, name), low=low)
         V.integer("", "seed", self.seed, low=0)
         V.boolean("", "progress", self.progress)
@@ -148,7 +152,13 @@ class TrainConfig(V.ConfigMixin):
         limits, _ = split_params(self.params)
         return {"scenario": self.scenario, "num_robots": self.num_robots,
                 "dynamics": self.dynamics, "max_cycles": self.max_cycles,
-                "params": limits, "disconnect_penalty": self.disconnect_penalty}
+                "params": limits, "disconnect_penalty": self.disconnect_penalty,
+                **self.observation_options()}
+
+    def observation_options(self) -> dict[str, Any]:
+        """The env's observation options this run's policy needs (empty: the defaults);
+        :class:`~mlccst_env.training.TrainedPolicy` carries them as ``env_options``."""
+        return {"held_edges": self.held_edges} if self.held_edges else {}
 
     def shield_kwargs(self) -> dict[str, Any]:
         """The shield's knobs among ``params`` (for :class:`~mlccst_env.wrappers.MLCCSTShield`)."""

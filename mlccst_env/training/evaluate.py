@@ -52,7 +52,8 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     base = RolloutConfig(scenario=config.scenario, num_robots=num_robots or config.num_robots,
                          method=method, dynamics=config.dynamics,
                          steps=int(steps or config.max_cycles), params=dict(config.params))
-    policies = {"trained": TrainedPolicy(model_path), "scripted": None}
+    policies = {"trained": TrainedPolicy(model_path, env_options=config.observation_options()),
+                "scripted": None}
     out = Path(out_dir) if out_dir is not None else None
     per_seed = []
     for k, seed in enumerate(seeds):

@@ -209,9 +209,13 @@ class TrainedPolicy:
     still evaluate.
 
     :param model: an SB3 model, or the path of a saved one.
+    :param env_options: the env's observation options the model was trained with (e.g.
+        ``{"held_edges": 3}``; :meth:`TrainConfig.observation_options`).
+        :func:`~mlccst_env.experiments.run_rollout` builds its env with them.
     """
 
-    def __init__(self, model):
+    def __init__(self, model, env_options: dict | None = None):
+        self.env_options = dict(env_options or {})
         if isinstance(model, (str, Path)):
             sb3 = require("stable_baselines3", "train")
             path = Path(model)
@@ -242,21 +246,25 @@ class TrainedPolicy:
         return self._unit(act), state
 
 
-def load_trained(path: str | Path, shield: str | None = None, render_mode: str | None = None):
+def load_trained(path: str | Path, shield: str | None = None, render_mode: str | None = None,
+                 num_robots: int | None = None):
     """``(policy, env)``: a :class:`TrainedPolicy` and a fresh shielded env like its training env.
 
     :param path: run directory (uses ``final_model.zip``) or a model file inside it.
     :param shield: override the shield method (default: the one it was trained with).
+    :param num_robots: another team size (the shared policy's observation does not depend on N).
     """
     p = Path(path)
     model_path = p / FINAL_MODEL if p.is_dir() else p
     config = TrainConfig.from_dict(load_summary(p)["config"])
     if shield is not None:
         config = config.replace(shield=shield)
+    if num_robots is not None:
+        config = config.replace(num_robots=num_robots)
     if not model_path.exists():
         raise InputError(f"no saved model at {model_path}")
     env = make_parallel_env(config, render_mode=render_mode).shield
-    return TrainedPolicy(model_path), env
+    return TrainedPolicy(model_path, env_options=config.observation_options()), env
 
 
 def check_model_matches(policy: TrainedPolicy, env) -> None:
