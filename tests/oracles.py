@@ -617,7 +617,7 @@ def greedy_accept(cand: np.ndarray, pool: np.ndarray, need: int, min_dist: float
     return np.array(got, dtype=np.int64)
 
 
-def held_edge_features(x, edges, h, r_comm):
+def held_edge_features(x, edges, h, r_comm, step=1.0):
     """The held-edge observation block (N, h, 4), one robot and one edge at a time."""
     n = len(x)
     out = np.zeros((n, h, 4), dtype=np.float32)
@@ -630,5 +630,5 @@ def held_edge_features(x, edges, h, r_comm):
                 rows.append((r_comm - float(np.hypot(*d)), j, d))
         rows.sort(key=lambda r: (r[0], r[1]))
         for k, (margin, _, d) in enumerate(rows[:h]):
-            out[i, k] = (d[0], d[1], margin, 1.0)
+            out[i, k] = (d[0], d[1], min(max(margin / step, -10.0), 10.0), 1.0)
     return out

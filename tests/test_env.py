@@ -257,8 +257,11 @@ def test_held_edge_block_matches_its_oracle():
     x = rng.uniform(-1, 1, (9, 2))
     star = np.array([[0, k] for k in range(1, 6)] + [[6, 7], [7, 8], [5, 8]])
     for edges, h in ((star, 3), (star, 1), (star[:2], 4), (np.zeros((0, 2), int), 2)):
-        got = held_edge_features(x, edges, h, 0.6)
-        np.testing.assert_allclose(got, O.held_edge_features(x, edges, h, 0.6), atol=1e-6)
+        for step in (1.0, 0.05):  # 0.05: some margins beyond the +-10 clip
+            got = held_edge_features(x, edges, h, 0.6, step)
+            np.testing.assert_allclose(got, O.held_edge_features(x, edges, h, 0.6, step),
+                                       atol=1e-5)
+    assert np.abs(held_edge_features(x, star, 3, 0.6, 0.05)[..., 2]).max() == 10.0
     assert held_edge_features(x, None, 2, 0.6).shape == (9, 2, 4)
     assert not held_edge_features(x, None, 2, 0.6).any()
 
@@ -287,7 +290,9 @@ def test_held_edges_observe_the_tree_the_shield_kept():
         partners = {int(b if a_ == i else a_) for a_, b in edges.tolist() if i in (a_, b)}
         assert int(held[:, 3].sum()) == min(3, len(partners))
         for dx, dy, margin, _ in held[held[:, 3] == 1]:
-            assert margin == pytest.approx(base.limits.r_comm - np.hypot(dx, dy), abs=1e-6)
+            lim = base.limits
+            expect = np.clip((lim.r_comm - np.hypot(dx, dy)) / (lim.u_max * lim.dt), -10, 10)
+            assert margin == pytest.approx(expect, abs=1e-4)
             j = int(np.argmin(np.linalg.norm(x - (x[i] + [dx, dy]), axis=1)))
             assert j in partners
         assert np.all(np.diff(held[held[:, 3] == 1, 2]) >= 0)  # tightest first

@@ -85,6 +85,9 @@ def add_commands(sub) -> None:
                    help="comma-separated start-state seeds (default %(default)s)")
     p.add_argument("--steps", "--eval-steps", dest="steps", type=int, default=None,
                    help="episode length (default: the training max_cycles)")
+    p.add_argument("--num-robots", type=int, default=None,
+                   help="team size (default: the training one; the shared policy's "
+                        "observation does not depend on N)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default=None, help="output directory (default <run dir>/eval)")
@@ -140,9 +143,10 @@ def _eval(args) -> int:
     out = Path(args.out) if args.out else run_dir / "eval"
     res = evaluate(model, seeds=seeds, steps=args.steps, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
-                   progress=not args.no_progress, overwrite=args.overwrite)
-    print(f"{res['model']}: shield={res['method']}, seeds {res['seeds']}, "
-          f"{res['rollout_config']['steps']} steps, mean over seeds")
+                   progress=not args.no_progress, overwrite=args.overwrite,
+                   num_robots=args.num_robots)
+    print(f"{res['model']}: shield={res['method']}, N = {res['rollout_config']['num_robots']}, "
+          f"seeds {res['seeds']}, {res['rollout_config']['steps']} steps, mean over seeds")
     print(format_table(res))
     print(f"written to {out}")
     return 0

@@ -64,7 +64,8 @@ class LOSCoordinationEnv(ParallelEnv):
     |                        |       | same_subgroup, los (flags 0/1; padding rows all 0)    |
     | 6+M+5K:6+M+5K+3K_o     | 3K_o  | K_o nearest obstacle boundary samples: dx, dy, valid  |
     | 6+M+5K+3K_o: ... +4H   | 4H    | H tightest edges of the tree the shield held in the   |
-    |                        |       | last step: dx, dy, margin = r_comm - dist, valid      |
+    |                        |       | last step: dx, dy, margin = (r_comm - dist) / (u_max  |
+    |                        |       | dt) clipped to [-10, 10] (steps to the limit), valid  |
     |                        |       | (zero without a shield and at reset; H = 0: absent)   |
 
     ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all

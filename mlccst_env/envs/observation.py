@@ -14,13 +14,18 @@ slice                  size   content
 ``obstacle_points``    3 K_o  K_o nearest obstacle boundary samples, each (dx, dy, valid)
 ``held_edges``         4 H    the robot's H tightest edges of the tree the shield enforced
                               in the step just taken, each (dx, dy, margin, valid) with
-                              ``margin = r_comm - |dx, dy|`` (m), smallest margin first;
-                              padded rows all zero (H = 0 by default: no block)
+                              ``margin = (r_comm - |dx, dy|) / (u_max dt)`` clipped to
+                              [-10, 10]: full-speed steps to the range limit, smallest
+                              first; padded rows all zero (H = 0 by default: no block)
 =====================  =====  ===========================================================
 
 Relative vectors are ``other - own``. The held edges tell a policy which of its links the
 shield is keeping and how close each is to the range limit, i.e. where its command is about to
-be corrected; the partner of a stretched link is often not among the K nearest robots. They
+be corrected; the partner of a stretched link is often not among the K nearest robots. The
+margin is in steps, not metres, because what matters is millimetres: with gamma = 10 the
+range row lets an edge open at about gamma times its margin per second, so a full-speed
+command is corrected within 2 cm (3 steps) of the limit, and in metres that would be an
+input of 0.001-0.02 beside positions of order 1. They
 come from ``env.enforced_edges`` (set by :class:`~mlccst_env.wrappers.MLCCSTShield`; none
 without a shield and in the reset observation, where the block is all zero).
 """
@@ -92,6 +97,7 @@ class ObservationLayout:
         op = np.arange(self.obstacle_points) * 3 + self._start("obstacle_points")
         low[op + 2], high[op + 2] = 0.0, 1.0
         he = np.arange(self.held_edges) * 4 + self._start("held_edges")
+        low[he + 2], high[he + 2] = -10.0, 10.0  # margin in steps, clipped
         low[he + 3], high[he + 3] = 0.0, 1.0
         return low.astype(np.float32), high.astype(np.float32)
 
@@ -106,16 +112,19 @@ def build_observations(world, layout: ObservationLayout,
     obs = world.observe(layout.neighbours, layout.obstacle_points)
     if not layout.held_edges:
         return obs
-    held = held_edge_features(world.positions, edges, layout.held_edges, world.limits.r_comm)
+    lim = world.limits
+    held = held_edge_features(world.positions, edges, layout.held_edges, lim.r_comm,
+                              lim.u_max * lim.dt)
     return np.concatenate([obs, held.reshape(len(obs), -1)], axis=1)
 
 
-def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int,
-                       r_comm: float) -> np.ndarray:
+def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int, r_comm: float,
+                       step: float = 1.0) -> np.ndarray:
     """The held-edge block (N, h, 4) float32 (module docstring) of positions ``x`` (N, 2)
     and tree ``edges`` (T, 2) (``None``: no tree, all zero): for each robot its h incident
-    edges with the smallest ``r_comm - |x_j - x_i|``, as ``(dx, dy, margin, 1)``, ties by
-    partner index. Vectorised over the edges (one sort), no Python loop."""
+    edges with the smallest ``r_comm - |x_j - x_i|``, as ``(dx, dy, margin / step, 1)`` with
+    the margin in units of ``step`` (the env: u_max dt) clipped to [-10, 10], ties by partner
+    index. Vectorised over the edges (one sort), no Python loop."""
     n = len(x)
     out = np.zeros((n, h, 4), dtype=np.float32)
     if edges is None or len(edges) == 0 or h == 0:
@@ -133,6 +142,6 @@ def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int,
     own, rank = own[keep], rank[keep]
     out[own, rank, 0] = d[keep, 0]
     out[own, rank, 1] = d[keep, 1]
-    out[own, rank, 2] = margin[keep]
+    out[own, rank, 2] = np.clip(margin[keep] / step, -10.0, 10.0)
     out[own, rank, 3] = 1.0
     return out
