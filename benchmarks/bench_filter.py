@@ -217,9 +217,10 @@ def main(argv=None):
               f"{args.states} states; per N ~{args.calls} calls in {args.rounds} rounds, "
               f"budget {args.budget:g} s")
         for n in sizes:
-            sources[n] = cur.call("source_size", n=n)
+            # the size every tree builds (an older `scale` refuses N < 16): same states for all
+            sources[n] = max(t.call("source_size", n=n) for t in targets)
             if sources[n] != n:
-                print(f"N = {n}: `scale` refuses N = {n}; using the first {n} robots of "
+                print(f"N = {n}: a tree's `scale` refuses N = {n}; using the first {n} robots of "
                       f"N = {sources[n]} (its workspace, obstacles, targets)")
             path = str(Path(tmp) / f"states_{n}.npz")
             fp = cur.call("make_states", n=n, source_n=sources[n], settle=args.settle,
