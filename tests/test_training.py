@@ -4,6 +4,7 @@ determinism, safety during training, learning from the applied action, --eval.""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -195,6 +196,37 @@ def test_learn_from_sets_buffer_actions(learn_from):
         assert np.abs(buf.actions).max() > 1  # raw Gaussian samples, not the applied ones
 
 
+class PenaltyCheck(BaseCallback):
+    """The shields' penalty weights and the rewards' penalty part, per rollout."""
+
+    def __init__(self):
+        super().__init__()
+        self.weights = []
+
+    def _on_rollout_start(self) -> None:
+        sh = self.training_env.venv.shields()
+        self.weights.append((self.num_timesteps, sh[0].correction_penalty,
+                             sh[0].intervention_penalty))
+
+    def _on_step(self) -> bool:
+        return True
+
+
+def test_penalty_ramp_grows_both_weights_from_zero():
+    cfg = SMOKE.replace(timesteps=1024, n_steps=32, checkpoint_freq=0, correction_penalty=2.0,
+                        intervention_penalty=1.0, penalty_ramp=0.5)
+    check = PenaltyCheck()
+    train(cfg, callbacks=[check])
+    t, c, b = (np.array(v) for v in zip(*check.weights, strict=True))
+    np.testing.assert_allclose(b, np.minimum(t / 512, 1.0))
+    np.testing.assert_allclose(c, 2.0 * b)
+    assert b[0] == 0 and 0 < b[2] < 1 and b[-1] == 1.0  # 0, on the way, full
+    with pytest.raises(ConfigError, match="penalty_ramp"):
+        TrainConfig(penalty_ramp=1.5)
+    with pytest.raises(ConfigError, match="in this process"):
+        train(cfg.replace(n_envs=2, num_cpus=2, timesteps=256))
+
+
 # ---------------------------------------------------------------------------- CLI / config
 def test_eval_cli_compares_with_scripted(smoke, tmp_path, capsys):
     out, _, _ = smoke
@@ -307,3 +339,37 @@ def test_in_process_copies_step_exactly_as_supersuit():
         dones += int(r1[3].all())
     assert dones == 2
     assert len(fast.shields()) == 2
+
+
+# ---------------------------------------------------------------------------- shipped model
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "ppo_mlccst_n8"
+
+
+@pytest.mark.parametrize("n", [8, 16])
+def test_shipped_policy_is_safe_and_moves_robots_to_their_targets(n):
+    """models/ppo_mlccst_n8 (trained with the mlccst shield at N = 8) under the shield on a
+    seed it never trained on, at its own team size and at twice it: no collision, no LOS
+    disconnection, no fallback, and the team's task distance falls."""
+    policy, env = load_trained(SHIPPED, num_robots=n)
+    assert policy.env_options == TrainConfig.from_dict(
+        json.loads((SHIPPED / "train_summary.json").read_text())["config"]
+    ).observation_options()
+    obs, _ = env.reset(seed=123)
+    world = env.unwrapped.world
+    start = world.task_distance()
+    limits = env.unwrapped.limits
+    for _ in range(150):
+        obs, _, _, _, infos = env.step(policy.predict(obs)[0])
+        c = world.connectivity()
+        assert c.connected and all(c.subgroup_connected)
+        assert c.min_robot_distance >= limits.r_safe - 1e-9
+        assert c.min_obstacle_distance >= limits.r_obs - 1e-9
+    assert env.stats.fallbacks == 0 and env.stats.collisions == 0
+    assert world.task_distance() < 0.8 * start
+
+
+def test_shipped_model_is_small_and_documented():
+    files = {p.name for p in SHIPPED.iterdir()}
+    assert {"final_model.zip", "train_summary.json", "README.md"} <= files
+    assert sum(p.stat().st_size for p in SHIPPED.rglob("*") if p.is_file()) < 2_000_000
+    assert "python train.py" in (SHIPPED / "README.md").read_text()

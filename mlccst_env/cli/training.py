@@ -48,6 +48,10 @@ def add_commands(sub) -> None:
                      default=_DEFAULT.intervention_penalty,
                      help="reward -b on each step the shield corrected the robot (default 0)")
     env.add_argument("--disconnect-penalty", type=float, default=_DEFAULT.disconnect_penalty)
+    env.add_argument("--penalty-ramp", type=float, default=_DEFAULT.penalty_ramp,
+                     metavar="FRACTION",
+                     help="grow both penalties from 0 over this fraction of the timesteps "
+                          "(default 0: full weight from the start)")
     env.add_argument("--held-edges", type=int, default=_DEFAULT.held_edges, metavar="H",
                      help="observe the robot's H tightest held tree edges (dx, dy, range "
                           "margin); default 0 (the 52-d observation)")
@@ -112,6 +116,7 @@ def _train(args) -> int:
         shield=args.shield, learn_from=args.learn_from,
         correction_penalty=args.correction_penalty,
         intervention_penalty=args.intervention_penalty, held_edges=args.held_edges,
+        penalty_ramp=args.penalty_ramp,
         disconnect_penalty=args.disconnect_penalty, timesteps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, num_cpus=args.num_cpus, torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq, n_steps=args.n_steps, batch_size=args.batch_size,

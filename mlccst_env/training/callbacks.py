@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import require
 from ..experiments.workers import check_signals
 
-__all__ = ["LearnFromApplied", "ProgressBar", "TrainingRecorder"]
+__all__ = ["LearnFromApplied", "PenaltyRamp", "ProgressBar", "TrainingRecorder"]
 
 if TYPE_CHECKING:  # pragma: no cover
     from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
@@ -148,6 +148,40 @@ class LearnFromApplied(_BaseCallback):
             policy = cast("ActorCriticPolicy", self.model.policy)
             _, log_prob, _ = policy.evaluate_actions(self.locals["obs_tensor"], act)
         self.locals["log_probs"].copy_(log_prob.reshape(self.locals["log_probs"].shape))
+        return True
+
+
+class PenaltyRamp(_BaseCallback):
+    """Grow the shields' reward penalties linearly from 0 to their configured values over the
+    first ``ramp`` timesteps, set at the start of every rollout (so one rollout has one
+    weight). A policy that is charged for every correction from the first step learns that
+    standing still is cheapest (measured: ``docs/training.md``); one that first learns to
+    reach its target and is then charged learns to stop pushing against the shield.
+
+    :param shields: the :class:`~mlccst_env.wrappers.MLCCSTShield` of every copy
+        (in-process copies only). :param correction, intervention: the final weights.
+    :param ramp: timesteps to reach them (> 0).
+    """
+
+    def __init__(self, shields: list, correction: float, intervention: float, ramp: int):
+        super().__init__()
+        self.shields, self.ramp = list(shields), max(int(ramp), 1)
+        self.correction, self.intervention = float(correction), float(intervention)
+        self.weight = 0.0
+
+    def _set(self) -> None:
+        self.weight = min(1.0, self.num_timesteps / self.ramp)
+        for s in self.shields:
+            s.correction_penalty = self.weight * self.correction
+            s.intervention_penalty = self.weight * self.intervention
+
+    def _on_training_start(self) -> None:
+        self._set()
+
+    def _on_rollout_start(self) -> None:
+        self._set()
+
+    def _on_step(self) -> bool:
         return True
 
 

@@ -44,6 +44,8 @@ class TrainConfig(V.ConfigMixin):
         on each robot's own correction (0 = off).
     :param intervention_penalty: weight b of the reward term ``-b`` on each step the shield
         corrected the robot's own command (0 = off; :class:`~mlccst_env.wrappers.MLCCSTShield`).
+    :param penalty_ramp: fraction of ``timesteps`` over which both penalties grow linearly
+        from 0 to their values (0 = full weight from the start); needs in-process copies.
     :param held_edges: H, the observation's block of the robot's H tightest held tree edges
         (``los_coordination`` ``held_edges``; 0 = the default 52-d observation, 3 for the
         shipped policy). Stored with the run, so evaluation builds the same observation.
@@ -89,6 +91,7 @@ class TrainConfig(V.ConfigMixin):
     correction_penalty: float = 0.0
     intervention_penalty: float = 0.0
     held_edges: int = 0
+    penalty_ramp: float = 0.0
     disconnect_penalty: float = 0.0
     params: dict = field(default_factory=dict)
     timesteps: int = 200_000
@@ -140,6 +143,7 @@ class TrainConfig(V.ConfigMixin):
         for name in ("correction_penalty", "intervention_penalty", "disconnect_penalty",
                      "learning_rate", "ent_coef", "vf_coef", "max_grad_norm"):
             V.number("", name, getattr(self, name), low=0.0)
+        V.number("", "penalty_ramp", self.penalty_ramp, low=0.0, high=1.0)
         for name in ("gamma", "gae_lambda", "clip_range"):
             V.number("", name, getattr(self, name), low=0.0, high=1.0, low_open=True)
         V.number("", "log_std_init", self.log_std_init)

@@ -76,7 +76,7 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from .callbacks import LearnFromApplied, ProgressBar, TrainingRecorder
+    from .callbacks import LearnFromApplied, PenaltyRamp, ProgressBar, TrainingRecorder
 
     th.set_num_threads(config.torch_threads)
     out = Path(out_dir) if out_dir is not None else None
@@ -92,6 +92,15 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     callbacks = [recorder]
     if config.learn_from == "applied":
         callbacks.insert(0, LearnFromApplied())
+    if config.penalty_ramp:
+        shields = vec.shields()
+        if shields is None:
+            env.close()
+            raise ConfigError("penalty_ramp needs the env copies in this process "
+                              "(num_cpus 0 or 1): it sets the shields' penalty weights")
+        callbacks.append(PenaltyRamp(shields, config.correction_penalty,
+                                     config.intervention_penalty,
+                                     int(config.penalty_ramp * config.timesteps)))
     if out is not None and config.checkpoint_freq:
         callbacks.append(CheckpointCallback(
             save_freq=max(config.checkpoint_freq // vec.num_envs, 1),
