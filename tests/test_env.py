@@ -298,3 +298,28 @@ def test_held_edges_observe_the_tree_the_shield_kept():
         assert np.all(np.diff(held[held[:, 3] == 1, 2]) >= 0)  # tightest first
     low, high = env.observation_space("robot_0").low, env.observation_space("robot_0").high
     assert all(np.all((o >= low) & (o <= high)) for o in obs.values())
+
+
+def test_correction_block_shows_the_shields_last_change_of_the_own_command():
+    from mlccst_env.agents import TaskPolicy
+    from mlccst_env.wrappers import MLCCSTShield
+
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=30, held_edges=2,
+                                               correction=True))
+    layout = env.unwrapped.obs_layout
+    assert layout.dim == 52 + 8 + 2 and layout.slice("correction") == slice(60, 62)
+    obs, _ = env.reset(seed=1)
+    assert not any(layout.split(o)["correction"].any() for o in obs.values())
+    u_max = env.unwrapped.limits.u_max
+    seen = False
+    base = env.unwrapped
+    policy = TaskPolicy(base.scenario, base.obs_layout)  # pushes into the shield often
+    for _ in range(25):
+        obs, *_ = env.step(base.velocity_to_action(policy.team_action(base.world)))
+        change = (env.last_applied - env.last_nominal) / u_max
+        got = np.stack([layout.split(obs[a])["correction"] for a in env.possible_agents])
+        np.testing.assert_allclose(got, change, atol=1e-6)
+        seen |= bool(env.last_report.corrected.any())
+    assert seen  # some step had a correction to show
+    with pytest.raises(ConfigError, match="correction"):
+        mlccst_env.parallel_env(num_robots=8, correction="yes")

@@ -48,6 +48,8 @@ def add_commands(sub) -> None:
                      default=_DEFAULT.intervention_penalty,
                      help="reward -b on each step the shield corrected the robot (default 0)")
     env.add_argument("--disconnect-penalty", type=float, default=_DEFAULT.disconnect_penalty)
+    env.add_argument("--observe-correction", action="store_true",
+                     help="observe the shield's last change of the robot's own command")
     env.add_argument("--penalty-ramp", type=float, default=_DEFAULT.penalty_ramp,
                      metavar="FRACTION",
                      help="grow both penalties from 0 over this fraction of the timesteps "
@@ -116,7 +118,7 @@ def _train(args) -> int:
         shield=args.shield, learn_from=args.learn_from,
         correction_penalty=args.correction_penalty,
         intervention_penalty=args.intervention_penalty, held_edges=args.held_edges,
-        penalty_ramp=args.penalty_ramp,
+        penalty_ramp=args.penalty_ramp, observe_correction=args.observe_correction,
         disconnect_penalty=args.disconnect_penalty, timesteps=args.timesteps, seed=args.seed,
         n_envs=args.n_envs, num_cpus=args.num_cpus, torch_threads=args.torch_threads,
         checkpoint_freq=args.checkpoint_freq, n_steps=args.n_steps, batch_size=args.batch_size,

@@ -67,6 +67,8 @@ class LOSCoordinationEnv(ParallelEnv):
     |                        |       | last step: dx, dy, margin = (r_comm - dist) / (u_max  |
     |                        |       | dt) clipped to [-10, 10] (steps to the limit), valid  |
     |                        |       | (zero without a shield and at reset; H = 0: absent)   |
+    | last 2 (correction)    | 2     | the shield's last change of the own command,          |
+    |                        |       | (u_i - u_hat_i) / u_max (``correction=True`` only)    |
 
     ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all
     vectors to the targets (2N), all vectors to the waypoints (2N), robots in index order.
@@ -109,8 +111,8 @@ class LOSCoordinationEnv(ParallelEnv):
     - ``max_cycles=1500``: episode length (``max_steps=`` is its deprecated alias).
     - ``action_scale="unit"``: ``[-1, 1]`` actions times ``u_max``; ``"velocity"``: m/s.
     - ``render_mode=None`` (``"human"``, ``"rgb_array"``).
-    - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o), ``held_edges=0`` (H; 3 is what the
-      shipped policy uses, ``docs/training.md``).
+    - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o), ``held_edges=0`` (H) and
+      ``correction=False``: the two shield-feedback blocks (``docs/training.md`` measures them).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -141,7 +143,7 @@ class LOSCoordinationEnv(ParallelEnv):
                  render_mode: str | None = None, neighbours: int = 6, obstacle_points: int = 4,
                  params: dict | None = None, disconnect_penalty: float = 0.0,
                  action_scale: str = "unit", max_steps: int | None = None,
-                 held_edges: int = 0):
+                 held_edges: int = 0, correction: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -154,6 +156,7 @@ class LOSCoordinationEnv(ParallelEnv):
                        ("held_edges", held_edges)):
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
+        V.boolean("", "correction", correction)
         if params is not None and not isinstance(params, dict):
             raise ConfigError(f"params must be a dict of world-limit overrides, got {params!r}")
         if dynamics not in DYNAMICS:
@@ -171,7 +174,8 @@ class LOSCoordinationEnv(ParallelEnv):
         self._group_list = [int(g) for g in self.scenario.groups]
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
-                                            int(obstacle_points), int(held_edges))
+                                            int(obstacle_points), int(held_edges),
+                                            bool(correction))
         bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
         ws = self.scenario.workspace
@@ -186,6 +190,7 @@ class LOSCoordinationEnv(ParallelEnv):
                               for a in self.possible_agents}
         self.world: World | None = None
         self.enforced_edges: np.ndarray | None = None
+        self.shield_correction: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
         self._renderer: Renderer | None = None
         self._obs: np.ndarray | None = None
@@ -244,6 +249,7 @@ class LOSCoordinationEnv(ParallelEnv):
         w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name)
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
+        self.shield_correction = None
         self._prev = w.target_distances()
         obs = self._observe(w)
         infos = self._infos(w)
@@ -252,7 +258,8 @@ class LOSCoordinationEnv(ParallelEnv):
         return obs, infos
 
     def _observe(self, w: World) -> dict:
-        obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges)
+        obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges,
+                                             self.shield_correction)
         return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
 
     def _infos(self, w: World) -> dict:

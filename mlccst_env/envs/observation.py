@@ -1,6 +1,7 @@
 """Fixed-size per-robot observations, built for the whole team at once (one compiled call).
 
-Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H``; the env's class docstring has the table):
+Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H + 2 C``; the env's class docstring has the
+table):
 
 =====================  =====  ===========================================================
 slice                  size   content
@@ -17,6 +18,9 @@ slice                  size   content
                               ``margin = (r_comm - |dx, dy|) / (u_max dt)`` clipped to
                               [-10, 10]: full-speed steps to the range limit, smallest
                               first; padded rows all zero (H = 0 by default: no block)
+``correction``         2 C    with ``correction=True`` (C = 1): the shield's change of this
+                              robot's command in the step just taken, ``(u_i - u_hat_i) /
+                              u_max`` (zero without a shield and at reset)
 =====================  =====  ===========================================================
 
 Relative vectors are ``other - own``. The held edges tell a policy which of its links the
@@ -47,6 +51,7 @@ class ObservationLayout:
     neighbours: int = 6
     obstacle_points: int = 4
     held_edges: int = 0
+    correction: bool = False
 
     @property
     def base_dim(self) -> int:
@@ -55,19 +60,20 @@ class ObservationLayout:
 
     @property
     def dim(self) -> int:
-        return self.base_dim + 4 * self.held_edges
+        return self.base_dim + 4 * self.held_edges + 2 * self.correction
 
     def _start(self, name: str) -> int:
         m, k = self.num_subgroups, self.neighbours
         return {"position": 0, "subgroup": 2, "target": 2 + m, "waypoint": 4 + m,
                 "neighbours": 6 + m, "obstacle_points": 6 + m + 5 * k,
-                "held_edges": self.base_dim}[name]
+                "held_edges": self.base_dim,
+                "correction": self.base_dim + 4 * self.held_edges}[name]
 
     def slice(self, name: str) -> slice:
         size = {"position": 2, "subgroup": self.num_subgroups, "target": 2, "waypoint": 2,
                 "neighbours": 5 * self.neighbours,
                 "obstacle_points": 3 * self.obstacle_points,
-                "held_edges": 4 * self.held_edges}[name]
+                "held_edges": 4 * self.held_edges, "correction": 2 * self.correction}[name]
         s = self._start(name)
         return slice(s, s + size)
 
@@ -81,6 +87,7 @@ class ObservationLayout:
         out["obstacle_points"] = obs[..., self.slice("obstacle_points")].reshape(
             *lead, self.obstacle_points, 3)
         out["held_edges"] = obs[..., self.slice("held_edges")].reshape(*lead, self.held_edges, 4)
+        out["correction"] = obs[..., self.slice("correction")]
         return out
 
     def bounds(self, workspace: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -99,23 +106,31 @@ class ObservationLayout:
         he = np.arange(self.held_edges) * 4 + self._start("held_edges")
         low[he + 2], high[he + 2] = -10.0, 10.0  # margin in steps, clipped
         low[he + 3], high[he + 3] = 0.0, 1.0
+        low[self.slice("correction")], high[self.slice("correction")] = -2.0, 2.0
         return low.astype(np.float32), high.astype(np.float32)
 
 
-def build_observations(world, layout: ObservationLayout,
-                       edges: np.ndarray | None = None) -> np.ndarray:
+def build_observations(world, layout: ObservationLayout, edges: np.ndarray | None = None,
+                       correction: np.ndarray | None = None) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
     compiled call with the rest of the state's figures (:meth:`World.observe`,
     :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by
     distance (ties by index), the LOS flag from the world's LOS edges; then, when the layout
-    has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`)."""
+    has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`) and the
+    shield's last ``correction`` (N, 2) m/s (``None``: zero)."""
     obs = world.observe(layout.neighbours, layout.obstacle_points)
-    if not layout.held_edges:
+    if not (layout.held_edges or layout.correction):
         return obs
     lim = world.limits
-    held = held_edge_features(world.positions, edges, layout.held_edges, lim.r_comm,
-                              lim.u_max * lim.dt)
-    return np.concatenate([obs, held.reshape(len(obs), -1)], axis=1)
+    parts = [obs]
+    if layout.held_edges:
+        held = held_edge_features(world.positions, edges, layout.held_edges, lim.r_comm,
+                                  lim.u_max * lim.dt)
+        parts.append(held.reshape(len(obs), -1))
+    if layout.correction:
+        parts.append(np.zeros((len(obs), 2), dtype=np.float32) if correction is None
+                     else (np.asarray(correction) / lim.u_max).astype(np.float32))
+    return np.concatenate(parts, axis=1)
 
 
 def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int, r_comm: float,

@@ -44,6 +44,8 @@ class TrainConfig(V.ConfigMixin):
         on each robot's own correction (0 = off).
     :param intervention_penalty: weight b of the reward term ``-b`` on each step the shield
         corrected the robot's own command (0 = off; :class:`~mlccst_env.wrappers.MLCCSTShield`).
+    :param observe_correction: the observation carries the shield's last change of the
+        robot's own command (``los_coordination`` ``correction=True``, 2 more inputs).
     :param penalty_ramp: fraction of ``timesteps`` over which both penalties grow linearly
         from 0 to their values (0 = full weight from the start); needs in-process copies.
     :param held_edges: H, the observation's block of the robot's H tightest held tree edges
@@ -92,6 +94,7 @@ class TrainConfig(V.ConfigMixin):
     intervention_penalty: float = 0.0
     held_edges: int = 0
     penalty_ramp: float = 0.0
+    observe_correction: bool = False
     disconnect_penalty: float = 0.0
     params: dict = field(default_factory=dict)
     timesteps: int = 200_000
@@ -140,6 +143,7 @@ class TrainConfig(V.ConfigMixin):
             V.integer("", name, getattr(self, name), low=low)
         V.integer("", "seed", self.seed, low=0)
         V.boolean("", "progress", self.progress)
+        V.boolean("", "observe_correction", self.observe_correction)
         for name in ("correction_penalty", "intervention_penalty", "disconnect_penalty",
                      "learning_rate", "ent_coef", "vf_coef", "max_grad_norm"):
             V.number("", name, getattr(self, name), low=0.0)
@@ -162,7 +166,12 @@ class TrainConfig(V.ConfigMixin):
     def observation_options(self) -> dict[str, Any]:
         """The env's observation options this run's policy needs (empty: the defaults);
         :class:`~mlccst_env.training.TrainedPolicy` carries them as ``env_options``."""
-        return {"held_edges": self.held_edges} if self.held_edges else {}
+        out: dict[str, Any] = {}
+        if self.held_edges:
+            out["held_edges"] = self.held_edges
+        if self.observe_correction:
+            out["correction"] = True
+        return out
 
     def shield_kwargs(self) -> dict[str, Any]:
         """The shield's knobs among ``params`` (for :class:`~mlccst_env.wrappers.MLCCSTShield`)."""
