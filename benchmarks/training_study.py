@@ -57,7 +57,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     runs = {}
     for item in args.runs:
-        label, _, path = item.partition("=")
+        label, _, path = item.rpartition("=")  # labels may hold "=", paths do not
         if not path:
             ap.error(f"expected LABEL=RUN_DIR, got {item!r}")
         runs[label] = Path(path)
