@@ -40,6 +40,7 @@ from pathlib import Path
 from .._version import __version__
 from ..errors import ConfigError
 from .records import OutputError, fsync_dir, read_json, write_json
+from .workers import pid_alive
 
 __all__ = ["MARKERS", "RUN_FILE", "OutState", "RunDirError", "Staging", "check_out",
            "inspect_out", "new_run_id", "recover", "resolve_out", "verify_run"]
@@ -114,16 +115,6 @@ def check_out(out: str | Path, kind: str, overwrite: bool) -> OutState:
     return st
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def _siblings(out: Path):
     """``(path, pid, suffix)`` of this out's staging (``.tmp``) and set-aside (``.old``) dirs."""
     prefix = f".{out.name}.mlccst-"
@@ -141,7 +132,7 @@ def recover(out: Path) -> None:
     """Undo what a killed run left beside ``out``: put a set-aside earlier run back (a crash
     between the two renames of the portable swap), remove dead processes' staging dirs."""
     for p, pid, suffix in sorted(_siblings(out), key=lambda s: s[2] != ".old"):
-        if _pid_alive(pid) and pid != os.getpid():
+        if pid_alive(pid) and pid != os.getpid():
             continue  # a run in progress
         if suffix == ".old" and (not out.exists() or not any(out.iterdir())):
             if out.exists():

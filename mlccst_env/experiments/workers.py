@@ -26,7 +26,7 @@ from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, suppress
 
 __all__ = ["Interrupted", "check_signals", "deferred_signals", "die_with_parent", "handle_signals",
-           "run_pool"]
+           "pid_alive", "run_pool"]
 
 _SIGNALS = tuple(getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n))
 _deferring = 0  # depth of deferred_signals() blocks (main thread only)
@@ -107,7 +107,8 @@ def handle_signals() -> Iterator[None]:
             signal.signal(s, h)
 
 
-def _alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Process ``pid`` exists (one we may not signal counts as alive)."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -132,11 +133,11 @@ def die_with_parent(parent_pid: int, use_prctl: bool = True, poll: float = 0.25)
             libc = ctypes.CDLL(None, use_errno=True)
             if libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0:
                 how = "prctl"
-    if not _alive(parent_pid) or (ppid == 1 and parent_pid != 1):
+    if not pid_alive(parent_pid) or (ppid == 1 and parent_pid != 1):
         os._exit(1)
     if how == "thread":
         def watch():
-            while os.getppid() == ppid and _alive(parent_pid):
+            while os.getppid() == ppid and pid_alive(parent_pid):
                 time.sleep(poll)
             os._exit(1)
 
