@@ -151,7 +151,8 @@ class MLCCSTShield(BaseParallelWrapper):
         u, rep = self.filter.filter_checked(world.positions, u_hat, world.headings)
         self.last_report, self.last_nominal = rep, u_hat
         base.enforced_edges = rep.edges if self.method != "none" else None
-        base.shield_correction = u - u_hat  # what an observation with correction=True shows
+        if base.obs_layout.correction:  # what an observation with correction=True shows
+            base.shield_correction = u - u_hat
         if self.env is base:  # nothing in between: the env applies the certified u exactly
             self.last_applied = u
             obs, rew, term, trunc, infos = base._step_array(u)
