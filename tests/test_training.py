@@ -375,3 +375,15 @@ def test_shipped_model_is_small_and_documented():
                and not p.relative_to(SHIPPED).parts[0].startswith("eval")]  # eval/: gitignored
     assert sum(p.stat().st_size for p in shipped) < 2_000_000
     assert "python train.py" in (SHIPPED / "README.md").read_text()
+
+
+def test_a_model_file_brings_its_runs_observation_and_a_mismatch_is_one_error(tmp_path):
+    from mlccst_env.experiments import RolloutConfig, run_rollout
+    from mlccst_env.training.ppo import TrainedPolicy as TP
+
+    policy = TP(SHIPPED / "final_model.zip")  # read from train_summary.json beside it
+    assert policy.env_options == {"held_edges": 3}
+    cfg = RolloutConfig(num_robots=8, steps=5, animation=False)
+    assert run_rollout(cfg, policy=policy, out_dir=None, progress=False).records
+    with pytest.raises(ConfigError, match=r"observes \(64,\) but the env gives \(52,\)"):
+        run_rollout(cfg, policy=TP(policy.model), out_dir=None, progress=False)

@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
+from ..errors import ConfigError
 from ..los_coordination_v1 import parallel_env
 from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
@@ -78,6 +79,21 @@ def _actions(policy, env, obs: dict, agents: list[str]) -> dict:
     return {a: act[i] for i, a in enumerate(agents)}
 
 
+def _check_policy_observation(policy, env) -> None:
+    """A learned policy whose observation size differs from the env's: one clear error."""
+    space = getattr(getattr(policy, "model", policy), "observation_space", None)
+    shape = getattr(space, "shape", None)
+    if hasattr(policy, "team_action") or shape is None:
+        return
+    want = env.observation_space(env.possible_agents[0]).shape
+    if tuple(shape) != tuple(want):
+        raise ConfigError(
+            f"the policy observes {tuple(shape)} but the env gives {tuple(want)}; a policy "
+            f"trained with observation options (held_edges, correction) carries them as "
+            f"env_options (TrainedPolicy(model, env_options=...), or load it from its run "
+            f"directory)")
+
+
 def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool = True,
                 overwrite: bool = False) -> RolloutResult:
     """Run one episode of ``config`` and (with ``out_dir``) write its files.
@@ -133,6 +149,7 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
     shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
     scenario, limits = base.scenario, base.limits
+    _check_policy_observation(policy, base)
     obs, _ = shield.reset(seed=config.seed)
     world = base.world
     if policy is None:

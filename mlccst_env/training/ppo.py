@@ -207,6 +207,15 @@ def load_summary(path: str | Path) -> dict:
     return json.loads((run / SUMMARY).read_text())
 
 
+def _run_observation_options(model_path: Path) -> dict:
+    """The observation options of the run a saved model belongs to ({} outside a run dir)."""
+    try:
+        summary = load_summary(model_path)
+    except (InputError, OSError, ValueError):
+        return {}
+    return TrainConfig.from_dict(summary["config"]).observation_options()
+
+
 class TrainedPolicy:
     """A trained PPO model with the package's policy call shape (like the scripted policies).
 
@@ -220,17 +229,20 @@ class TrainedPolicy:
     :param model: an SB3 model, or the path of a saved one.
     :param env_options: the env's observation options the model was trained with (e.g.
         ``{"held_edges": 3}``; :meth:`TrainConfig.observation_options`).
-        :func:`~mlccst_env.experiments.run_rollout` builds its env with them.
+        :func:`~mlccst_env.experiments.run_rollout` builds its env with them. Default: read
+        from the ``train_summary.json`` of the run the model file belongs to (none: ``{}``).
     """
 
     def __init__(self, model, env_options: dict | None = None):
-        self.env_options = dict(env_options or {})
         if isinstance(model, (str, Path)):
             sb3 = require("stable_baselines3", "train")
             path = Path(model)
             if not path.exists() and not path.with_suffix(".zip").exists():
                 raise InputError(f"no saved model at {path}")
+            if env_options is None:
+                env_options = _run_observation_options(path)
             model = sb3.PPO.load(str(path), device="cpu")
+        self.env_options = dict(env_options or {})
         self.model = model
         high = np.asarray(getattr(model.action_space, "high", 1.0), dtype=float)
         low = np.asarray(getattr(model.action_space, "low", -1.0), dtype=float)
