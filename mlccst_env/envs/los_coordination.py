@@ -250,8 +250,8 @@ class LOSCoordinationEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
         self.shield_correction = None
+        obs = self._observe(w)  # caches the target distances too
         self._prev = w.target_distances()
-        obs = self._observe(w)
         infos = self._infos(w)
         if self.render_mode == "human":
             self.render()
@@ -316,14 +316,16 @@ class LOSCoordinationEnv(ParallelEnv):
     def _step_array(self, u: np.ndarray):
         w = self._require_world("step()")
         w.step(u, checked=True)  # u comes from actions_to_array or the shield: validated
+        # first: one compiled call fills the observations and caches the LOS graph,
+        # connectivity and target distances the reward and infos read (World.observe)
+        obs = self._observe(w)
         d = w.target_distances()
         reward = (self._prev - d) / (self.limits.dt * self.limits.u_max)
         self._prev = d
-        c = w.connectivity()
         if self.disconnect_penalty:
+            c = w.connectivity()
             sub_ok = np.asarray(c.subgroup_connected)[w.groups]
             reward = reward - self.disconnect_penalty * ~(sub_ok & c.connected)
-        obs = self._observe(w)
         infos = self._infos(w)
         trunc = w.steps >= self.max_cycles
         agents = self.possible_agents
