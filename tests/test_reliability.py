@@ -707,8 +707,8 @@ class _SignalInFinaliser:
 
 
 @needs_proc
-@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")
-def test_a_signal_lost_in_a_finaliser_still_stops_the_rollout_and_the_sweep():
+@pytest.mark.filterwarnings("error::pytest.PytestUnraisableExceptionWarning")
+def test_a_signal_lost_in_a_finaliser_still_stops_the_rollout_and_the_sweep(capsys):
     from mlccst_env.experiments.workers import Interrupted, check_signals, handle_signals
 
     cfg = RolloutConfig(num_robots=6, steps=50, animation=False)
@@ -721,6 +721,7 @@ def test_a_signal_lost_in_a_finaliser_still_stops_the_rollout_and_the_sweep():
             with pytest.raises(Interrupted) as err:
                 run()
         assert err.value.signum == signal.SIGINT
+    assert "Exception ignored" not in capsys.readouterr().err  # no traceback for the user
     check_signals()  # outside handle_signals the flag is gone: nothing raised
     run_rollout(cfg, out_dir=None, progress=False)
 

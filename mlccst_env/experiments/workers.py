@@ -61,10 +61,11 @@ def check_signals() -> None:
     """Raise :class:`Interrupted` if a signal was handled but its exception got lost.
 
     Python runs a signal handler at the next bytecode of the main thread, wherever that is; when
-    it is a finaliser (``__del__`` of an object the garbage collector frees, e.g. llvmlite's
-    objects behind numba) the interpreter prints "Exception ignored in ..." and drops the
-    ``Interrupted``. Long loops (a rollout's steps, a sweep's trials) call this once per
-    iteration, so such a signal still stops the run at the next step. A no-op outside
+    it is a finaliser or a C callback (``__del__`` of an object the garbage collector frees,
+    llvmlite's object-cache callback while numba compiles) the interpreter drops the
+    ``Interrupted`` (and :func:`handle_signals` keeps it from printing "Exception ignored").
+    Long loops (a rollout's steps, a sweep's trials) call this once per iteration, so such a
+    signal still stops the run at the next step. A no-op outside
     :func:`handle_signals` and when no signal came."""
     if _fired is not None and not _deferring:
         raise Interrupted(_fired)
@@ -96,6 +97,13 @@ def handle_signals() -> Iterator[None]:
         return
     old = {s: signal.signal(s, _raise) for s in (signal.SIGINT, *_SIGNALS)
            if signal.getsignal(s) is not signal.SIG_IGN}
+    old_hook = sys.unraisablehook
+
+    def quiet(unraisable) -> None:  # our Interrupted dropped in a finaliser: check_signals
+        if not isinstance(unraisable.exc_value, Interrupted):  # raises it; no traceback
+            old_hook(unraisable)
+
+    sys.unraisablehook = quiet
     _handling += 1
     try:
         yield
@@ -103,6 +111,7 @@ def handle_signals() -> Iterator[None]:
         _handling -= 1
         if not _handling:
             _fired = None
+        sys.unraisablehook = old_hook
         for s, h in old.items():
             signal.signal(s, h)
 
