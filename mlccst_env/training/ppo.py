@@ -287,11 +287,3 @@ def load_trained(path: str | Path, shield: str | None = None, render_mode: str |
     env = make_parallel_env(config, render_mode=render_mode).shield
     return TrainedPolicy(model_path, env_options=config.observation_options()), env
 
-
-def check_model_matches(policy: TrainedPolicy, env) -> None:
-    """Raise :class:`ConfigError` when the model's spaces differ from the env's."""
-    agent = env.possible_agents[0]
-    obs = policy.model.observation_space
-    if obs.shape != env.observation_space(agent).shape:
-        raise ConfigError(f"model observations have shape {obs.shape}, the env's "
-                          f"{env.observation_space(agent).shape}")

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from .. import validation as V
 from ..errors import ConfigError
 from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
@@ -99,13 +100,10 @@ class MLCCSTShield(BaseParallelWrapper):
                 f"{clash} are world limits, not shield parameters; pass them to the env as "
                 f"params={{...}} so the env and the filter agree"
             )
-        for name, value in (("correction_penalty", correction_penalty),
-                            ("intervention_penalty", intervention_penalty)):
-            if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
-                    or not (np.isfinite(value) and value >= 0):
-                raise ConfigError(f"{name} must be a finite number >= 0, got {value!r}")
-        self.correction_penalty = float(correction_penalty)
-        self.intervention_penalty = float(intervention_penalty)
+        self.correction_penalty = V.number("", "correction_penalty", correction_penalty,
+                                           low=0.0)
+        self.intervention_penalty = V.number("", "intervention_penalty", intervention_penalty,
+                                             low=0.0)
         self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method,
                                                  dynamics=base.dynamics_name, **params)
         self.method = method
