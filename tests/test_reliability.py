@@ -777,6 +777,10 @@ def test_faulty_solver_inside_env_step_falls_back_and_stays_safe(monkeypatch, fa
     fallbacks = sum(s in ("relaxed", "zero") for s in statuses)
     assert env.stats.fallbacks == fallbacks
     if fault == "bare-array":  # a right-length answer is used as a solution: no fallback
-        assert fallbacks == 0
+        assert fallbacks == 0 and env.stats.solver_failures == 0
     else:
         assert fallbacks > 0 and "zero" in statuses
+        # counted as the solver's failures, not as infeasible problems
+        assert env.stats.solver_failures >= fallbacks
+        assert "infeasible" not in env.last_report.message or fault == "none"
+    assert infos["robot_0"]["shield_solver_failures"] == env.last_report.solver_failures

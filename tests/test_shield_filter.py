@@ -97,18 +97,61 @@ def test_mccst_tree_may_cross_obstacles_but_mlccst_never_does():
     assert len(rl.edges) == 0 and not rl.spans_team
 
 
-def test_infeasible_qp_falls_back_and_reports():
-    # the nominal drives two robots apart; the range row cannot hold (edge already at the limit
-    # and beyond after the margin): the filter must not raise, and it says what it did.
-    x = np.array([[0.0, 0.0], [0.4999999, 0.0], [-0.2, 0.9]])
-    filt = MLCCSTFilter(Obstacles.empty(), [0, 0, 0], limits=WorldLimits(r_comm=0.5))
-    u, rep = filt(x, np.array([[-0.2, 0.0], [0.2, 0.0], [0.0, 0.0]]))
-    assert rep.status in ("optimal", "backtracked", "relaxed", "zero")
-    assert np.all(np.isfinite(u))
-    # a degenerate problem: robots already overlapping (safety violated) still gets an answer
-    x2 = np.array([[0.0, 0.0], [0.01, 0.0], [0.3, 0.0]])
-    u2, rep2 = filt(x2, np.array([[0.2, 0.0], [-0.2, 0.0], [0.0, 0.0]]))
-    assert np.all(np.isfinite(u2)) and isinstance(rep2.status, str)
+def _hard_state(name):
+    """A state (found in a unicycle rollout of a built-in map, saved in tests/data) whose QP
+    as posed is infeasible: ``held`` (concave, seed 1, step 243) and ``relaxed`` (paper,
+    seed 2, step 1150, a packed cluster in a door)."""
+    from pathlib import Path
+
+    from mlccst_env.scenarios import load_scenario
+
+    d = np.load(Path(__file__).with_name("data") / "hard_states.npz")
+    sc = load_scenario(str(d[f"{name}_scenario"]))
+    return sc, d[f"{name}_x"], d[f"{name}_th"], d[f"{name}_u"]
+
+
+@pytest.mark.parametrize("tier", ["held", "relaxed"])
+def test_infeasible_qp_takes_its_tier_keeps_safety_hard_and_says_why(tier):
+    from mlccst_env.world import make_dynamics
+
+    sc, x, th, u_hat = _hard_state(tier)
+    filt = MLCCSTFilter.from_scenario(sc, method="mlccst", dynamics="unicycle")
+    u, rep = filt(x, u_hat, headings=th)
+    assert rep.status == tier
+    assert rep.message.startswith("QP infeasible") and rep.solver_failures == 0
+    assert rep.fallback == (tier == "relaxed")
+    # safety stays hard on these tiers: the next state's bodies keep every limit
+    dyn = make_dynamics("unicycle")
+    x1, th1 = dyn.step(x, th, u, sc.dt)
+    assert sc.check_positions(dyn.body_centers(x1, th1)) is None
+    # and the tree the report names is still LOS connected after the step
+    from mlccst_env.graph import is_connected, los_edges
+
+    bodies = dyn.body_centers(x1, th1)
+    e = los_edges(bodies, sc.obstacles, sc.limits.r_comm)
+    assert is_connected(len(bodies), e)
+
+
+def test_a_failing_solver_is_reported_as_a_failure_not_as_infeasible(monkeypatch):
+    from mlccst_env.shield.qp import backends
+
+    x = np.array([[0.0, 0.0], [0.48, 0.0]])
+    u_hat = np.array([[-0.2, 0.0], [0.2, 0.0]])  # pulls the only edge apart
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 0], limits=WorldLimits(r_comm=0.5))
+    _, ok = filt(x, u_hat)
+    assert ok.status == "optimal" and ok.solver_failures == 0 and ok.intervened
+
+    def crash(*args, **kwargs):
+        raise RuntimeError("backend crashed")
+
+    monkeypatch.setattr(backends, "_daqp_raw", crash)
+    monkeypatch.setattr(backends, "_backend", crash)
+    u, rep = filt(x, u_hat)
+    assert rep.status == "zero" and np.all(u == 0)
+    assert rep.solver_failures == 3  # as posed, held and relaxed: each tier's call failed
+    assert "QP solver failed (daqp raised RuntimeError: backend crashed)" in rep.message
+    assert "infeasible" not in rep.message
+    assert rep.info(0, 0)["shield_solver_failures"] == 3
 
 
 def test_broken_fixed_edge_is_reported_not_fatal():
@@ -154,6 +197,8 @@ def test_bad_configuration_is_refused():
 
 @pytest.mark.parametrize("solver", ["clarabel", "proxqp", "osqp", "daqp"])
 def test_every_installed_solver_gives_the_same_projection(solver):
+    if solver == "osqp":
+        pytest.importorskip("osqp")  # the solvers extra
     x, u_hat = random_state(np.random.default_rng(3))
     groups = np.zeros(10, dtype=int)
     ref, _ = MLCCSTFilter(OBSTACLES, groups, verify=False)(x, u_hat)

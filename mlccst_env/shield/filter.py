@@ -63,6 +63,7 @@ class _Plan:
     total: int
     backtracks: int
     failed: np.ndarray
+    solver_failures: int = 0
 
 
 class MLCCSTFilter:
@@ -210,7 +211,8 @@ class MLCCSTFilter:
                           rows_total=plan.total, rows_kept=len(plan.rows),
                           row_counts=plan.rows.counts(), num_candidates=len(graph),
                           num_penalised=int(graph.penalised.sum()), backtracks=plan.backtracks,
-                          message=plan.message, unsafe=base)
+                          message=plan.message, unsafe=base,
+                          solver_failures=plan.solver_failures)
         rep.time_graph, rep.time_tree, rep.time_qp = t1 - t0, t2 - t1, t3 - t2
         return plan.u, rep
 
@@ -255,13 +257,21 @@ class MLCCSTFilter:
             if slid.found and slid.u is not None:
                 target = slid.u
         notes: list[str] = []
+        failures = 0
+
+        def why(res, what: str) -> str:
+            """The note for a tier without a solution: the solver's failure or the QP's."""
+            nonlocal failures
+            kind = "solver failed" if res.solver_failed else "infeasible"
+            failures += int(res.solver_failed)
+            return f"{what} {kind} ({res.message})" if res.message else f"{what} {kind}"
+
         res = solve(target, rows, setup.speed, p.solver, initvals=self._last_u)
         plan = None
         if res.found and res.u is not None:
             plan, _ = self._checked(state, res.u, live, base, "optimal", rows, total)
         else:
-            notes.append(f"QP infeasible or failed ({res.message})" if res.message
-                         else "QP infeasible or failed")
+            notes.append(why(res, "QP"))
             held = hold_connectivity(rows, rate=p.recovery_speed * setup.limits.u_max)
             res = solve(target, held, setup.speed, p.solver, initvals=self._last_u)
             clean = False
@@ -269,6 +279,8 @@ class MLCCSTFilter:
                 plan, clean = self._checked(state, res.u, live, base, "held", held, total)
                 if not clean:  # not verified as it is: the relaxed QP may be
                     notes.append("held QP not verified")
+            elif res.solver_failed:
+                notes.append(why(res, "held QP"))
             if not clean:
                 res = solve_relaxed(u_hat, rows, setup.speed, p.solver, p.slack_weight)
                 if res.found and res.u is not None:
@@ -278,8 +290,7 @@ class MLCCSTFilter:
                         plan = relaxed
                     notes.append("connectivity rows relaxed")
                 else:
-                    notes.append(f"relaxed QP failed ({res.message})" if res.message
-                                 else "relaxed QP failed")
+                    notes.append(why(res, "relaxed QP"))
         if plan is None:
             plan = _Plan(np.zeros_like(u_hat), "zero", "zero velocity", rows, total, 0,
                          live[:0])
@@ -288,7 +299,8 @@ class MLCCSTFilter:
         if base.unsafe:  # say so, whatever the QP did; "recovering" when it solved
             status = "recovering" if status in ("optimal", "backtracked", "stopped") else status
             message = "; ".join(m for m in (describe(base), message) if m)
-        return _Plan(plan.u, status, message, plan.rows, total, plan.backtracks, plan.failed)
+        return _Plan(plan.u, status, message, plan.rows, total, plan.backtracks, plan.failed,
+                     failures)
 
     def _checked(self, state: RobotState, u_qp: np.ndarray, live: np.ndarray,
                  base: StateCheck, status: str, rows: Rows, total: int) -> tuple[_Plan, bool]:

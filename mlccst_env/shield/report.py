@@ -35,7 +35,10 @@ was changed beyond the speed limit), ``shield_corrected`` (this robot's was),
 ``shield_fallback``, ``shield_unsafe`` (the call's state already broke a safety limit),
 ``shield_deviation`` (this robot's ``|u_i - u_hat_i|^2``),
 ``shield_spans_team``, ``shield_spans_subgroup`` (this robot's subgroup), ``shield_backtracks``,
-``shield_num_edges`` (enforced tree edges), ``shield_num_broken_edges``. The team's
+``shield_num_edges`` (enforced tree edges), ``shield_num_broken_edges``,
+``shield_solver_failures`` (QP backend calls of this filter call that failed - raised,
+returned nothing usable, stopped without a verdict - as opposed to QPs proved infeasible, so
+a broken backend is told apart from a hard geometry). The team's
 (:data:`TEAM_INFO_KEYS`, the centralised Gymnasium view) has ``shield_deviation`` = the team
 mean, ``shield_num_corrected`` (how many robots were corrected) instead of
 ``shield_corrected`` and ``shield_spans_subgroups`` (every subgroup) instead of
@@ -76,7 +79,7 @@ _NEUTRAL: dict[str, bool | int | float] = {
     "shield_fallback": False,
     "shield_unsafe": False, "shield_deviation": 0.0, "shield_spans_team": False,
     "shield_spans_subgroup": False, "shield_backtracks": 0, "shield_num_edges": 0,
-    "shield_num_broken_edges": 0}
+    "shield_num_broken_edges": 0, "shield_solver_failures": 0}
 INFO_KEYS: tuple[str, ...] = tuple(_NEUTRAL)
 _TEAM_NAMES = {"shield_spans_subgroup": "shield_spans_subgroups",
                "shield_corrected": "shield_num_corrected"}
@@ -117,7 +120,9 @@ class ShieldReport:
         command changed by more than 1e-6 m/s in a component); ``corrected`` (N,) bool says
         whose.
     :ivar spans_team, spans_subgroups: the tree spans the team / each subgroup (M,).
-    :ivar message: why a fallback was taken or what was already unsafe (empty when optimal).
+    :ivar message: why a fallback was taken or what was already unsafe (empty when optimal);
+        a tier without a solution is named with its cause, ``infeasible`` or ``solver failed``.
+    :ivar solver_failures: tiers of this call whose backend failed (not infeasible).
     :ivar unsafe_pairs: robot pairs (P, 2) already closer than r_safe at the call's state;
         ``unsafe_obstacle``: robots (K,) inside or within r_obs of an obstacle;
         ``unsafe_wall``: robots (W,) outside the shrunk workspace (all empty normally).
@@ -144,6 +149,7 @@ class ShieldReport:
     time_qp: float = 0.0
     time_total: float = 0.0
     message: str = ""
+    solver_failures: int = 0
     unsafe_pairs: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), dtype=np.int64))
     unsafe_obstacle: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     unsafe_wall: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
@@ -188,6 +194,7 @@ class ShieldReport:
         out["shield_backtracks"] = int(self.backtracks)
         out["shield_num_edges"] = len(self.edges)
         out["shield_num_broken_edges"] = len(self.broken_edges)
+        out["shield_solver_failures"] = int(self.solver_failures)
         return out
 
     def robot_infos(self, groups: np.ndarray) -> list[dict]:
@@ -195,12 +202,14 @@ class ShieldReport:
         status, intervened = self.status_code, bool(self.intervened)
         fallback, unsafe, spans = self.fallback, self.unsafe, bool(self.spans_team)
         back, n_e, n_b = int(self.backtracks), len(self.edges), len(self.broken_edges)
+        fails = int(self.solver_failures)
         sub = self.spans_subgroups.tolist()
         return [{"shield_status": status, "shield_intervened": intervened,
                  "shield_corrected": c, "shield_fallback": fallback, "shield_unsafe": unsafe,
                  "shield_deviation": d, "shield_spans_team": spans,
                  "shield_spans_subgroup": sub[g], "shield_backtracks": back,
-                 "shield_num_edges": n_e, "shield_num_broken_edges": n_b}
+                 "shield_num_edges": n_e, "shield_num_broken_edges": n_b,
+                 "shield_solver_failures": fails}
                 for d, c, g in zip(self.deviation_per_robot.tolist(), self.corrected.tolist(),
                                    groups.tolist(), strict=True)]
 
@@ -209,7 +218,7 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
                 broken: np.ndarray, groups: np.ndarray, speed: SpeedSet, t0: float,
                 **counts) -> ShieldReport:
     """The report of one call (``counts``: rows_total, rows_kept, row_counts, num_candidates,
-    num_penalised, backtracks, message, and ``unsafe``: the call state's
+    num_penalised, backtracks, message, solver_failures, and ``unsafe``: the call state's
     :class:`~mlccst_env.shield.verify.StateCheck`)."""
     # deviation per robot; intervened: changed beyond what the speed limit alone does to u_hat;
     # a tree (forest) is acyclic, so its induced subgraph on a subgroup of n_m robots spans
@@ -235,5 +244,6 @@ def make_report(method: str, status: str, u: np.ndarray, u_hat: np.ndarray, tree
         num_candidates=int(counts.get("num_candidates", 0)),
         num_penalised=int(counts.get("num_penalised", 0)),
         backtracks=int(counts.get("backtracks", 0)), message=str(counts.get("message", "")),
+        solver_failures=int(counts.get("solver_failures", 0)),
         time_total=time.perf_counter() - t0, **extra,
     )

@@ -29,11 +29,17 @@ __all__ = ["MLCCSTShield", "ShieldStats"]
 
 @dataclass
 class ShieldStats:
-    """Running totals of a shielded env since construction (``reset_stats()`` clears them)."""
+    """Running totals of a shielded env since construction (``reset_stats()`` clears them).
+
+    ``fallbacks`` counts the steps that ended on a fallback tier (``relaxed``, ``zero``);
+    ``solver_failures`` the QP backend calls that failed (raised, returned nothing usable)
+    rather than proved the problem infeasible: a broken backend shows here, a hard geometry
+    in ``status_counts`` (``held``, ``relaxed``, ``zero``)."""
 
     steps: int = 0
     intervened: int = 0
     fallbacks: int = 0
+    solver_failures: int = 0
     backtracks: int = 0
     collisions: int = 0
     disconnections: int = 0
@@ -47,6 +53,7 @@ class ShieldStats:
         self.steps += 1
         self.intervened += int(rep.intervened)
         self.fallbacks += int(rep.fallback)
+        self.solver_failures += int(rep.solver_failures)
         self.backtracks += rep.backtracks
         self.collisions += int(collided)
         self.disconnections += int(disconnected)
@@ -83,8 +90,9 @@ class MLCCSTShield(BaseParallelWrapper):
     :data:`~mlccst_env.shield.report.STATUS_CODES`, -1 at reset), ``shield_intervened``,
     ``shield_fallback``, ``shield_unsafe``, ``shield_deviation`` (this robot's
     |u_i - u_hat_i|^2), ``shield_spans_team``, ``shield_spans_subgroup``,
-    ``shield_backtracks``, ``shield_num_edges``, ``shield_num_broken_edges``
-    (:data:`~mlccst_env.shield.report.INFO_KEYS`), with neutral values in the reset infos.
+    ``shield_backtracks``, ``shield_num_edges``, ``shield_num_broken_edges``,
+    ``shield_solver_failures`` (:data:`~mlccst_env.shield.report.INFO_KEYS`), with neutral
+    values in the reset infos.
     ``last_report`` is the last :class:`ShieldReport` (``status`` as a string, edges,
     message, timings); ``stats`` the running :class:`ShieldStats`; ``last_nominal`` /
     ``last_applied`` the (N, 2) velocities in m/s (nominal and applied).

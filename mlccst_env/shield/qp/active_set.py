@@ -22,7 +22,7 @@ from .assembly import (
     violation,
 )
 from .backends import SPARSE_NATIVE, resolve_solver, solve_qp
-from .results import QPResult
+from .results import SOLVED, QPResult
 
 __all__ = ["solve_active_set", "solve_projection"]
 
@@ -84,7 +84,7 @@ def solve_projection(
         sol = solve_qp(P, q, G, h, lb, ub, solver, x0)
         t_total += sol.solve_time
         if sol.x is None:
-            return QPResult.failed(sol.message, t_total)
+            return QPResult.failed(sol.message, t_total, sol.status)
         x = sol.x
         u = x.reshape(n, 2)
         if pairs is None:
@@ -106,10 +106,10 @@ def solve_projection(
 
 
 def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.ndarray, k: int,
-                  speed: SpeedSet) -> tuple[np.ndarray | None, str, float]:
+                  speed: SpeedSet) -> tuple[np.ndarray | None, str, float, str]:
     """:func:`solve_projection` for the k working robots, assembled by one compiled call and
     solved by daqp directly (the same facet active set, in compiled steps). Returns
-    (u (k, 2) or None, message, solve time)."""
+    (u (k, 2) or None, message, solve time, the backend's status)."""
     box = speed.box
     normals, offset = speed.normals, speed.offset
     if box is not None:
@@ -127,14 +127,14 @@ def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.nda
         sol = backends.solve_daqp_bounds(H, q, A, bu, bl)
         t_total += sol.solve_time
         if sol.x is None:
-            return None, sol.message, t_total
+            return None, sol.message, t_total, sol.status
         uk = sol.x.reshape(k, 2)
         if box is not None:
             break
         fr, ff, added = K.facet_update(uk, fr, ff, normals, offset, 1, False)
         if not added:  # no facet violated (or, impossible for an exact solver, none new)
             break
-    return uk, "", t_total
+    return uk, "", t_total, SOLVED
 
 
 _NO_FACETS = np.zeros(0, dtype=np.int64)
@@ -194,11 +194,11 @@ def solve_active_set(
             k = len(members)
             block_rows = row_block == c if len(start) > 2 else work
             if resolve_solver(solver, 2 * k) == "daqp":
-                uk, message, t = _daqp_working(u_hat[members], rows, block_rows, local, k,
-                                               speed)
+                uk, message, t, status = _daqp_working(u_hat[members], rows, block_rows,
+                                                       local, k, speed)
                 t_total += t
                 if uk is None:
-                    return QPResult.failed(message, t_total)
+                    return QPResult.failed(message, t_total, status)
             else:
                 sub = rows.select(block_rows)
                 j_local = np.where(sub.j >= 0, local[np.maximum(sub.j, 0)], -1)
@@ -208,7 +208,8 @@ def solve_active_set(
                 sol = solve_projection(u_hat[members], sub_local, speed, solver, initvals=x0)
                 t_total += sol.solve_time
                 if sol.u is None:
-                    return QPResult.failed(sol.message, t_total)
+                    return QPResult(None, False, np.inf, t_total, sol.message,
+                                    sol.solver_failed)
                 uk = sol.u
             u[members] = uk
         new, viol = K.qp_check(rows.i, rows.ci, rows.j, rows.cj, rows.b, u, work,

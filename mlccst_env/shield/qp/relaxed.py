@@ -60,7 +60,7 @@ def solve_relaxed(
         lb[: 2 * n], ub[: 2 * n] = -box, box
     sol = solve_qp(P, q, G, h, lb, ub, solver, None)
     if sol.x is None:
-        return QPResult.failed(sol.message, sol.solve_time)
+        return QPResult.failed(sol.message, sol.solve_time, sol.status)
     u = sol.x[: 2 * n].reshape(n, 2)
     viol = violation(u, hard_rows, speed)
     return QPResult(u, viol <= FEASIBILITY_TOL, viol, sol.solve_time)
