@@ -2,7 +2,7 @@
 
 Importing the package is light (numpy and scipy only); the environment names below load
 PettingZoo and Gymnasium on first use, and the Gymnasium ids are registered as soon as
-Gymnasium is imported (``gymnasium.make("mlccst_env/LOSCoordination-v1")``).
+Gymnasium is imported (``gymnasium.make("mlccst_env/LOSCoordination-v2")``).
 
 Package map: ``scenarios`` (what a task is) -> ``world`` (limits, dynamics, state) ->
 ``envs`` (PettingZoo / Gymnasium plumbing) ; ``shield`` (the filter: candidates -> tree -> rows
@@ -28,14 +28,16 @@ __all__ = [
     "env",
     "los_coordination_v0",
     "los_coordination_v1",
+    "los_coordination_v2",
     "parallel_env",
 ]
 
 _LAZY = {
-    "env": ("los_coordination_v1", "env"),
-    "parallel_env": ("los_coordination_v1", "parallel_env"),
+    "env": ("los_coordination_v2", "env"),
+    "parallel_env": ("los_coordination_v2", "parallel_env"),
     "los_coordination_v0": ("los_coordination_v0", None),
     "los_coordination_v1": ("los_coordination_v1", None),
+    "los_coordination_v2": ("los_coordination_v2", None),
     "MLCCSTShield": ("wrappers", "MLCCSTShield"),
     "MLCCSTFilter": ("shield", "MLCCSTFilter"),
     "ShieldParams": ("shield", "ShieldParams"),

@@ -54,9 +54,11 @@ def task_distances(x: np.ndarray, scenario) -> np.ndarray:
     return np.abs(r - scenario.radii[g])
 
 
-def task_distance(x: np.ndarray, scenario, per_subgroup: bool = False):
-    """Average distance to the task region: a float, or (M,) per subgroup if asked."""
-    d = task_distances(x, scenario)
+def task_distance(x: np.ndarray, scenario, per_subgroup: bool = False,
+                  distances: np.ndarray | None = None):
+    """Average distance to the task region: a float, or (M,) per subgroup if asked
+    (``distances``: :func:`task_distances` of ``x`` when already computed)."""
+    d = task_distances(x, scenario) if distances is None else distances
     if not per_subgroup:
         return float(d.mean())
     g = scenario.groups

@@ -632,3 +632,58 @@ def held_edge_features(x, edges, h, r_comm, step=1.0):
         for k, (margin, _, d) in enumerate(rows[:h]):
             out[i, k] = (d[0], d[1], min(max(margin / step, -10.0), 10.0), 1.0)
     return out
+
+
+def subgroup_neighbour_features(x, groups, los_edges_, k_own, k_other):
+    """The two subgroup neighbour blocks, one robot and one candidate at a time."""
+    n = len(x)
+    los = {tuple(e) for e in np.asarray(los_edges_).reshape(-1, 2).tolist()}
+    blocks = []
+    for k, same in ((k_own, True), (k_other, False)):
+        out = np.zeros((n, k, 5), dtype=np.float32)
+        for i in range(n):
+            cand = sorted((float(np.sum((x[j] - x[i]) ** 2)), j) for j in range(n)
+                          if j != i and (groups[j] == groups[i]) == same)
+            for r, (_, j) in enumerate(cand[:k]):
+                d = x[j] - x[i]
+                seen = (min(i, j), max(i, j)) in los
+                out[i, r] = (d[0], d[1], 1.0, float(same), float(seen))
+        blocks.append(out)
+    return blocks[0], blocks[1]
+
+
+def configuration_scores(x, rows, cands, groups, obs, r_link):
+    """Components of the LOS graph plus each subgroup's surplus components, per candidate
+    configuration, by the numpy LOS graph and scipy's connected components."""
+    from scipy.sparse.csgraph import connected_components
+
+    def comps(n, e):
+        if n == 0:
+            return 0
+        m = coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n)) if len(e) \
+            else coo_matrix((n, n))
+        return connected_components(m, directed=False)[0]
+
+    out = []
+    for c in range(len(cands)):
+        y = np.array(x, dtype=float)
+        y[rows] = cands[c]
+        e = los_edges(y, obs, r_link)
+        score = comps(len(y), e)
+        for g in np.unique(groups):
+            idx = np.flatnonzero(groups == g)
+            local = -np.ones(len(y), dtype=int)
+            local[idx] = np.arange(len(idx))
+            inside = e[(groups[e[:, 0]] == g) & (groups[e[:, 1]] == g)] if len(e) else e
+            score += comps(len(idx), local[inside] if len(inside) else inside) - 1
+        out.append(score)
+    return np.array(out, dtype=np.int64)
+
+
+def team_min_distance(x) -> float:
+    """Smallest pairwise distance of points (n, 2), all pairs (inf for n < 2)."""
+    x = np.asarray(x, dtype=float)
+    if len(x) < 2:
+        return np.inf
+    d = np.linalg.norm(x[:, None] - x[None], axis=-1)
+    return float(d[np.triu_indices(len(x), 1)].min())

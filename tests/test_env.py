@@ -5,12 +5,12 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test
 
 import mlccst_env
-from mlccst_env import los_coordination_v1
+from mlccst_env import los_coordination_v2
 from mlccst_env.errors import ConfigError, InputError, MLCCSTError, ScenarioError, UnknownAgentError
 
 
 def test_parallel_api():
-    parallel_api_test(los_coordination_v1.parallel_env(max_cycles=40), num_cycles=50)
+    parallel_api_test(los_coordination_v2.parallel_env(max_cycles=40), num_cycles=50)
 
 
 def test_parallel_api_unicycle_small():
@@ -23,7 +23,7 @@ def test_aec_api():
 
 
 def rollout(seed, steps=200, action_seed=7, **kw):
-    env = los_coordination_v1.parallel_env(**kw)
+    env = los_coordination_v2.parallel_env(**kw)
     rng = np.random.default_rng(action_seed)
     obs, infos = env.reset(seed=seed)
     out = [(obs, infos)]
@@ -52,7 +52,7 @@ def test_determinism_exact_over_200_steps():
 
 
 def test_reset_without_seed_continues_generator():
-    env = los_coordination_v1.parallel_env()
+    env = los_coordination_v2.parallel_env()
     o1, _ = env.reset(seed=5)
     o2, _ = env.reset()
     o3, _ = env.reset(seed=5)
@@ -63,8 +63,8 @@ def test_reset_without_seed_continues_generator():
 
 
 def test_spaces_infos_state_reward_truncation():
-    env = los_coordination_v1.parallel_env(max_cycles=3)
-    assert env.metadata["name"] == "los_coordination_v1"
+    env = los_coordination_v2.parallel_env(max_cycles=3)
+    assert env.metadata["name"] == "los_coordination_v2"
     s = env.observation_space("robot_0")
     assert s == env.observation_space("robot_39") and s.shape == (52,)
     assert s is env.observation_space("robot_0") is env.observation_spaces["robot_0"]
@@ -75,17 +75,19 @@ def test_spaces_infos_state_reward_truncation():
     assert env.state().shape == env.state_space.shape == (240,)
     info = infos["robot_0"]
     for key in ("connected", "lambda2", "subgroup_connected", "subgroup_lambda2",
-                "min_robot_distance", "min_obstacle_distance", "target_distance"):
+                "min_robot_distance", "min_obstacle_distance", "target_distance",
+                "task_distance"):
         assert key in info
     assert info["connected"] and info["lambda2"] > 0
-    d0 = env.world.target_distances()
+    d0 = env.world.task_distances()
     u = env.world.targets - env.world.positions
     u = 0.1 * u / np.linalg.norm(u, axis=1, keepdims=True)  # m/s
     actions = env.velocity_to_action(u)
     assert np.allclose(actions["robot_3"], u[3] / 0.2)
     obs, rew, term, trunc, infos = env.step(actions)
-    d1 = env.world.target_distances()
+    d1 = env.world.task_distances()  # v2: progress toward the task region, the metric
     assert np.allclose([rew[a] for a in env.possible_agents], (d0 - d1) / (0.033 * 0.2))
+    assert [infos[a]["task_distance"] for a in env.possible_agents] == d1.tolist()
     assert not any(term.values()) and not any(trunc.values())
     env.step({})
     _, _, _, trunc, _ = env.step({})
@@ -99,7 +101,7 @@ def test_actions_clipped_to_the_speed_limit(scale, k):
     """(5, -5) clips to the box corner, (0.5, 1.5) to (0.5, 1) in unit actions; times u_max
     they are (0.2, -0.2) and (0.1, 0.2) m/s, scaled back to |u| = u_max = 0.2. The velocity
     scale (v0) takes the same commands in m/s."""
-    env = los_coordination_v1.parallel_env(action_scale=scale)
+    env = los_coordination_v2.parallel_env(action_scale=scale)
     env.reset(seed=0)
     x0 = env.world.positions.copy()
     env.step({"robot_0": np.array([5.0, -5.0]), "robot_1": np.array([0.5, 1.5]) / k})
@@ -120,11 +122,11 @@ def test_velocity_to_action_round_trip():
         np.testing.assert_allclose(back, saturate(u, 0.2), rtol=1e-15)
     assert np.abs(velocity_to_action(u, 0.2, "unit")).max() <= 1.0
     with pytest.raises(ConfigError, match="action_scale"):
-        los_coordination_v1.parallel_env(action_scale="m/s")
+        los_coordination_v2.parallel_env(action_scale="m/s")
 
 
 def test_one_space_object_per_agent():
-    env = los_coordination_v1.parallel_env(num_robots=8)
+    env = los_coordination_v2.parallel_env(num_robots=8)
     spaces_ = [env.action_space(a) for a in env.possible_agents]
     assert len({id(s) for s in spaces_}) == 8
     assert len({id(env.observation_space(a)) for a in env.possible_agents}) == 8
@@ -143,7 +145,7 @@ def test_v0_module_warns_and_takes_velocities():
         env = mlccst_env.los_coordination_v0.parallel_env(num_robots=8, max_cycles=4)
     assert env.metadata["name"] == "los_coordination_v0" and env.action_scale == "velocity"
     assert env.action_space("robot_0").high.tolist() == pytest.approx([0.2, 0.2])
-    assert mlccst_env.parallel_env is los_coordination_v1.parallel_env
+    assert mlccst_env.parallel_env is los_coordination_v2.parallel_env
     with pytest.warns(DeprecationWarning):
         aec = mlccst_env.los_coordination_v0.env(num_robots=8)
     assert aec.unwrapped.action_scale == "velocity"
@@ -170,7 +172,7 @@ def test_max_cycles_test_passes_raw_and_shielded():
 
     from mlccst_env.wrappers import MLCCSTShield
 
-    max_cycles_test(los_coordination_v1)  # the module itself: every other kwarg has a default
+    max_cycles_test(los_coordination_v2)  # the module itself: every other kwarg has a default
 
     def shielded(max_cycles):
         return MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=max_cycles))
@@ -180,7 +182,7 @@ def test_max_cycles_test_passes_raw_and_shielded():
 
 
 def test_bad_input_raises_package_errors():
-    env = los_coordination_v1.parallel_env()
+    env = los_coordination_v2.parallel_env()
     with pytest.raises(InputError, match="before reset"):
         env.step({"robot_0": np.zeros(2)})
     env.reset(seed=0)
@@ -196,13 +198,13 @@ def test_bad_input_raises_package_errors():
     with pytest.raises(UnknownAgentError, match="drone_1"):
         env.observation_space("drone_1")
     with pytest.raises(ConfigError, match="unknown world limit.*warp"):
-        los_coordination_v1.parallel_env(params={"warp": 1.0})
+        los_coordination_v2.parallel_env(params={"warp": 1.0})
     with pytest.raises(ConfigError, match="gamma.*go to the shield"):  # a filter knob
-        los_coordination_v1.parallel_env(params={"gamma": 5.0})
+        los_coordination_v2.parallel_env(params={"gamma": 5.0})
     with pytest.raises(ConfigError, match="dynamics"):
-        los_coordination_v1.parallel_env(dynamics="hovercraft")
+        los_coordination_v2.parallel_env(dynamics="hovercraft")
     with pytest.raises(ConfigError, match="render_mode"):
-        los_coordination_v1.parallel_env(render_mode="ascii")
+        los_coordination_v2.parallel_env(render_mode="ascii")
 
 
 def test_scenario_file_kwarg(tmp_path):
@@ -210,10 +212,10 @@ def test_scenario_file_kwarg(tmp_path):
     p.write_text('workspace = [[-1, -1], [1, 1]]\nwind = 3\n[[subgroups]]\n'
                  'behavior = "rendezvous"\nsite = [0, 0]\ncount = 3\n')
     with pytest.raises(ScenarioError, match="wind"):
-        los_coordination_v1.parallel_env(scenario=str(p))
+        los_coordination_v2.parallel_env(scenario=str(p))
     p.write_text('workspace = [[-1, -1], [1, 1]]\n[[subgroups]]\n'
                  'behavior = "rendezvous"\nsite = [0, 0]\ncount = 3\n')
-    env = los_coordination_v1.parallel_env(scenario=str(p), neighbours=4, obstacle_points=2)
+    env = los_coordination_v2.parallel_env(scenario=str(p), neighbours=4, obstacle_points=2)
     obs, _ = env.reset(seed=0)
     assert obs["robot_0"].shape == (6 + 1 + 20 + 6,)
     nb = env.obs_layout.split(obs["robot_0"])["neighbours"]
@@ -223,7 +225,7 @@ def test_scenario_file_kwarg(tmp_path):
 
 def test_render_rgb_array():
     pytest.importorskip("matplotlib")
-    env = los_coordination_v1.parallel_env(render_mode="rgb_array")
+    env = los_coordination_v2.parallel_env(render_mode="rgb_array")
     env.reset(seed=0)
     frame = env.render()
     assert frame.shape == (420, 640, 3) and frame.dtype == np.uint8
@@ -240,11 +242,23 @@ def test_render_rgb_array():
     env.close()
 
 
-def test_render_human_headless_does_not_crash():
+def test_render_human_headless_draws_off_screen_and_returns_nothing():
+    """Headless (the test's Agg backend), human mode renders every reset and step off-screen
+    into the renderer's figure, at the world's state, and opens no window."""
     pytest.importorskip("matplotlib")
-    env = los_coordination_v1.parallel_env(render_mode="human", num_robots=4, max_cycles=2)
+    import matplotlib
+
+    matplotlib.use("Agg")  # what a machine without a display gets
+    env = los_coordination_v2.parallel_env(render_mode="human", num_robots=4, max_cycles=2)
     env.reset(seed=0)
-    env.step({})
+    r = env._renderer
+    assert r is not None and not r.human  # no window: the off-screen figure
+    np.testing.assert_allclose(r.robots.get_offsets(), env.world.bodies)
+    assert r.text.get_text() == "t = 0"
+    env.step({a: np.array([1.0, 0.0]) for a in env.agents})
+    assert r.text.get_text() == "t = 1"
+    np.testing.assert_allclose(r.robots.get_offsets(), env.world.bodies)
+    assert env.render() is None
     env.close()
 
 

@@ -14,21 +14,31 @@ from mlccst_env.errors import ConfigError, InputError
 from mlccst_env.shield.report import NO_STATUS, STATUS_CODES, TEAM_INFO_KEYS
 
 IDS = sorted(k for k in gymnasium.registry if k.startswith("mlccst_env/"))
-V1 = [k for k in IDS if k.endswith("-v1")]
+CURRENT = [k for k in IDS if k.endswith("-v2")]
 
 
 def test_ids_registered():
     assert set(IDS) == set(GYM_IDS)
-    assert {"mlccst_env/LOSCoordination-v1", "mlccst_env/LOSCoordinationUnicycle-v1",
+    assert {"mlccst_env/LOSCoordination-v2", "mlccst_env/LOSCoordinationUnicycle-v2",
             "mlccst_env/LOSCoordination-v0"} <= set(IDS)
 
 
-@pytest.mark.parametrize("env_id", V1)
+@pytest.mark.parametrize("env_id", CURRENT)
 @pytest.mark.parametrize("shield", [None, "mlccst"])
 def test_check_env(env_id, shield):
     env = gymnasium.make(env_id, max_cycles=50, num_robots=8, shield=shield)
     check_env(env.unwrapped, skip_render_check=True)
     env.close()
+
+
+def test_v1_ids_warn_and_build_v1s_task():
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        env = gymnasium.make("mlccst_env/LOSCoordination-v1", max_cycles=5, num_robots=8)
+    assert any(w.category is DeprecationWarning and "-v1 Gymnasium ids are deprecated"
+               in str(w.message) for w in caught)
+    par = env.unwrapped.par
+    assert (par.slots, par.reward_kind, par.action_scale) == ("even", "slot", "unit")
 
 
 def test_v0_ids_warn_and_take_velocities():
@@ -45,7 +55,7 @@ def test_v0_ids_warn_and_take_velocities():
 
 
 def test_centralized_view():
-    env = gymnasium.make("mlccst_env/LOSCoordination-v1", max_cycles=5, num_robots=8)
+    env = gymnasium.make("mlccst_env/LOSCoordination-v2", max_cycles=5, num_robots=8)
     obs, info = env.reset(seed=0)
     n = env.unwrapped.num_robots
     assert obs.shape == env.observation_space.shape == (n * 52,)
@@ -55,12 +65,12 @@ def test_centralized_view():
     assert not any(k.startswith("shield_") for k in info)  # no shield: no shield figures
     par = env.unwrapped.par
     u = np.tile([0.5, 0.0], n).astype(np.float32)  # half the speed limit, 0.1 m/s
-    d0 = par.world.target_distances()
+    d0 = par.world.task_distances()
     x0 = par.world.positions.copy()
     obs, r, term, trunc, info = env.step(u)
     np.testing.assert_allclose(par.world.positions - x0, np.tile([0.033 * 0.1, 0.0], (n, 1)),
                                atol=1e-12)
-    d1 = par.world.target_distances()
+    d1 = par.world.task_distances()
     assert r == pytest.approx(np.mean((d0 - d1) / (0.033 * 0.2)))
     assert not term and not trunc
     for _ in range(4):
@@ -80,7 +90,7 @@ def test_shielded_view_matches_the_shielded_parallel_env():
     same dynamics and speed limit: the same trajectory and the team's shield figures."""
     from mlccst_env.wrappers import MLCCSTShield
 
-    env = gymnasium.make("mlccst_env/LOSCoordination-v1", max_cycles=30, num_robots=8,
+    env = gymnasium.make("mlccst_env/LOSCoordination-v2", max_cycles=30, num_robots=8,
                          shield="mlccst", shield_params={"gamma": 5.0}, correction_penalty=1.0)
     obs, info = env.reset(seed=3)
     assert set(TEAM_INFO_KEYS) <= set(info) and info["shield_status"] == NO_STATUS
@@ -106,9 +116,9 @@ def test_shielded_view_matches_the_shielded_parallel_env():
         assert set(TEAM_INFO_KEYS) <= set(info)
     assert trunc and shield.stats.steps == 30 and shield.stats.collisions == 0
     with pytest.raises(ConfigError, match="unknown method 'magic'"):
-        gymnasium.make("mlccst_env/LOSCoordination-v1", shield="magic")
+        gymnasium.make("mlccst_env/LOSCoordination-v2", shield="magic")
     with pytest.raises(ConfigError, match="need shield"):
-        gymnasium.make("mlccst_env/LOSCoordination-v1", shield_params={"gamma": 5.0})
+        gymnasium.make("mlccst_env/LOSCoordination-v2", shield_params={"gamma": 5.0})
 
 
 @pytest.mark.parametrize("shield", [None, "mlccst"])
@@ -116,7 +126,7 @@ def test_sb3_check_env_gives_no_warning(shield):
     pytest.importorskip("stable_baselines3")
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-    env = gymnasium.make("mlccst_env/LOSCoordination-v1", max_cycles=20, num_robots=8,
+    env = gymnasium.make("mlccst_env/LOSCoordination-v2", max_cycles=20, num_robots=8,
                          shield=shield)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -126,7 +136,7 @@ def test_sb3_check_env_gives_no_warning(shield):
 
 def test_gym_render():
     pytest.importorskip("matplotlib")
-    env = gymnasium.make("mlccst_env/LOSCoordination-v1", render_mode="rgb_array")
+    env = gymnasium.make("mlccst_env/LOSCoordination-v2", render_mode="rgb_array")
     env.reset(seed=1)
     assert env.render().shape == (420, 640, 3)
     env.close()

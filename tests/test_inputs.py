@@ -170,7 +170,7 @@ def test_bad_reset_seeds_are_refused_by_every_view(seed):
         mlccst_env.env(num_robots=8).reset(seed=seed)
     for shield in (None, "mlccst"):
         with pytest.raises(ConfigError, match=msg):
-            gymnasium.make("mlccst_env/LOSCoordination-v1", num_robots=8,
+            gymnasium.make("mlccst_env/LOSCoordination-v2", num_robots=8,
                            shield=shield).reset(seed=seed)
 
 

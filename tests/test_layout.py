@@ -32,7 +32,7 @@ def test_gymnasium_ids_are_registered_in_either_import_order(order):
     imports = ("import mlccst_env, gymnasium" if order == "mlccst_env first"
                else "import gymnasium, mlccst_env")
     code = (f"{imports}\n"
-            "env = gymnasium.make('mlccst_env/LOSCoordination-v1', num_robots=4, max_cycles=3)\n"
+            "env = gymnasium.make('mlccst_env/LOSCoordination-v2', num_robots=4, max_cycles=3)\n"
             "print(env.reset(seed=0)[0].shape)")
     assert _python(code) == "(208,)"
 
@@ -42,7 +42,7 @@ def test_centralised_view_never_applies_more_than_u_max():
 
     import mlccst_env  # noqa: F401
 
-    env = gymnasium.make("mlccst_env/LOSCoordination-v1", num_robots=8, max_cycles=20)
+    env = gymnasium.make("mlccst_env/LOSCoordination-v2", num_robots=8, max_cycles=20)
     env.reset(seed=0)
     world = env.unwrapped.world
     u_max = env.unwrapped.par.limits.u_max

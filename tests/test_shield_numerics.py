@@ -133,20 +133,17 @@ def test_tree_spans_every_connected_subgroup_and_is_optimal(seed):
     n = int(rng.integers(4, 7))
     groups = np.sort(rng.integers(0, int(rng.integers(1, 4)), n))
     groups = np.unique(groups, return_inverse=True)[1]
-    edges = _random_graph(rng, n, 0.6)
-    if len(edges) == 0 or not is_connected(n, edges):
-        edges = np.array([(i, j) for i in range(n) for j in range(i + 1, n)])  # complete graph
+    while True:  # a random graph, connected and with every subgroup's induced graph connected
+        edges = _random_graph(rng, n, 0.6)
+        if len(edges) and is_connected(n, edges) and all(
+                is_connected(*subgraph_edges(edges, np.flatnonzero(groups == g))[::-1])
+                for g in np.unique(groups)):
+            break
     w = rng.uniform(-10, 10, len(edges))
     w[rng.random(len(edges)) < 0.2] = 0.0  # explicit zeros: csgraph would drop them
     pen = rng.random(len(edges)) < 0.25
     tree = spanning_tree(n, edges, groups, w, pen)
     assert len(tree) == n - 1 and is_connected(n, tree)
-    sub_ok = all(
-        is_connected(*subgraph_edges(edges, np.flatnonzero(groups == g))[::-1])
-        for g in np.unique(groups)
-    )
-    if not sub_ok:  # no tree spans the subgroups; the greedy still keeps their forests maximal
-        return
     assert _spans_subgroups(tree, groups)
     # brute force: best total of (w - BIG * penalised) among trees that span the subgroups
     big = 1e6
@@ -158,6 +155,36 @@ def test_tree_spans_every_connected_subgroup_and_is_optimal(seed):
             best = max(best, sum(score[tuple(e)] for e in t))
     got = sum(score[tuple(e)] for e in tree)
     assert got == pytest.approx(best, abs=1e-6)
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_tree_keeps_each_subgroup_forest_maximal_when_no_tree_spans_them(seed):
+    """A subgroup whose induced LOS graph is disconnected cannot be spanned by any tree; the
+    subgroup-first order still keeps as many intra-subgroup edges as its graph allows
+    (n_g - components_g), and the tree spans the team."""
+    from scipy.sparse.csgraph import connected_components
+
+    rng = np.random.default_rng(100 + seed)
+    n = 6
+    groups = np.array([0, 0, 0, 1, 1, 1])
+    while True:
+        edges = _random_graph(rng, n, 0.5)
+        intra0 = subgraph_edges(edges, np.flatnonzero(groups == 0))
+        if len(edges) and is_connected(n, edges) and not is_connected(*intra0[::-1]):
+            break
+    w = rng.uniform(-10, 10, len(edges))
+    tree = spanning_tree(n, edges, groups, w, np.zeros(len(edges), dtype=bool))
+    assert len(tree) == n - 1 and is_connected(n, tree)
+    for g in (0, 1):
+        members = np.flatnonzero(groups == g)
+        sub = edges[np.isin(edges, members).all(1)]
+        local = {v: k for k, v in enumerate(members)}
+        m = coo_matrix((np.ones(len(sub)), ([local[a] for a in sub[:, 0]],
+                                            [local[b] for b in sub[:, 1]])),
+                       shape=(len(members), len(members)))
+        comps = connected_components(m, directed=False)[0]
+        kept = int(np.isin(tree, members).all(1).sum())
+        assert kept == len(members) - comps
 
 
 def test_scipy_mst_drops_zero_weights_but_our_tree_does_not():

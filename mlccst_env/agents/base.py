@@ -23,7 +23,7 @@ class Policy:
 
     Units: ``team_action`` returns physical velocities (m/s); ``predict`` returns env actions,
     what ``env.step`` takes: ``velocity / u_max`` in ``[-1, 1]`` for ``action_scale="unit"``
-    (``los_coordination_v1``, the default), m/s for ``"velocity"`` (v0)
+    (``los_coordination_v1``/``v2``, the default), m/s for ``"velocity"`` (v0)
     (:func:`mlccst_env.envs.actions.velocity_to_action`).
     """
 

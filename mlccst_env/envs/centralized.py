@@ -1,4 +1,4 @@
-"""A centralised single-agent Gymnasium view of ``los_coordination_v1`` (joint action), with
+"""A centralised single-agent Gymnasium view of ``los_coordination_v2`` (joint action), with
 or without the MLCCST shield in it."""
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ from .los_coordination import LOSCoordinationEnv
 if TYPE_CHECKING:  # pragma: no cover
     from ..wrappers import MLCCSTShield
 
-__all__ = ["CentralizedLOSEnv", "make_v0"]
+__all__ = ["CentralizedLOSEnv", "make_v0", "make_v1"]
 
 
 class CentralizedLOSEnv(gymnasium.Env):
@@ -71,8 +71,11 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     ## Version History
 
+    - v2: the parallel env's v2 task (reward toward the task region, holdable circle slots;
+      ids ``mlccst_env/LOSCoordination-v2``, ``...Unicycle-v2``).
     - v1: actions in ``[-1, 1]`` scaled by ``u_max``; the v1 unicycle map; ``max_cycles``;
-      ``shield=`` (ids ``mlccst_env/LOSCoordination-v1``, ``...Unicycle-v1``).
+      ``shield=`` (ids ``mlccst_env/LOSCoordination-v1``, ``...Unicycle-v1``, still
+      registered; they warn).
     - v0: initial version, m/s actions (ids ``mlccst_env/LOSCoordination-v0`` and
       ``mlccst_env/LOSCoordinationUnicycle-v0``, still registered; they warn).
     """
@@ -167,10 +170,28 @@ class CentralizedLOSEnv(gymnasium.Env):
         self.par.close()
 
 
+def make_v1(**kwargs) -> CentralizedLOSEnv:
+    """Entry point of the deprecated ``...-v1`` ids: v1's task (``slots="even"``,
+    ``reward="slot"``)."""
+    from ..los_coordination_v1 import V1_TASK
+
+    warnings.warn("the mlccst_env/...-v1 Gymnasium ids are deprecated: use -v2, whose reward is "
+                  "progress toward the task region and whose circle slots the team can hold "
+                  "LOS connected", DeprecationWarning, stacklevel=2)
+    for key, value in V1_TASK.items():
+        kwargs.setdefault(key, value)
+    return CentralizedLOSEnv(**kwargs)
+
+
 def make_v0(**kwargs) -> CentralizedLOSEnv:
-    """Entry point of the deprecated ``...-v0`` ids: m/s actions (``action_scale="velocity"``)."""
-    warnings.warn("the mlccst_env/...-v0 Gymnasium ids are deprecated: use -v1, whose actions "
+    """Entry point of the deprecated ``...-v0`` ids: m/s actions (``action_scale="velocity"``)
+    and v1's task."""
+    from ..los_coordination_v1 import V1_TASK
+
+    warnings.warn("the mlccst_env/...-v0 Gymnasium ids are deprecated: use -v2, whose actions "
                   "are in [-1, 1] and scaled by u_max (v0 keeps m/s actions)",
                   DeprecationWarning, stacklevel=2)
     kwargs.setdefault("action_scale", "velocity")
+    for key, value in V1_TASK.items():
+        kwargs.setdefault(key, value)
     return CentralizedLOSEnv(**kwargs)

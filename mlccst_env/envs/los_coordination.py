@@ -1,4 +1,4 @@
-"""The PettingZoo parallel environment ``los_coordination_v1`` (see :class:`LOSCoordinationEnv`)."""
+"""The PettingZoo parallel environment ``los_coordination_v2`` (see :class:`LOSCoordinationEnv`)."""
 
 from __future__ import annotations
 
@@ -13,13 +13,19 @@ from ..errors import ConfigError, InputError
 from ..geometry import _kernels
 from ..scenarios import Scenario, load_scenario
 from ..world import DYNAMICS, World
+from ..world.tasks import SLOT_LAYOUTS
 from . import actions as A
 from .observation import ObservationLayout, build_observations
 
 if TYPE_CHECKING:  # pragma: no cover
     from .rendering import Renderer
 
-__all__ = ["LOSCoordinationEnv"]
+__all__ = ["REWARDS", "TEAM_SCOPES", "LOSCoordinationEnv"]
+
+#: what the progress reward measures: the task region (v2) or the own slot (v1)
+REWARDS = ("task", "slot")
+#: whose mean progress the team term of the reward shares
+TEAM_SCOPES = ("subgroup", "team")
 
 
 class LOSCoordinationEnv(ParallelEnv):
@@ -30,7 +36,9 @@ class LOSCoordinationEnv(ParallelEnv):
     N robots in M subgroups share a walled workspace with polygonal obstacles (built-in
     ``"paper"``: the paper's Fig. 1, 40 robots, 4 subgroups, see :mod:`mlccst_env.scenarios`).
     Subgroups with behaviour ``rendezvous`` gather at their task site; ``circle`` subgroups
-    spread evenly on a circle around theirs. Two robots can communicate when they are within
+    spread on a circle around theirs, each robot toward a slot. The slots form a
+    configuration the team can hold LOS connected (``slots="holdable"``,
+    :mod:`mlccst_env.world.tasks`). Two robots can communicate when they are within
     ``r_comm`` and the segment between them misses every obstacle (line of sight, LOS). The
     environment itself does not enforce safety or connectivity: wrap it in
     ``mlccst_env.wrappers.MLCCSTShield`` for that. ``infos`` report both.
@@ -51,8 +59,9 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Observation Space
 
-    Per agent ``Box(low, high, (6 + M + 5K + 3K_o + 4H,), float32)``; 52 with the defaults
-    (M = 4, K = 6, K_o = 4, H = 0). Relative vectors are ``other - own`` in metres, world frame.
+    Per agent ``Box(low, high, (6 + M + 5K + 3K_o + 4H + 2C + 5K_s + 5K_x + 2S,), float32)``;
+    52 with the defaults (M = 4, K = 6, K_o = 4, the optional blocks off). Relative vectors
+    are ``other - own`` in metres, world frame.
 
     | index                  | size  | observation                                           |
     |------------------------|-------|-------------------------------------------------------|
@@ -67,26 +76,40 @@ class LOSCoordinationEnv(ParallelEnv):
     |                        |       | last step: dx, dy, margin = (r_comm - dist) / (u_max  |
     |                        |       | dt) clipped to [-10, 10] (steps to the limit), valid  |
     |                        |       | (zero without a shield and at reset; H = 0: absent)   |
-    | last 2 (correction)    | 2     | the shield's last change of the own command,          |
-    |                        |       | (u_i - u_hat_i) / u_max (``correction=True`` only)    |
+    | next 2C (correction)   | 2C    | the shield's last change of the own command,          |
+    |                        |       | (u_i - u_hat_i) / u_max (``correction=True``: C = 1)  |
+    | next 5K_s              | 5K_s  | K_s nearest robots of the own subgroup (as the K      |
+    |                        |       | block; ``own_neighbours``)                            |
+    | next 5K_x              | 5K_x  | K_x nearest robots of other subgroups                 |
+    |                        |       | (``other_neighbours``)                                |
+    | last 2S (scripted)     | 2S    | the scripted ``TaskPolicy`` command, u / u_max        |
+    |                        |       | (``scripted=True``: S = 1; what a residual adds to)   |
 
     ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all
     vectors to the targets (2N), all vectors to the waypoints (2N), robots in index order.
 
     ## Rewards
 
-    Per robot and step: ``r_i = (d_i(t) - d_i(t+1)) / (dt u_max) - c [disconnected]`` where
-    ``d_i`` is the Euclidean distance to the robot's target (site or circle slot), so the
-    progress term lies in [-1, 1] for admissible actions; ``c = disconnect_penalty`` (a finite
-    number >= 0, default 0) applies when the global LOS graph or the robot's subgroup LOS graph
-    is disconnected after the step.
+    Per robot and step: ``r_i = (1 - w) p_i + w mean_{j in S(i)} p_j - c [disconnected]``
+    with the progress ``p_i = (d_i(t) - d_i(t+1)) / (dt u_max)``, where ``d_i`` is the robot's
+    distance to its task region (``reward="task"``: the site for rendezvous, the circle
+    itself for circle formation; :func:`mlccst_env.metrics.task_distances`, the same number
+    the rollout metrics and the evaluation report as D_ave), so the progress lies in [-1, 1]
+    for admissible actions and an episode's sum is (start - final distance) / (dt u_max).
+    ``reward="slot"`` (v1) measures the distance to the robot's own target instead.
+    ``w = team_reward`` in [0, 1] (default 0) shares the mean progress of the robot's
+    subgroup (``team_reward_scope="subgroup"``) or of the whole team (``"team"``), so a robot
+    that relays or makes room is paid for the others' progress. ``c = disconnect_penalty``
+    (a finite number >= 0, default 0) applies when the global LOS graph or the robot's
+    subgroup LOS graph is disconnected after the step.
 
     ## Starting State
 
     Drawn by ``scenario.sample_positions`` from the generator made in ``reset(seed=...)``:
     collision-free with margins, inside the workspace, LOS connected globally and within every
     subgroup. Headings (unicycle) are uniform in [-pi, pi). Circle slots are assigned once per
-    episode from the start positions.
+    episode from the start positions (``slots="holdable"``: the even spread when the team
+    can hold it LOS connected, else the nearest layout it can; ``"even"``: v1's).
 
     ## Episode End
 
@@ -99,7 +122,8 @@ class LOSCoordinationEnv(ParallelEnv):
     ``infos[agent]``: ``connected``, ``lambda2`` (global LOS graph), ``subgroup_connected``,
     ``subgroup_lambda2`` (the agent's subgroup), ``all_subgroups_connected``,
     ``min_robot_distance``, ``min_obstacle_distance`` (team, exact), ``target_distance``
-    (own), ``subgroup``, ``step``. Plain Python scalars (bool, int, float), the same keys for
+    (own, to the slot or site), ``task_distance`` (own, to the task region), ``subgroup``,
+    ``step``. Plain Python scalars (bool, int, float), the same keys for
     every agent at reset and at every step, deterministic (nothing wall-clock), so TorchRL's
     ``PettingZooWrapper`` specs them. ``MLCCSTShield`` adds its flat ``shield_*`` keys.
 
@@ -112,7 +136,11 @@ class LOSCoordinationEnv(ParallelEnv):
     - ``action_scale="unit"``: ``[-1, 1]`` actions times ``u_max``; ``"velocity"``: m/s.
     - ``render_mode=None`` (``"human"``, ``"rgb_array"``).
     - ``neighbours=6`` (K), ``obstacle_points=4`` (K_o), ``held_edges=0`` (H) and
-      ``correction=False``: the two shield-feedback blocks (``docs/training.md`` measures them).
+      ``correction=False``: the two shield-feedback blocks (``docs/training.md`` measures them);
+      ``own_neighbours=0`` (K_s), ``other_neighbours=0`` (K_x): per-subgroup neighbour blocks
+      (a size-independent view); ``scripted=False``: the scripted command block.
+    - ``slots="holdable"`` (or v1's ``"even"``), ``reward="task"`` (or v1's ``"slot"``),
+      ``team_reward=0.0``, ``team_reward_scope="subgroup"`` (or ``"team"``).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -124,6 +152,12 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Version History
 
+    - v2: the reward is progress toward the task region (the metric D_ave), not toward the
+      slot; circle slots form a configuration the team can hold LOS connected (v1's even
+      slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
+      ``task_distance`` in the infos; the optional subgroup-neighbour and scripted-command
+      observation blocks and the team reward term. ``los_coordination_v1`` still builds v1
+      (``slots="even", reward="slot"``) and warns.
     - v1: actions in ``[-1, 1]`` scaled by ``u_max`` (``action_scale="unit"``); the unicycle
       map ``v = u . h`` (the body moves exactly ``dt (u . h) h``); ``max_cycles`` is the
       episode-length keyword; one action / observation space object per agent.
@@ -132,7 +166,7 @@ class LOSCoordinationEnv(ParallelEnv):
     """
 
     metadata: dict[str, Any] = {
-        "name": "los_coordination_v1",
+        "name": "los_coordination_v2",
         "render_modes": ["human", "rgb_array"],
         "render_fps": 30,
         "is_parallelizable": True,
@@ -143,7 +177,10 @@ class LOSCoordinationEnv(ParallelEnv):
                  render_mode: str | None = None, neighbours: int = 6, obstacle_points: int = 4,
                  params: dict | None = None, disconnect_penalty: float = 0.0,
                  action_scale: str = "unit", max_steps: int | None = None,
-                 held_edges: int = 0, correction: bool = False):
+                 held_edges: int = 0, correction: bool = False, own_neighbours: int = 0,
+                 other_neighbours: int = 0, scripted: bool = False, slots: str = "holdable",
+                 reward: str = "task", team_reward: float = 0.0,
+                 team_reward_scope: str = "subgroup"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -153,10 +190,17 @@ class LOSCoordinationEnv(ParallelEnv):
         self.action_scale = A.check_action_scale(action_scale)
         V.number("", "disconnect_penalty", disconnect_penalty, low=0.0)
         for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points),
-                       ("held_edges", held_edges)):
+                       ("held_edges", held_edges), ("own_neighbours", own_neighbours),
+                       ("other_neighbours", other_neighbours)):
             if not (isinstance(v, (int, np.integer)) and v >= 0):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
         V.boolean("", "correction", correction)
+        V.boolean("", "scripted", scripted)
+        self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
+        self.reward_kind = V.choice("", "reward", reward, REWARDS)
+        self.team_reward = V.number("", "team_reward", team_reward, low=0.0, high=1.0)
+        self.team_reward_scope = V.choice("", "team_reward_scope", team_reward_scope,
+                                          TEAM_SCOPES)
         if params is not None and not isinstance(params, dict):
             raise ConfigError(f"params must be a dict of world-limit overrides, got {params!r}")
         if dynamics not in DYNAMICS:
@@ -175,7 +219,13 @@ class LOSCoordinationEnv(ParallelEnv):
         self.agents: list[str] = []
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
                                             int(obstacle_points), int(held_edges),
-                                            bool(correction))
+                                            bool(correction), int(own_neighbours),
+                                            int(other_neighbours), bool(scripted))
+        self._scripted_policy = None
+        if scripted:
+            from ..agents.scripted import TaskPolicy
+
+            self._scripted_policy = TaskPolicy(self.scenario, self.obs_layout)
         bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
         ws = self.scenario.workspace
@@ -246,12 +296,12 @@ class LOSCoordinationEnv(ParallelEnv):
         return self._reset_world(self._rng)
 
     def _reset_world(self, rng: np.random.Generator):
-        w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name)
+        w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name, self.slots)
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
         self.shield_correction = None
         obs = self._observe(w)  # caches the target distances too
-        self._prev = w.target_distances()
+        self._prev = self._distances(w)
         infos = self._infos(w)
         if self.render_mode == "human":
             self.render()
@@ -259,8 +309,44 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def _observe(self, w: World) -> dict:
         obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges,
-                                             self.shield_correction)
+                                             self.shield_correction, self._scripted_command)
         return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
+
+    def _scripted_command(self) -> np.ndarray:
+        """The scripted command (N, 2) m/s in the current state (``scripted=True``)."""
+        policy = self._scripted_policy
+        if policy is None:  # pragma: no cover - only called when the layout has the block
+            raise ConfigError("the env was built without scripted=True")
+        return policy.team_action(self._require_world("observe"))
+
+    @property
+    def scripted_command(self) -> np.ndarray | None:
+        """The scripted command (N, 2) m/s the last observation holds (``scripted=True``), as
+        an env action (``velocity / u_max`` for unit actions); ``None`` without the block."""
+        if not self.obs_layout.scripted or self._obs is None:
+            return None
+        return self._obs[:, self.obs_layout.slice("scripted")]
+
+    def _distances(self, w: World) -> np.ndarray:
+        """What the progress reward measures (N,): the distance to the task region
+        (``reward="task"``) or to the own target (``"slot"``, v1)."""
+        return w.task_distances() if self.reward_kind == "task" else w.target_distances()
+
+    def _progress(self, w: World) -> np.ndarray:
+        """Per-robot progress reward (N,) of the step just taken (class docstring)."""
+        d = self._distances(w)
+        p = (self._prev - d) / (self.limits.dt * self.limits.u_max)
+        self._prev = d
+        wt = self.team_reward
+        if wt:
+            if self.team_reward_scope == "team":
+                shared = np.full_like(p, p.mean())
+            else:
+                g, m = w.groups, self.scenario.num_subgroups
+                shared = (np.bincount(g, weights=p, minlength=m)
+                          / np.bincount(g, minlength=m))[g]
+            p = (1.0 - wt) * p + wt * shared
+        return p
 
     def _infos(self, w: World) -> dict:
         c = w.connectivity()
@@ -274,13 +360,15 @@ class LOSCoordinationEnv(ParallelEnv):
             "step": int(w.steps),
         }
         out = {}
-        for a, g, d in zip(self.possible_agents, self._group_list,
-                           w.target_distances().tolist(), strict=True):
+        for a, g, d, t in zip(self.possible_agents, self._group_list,
+                              w.target_distances().tolist(), w.task_distances().tolist(),
+                              strict=True):
             info = base.copy()  # cheaper than dict(base, **...) for 8-64 agents
             info["subgroup"] = g
             info["subgroup_connected"] = sub_ok[g]
             info["subgroup_lambda2"] = sub_lam[g]
             info["target_distance"] = d
+            info["task_distance"] = t
             out[a] = info
         return out
 
@@ -319,9 +407,7 @@ class LOSCoordinationEnv(ParallelEnv):
         # first: one compiled call fills the observations and caches the LOS graph,
         # connectivity and target distances the reward and infos read (World.observe)
         obs = self._observe(w)
-        d = w.target_distances()
-        reward = (self._prev - d) / (self.limits.dt * self.limits.u_max)
-        self._prev = d
+        reward = self._progress(w)
         if self.disconnect_penalty:
             c = w.connectivity()
             sub_ok = np.asarray(c.subgroup_connected)[w.groups]

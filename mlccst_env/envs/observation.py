@@ -1,7 +1,7 @@
 """Fixed-size per-robot observations, built for the whole team at once (one compiled call).
 
-Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H + 2 C``; the env's class docstring has the
-table):
+Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H + 2 C + 5 K_s + 5 K_x + 2 S``; the env's class
+docstring has the table):
 
 =====================  =====  ===========================================================
 slice                  size   content
@@ -21,7 +21,19 @@ slice                  size   content
 ``correction``         2 C    with ``correction=True`` (C = 1): the shield's change of this
                               robot's command in the step just taken, ``(u_i - u_hat_i) /
                               u_max`` (zero without a shield and at reset)
+``own_neighbours``     5 K_s  the K_s nearest robots of the own subgroup, nearest first, each
+                              (dx, dy, valid, same_subgroup = 1, los); padded rows all 0
+``other_neighbours``   5 K_x  the K_x nearest robots of the other subgroups, likewise
+                              (same_subgroup = 0)
+``scripted``           2 S    with ``scripted=True`` (S = 1): the scripted
+                              :class:`~mlccst_env.agents.TaskPolicy` command of this robot in
+                              this state, ``u / u_max`` (what a residual policy adds to)
 =====================  =====  ===========================================================
+
+The two subgroup blocks make an observation whose content does not depend on the team size:
+with the K nearest robots alone, at N = 16 most of them are the own subgroup's and the other
+subgroups (and the tree partners) fall out of view; with ``neighbours=0`` and both blocks
+(e.g. 3 and 3) a policy sees its own subgroup and the rest of the team at every N.
 
 Relative vectors are ``other - own``. The held edges tell a policy which of its links the
 shield is keeping and how close each is to the range limit, i.e. where its command is about to
@@ -40,7 +52,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ObservationLayout", "build_observations", "held_edge_features"]
+__all__ = ["ObservationLayout", "build_observations", "held_edge_features",
+           "subgroup_neighbour_features"]
+
+_SIZES_AFTER_BASE = ("held_edges", "correction", "own_neighbours", "other_neighbours",
+                     "scripted")
 
 
 @dataclass(frozen=True)
@@ -52,30 +68,49 @@ class ObservationLayout:
     obstacle_points: int = 4
     held_edges: int = 0
     correction: bool = False
+    own_neighbours: int = 0
+    other_neighbours: int = 0
+    scripted: bool = False
 
     @property
     def base_dim(self) -> int:
-        """Size without the held-edge block (what the compiled observation kernel fills)."""
+        """Size without the optional blocks (what the compiled observation kernel fills)."""
         return 6 + self.num_subgroups + 5 * self.neighbours + 3 * self.obstacle_points
 
     @property
+    def extra(self) -> bool:
+        """Whether any block beyond the kernel's is present."""
+        return any(self._size(n) for n in _SIZES_AFTER_BASE)
+
+    @property
     def dim(self) -> int:
-        return self.base_dim + 4 * self.held_edges + 2 * self.correction
+        return self.base_dim + sum(self._size(n) for n in _SIZES_AFTER_BASE)
+
+    def _size(self, name: str) -> int:
+        return {"position": 2, "subgroup": self.num_subgroups, "target": 2, "waypoint": 2,
+                "neighbours": 5 * self.neighbours,
+                "obstacle_points": 3 * self.obstacle_points,
+                "held_edges": 4 * self.held_edges, "correction": 2 * self.correction,
+                "own_neighbours": 5 * self.own_neighbours,
+                "other_neighbours": 5 * self.other_neighbours,
+                "scripted": 2 * self.scripted}[name]
 
     def _start(self, name: str) -> int:
         m, k = self.num_subgroups, self.neighbours
-        return {"position": 0, "subgroup": 2, "target": 2 + m, "waypoint": 4 + m,
-                "neighbours": 6 + m, "obstacle_points": 6 + m + 5 * k,
-                "held_edges": self.base_dim,
-                "correction": self.base_dim + 4 * self.held_edges}[name]
+        fixed = {"position": 0, "subgroup": 2, "target": 2 + m, "waypoint": 4 + m,
+                 "neighbours": 6 + m, "obstacle_points": 6 + m + 5 * k}
+        if name in fixed:
+            return fixed[name]
+        start = self.base_dim
+        for block in _SIZES_AFTER_BASE:
+            if block == name:
+                return start
+            start += self._size(block)
+        raise KeyError(name)
 
     def slice(self, name: str) -> slice:
-        size = {"position": 2, "subgroup": self.num_subgroups, "target": 2, "waypoint": 2,
-                "neighbours": 5 * self.neighbours,
-                "obstacle_points": 3 * self.obstacle_points,
-                "held_edges": 4 * self.held_edges, "correction": 2 * self.correction}[name]
         s = self._start(name)
-        return slice(s, s + size)
+        return slice(s, s + self._size(name))
 
     def split(self, obs: np.ndarray) -> dict[str, np.ndarray]:
         """Named views of observations (..., dim); neighbours (..., K, 5), points (..., K_o, 3)."""
@@ -88,6 +123,10 @@ class ObservationLayout:
             *lead, self.obstacle_points, 3)
         out["held_edges"] = obs[..., self.slice("held_edges")].reshape(*lead, self.held_edges, 4)
         out["correction"] = obs[..., self.slice("correction")]
+        for name, k in (("own_neighbours", self.own_neighbours),
+                        ("other_neighbours", self.other_neighbours)):
+            out[name] = obs[..., self.slice(name)].reshape(*lead, k, 5)
+        out["scripted"] = obs[..., self.slice("scripted")]
         return out
 
     def bounds(self, workspace: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -107,30 +146,85 @@ class ObservationLayout:
         low[he + 2], high[he + 2] = -10.0, 10.0  # margin in steps, clipped
         low[he + 3], high[he + 3] = 0.0, 1.0
         low[self.slice("correction")], high[self.slice("correction")] = -2.0, 2.0
+        for name, k in (("own_neighbours", self.own_neighbours),
+                        ("other_neighbours", self.other_neighbours)):
+            rows = np.arange(k) * 5 + self._start(name)
+            for c in (2, 3, 4):
+                low[rows + c], high[rows + c] = 0.0, 1.0
+        low[self.slice("scripted")], high[self.slice("scripted")] = -1.0, 1.0
         return low.astype(np.float32), high.astype(np.float32)
 
 
 def build_observations(world, layout: ObservationLayout, edges: np.ndarray | None = None,
-                       correction: np.ndarray | None = None) -> np.ndarray:
+                       correction: np.ndarray | None = None,
+                       scripted=None) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
     compiled call with the rest of the state's figures (:meth:`World.observe`,
     :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by
     distance (ties by index), the LOS flag from the world's LOS edges; then, when the layout
-    has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`) and the
-    shield's last ``correction`` (N, 2) m/s (``None``: zero)."""
+    has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`), the
+    shield's last ``correction`` (N, 2) m/s (``None``: zero), the subgroup neighbour blocks
+    (:func:`subgroup_neighbour_features`) and the ``scripted`` command (N, 2) m/s (an array,
+    or a callable returning it, called once the world's figures of this state are cached)."""
     obs = world.observe(layout.neighbours, layout.obstacle_points)
-    if not (layout.held_edges or layout.correction):
+    if not layout.extra:
         return obs
     lim = world.limits
+    n = len(obs)
     parts = [obs]
     if layout.held_edges:
         held = held_edge_features(world.positions, edges, layout.held_edges, lim.r_comm,
                                   lim.u_max * lim.dt)
-        parts.append(held.reshape(len(obs), -1))
+        parts.append(held.reshape(n, -1))
     if layout.correction:
-        parts.append(np.zeros((len(obs), 2), dtype=np.float32) if correction is None
+        parts.append(np.zeros((n, 2), dtype=np.float32) if correction is None
                      else (np.asarray(correction) / lim.u_max).astype(np.float32))
+    if layout.own_neighbours or layout.other_neighbours:
+        own, other = subgroup_neighbour_features(world.positions, world.groups,
+                                                 world.los_edges(), layout.own_neighbours,
+                                                 layout.other_neighbours)
+        parts += [own.reshape(n, -1), other.reshape(n, -1)]
+    if layout.scripted:
+        cmd = scripted() if callable(scripted) else scripted  # after observe(): cached figures
+        parts.append(np.zeros((n, 2), dtype=np.float32) if cmd is None
+                     else (np.asarray(cmd) / lim.u_max).astype(np.float32))
     return np.concatenate(parts, axis=1)
+
+
+def subgroup_neighbour_features(x: np.ndarray, groups: np.ndarray, los_edges: np.ndarray,
+                                k_own: int, k_other: int) -> tuple[np.ndarray, np.ndarray]:
+    """The two subgroup blocks (N, k_own, 5) and (N, k_other, 5) float32 (module docstring)
+    of positions ``x`` (N, 2), labels ``groups`` (N,) and the LOS graph ``los_edges`` (E, 2):
+    for each robot its nearest robots of the own subgroup and of the others, nearest first
+    (ties by index), as ``(dx, dy, 1, same_subgroup, los)``; missing rows all zero.
+    Vectorised over the (N, N) distance matrix (one stable sort per block), no Python loop
+    over pairs: O(N^2) memory, meant for the team sizes RL trains on."""
+    n = len(x)
+    d = x[None, :, :] - x[:, None, :]  # d[i, j] = x_j - x_i
+    d2 = np.einsum("ijk,ijk->ij", d, d)
+    np.fill_diagonal(d2, np.inf)
+    same = groups[:, None] == groups[None, :]
+    los = np.zeros((n, n), dtype=bool)
+    if len(los_edges):
+        e = np.asarray(los_edges)
+        los[e[:, 0], e[:, 1]] = True
+        los[e[:, 1], e[:, 0]] = True
+    rows = np.arange(n)[:, None]
+    out = []
+    for k, mask in ((k_own, same), (k_other, ~same)):
+        block = np.zeros((n, k, 5), dtype=np.float32)
+        if k and n > 1:
+            dd = np.where(mask, d2, np.inf)
+            take = min(k, n - 1)
+            j = np.argsort(dd, axis=1, kind="stable")[:, :take]
+            valid = np.isfinite(dd[rows, j])
+            block[:, :take, 0] = d[rows, j, 0] * valid
+            block[:, :take, 1] = d[rows, j, 1] * valid
+            block[:, :take, 2] = valid
+            block[:, :take, 3] = same[rows, j] & valid
+            block[:, :take, 4] = los[rows, j] & valid
+        out.append(block)
+    return out[0], out[1]
 
 
 def held_edge_features(x: np.ndarray, edges: np.ndarray | None, h: int, r_comm: float,

@@ -19,7 +19,7 @@ import numpy as np
 
 from .._version import __version__
 from ..errors import ConfigError
-from ..los_coordination_v1 import parallel_env
+from ..los_coordination_v2 import parallel_env
 from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
 from ..wrappers import MLCCSTShield
@@ -95,7 +95,7 @@ def _check_policy_observation(policy, env) -> None:
 
 
 def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool = True,
-                overwrite: bool = False) -> RolloutResult:
+                overwrite: bool = False, env_options: dict | None = None) -> RolloutResult:
     """Run one episode of ``config`` and (with ``out_dir``) write its files.
 
     :param config: the :class:`RolloutConfig` (scenario, N, method, dynamics, steps, seed,
@@ -104,7 +104,7 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         (N, 2)`` (scripted, e.g. :class:`~mlccst_env.agents.TaskPolicy`), or an SB3-style
         model with ``predict(observations, deterministic=True) -> (actions, state)`` that
         takes the stacked agent observations (N, obs_dim) float32, in ``possible_agents``
-        order, and returns (N, 2) env actions (``los_coordination_v1``: ``[-1, 1]``, times
+        order, and returns (N, 2) env actions (``los_coordination_v2``: ``[-1, 1]``, times
         u_max m/s; clipped to the action box by the env), like a trained SB3 policy or the
         package policies' ``predict``. Default: ``TaskPolicy(scenario)``. ``team_action``
         (m/s) wins when both exist. A policy's ``env_options`` dict (a
@@ -119,6 +119,8 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
     :param progress: show a tqdm progress bar over the steps.
     :param overwrite: replace a run already in ``out_dir`` (else that is refused); a
         directory with foreign files is refused regardless.
+    :param env_options: keyword arguments of the env beyond the config (observation blocks,
+        v1's ``slots="even"``, ...); default: the policy's ``env_options`` (none: ``{}``).
     :returns: :class:`RolloutResult` (records, summary, paths, trajectory arrays).
     :raises ~mlccst_env.errors.MLCCSTError: bad configuration (unknown method, scenario,
         parameter, N too small), an ``out_dir`` holding another run (:class:`~.outputs.
@@ -126,26 +128,31 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         (:class:`~.records.OutputError`); never for an infeasible QP (a recorded fallback).
     """
     if out_dir is None:
-        return simulate(config, policy, None, new_run_id(), False, progress)
+        return simulate(config, policy, None, new_run_id(), False, progress,
+                        env_options=env_options)
     animation, skipped = plan_media(config)
     with Staging(out_dir, "rollout", overwrite) as st:
-        res = simulate(config, policy, st.path, st.run_id, animation, progress, skipped)
+        res = simulate(config, policy, st.path, st.run_id, animation, progress, skipped,
+                       env_options=env_options)
         st.commit()
     res.paths = {k: st.final(p) for k, p in res.paths.items()}
     return res
 
 
 def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, animation: bool,
-             progress: bool = True, skipped: list[Skipped] | None = None) -> RolloutResult:
+             progress: bool = True, skipped: list[Skipped] | None = None,
+             env_options: dict | None = None) -> RolloutResult:
     """The episode behind :func:`run_rollout`, writing straight into ``out`` (a staging dir
     the caller owns; ``None``: nothing) with ``run_id`` in every file; ``animation`` as
     decided by :func:`~.media.plan_media`."""
     from tqdm.auto import tqdm
 
     limit_overrides, knobs = config.split_params()
+    if env_options is None:
+        env_options = getattr(policy, "env_options", {})
     env = parallel_env(scenario=config.scenario, num_robots=config.num_robots,
                        dynamics=config.dynamics, max_cycles=config.steps, params=limit_overrides,
-                       **getattr(policy, "env_options", {}))
+                       **env_options)
     shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
     scenario, limits = base.scenario, base.limits

@@ -26,6 +26,8 @@ Modules (one job each):
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
 - ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
+- ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
+  connected: ``world.tasks``' holdable slot layout);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
@@ -80,6 +82,7 @@ from .qp import (
     speed_project,
 )
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
+from .slots import configuration_scores
 from .starts import greedy_accept
 from .team import clip_saturate, observations, team_figures, team_step, waypoints
 from .tree import spanning_tree, tree_weights
@@ -94,6 +97,7 @@ __all__ = [
     "barrier_rows",
     "candidate_edges",
     "clip_saturate",
+    "configuration_scores",
     "candidate_graph",
     "contains",
     "dense_problem",

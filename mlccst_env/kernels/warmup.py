@@ -37,6 +37,7 @@ from .qp import (
     speed_project,
 )
 from .rows import barrier_rows, row_params
+from .slots import configuration_scores
 from .starts import greedy_accept
 from .team import clip_saturate, observations, team_figures, team_step, waypoints
 from .tree import spanning_tree, tree_weights
@@ -100,6 +101,9 @@ def warmup(which: str = "all") -> dict[str, float]:
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, verts, 0.1),
         "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),
+        "configuration_scores": lambda: configuration_scores(
+            x, np.arange(2), np.stack([x[:2], x[2:]]), np.zeros(4, dtype=np.int64), 1, obs,
+            0.5),
         "team_step": lambda: team_step(x, x, x[::-1].copy(), np.zeros(4, dtype=np.int64), 1,
                                        obs, 0.5, np.zeros(4, dtype=np.int64), verts,
                                        np.zeros((4, 1)), 0.05, sgrid, 6, 4),

@@ -58,11 +58,6 @@ class Connectivity:
     min_obstacle_distance: float
     num_edges: int
 
-    @property
-    def all_connected(self) -> bool:
-        """Globally and per-subgroup connected."""
-        return self.connected and all(self.subgroup_connected)
-
 
 class World:
     """State of the robot team in a scenario.
@@ -75,10 +70,13 @@ class World:
     :param check: refuse a state whose bodies already break a safety limit (robots closer than
         r_safe, within r_obs of an obstacle, outside the shrunk workspace) with a
         :class:`~mlccst_env.errors.ScenarioError` naming the robots.
+    :param slots: circle slot layout, ``"holdable"`` (default) or ``"even"``
+        (:func:`~mlccst_env.world.assign_targets`).
     """
 
     def __init__(self, scenario: Scenario, positions, headings=None,
-                 dynamics: str | Dynamics = "single_integrator", check: bool = True):
+                 dynamics: str | Dynamics = "single_integrator", check: bool = True,
+                 slots: str = "holdable"):
         n = scenario.num_robots
         self.scenario = scenario
         self.limits = scenario.limits
@@ -92,7 +90,7 @@ class World:
         self.dynamics = make_dynamics(dynamics)
         if not np.all(np.isfinite(self.headings)):
             raise InputError("headings has a non-finite entry")
-        self.targets = assign_targets(scenario, self.positions)
+        self.targets = assign_targets(scenario, self.positions, slots)
         self.steps = 0
         self._lo, self._hi = scenario.inner_workspace
         self._scene: Scene = scene(scenario)
@@ -106,7 +104,8 @@ class World:
 
     @classmethod
     def from_scenario(cls, scenario: Scenario, rng: np.random.Generator,
-                      dynamics: str | Dynamics = "single_integrator") -> World:
+                      dynamics: str | Dynamics = "single_integrator",
+                      slots: str = "holdable") -> World:
         """A valid start: the *bodies* from ``scenario.sample_positions(rng)`` (collision-free
         with margins, LOS connected globally and per subgroup), headings uniform from rng, and
         the controlled points where the dynamics puts them (the bodies themselves for the single
@@ -114,7 +113,8 @@ class World:
         bodies = scenario.sample_positions(rng)
         th = rng.uniform(-np.pi, np.pi, size=scenario.num_robots)
         dyn = make_dynamics(dynamics)
-        return cls(scenario, dyn.controlled_points(bodies, th), th, dyn, check=False)
+        return cls(scenario, dyn.controlled_points(bodies, th), th, dyn, check=False,
+                   slots=slots)
 
     @property
     def num_robots(self) -> int:
@@ -169,16 +169,6 @@ class World:
     def los_edges(self) -> np.ndarray:
         """LOS edges (E, 2) between the bodies (cached until the next step)."""
         return self._figures()[0]
-
-    def los_adjacency(self) -> np.ndarray:
-        """Boolean adjacency (N, N) of the LOS graph."""
-        def build():
-            a = np.zeros((self.num_robots, self.num_robots), dtype=bool)
-            e = self.los_edges()
-            a[e[:, 0], e[:, 1]] = True
-            a[e[:, 1], e[:, 0]] = True
-            return a
-        return self._cached("adj", build)
 
     def waypoints(self) -> np.ndarray:
         """Next navigation waypoint (N, 2) toward each robot's target (see navigation)."""
@@ -241,12 +231,22 @@ class World:
             d = self._cache["dist"] = np.linalg.norm(self.positions - self.targets, axis=1)
         return d
 
+    def task_distances(self) -> np.ndarray:
+        """Distance (N,) of each robot to its subgroup's task region (the site, or the
+        circle itself: :func:`metrics.task_distances`; cached until the next step)."""
+        d = self._cache.get("task")
+        if d is None:
+            d = self._cache["task"] = metrics.task_distances(self.positions, self.scenario)
+        return d
+
     def task_distance(self, per_subgroup: bool = False):
         """Average distance to the task region (see :func:`metrics.task_distance`)."""
-        return metrics.task_distance(self.positions, self.scenario, per_subgroup)
+        return metrics.task_distance(self.positions, self.scenario, per_subgroup,
+                                     distances=self.task_distances())
 
     def copy(self) -> World:
-        w = World(self.scenario, self.positions, self.headings, self.dynamics, check=False)
+        w = World(self.scenario, self.positions, self.headings, self.dynamics, check=False,
+                  slots="even")  # the targets are copied below
         w.targets = self.targets.copy()
         w.steps = self.steps
         w._waypoint_table = self._waypoint_table
