@@ -110,7 +110,7 @@ def test_smoke_training_writes_files(smoke):
     for name in ("final_model.zip", "train_summary.json", "learning_curve.png"):
         assert (out / name).is_file(), name
     assert sorted(p.name for p in (out / "checkpoints").iterdir()) == [
-        "ppo_1024_steps.zip", "ppo_2048_steps.zip"]
+        "ppo_1024_steps.zip", "ppo_2048_steps.zip", "state_1024.json", "state_2048.json"]
     assert list((out / "tb").rglob("events.out.tfevents.*"))
     s = json.loads((out / "train_summary.json").read_text())
     assert TrainConfig.from_dict(s["config"]) == SMOKE
@@ -235,12 +235,12 @@ def test_eval_cli_compares_with_scripted(smoke, tmp_path, capsys):
                         str(tmp_path)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "| trained |" in text and "| scripted |" in text
+    assert "| 12 | final_task_distance |" in text and "learned - scripted [95 % CI]" in text
     res = json.loads((tmp_path / "eval_summary.json").read_text())
     assert {r["policy"] for r in res["per_seed"]} == {"trained", "scripted"}
     assert (tmp_path / "trained_seed5" / "summary.json").is_file()
     assert (tmp_path / "scripted_seed5" / "metrics.csv").is_file()
-    assert res["mean"]["trained"]["collision_steps"] == 0
+    assert res["stats"]["12"]["collision_steps"]["trained"] == 0
 
 
 def test_config_rejects_bad_values():
@@ -353,7 +353,7 @@ def test_shipped_policy_is_safe_and_moves_robots_to_their_targets(n):
     policy, env = load_trained(SHIPPED, num_robots=n)
     assert policy.env_options == TrainConfig.from_dict(
         json.loads((SHIPPED / "train_summary.json").read_text())["config"]
-    ).observation_options()
+    ).env_options()
     obs, _ = env.reset(seed=123)
     world = env.unwrapped.world
     start = world.task_distance()
@@ -382,7 +382,7 @@ def test_a_model_file_brings_its_runs_observation_and_a_mismatch_is_one_error(tm
     from mlccst_env.training.ppo import TrainedPolicy as TP
 
     policy = TP(SHIPPED / "final_model.zip")  # read from train_summary.json beside it
-    assert policy.env_options == {"held_edges": 3}
+    assert policy.env_options == {"held_edges": 3, "slots": "even", "reward": "slot"}  # v1
     cfg = RolloutConfig(num_robots=8, steps=5, animation=False)
     assert run_rollout(cfg, policy=policy, out_dir=None, progress=False).records
     with pytest.raises(ConfigError, match=r"observes \(64,\) but the env gives \(52,\)"):

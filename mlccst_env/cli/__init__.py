@@ -59,8 +59,10 @@ def main(argv=None) -> int:
     except MLCCSTError as exc:
         print(f"mlccst {name}: error: {' '.join(str(exc).split())}", file=sys.stderr)
         return EXIT_ERROR
-    except OSError as exc:
-        print(f"mlccst {name}: error: {exc}", file=sys.stderr)
+    except OSError as exc:  # the OS's words and the file, without "[Errno N]"
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"mlccst {name}: error: cannot use{where}: {exc.strerror or exc}",
+              file=sys.stderr)
         return EXIT_ERROR
     except KeyboardInterrupt as exc:
         return _interrupted(name, exc)

@@ -9,15 +9,24 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 from ..errors import ConfigError
 from ..shield.params import METHODS
-from ..training.config import LEARN_FROM, TrainConfig
+from ..training.config import ENV_VERSIONS, LEARN_FROM, TEAM_SCOPES, TrainConfig
+from ..training.seeds import SELECTION_SEEDS, TEST_SEEDS
 from ..world.dynamics import DYNAMICS
 
-__all__ = ["add_commands", "train_py_main"]
+__all__ = ["add_commands", "parse_seeds", "train_py_main"]
 
 _DEFAULT = TrainConfig()
+#: TrainConfig fields set one to one from an option of the same name
+_FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correction_penalty",
+           "intervention_penalty", "held_edges", "penalty_ramp", "observe_correction",
+           "disconnect_penalty", "env_version", "residual", "neighbours", "own_neighbours",
+           "other_neighbours", "team_reward", "team_reward_scope", "cost_limit", "timesteps",
+           "seed", "n_envs", "num_cpus", "torch_threads", "checkpoint_freq", "n_steps",
+           "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init")
 
 
 def add_commands(sub) -> None:
@@ -31,22 +40,40 @@ def add_commands(sub) -> None:
                      help="built-in scenario name or TOML file (default %(default)s)")
     env.add_argument("--num-robots", type=int, default=_DEFAULT.num_robots,
                      help="team size N (default %(default)s)")
+    env.add_argument("--mixed-sizes", type=int, nargs="+", default=None, metavar="N",
+                     help="team sizes of the env copies, cycled (e.g. 8 16 with --n-envs 2)")
     env.add_argument("--dynamics", default=_DEFAULT.dynamics, choices=DYNAMICS)
+    env.add_argument("--env-version", type=int, default=_DEFAULT.env_version,
+                     choices=ENV_VERSIONS, help="los_coordination version (default 2)")
     env.add_argument("--max-cycles", type=int, default=None,
                      help=f"episode length in control steps (default {_DEFAULT.max_cycles})")
     # the 0.1 name, kept working (with a note on stderr) but no longer listed
     env.add_argument("--max-steps", dest="max_steps", type=int, default=None,
                      help=argparse.SUPPRESS)
+    env.add_argument("--episode-lengths", type=int, nargs=2, default=None, metavar=("LO", "HI"),
+                     help="draw each training episode's length from [LO, HI]")
     env.add_argument("--shield", default=_DEFAULT.shield, choices=METHODS,
                      help="filter in the loop (default %(default)s)")
+    env.add_argument("--residual", action="store_true",
+                     help="learn a residual on top of the scripted policy's command")
     env.add_argument("--learn-from", default=_DEFAULT.learn_from, choices=LEARN_FROM,
                      help="action stored for the policy gradient: the sampled (nominal) one or "
                           "the shield's applied one (default %(default)s; docs/training.md)")
+    env.add_argument("--team-reward", type=float, default=_DEFAULT.team_reward, metavar="W",
+                     help="weight of the subgroup's / team's mean progress in the reward")
+    env.add_argument("--team-reward-scope", default=_DEFAULT.team_reward_scope,
+                     choices=TEAM_SCOPES)
     env.add_argument("--correction-penalty", type=float, default=_DEFAULT.correction_penalty,
                      help="reward weight c of -c |u_i - u_hat_i|^2 / u_max^2 (default 0)")
     env.add_argument("--intervention-penalty", type=float,
                      default=_DEFAULT.intervention_penalty,
                      help="reward -b on each step the shield corrected the robot (default 0)")
+    env.add_argument("--cost-limit", type=float, default=None, metavar="FRACTION",
+                     help="hold the corrected fraction of robot-steps at FRACTION with a PID "
+                          "Lagrange multiplier (instead of --intervention-penalty)")
+    env.add_argument("--lagrangian-gains", type=float, nargs=3, default=None,
+                     metavar=("KP", "KI", "KD"),
+                     help=f"gains of the multiplier (default {list(_DEFAULT.lagrangian_gains)})")
     env.add_argument("--disconnect-penalty", type=float, default=_DEFAULT.disconnect_penalty)
     env.add_argument("--observe-correction", action="store_true",
                      help="observe the shield's last change of the robot's own command")
@@ -57,6 +84,12 @@ def add_commands(sub) -> None:
     env.add_argument("--held-edges", type=int, default=_DEFAULT.held_edges, metavar="H",
                      help="observe the robot's H tightest held tree edges (dx, dy, range "
                           "margin); default 0 (the 52-d observation)")
+    env.add_argument("--neighbours", type=int, default=_DEFAULT.neighbours, metavar="K",
+                     help="observe the K nearest robots (default %(default)s)")
+    env.add_argument("--own-neighbours", type=int, default=_DEFAULT.own_neighbours,
+                     metavar="K", help="observe the K nearest robots of the own subgroup")
+    env.add_argument("--other-neighbours", type=int, default=_DEFAULT.other_neighbours,
+                     metavar="K", help="observe the K nearest robots of the other subgroups")
     run = p.add_argument_group("training")
     run.add_argument("--timesteps", type=int, default=_DEFAULT.timesteps,
                      help="total robot-steps (default %(default)s)")
@@ -74,37 +107,49 @@ def add_commands(sub) -> None:
     run.add_argument("--n-epochs", type=int, default=_DEFAULT.n_epochs)
     run.add_argument("--learning-rate", type=float, default=_DEFAULT.learning_rate)
     run.add_argument("--ent-coef", type=float, default=_DEFAULT.ent_coef)
+    run.add_argument("--gamma", type=float, default=_DEFAULT.gamma,
+                     help="discount factor (default %(default)s)")
+    run.add_argument("--log-std-init", type=float, default=_DEFAULT.log_std_init,
+                     help="initial log std of the Gaussian policy (default %(default)s)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     run.add_argument("--out", default=None,
                      help="output directory (default runs/ppo_<shield>)")
+    run.add_argument("--overwrite", action="store_true",
+                     help="replace the run in --out (and discard an unfinished one there)")
+    run.add_argument("--resume", action="store_true",
+                     help="continue the unfinished run of --out from its last checkpoint")
     p.set_defaults(handler=_train)
 
     p = sub.add_parser(
         "eval", help="a trained policy against the scripted one, behind the shield",
         description="Roll a trained policy and the scripted policy out on the same seeds and "
-                    "compare (same metrics, summary.json and GIF as `mlccst rollout`).")
+                    "compare them paired by seed, with bootstrap confidence intervals (same "
+                    "metrics, summary.json and GIF as `mlccst rollout`).")
     p.add_argument("model", metavar="MODEL",
                    help="final_model.zip, a checkpoint, or the run directory written by train")
     p.add_argument("--shield", default=None, choices=METHODS,
                    help="filter in the loop (default: the one it was trained with)")
-    p.add_argument("--seeds", "--eval-seeds", dest="seeds", default="100,101,102",
-                   help="comma-separated start-state seeds (default %(default)s)")
-    p.add_argument("--steps", "--eval-steps", dest="steps", type=int, default=None,
-                   help="episode length (default: the training max_cycles)")
+    p.add_argument("--seeds", "--eval-seeds", dest="seeds", default="test",
+                   help=f"comma-separated start-state seeds, or 'test' "
+                        f"({TEST_SEEDS[0]}-{TEST_SEEDS[-1]}, the default: nothing was chosen "
+                        f"on them) or 'selection' ({SELECTION_SEEDS[0]}-{SELECTION_SEEDS[-1]})")
+    p.add_argument("--horizons", "--steps", "--eval-steps", dest="horizons", type=int,
+                   nargs="+", default=None, metavar="T",
+                   help="episode lengths to report (default: the training max_cycles and "
+                        "1500)")
     p.add_argument("--num-robots", type=int, default=None,
                    help="team size (default: the training one; the shared policy's "
                         "observation does not depend on N)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("--out", default=None, help="output directory (default <run dir>/eval)")
+    p.add_argument("--out", default=None,
+                   help="output directory (default runs/eval/<run name>[-n<N>])")
     p.add_argument("--overwrite", action="store_true",
-                   help="replace the rollouts of an earlier evaluation in --out")
+                   help="replace an earlier evaluation in --out")
     p.set_defaults(handler=_eval)
 
 
-def _train(args) -> int:
-    from ..training.ppo import train
-
+def _config(args) -> TrainConfig:
     max_cycles = args.max_cycles
     if args.max_steps is not None:
         if max_cycles is not None:
@@ -112,48 +157,78 @@ def _train(args) -> int:
                               "--max-cycles")
         print("mlccst train: --max-steps is deprecated, use --max-cycles", file=sys.stderr)
         max_cycles = args.max_steps
-    config = TrainConfig(
-        scenario=args.scenario, num_robots=args.num_robots, dynamics=args.dynamics,
-        max_cycles=_DEFAULT.max_cycles if max_cycles is None else max_cycles,
-        shield=args.shield, learn_from=args.learn_from,
-        correction_penalty=args.correction_penalty,
-        intervention_penalty=args.intervention_penalty, held_edges=args.held_edges,
-        penalty_ramp=args.penalty_ramp, observe_correction=args.observe_correction,
-        disconnect_penalty=args.disconnect_penalty, timesteps=args.timesteps, seed=args.seed,
-        n_envs=args.n_envs, num_cpus=args.num_cpus, torch_threads=args.torch_threads,
-        checkpoint_freq=args.checkpoint_freq, n_steps=args.n_steps, batch_size=args.batch_size,
-        n_epochs=args.n_epochs, learning_rate=args.learning_rate, ent_coef=args.ent_coef,
-        progress=not args.no_progress)
+    fields = {name: getattr(args, name) for name in _FIELDS}
+    fields["max_cycles"] = _DEFAULT.max_cycles if max_cycles is None else max_cycles
+    fields["progress"] = not args.no_progress
+    if args.episode_lengths is not None:
+        fields["episode_lengths"] = tuple(args.episode_lengths)
+    if args.lagrangian_gains is not None:
+        fields["lagrangian_gains"] = tuple(args.lagrangian_gains)
+    if args.mixed_sizes is not None:
+        fields["mixed_sizes"] = tuple(args.mixed_sizes)
+    return TrainConfig(**fields)
+
+
+def _train(args) -> int:
+    from ..training.ppo import train
+
+    config = _config(args)
     out = args.out or f"runs/ppo_{config.shield}"
-    res = train(config, out_dir=out)
+    try:
+        res = train(config, out_dir=out, overwrite=args.overwrite, resume=args.resume)
+    except KeyboardInterrupt:
+        print(f"mlccst train: stopped; the run's last checkpoint is kept: `mlccst train "
+              f"--resume --out {out}` continues it", file=sys.stderr)
+        raise
     s = res.summary
-    print(json.dumps({"out": out, "timesteps": s["timesteps"],
+    if args.resume and res.summary["config"] != config.to_dict():
+        print("mlccst train: --resume continued the run with its stored configuration",
+              file=sys.stderr)
+    print(json.dumps({"out": out, "run_id": s["run_id"], "timesteps": s["timesteps"],
                       "wall_time_s": round(s["wall_time_s"], 1),
-                      "timesteps_per_s": round(s["timesteps_per_s"], 1),
+                      "timesteps_per_s": round(s["timesteps_per_s"] or 0.0, 1),
                       "episodes": len(s["episodes"]), "shield": s["shield"]}, indent=1))
     return 0
 
 
-def _eval(args) -> int:
-    from pathlib import Path
-
-    from ..training.evaluate import evaluate, format_table
-    from ..training.ppo import run_dir_of
-
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """``"test"``, ``"selection"`` or comma-separated integers (ranges ``a-b`` allowed)."""
+    named = {"test": TEST_SEEDS, "selection": SELECTION_SEEDS}
+    if text in named:
+        return named[text]
+    out: list[int] = []
     try:
-        seeds = tuple(int(s) for s in args.seeds.split(",") if s.strip())
+        for part in (p.strip() for p in text.split(",")):
+            if not part:
+                continue
+            lo, dash, hi = part.partition("-")
+            out.extend(range(int(lo), int(hi) + 1) if dash else [int(lo)])
     except ValueError:
-        raise ConfigError(f"--seeds expects integers like 100,101,102, got "
-                          f"{args.seeds!r}") from None
+        raise ConfigError(f"--seeds expects 'test', 'selection' or integers like 100,101 or "
+                          f"100-119, got {text!r}") from None
+    if not out or min(out) < 0:
+        raise ConfigError(f"--seeds needs at least one seed >= 0, got {text!r}")
+    return tuple(out)
+
+
+def _eval(args) -> int:
+    from ..training.evaluate import evaluate, format_table
+    from ..training.policy import run_dir_of
+
+    seeds = parse_seeds(args.seeds)
     model = Path(args.model)
+    if not model.exists():
+        raise ConfigError(f"MODEL {model} does not exist: pass a run directory written by "
+                          f"mlccst train or a model file inside one")
     run_dir = model if model.is_dir() else run_dir_of(model)
-    out = Path(args.out) if args.out else run_dir / "eval"
-    res = evaluate(model, seeds=seeds, steps=args.steps, shield=args.shield,
+    name = run_dir.resolve().name + (f"-n{args.num_robots}" if args.num_robots else "")
+    out = Path(args.out) if args.out else Path("runs") / "eval" / name
+    res = evaluate(model, seeds=seeds, horizons=args.horizons, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
                    progress=not args.no_progress, overwrite=args.overwrite,
                    num_robots=args.num_robots)
     print(f"{res['model']}: shield={res['method']}, N = {res['rollout_config']['num_robots']}, "
-          f"seeds {res['seeds']}, {res['rollout_config']['steps']} steps, mean over seeds")
+          f"{len(res['seeds'])} seeds ({res['seeds'][0]}...{res['seeds'][-1]}), paired by seed")
     print(format_table(res))
     print(f"written to {out}")
     return 0

@@ -43,12 +43,14 @@ from .records import OutputError, fsync_dir, read_json, write_json
 from .workers import pid_alive
 
 __all__ = ["MARKERS", "RUN_FILE", "OutState", "RunDirError", "Staging", "check_out",
-           "inspect_out", "new_run_id", "recover", "resolve_out", "verify_run"]
+           "inspect_out", "new_run_id", "publish", "recover", "resolve_out", "verify_run"]
 
 RUN_FILE = "run.json"
 #: files whose presence marks a directory as holding a run (see the module docstring)
-MARKERS = (RUN_FILE, "summary.json", "compare.json", "scale.json", "metrics.csv", "scale.csv")
+MARKERS = (RUN_FILE, "summary.json", "compare.json", "scale.json", "metrics.csv", "scale.csv",
+           "train_summary.json", "eval_summary.json")
 _KIND_OF = {"scale.json": "scale", "scale.csv": "scale", "compare.json": "compare",
+            "train_summary.json": "train", "eval_summary.json": "eval",
             "summary.json": "rollout", "metrics.csv": "rollout"}
 
 
@@ -228,16 +230,7 @@ class Staging:
     def commit(self, manifest: bool = True) -> None:
         """Write ``run.json`` (unless ``manifest=False``) and swap the run into place."""
         try:
-            if manifest:
-                files = {str(p.relative_to(self.path)): {"bytes": p.stat().st_size,
-                                                         "sha256": _digest(p)}
-                         for p in sorted(self.path.rglob("*")) if p.is_file()}
-                write_json(self.path / RUN_FILE, {
-                    "run_id": self.run_id, "kind": self.kind, "mlccst_env": __version__,
-                    "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
-                    "files": files})
-            fsync_dir(self.path)
-            _swap_in(self.path, self.out)
+            publish(self.path, self.out, self.run_id, self.kind, manifest)
         except OutputError as exc:
             raise OutputError(self.final(exc.path), exc.reason) from exc
         except OSError as exc:
@@ -250,6 +243,20 @@ class Staging:
         if isinstance(exc, OutputError) and exc.path != self.final(exc.path):
             raise OutputError(self.final(exc.path), exc.reason) from exc
         return False
+
+
+def publish(staging: Path, out: Path, run_id: str, kind: str, manifest: bool = True) -> None:
+    """Write the manifest ``run.json`` of ``staging`` (every file with its size and
+    SHA-256; unless ``manifest=False``) and swap it in at ``out`` (module docstring)."""
+    if manifest:
+        files = {str(p.relative_to(staging)): {"bytes": p.stat().st_size, "sha256": _digest(p)}
+                 for p in sorted(staging.rglob("*")) if p.is_file()}
+        write_json(staging / RUN_FILE, {
+            "run_id": run_id, "kind": kind, "mlccst_env": __version__,
+            "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "files": files})
+    fsync_dir(staging)
+    _swap_in(staging, out)
 
 
 def verify_run(out: str | Path) -> dict:

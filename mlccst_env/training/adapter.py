@@ -2,7 +2,8 @@
 
 Parameter sharing: every robot of every env copy is one slot of the vec env, so one SB3
 policy acts for all robots. With N robots and ``n_envs`` copies the vec env has
-``num_envs = N * n_envs`` slots, slot ``k * N + i`` being robot i of copy k:
+``num_envs = N * n_envs`` slots, slot ``k * N + i`` being robot i of copy k (with
+``TrainConfig.mixed_sizes`` the copies differ in size: slot ``offsets[k] + i``):
 
 ==========================  ===========================================================
 ``reset()``                 observations (N * n_envs, obs_dim) float32
@@ -11,7 +12,7 @@ policy acts for all robots. With N robots and ``n_envs`` copies the vec env has
 ==========================  ===========================================================
 
 The rest of :mod:`mlccst_env.training` only uses :func:`make_vec_env` and the
-:class:`SharedPolicyVecEnv` attributes (``num_robots``, ``n_envs``, ``num_envs``,
+:class:`SharedPolicyVecEnv` attributes (``team_sizes``, ``offsets``, ``n_envs``, ``num_envs``,
 ``shields()``), so the backend can be swapped when PettingZoo retires SuperSuit. Two
 backends with the same semantics: in this process (``num_cpus`` 0 or 1, the default) the
 copies are stepped on arrays by :class:`~.vector.InProcessCopies`; with worker processes
@@ -60,64 +61,95 @@ class StepRecorder(BaseParallelWrapper):
 
     ``infos[agent]["train"]`` = ``{"applied": (2,) float64 m/s, "nominal": (2,) float64 m/s,
     "applied_action": (2,) float64 (the applied velocity as an env action, in the policy's
-    units), "status": str, "intervened", "fallback", "collided", "disconnected"}``; the four
-    flags are the team's for that step, taken as increments of the
-    :class:`~mlccst_env.wrappers.ShieldStats` (so they use exactly the shield's definitions).
+    units), "status": str, "intervened", "fallback", "collided", "disconnected",
+    "corrected"}``; the four team flags are the team's for that step, taken as increments of
+    the :class:`~mlccst_env.wrappers.ShieldStats` (so they use exactly the shield's
+    definitions); ``corrected`` is this robot's own (``ShieldReport.corrected``).
 
-    :param env: an :class:`~mlccst_env.wrappers.MLCCSTShield`.
+    :param env: an :class:`~mlccst_env.wrappers.MLCCSTShield`, or a
+        :class:`~.residual.ResidualActions` over one.
     :param index: the copy's index k; a reset with ``options={"mlccst_train_seed": s}`` seeds
         it with ``s + k``.
+    :param episode_lengths: ``(lo, hi)``: each episode's length (the env's ``max_cycles``)
+        drawn uniformly from [lo, hi] at reset, from a generator seeded with the copy's seed;
+        ``None``: the env's own ``max_cycles``.
     """
 
     _FLAGS = (("intervened", "intervened"), ("fallback", "fallbacks"),
               ("collided", "collisions"), ("disconnected", "disconnections"))
 
-    def __init__(self, env, index: int = 0):
+    def __init__(self, env, index: int = 0, episode_lengths: tuple | None = None):
         super().__init__(env)
         self.index = int(index)
+        self.episode_lengths = tuple(episode_lengths) if episode_lengths else None
+        self._lengths = np.random.default_rng([self.index, 0x1E])
+        shield = env
+        while not hasattr(shield, "last_report"):
+            shield = shield.env
+        self._shield = shield
 
     @property
     def shield(self):
-        return self.env
+        """The :class:`~mlccst_env.wrappers.MLCCSTShield` of this copy."""
+        return self._shield
 
     def reset(self, seed=None, options=None):
         if options and _SEED_KEY in options:
             options = dict(options)
             seed = int(options.pop(_SEED_KEY)) + self.index
+        if self.episode_lengths:
+            if seed is not None:
+                self._lengths = np.random.default_rng([int(seed), 0x1E])
+            lo, hi = self.episode_lengths
+            self.unwrapped.max_cycles = int(self._lengths.integers(lo, hi + 1))
         return self.env.reset(seed=seed, options=options or None)
 
     def step(self, actions):
-        stats = self.env.stats
+        shield = self._shield
+        stats = shield.stats
         before = [getattr(stats, name) for _, name in self._FLAGS]
         obs, rew, term, trunc, infos = self.env.step(actions)
         flags = {key: getattr(stats, name) > b
                  for (key, name), b in zip(self._FLAGS, before, strict=True)}
         base = self.env.unwrapped
-        u = np.array(self.env.last_applied)  # one copy each; the infos hold row views of it
-        u_hat = np.array(self.env.last_nominal)
+        u = np.array(shield.last_applied)  # one copy each; the infos hold row views of it
+        u_hat = np.array(shield.last_nominal)
         act = velocity_to_action(u, base.limits.u_max, base.action_scale)
-        status = self.env.last_report.status
+        rep = shield.last_report
+        corrected = rep.corrected.tolist()
         for i, agent in enumerate(self.env.possible_agents):
             if agent in infos:
-                infos[agent]["train"] = dict(flags, status=status, applied=u[i],
-                                             nominal=u_hat[i], applied_action=act[i])
+                infos[agent]["train"] = dict(flags, status=rep.status, applied=u[i],
+                                             nominal=u_hat[i], applied_action=act[i],
+                                             corrected=corrected[i])
         return obs, rew, term, trunc, infos
 
 
-def make_parallel_env(config: TrainConfig, index: int = 0, render_mode: str | None = None):
-    """The env one copy runs: ``StepRecorder(MLCCSTShield(parallel_env(...)))``.
+def make_parallel_env(config: TrainConfig, index: int = 0, render_mode: str | None = None,
+                      num_robots: int | None = None):
+    """The env one copy runs: ``StepRecorder(MLCCSTShield(parallel_env(...)))``, with
+    :class:`~.residual.ResidualActions` between the two for a residual run.
 
     ``shield="none"`` still goes through the wrapper (method ``"none"`` passes the nominal
     action through), so the statistics are recorded the same way with and without the shield.
+
+    :param num_robots: this copy's team size (default ``config.num_robots``).
     """
     from .. import parallel_env
     from ..wrappers import MLCCSTShield
 
-    env = parallel_env(**config.env_kwargs(), render_mode=render_mode)
+    kwargs = config.env_kwargs()
+    if num_robots is not None:
+        kwargs["num_robots"] = num_robots
+    env = parallel_env(**kwargs, render_mode=render_mode)
     env = MLCCSTShield(env, method=config.shield, correction_penalty=config.correction_penalty,
                        intervention_penalty=config.intervention_penalty,
                        **config.shield_kwargs())
-    return StepRecorder(env, index=index)
+    if config.residual:
+        from .residual import ResidualActions
+
+        env = ResidualActions(env)
+    return StepRecorder(env, index=index, episode_lengths=config.episode_lengths or None)
 
 
 class _CopyFactory:
@@ -132,7 +164,8 @@ class _CopyFactory:
 
     def parallel(self):
         """The copy as a parallel env (what :class:`~.vector.InProcessCopies` steps)."""
-        return make_parallel_env(self.config, self.index)
+        return make_parallel_env(self.config, self.index,
+                                 num_robots=self.config.team_sizes()[self.index])
 
 
 def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int | None = None):
@@ -154,7 +187,7 @@ def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int |
         from .vector import InProcessCopies
 
         venv = InProcessCopies([f.parallel for f in factories])
-        return SharedPolicyVecEnv(venv, num_robots=venv.num_robots, n_envs=n_envs)
+        return SharedPolicyVecEnv(venv, team_sizes=venv.team_sizes)
     from supersuit.vector import MakeCPUAsyncConstructor
 
     probe = make_parallel_env(config)
@@ -163,23 +196,26 @@ def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int |
     num_robots = len(probe.possible_agents)
     probe.close()
     venv = MakeCPUAsyncConstructor(min(num_cpus, n_envs))(factories, obs_space, act_space)
-    return SharedPolicyVecEnv(venv, num_robots=num_robots, n_envs=n_envs)
+    return SharedPolicyVecEnv(venv, team_sizes=[num_robots] * n_envs)
 
 
 class SharedPolicyVecEnv(_VecEnv):
     """SB3 ``VecEnv`` over a gymnasium-style vector env of robot slots (module docstring).
 
-    :param venv: a gymnasium-style vector env with ``num_envs = num_robots * n_envs``
-        slots returning ``(obs, rewards, terminations, truncations, infos)``.
-    :param num_robots: robots per copy N. :param n_envs: number of copies.
+    :param venv: a gymnasium-style vector env with ``num_envs = sum(team_sizes)`` slots
+        returning ``(obs, rewards, terminations, truncations, infos)``.
+    :param team_sizes: robots of each copy (``n_envs = len(team_sizes)``).
     """
 
-    def __init__(self, venv, num_robots: int, n_envs: int):
+    def __init__(self, venv, team_sizes):
         self.venv = venv
-        self.num_robots, self.n_envs = int(num_robots), int(n_envs)
-        if venv.num_envs != self.num_robots * self.n_envs:
+        self.team_sizes = [int(n) for n in team_sizes]
+        self.n_envs = len(self.team_sizes)
+        #: first slot of each copy, plus the total
+        self.offsets = np.concatenate([[0], np.cumsum(self.team_sizes)]).astype(int)
+        if venv.num_envs != self.offsets[-1]:
             raise ConfigError(f"vector env has {venv.num_envs} slots, expected "
-                              f"{self.num_robots} robots x {self.n_envs} copies")
+                              f"{self.team_sizes} robots in {self.n_envs} copies")
         self._pending_seed: int | None = None
         self._actions: np.ndarray | None = None
         super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
@@ -189,8 +225,7 @@ class SharedPolicyVecEnv(_VecEnv):
         if seed is None:
             seed = int(np.random.default_rng().integers(2**31 - 1))
         self._pending_seed = int(seed)
-        return [self._pending_seed + k for k in range(self.n_envs)
-                for _ in range(self.num_robots)]
+        return [self._pending_seed + k for k, n in enumerate(self.team_sizes) for _ in range(n)]
 
     def reset(self):
         options = None
@@ -232,6 +267,13 @@ class SharedPolicyVecEnv(_VecEnv):
         return [False] * len(list(self._get_indices(indices)))
 
     # ---- ours
+    @property
+    def num_robots(self) -> int:
+        """Robots per copy (the same in every copy; else see :attr:`team_sizes`)."""
+        if len(set(self.team_sizes)) != 1:
+            raise AttributeError("the copies differ in size; use team_sizes")
+        return self.team_sizes[0]
+
     def shields(self) -> list | None:
         """The :class:`MLCCSTShield` of every copy when in-process, else ``None``."""
         if hasattr(self.venv, "shields"):
@@ -240,7 +282,3 @@ class SharedPolicyVecEnv(_VecEnv):
         if copies is None:
             return None
         return [c.par_env.shield for c in copies]
-
-    def team_slots(self, k: int) -> slice:
-        """Slots of copy k."""
-        return slice(k * self.num_robots, (k + 1) * self.num_robots)

@@ -3,8 +3,8 @@ PPO loss records, and a tqdm progress bar.
 
 They read the vec env's ``infos`` (``infos[slot]["train"]``, see
 :class:`~mlccst_env.training.adapter.StepRecorder`), so they work the same whether the env
-copies run in this process or in workers. Slot ``k * N`` (robot 0 of copy k) carries the
-team's flags of copy k.
+copies run in this process or in workers. Slot ``offsets[k]`` (robot 0 of copy k) carries
+the team's flags of copy k.
 """
 
 from __future__ import annotations
@@ -16,7 +16,8 @@ import numpy as np
 from ..errors import require
 from ..experiments.workers import check_signals
 
-__all__ = ["LearnFromApplied", "PenaltyRamp", "ProgressBar", "TrainingRecorder"]
+__all__ = ["LearnFromApplied", "PIDLagrangian", "PenaltyRamp", "ProgressBar",
+           "TrainingRecorder"]
 
 if TYPE_CHECKING:  # pragma: no cover
     from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
@@ -38,7 +39,7 @@ def _applied(infos, key: str = "applied") -> np.ndarray:
 class TrainingRecorder(_BaseCallback):
     """Shield statistics, episode returns and PPO losses of one training run.
 
-    :param num_robots: robots per copy N. :param n_envs: copies.
+    :param team_sizes: robots of each copy.
 
     After (or during) training: :attr:`shield` (``steps`` = team steps summed over copies,
     ``intervened``, ``fallbacks``, ``collisions``, ``disconnections``, ``status_counts``,
@@ -49,15 +50,18 @@ class TrainingRecorder(_BaseCallback):
     to TensorBoard under ``shield/`` at every rollout end.
     """
 
-    def __init__(self, num_robots: int, n_envs: int):
+    def __init__(self, team_sizes):
         super().__init__()
-        self.num_robots, self.n_envs = int(num_robots), int(n_envs)
+        self.team_sizes = [int(n) for n in team_sizes]
+        self.n_envs = len(self.team_sizes)
+        self.offsets = np.concatenate([[0], np.cumsum(self.team_sizes)]).astype(int)
+        n_envs = self.n_envs
         self.shield: dict[str, Any] = {
             "steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
             "disconnections": 0, "status_counts": {}, "max_applied_speed": 0.0}
         self.episodes: list[dict] = []
         self.updates: list[dict] = []
-        self._ret = np.zeros(num_robots * n_envs)
+        self._ret = np.zeros(int(self.offsets[-1]))
         self._len = np.zeros(n_envs, dtype=int)
         self._ep_int = np.zeros(n_envs, dtype=int)
         self._n_updates = 0
@@ -67,12 +71,12 @@ class TrainingRecorder(_BaseCallback):
         infos = self.locals["infos"]
         rewards = np.asarray(self.locals["rewards"], dtype=float)
         dones = np.asarray(self.locals["dones"], dtype=bool)
-        n, s = self.num_robots, self.shield
+        s, off = self.shield, self.offsets
         speed = float(np.max(np.linalg.norm(_applied(infos), axis=1)))
         s["max_applied_speed"] = max(s["max_applied_speed"], speed)
         self._ret += rewards
         for k in range(self.n_envs):
-            info = infos[k * n]
+            info = infos[off[k]]
             t = info["train"]
             s["steps"] += 1
             s["intervened"] += int(t["intervened"])
@@ -83,9 +87,10 @@ class TrainingRecorder(_BaseCallback):
             s["status_counts"][status] = s["status_counts"].get(status, 0) + 1
             self._len[k] += 1
             self._ep_int[k] += int(t["intervened"])
-            if dones[k * n]:
-                sl = slice(k * n, (k + 1) * n)
+            if dones[off[k]]:
+                sl = slice(off[k], off[k + 1])
                 self.episodes.append({"timesteps": int(self.num_timesteps), "copy": k,
+                                      "num_robots": self.team_sizes[k],
                                       "length": int(self._len[k]),
                                       "return": float(self._ret[sl].mean()),
                                       "interventions": int(self._ep_int[k])})
@@ -93,6 +98,15 @@ class TrainingRecorder(_BaseCallback):
                 self._len[k] = 0
                 self._ep_int[k] = 0
         return True
+
+    def state(self) -> dict:
+        """What a resumed run needs to continue the records (JSON-able)."""
+        return {"shield": self.shield, "episodes": self.episodes, "updates": self.updates}
+
+    def load_state(self, state: dict) -> None:
+        self.shield = dict(state["shield"])
+        self.episodes = list(state["episodes"])
+        self.updates = list(state["updates"])
 
     def shield_summary(self) -> dict:
         """:attr:`shield` plus the fractions per team step."""
@@ -185,6 +199,77 @@ class PenaltyRamp(_BaseCallback):
         return True
 
 
+class PIDLagrangian(_BaseCallback):
+    """Hold the fraction of corrected robot-steps at ``limit`` with a PID Lagrange multiplier
+    (Stooke, Achiam and Abbeel, "Responsive Safety in Reinforcement Learning by PID Lagrangian
+    Methods", ICML 2020).
+
+    The cost of a robot-step is 1 when the shield changed that robot's command
+    (``infos[slot]["train"]["corrected"]``). After each rollout, with ``J`` its mean cost and
+    ``e = J - limit``: ``I = max(0, I + K_i e)``, ``lambda = max(0, K_p e + I + K_d (e -
+    e_prev))``; the next rollout's reward pays ``-lambda`` per corrected robot-step, through
+    the shields' ``intervention_penalty`` (so the multiplier replaces the hand-set weight and
+    its ramp: it is 0 while the policy learns the task and grows only while the cost is above
+    the limit). :attr:`history` holds ``(timesteps, cost, lambda)`` per rollout.
+
+    :param shields: the :class:`~mlccst_env.wrappers.MLCCSTShield` of every copy (in-process).
+    :param limit: the target fraction in [0, 1]. :param gains: ``(K_p, K_i, K_d)``.
+    """
+
+    def __init__(self, shields: list, limit: float, gains=(1.0, 0.05, 0.0)):
+        super().__init__()
+        self.shields, self.limit = list(shields), float(limit)
+        self.kp, self.ki, self.kd = (float(g) for g in gains)
+        self.integral = 0.0
+        self.multiplier = 0.0
+        self._prev_error: float | None = None
+        self._cost = 0.0
+        self._count = 0
+        self.history: list[dict] = []
+
+    def _set(self) -> None:
+        for s in self.shields:
+            s.intervention_penalty = self.multiplier
+
+    def _on_training_start(self) -> None:
+        self._set()
+
+    def _on_rollout_start(self) -> None:
+        self._cost, self._count = 0.0, 0
+        self._set()
+
+    def _on_step(self) -> bool:
+        infos = self.locals["infos"]
+        self._cost += sum(float(info["train"]["corrected"]) for info in infos)
+        self._count += len(infos)
+        return True
+
+    def _on_rollout_end(self) -> None:
+        if not self._count:
+            return
+        cost = self._cost / self._count
+        error = cost - self.limit
+        self.integral = max(0.0, self.integral + self.ki * error)
+        de = 0.0 if self._prev_error is None else error - self._prev_error
+        self._prev_error = error
+        self.multiplier = max(0.0, self.kp * error + self.integral + self.kd * de)
+        self.history.append({"timesteps": int(self.num_timesteps), "cost": cost,
+                             "lambda": self.multiplier})
+        self.logger.record("lagrangian/cost", cost)
+        self.logger.record("lagrangian/lambda", self.multiplier)
+
+    def state(self) -> dict:
+        """What a resumed run needs to continue the multiplier."""
+        return {"integral": self.integral, "multiplier": self.multiplier,
+                "prev_error": self._prev_error, "history": list(self.history)}
+
+    def load_state(self, state: dict) -> None:
+        self.integral = float(state["integral"])
+        self.multiplier = float(state["multiplier"])
+        self._prev_error = state["prev_error"]
+        self.history = list(state["history"])
+
+
 class ProgressBar(_BaseCallback):
     """tqdm progress bar over timesteps, with the recent team return and intervention rate.
 
@@ -202,7 +287,8 @@ class ProgressBar(_BaseCallback):
     def _on_training_start(self) -> None:
         from tqdm.auto import tqdm
 
-        self.bar = tqdm(total=self.total, unit="step", desc="PPO", dynamic_ncols=True)
+        self.bar = tqdm(total=self.total, initial=int(self.num_timesteps), unit="step",
+                        desc="PPO", dynamic_ncols=True)
 
     def _on_step(self) -> bool:
         if self.bar is not None:  # set by _on_training_start

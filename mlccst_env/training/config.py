@@ -16,9 +16,12 @@ from ..errors import ConfigError
 from ..shield.params import METHODS, split_params
 from ..world.dynamics import DYNAMICS
 
-__all__ = ["LEARN_FROM", "TrainConfig"]
+__all__ = ["ENV_VERSIONS", "LEARN_FROM", "TEAM_SCOPES", "TrainConfig"]
 
 LEARN_FROM = ("nominal", "applied")
+#: ``los_coordination`` versions a run can train on (1: v1's even slots and slot reward)
+ENV_VERSIONS = (1, 2)
+TEAM_SCOPES = ("subgroup", "team")
 
 
 @dataclass(frozen=True)
@@ -52,6 +55,35 @@ class TrainConfig(V.ConfigMixin):
         (``los_coordination`` ``held_edges``; 0 = the default 52-d observation, 3 for the
         shipped policy). Stored with the run, so evaluation builds the same observation.
     :param disconnect_penalty: the env's penalty when the LOS graph is disconnected.
+    :param env_version: the ``los_coordination`` version (2, the default; 1 builds v1's task,
+        even circle slots and the slot reward: what runs saved before v2 were trained on, so
+        :meth:`from_dict` of a config without this key gives 1).
+    :param residual: residual policy learning: the env action is the scripted
+        :class:`~mlccst_env.agents.TaskPolicy` command plus the policy's output, whose last
+        layer starts at zero (so training starts from the scripted policy); the scripted
+        command is part of the observation (``scripted=True``). Stored with the run, so
+        :class:`~mlccst_env.training.TrainedPolicy` adds it at evaluation too.
+    :param neighbours, own_neighbours, other_neighbours: the observation's K nearest robots
+        and its per-subgroup blocks (K_s own-subgroup, K_x other-subgroup nearest robots; both
+        0 by default). ``neighbours=0, own_neighbours=3, other_neighbours=3`` is a view that
+        does not change with the team size.
+    :param team_reward: weight w in [0, 1] of the team term of the reward, the mean progress
+        of the robot's subgroup or team (``team_reward_scope``), so relaying pays.
+    :param episode_lengths: ``(lo, hi)``: each training episode's length drawn uniformly from
+        [lo, hi] steps (per copy, from its own seed), so the policy also learns to hold its
+        end position; empty: every episode is ``max_cycles`` long. Evaluation uses
+        ``max_cycles``.
+    :param cost_limit: target fraction of corrected robot-steps (the shield changed the
+        robot's own command) held by a PID Lagrange multiplier (Stooke, Achiam and Abbeel,
+        ICML 2020): after each rollout ``lambda = max(0, K_p e + I + K_d de)`` with
+        ``e`` the rollout's corrected fraction minus the limit and ``I = max(0, I + K_i e)``;
+        the reward pays ``-lambda`` per corrected step (the ``intervention_penalty`` term,
+        set by the multiplier instead of by hand; so ``intervention_penalty`` and
+        ``penalty_ramp`` must stay 0). ``None``: off.
+    :param lagrangian_gains: ``(K_p, K_i, K_d)`` of the multiplier.
+    :param mixed_sizes: team sizes of the env copies, cycled over the copies (``(8, 16)``
+        with ``n_envs=2``: one copy of each), so one shared policy trains on several sizes;
+        empty: every copy has ``num_robots``. In-process copies only.
     :param params: world-limit overrides (given to the env) and shield knobs (given to the
         shield) in one mapping, as for :class:`~mlccst_env.experiments.RolloutConfig`.
 
@@ -96,6 +128,17 @@ class TrainConfig(V.ConfigMixin):
     penalty_ramp: float = 0.0
     observe_correction: bool = False
     disconnect_penalty: float = 0.0
+    env_version: int = 2
+    residual: bool = False
+    neighbours: int = 6
+    own_neighbours: int = 0
+    other_neighbours: int = 0
+    team_reward: float = 0.0
+    team_reward_scope: str = "subgroup"
+    episode_lengths: tuple = ()
+    cost_limit: float | None = None
+    lagrangian_gains: tuple = (1.0, 0.05, 0.0)
+    mixed_sizes: tuple = ()
     params: dict = field(default_factory=dict)
     timesteps: int = 200_000
     seed: int = 0
@@ -132,12 +175,54 @@ class TrainConfig(V.ConfigMixin):
         except (TypeError, ValueError):
             raise ConfigError(f"net_arch must be layer sizes, got {self.net_arch!r}") from None
         object.__setattr__(self, "net_arch", arch)
+        for name, length in (("episode_lengths", 2), ("lagrangian_gains", 3),
+                             ("mixed_sizes", None)):
+            value = getattr(self, name)
+            try:
+                value = tuple(value)
+            except TypeError:
+                raise ConfigError(f"{name} must be a list, got {value!r}") from None
+            if value and length is not None and len(value) != length:
+                raise ConfigError(f"{name} must have {length} entries, got {list(value)}")
+            object.__setattr__(self, name, value)
+        for lo_hi in (self.episode_lengths,):
+            for v in lo_hi:
+                V.integer("", "episode_lengths entry", v, low=1)
+            if lo_hi and lo_hi[0] > lo_hi[1]:
+                raise ConfigError(f"episode_lengths must be (lo, hi) with lo <= hi, got "
+                                  f"{list(lo_hi)}")
+        for v in self.mixed_sizes:
+            V.integer("", "mixed_sizes entry", v, low=2)
+        if self.mixed_sizes and len(self.mixed_sizes) > self.n_envs:
+            raise ConfigError(f"mixed_sizes {list(self.mixed_sizes)} needs n_envs >= "
+                              f"{len(self.mixed_sizes)} (one copy per size), got {self.n_envs}")
+        if self.mixed_sizes and self.num_cpus > 1:
+            raise ConfigError("mixed_sizes needs the env copies in this process (num_cpus 0 "
+                              "or 1)")
+        for v in self.lagrangian_gains:
+            V.number("", "lagrangian_gains entry", v, low=0.0)
+        if self.env_version not in ENV_VERSIONS:
+            raise ConfigError(f"env_version must be one of {ENV_VERSIONS}, got "
+                              f"{self.env_version!r}")
+        V.boolean("", "residual", self.residual)
+        V.number("", "team_reward", self.team_reward, low=0.0, high=1.0)
+        V.choice("", "team_reward_scope", self.team_reward_scope, TEAM_SCOPES)
+        if self.cost_limit is not None:
+            V.number("", "cost_limit", self.cost_limit, low=0.0, high=1.0)
+            if self.intervention_penalty or self.penalty_ramp:
+                raise ConfigError("cost_limit sets the intervention penalty by a Lagrange "
+                                  "multiplier; leave intervention_penalty and penalty_ramp 0")
+            if self.num_cpus > 1:
+                raise ConfigError("cost_limit needs the env copies in this process (num_cpus "
+                                  "0 or 1): the multiplier sets the shields' penalty")
         V.choice("", "shield", self.shield, METHODS)
         V.choice("", "learn_from", self.learn_from, LEARN_FROM)
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)
-        for name, low in (("max_cycles", 1), ("held_edges", 0), ("timesteps", 1), ("n_envs", 1),
+        for name, low in (("max_cycles", 1), ("held_edges", 0), ("neighbours", 0),
+                          ("own_neighbours", 0), ("other_neighbours", 0), ("timesteps", 1),
+                          ("n_envs", 1),
                           ("num_cpus", 0), ("torch_threads", 1), ("checkpoint_freq", 0),
                           ("n_steps", 2), ("batch_size", 2), ("n_epochs", 1)):
             V.integer("", name, getattr(self, name), low=low)
@@ -155,23 +240,56 @@ class TrainConfig(V.ConfigMixin):
             raise ConfigError(f"net_arch must be positive layer sizes, got {self.net_arch!r}")
         split_params(self.params)  # unknown names fail here
 
+    @classmethod
+    def from_dict(cls, data):
+        """As :meth:`ConfigMixin.from_dict`; a config saved before ``env_version`` existed
+        was trained on ``los_coordination_v1`` and loads as ``env_version=1``."""
+        if isinstance(data, dict) and "env_version" not in data:
+            data = dict(data, env_version=1)
+        return super().from_dict(data)
+
     def env_kwargs(self) -> dict[str, Any]:
         """Keyword arguments of :func:`mlccst_env.parallel_env` for this run."""
         limits, _ = split_params(self.params)
-        return {"scenario": self.scenario, "num_robots": self.num_robots,
-                "dynamics": self.dynamics, "max_cycles": self.max_cycles,
-                "params": limits, "disconnect_penalty": self.disconnect_penalty,
-                **self.observation_options()}
+        out = {"scenario": self.scenario, "num_robots": self.num_robots,
+               "dynamics": self.dynamics, "max_cycles": self.max_cycles,
+               "params": limits, "disconnect_penalty": self.disconnect_penalty,
+               **self.env_options()}
+        if self.team_reward:
+            out["team_reward"] = self.team_reward
+            out["team_reward_scope"] = self.team_reward_scope
+        return out
 
-    def observation_options(self) -> dict[str, Any]:
-        """The env's observation options this run's policy needs (empty: the defaults);
-        :class:`~mlccst_env.training.TrainedPolicy` carries them as ``env_options``."""
+    def env_options(self) -> dict[str, Any]:
+        """The env options this run's policy needs to see what it was trained on (empty: the
+        defaults of ``los_coordination_v2``): the observation options and, for a v1 run,
+        v1's task; :class:`~mlccst_env.training.TrainedPolicy` carries them as
+        ``env_options``."""
         out: dict[str, Any] = {}
+        if self.env_version == 1:
+            from ..los_coordination_v1 import V1_TASK
+
+            out.update(V1_TASK)
+        if self.neighbours != 6:
+            out["neighbours"] = self.neighbours
         if self.held_edges:
             out["held_edges"] = self.held_edges
         if self.observe_correction:
             out["correction"] = True
+        if self.own_neighbours:
+            out["own_neighbours"] = self.own_neighbours
+        if self.other_neighbours:
+            out["other_neighbours"] = self.other_neighbours
+        if self.residual:
+            out["scripted"] = True
         return out
+
+    def team_sizes(self) -> tuple[int | None, ...]:
+        """Team size of each env copy (``None``: the scenario's own count)."""
+        if not self.mixed_sizes:
+            return (self.num_robots,) * self.n_envs
+        return tuple(int(self.mixed_sizes[k % len(self.mixed_sizes)])
+                     for k in range(self.n_envs))
 
     def shield_kwargs(self) -> dict[str, Any]:
         """The shield's knobs among ``params`` (for :class:`~mlccst_env.wrappers.MLCCSTShield`)."""

@@ -1,47 +1,95 @@
-"""Evaluate a trained policy against the scripted nominal policy: :func:`evaluate`.
+"""Evaluate a trained policy against the scripted policy, paired by seed: :func:`evaluate`.
 
 Both policies are rolled out through :func:`mlccst_env.experiments.run_rollout` (the code
-behind ``mlccst rollout``: same per-step metrics, ``summary.json``, GIF) on the same seeds,
-scenario, team size, dynamics and shield as the training run, so the only difference is the
-nominal controller.
+behind ``mlccst rollout``: same per-step metrics, ``summary.json``, GIF) on the same start
+seeds, scenario, team size, dynamics, shield and env options as the training run, so the only
+difference is the nominal controller. Each seed is rolled out once per policy for the longest
+horizon; the figures at a shorter horizon h are those of its first h steps (the policies are
+deterministic and nothing in the env depends on the episode length but the truncation, so
+that is exactly the h-step rollout).
+
+For every metric (:data:`COMPARE_KEYS`) and horizon the result holds both means over seeds,
+the mean of the paired difference learned - scripted with its bootstrap confidence interval
+(``scipy.stats.bootstrap`` over seeds, percentile method, 10,000 resamples, fixed seed) and
+on how many seeds the learned policy was better. Default seeds are
+:data:`~mlccst_env.training.seeds.TEST_SEEDS`, default horizons the training ``max_cycles``
+and the paper's 1,500 steps.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 from .config import TrainConfig
-from .ppo import FINAL_MODEL, TrainedPolicy, load_summary
+from .policy import FINAL_MODEL, TrainedPolicy, load_summary
+from .seeds import TEST_SEEDS
 
-__all__ = ["COMPARE_KEYS", "evaluate", "format_table", "scripted_return"]
+__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "evaluate", "format_table", "paired_ci",
+           "scripted_return"]
 
-#: aggregates of ``run_rollout`` compared (lower is better except lambda2)
-COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "disconnected_steps",
-                "collision_steps", "fallbacks", "intervened_steps", "mean_perturbation",
+#: aggregates of ``run_rollout`` compared (lower is better except the lambda_2 ones)
+COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "intervened_fraction",
+                "disconnected_steps", "collision_steps", "fallbacks", "mean_perturbation",
                 "min_lambda2")
+_HIGHER_IS_BETTER = ("min_lambda2",)
+#: the paper's episode length, evaluated beside the training horizon
+LONG_HORIZON = 1500
+#: the scripted policy's records by rollout (evaluations that write nothing reuse them: the
+#: scripted policy is deterministic, so evaluating many models reruns nothing)
+_SCRIPTED: dict = {}
 
 
-def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
-             shield: str | None = None, out_dir: str | Path | None = None,
-             animation: bool = True, progress: bool = True, overwrite: bool = False,
-             num_robots: int | None = None) -> dict:
-    """Roll out the trained model and the scripted policy on ``seeds``; return the comparison.
+def paired_ci(diff, confidence: float = 0.95, resamples: int = 10_000,
+              seed: int = 0) -> tuple[float, float]:
+    """Bootstrap confidence interval (low, high) of the mean of paired differences ``diff``
+    (one per seed; ``scipy.stats.bootstrap``, percentile method). All equal: (d, d)."""
+    from scipy.stats import bootstrap
+
+    d = np.asarray(diff, dtype=float)
+    if len(d) < 2 or np.ptp(d) == 0.0:
+        return float(d.mean()), float(d.mean())
+    res = bootstrap((d,), np.mean, confidence_level=confidence, n_resamples=resamples,
+                    method="percentile", random_state=np.random.default_rng(seed))
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def _figures(records: list[dict]) -> dict:
+    from ..experiments.rollout import summarize
+
+    agg = summarize(records)
+    agg["intervened_fraction"] = agg["intervened_steps"] / max(agg["steps"], 1)
+    return {k: float(agg[k]) for k in COMPARE_KEYS}
+
+
+def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
+             out_dir: str | Path | None = None, animation: bool = True, progress: bool = True,
+             overwrite: bool = False, num_robots: int | None = None,
+             confidence: float = 0.95) -> dict:
+    """Roll out the trained model and the scripted policy on ``seeds``; compare them paired.
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
-    :param seeds: start-state seeds (default 100-102: not the training seeds 0, 1, ...).
-    :param steps: episode length (default: the training ``max_cycles``).
+    :param seeds: start-state seeds (default :data:`~mlccst_env.training.seeds.TEST_SEEDS`,
+        which no setting was chosen on; :data:`~.seeds.SELECTION_SEEDS` to choose).
+    :param horizons: episode lengths to report (default: the training ``max_cycles`` and
+        1,500 steps).
     :param shield: shield method (default: the training one).
     :param num_robots: team size (default: the training one). The policy is shared by all
         robots and its observation does not depend on N, so a model trained at N = 8 drives a
-        team of 16 as is (``docs/training.md`` reports how it transfers).
-    :param out_dir: where the rollouts go (``trained_seed<S>/``, ``scripted_seed<S>/``,
-        ``eval_summary.json``); ``None`` writes nothing.
+        team of 16 as is.
+    :param out_dir: the evaluation's run directory (``trained_seed<S>/`` and
+        ``scripted_seed<S>/`` rollouts of the longest horizon, ``eval_summary.json``,
+        ``comparison.md``, ``comparison.csv``, ``comparison.png``), built beside it and
+        swapped in complete; ``None`` writes nothing.
     :param animation: write ``rollout.gif`` for the first seed of each policy.
-    :param overwrite: replace the rollouts of an earlier evaluation in ``out_dir`` (without it
-        a used rollout folder is refused, as for ``mlccst rollout``).
-    :returns: ``{"config", "seeds", "per_seed": [...], "mean": {policy: {key: value}}}``.
+    :param overwrite: replace an earlier evaluation in ``out_dir`` (else refused).
+    :param confidence: level of the paired intervals.
+    :returns: ``{"model", "rollout_config", "method", "seeds", "horizons", "per_seed",
+        "stats"}``; ``stats[h][key]`` has ``trained``, ``scripted`` (means), ``diff`` (mean
+        of learned - scripted), ``ci`` (its interval), ``better`` (seeds where the learned
+        policy was better) and ``n``.
     """
     from ..experiments import RolloutConfig, run_rollout
 
@@ -49,33 +97,116 @@ def evaluate(model: str | Path, seeds=(100, 101, 102), steps: int | None = None,
     model_path = path / FINAL_MODEL if path.is_dir() else path
     config = TrainConfig.from_dict(load_summary(path)["config"])
     method = shield or config.shield
+    hs = sorted({int(h) for h in (horizons or (config.max_cycles, LONG_HORIZON))})
     base = RolloutConfig(scenario=config.scenario, num_robots=num_robots or config.num_robots,
-                         method=method, dynamics=config.dynamics,
-                         steps=int(steps or config.max_cycles), params=dict(config.params))
-    policies = {"trained": TrainedPolicy(model_path, env_options=config.observation_options()),
+                         method=method, dynamics=config.dynamics, steps=hs[-1],
+                         params=dict(config.params))
+    options = config.env_options()
+    policies = {"trained": TrainedPolicy(model_path, env_options=options,
+                                         residual=config.residual),
                 "scripted": None}
-    out = Path(out_dir) if out_dir is not None else None
-    per_seed = []
-    for k, seed in enumerate(seeds):
-        cfg = base.replace(seed=int(seed), animation=bool(animation and k == 0))
-        for name, policy in policies.items():
-            sub = out / f"{name}_seed{seed}" if out is not None else None
-            res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
-                              overwrite=overwrite)
-            agg = res.summary["aggregates"]
-            per_seed.append({"policy": name, "seed": int(seed),
-                             **{key: agg.get(key) for key in COMPARE_KEYS}})
-    mean = {name: {key: float(np.mean([r[key] for r in per_seed if r["policy"] == name]))
-                   for key in COMPARE_KEYS} for name in policies}
-    result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
-              "seeds": [int(s) for s in seeds], "per_seed": per_seed, "mean": mean}
-    if out is not None:
-        from ..experiments.records import write_json, write_text
+    seeds = [int(s) for s in seeds]
 
-        out.mkdir(parents=True, exist_ok=True)
-        write_json(out / "eval_summary.json", result)
-        write_text(out / "comparison.md", format_table(result) + "\n")
+    def run(out: Path | None) -> list[dict]:
+        rows = []
+        for k, seed in enumerate(seeds):
+            cfg = base.replace(seed=seed, animation=bool(animation and k == 0))
+            for name, policy in policies.items():
+                sub = out / f"{name}_seed{seed}" if out is not None else None
+                key = (name == "scripted" and out is None
+                       and json.dumps([cfg.to_dict(), options], sort_keys=True))
+                records = _SCRIPTED.get(key) if key else None
+                if records is None:
+                    records = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
+                                          env_options=options).records
+                    if key:
+                        _SCRIPTED[key] = records
+                for h in hs:
+                    rows.append({"policy": name, "seed": seed, "horizon": h,
+                                 **_figures(records[:h])})
+        return rows
+
+    result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
+              "seeds": seeds, "horizons": hs, "confidence": confidence}
+    if out_dir is None:
+        result["per_seed"] = run(None)
+        result["stats"] = _stats(result["per_seed"], hs, confidence)
+        return result
+    from ..experiments.outputs import Staging
+
+    with Staging(out_dir, "eval", overwrite) as st:
+        result["per_seed"] = run(st.path)
+        result["stats"] = _stats(result["per_seed"], hs, confidence)
+        _write(result, st.path)
+        st.commit()
+    result["out"] = str(st.out)
     return result
+
+
+def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
+    out: dict = {}
+    for h in horizons:
+        at = {p: sorted((r for r in rows if r["policy"] == p and r["horizon"] == h),
+                        key=lambda r: r["seed"]) for p in ("trained", "scripted")}
+        out[h] = {}
+        for key in COMPARE_KEYS:
+            a = np.array([r[key] for r in at["trained"]])
+            b = np.array([r[key] for r in at["scripted"]])
+            d = a - b
+            lo, hi = paired_ci(d, confidence)
+            better = d > 0 if key in _HIGHER_IS_BETTER else d < 0
+            out[h][key] = {"trained": float(a.mean()), "scripted": float(b.mean()),
+                           "diff": float(d.mean()), "ci": [lo, hi],
+                           "better": int(better.sum()), "n": len(d)}
+    return out
+
+
+def _write(result: dict, out: Path) -> None:
+    from ..experiments.records import write_csv, write_json, write_text
+
+    write_json(out / "eval_summary.json", result)
+    write_text(out / "comparison.md", format_table(result) + "\n")
+    rows = [{"horizon": h, "metric": k, **{f: v for f, v in s.items() if f != "ci"},
+             "ci_low": s["ci"][0], "ci_high": s["ci"][1]}
+            for h, per in result["stats"].items() for k, s in per.items()]
+    write_csv(out / "comparison.csv", rows, ("horizon", "metric", "trained", "scripted", "diff",
+                                             "ci_low", "ci_high", "better", "n"))
+    try:
+        _plot(result, out / "comparison.png")
+    except ImportError:  # the viz extra; the numbers are written
+        pass
+
+
+def _plot(result: dict, path: Path) -> None:
+    """Final task distance per seed, learned against scripted, one panel per horizon."""
+    from ..errors import require
+
+    require("matplotlib", "viz")
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    hs = result["horizons"]
+    fig, axes = plt.subplots(1, len(hs), figsize=(3.4 * len(hs), 3.4), dpi=100, squeeze=False)
+    for ax, h in zip(axes[0], hs, strict=True):
+        rows = [r for r in result["per_seed"] if r["horizon"] == h]
+        get = {p: np.array([r["final_task_distance"] for r in sorted(
+            (r for r in rows if r["policy"] == p), key=lambda r: r["seed"])])
+            for p in ("trained", "scripted")}
+        top = max(float(get["trained"].max()), float(get["scripted"].max())) * 1.05
+        ax.plot([0, top], [0, top], color="0.6", lw=1)
+        ax.scatter(get["scripted"], get["trained"], s=14, color="C0")
+        s = result["stats"][h]["final_task_distance"]
+        ax.set_title(f"{h} steps: diff {s['diff']:+.3f} m\n"
+                     f"CI [{s['ci'][0]:+.3f}, {s['ci'][1]:+.3f}]", fontsize=9)
+        ax.set_xlabel("scripted final task distance [m]")
+        ax.set_ylabel("learned [m]")
+        ax.set_xlim(0, top)
+        ax.set_ylim(0, top)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
 
 
 def scripted_return(config: TrainConfig, seeds=(0, 1, 2)) -> float:
@@ -101,11 +232,14 @@ def scripted_return(config: TrainConfig, seeds=(0, 1, 2)) -> float:
 
 
 def format_table(result: dict) -> str:
-    """Markdown table: one row per policy (mean over seeds), one column per compared key."""
-    head = "| policy | " + " | ".join(COMPARE_KEYS) + " |"
-    rule = "|---|" + "---:|" * len(COMPARE_KEYS)
-    rows = [head, rule]
-    for name, vals in result["mean"].items():
-        cells = [f"{vals[k]:.4g}" for k in COMPARE_KEYS]
-        rows.append(f"| {name} | " + " | ".join(cells) + " |")
+    """Markdown table: per horizon and metric, both means, the paired difference with its
+    interval, and on how many seeds the learned policy was better."""
+    level = int(round(100 * result.get("confidence", 0.95)))
+    rows = [f"| steps | metric | learned | scripted | learned - scripted [{level} % CI] | "
+            f"learned better |", "|---:|---|---:|---:|---|---:|"]
+    for h, per in result["stats"].items():
+        for key, s in per.items():
+            rows.append(f"| {h} | {key} | {s['trained']:.4g} | {s['scripted']:.4g} | "
+                        f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}] | "
+                        f"{s['better']} / {s['n']} |")
     return "\n".join(rows)

@@ -1,38 +1,39 @@
 """PPO with one policy shared by all robots and the shield in the loop: :func:`train`.
 
-Outputs under ``out_dir``:
+Outputs under ``out_dir`` (a run directory: :mod:`.rundir`; refused when it holds another run
+unless ``overwrite``, built beside it and swapped in complete, resumable with ``resume``):
 
 =========================  ================================================================
 ``final_model.zip``        the trained SB3 PPO model
-``checkpoints/``           ``ppo_<timesteps>_steps.zip`` every ``checkpoint_freq`` timesteps
-``tb/``                    TensorBoard logs (SB3's ``rollout/``, ``train/``, plus ``shield/``
-                           and ``episode/``)
-``train_summary.json``     configuration, timesteps, wall time, throughput, episode-return
-                           curve, PPO losses per update, shield statistics
+``checkpoints/``           ``ppo_<timesteps>_steps.zip`` and ``state_<timesteps>.json`` every
+                           ``checkpoint_freq`` timesteps (what ``resume`` continues from)
+``tb/``                    TensorBoard logs (SB3's ``rollout/``, ``train/``, plus ``shield/``,
+                           ``episode/`` and, with ``cost_limit``, ``lagrangian/``)
+``train_summary.json``     configuration, run id, timesteps, wall time, throughput,
+                           episode-return curve, PPO losses per update, shield statistics,
+                           the Lagrange multiplier's history
 ``learning_curve.png``     episode return (robots' mean) against timesteps (needs matplotlib)
+``run.json``               the manifest: run id, kind ``train``, every file's size and hash
 =========================  ================================================================
 
-Load a trained policy with :func:`load_trained` (policy and the shielded env it was trained
-in) or :class:`TrainedPolicy`.
+Load a trained policy with :func:`~mlccst_env.training.load_trained` (policy and the shielded
+env it was trained in) or :class:`~mlccst_env.training.TrainedPolicy`.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import ConfigError, InputError, require
-from .adapter import make_parallel_env, make_vec_env
+from ..errors import ConfigError, require
+from ..experiments.records import write_json
+from .adapter import make_vec_env
 from .config import TrainConfig
+from .policy import FINAL_MODEL, SUMMARY, TrainedPolicy, load_summary, load_trained, run_dir_of
 
-__all__ = ["TrainResult", "TrainedPolicy", "load_summary", "load_trained", "train"]
-
-SUMMARY = "train_summary.json"
-FINAL_MODEL = "final_model.zip"
+__all__ = ["TrainResult", "TrainedPolicy", "load_summary", "load_trained", "run_dir_of",
+           "train"]
 
 
 @dataclass
@@ -64,78 +65,140 @@ def _ppo_kwargs(config: TrainConfig, num_slots: int) -> dict:
 
 
 def train(config: TrainConfig, out_dir: str | Path | None = None,
-          callbacks: list | None = None) -> TrainResult:
+          callbacks: list | None = None, overwrite: bool = False,
+          resume: bool = False) -> TrainResult:
     """Train PPO under ``config``; write the files of the module docstring to ``out_dir``.
 
-    :param out_dir: output directory; ``None`` writes nothing (the model stays in memory).
+    :param out_dir: the run directory; ``None`` writes nothing (the model stays in memory).
     :param callbacks: extra SB3 callbacks, run after the package's own (their
         ``self.training_env.venv`` is the :class:`~mlccst_env.training.adapter.SharedPolicyVecEnv`).
+    :param overwrite: replace a finished run in ``out_dir`` (and discard an unfinished one);
+        without it such a directory is refused (:class:`~mlccst_env.experiments.outputs.
+        RunDirError`).
+    :param resume: continue the unfinished run of ``out_dir`` from its last checkpoint, with
+        its stored configuration (``config`` is then ignored; :mod:`.rundir`).
     """
+    require("stable_baselines3", "train")
+    from .rundir import TrainRunDir
+
+    rundir = None
+    if out_dir is not None:
+        rundir = TrainRunDir(out_dir, overwrite=overwrite, resume=resume)
+        stored = rundir.open(config.to_dict())
+        if stored is not None:
+            config = TrainConfig.from_dict(stored)
+    elif resume:
+        raise ConfigError("resume needs the run directory (out_dir)")
+    result = _learn(config, rundir, callbacks)
+    if rundir is not None:
+        rundir.commit()
+        result.files = {k: rundir.final(p) for k, p in result.files.items()}
+    return result
+
+
+def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     sb3 = require("stable_baselines3", "train")
     th = require("torch", "train")
-    from stable_baselines3.common.callbacks import CallbackList, CheckpointCallback
+    from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
-    from .callbacks import LearnFromApplied, PenaltyRamp, ProgressBar, TrainingRecorder
+    from .callbacks import (
+        LearnFromApplied,
+        PenaltyRamp,
+        PIDLagrangian,
+        ProgressBar,
+        TrainingRecorder,
+    )
+    from .checkpoints import Checkpointer, latest_checkpoint, read_state
 
     th.set_num_threads(config.torch_threads)
-    out = Path(out_dir) if out_dir is not None else None
-    if out is not None:
-        out.mkdir(parents=True, exist_ok=True)
+    out = rundir.path if rundir is not None else None
+    last = latest_checkpoint(out / "checkpoints") if out is not None else None
     vec = make_vec_env(config)
     env = VecMonitor(vec)
-    model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
-                    tensorboard_log=str(out / "tb") if out is not None else None,
-                    **_ppo_kwargs(config, vec.num_envs))
-    recorder = TrainingRecorder(vec.num_robots, vec.n_envs)
-    extra = list(callbacks or [])
-    callbacks = [recorder]
+    tb = str(out / "tb") if out is not None else None
+    if last is not None:  # resume: weights, optimiser and timestep count of the checkpoint
+        model = sb3.PPO.load(str(last[1]), env=env, device="cpu", tensorboard_log=tb)
+        model.set_random_seed(config.seed + int(model.num_timesteps))
+        state = read_state(last[2])
+    else:
+        model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
+                        tensorboard_log=tb, **_ppo_kwargs(config, vec.num_envs))
+        if config.residual:
+            from .residual import zero_output_layer
+
+            zero_output_layer(model.policy)
+        state = {}
+    recorder = TrainingRecorder(vec.team_sizes)
+    if "recorder" in state:
+        recorder.load_state(state["recorder"])
+    callbacks: list = [recorder]
     if config.learn_from == "applied":
         callbacks.insert(0, LearnFromApplied())
+    shields = vec.shields()
+    if (config.penalty_ramp or config.cost_limit is not None) and shields is None:
+        env.close()
+        raise ConfigError("penalty_ramp and cost_limit need the env copies in this process "
+                          "(num_cpus 0 or 1): they set the shields' penalty weights")
     if config.penalty_ramp:
-        shields = vec.shields()
-        if shields is None:
-            env.close()
-            raise ConfigError("penalty_ramp needs the env copies in this process "
-                              "(num_cpus 0 or 1): it sets the shields' penalty weights")
         callbacks.append(PenaltyRamp(shields, config.correction_penalty,
                                      config.intervention_penalty,
                                      int(config.penalty_ramp * config.timesteps)))
+    lagrangian = None
+    if config.cost_limit is not None:
+        lagrangian = PIDLagrangian(shields, config.cost_limit, config.lagrangian_gains)
+        if "lagrangian" in state:
+            lagrangian.load_state(state["lagrangian"])
+        callbacks.append(lagrangian)
+
+    t0 = time.perf_counter()
+
+    def checkpoint_state() -> dict:
+        s = {"recorder": recorder.state(),
+             "wall_time_s": float(state.get("wall_time_s", 0.0)) + time.perf_counter() - t0}
+        if lagrangian is not None:
+            s["lagrangian"] = lagrangian.state()
+        return s
+
     if out is not None and config.checkpoint_freq:
-        callbacks.append(CheckpointCallback(
-            save_freq=max(config.checkpoint_freq // vec.num_envs, 1),
-            save_path=str(out / "checkpoints"), name_prefix="ppo"))
+        callbacks.append(Checkpointer(out / "checkpoints", config.checkpoint_freq,
+                                      checkpoint_state))
     if config.progress:
         callbacks.append(ProgressBar(config.timesteps, recorder))
-    callbacks += extra
-    t0 = time.perf_counter()
+    callbacks += list(extra or [])
+    start = int(model.num_timesteps)
     try:
-        model.learn(total_timesteps=config.timesteps, callback=CallbackList(callbacks),
-                    tb_log_name="ppo", progress_bar=False)
-        wall = time.perf_counter() - t0
+        model.learn(total_timesteps=max(config.timesteps - start, 0),
+                    callback=CallbackList(callbacks), tb_log_name="ppo", progress_bar=False,
+                    reset_num_timesteps=last is None)
+        wall = time.perf_counter() - t0 + float(state.get("wall_time_s", 0.0))
         wrapper_stats = _wrapper_stats(vec)
     finally:
         env.close()
     summary = {
+        "run_id": rundir.run_id if rundir is not None else None,
         "config": config.to_dict(),
         "timesteps": int(model.num_timesteps),
+        "resumed_at": start if last is not None else None,
         "team_steps": int(recorder.shield["steps"]),
         "wall_time_s": wall,
-        "timesteps_per_s": model.num_timesteps / wall if wall > 0 else None,
+        "timesteps_per_s": (model.num_timesteps - start) / (time.perf_counter() - t0)
+        if model.num_timesteps > start else None,
         "num_slots": vec.num_envs,
+        "team_sizes": vec.team_sizes,
         "episodes": recorder.episodes,
         "updates": recorder.updates,
         "shield": recorder.shield_summary(),
         "shield_wrappers": wrapper_stats,
+        "lagrangian": lagrangian.history if lagrangian is not None else None,
         "versions": _versions(),
     }
-    files = {}
+    files: dict = {}
     if out is not None:
         files["model"] = out / FINAL_MODEL
         model.save(str(files["model"]))
-        files["summary"] = out / SUMMARY
-        files["summary"].write_text(json.dumps(summary, indent=1, default=_json_default))
-        if out is not None and config.checkpoint_freq:
+        files["summary"] = write_json(out / SUMMARY, summary)
+        if config.checkpoint_freq:
             files["checkpoints"] = out / "checkpoints"
         files["tensorboard"] = out / "tb"
         try:
@@ -178,112 +241,3 @@ def _versions() -> dict:
         except md.PackageNotFoundError:  # pragma: no cover
             out[pkg] = None
     return out
-
-
-def _json_default(o):
-    if isinstance(o, (np.integer, np.floating, np.bool_)):
-        return o.item()
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, Path):
-        return str(o)
-    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
-
-
-# ---------------------------------------------------------------------------- loading
-def run_dir_of(model_path: Path) -> Path:
-    """The run directory of a model (``final_model.zip`` or ``checkpoints/ppo_*.zip``)."""
-    for d in (model_path.parent, model_path.parent.parent):
-        if (d / SUMMARY).is_file():
-            return d
-    raise InputError(f"no {SUMMARY} next to {model_path} or one directory up; "
-                     f"pass the run directory written by train.py")
-
-
-def load_summary(path: str | Path) -> dict:
-    """``train_summary.json`` of a run directory or of a model file inside it."""
-    p = Path(path)
-    run = p if p.is_dir() else run_dir_of(p)
-    return json.loads((run / SUMMARY).read_text())
-
-
-def _run_observation_options(model_path: Path) -> dict:
-    """The observation options of the run a saved model belongs to ({} outside a run dir)."""
-    try:
-        summary = load_summary(model_path)
-    except (InputError, OSError, ValueError):
-        return {}
-    return TrainConfig.from_dict(summary["config"]).observation_options()
-
-
-class TrainedPolicy:
-    """A trained PPO model with the package's policy call shape (like the scripted policies).
-
-    ``predict(observation, state=None, episode_start=None, deterministic=True)`` takes one
-    robot's observation (obs_dim,), a batch (B, obs_dim) or a dict {agent: obs} and returns
-    ``(action, state)``: env actions of ``los_coordination_v1`` (in [-1, 1], times u_max m/s),
-    clipped to the action box (a dict for a dict input). A model trained on v0's m/s box
-    ``[-u_max, u_max]`` is rescaled to that box (its output divided by u_max), so old runs
-    still evaluate.
-
-    :param model: an SB3 model, or the path of a saved one.
-    :param env_options: the env's observation options the model was trained with (e.g.
-        ``{"held_edges": 3}``; :meth:`TrainConfig.observation_options`).
-        :func:`~mlccst_env.experiments.run_rollout` builds its env with them. Default: read
-        from the ``train_summary.json`` of the run the model file belongs to (none: ``{}``).
-    """
-
-    def __init__(self, model, env_options: dict | None = None):
-        if isinstance(model, (str, Path)):
-            sb3 = require("stable_baselines3", "train")
-            path = Path(model)
-            if not path.exists() and not path.with_suffix(".zip").exists():
-                raise InputError(f"no saved model at {path}")
-            if env_options is None:
-                env_options = _run_observation_options(path)
-            model = sb3.PPO.load(str(path), device="cpu")
-        self.env_options = dict(env_options or {})
-        self.model = model
-        high = np.asarray(getattr(model.action_space, "high", 1.0), dtype=float)
-        low = np.asarray(getattr(model.action_space, "low", -1.0), dtype=float)
-        if not (np.allclose(high, -low) and np.all(high > 0)):
-            raise ConfigError(f"the model's action space {model.action_space} is not a "
-                              f"symmetric box; not a policy of this package")
-        #: the model's action bound: 1 (v1), u_max (a model trained on v0's m/s box)
-        self.bound = float(np.max(high))
-
-    def _unit(self, act):
-        return act if self.bound == 1.0 else np.asarray(act, dtype=np.float32) / self.bound
-
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        if isinstance(observation, dict):
-            keys = list(observation)
-            batch = np.stack([np.asarray(observation[a], dtype=np.float32) for a in keys])
-            act, _ = self.model.predict(batch, deterministic=deterministic)
-            act = self._unit(act)
-            return {a: act[i] for i, a in enumerate(keys)}, state
-        act, _ = self.model.predict(np.asarray(observation, dtype=np.float32),
-                                    deterministic=deterministic)
-        return self._unit(act), state
-
-
-def load_trained(path: str | Path, shield: str | None = None, render_mode: str | None = None,
-                 num_robots: int | None = None):
-    """``(policy, env)``: a :class:`TrainedPolicy` and a fresh shielded env like its training env.
-
-    :param path: run directory (uses ``final_model.zip``) or a model file inside it.
-    :param shield: override the shield method (default: the one it was trained with).
-    :param num_robots: another team size (the shared policy's observation does not depend on N).
-    """
-    p = Path(path)
-    model_path = p / FINAL_MODEL if p.is_dir() else p
-    config = TrainConfig.from_dict(load_summary(p)["config"])
-    if shield is not None:
-        config = config.replace(shield=shield)
-    if num_robots is not None:
-        config = config.replace(num_robots=num_robots)
-    if not model_path.exists():
-        raise InputError(f"no saved model at {model_path}")
-    env = make_parallel_env(config, render_mode=render_mode).shield
-    return TrainedPolicy(model_path, env_options=config.observation_options()), env
-

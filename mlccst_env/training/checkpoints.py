@@ -1,0 +1,77 @@
+"""Checkpoints a training run can resume from: :class:`Checkpointer`, :func:`latest_checkpoint`.
+
+Every ``freq`` timesteps, ``checkpoints/ppo_<t>_steps.zip`` (the SB3 model, as SB3's own
+``CheckpointCallback`` names it) and ``checkpoints/state_<t>.json`` (what the run's callbacks
+know: shield statistics, episode curve, PPO losses, the Lagrange multiplier) are written, the
+model first and each atomically, so the newest pair with both files is always complete.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+from ..errors import require
+from ..experiments.records import atomic_path, read_json, write_json
+
+if TYPE_CHECKING:  # pragma: no cover
+    from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
+else:
+    _BaseCallback = require("stable_baselines3.common.callbacks", "train").BaseCallback
+
+__all__ = ["Checkpointer", "latest_checkpoint", "read_state"]
+
+_MODEL = re.compile(r"ppo_(\d+)_steps\.zip$")
+
+
+def latest_checkpoint(folder: str | Path) -> tuple[int, Path, Path] | None:
+    """``(timesteps, model zip, state json)`` of the newest complete checkpoint in
+    ``folder``, or ``None``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        return None
+    found = []
+    for p in folder.iterdir():
+        m = _MODEL.match(p.name)
+        state = folder / f"state_{m.group(1)}.json" if m else None
+        if m and state is not None and state.is_file():
+            found.append((int(m.group(1)), p, state))
+    return max(found) if found else None
+
+
+def read_state(path: str | Path) -> dict:
+    """The callbacks' state saved beside a checkpoint."""
+    return read_json(path, "checkpoint state")
+
+
+class Checkpointer(_BaseCallback):
+    """Save the model and the callbacks' state every ``freq`` timesteps (module docstring).
+
+    :param folder: the ``checkpoints/`` directory. :param freq: timesteps between saves.
+    :param state: a callable returning the JSON-able state to save with each model.
+    """
+
+    def __init__(self, folder: str | Path, freq: int, state):
+        super().__init__()
+        self.folder, self.freq, self.state = Path(folder), int(freq), state
+        self._next = 0
+
+    def _on_training_start(self) -> None:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self._next = (self.num_timesteps // self.freq + 1) * self.freq
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps >= self._next:
+            self.save()
+            self._next = (self.num_timesteps // self.freq + 1) * self.freq
+        return True
+
+    def save(self) -> Path:
+        """Write one checkpoint now; returns the model's path."""
+        t = int(self.num_timesteps)
+        path = self.folder / f"ppo_{t}_steps.zip"
+        with atomic_path(path) as tmp:  # tmp ends in .zip, so SB3 writes exactly there
+            self.model.save(str(tmp))
+        write_json(self.folder / f"state_{t}.json", self.state())
+        return path
