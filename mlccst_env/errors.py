@@ -31,10 +31,6 @@ class UnknownAgentError(MLCCSTError, KeyError):
         return str(self.args[0]) if self.args else ""
 
 
-class SolverError(MLCCSTError, RuntimeError):
-    """A QP solver failed or is not installed (wraps the solver's own exception)."""
-
-
 class MissingDependencyError(MLCCSTError, ImportError):
     """An optional dependency is missing; the message carries the pip command to install it."""
 

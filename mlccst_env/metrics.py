@@ -17,6 +17,7 @@ from . import graph
 from .geometry import GEOM_TOL, Obstacles, as_points
 
 __all__ = [
+    "collided_robots",
     "is_collision",
     "control_perturbation",
     "deviation_per_robot",
@@ -92,6 +93,20 @@ def control_perturbation(u: np.ndarray, u_hat: np.ndarray) -> float:
     u = as_points(u, "u")
     u_hat = as_points(u_hat, "u_hat", len(u))
     return float(deviation_per_robot(u, u_hat).mean()) if len(u) else 0.0
+
+
+def collided_robots(x: np.ndarray, obstacles: Obstacles, limits) -> np.ndarray:
+    """Bool (N,): robots closer than ``limits.r_safe`` to another robot or than
+    ``limits.r_obs`` to an obstacle (beyond :data:`~mlccst_env.geometry.GEOM_TOL`, as
+    :func:`is_collision`), for bodies ``x`` (N, 2)."""
+    x = as_points(x, "x")
+    out = np.zeros(len(x), dtype=bool)
+    if len(x) >= 2:
+        pairs = cKDTree(x).query_pairs(limits.r_safe - GEOM_TOL, output_type="ndarray")
+        out[pairs.ravel()] = True
+    if obstacles.num_polygons and len(x):
+        out |= obstacles.distance(x) < limits.r_obs - GEOM_TOL
+    return out
 
 
 def is_collision(min_robot: float, min_obstacle: float, limits) -> bool:

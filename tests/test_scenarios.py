@@ -194,3 +194,15 @@ def test_scale_family_keeps_density_and_starts_connected(n):
     x1 = sc.sample_positions(np.random.default_rng(1))
     x2 = sc.sample_positions(np.random.default_rng(2))
     assert sc.check_positions(x1) is None and not np.array_equal(x1, x2)
+
+
+def test_start_box_beside_explicit_positions_is_refused(tmp_path):
+    from mlccst_env.errors import ScenarioError
+    from mlccst_env.scenarios import load_scenario
+
+    p = tmp_path / "both.toml"
+    p.write_text('name = "both"\nworkspace = [[-1, -1], [1, 1]]\n[[subgroups]]\n'
+                 'behavior = "rendezvous"\nsite = [0.5, 0.5]\n'
+                 'positions = [[0.0, 0.0], [0.1, 0.0]]\nstart = [[-0.5, -0.5], [0.5, 0.5]]\n')
+    with pytest.raises(ScenarioError, match="both 'positions' and 'start'"):
+        load_scenario(str(p))

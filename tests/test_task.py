@@ -190,3 +190,44 @@ def test_scripted_block_is_the_task_policys_command_as_an_action():
                                    atol=1e-6)
         obs, *_ = env.step(want)
     assert mlccst_env.parallel_env(num_robots=8).scripted_command is None
+
+
+def test_cost_counts_collisions_and_disconnections_raw_and_corrections_shielded():
+    from mlccst_env.metrics import collided_robots
+
+    raw = mlccst_env.parallel_env(num_robots=8, max_cycles=120)
+    _, infos = raw.reset(seed=0)
+    assert all(i["cost"] == 0.0 for i in infos.values())  # a valid start
+    rng = np.random.default_rng(0)
+    seen = 0.0
+    for _ in range(120):
+        _, _, _, _, infos = raw.step({a: rng.uniform(-1, 1, 2) for a in raw.agents})
+        w = raw.world
+        c = w.connectivity()
+        hit = collided_robots(w.bodies, raw.scenario.obstacles, raw.limits)
+        for i, a in enumerate(raw.possible_agents):
+            cut = not (c.connected and c.subgroup_connected[w.groups[i]])
+            assert infos[a]["cost"] == float(hit[i]) + float(cut)
+        seen += sum(i["cost"] for i in infos.values())
+    assert seen > 0  # random commands collide and disconnect
+    sh = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=60))
+    _, infos = sh.reset(seed=0)
+    assert infos["robot_0"]["cost"] == 0.0
+    corrected = 0
+    for _ in range(60):
+        _, _, _, _, infos = sh.step({a: rng.uniform(-1, 1, 2) for a in sh.agents})
+        for a in sh.possible_agents:
+            assert infos[a]["cost"] == float(infos[a]["shield_corrected"])
+        corrected += sum(i["shield_corrected"] for i in infos.values())
+    assert corrected > 0
+
+
+def test_render_takes_and_checks_a_mode_argument():
+    pytest.importorskip("matplotlib")
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=4, max_cycles=5))
+    env.reset(seed=0)
+    frame = env.render("rgb_array")  # RLlib's call shape, on an env built without a mode
+    assert frame.shape == (420, 640, 3) and frame.dtype == np.uint8
+    with pytest.raises(ConfigError, match="render mode must be one of"):
+        env.render("ascii")
+    env.close()

@@ -197,3 +197,14 @@ def test_train_errors_name_the_problem(tmp_path, capsys):
     assert "not an mlccst run" in capsys.readouterr().err
     assert (tmp_path / "foreign" / "notes.txt").read_text() == "mine"
     assert Path(tmp_path / "foreign").is_dir()
+
+
+def test_the_multiplier_reaches_the_shield_through_the_residual_wrapper():
+    """The penalty weights are set on the shield itself: a wrapper in between forwards
+    attribute reads, so setting them on it would change nothing."""
+    from mlccst_env.wrappers import MLCCSTShield
+
+    vec = make_vec_env(TINY.replace(residual=True, cost_limit=0.1))
+    shields = vec.shields()
+    assert all(type(s) is MLCCSTShield for s in shields)
+    vec.close()

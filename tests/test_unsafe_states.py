@@ -41,7 +41,7 @@ def test_coincident_robots_separate_and_the_others_keep_moving(dynamics):
         # the robots the violation does not involve move as asked
         np.testing.assert_allclose(u[2:], u_hat[2:], atol=1e-6)
         assert rep.status not in ("zero", "relaxed")
-    assert separated is not None and separated <= 60  # measured: 20 (integrator), 40 (unicycle)
+    assert separated is not None and separated <= 60  # measured: 40 (integrator), 8 (unicycle)
 
 
 def test_robots_closer_than_r_safe_do_not_get_closer_and_recover():

@@ -58,7 +58,9 @@ class CentralizedLOSEnv(gymnasium.Env):
     The team figures: ``connected``, ``lambda2``, ``all_subgroups_connected``,
     ``subgroup_connected`` and ``subgroup_lambda2`` (tuples over subgroups),
     ``min_robot_distance``, ``min_obstacle_distance``, ``task_distance`` (mean distance to the
-    task regions), ``step``. With a shield also the team's flat ``shield_*`` figures
+    task regions), ``step``, ``cost`` (the sum of the robots' safe-RL costs of the parallel
+    env: collisions, disconnections and, with a shield, corrected commands). With a shield
+    also the team's flat ``shield_*`` figures
     (:data:`~mlccst_env.shield.report.TEAM_INFO_KEYS`: status code, intervened, fallback,
     unsafe, mean deviation, spans_team / spans_subgroups, backtracks, edge counts), neutral at
     reset; the full report is ``env.unwrapped.shield.last_report``.
@@ -135,12 +137,15 @@ class CentralizedLOSEnv(gymnasium.Env):
             "min_obstacle_distance": c.min_obstacle_distance,
             "task_distance": float(w.task_distance()),
             "step": int(w.steps),
+            "cost": float(self.par._costs(w, c).sum()),
         }
         if self.shield is not None:
             from ..shield.report import neutral_info
 
             rep = self.shield.last_report
             info.update(neutral_info(team=True) if rep is None else rep.info())
+            if rep is not None:
+                info["cost"] += float(rep.corrected.sum())
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -11,6 +11,7 @@ from pettingzoo import ParallelEnv
 from .. import validation as V
 from ..errors import ConfigError, InputError
 from ..geometry import _kernels
+from ..metrics import collided_robots, is_collision
 from ..scenarios import Scenario, load_scenario
 from ..world import DYNAMICS, World
 from ..world.tasks import SLOT_LAYOUTS
@@ -123,9 +124,14 @@ class LOSCoordinationEnv(ParallelEnv):
     ``subgroup_lambda2`` (the agent's subgroup), ``all_subgroups_connected``,
     ``min_robot_distance``, ``min_obstacle_distance`` (team, exact), ``target_distance``
     (own, to the slot or site), ``task_distance`` (own, to the task region), ``subgroup``,
-    ``step``. Plain Python scalars (bool, int, float), the same keys for
-    every agent at reset and at every step, deterministic (nothing wall-clock), so TorchRL's
-    ``PettingZooWrapper`` specs them. ``MLCCSTShield`` adds its flat ``shield_*`` keys.
+    ``step``, and ``cost`` (the safe-RL convention, ``infos[agent]["cost"]``, a float: 1 if
+    this robot collides - closer than r_safe to a robot or r_obs to an obstacle - plus 1 if
+    the global or its subgroup's LOS graph is disconnected; ``MLCCSTShield`` adds 1 when it
+    corrected the robot's command, so behind the shield, where collisions and disconnections
+    do not happen, the cost is the correction indicator). Plain Python scalars (bool, int,
+    float), the same keys for every agent at reset and at every step, deterministic (nothing
+    wall-clock), so TorchRL's ``PettingZooWrapper`` specs them. ``MLCCSTShield`` adds its
+    flat ``shield_*`` keys.
 
     ## Arguments
 
@@ -243,6 +249,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.shield_correction: np.ndarray | None = None
         self._rng: np.random.Generator | None = None
         self._renderer: Renderer | None = None
+        self._other_renderers: dict[str, Renderer] = {}
         self._obs: np.ndarray | None = None
 
     # ------------------------------------------------------------------ spaces
@@ -360,17 +367,29 @@ class LOSCoordinationEnv(ParallelEnv):
             "step": int(w.steps),
         }
         out = {}
-        for a, g, d, t in zip(self.possible_agents, self._group_list,
-                              w.target_distances().tolist(), w.task_distances().tolist(),
-                              strict=True):
+        for a, g, d, t, k in zip(self.possible_agents, self._group_list,
+                                 w.target_distances().tolist(), w.task_distances().tolist(),
+                                 self._costs(w, c).tolist(), strict=True):
             info = base.copy()  # cheaper than dict(base, **...) for 8-64 agents
             info["subgroup"] = g
             info["subgroup_connected"] = sub_ok[g]
             info["subgroup_lambda2"] = sub_lam[g]
             info["target_distance"] = d
             info["task_distance"] = t
+            info["cost"] = k
             out[a] = info
         return out
+
+    def _costs(self, w: World, c) -> np.ndarray:
+        """Per-robot safe-RL cost (N,) of the state (class docstring, Info): 1 if the robot
+        collides (closer than r_safe to another robot, r_obs to an obstacle) plus 1 if the
+        global or its subgroup's LOS graph is disconnected. The per-robot collision test runs
+        only when the team's minimum distances show one."""
+        sub_ok = np.asarray(c.subgroup_connected)[w.groups]
+        cost = (~(sub_ok & c.connected)).astype(float)
+        if is_collision(c.min_robot_distance, c.min_obstacle_distance, self.limits):
+            cost += collided_robots(w.bodies, self.scenario.obstacles, self.limits)
+        return cost
 
     def actions_to_array(self, actions: dict) -> np.ndarray:
         """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it
@@ -432,7 +451,15 @@ class LOSCoordinationEnv(ParallelEnv):
                                (w.waypoints() - x).ravel()]).astype(np.float32)
 
     # ------------------------------------------------------------------ rendering
-    def render(self):
+    def render(self, mode: str | None = None):
+        """A frame (``rgb_array``) or a window update (``human``) of the current state, in
+        ``mode`` (default: the env's ``render_mode``; the frameworks that pass the mode, as
+        RLlib does, get it checked against :attr:`metadata` ``render_modes``)."""
+        if mode is not None and mode not in self.metadata["render_modes"]:
+            raise ConfigError(f"render mode must be one of {self.metadata['render_modes']}, "
+                              f"got {mode!r}")
+        if mode is not None and mode != self.render_mode:
+            return self._render_as(mode)
         if self.render_mode is None:
             logger.warn("render() called without a render_mode; pass render_mode='rgb_array' "
                         "or 'human' to the constructor")
@@ -447,7 +474,23 @@ class LOSCoordinationEnv(ParallelEnv):
         self._renderer.show(world, self.enforced_edges, fps=self.metadata["render_fps"])
         return None
 
+    def _render_as(self, mode: str):
+        """:meth:`render` in another mode than the env's own, on a renderer of that mode."""
+        world = self._require_world("render()")
+        r = self._other_renderers.get(mode)
+        if r is None:
+            from .rendering import Renderer
+
+            r = self._other_renderers[mode] = Renderer(self.scenario, human=mode == "human")
+        if mode == "rgb_array":
+            return r.frame(world, self.enforced_edges)
+        r.show(world, self.enforced_edges, fps=self.metadata["render_fps"])
+        return None
+
     def close(self):
+        for r in self._other_renderers.values():
+            r.close()
+        self._other_renderers = {}
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None

@@ -38,7 +38,7 @@ class RolloutConfig(V.ConfigMixin):
     :param params: overrides of :class:`~mlccst_env.world.WorldLimits` (they go to the env,
         so the world and the filter agree) and of :class:`~mlccst_env.shield.ShieldParams`
         (they go to the shield), in one mapping, e.g. ``{"r_comm": 0.6, "solver": "osqp"}``.
-    :param save_trajectory: also write ``trajectory.npz`` (DESIGN.md section 5).
+    :param save_trajectory: also write ``trajectory.npz`` (docs/design.md).
     :param animation: write ``rollout.gif`` (and ``rollout.mp4`` if imageio-ffmpeg is installed).
     :param frame_stride: render every ``frame_stride``-th step into the animation (plus t = 0
         and t = T).

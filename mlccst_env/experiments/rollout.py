@@ -52,7 +52,7 @@ class RolloutResult:
     :ivar summary: the aggregates (see :func:`summarize`) plus ``config`` and versions.
     :ivar paths: files written, by kind (``metrics``, ``summary``, ``trajectory``, ``gif``,
         ``mp4``, ``snapshot_t0001``, ...); empty without ``out_dir``.
-    :ivar trajectory: the arrays of DESIGN.md section 5 (always kept in memory).
+    :ivar trajectory: the arrays of docs/design.md, "trajectory.npz" (always kept in memory).
     :ivar skipped: outputs left out for a missing optional extra (:class:`~.media.Skipped`).
     """
 

@@ -24,7 +24,9 @@ Modules (one job each):
   ``row_components``, ``los_margins``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
-  ``observations``, ``waypoints`` (``envs.observation``, ``world.navigation``);
+  ``team_step`` (everything the env reads after a step, in one call), ``clip_saturate``;
+- ``nearest``: ``observations`` (k nearest robots and boundary samples);
+- ``waypoints``: ``waypoints`` (the roadmap's next waypoint of every robot);
 - ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
 - ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
   connected: ``world.tasks``' holdable slot layout);
@@ -68,6 +70,7 @@ from .geometry import (
     segments_occluded,
     signed_distance,
 )
+from .nearest import observations
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -84,9 +87,10 @@ from .qp import (
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
 from .slots import configuration_scores
 from .starts import greedy_accept
-from .team import clip_saturate, observations, team_figures, team_step, waypoints
+from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
+from .waypoints import waypoints
 
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
 

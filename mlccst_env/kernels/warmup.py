@@ -23,6 +23,7 @@ from .geometry import (
     segments_occluded,
     signed_distance,
 )
+from .nearest import observations
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -39,9 +40,10 @@ from .qp import (
 from .rows import barrier_rows, row_params
 from .slots import configuration_scores
 from .starts import greedy_accept
-from .team import clip_saturate, observations, team_figures, team_step, waypoints
+from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
+from .waypoints import waypoints
 
 FILTER_KERNELS = ("candidate_graph", "barrier_rows", "verify_step")
 

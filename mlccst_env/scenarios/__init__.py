@@ -3,7 +3,7 @@
 - :mod:`.spec` - :class:`Behavior`, :class:`Subgroup`, :class:`Scenario` (frozen);
 - :mod:`.sampling` - valid start states from a seeded generator;
 - :mod:`.builtin` - ``paper`` (the paper's Fig. 1, table in its docstring) and ``scale``;
-- :mod:`.loader` - TOML files (DESIGN.md section 5) and :func:`load_scenario`.
+- :mod:`.loader` - TOML files (docs/design.md, "Scenario files") and :func:`load_scenario`.
 """
 
 from ..world.tasks import assign_targets

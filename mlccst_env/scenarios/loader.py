@@ -1,6 +1,6 @@
 """Scenario files: :func:`scenario_from_dict` (the TOML table layout) and :func:`load_scenario`.
 
-The format is DESIGN.md section 5, extended by an optional per-subgroup
+The format is docs/design.md "Scenario files (TOML)", with an optional per-subgroup
 ``start = [[x0, y0], [x1, y1]]`` box (where ``count`` robots are drawn; the workspace when
 absent). ``[params]`` holds :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
 ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``); the filter's own knobs
@@ -50,10 +50,7 @@ def _check_keys(table: Any, allowed: set, where: str) -> None:
         raise ScenarioError(f"{where} must be a table, got {type(table).__name__}")
     unknown = sorted(set(table) - allowed)
     if unknown:
-        raise ScenarioError(
-            f"unknown key {where + '.' if where != 'scenario' else ''}{unknown[0]!r} in "
-            f"{where}; allowed: {sorted(allowed)}"
-        )
+        raise ScenarioError(f"unknown key {unknown[0]!r} in {where}; allowed: {sorted(allowed)}")
 
 
 def scenario_from_dict(data: Mapping, source: str = "<dict>", **limit_overrides) -> Scenario:
@@ -141,6 +138,9 @@ def _subgroup(sg: Any, where: str, source: str) -> Subgroup:
                                    and not isinstance(radius, bool) and 0 < radius < np.inf):
         raise ScenarioError(f"{source}: {where}.radius must be a finite number > 0, got "
                             f"{radius!r}")
+    if pos is not None and "start" in sg:
+        raise ScenarioError(f"{source}: {where} gives both 'positions' and 'start'; 'start' is "
+                            f"the box 'count' robots are drawn in, so give one of them")
     start = as_box(sg["start"], f"{where}.start") if "start" in sg else None
     return Subgroup(behavior, site, count, radius, pos, start)
 

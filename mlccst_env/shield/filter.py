@@ -279,7 +279,7 @@ class MLCCSTFilter:
                 plan, clean = self._checked(state, res.u, live, base, "held", held, total)
                 if not clean:  # not verified as it is: the relaxed QP may be
                     notes.append("held QP not verified")
-            elif res.solver_failed:
+            else:
                 notes.append(why(res, "held QP"))
             if not clean:
                 res = solve_relaxed(u_hat, rows, setup.speed, p.solver, p.slack_weight)

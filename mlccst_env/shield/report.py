@@ -3,13 +3,13 @@
 Statuses (:data:`STATUSES`): ``"optimal"`` (QP solved, next state verified), ``"backtracked"``
 (a shortened step was verified), ``"stopped"`` (no shortened step passed; the robots its
 failures involve were held at zero velocity and the others' step verified, named in
-``message``), ``"held"`` (unicycles: the QP was infeasible as posed; solved with the
-connectivity rows that zero velocity violated held at "no worse"; the next state is still
-verified exactly), ``"recovering"`` (the state was already unsafe - robots
-closer than r_safe, inside or too near an obstacle, outside the workspace - and the QP steers
-back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"`` (connectivity rows
-relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method ``none``).
-``relaxed`` and ``zero`` are the fallbacks (:data:`FALLBACK_STATUSES`).
+``message``), ``"held"`` (the QP was infeasible as posed; solved with the connectivity rows
+that zero velocity violates asking for recovery at no more than ``recovery_speed * u_max``; the
+next state is still verified exactly; any dynamics), ``"recovering"`` (the state was already
+unsafe - robots closer than r_safe, inside or too near an obstacle, outside the workspace - and
+the QP steers back; the robots are named in ``unsafe_*`` and ``message``), ``"relaxed"``
+(connectivity rows relaxed, safety hard), ``"zero"`` (zero velocity), ``"unfiltered"`` (method
+``none``). ``relaxed`` and ``zero`` are the fallbacks (:data:`FALLBACK_STATUSES`).
 
 Flat infos (:meth:`ShieldReport.info`, what ``MLCCSTShield`` puts into ``infos[agent]``): numeric
 scalars only, so every RL framework can spec them (TorchRL stores each as float32). The status

@@ -19,13 +19,13 @@ instead; blocks, each by descending weight:
 1. intra-subgroup, not penalised;  2. intra-subgroup, penalised;
 3. cross-subgroup, not penalised;  4. cross-subgroup, penalised.
 
-DESIGN.md lists penalised edges after *all* unpenalised ones; we keep penalised intra-subgroup
-edges ahead of cross-subgroup ones, because otherwise a subgroup whose only internal link is a
-penalised edge gets joined through another subgroup and its induced subtree stops spanning.
-Kruskal over blocks 1-2 builds a maximum spanning forest of every subgroup; blocks 3-4 then join
-the forests. Any tree whose induced subtrees span the subgroups is exactly such a forest plus a
-spanning tree of the quotient graph, so this greedy order is optimal among them for the
-objective ``sum(w) - BIG * #penalised`` (BIG -> infinity).
+The design brief lists penalised edges after *all* unpenalised ones; we keep penalised
+intra-subgroup edges ahead of cross-subgroup ones, because otherwise a subgroup whose only
+internal link is a penalised edge gets joined through another subgroup and its induced subtree
+stops spanning. Kruskal over blocks 1-2 builds a maximum spanning forest of every subgroup;
+blocks 3-4 then join the forests. Any tree whose induced subtrees span the subgroups is exactly
+such a forest plus a spanning tree of the quotient graph, so this greedy order is optimal among
+them for the objective ``sum(w) - BIG * #penalised`` (BIG -> infinity).
 
 The weights and the greedy run are compiled (:mod:`mlccst_env.kernels.tree`): two stable
 sorts give the order, Kruskal's union-find the tree. (The numpy oracle in ``tests/oracles.py``

@@ -83,8 +83,10 @@ class StepRecorder(BaseParallelWrapper):
         self.index = int(index)
         self.episode_lengths = tuple(episode_lengths) if episode_lengths else None
         self._lengths = np.random.default_rng([self.index, 0x1E])
-        shield = env
-        while not hasattr(shield, "last_report"):
+        from ..wrappers import MLCCSTShield
+
+        shield = env  # the shield itself, not a wrapper that forwards its attributes
+        while not isinstance(shield, MLCCSTShield):
             shield = shield.env
         self._shield = shield
 
@@ -116,6 +118,8 @@ class StepRecorder(BaseParallelWrapper):
         u_hat = np.array(shield.last_nominal)
         act = velocity_to_action(u, base.limits.u_max, base.action_scale)
         rep = shield.last_report
+        if rep is None:  # pragma: no cover - MLCCSTShield.step() always sets it
+            raise RuntimeError("MLCCSTShield.step() left no report")
         corrected = rep.corrected.tolist()
         for i, agent in enumerate(self.env.possible_agents):
             if agent in infos:

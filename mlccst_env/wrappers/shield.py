@@ -32,7 +32,7 @@ class ShieldStats:
     """Running totals of a shielded env since construction (``reset_stats()`` clears them).
 
     ``fallbacks`` counts the steps that ended on a fallback tier (``relaxed``, ``zero``);
-    ``solver_failures`` the QP backend calls that failed (raised, returned nothing usable)
+    ``solver_failures`` the QP tiers whose backend failed (raised, returned nothing usable)
     rather than proved the problem infeasible: a broken backend shows here, a hard geometry
     in ``status_counts`` (``held``, ``relaxed``, ``zero``)."""
 
@@ -92,7 +92,9 @@ class MLCCSTShield(BaseParallelWrapper):
     |u_i - u_hat_i|^2), ``shield_spans_team``, ``shield_spans_subgroup``,
     ``shield_backtracks``, ``shield_num_edges``, ``shield_num_broken_edges``,
     ``shield_solver_failures`` (:data:`~mlccst_env.shield.report.INFO_KEYS`), with neutral
-    values in the reset infos.
+    values in the reset infos; and it adds 1 to the env's safe-RL ``cost`` when it corrected the
+    robot's command (``shield_corrected``), so ``infos[agent]["cost"]`` counts corrections
+    behind the shield and collisions / disconnections without it.
     ``last_report`` is the last :class:`ShieldReport` (``status`` as a string, edges,
     message, timings); ``stats`` the running :class:`ShieldStats`; ``last_nominal`` /
     ``last_applied`` the (N, 2) velocities in m/s (nominal and applied).
@@ -147,6 +149,11 @@ class MLCCSTShield(BaseParallelWrapper):
         self.unwrapped.shield_correction = None
         self.last_report = None
 
+    def render(self, mode: str | None = None):
+        """The env's :meth:`~mlccst_env.envs.LOSCoordinationEnv.render` (``mode`` checked),
+        with the tree this wrapper enforced drawn in red."""
+        return self.env.render(mode) if mode is not None else self.env.render()
+
     def reset_stats(self) -> None:
         self.stats = ShieldStats()
 
@@ -174,10 +181,12 @@ class MLCCSTShield(BaseParallelWrapper):
             collided = is_collision(first["min_robot_distance"],
                                     first["min_obstacle_distance"], self.limits)
             disconnected = not (first["connected"] and first["all_subgroups_connected"])
-        for a, extra in zip(agents, rep.robot_infos(base.world.groups), strict=True):
+        for a, extra, c in zip(agents, rep.robot_infos(base.world.groups),
+                               rep.corrected.tolist(), strict=True):
             info = infos.get(a)
             if info is not None:
                 info.update(extra)
+                info["cost"] = info.get("cost", 0.0) + float(c)  # the env's, plus corrected
         if self.correction_penalty or self.intervention_penalty:
             cost = (self.correction_penalty / self.limits.u_max**2) * rep.deviation_per_robot \
                 + self.intervention_penalty * rep.corrected
