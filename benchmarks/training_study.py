@@ -1,27 +1,28 @@
-"""Evaluate a set of training runs on unseen seeds and draw their curves (docs/training.md).
+"""Evaluate a set of training runs paired against the scripted policy and draw their curves
+(the per-change table of docs/training.md).
 
 For every ``LABEL=RUN_DIR`` it evaluates ``final_model.zip`` (and with ``--checkpoints`` each
-``checkpoints/ppo_<t>_steps.zip``) through :func:`mlccst_env.training.evaluate.evaluate` on
-``--seeds`` (default 100-109, never used in training) with the run's own shield, plus the
-scripted policy on the same seeds, and writes into ``--out``:
+``checkpoints/ppo_<t>_steps.zip``) with :func:`mlccst_env.training.evaluate.evaluate` on
+``--seeds`` (default: the selection seeds, ``mlccst_env.training.seeds.SELECTION_SEEDS``; a
+study chooses settings, so it must not look at the test seeds) at ``--horizons`` (default 300
+and 1500 steps), with the run's own shield, and writes into ``--out``:
 
-- ``study.json`` / ``study.csv``: one row per (run, model): final and mean task distance,
-  steps with an intervention (fraction), collision and disconnected steps, fallbacks,
-  mean perturbation, training wall time and timesteps/s;
-- ``returns.png``: each run's per-robot episode return against timesteps (from
-  ``train_summary.json``; the penalties are part of the return, so runs with different
-  penalties are compared on the evaluation panels, not on this one);
-- ``checkpoints.png`` (with ``--checkpoints``): final task distance and intervention rate of
-  the checkpoints against timesteps, the scripted policy as a line.
+- ``study.json`` / ``study.csv``: one row per (run, model, horizon): learned and scripted
+  means, the paired difference of the final task distance with its 95 % bootstrap interval
+  and the number of seeds the learned policy was better on, the corrected fraction of
+  steps, collision and disconnected steps, fallbacks, training wall time and timesteps/s;
+- ``returns.png``: each run's per-robot episode return against timesteps;
+- ``checkpoints.png`` (with ``--checkpoints``): the paired difference of the final task
+  distance of every checkpoint, per horizon.
 
-    python benchmarks/training_study.py base=runs/a held3=runs/b --out docs/images/study
+    python benchmarks/training_study.py R1=runs/study/R1 R4=runs/study/R4 --out runs/study_table
+
+The scripted policy is rolled out once per seed and horizon and reused for every model.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import re
 import sys
 from pathlib import Path
@@ -29,11 +30,15 @@ from pathlib import Path
 import numpy as np
 from tqdm.auto import tqdm
 
+from mlccst_env.experiments.records import write_csv, write_json
 from mlccst_env.training.evaluate import evaluate
-from mlccst_env.training.ppo import load_summary
+from mlccst_env.training.policy import load_summary
+from mlccst_env.training.seeds import SELECTION_SEEDS
 
-KEYS = ("final_task_distance", "mean_task_distance", "intervened_steps", "collision_steps",
-        "disconnected_steps", "fallbacks", "mean_perturbation")
+COLUMNS = ("run", "timesteps", "final", "horizon", "learned", "scripted", "diff", "ci_low",
+           "ci_high", "better", "n", "corrected_learned", "corrected_scripted",
+           "collision_steps", "disconnected_steps", "fallbacks", "wall_time_s",
+           "timesteps_per_s")
 
 
 def _models(run: Path, checkpoints: bool) -> list[tuple[int, Path]]:
@@ -50,7 +55,8 @@ def _models(run: Path, checkpoints: bool) -> list[tuple[int, Path]]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("runs", nargs="+", metavar="LABEL=RUN_DIR")
-    ap.add_argument("--seeds", type=int, nargs="+", default=list(range(100, 110)))
+    ap.add_argument("--seeds", type=int, nargs="+", default=list(SELECTION_SEEDS))
+    ap.add_argument("--horizons", type=int, nargs="+", default=[300, 1500])
     ap.add_argument("--checkpoints", action="store_true")
     ap.add_argument("--num-robots", type=int, default=None, help="evaluate at another N")
     ap.add_argument("--out", type=Path, required=True)
@@ -62,44 +68,44 @@ def main(argv=None) -> int:
             ap.error(f"expected LABEL=RUN_DIR, got {item!r}")
         runs[label] = Path(path)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows, scripted = [], None
+    rows = []
     jobs = [(label, run, t, m) for label, run in runs.items()
             for t, m in _models(run, args.checkpoints)]
     for label, run, t, model in tqdm(jobs, desc="evaluate", unit="model"):
-        res = evaluate(model, seeds=args.seeds, out_dir=None, animation=False, progress=False,
-                       num_robots=args.num_robots)
+        res = evaluate(model, seeds=args.seeds, horizons=args.horizons, out_dir=None,
+                       animation=False, progress=False, num_robots=args.num_robots)
         s = load_summary(run)
-        steps = res["rollout_config"]["steps"]
-        row = {"run": label, "timesteps": t, "final": model.name == "final_model.zip",
-               **{k: res["mean"]["trained"][k] for k in KEYS},
-               "wall_time_s": s["wall_time_s"], "timesteps_per_s": s["timesteps_per_s"]}
-        row["intervened_fraction"] = row["intervened_steps"] / steps
-        rows.append(row)
-        if scripted is None:
-            scripted = {k: res["mean"]["scripted"][k] for k in KEYS}
-            scripted["intervened_fraction"] = scripted["intervened_steps"] / steps
-    (args.out / "study.json").write_text(json.dumps(
-        {"seeds": args.seeds, "num_robots": args.num_robots, "runs": {k: str(v) for k, v in
-                                                                      runs.items()},
-         "rows": rows, "scripted": scripted}, indent=2))
-    with (args.out / "study.csv").open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    _figures(runs, rows, scripted, args.out, args.checkpoints)
-    print("| run | timesteps | final task distance | intervened steps | collisions | "
-          "disconnected | mean perturbation |\n|---|---:|---:|---:|---:|---:|---:|")
-    for r in [r for r in rows if r["final"]]:
-        print(f"| {r['run']} | {r['timesteps']:,} | {r['final_task_distance']:.3f} | "
-              f"{r['intervened_fraction']:.1%} | {r['collision_steps']:.0f} | "
-              f"{r['disconnected_steps']:.0f} | {r['mean_perturbation']:.4f} |")
-    print(f"| scripted | - | {scripted['final_task_distance']:.3f} | "
-          f"{scripted['intervened_fraction']:.1%} | {scripted['collision_steps']:.0f} | "
-          f"{scripted['disconnected_steps']:.0f} | {scripted['mean_perturbation']:.4f} |")
+        for h, per in res["stats"].items():
+            d, c = per["final_task_distance"], per["intervened_fraction"]
+            rows.append({
+                "run": label, "timesteps": t, "final": model.name == "final_model.zip",
+                "horizon": h, "learned": d["trained"], "scripted": d["scripted"],
+                "diff": d["diff"], "ci_low": d["ci"][0], "ci_high": d["ci"][1],
+                "better": d["better"], "n": d["n"], "corrected_learned": c["trained"],
+                "corrected_scripted": c["scripted"],
+                "collision_steps": per["collision_steps"]["trained"] * d["n"],
+                "disconnected_steps": per["disconnected_steps"]["trained"] * d["n"],
+                "fallbacks": per["fallbacks"]["trained"] * d["n"],
+                "wall_time_s": s["wall_time_s"], "timesteps_per_s": s["timesteps_per_s"]})
+    write_json(args.out / "study.json", {"seeds": args.seeds, "horizons": args.horizons,
+                                         "num_robots": args.num_robots,
+                                         "runs": {k: str(v) for k, v in runs.items()},
+                                         "rows": rows})
+    write_csv(args.out / "study.csv", rows, COLUMNS)
+    _figures(runs, rows, args.out, args.checkpoints, args.horizons)
+    print("| run | timesteps | steps | learned | scripted | learned - scripted [95 % CI] | "
+          "better | corrected (learned / scripted) | collisions | disconnected |\n"
+          "|---|---:|---:|---:|---:|---|---:|---:|---:|---:|")
+    for r in (r for r in rows if r["final"]):
+        print(f"| {r['run']} | {r['timesteps']:,} | {r['horizon']} | {r['learned']:.3f} | "
+              f"{r['scripted']:.3f} | {r['diff']:+.3f} [{r['ci_low']:+.3f}, "
+              f"{r['ci_high']:+.3f}] | {r['better']} / {r['n']} | "
+              f"{r['corrected_learned']:.1%} / {r['corrected_scripted']:.1%} | "
+              f"{r['collision_steps']:.0f} | {r['disconnected_steps']:.0f} |")
     return 0
 
 
-def _figures(runs, rows, scripted, out: Path, checkpoints: bool) -> None:
+def _figures(runs, rows, out: Path, checkpoints: bool, horizons) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -111,21 +117,24 @@ def _figures(runs, rows, scripted, out: Path, checkpoints: bool) -> None:
                          out / "returns.png")
     if not checkpoints:
         return
-    fig, axes = plt.subplots(1, 2, figsize=(9.6, 3.6), dpi=100)
-    for k, label in enumerate(runs):
-        rs = sorted((r for r in rows if r["run"] == label), key=lambda r: r["timesteps"])
-        t = np.array([r["timesteps"] for r in rs], dtype=float)
-        for ax, key in zip(axes, ("final_task_distance", "intervened_fraction"), strict=True):
-            ax.plot(t, [r[key] for r in rs], "o-", color=f"C{k}", label=label, ms=3)
-    for ax, key, name in zip(axes, ("final_task_distance", "intervened_fraction"),
-                             ("final task distance (m)", "steps with an intervention"),
-                             strict=True):
-        ax.axhline(scripted[key], color="0.3", ls="--", lw=1.2, label="scripted")
+    fig, axes = plt.subplots(1, len(horizons), figsize=(4.8 * len(horizons), 3.6), dpi=100,
+                             squeeze=False)
+    for ax, h in zip(axes[0], horizons, strict=True):
+        for k, label in enumerate(runs):
+            rs = sorted((r for r in rows if r["run"] == label and r["horizon"] == h),
+                        key=lambda r: r["timesteps"])
+            t = np.array([r["timesteps"] for r in rs], dtype=float)
+            diff = np.array([r["diff"] for r in rs])
+            lo = np.array([r["ci_low"] for r in rs])
+            hi = np.array([r["ci_high"] for r in rs])
+            ax.plot(t, diff, "o-", color=f"C{k}", label=label, ms=3)
+            ax.fill_between(t, lo, hi, color=f"C{k}", alpha=0.15)
+        ax.axhline(0.0, color="0.3", ls="--", lw=1.2)
+        ax.set_title(f"{h} steps", fontsize=9)
         ax.set_xlabel("timesteps (robot-steps)")
-        ax.set_ylabel(name)
+        ax.set_ylabel("learned - scripted final task distance (m)")
         ax.grid(alpha=0.3)
-    axes[1].axhline(0.5, color="r", ls=":", lw=1.0, label="target < 50 %")
-    axes[1].legend(fontsize=7)
+    axes[0][0].legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "checkpoints.png")
     plt.close(fig)

@@ -1,8 +1,9 @@
 """Compiled kernels (mlccst_env.kernels) against their numpy oracles.
 
-Oracles are the package's own numpy code (``geometry.Obstacles``, ``graph.range_edges``,
-cKDTree searches, ``shield.barriers`` row builders, ``MLCCSTFilter._candidates`` /
-``_thickness`` / ``_violations`` / ``_verify``). Booleans and index sets must agree exactly;
+Oracles are numpy code: the package's own (``geometry.Obstacles``, ``graph.range_edges``,
+cKDTree searches, ``shield.barriers`` row builders) and the filter's numpy stages from before
+the kernels, kept in ``tests/oracles.py`` (``LegacyFilter._candidates`` / ``_thickness`` /
+``_violations`` / ``_verify``). Booleans and index sets must agree exactly;
 floats to 1e-12 (the kernels evaluate the oracle's operations in its order, so most agree to
 the last bit). Inputs: random states of several scenarios and sizes, and degenerate ones
 (touching, collinear overlap, segments inside polygons, points on boundaries, zero-length

@@ -273,6 +273,8 @@ def reset():  # the earlier run back at `out`, as the test made it
         shutil.rmtree(out)
     shutil.copytree(earlier, out)
 
+run_rollout(cfg, out_dir=None, progress=False)  # load every kernel once, before the forks
+
 for mode, portable in (("before", False), ("after", False), ("after", True)):
   reset()
   for k in range(1, 60):

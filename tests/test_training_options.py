@@ -208,3 +208,12 @@ def test_the_multiplier_reaches_the_shield_through_the_residual_wrapper():
     shields = vec.shields()
     assert all(type(s) is MLCCSTShield for s in shields)
     vec.close()
+
+
+def test_a_run_too_short_for_an_episode_plots_without_a_warning(tmp_path, recwarn):
+    pytest.importorskip("matplotlib")
+    res = train(TINY.replace(timesteps=64, n_steps=16, max_cycles=1000, checkpoint_freq=0),
+                out_dir=tmp_path / "short")
+    assert res.summary["episodes"] == [] and (tmp_path / "short" / "learning_curve.png").is_file()
+    assert not [w for w in recwarn if "matplotlib" in str(w.filename) or "legend"
+                in str(w.message)]

@@ -15,11 +15,14 @@ Modules (one job each):
   :func:`prepare_obstacles`;
 - ``pairs``: ``pairs_within`` (``graph.range_edges``), ``points_near`` (cKDTree
   ``sparse_distance_matrix`` against the boundary samples);
-- ``candidates``: ``candidate_graph`` (``MLCCSTFilter._candidates``: range pairs, exact
-  occlusion, clearance, thickness, penalty in one call), ``candidate_edges``,
-  ``edge_thickness`` (``_thickness`` for given edges);
-- ``rows``: ``barrier_rows`` (``shield.barriers`` row builders + ``build_rows`` pruning);
-- ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal of ``shield.tree``);
+- ``candidates``: ``candidate_graph`` (oracle: ``tests/oracles.py``'s
+  ``LegacyFilter._candidates``: range pairs, exact occlusion, clearance, thickness, penalty in
+  one call), ``candidate_edges``, ``edge_thickness`` (``LegacyFilter._thickness`` for given
+  edges);
+- ``rows``: ``barrier_rows`` (oracles: the per-kind row builders of ``tests/oracles.py``,
+  ``safety_rows`` ... ``los_rows``, with their pruning radii);
+- ``tree``: ``tree_weights``, ``spanning_tree`` (the subgroup-first Kruskal; oracles
+  ``connectivity_weights``, ``los_weights``, ``spanning_tree``: scipy's MST on the ranks);
 - ``qp``: ``speed_nearest``, ``speed_project``, ``speed_excess``, ``screen_rows``, ``qp_check``,
   ``row_components``, ``los_margins``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);

@@ -1,7 +1,8 @@
 """The exact next-state check of the filter, and its halving loop, in one kernel call.
 
-Oracles: ``MLCCSTFilter._violations`` (flags [collision, obstacle, wall, edge_0, ...]) and
-``MLCCSTFilter._verify`` (halve the step until no flag is newly raised). The tests are the
+Oracles (``tests/oracles.py``): ``LegacyFilter._violations`` (flags [collision, obstacle,
+wall, edge_0, ...]) and ``LegacyFilter._verify`` (halve the step until no flag is newly
+raised). The tests are the
 oracle's, in its floating-point order:
 
 - collision: some pair with ``dx*dx + dy*dy <= (r_safe - tol)^2`` (cKDTree.query_pairs);
@@ -80,7 +81,7 @@ def violations(x: np.ndarray, tree: np.ndarray, obs, vp: np.ndarray,
                wall: bool, los: bool) -> np.ndarray:
     """Flags (3 + T,) bool at state ``x`` (N, 2): [collision, obstacle, wall, then one per
     edge of ``tree`` (T, 2) int64: out of range or (``los``) occluded]; the wall flag only
-    when ``wall``; ``vp`` from :func:`verify_params`. Oracle: ``_violations``."""
+    when ``wall``; ``vp`` from :func:`verify_params`. Oracle: ``LegacyFilter._violations``."""
     out = np.zeros(3 + tree.shape[0], dtype=np.bool_)
     _flags(x, tree, tree.shape[0], obs, vp, wall, los, out, scratch(obs),
            np.empty(x.shape[0], dtype=np.int64))
@@ -94,7 +95,7 @@ def verify_step(x: np.ndarray, u: np.ndarray, tree: np.ndarray, obs,
     state ``x + dt step`` raises no flag that was not already raised at x (edges count as clear
     at x), the number of halvings, and the tree edges the full step breaks. After
     ``max_backtracks`` halvings the step is zero and backtracks = max_backtracks + 1.
-    Oracle: ``MLCCSTFilter._verify``."""
+    Oracle: ``LegacyFilter._verify``."""
     n, t_count = x.shape[0], tree.shape[0]
     buf = scratch(obs)
     nbuf = np.empty(n, dtype=np.int64)

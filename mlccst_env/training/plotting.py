@@ -50,7 +50,10 @@ def plot_learning_curves(summaries: dict, path: str | Path, reference: dict | No
     ax.set_xlabel("timesteps (robot-steps)")
     ax.set_ylabel("episode return per robot")
     ax.grid(alpha=0.3)
-    ax.legend(loc="lower right", fontsize=8)
+    if ax.get_legend_handles_labels()[0]:  # a run too short to finish an episode has none
+        ax.legend(loc="lower right", fontsize=8)
+    else:
+        ax.text(0.5, 0.5, "no episode finished yet", transform=ax.transAxes, ha="center")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path)
