@@ -315,9 +315,14 @@ class LOSCoordinationEnv(ParallelEnv):
         return obs, infos
 
     def _observe(self, w: World) -> dict:
+        obs = self._observe_array(w)
+        return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
+
+    def _observe_array(self, w: World) -> np.ndarray:
+        """Observations (N, dim) float32 of ``w`` (kept as the env's last observation)."""
         obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges,
                                              self.shield_correction, self._scripted_command)
-        return dict(zip(self.possible_agents, obs, strict=True))  # row views, no copies
+        return obs
 
     def _scripted_command(self) -> np.ndarray:
         """The scripted command (N, 2) m/s in the current state (``scripted=True``)."""
@@ -355,10 +360,10 @@ class LOSCoordinationEnv(ParallelEnv):
             p = (1.0 - wt) * p + wt * shared
         return p
 
-    def _infos(self, w: World) -> dict:
+    def _team_info(self, w: World) -> dict:
+        """The infos every robot shares (class docstring, Info)."""
         c = w.connectivity()
-        sub_ok, sub_lam = c.subgroup_connected, c.subgroup_lambda2
-        base = {
+        return {
             "connected": c.connected,
             "lambda2": c.lambda2,
             "all_subgroups_connected": all(c.subgroup_connected),
@@ -366,14 +371,31 @@ class LOSCoordinationEnv(ParallelEnv):
             "min_obstacle_distance": c.min_obstacle_distance,
             "step": int(w.steps),
         }
+
+    def robot_info_arrays(self) -> dict[str, np.ndarray]:
+        """The per-robot infos of the current state as arrays (N,) (class docstring, Info):
+        what :meth:`step` puts into each agent's dict, for array consumers (batched envs)."""
+        w = self._require_world("infos")
+        c = w.connectivity()
+        groups = w.groups
+        return {"subgroup": groups,
+                "subgroup_connected": np.asarray(c.subgroup_connected)[groups],
+                "subgroup_lambda2": np.asarray(c.subgroup_lambda2)[groups],
+                "target_distance": w.target_distances(), "task_distance": w.task_distances(),
+                "cost": self._costs(w, c)}
+
+    def _infos(self, w: World) -> dict:
+        base = self._team_info(w)
+        per = self.robot_info_arrays()
         out = {}
-        for a, g, d, t, k in zip(self.possible_agents, self._group_list,
-                                 w.target_distances().tolist(), w.task_distances().tolist(),
-                                 self._costs(w, c).tolist(), strict=True):
+        for a, g, ok, lam, d, t, k in zip(
+                self.possible_agents, self._group_list, per["subgroup_connected"].tolist(),
+                per["subgroup_lambda2"].tolist(), per["target_distance"].tolist(),
+                per["task_distance"].tolist(), per["cost"].tolist(), strict=True):
             info = base.copy()  # cheaper than dict(base, **...) for 8-64 agents
             info["subgroup"] = g
-            info["subgroup_connected"] = sub_ok[g]
-            info["subgroup_lambda2"] = sub_lam[g]
+            info["subgroup_connected"] = ok
+            info["subgroup_lambda2"] = lam
             info["target_distance"] = d
             info["task_distance"] = t
             info["cost"] = k
@@ -420,28 +442,37 @@ class LOSCoordinationEnv(ParallelEnv):
         self.check_can_step()
         return self._step_array(self.actions_to_array(actions))
 
-    def _step_array(self, u: np.ndarray):
+    def advance(self, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """One step on arrays: apply the joint velocity ``u`` (N, 2) m/s (float64, finite,
+        already validated: :meth:`actions_to_array` or the shield), return ``(observations
+        (N, dim) float32, rewards (N,) float64, truncated)``. :meth:`step` wraps it in
+        PettingZoo's dicts; array consumers (a batched env) call it directly, with
+        :meth:`robot_info_arrays` for the infos."""
         w = self._require_world("step()")
-        w.step(u, checked=True)  # u comes from actions_to_array or the shield: validated
+        w.step(u, checked=True)
         # first: one compiled call fills the observations and caches the LOS graph,
         # connectivity and target distances the reward and infos read (World.observe)
-        obs = self._observe(w)
+        obs = self._observe_array(w)
         reward = self._progress(w)
         if self.disconnect_penalty:
             c = w.connectivity()
             sub_ok = np.asarray(c.subgroup_connected)[w.groups]
             reward = reward - self.disconnect_penalty * ~(sub_ok & c.connected)
-        infos = self._infos(w)
         trunc = w.steps >= self.max_cycles
-        agents = self.possible_agents
-        rewards = dict(zip(agents, reward.tolist(), strict=True))
-        terminations = dict.fromkeys(agents, False)
-        truncations = dict.fromkeys(agents, trunc)
         if trunc:
             self.agents = []
         if self.render_mode == "human":
             self.render()
-        return obs, rewards, terminations, truncations, infos
+        return obs, reward, trunc
+
+    def _step_array(self, u: np.ndarray):
+        obs, reward, trunc = self.advance(u)
+        infos = self._infos(self._require_world("step()"))
+        agents = self.possible_agents
+        rewards = dict(zip(agents, reward.tolist(), strict=True))
+        terminations = dict.fromkeys(agents, False)
+        truncations = dict.fromkeys(agents, trunc)
+        return dict(zip(agents, obs, strict=True)), rewards, terminations, truncations, infos
 
     def state(self) -> np.ndarray:
         """Global state (6N,) float32 (class docstring)."""

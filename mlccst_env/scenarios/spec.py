@@ -9,6 +9,7 @@ distances, speed limit, dt). Start states are drawn by :mod:`.sampling`; the bui
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -52,6 +53,11 @@ def as_box(value, key: str) -> np.ndarray:
                             f"{a.tolist()}")
     if np.abs(a).max() > MAX_COORDINATE:
         raise ScenarioError(f"{key} {a.tolist()} has a coordinate beyond +-{MAX_COORDINATE:g} m")
+    return a
+
+
+def _frozen(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
     return a
 
 
@@ -184,20 +190,23 @@ class Scenario:
     def num_subgroups(self) -> int:
         return len(self.subgroups)
 
-    @property
+    @cached_property
     def groups(self) -> np.ndarray:
-        """Subgroup label (N,) int of every robot, 0..M-1, robots ordered by subgroup."""
-        return np.repeat(np.arange(self.num_subgroups), [g.count for g in self.subgroups])
+        """Subgroup label (N,) int64 of every robot, 0..M-1, robots ordered by subgroup
+        (computed once: the env reads it every step; writable, because the compiled kernels
+        are compiled for writable arrays - do not modify it)."""
+        return np.repeat(np.arange(self.num_subgroups, dtype=np.int64),
+                         [g.count for g in self.subgroups])
 
-    @property
+    @cached_property
     def sites(self) -> np.ndarray:
-        """Task sites (M, 2)."""
-        return np.stack([g.site for g in self.subgroups])
+        """Task sites (M, 2) (read-only, computed once)."""
+        return _frozen(np.stack([g.site for g in self.subgroups]))
 
-    @property
+    @cached_property
     def radii(self) -> np.ndarray:
-        """Circle radius (M,) per subgroup, 0 for rendezvous."""
-        return np.array([g.radius or 0.0 for g in self.subgroups])
+        """Circle radius (M,) per subgroup, 0 for rendezvous (read-only, computed once)."""
+        return _frozen(np.array([g.radius or 0.0 for g in self.subgroups]))
 
     @property
     def inner_workspace(self) -> tuple[np.ndarray, np.ndarray]:

@@ -197,6 +197,26 @@ class ShieldReport:
         out["shield_solver_failures"] = int(self.solver_failures)
         return out
 
+    def robot_info_arrays(self, groups: np.ndarray) -> dict[str, np.ndarray]:
+        """:data:`INFO_KEYS` as arrays (N,) (float64, or bool for the flags): what
+        :meth:`robot_infos` gives per robot, for array consumers (a batched env)."""
+        n = len(groups)
+
+        def full(v):
+            return np.full(n, v)
+
+        return {"shield_status": full(self.status_code),
+                "shield_intervened": full(bool(self.intervened)),
+                "shield_corrected": self.corrected.astype(bool),
+                "shield_fallback": full(self.fallback), "shield_unsafe": full(self.unsafe),
+                "shield_deviation": self.deviation_per_robot.astype(float),
+                "shield_spans_team": full(bool(self.spans_team)),
+                "shield_spans_subgroup": np.asarray(self.spans_subgroups, dtype=bool)[groups],
+                "shield_backtracks": full(int(self.backtracks)),
+                "shield_num_edges": full(len(self.edges)),
+                "shield_num_broken_edges": full(len(self.broken_edges)),
+                "shield_solver_failures": full(int(self.solver_failures))}
+
     def robot_infos(self, groups: np.ndarray) -> list[dict]:
         """``[info(i, groups[i]) for every robot i]``, the team's figures computed once."""
         status, intervened = self.status_code, bool(self.intervened)

@@ -83,7 +83,7 @@ class World:
         self.positions = as_points(positions, "positions", n).copy()
         self.headings = (np.zeros(n) if headings is None
                          else np.asarray(headings, dtype=float).reshape(n).copy())
-        self.groups = np.ascontiguousarray(scenario.groups, dtype=np.int64)
+        self.groups = np.array(scenario.groups, dtype=np.int64)  # its own copy
         self.obstacles = scenario.obstacles
         self.workspace = scenario.workspace
         self.dt = scenario.dt

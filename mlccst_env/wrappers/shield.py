@@ -18,7 +18,7 @@ import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from .. import validation as V
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
 from ..shield.report import neutral_info
@@ -157,15 +157,58 @@ class MLCCSTShield(BaseParallelWrapper):
     def reset_stats(self) -> None:
         self.stats = ShieldStats()
 
-    def step(self, actions):
+    def _filter(self, u_hat: np.ndarray) -> tuple[np.ndarray, ShieldReport]:
+        """Filter the validated nominal ``u_hat`` (N, 2) m/s at the env's state; sets what
+        the env's observation shows of it (tree, correction) and the wrapper's records."""
         base = self.unwrapped
-        world = base.check_can_step()  # before reset() / after the end: refused, no filter call
-        u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN; m/s
+        world = base.world
         u, rep = self.filter.filter_checked(world.positions, u_hat, world.headings)
         self.last_report, self.last_nominal = rep, u_hat
         base.enforced_edges = rep.edges if self.method != "none" else None
         if base.obs_layout.correction:  # what an observation with correction=True shows
             base.shield_correction = u - u_hat
+        return u, rep
+
+    def _penalty(self, rep: ShieldReport) -> np.ndarray | None:
+        """The reward penalty (N,) of this wrapper's weights (``None`` when both are 0)."""
+        if not (self.correction_penalty or self.intervention_penalty):
+            return None
+        return (self.correction_penalty / self.limits.u_max**2) * rep.deviation_per_robot \
+            + self.intervention_penalty * rep.corrected
+
+    def _record(self, rep: ShieldReport) -> None:
+        """Add the step to :attr:`stats` (collision / disconnection of the state reached)."""
+        c = self.unwrapped.world.connectivity()
+        collided = is_collision(c.min_robot_distance, c.min_obstacle_distance, self.limits)
+        disconnected = not (c.connected and all(c.subgroup_connected))
+        self.stats.add(rep, collided, disconnected)
+
+    def step_array(self, u_hat: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool,
+                                                      ShieldReport]:
+        """One shielded step on arrays, for a wrapper directly over the env: the validated
+        nominal ``u_hat`` (N, 2) m/s (``env.actions_to_array``) is filtered and applied;
+        returns ``(observations (N, dim), rewards (N,) with this wrapper's penalties,
+        truncated, report)``. :meth:`step` is this plus PettingZoo's dicts and the infos
+        (``env.robot_info_arrays()`` and ``report.robot_infos`` for array consumers)."""
+        base = self.unwrapped
+        if self.env is not base:
+            raise InputError("step_array needs the shield directly over the env (no wrapper "
+                             "in between); use step()")
+        base.check_can_step()
+        u, rep = self._filter(u_hat)
+        self.last_applied = u  # the env applies the certified u exactly
+        obs, rew, trunc = base.advance(u)
+        pen = self._penalty(rep)
+        if pen is not None:
+            rew = rew - pen
+        self._record(rep)
+        return obs, rew, trunc, rep
+
+    def step(self, actions):
+        base = self.unwrapped
+        base.check_can_step()  # before reset() / after the end: refused, no filter call
+        u_hat = base.actions_to_array(actions)  # validates agents, shapes, NaN; m/s
+        u, rep = self._filter(u_hat)
         if self.env is base:  # nothing in between: the env applies the certified u exactly
             self.last_applied = u
             obs, rew, term, trunc, infos = base._step_array(u)
@@ -175,23 +218,16 @@ class MLCCSTShield(BaseParallelWrapper):
             self.last_applied = base.actions_to_array(filtered)
             obs, rew, term, trunc, infos = self.env.step(filtered)
         agents = base.possible_agents
-        first = infos.get(agents[0]) if infos else None
-        collided = disconnected = False
-        if first is not None:
-            collided = is_collision(first["min_robot_distance"],
-                                    first["min_obstacle_distance"], self.limits)
-            disconnected = not (first["connected"] and first["all_subgroups_connected"])
         for a, extra, c in zip(agents, rep.robot_infos(base.world.groups),
                                rep.corrected.tolist(), strict=True):
             info = infos.get(a)
             if info is not None:
                 info.update(extra)
                 info["cost"] = info.get("cost", 0.0) + float(c)  # the env's, plus corrected
-        if self.correction_penalty or self.intervention_penalty:
-            cost = (self.correction_penalty / self.limits.u_max**2) * rep.deviation_per_robot \
-                + self.intervention_penalty * rep.corrected
-            for a, c in zip(agents, cost.tolist(), strict=True):
+        pen = self._penalty(rep)
+        if pen is not None:
+            for a, c in zip(agents, pen.tolist(), strict=True):
                 if a in rew:
                     rew[a] -= c
-        self.stats.add(rep, collided, disconnected)
+        self._record(rep)
         return obs, rew, term, trunc, infos

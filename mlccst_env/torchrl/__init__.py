@@ -1,0 +1,51 @@
+"""A native batched TorchRL env: B copies of ``los_coordination_v2``, tensors in and out.
+
+:class:`LOSCoordinationEnv` is a TorchRL ``EnvBase`` with ``batch_size=[B]`` (VMAS's shape):
+one ``step`` takes the actions of all B copies as one tensor and returns one TensorDict, with
+no per-agent dicts on the way (the PettingZoo route through ``PettingZooWrapper`` spends most
+of its time turning dicts into tensors, ``docs/ecosystem.md``). The copies are stepped through
+the env's and the shield's array paths (:meth:`mlccst_env.envs.LOSCoordinationEnv.advance`,
+:meth:`mlccst_env.wrappers.MLCCSTShield.step_array`), one after the other in this process;
+the filter itself is still one call per copy and step (a compiled filter over all copies at
+once is the next step, not done yet).
+
+Keys (group ``"robot"`` by default, the PettingZooWrapper's layout; ``group_map="subgroup"``
+gives one group ``subgroup_<k>`` per subgroup, in robot order):
+
+==================================  ============  ========================================
+key                                 shape         content
+==================================  ============  ========================================
+``(group, "observation")``          (B, n, dim)   the robots' observations (float32)
+``(group, "action")``               (B, n, 2)     actions in [-1, 1] (times u_max m/s)
+``("next", group, "reward")``       (B, n, 1)     the env's rewards (with the shield's
+                                                  penalties)
+``(group, "done"|"terminated"|      (B, n, 1)     per robot; ``done``, ``terminated``,
+"truncated")``, and at the root     (B, 1)        ``truncated`` at the root for the copy
+``(group, "info", key)``            (B, n)        float32: the env's per-robot infos
+                                                  (``connected``, ``task_distance``,
+                                                  ``cost``, ...) and the shield's flat
+                                                  ``shield_*`` figures, as PettingZooWrapper
+                                                  stores them
+``"state"``                         (B, 6N)       with ``return_state=True``: the env's
+                                                  ``state()`` (for centralised critics)
+==================================  ============  ========================================
+
+Copies whose episode ended are reset by TorchRL's auto-reset (``"_reset"``); copy b is seeded
+with ``seed + b`` by :meth:`set_seed` (and continues its own generator otherwise), so a run is
+reproducible whatever B is.
+"""
+
+from __future__ import annotations
+
+from ..errors import require
+
+__all__ = ["LOSCoordinationEnv"]
+
+
+def __getattr__(name: str):
+    if name == "LOSCoordinationEnv":
+        require("torchrl", "torchrl")
+        from .batched import LOSCoordinationEnv
+
+        return LOSCoordinationEnv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

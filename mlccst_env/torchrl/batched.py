@@ -1,0 +1,232 @@
+"""The batched TorchRL env (:class:`LOSCoordinationEnv`; the package docstring has the keys)."""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+from tensordict import TensorDict, TensorDictBase
+from torchrl.data import Bounded, Categorical, Composite, Unbounded
+from torchrl.envs import EnvBase
+
+from .. import validation as V
+from ..envs.actions import from_array, to_velocity
+from ..errors import ConfigError
+from ..shield.params import METHODS
+from ..shield.report import INFO_KEYS, neutral_info
+
+__all__ = ["LOSCoordinationEnv"]
+
+#: the env's infos shared by the team, broadcast to every robot
+_TEAM_KEYS = ("connected", "lambda2", "all_subgroups_connected", "min_robot_distance",
+              "min_obstacle_distance", "step")
+_ROBOT_KEYS = ("subgroup", "subgroup_connected", "subgroup_lambda2", "target_distance",
+               "task_distance", "cost")
+
+
+class LOSCoordinationEnv(EnvBase):
+    """B copies of ``los_coordination_v2`` (optionally shielded) as one TorchRL env.
+
+    :param num_envs: B, the batch size.
+    :param num_robots: N per copy (``None``: the scenario's count).
+    :param shield: ``"mlccst"``, ``"fixed"``, ``"mccst"``, ``"none"`` (the wrapper with the
+        nominal passed through) or ``None`` (no wrapper: no ``shield_*`` infos).
+    :param group_map: ``"robot"`` (one group of N, one shared policy in TorchRL/BenchMARL) or
+        ``"subgroup"`` (one group per subgroup: separate policies unless shared by hand).
+    :param return_state: add the env's ``state()`` as ``"state"``.
+    :param shield_params: the filter's knobs (``MLCCSTShield(..., **shield_params)``);
+        ``correction_penalty`` / ``intervention_penalty`` are taken there too.
+    :param device: where the output tensors live (the simulation runs on the CPU).
+    :param env_kwargs: everything else goes to :func:`mlccst_env.parallel_env` (scenario,
+        dynamics, max_cycles, observation options, reward terms, ...).
+    """
+
+    def __init__(self, num_envs: int = 1, num_robots: int | None = 8,
+                 shield: str | None = "mlccst", group_map: str = "robot",
+                 return_state: bool = False, shield_params: dict | None = None,
+                 device: str | torch.device = "cpu", **env_kwargs):
+        V.integer("", "num_envs", num_envs, low=1)
+        if shield is not None:
+            V.choice("", "shield", shield, METHODS)
+        V.choice("", "group_map", group_map, ("robot", "subgroup"))
+        V.boolean("", "return_state", return_state)
+        if shield_params is not None and not isinstance(shield_params, dict):
+            raise ConfigError(f"shield_params must be a dict of filter knobs, got "
+                              f"{shield_params!r}")
+        super().__init__(device=device, batch_size=torch.Size([int(num_envs)]))
+        from .. import parallel_env
+        from ..wrappers import MLCCSTShield
+
+        self.copies = []
+        for _ in range(int(num_envs)):
+            par = parallel_env(num_robots=num_robots, **env_kwargs)
+            self.copies.append(par if shield is None
+                               else MLCCSTShield(par, method=shield, **(shield_params or {})))
+        base = self.copies[0].unwrapped
+        self.num_robots = len(base.possible_agents)
+        self.shield_method = shield
+        self.return_state = bool(return_state)
+        self._u_max, self._scale = base.limits.u_max, base.action_scale
+        groups = np.asarray(base.scenario.groups)
+        if group_map == "robot":
+            self.group_map = {"robot": list(range(self.num_robots))}
+        else:
+            self.group_map = {f"subgroup_{g}": np.flatnonzero(groups == g).tolist()
+                              for g in range(base.scenario.num_subgroups)}
+        self._info_keys = _TEAM_KEYS + _ROBOT_KEYS + (INFO_KEYS if shield is not None else ())
+        self._seeds: list[int | None] = [None] * int(num_envs)
+        self._make_specs(base)
+
+    # ------------------------------------------------------------------ specs
+    def _make_specs(self, base) -> None:
+        b = self.batch_size
+        space = base.observation_space(base.possible_agents[0])
+        low = torch.as_tensor(space.low, dtype=torch.float32)
+        high = torch.as_tensor(space.high, dtype=torch.float32)
+        bound = float(base.action_space(base.possible_agents[0]).high[0])
+        obs, act, rew, done = {}, {}, {}, {}
+        for name, members in self.group_map.items():
+            n = len(members)
+            shape = (*b, n)
+            obs[name] = Composite(
+                observation=Bounded(low.expand(*shape, -1), high.expand(*shape, -1),
+                                    shape=(*shape, len(low)), dtype=torch.float32),
+                info=Composite({k: Unbounded(shape=shape, dtype=torch.float32)
+                                for k in self._info_keys}, shape=shape),
+                shape=shape)
+            act[name] = Composite(action=Bounded(-bound, bound, shape=(*shape, 2),
+                                                 dtype=torch.float32), shape=shape)
+            rew[name] = Composite(reward=Unbounded(shape=(*shape, 1), dtype=torch.float32),
+                                  shape=shape)
+            done[name] = Composite({k: Categorical(2, shape=(*shape, 1), dtype=torch.bool)
+                                    for k in ("done", "terminated", "truncated")}, shape=shape)
+        if self.return_state:
+            s = base.state_space
+            obs["state"] = Bounded(torch.as_tensor(s.low).expand(*b, -1),
+                                   torch.as_tensor(s.high).expand(*b, -1),
+                                   shape=(*b, s.shape[0]), dtype=torch.float32)
+        self.observation_spec = Composite(obs, shape=b)
+        self.action_spec = Composite(act, shape=b)
+        self.reward_spec = Composite(rew, shape=b)
+        self.done_spec = Composite(
+            {**done, **{k: Categorical(2, shape=(*b, 1), dtype=torch.bool)
+                        for k in ("done", "terminated", "truncated")}}, shape=b)
+
+    # ------------------------------------------------------------------ episode
+    def _set_seed(self, seed: int | None):
+        """Copy b is reset next with ``seed + b``."""
+        seed = V.seed("set_seed()", seed)
+        self._seeds = [None if seed is None else seed + k for k in range(len(self.copies))]
+        return seed
+
+    def _fill_infos(self, out: np.ndarray, k: int, copy, rep) -> None:
+        """Write copy k's infos into ``out`` (keys, B, N) float32, in :attr:`_info_keys`
+        order (the env's team and robot figures, then the shield's)."""
+        base = copy.unwrapped
+        team = base._team_info(base.world)
+        row = 0
+        for key in _TEAM_KEYS:
+            out[row, k] = team[key]
+            row += 1
+        robot = base.robot_info_arrays()
+        for key in _ROBOT_KEYS:
+            out[row, k] = robot[key]
+            row += 1
+        if self.shield_method is None:
+            return
+        if rep is None:
+            for v in neutral_info().values():
+                out[row, k] = v
+                row += 1
+            return
+        out[_ROBOT_KEYS.index("cost") + len(_TEAM_KEYS), k] += rep.corrected
+        for v in rep.robot_info_arrays(base.world.groups).values():
+            out[row, k] = v
+            row += 1
+
+    def _pack(self, obs: np.ndarray, infos: np.ndarray, reward=None, done=None,
+              state=None) -> TensorDict:
+        """The output TensorDict of B copies (obs (B, N, dim), infos (keys, B, N))."""
+        b = self.batch_size
+        td = TensorDict({}, batch_size=b, device=self.device)
+        obs_t = torch.from_numpy(obs)
+        info_t = torch.from_numpy(infos)
+        for name, members in self.group_map.items():
+            whole = len(members) == self.num_robots
+            idx = slice(None) if whole else torch.as_tensor(members)
+            group = {"observation": obs_t[:, idx],
+                     "info": {k: info_t[i][:, idx] for i, k in enumerate(self._info_keys)}}
+            if reward is not None:
+                group["reward"] = torch.from_numpy(reward[:, members, None].astype(np.float32))
+            if done is not None:
+                d = torch.from_numpy(done)[:, None, None].expand(-1, len(members), 1)
+                group.update(done=d.clone(), terminated=torch.zeros_like(d),
+                             truncated=d.clone())
+            td.set(name, TensorDict(group, batch_size=(*b, len(members))))
+        if done is not None:
+            d = torch.from_numpy(done)[:, None]
+            td.update({"done": d.clone(), "terminated": torch.zeros_like(d),
+                       "truncated": d.clone()})
+        if state is not None:
+            td.set("state", torch.from_numpy(state))
+        return td.to(self.device) if self.device != torch.device("cpu") else td
+
+    def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
+        mask = None
+        if tensordict is not None and "_reset" in tensordict.keys():
+            mask = tensordict.get("_reset").reshape(len(self.copies), -1).any(-1).cpu().numpy()
+        obs, infos = self._new_arrays()
+        states = []
+        for k, copy in enumerate(self.copies):
+            base = copy.unwrapped
+            if mask is None or mask[k] or base.world is None:
+                copy.reset(seed=self._seeds[k])
+                self._seeds[k] = None
+            obs[k] = base._obs
+            self._fill_infos(infos, k, copy, getattr(copy, "last_report", None))
+            if self.return_state:
+                states.append(base.state())
+        return self._pack(obs, infos, state=np.stack(states) if states else None)
+
+    def _new_arrays(self) -> tuple[np.ndarray, np.ndarray]:
+        """Fresh output arrays: observations (B, N, dim) and infos (keys, B, N) float32."""
+        b, n = len(self.copies), self.num_robots
+        dim = self.copies[0].unwrapped.obs_layout.dim
+        return (np.empty((b, n, dim), dtype=np.float32),
+                np.empty((len(self._info_keys), b, n), dtype=np.float32))
+
+    def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        n = self.num_robots
+        actions = np.empty((len(self.copies), n, 2))
+        for name, members in self.group_map.items():
+            actions[:, members] = tensordict.get((name, "action")).detach().cpu().numpy()
+        obs, infos = self._new_arrays()
+        reward = np.empty((len(self.copies), n))
+        done = np.zeros(len(self.copies), dtype=bool)
+        states = []
+        for k, copy in enumerate(self.copies):
+            u_hat = to_velocity(from_array(actions[k], n), self._u_max, self._scale)
+            if self.shield_method is None:
+                o, r, t = copy.advance(u_hat)
+                rep = None
+            else:
+                o, r, t, rep = copy.step_array(u_hat)
+            obs[k], reward[k], done[k] = o, r, t
+            self._fill_infos(infos, k, copy, rep)
+            if self.return_state:
+                states.append(copy.unwrapped.state())
+        return self._pack(obs, infos, reward, done,
+                          np.stack(states) if states else None)
+
+    def close(self, *, raise_if_closed: bool = True) -> None:  # noqa: D102 - EnvBase's
+        for copy in self.copies:
+            copy.close()
+        try:
+            super().close(raise_if_closed=raise_if_closed)
+        except TypeError:  # torchrl < 0.12: close() takes no argument
+            super().close()
+
+    def __repr__(self) -> str:
+        return (f"LOSCoordinationEnv(num_envs={len(self.copies)}, num_robots={self.num_robots},"
+                f" shield={self.shield_method!r}, groups={list(self.group_map)})")
+
+

@@ -1,0 +1,72 @@
+"""The native batched TorchRL env (mlccst_env.torchrl): specs, step-for-step equality with the
+PettingZoo env it batches, per-copy auto-reset and seeding."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+torch = pytest.importorskip("torch")
+pytest.importorskip("torchrl")
+
+from torchrl.envs.utils import check_env_specs  # noqa: E402
+
+import mlccst_env  # noqa: E402
+from mlccst_env.errors import ConfigError  # noqa: E402
+from mlccst_env.torchrl import LOSCoordinationEnv  # noqa: E402
+from mlccst_env.wrappers import MLCCSTShield  # noqa: E402
+
+
+@pytest.mark.parametrize("shield, groups", [(None, "robot"), ("mlccst", "robot"),
+                                            ("mlccst", "subgroup")])
+def test_specs_are_clean(shield, groups):
+    env = LOSCoordinationEnv(num_envs=3, num_robots=8, shield=shield, group_map=groups,
+                             max_cycles=15, return_state=True)
+    check_env_specs(env, seed=0)
+    td = env.rollout(40, break_when_any_done=False)
+    assert td.batch_size == torch.Size([3, 40])
+    names = ["robot"] if groups == "robot" else [f"subgroup_{g}" for g in range(4)]
+    assert sum(td["next", g, "reward"].shape[2] for g in names) == 8
+    assert td["next", "state"].shape == (3, 40, 48)
+    assert int(td["next", "done"].sum()) == 3 * 2  # every copy truncated at 15 and 30
+
+
+def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step():
+    b, n, steps = 3, 8, 40
+    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=25, scripted=False)
+    env.set_seed(7)
+    td = env.reset()
+    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25))
+            for _ in range(b)]
+    ref_obs = [r.reset(seed=7 + k)[0] for k, r in enumerate(refs)]
+    rng = np.random.default_rng(0)
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
+        for k in range(b):
+            np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
+                                          np.stack([ref_obs[k][x] for x in
+                                                    refs[k].possible_agents]))
+        td["robot", "action"] = torch.from_numpy(a)
+        out, td = env.step_and_maybe_reset(td)
+        for k, ref in enumerate(refs):
+            agents = ref.possible_agents
+            ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
+            np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
+                                       [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
+            for key in ("shield_status", "shield_corrected", "cost", "task_distance",
+                        "connected"):
+                np.testing.assert_allclose(
+                    out["next", "robot", "info", key][k].numpy(),
+                    np.array([infos[x][key] for x in agents], dtype=np.float32))
+            assert bool(out["next", "done"][k]) == trunc[agents[0]]
+            if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
+                ref_obs[k] = ref.reset()[0]
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ConfigError, match="group_map"):
+        LOSCoordinationEnv(num_envs=2, group_map="team")
+    with pytest.raises(ConfigError, match="num_envs"):
+        LOSCoordinationEnv(num_envs=0)
+    with pytest.raises(ConfigError, match="shield"):
+        LOSCoordinationEnv(num_envs=1, shield="cbf")
