@@ -36,7 +36,7 @@ DOCS = sorted([ROOT / "README.md", *(ROOT / "docs").glob("*.md"),
                *(ROOT / "models").glob("*/README.md")])
 #: commands a bash block may use besides mlccst / python / make / pip (not run, not checked)
 KNOWN_TOOLS = {"tensorboard", "ray", "cd", "export", "cat", "ls", "nohup", "seq", "git",
-               "python3", "benchmarl", "uv", "source", "."}
+               "python3", "benchmarl", "uv", "source", ".", "echo", "python"}
 _PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 _EXTRAS = set(_PYPROJECT["project"]["optional-dependencies"])
 _MAKE_TARGETS = set(re.findall(r"^([A-Za-z][\w-]*):", (ROOT / "Makefile").read_text(), re.M))

@@ -4,7 +4,9 @@ Not run in CI: BenchMARL 1.5.2 pins torchrl<0.12, which cannot share an environm
 torchrl 0.15 of the `torchrl` extra (docs/ecosystem.md has the separate install). Checked by
 hand with benchmarl 1.5.2, torchrl 0.11.1, torch 2.13.0 (CPU):
 
-    python docs/examples/benchmarl_mlccst.py            # ~10 s on 2 cores
+    python -m mlccst_env.kernels                        # once: compile the numba kernels
+    python docs/examples/benchmarl_mlccst.py            # 10-30 s on 2 cores (~65 s more
+                                                        # if the kernels are not compiled)
 
 The env needs no adapter: it takes BenchMARL's `max_cycles` key, and the shield's infos are
 flat numbers from reset on, so TorchRL's PettingZooWrapper specs them (BenchMARL logs every
