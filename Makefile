@@ -7,7 +7,7 @@ VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test bench lint clean core-check
+.PHONY: demo test bench lint clean core-check rllib-check
 
 $(STAMP): pyproject.toml Makefile
 	$(PYTHON) -m venv $(VENV)
@@ -67,6 +67,22 @@ core-check: $(CORE_VENV)/.installed
 	if $(CORE) rollout --num-robots 6 --steps 2 --snapshots 1 --quiet --overwrite \
 		--out $(CORE_OUT)/snapshots; then echo 'core-check: --snapshots must fail'; exit 1; fi
 	@echo "core-check: rollout, compare and scale ran on the core install"
+
+# `mlccst train --backend rllib` in a venv of its own: RLlib pins gymnasium 1.2.2, the main
+# venv has 1.4. Tiny RLlib runs (local sampling, two env runners), eval and the exported policy.
+RLLIB_VENV ?= .venv-rllib
+
+$(RLLIB_VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(RLLIB_VENV)
+	echo '*' > $(RLLIB_VENV)/.gitignore
+	$(RLLIB_VENV)/bin/python -m pip install --quiet --upgrade pip
+	$(RLLIB_VENV)/bin/python -m pip install --quiet torch==2.13.0
+	$(RLLIB_VENV)/bin/python -m pip install --quiet -e '.[rllib,dev]'
+	$(RLLIB_VENV)/bin/python -m mlccst_env.kernels
+	touch $@
+
+rllib-check: $(RLLIB_VENV)/.installed
+	$(RLLIB_VENV)/bin/python -m pytest -q tests/test_rllib.py
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

@@ -1,3 +1,3 @@
 """The package version: the one source (pyproject.toml reads it, CHANGELOG.md follows it)."""
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"

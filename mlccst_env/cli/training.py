@@ -13,7 +13,14 @@ from pathlib import Path
 
 from ..errors import ConfigError
 from ..shield.params import METHODS
-from ..training.config import ENV_VERSIONS, LEARN_FROM, TEAM_SCOPES, TrainConfig
+from ..training.config import (
+    BACKENDS,
+    ENV_VERSIONS,
+    LEARN_FROM,
+    RLLIB_POLICIES,
+    TEAM_SCOPES,
+    TrainConfig,
+)
 from ..training.seeds import SELECTION_SEEDS, TEST_SEEDS
 from ..world.dynamics import DYNAMICS
 
@@ -26,7 +33,8 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "disconnect_penalty", "env_version", "residual", "neighbours", "own_neighbours",
            "other_neighbours", "team_reward", "team_reward_scope", "cost_limit", "timesteps",
            "seed", "n_envs", "num_cpus", "torch_threads", "checkpoint_freq", "n_steps",
-           "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init")
+           "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init",
+           "backend")
 
 
 def add_commands(sub) -> None:
@@ -112,6 +120,18 @@ def add_commands(sub) -> None:
     run.add_argument("--log-std-init", type=float, default=_DEFAULT.log_std_init,
                      help="initial log std of the Gaussian policy (default %(default)s)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    rl = p.add_argument_group("backend")
+    rl.add_argument("--backend", default=_DEFAULT.backend, choices=BACKENDS,
+                    help="PPO implementation: Stable-Baselines3 (default) or RLlib on Ray "
+                         "(the rllib extra; docs/cluster.md)")
+    rl.add_argument("--address", default=None, metavar="HEAD:6379",
+                    help="rllib: join this Ray cluster (default: a private local runtime)")
+    rl.add_argument("--num-env-runners", type=int, default=0, metavar="K",
+                    help="rllib: Ray env runners sampling --n-envs copies each (default 0: "
+                         "sample in this process)")
+    rl.add_argument("--rllib-policies", default="shared", choices=RLLIB_POLICIES,
+                    help="rllib: one policy shared by all robots (default) or one per "
+                         "subgroup")
     run.add_argument("--out", default=None,
                      help="output directory (default runs/ppo_<shield>)")
     run.add_argument("--overwrite", action="store_true",
@@ -169,13 +189,33 @@ def _config(args) -> TrainConfig:
     return TrainConfig(**fields)
 
 
+def _rllib_options(args, config: TrainConfig):
+    """The RLlib run's layout (not TrainConfig fields: the same config trains with either
+    backend) from ``--address``, ``--num-env-runners``, ``--rllib-policies``; ``None`` for
+    the SB3 backend, which refuses them."""
+    given = [name for name, on in (("--address", args.address is not None),
+                                   ("--num-env-runners", args.num_env_runners != 0),
+                                   ("--rllib-policies", args.rllib_policies != "shared"))
+             if on]
+    if config.backend != "rllib":
+        if given:
+            raise ConfigError(f"{', '.join(given)} need --backend rllib")
+        return None
+    from ..training.rllib_backend import RLlibOptions
+
+    return RLlibOptions(policies=args.rllib_policies, num_env_runners=args.num_env_runners,
+                        address=args.address)
+
+
 def _train(args) -> int:
     from ..training.ppo import train
 
     config = _config(args)
+    rllib = _rllib_options(args, config)
     out = args.out or f"runs/ppo_{config.shield}"
     try:
-        res = train(config, out_dir=out, overwrite=args.overwrite, resume=args.resume)
+        res = train(config, out_dir=out, overwrite=args.overwrite, resume=args.resume,
+                    rllib=rllib)
     except KeyboardInterrupt:
         print(f"mlccst train: stopped; the run's last checkpoint is kept: `mlccst train "
               f"--resume --out {out}` continues it", file=sys.stderr)

@@ -15,12 +15,13 @@ from __future__ import annotations
 from .config import LEARN_FROM, TrainConfig
 from .seeds import SELECTION_SEEDS, TEST_SEEDS
 
-__all__ = ["LEARN_FROM", "SELECTION_SEEDS", "TEST_SEEDS", "TrainConfig", "TrainResult",
-           "TrainedPolicy", "evaluate", "load_summary", "load_trained", "make_parallel_env",
-           "make_vec_env", "train"]
+__all__ = ["LEARN_FROM", "SELECTION_SEEDS", "TEST_SEEDS", "ExportedPolicy", "TrainConfig",
+           "TrainResult", "TrainedPolicy", "evaluate", "load_summary", "load_trained",
+           "make_parallel_env", "make_vec_env", "train"]
 
 _LAZY = {
     "train": "ppo", "TrainResult": "ppo", "TrainedPolicy": "policy", "load_trained": "policy",
+    "ExportedPolicy": "policy",
     "load_summary": "policy", "make_vec_env": "adapter", "make_parallel_env": "adapter",
     "evaluate": "evaluate",
 }

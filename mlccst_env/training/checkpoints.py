@@ -22,21 +22,25 @@ else:
 
 __all__ = ["Checkpointer", "latest_checkpoint", "read_state"]
 
-_MODEL = re.compile(r"ppo_(\d+)_steps\.zip$")
+#: a checkpoint's model: SB3's ``ppo_<t>_steps.zip``, or RLlib's ``rllib_<t>_steps/`` folder
+_MODEL = re.compile(r"(?:ppo_(\d+)_steps\.zip|rllib_(\d+)_steps)$")
 
 
 def latest_checkpoint(folder: str | Path) -> tuple[int, Path, Path] | None:
-    """``(timesteps, model zip, state json)`` of the newest complete checkpoint in
-    ``folder``, or ``None``."""
+    """``(timesteps, model, state json)`` of the newest complete checkpoint in ``folder``
+    (either backend's), or ``None``."""
     folder = Path(folder)
     if not folder.is_dir():
         return None
     found = []
     for p in folder.iterdir():
         m = _MODEL.match(p.name)
-        state = folder / f"state_{m.group(1)}.json" if m else None
-        if m and state is not None and state.is_file():
-            found.append((int(m.group(1)), p, state))
+        if not m or (p.is_dir() != (m.group(2) is not None)):
+            continue
+        t = m.group(1) or m.group(2)
+        state = folder / f"state_{t}.json"
+        if state.is_file():
+            found.append((int(t), p, state))
     return max(found) if found else None
 
 

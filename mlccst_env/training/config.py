@@ -16,9 +16,14 @@ from ..errors import ConfigError
 from ..shield.params import METHODS, split_params
 from ..world.dynamics import DYNAMICS
 
-__all__ = ["ENV_VERSIONS", "LEARN_FROM", "TEAM_SCOPES", "TrainConfig"]
+__all__ = ["BACKENDS", "ENV_VERSIONS", "LEARN_FROM", "RLLIB_POLICIES", "TEAM_SCOPES",
+           "TrainConfig"]
 
 LEARN_FROM = ("nominal", "applied")
+#: PPO implementations a run can train with (:func:`mlccst_env.training.train`)
+BACKENDS = ("sb3", "rllib")
+#: how the RLlib backend maps robots to policies (its run option, not a TrainConfig field)
+RLLIB_POLICIES = ("shared", "subgroup")
 #: ``los_coordination`` versions a run can train on (1: v1's even slots and slot reward)
 ENV_VERSIONS = (1, 2)
 TEAM_SCOPES = ("subgroup", "team")
@@ -99,6 +104,13 @@ class TrainConfig(V.ConfigMixin):
         and makes runs bit-reproducible).
     :param checkpoint_freq: save a checkpoint every this many timesteps (0: none).
     :param progress: show a progress bar.
+    :param backend: the PPO implementation: ``"sb3"`` (Stable-Baselines3, the default; a
+        config saved before this field existed loads as ``"sb3"``) or ``"rllib"`` (RLlib's
+        PPO on Ray, :mod:`~mlccst_env.training.rllib_backend`: the same env, PPO settings and
+        run directory; ``n_envs`` copies per env runner). The ``rllib`` backend has no SB3
+        callbacks, so ``learn_from="applied"``, ``penalty_ramp``, ``cost_limit`` and
+        ``mixed_sizes`` are ``sb3`` only, and its env copies run in Ray env runners instead
+        of ``num_cpus`` worker processes.
 
     PPO (SB3 names; per-slot ``n_steps``, so one rollout is ``n_steps * N * n_envs``):
 
@@ -147,6 +159,7 @@ class TrainConfig(V.ConfigMixin):
     torch_threads: int = 1
     checkpoint_freq: int = 50_000
     progress: bool = True
+    backend: str = "sb3"
     n_steps: int = 256
     batch_size: int = 512
     n_epochs: int = 10
@@ -217,6 +230,20 @@ class TrainConfig(V.ConfigMixin):
                                   "0 or 1): the multiplier sets the shields' penalty")
         V.choice("", "shield", self.shield, METHODS)
         V.choice("", "learn_from", self.learn_from, LEARN_FROM)
+        V.choice("", "backend", self.backend, BACKENDS)
+        if self.backend == "rllib":
+            sb3_only = [name for name, on in (
+                ("learn_from='applied'", self.learn_from == "applied"),
+                ("penalty_ramp", bool(self.penalty_ramp)),
+                ("cost_limit", self.cost_limit is not None),
+                ("mixed_sizes", bool(self.mixed_sizes))) if on]
+            if sb3_only:
+                raise ConfigError(f"{', '.join(sb3_only)}: SB3 backend only (they are SB3 "
+                                  f"callbacks); leave them unset with backend 'rllib'")
+            if self.num_cpus > 1:
+                raise ConfigError("num_cpus sets SB3's worker processes; with backend "
+                                  "'rllib' the copies run in Ray env runners "
+                                  "(--num-env-runners), so leave num_cpus 0")
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import TrainConfig
-from .policy import FINAL_MODEL, TrainedPolicy, load_summary
+from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
 __all__ = ["COMPARE_KEYS", "LONG_HORIZON", "evaluate", "format_table", "paired_ci",
@@ -94,7 +94,7 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     from ..experiments import RolloutConfig, run_rollout
 
     path = Path(model)
-    model_path = path / FINAL_MODEL if path.is_dir() else path
+    model_path = model_file(path)
     config = TrainConfig.from_dict(load_summary(path)["config"])
     method = shield or config.shield
     hs = sorted({int(h) for h in (horizons or (config.max_cycles, LONG_HORIZON))})

@@ -1,10 +1,24 @@
 """A trained policy and the run it came from: :class:`TrainedPolicy`, :func:`load_trained`,
-:func:`load_summary`, :func:`run_dir_of`.
+:func:`load_summary`, :func:`run_dir_of`, and :class:`ExportedPolicy` (a network exported as
+plain torch).
 
-A run directory (written by :func:`mlccst_env.training.train`) holds ``final_model.zip``,
-``train_summary.json`` (whose ``config`` rebuilds the env: :class:`TrainConfig`), checkpoints
-and logs; a model file inside it (``final_model.zip``, ``checkpoints/ppo_*.zip``) finds its
-run one or two levels up.
+A run directory (written by :func:`mlccst_env.training.train`) holds ``final_model.zip``
+(the SB3 backend) or ``policy.json`` + ``policy.pt`` (the exported network of the RLlib
+backend), ``train_summary.json`` (whose ``config`` rebuilds the env: :class:`TrainConfig`),
+checkpoints and logs; a model file inside it (``final_model.zip``, ``checkpoints/ppo_*.zip``,
+``policy.json``) finds its run one or two levels up.
+
+The exported format (:data:`EXPORT_SPEC`, read without ray, with torch only)::
+
+    {"format": "mlccst_env.mlp_policy", "version": 1, "obs_dim": 54, "hidden_sizes": [64, 64],
+     "activation": "tanh", "action_dim": 2, "action_low": -1.0, "action_high": 1.0,
+     "modules": {"shared": "policy.pt"}, "route": null, ...}
+
+Each module file is a ``torch.save`` state dict of ``nn.Sequential(Linear, act, ..., Linear)``
+(keys ``"0.weight"``, ``"0.bias"``, ...) plus ``"log_std"`` (action_dim,): the Gaussian
+policy's mean network and its state-independent log standard deviation. With one module per
+subgroup, ``route`` is ``{"by": "subgroup", "slice": [start, stop], "modules": [...]}``: each
+observation goes to the module of its subgroup one-hot ``obs[start:stop]``.
 """
 
 from __future__ import annotations
@@ -18,21 +32,44 @@ from ..experiments.records import read_json
 from .config import TrainConfig
 from .residual import compose, scripted_of
 
-__all__ = ["FINAL_MODEL", "SUMMARY", "TrainedPolicy", "load_summary", "load_trained",
+__all__ = ["EXPORT_FORMAT", "EXPORT_SPEC", "EXPORT_WEIGHTS", "FINAL_MODEL", "SUMMARY",
+           "ExportedPolicy", "TrainedPolicy", "load_summary", "load_trained", "model_file",
            "run_dir_of"]
 
 SUMMARY = "train_summary.json"
 FINAL_MODEL = "final_model.zip"
+#: an exported network's architecture (JSON) and, for a single module, its weights
+EXPORT_SPEC = "policy.json"
+EXPORT_WEIGHTS = "policy.pt"
+EXPORT_FORMAT = "mlccst_env.mlp_policy"
+#: activations an exported network may use (names of ``torch.nn`` modules)
+_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "silu": "SiLU", "swish": "SiLU",
+                "linear": "Identity"}
 
 
 def run_dir_of(model_path: str | Path) -> Path:
-    """The run directory of a model (``final_model.zip`` or ``checkpoints/ppo_*.zip``)."""
+    """The run directory of a model (``final_model.zip``, ``checkpoints/ppo_*.zip`` or
+    ``policy.json``)."""
     model_path = Path(model_path)
     for d in (model_path.parent, model_path.parent.parent):
         if (d / SUMMARY).is_file():
             return d
     raise InputError(f"no {SUMMARY} next to {model_path} or one directory up; "
                      f"pass the run directory written by mlccst train")
+
+
+def model_file(path: str | Path) -> Path:
+    """The model a run directory or model path names: ``final_model.zip`` (SB3 backend) or
+    ``policy.json`` (an exported network: RLlib backend). ``RUN/final_model.zip`` of a run
+    that has none but an exported network, and ``policy.pt``, name that ``policy.json``."""
+    p = Path(path)
+    if p.is_dir():
+        p = p / FINAL_MODEL
+    exported = p.with_name(EXPORT_SPEC)
+    if p.name == EXPORT_WEIGHTS or (p.name == FINAL_MODEL and not p.exists()
+                                    and exported.is_file()):
+        return exported
+    return p
 
 
 def load_summary(path: str | Path) -> dict:
@@ -55,6 +92,92 @@ def _run_config(model_path: Path) -> TrainConfig | None:
         return None
 
 
+class ExportedPolicy:
+    """A Gaussian MLP policy exported as plain torch (module docstring), with the predict
+    shape of an SB3 model: ``predict(obs, deterministic=True) -> (actions, None)``, actions
+    clipped to ``[action_low, action_high]``; the deterministic action is the Gaussian mean.
+    Needs torch, not ray; what :class:`TrainedPolicy` loads for an RLlib run.
+
+    :param path: the ``policy.json`` (or its directory).
+    :param seed: seed of the noise of ``deterministic=False``.
+    """
+
+    def __init__(self, path: str | Path, seed: int | None = None):
+        th = require("torch", "train")
+        import gymnasium as gym
+
+        p = Path(path)
+        p = p / EXPORT_SPEC if p.is_dir() else p
+        spec = read_json(p, "exported policy")
+        if spec.get("format") != EXPORT_FORMAT:
+            raise InputError(f"{p} is not an exported policy (format {spec.get('format')!r}, "
+                             f"expected {EXPORT_FORMAT!r})")
+        try:
+            self.obs_dim, self.action_dim = int(spec["obs_dim"]), int(spec["action_dim"])
+            self.hidden_sizes = [int(h) for h in spec["hidden_sizes"]]
+            activation = _ACTIVATIONS[str(spec["activation"])]
+            files = dict(spec["modules"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise InputError(f"{p}: malformed exported policy ({exc!r})") from None
+        self.spec = spec
+        self.torch = th
+        self.nets: dict = {}
+        self.log_std: dict = {}
+        for name, file in files.items():
+            sizes = [self.obs_dim, *self.hidden_sizes, self.action_dim]
+            layers: list = []
+            for k in range(len(sizes) - 1):
+                layers.append(th.nn.Linear(sizes[k], sizes[k + 1]))
+                if k < len(sizes) - 2:
+                    layers.append(getattr(th.nn, activation)())
+            net = th.nn.Sequential(*layers)
+            state = th.load(p.parent / file, map_location="cpu", weights_only=True)
+            self.log_std[name] = np.asarray(state.pop("log_std"), dtype=np.float32)
+            net.load_state_dict(state)
+            self.nets[name] = net.eval()
+        route = spec.get("route")
+        self.route = None if route is None else (slice(*route["slice"]), list(route["modules"]))
+        if self.route is None and len(self.nets) != 1:
+            raise InputError(f"{p}: {len(self.nets)} modules and no route")
+        low = np.full(self.action_dim, float(spec.get("action_low", -1.0)), dtype=np.float32)
+        high = np.full(self.action_dim, float(spec.get("action_high", 1.0)), dtype=np.float32)
+        self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,),
+                                                dtype=np.float32)
+        self._rng = np.random.default_rng(seed)
+
+    def _modules(self, obs: np.ndarray) -> list[str]:
+        """The module of each observation row (its subgroup's, with a route)."""
+        if self.route is None:
+            return [next(iter(self.nets))] * len(obs)
+        sl, names = self.route
+        return [names[int(g)] for g in np.argmax(obs[:, sl], axis=1)]
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        obs = np.asarray(observation, dtype=np.float32)
+        batch = obs.reshape(-1, self.obs_dim)
+        mean = np.empty((len(batch), self.action_dim), dtype=np.float32)
+        std = np.empty_like(mean)
+        names = np.asarray(self._modules(batch))
+        with self.torch.no_grad():
+            for name in dict.fromkeys(names.tolist()):
+                rows = names == name
+                mean[rows] = self.nets[name](self.torch.as_tensor(batch[rows])).numpy()
+                std[rows] = np.exp(self.log_std[name])
+        act = mean if deterministic else mean + std * self._rng.standard_normal(
+            mean.shape).astype(np.float32)
+        act = np.clip(act, self.action_space.low, self.action_space.high)
+        return (act[0] if obs.ndim == 1 else act.reshape(*obs.shape[:-1], -1)), state
+
+
+def _load_model(path: Path):
+    """An exported network (``policy.json``) or a saved SB3 model."""
+    if path.suffix == ".json":
+        return ExportedPolicy(path)
+    sb3 = require("stable_baselines3", "train")
+    return sb3.PPO.load(str(path), device="cpu")
+
+
 class TrainedPolicy:
     """A trained PPO model with the package's policy call shape (like the scripted policies).
 
@@ -67,7 +190,8 @@ class TrainedPolicy:
     ``[-u_max, u_max]`` is rescaled to that box (its output divided by u_max), so old runs
     still evaluate.
 
-    :param model: an SB3 model, or the path of a saved one.
+    :param model: an SB3 model or an :class:`ExportedPolicy`, or the path of a saved one
+        (``final_model.zip``, ``policy.json``, or a run directory: :func:`model_file`).
     :param env_options: the env options the model was trained with (e.g. ``{"held_edges":
         3}``; :meth:`TrainConfig.env_options`). :func:`~mlccst_env.experiments.run_rollout`
         builds its env with them. Default: read from the ``train_summary.json`` of the run the
@@ -79,12 +203,11 @@ class TrainedPolicy:
     def __init__(self, model, env_options: dict | None = None, residual: bool | None = None):
         config = None
         if isinstance(model, (str, Path)):
-            sb3 = require("stable_baselines3", "train")
-            path = Path(model)
+            path = model_file(model)
             if not path.exists() and not path.with_suffix(".zip").exists():
                 raise InputError(f"no saved model at {path}")
             config = _run_config(path)
-            model = sb3.PPO.load(str(path), device="cpu")
+            model = _load_model(path)
         if env_options is None:
             env_options = config.env_options() if config is not None else {}
         if residual is None:
@@ -122,14 +245,15 @@ def load_trained(path: str | Path, shield: str | None = None, render_mode: str |
                  num_robots: int | None = None):
     """``(policy, env)``: a :class:`TrainedPolicy` and a fresh shielded env like its training env.
 
-    :param path: run directory (uses ``final_model.zip``) or a model file inside it.
+    :param path: run directory (uses ``final_model.zip``, or the exported ``policy.json`` of
+        an RLlib run) or a model file inside it.
     :param shield: override the shield method (default: the one it was trained with).
     :param num_robots: another team size (the shared policy's observation does not depend on N).
     """
     from .adapter import make_parallel_env
 
     p = Path(path)
-    model_path = p / FINAL_MODEL if p.is_dir() else p
+    model_path = model_file(p)
     config = TrainConfig.from_dict(load_summary(p)["config"])
     if shield is not None:
         config = config.replace(shield=shield)

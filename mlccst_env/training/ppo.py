@@ -16,6 +16,10 @@ unless ``overwrite``, built beside it and swapped in complete, resumable with ``
 ``run.json``               the manifest: run id, kind ``train``, every file's size and hash
 =========================  ================================================================
 
+With ``config.backend="rllib"`` the same run directory is written by RLlib's PPO
+(:mod:`.rllib_backend`), with the exported network ``policy.json`` + ``policy.pt`` in place of
+``final_model.zip``.
+
 Load a trained policy with :func:`~mlccst_env.training.load_trained` (policy and the shielded
 env it was trained in) or :class:`~mlccst_env.training.TrainedPolicy`.
 """
@@ -66,8 +70,9 @@ def _ppo_kwargs(config: TrainConfig, num_slots: int) -> dict:
 
 def train(config: TrainConfig, out_dir: str | Path | None = None,
           callbacks: list | None = None, overwrite: bool = False,
-          resume: bool = False) -> TrainResult:
-    """Train PPO under ``config``; write the files of the module docstring to ``out_dir``.
+          resume: bool = False, rllib=None) -> TrainResult:
+    """Train PPO under ``config``; write the files of the module docstring to ``out_dir``
+    (``config.backend="rllib"``: RLlib's PPO, :mod:`.rllib_backend`, same run directory).
 
     :param out_dir: the run directory; ``None`` writes nothing (the model stays in memory).
     :param callbacks: extra SB3 callbacks, run after the package's own (their
@@ -77,8 +82,15 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
         RunDirError`).
     :param resume: continue the unfinished run of ``out_dir`` from its last checkpoint, with
         its stored configuration (``config`` is then ignored; :mod:`.rundir`).
+    :param rllib: the RLlib run's layout, a :class:`~.rllib_backend.RLlibOptions` (policies,
+        env runners, cluster address); ``backend="rllib"`` only.
     """
-    require("stable_baselines3", "train")
+    _require_backend(config)
+    if rllib is not None and config.backend != "rllib":
+        raise ConfigError("RLlib options (policies, env runners, address) need backend "
+                          "'rllib'")
+    if callbacks and config.backend == "rllib":
+        raise ConfigError("callbacks are SB3 callbacks; backend 'rllib' takes none")
     from .rundir import TrainRunDir
 
     rundir = None
@@ -89,11 +101,25 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
             config = TrainConfig.from_dict(stored)
     elif resume:
         raise ConfigError("resume needs the run directory (out_dir)")
-    result = _learn(config, rundir, callbacks)
+    _require_backend(config)  # a resumed run's stored backend
+    if config.backend == "rllib":
+        from .rllib_backend import learn
+
+        result = learn(config, rundir, rllib)
+    else:
+        result = _learn(config, rundir, callbacks)
     if rundir is not None:
         rundir.commit()
         result.files = {k: rundir.final(p) for k, p in result.files.items()}
     return result
+
+
+def _require_backend(config: TrainConfig) -> None:
+    """The backend's packages, or one line naming its extra."""
+    if config.backend == "rllib":
+        require("ray.rllib", "rllib")
+    else:
+        require("stable_baselines3", "train")
 
 
 def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
