@@ -26,7 +26,7 @@ from mlccst_env.wrappers import MLCCSTShield
 # every built-in scenario and size whose task region admits a holdable configuration:
 # ``paper`` from N = 6 (with one robot per circle, N = 4 and 5, no robot on circle 4 can link
 # to the rest within 0.95 r_comm: the nearest links of the region are 0.47-0.50 m), ``scale``
-# at every N
+# at the sizes RL uses (from N ~ 100 on its strips' task regions are too far apart)
 HOLDABLE = [("paper", n) for n in (6, 7, 8, 9, 10, 12, 16, 20, 24, 32, 40, 64)] + \
     [("scale", n) for n in (4, 8, 12, 16, 24, 40, 64, 100)]
 
@@ -231,3 +231,20 @@ def test_render_takes_and_checks_a_mode_argument():
     with pytest.raises(ConfigError, match="render mode must be one of"):
         env.render("ascii")
     env.close()
+
+
+def test_regions_too_far_apart_keep_the_even_slots_without_a_search():
+    """scale at N = 256: the strips' circles are 1.2 m apart with radius 0.3, so no layout
+    links them; the necessary test says so and the even layout is kept."""
+    from mlccst_env.world import tasks as T
+
+    sc = load_scenario("scale", 256)
+    x0 = sc.sample_positions(np.random.default_rng(0))
+    even = assign_targets(sc, x0, "even")
+    assert not T._regions_linkable(sc, T.task_configuration(sc, even),
+                                   (1 - SLOT_SLACK) * sc.limits.r_comm)
+    np.testing.assert_array_equal(assign_targets(sc, x0), even)
+    paper = load_scenario("paper", 8)
+    x0 = paper.sample_positions(np.random.default_rng(0))
+    assert T._regions_linkable(paper, T.task_configuration(paper, assign_targets(paper, x0)),
+                               (1 - SLOT_SLACK) * paper.limits.r_comm)

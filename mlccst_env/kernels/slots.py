@@ -12,6 +12,7 @@ from numba import njit
 
 from ._grid import JIT
 from .geometry import occluded, scratch
+from .pairs import neighbours, robot_grid
 from .team import _find
 
 __all__ = ["configuration_scores"]
@@ -33,6 +34,7 @@ def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
     r2 = r_link * r_link
     whole = np.empty(n, dtype=np.int64)
     sub = np.empty(n, dtype=np.int64)
+    nbuf = np.empty(n, dtype=np.int64)
     for c in range(c_count):
         for t in range(rows.shape[0]):
             y[rows[t], 0] = cands[c, t, 0]
@@ -42,11 +44,10 @@ def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
             sub[i] = i
         comps = n
         sub_comps = n
+        grid = robot_grid(y, r_link)  # pairs within r_link from a cell list: O(n), not O(n^2)
         for i in range(n):
-            for j in range(i + 1, n):
-                dx, dy = y[i, 0] - y[j, 0], y[i, 1] - y[j, 1]
-                if dx * dx + dy * dy > r2:
-                    continue
+            for t in range(neighbours(y, grid, i, r2, nbuf)):
+                j = nbuf[t]
                 if occluded(y[i, 0], y[i, 1], y[j, 0], y[j, 1], obs, buf):
                     continue
                 a, b = _find(whole, i), _find(whole, j)

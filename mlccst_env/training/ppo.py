@@ -27,7 +27,6 @@ env it was trained in) or :class:`~mlccst_env.training.TrainedPolicy`.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..errors import ConfigError, require
@@ -35,18 +34,10 @@ from ..experiments.records import write_json
 from .adapter import make_vec_env
 from .config import TrainConfig
 from .policy import FINAL_MODEL, SUMMARY, TrainedPolicy, load_summary, load_trained, run_dir_of
+from .results import TrainResult, versions, wrapper_stats
 
 __all__ = ["TrainResult", "TrainedPolicy", "load_summary", "load_trained", "run_dir_of",
            "train"]
-
-
-@dataclass
-class TrainResult:
-    """What :func:`train` produced: the model, the summary dict and the written files."""
-
-    model: object
-    summary: dict
-    files: dict = field(default_factory=dict)
 
 
 def _ppo_kwargs(config: TrainConfig, num_slots: int) -> dict:
@@ -198,7 +189,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
                     callback=CallbackList(callbacks), tb_log_name="ppo", progress_bar=False,
                     reset_num_timesteps=last is None)
         wall = time.perf_counter() - t0 + float(state.get("wall_time_s", 0.0))
-        wrapper_stats = _wrapper_stats(vec)
+        shield_counts = wrapper_stats(vec)
     finally:
         env.close()
     summary = {
@@ -215,9 +206,9 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         "episodes": recorder.episodes,
         "updates": recorder.updates,
         "shield": recorder.shield_summary(),
-        "shield_wrappers": wrapper_stats,
+        "shield_wrappers": shield_counts,
         "lagrangian": lagrangian.history if lagrangian is not None else None,
-        "versions": _versions(),
+        "versions": versions(),
     }
     files: dict = {}
     if out is not None:
@@ -235,35 +226,3 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         except ImportError:  # matplotlib is the viz extra; the run itself succeeded
             pass
     return TrainResult(model=model, summary=summary, files=files)
-
-
-def _wrapper_stats(vec) -> dict | None:
-    """Summed ShieldStats of in-process copies (a cross-check of the callback's counts)."""
-    shields = vec.shields()
-    if shields is None:
-        return None
-    total: dict = {}
-    for sh in shields:
-        for key, v in sh.stats.as_dict().items():
-            if isinstance(v, dict):
-                d = total.setdefault(key, {})
-                for s, c in v.items():
-                    d[s] = d.get(s, 0) + c
-            elif key not in ("intervened_fraction", "mean_filter_ms"):
-                total[key] = total.get(key, 0) + v
-    steps = max(total.get("steps", 0), 1)
-    total["intervened_fraction"] = total.get("intervened", 0) / steps
-    total["mean_filter_ms"] = 1e3 * total.get("time_total", 0.0) / steps
-    return total
-
-
-def _versions() -> dict:
-    import importlib.metadata as md
-
-    out: dict[str, str | None] = {}
-    for pkg in ("stable_baselines3", "torch", "supersuit", "pettingzoo", "gymnasium"):
-        try:
-            out[pkg] = md.version(pkg)
-        except md.PackageNotFoundError:  # pragma: no cover
-            out[pkg] = None
-    return out

@@ -189,7 +189,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
     from ..experiments.ray_backend import _connect
     from .adapter import make_parallel_env
     from .policy import ExportedPolicy
-    from .ppo import TrainResult, _versions, _wrapper_stats
+    from .results import TrainResult, versions, wrapper_stats
     from .rllib_env import make_env, new_shield
 
     options = options or RLlibOptions()
@@ -300,9 +300,9 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
         "episodes": recorder["episodes"],
         "updates": recorder["updates"],
         "shield": tally.shield_summary(),
-        "shield_wrappers": _wrapper_stats(Shields(stats)) if stats else None,
+        "shield_wrappers": wrapper_stats(Shields(stats)) if stats else None,
         "lagrangian": None,
-        "versions": dict(_versions(), ray=ray.__version__),
+        "versions": dict(versions(), ray=ray.__version__),
         "rllib": {"policies": options.policies, "modules": modules,
                   "num_env_runners": options.num_env_runners,
                   "num_envs_per_env_runner": config.n_envs, "address": options.address,

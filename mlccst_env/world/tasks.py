@@ -19,8 +19,12 @@ Two slot layouts (``layout=``):
   holdable layout found by a search over, per circle subgroup, its rotation (5 degree steps)
   and its spread (the even spacing, then arcs whose neighbouring slots are 0.9, 0.7, 0.5 of
   that range apart, then arcs of 0.75, 0.5, 0.35 of the even spacing), least change first:
-  coordinate descent on the number of components, then a joint search over pairs of
-  subgroups. In the task configuration a rendezvous subgroup is packed around its site (a
+  coordinate descent on the number of components, then (for teams small enough that it
+  stays under half a second) a joint search over pairs of subgroups; large teams search the
+  first candidates only (a work budget per pass, so a reset at N = 1024 stays well under a
+  second). When the task regions are too far apart for any layout (their closest points,
+  obstacles ignored, leave the subgroup graph disconnected), the even layout is kept without
+  a search. In the task configuration a rendezvous subgroup is packed around its site (a
   triangular lattice ``CLUSTER_SPACING r_safe`` apart), as the shield lets it gather. Slots
   within ``2 r_obs`` of an obstacle or outside the shrunk workspace are never chosen. The
   slack leaves room for the range rows' discrete-time margin and for the spread of a
@@ -52,6 +56,8 @@ CLUSTER_SPACING = 1.25
 _TURN = math.radians(5.0)
 _CHORDS = (0.9, 0.7, 0.5)  # arc spreads: neighbouring slots this fraction of the link range
 _SHARES = (0.75, 0.5, 0.35)  # then arcs of this share of the even spacing (around obstacles)
+_JOINT_BUDGET = 5_000_000  # candidate pairs x robots of the joint search (~0.5 s at most)
+_PASS_BUDGET = 300_000  # candidates x robots per coordinate pass (~0.2 s; N = 1024: ~100)
 
 
 class Behavior(str, enum.Enum):
@@ -196,6 +202,31 @@ def _assign(site: np.ndarray, rel: np.ndarray, slots: np.ndarray) -> np.ndarray:
     return out
 
 
+def _regions_linkable(scenario: Scenario, config: np.ndarray, r_link: float) -> bool:
+    """A necessary condition for any holdable layout: the subgroups, linked when the closest
+    points of their task regions (a circle's curve; a rendezvous subgroup's packed disk,
+    from ``config``) are within ``r_link`` (obstacles ignored), form a connected graph."""
+    m = scenario.num_subgroups
+    sites, radii, groups = scenario.sites, scenario.radii, scenario.groups
+    reach = radii.copy()  # a circle's curve; a rendezvous disk reaches its cluster's radius
+    for g in range(m):
+        if radii[g] == 0:
+            reach[g] = float(np.linalg.norm(config[groups == g] - sites[g], axis=1).max())
+    d = np.linalg.norm(sites[:, None] - sites[None], axis=2)
+    gap = np.maximum(d - reach[:, None] - reach[None], 0.0)
+    inner = np.abs(radii[:, None] - radii[None]) - d  # one circle inside the other
+    gap = np.maximum(gap, np.where((radii[:, None] > 0) & (radii[None] > 0), inner, 0.0))
+    linked = gap <= r_link
+    seen, todo = {0}, [0]
+    while todo:
+        g = todo.pop()
+        for h in np.flatnonzero(linked[g]).tolist():
+            if h not in seen:
+                seen.add(h)
+                todo.append(h)
+    return len(seen) == m
+
+
 def _holdable(scenario: Scenario, targets: np.ndarray, circles: list) -> np.ndarray:
     """The holdable layout search of the module docstring, from the even ``targets``."""
     from ..geometry import _kernels
@@ -214,6 +245,8 @@ def _holdable(scenario: Scenario, targets: np.ndarray, circles: list) -> np.ndar
     even_ok = [bool(_valid(scenario, config[idx][None])[0]) for idx, _, _ in circles]
     if best == 1 and all(even_ok):
         return targets
+    if all(even_ok) and not _regions_linkable(scenario, config, r_link):
+        return targets  # no layout can link the subgroups: nothing to search for
     options = []
     for idx, _rel, phi0 in circles:
         g = int(groups[idx[0]])
@@ -221,6 +254,8 @@ def _holdable(scenario: Scenario, targets: np.ndarray, circles: list) -> np.ndar
         cands = _candidates(sub.site, float(sub.radius or 0.0), len(idx), phi0, r_link)
         ok = _valid(scenario, cands)
         cands = cands[ok] if ok.any() else cands[:1]
+        # least change first, within the work budget of a pass (large teams search less)
+        cands = cands[:max(1, _PASS_BUDGET // (len(config) * len(circles)))]
         options.append((np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(cands)))
     # 0: the even layout itself (candidate 0); -1: an even layout with an invalid slot, which
     # the first pass replaces whatever the score
@@ -238,7 +273,12 @@ def _holdable(scenario: Scenario, targets: np.ndarray, circles: list) -> np.ndar
                 break
         if (best == 1 and min(choice) >= 0) or not changed:
             break
-    if best > 1:  # two subgroups must move together: joint search over pairs
+    # two subgroups must move together: a joint search over pairs, within a work budget (it
+    # is quadratic in the candidates; large teams whose even layout is not holdable keep the
+    # coordinate descent's best)
+    budget = max((len(a[1]) * len(b[1]) for i, a in enumerate(options)
+                  for b in options[i + 1:]), default=0) * len(config)
+    if best > 1 and budget <= _JOINT_BUDGET:
         for a in range(len(options)):
             for b in range(a + 1, len(options)):
                 rows_a, cands_a = options[a]
