@@ -217,3 +217,12 @@ def test_a_run_too_short_for_an_episode_plots_without_a_warning(tmp_path, recwar
     assert res.summary["episodes"] == [] and (tmp_path / "short" / "learning_curve.png").is_file()
     assert not [w for w in recwarn if "matplotlib" in str(w.filename) or "legend"
                 in str(w.message)]
+
+
+def test_a_summary_from_before_v2_loads_as_a_v1_run():
+    old = TINY.to_dict()
+    old.pop("env_version")
+    cfg = TrainConfig.from_dict(old)
+    assert cfg.env_version == 1
+    assert cfg.env_options() == {"slots": "even", "reward": "slot"}
+    assert TrainConfig.from_dict(TINY.to_dict()).env_version == 2
