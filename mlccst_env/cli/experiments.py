@@ -17,7 +17,9 @@ def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
     p.add_argument("--dynamics", default="single_integrator", choices=DYNAMICS)
     p.add_argument("--steps", type=int, default=steps, help="control steps per episode")
     p.add_argument("--solver", default=None,
-                   help="QP solver (any installed qpsolvers name; default: ShieldParams.solver)")
+                   help="QP solver: 'auto' (default: ShieldParams.solver), 'compiled' (the "
+                        "package's own for the working-set QPs, daqp as its fallback) or any "
+                        "installed qpsolvers name")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="world-limit or shield-parameter override, repeatable "
                         "(e.g. --param r_comm=0.6 --param gamma=5)")

@@ -26,6 +26,8 @@ Modules (one job each):
 - ``qp``: ``speed_nearest``, ``speed_project``, ``speed_excess``, ``screen_rows``, ``qp_check``,
   ``row_components``, ``los_margins``,
   ``dense_problem`` (the QP layer's projections, residuals and daqp working-set assembly);
+- ``dense_qp``: ``projection_qp`` (the working-set QP itself, a dual active set on sparse
+  rows; oracles daqp and clarabel);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``team_step`` (everything the env reads after a step, in one call), ``clip_saturate``;
 - ``nearest``: ``observations`` (k nearest robots and boundary samples);
@@ -64,6 +66,8 @@ they differ (``_cache``).
 from ._cache import invalidate_stale
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .dense_qp import OPTIMAL as QP_OPTIMAL
+from .dense_qp import projection_qp
 from .geometry import (
     OBSTACLE_FIELDS,
     contains,
@@ -99,6 +103,7 @@ invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk 
 
 __all__ = [
     "OBSTACLE_FIELDS",
+    "QP_OPTIMAL",
     "ROW_PARAMS",
     "VERIFY_PARAMS",
     "barrier_rows",
@@ -117,6 +122,7 @@ __all__ = [
     "point_distance",
     "points_near",
     "prepare_obstacles",
+    "projection_qp",
     "qp_check",
     "report_figures",
     "row_components",

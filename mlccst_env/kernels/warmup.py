@@ -15,6 +15,7 @@ import numpy as np
 from ..geometry import Obstacles, box
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .dense_qp import projection_qp
 from .geometry import (
     contains,
     point_distance,
@@ -100,6 +101,9 @@ def warmup(which: str = "all") -> dict[str, float]:
             edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(), x[:2].copy(), d,
             np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),
             edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
+        "projection_qp": lambda: projection_qp(-x[0].copy(), np.ones((1, 2)),
+                                               np.array([1.0, 1.0, 0.5]),
+                                               np.array([-1.0, -1.0, -1e30]), 1e-12, 50),
         "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
                                                  np.array([4]), 0.0, verts, verts, 0.1),
         "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),

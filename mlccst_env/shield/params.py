@@ -49,7 +49,12 @@ class ShieldParams:
         ``"box"`` (each component in +-u_max/sqrt(2): simple bounds, but only 63.7 % of the
         disk's area, so it slows diagonal-free motion by up to 29 %).
     :param polygon_sides: number of sides of the speed polygon (>= 4).
-    :param solver: any installed qpsolvers solver name, or ``"auto"`` (default): daqp (dense
+    :param solver: any installed qpsolvers solver name, ``"compiled"`` (``"auto"`` with the
+        working-set QPs of up to 64 variables solved by the package's compiled dual active set,
+        ``kernels.projection_qp``, daqp as its fallback: the same answers to ~1e-16 per call,
+        1.05-1.2x faster calls at N = 8-16, ``benchmarks/bench_qp.py``; not the default because
+        rollouts then differ from daqp's in the last digits, which seeded figures would show),
+        or ``"auto"`` (default): daqp (dense
         dual active set) for QPs up to 400 variables, clarabel (sparse interior point) above.
         Chosen by measurement (``benchmarks/``): after the exact working-set reduction
         (``shield.qp.solve_active_set``) the QPs are small and dense, where daqp is fastest

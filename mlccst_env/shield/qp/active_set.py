@@ -5,6 +5,8 @@ solution is the full problem's (the pruning tests compare against the full QP).
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 
@@ -22,7 +24,7 @@ from .assembly import (
     violation,
 )
 from .backends import SPARSE_NATIVE, resolve_solver, solve_qp
-from .results import SOLVED, QPResult
+from .results import SOLVED, QPResult, QPSolution
 
 __all__ = ["solve_active_set", "solve_projection"]
 
@@ -105,11 +107,28 @@ def solve_projection(
     return QPResult(u, viol <= FEASIBILITY_TOL, viol, t_total)
 
 
+def _dense_solve(q: np.ndarray, A: np.ndarray, bu: np.ndarray, bl: np.ndarray,
+                 compiled: bool):
+    """One working-set QP in daqp's bound layout: the compiled dual active set
+    (:func:`mlccst_env.kernels.projection_qp`) when ``compiled`` and the problem has at most
+    :data:`COMPILED_MAX_VARS` variables, daqp otherwise and whenever the compiled solver does
+    not report an optimum (infeasible, nearly dependent rows, iteration limit: daqp decides)."""
+    n = len(q)
+    if compiled and n <= COMPILED_MAX_VARS:
+        t0 = time.perf_counter()
+        x, status, _ = K.projection_qp(q, A, bu, bl, COMPILED_TOL, 20 * (n + len(A)) + 50)
+        if status == K.QP_OPTIMAL:
+            return QPSolution(x, SOLVED, "", time.perf_counter() - t0)
+    return backends.solve_daqp_bounds(_eye(n), q, A, bu, bl)
+
+
 def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.ndarray, k: int,
-                  speed: SpeedSet) -> tuple[np.ndarray | None, str, float, str]:
+                  speed: SpeedSet, compiled: bool = False
+                  ) -> tuple[np.ndarray | None, str, float, str]:
     """:func:`solve_projection` for the k working robots, assembled by one compiled call and
-    solved by daqp directly (the same facet active set, in compiled steps). Returns
-    (u (k, 2) or None, message, solve time, the backend's status)."""
+    solved by :func:`_dense_solve` (the compiled solver, daqp as its fallback; the same facet
+    active set, in compiled steps). Returns (u (k, 2) or None, message, solve time, the
+    backend's status)."""
     box = speed.box
     normals, offset = speed.normals, speed.offset
     if box is not None:
@@ -117,14 +136,13 @@ def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.nda
     else:
         bound = float(speed.u_max)
         fr, ff, _ = K.facet_update(u_hat, _NO_FACETS, _NO_FACETS, normals, offset, 1, True)
-    H = _eye(2 * k)
     q = -u_hat.ravel()
     t_total = 0.0
     uk = u_hat
     for _ in range(speed.sides + 1):
         A, bu, bl = K.dense_problem(rows.i, rows.ci, rows.j, rows.cj, rows.b, work, local, k,
                                     fr, ff, normals, offset, bound, ROW_TIGHTENING)
-        sol = backends.solve_daqp_bounds(H, q, A, bu, bl)
+        sol = _dense_solve(q, A, bu, bl, compiled)
         t_total += sol.solve_time
         if sol.x is None:
             return None, sol.message, t_total, sol.status
@@ -143,6 +161,12 @@ _NO_FACETS = np.zeros(0, dtype=np.int64)
 #: blocks share a call and large ones get their own (measured, benchmarks/bench_filter.py)
 BATCH_ROBOTS = 16
 _EYES: dict[int, np.ndarray] = {}
+#: the compiled solver takes working-set QPs up to this many variables (measured against daqp
+#: on the filter's sparse rows: 4-6x faster at 4-16 variables, 1.4x at 64, 2.7x slower at 128)
+COMPILED_MAX_VARS = 64
+#: the compiled solver's largest accepted violation of a (unit-norm) row; daqp's primal_tol is
+#: 1e-10
+COMPILED_TOL = 1e-12
 
 
 def _eye(m: int) -> np.ndarray:
@@ -171,8 +195,10 @@ def solve_active_set(
     the solution violates are added and the QP is solved again. The result satisfies every row
     and is optimal for a relaxation of the full problem, hence it is the full problem's
     solution (the pruning test compares against the full QP). With daqp (the
-    ``auto`` choice up to 400 variables) each working-set QP is assembled in one compiled call
-    and handed to daqp directly.
+    ``auto`` choice up to 400 variables) each working-set QP is assembled in one compiled call;
+    ``"compiled"`` solves it with the package's compiled dual active set up to
+    :data:`COMPILED_MAX_VARS` variables (daqp beyond and as its fallback), ``"auto"`` and
+    ``"daqp"`` with daqp.
     """
     n = len(u_hat)
     u_hat = np.ascontiguousarray(u_hat, dtype=np.float64)
@@ -195,7 +221,8 @@ def solve_active_set(
             block_rows = row_block == c if len(start) > 2 else work
             if resolve_solver(solver, 2 * k) == "daqp":
                 uk, message, t, status = _daqp_working(u_hat[members], rows, block_rows,
-                                                       local, k, speed)
+                                                       local, k, speed,
+                                                       solver == backends.COMPILED)
                 t_total += t
                 if uk is None:
                     return QPResult.failed(message, t_total, status)

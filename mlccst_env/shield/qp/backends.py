@@ -3,7 +3,9 @@
 Backends: any installed qpsolvers solver (``qpsolvers.solve_problem``), and proxqp through
 proxsuite's own API (qpsolvers' functional path cannot set ``eps_primal_inf``, and proxqp's
 default 1e-4 declares these feasible problems primal infeasible). ``"auto"`` picks daqp up to
-:data:`AUTO_DENSE_MAX_VARS` variables and clarabel beyond (measured, ``benchmarks/``).
+:data:`AUTO_DENSE_MAX_VARS` variables and clarabel beyond (measured, ``benchmarks/``);
+``"compiled"`` is ``"auto"`` with the working-set QPs solved by the package's own compiled
+dual active set (``shield.qp.active_set``).
 
 Whatever a backend does - raise, return None, a wrong-length or non-finite vector - the call
 comes back as a solution with status ``"failed"`` and a one-line message naming the backend,
@@ -19,7 +21,7 @@ import scipy.sparse as sp
 from ...errors import ConfigError, interrupt_of
 from .results import FAILED, INFEASIBLE, SOLVED, QPSolution
 
-__all__ = ["AUTO_DENSE_MAX_VARS", "SPARSE_NATIVE", "check_solver", "resolve_solver",
+__all__ = ["AUTO_DENSE_MAX_VARS", "COMPILED", "SPARSE_NATIVE", "check_solver", "resolve_solver",
            "solve_daqp_bounds", "solve_qp"]
 
 # Tight tolerances: the rows encode h(x+) >= 0 exactly, so the solver must respect them.
@@ -34,11 +36,17 @@ AUTO_DENSE_MAX_VARS = 400  # measured: daqp (dense) wins below, clarabel (sparse
 SPARSE_NATIVE = ("clarabel", "osqp", "scs", "piqp", "highs")
 
 
+#: the filter's own compiled solver (``kernels.projection_qp``) for the working-set QPs, daqp
+#: for everything else and as its fallback; not a qpsolvers name
+COMPILED = "compiled"
+
+
 def resolve_solver(name: str, num_vars: int) -> str:
-    """The backend for one QP: ``"auto"`` is daqp up to AUTO_DENSE_MAX_VARS variables and
+    """The backend for one QP: ``"auto"`` (and ``"compiled"``, whose own solver only takes the
+    working-set QPs, ``solve_active_set``) is daqp up to AUTO_DENSE_MAX_VARS variables and
     clarabel beyond (``benchmarks/bench_scale.py``: at N = 1,024 clarabel's sparse solve takes
     half of daqp's dense one, at N <= 256 daqp is 2-3x faster)."""
-    if name != "auto":
+    if name not in ("auto", COMPILED):
         return name
     if num_vars > AUTO_DENSE_MAX_VARS and "clarabel" in qpsolvers.available_solvers:
         return "clarabel"
@@ -46,10 +54,11 @@ def resolve_solver(name: str, num_vars: int) -> str:
 
 
 def check_solver(name: str) -> None:
-    """Raise :class:`ConfigError` unless ``name`` is ``"auto"`` or an installed backend."""
-    if name == "auto":
+    """Raise :class:`ConfigError` unless ``name`` is ``"auto"``, ``"compiled"`` or an
+    installed backend."""
+    if name in ("auto", COMPILED):
         if "daqp" not in qpsolvers.available_solvers:
-            raise ConfigError("solver 'auto' needs daqp: pip install daqp")
+            raise ConfigError(f"solver {name!r} needs daqp: pip install daqp")
         return
     if name not in qpsolvers.available_solvers:
         raise ConfigError(
