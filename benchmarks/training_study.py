@@ -11,7 +11,8 @@ and 1500 steps), with the run's own shield, and writes into ``--out``:
   means, the paired difference of the final task distance with its 95 % bootstrap interval
   and the number of seeds the learned policy was better on, the corrected fraction of
   steps, collision and disconnected steps, fallbacks, training wall time and timesteps/s;
-- ``returns.png``: each run's per-robot episode return against timesteps;
+- ``returns.png``: each run's per-robot episode return against timesteps (runs trained with
+  ``--cost-limit`` left out: their returns include the Lagrangian penalty);
 - ``checkpoints.png`` (with ``--checkpoints``): the paired difference of the final task
   distance of every checkpoint, per horizon.
 
@@ -113,7 +114,14 @@ def _figures(runs, rows, out: Path, checkpoints: bool, horizons) -> None:
 
     from mlccst_env.training.plotting import plot_learning_curves
 
-    plot_learning_curves({label: load_summary(run) for label, run in runs.items()},
+    summaries = {label: load_summary(run) for label, run in runs.items()}
+    # a --cost-limit run's return includes -lambda per corrected step (lambda grows to ~10):
+    # on the same axes it hides every other curve, so it is left out of this figure
+    lagrangian = [k for k, s in summaries.items() if s["config"].get("cost_limit") is not None]
+    if lagrangian:
+        print(f"returns.png leaves out {', '.join(lagrangian)} (their returns include the "
+              f"Lagrangian penalty)")
+    plot_learning_curves({k: s for k, s in summaries.items() if k not in lagrangian},
                          out / "returns.png")
     if not checkpoints:
         return

@@ -382,8 +382,9 @@ def test_a_model_file_brings_its_runs_observation_and_a_mismatch_is_one_error(tm
     from mlccst_env.training.ppo import TrainedPolicy as TP
 
     policy = TP(SHIPPED / "final_model.zip")  # read from train_summary.json beside it
-    assert policy.env_options == {"held_edges": 3, "slots": "even", "reward": "slot"}  # v1
+    assert policy.env_options == {"held_edges": 3, "correction": True, "scripted": True}
+    assert policy.residual
     cfg = RolloutConfig(num_robots=8, steps=5, animation=False)
     assert run_rollout(cfg, policy=policy, out_dir=None, progress=False).records
-    with pytest.raises(ConfigError, match=r"observes \(64,\) but the env gives \(52,\)"):
+    with pytest.raises(ConfigError, match=r"observes \(68,\) but the env gives \(52,\)"):
         run_rollout(cfg, policy=TP(policy.model), out_dir=None, progress=False)

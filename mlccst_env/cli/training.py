@@ -91,7 +91,7 @@ def add_commands(sub) -> None:
                           "(default 0: full weight from the start)")
     env.add_argument("--held-edges", type=int, default=_DEFAULT.held_edges, metavar="H",
                      help="observe the robot's H tightest held tree edges (dx, dy, range "
-                          "margin); default 0 (the 52-d observation)")
+                          "margin, valid); default 0 (the 52-d observation)")
     env.add_argument("--neighbours", type=int, default=_DEFAULT.neighbours, metavar="K",
                      help="observe the K nearest robots (default %(default)s)")
     env.add_argument("--own-neighbours", type=int, default=_DEFAULT.own_neighbours,
