@@ -30,11 +30,10 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, require
-from ..experiments.records import write_json
 from .adapter import make_vec_env
 from .config import TrainConfig
-from .policy import FINAL_MODEL, SUMMARY, TrainedPolicy, load_summary, load_trained, run_dir_of
-from .results import TrainResult, versions, wrapper_stats
+from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
+from .results import TrainResult, versions, wrapper_stats, write_run_files
 
 __all__ = ["TrainResult", "TrainedPolicy", "load_summary", "load_trained", "run_dir_of",
            "train"]
@@ -214,15 +213,5 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     if out is not None:
         files["model"] = out / FINAL_MODEL
         model.save(str(files["model"]))
-        files["summary"] = write_json(out / SUMMARY, summary)
-        if config.checkpoint_freq:
-            files["checkpoints"] = out / "checkpoints"
-        files["tensorboard"] = out / "tb"
-        try:
-            from .plotting import plot_learning_curves
-
-            files["learning_curve"] = plot_learning_curves(
-                {f"shield={config.shield}": summary}, out / "learning_curve.png")
-        except ImportError:  # matplotlib is the viz extra; the run itself succeeded
-            pass
+        write_run_files(out, config, summary, files, f"shield={config.shield}")
     return TrainResult(model=model, summary=summary, files=files)

@@ -4,8 +4,9 @@ summary's shield cross-check and package versions."""
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
-__all__ = ["TrainResult", "versions", "wrapper_stats"]
+__all__ = ["TrainResult", "versions", "wrapper_stats", "write_run_files"]
 
 
 @dataclass
@@ -15,6 +16,27 @@ class TrainResult:
     model: object
     summary: dict
     files: dict = field(default_factory=dict)
+
+
+def write_run_files(out: Path, config, summary: dict, files: dict, label: str) -> dict:
+    """The files every backend's run directory gets beside its model: ``train_summary.json``,
+    the ``checkpoints/`` and ``tb/`` entries and ``learning_curve.png`` (skipped without the
+    viz extra: the run itself succeeded). Adds them to ``files`` and returns it."""
+    from ..experiments.records import write_json
+    from .policy import SUMMARY
+
+    files["summary"] = write_json(out / SUMMARY, summary)
+    if config.checkpoint_freq:
+        files["checkpoints"] = out / "checkpoints"
+    files["tensorboard"] = out / "tb"
+    try:
+        from .plotting import plot_learning_curves
+
+        files["learning_curve"] = plot_learning_curves({label: summary},
+                                                       out / "learning_curve.png")
+    except ImportError:  # matplotlib is the viz extra
+        pass
+    return files
 
 
 def wrapper_stats(vec) -> dict | None:

@@ -69,7 +69,6 @@ from ..experiments.records import read_json, write_json
 from .checkpoints import latest_checkpoint
 from .config import RLLIB_POLICIES as POLICIES
 from .config import TrainConfig
-from .policy import SUMMARY
 from .rllib_modules import actor_weights, export_policy, init_modules
 from .rllib_records import (
     Shields,
@@ -189,7 +188,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
     from ..experiments.ray_backend import _connect
     from .adapter import make_parallel_env
     from .policy import ExportedPolicy
-    from .results import TrainResult, versions, wrapper_stats
+    from .results import TrainResult, versions, wrapper_stats, write_run_files
     from .rllib_env import make_env, new_shield
 
     options = options or RLlibOptions()
@@ -324,17 +323,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
                                        source)
         model = ExportedPolicy(files["model"])
         files["rllib_checkpoint"] = out / FINAL_CHECKPOINT
-        files["summary"] = write_json(out / SUMMARY, summary)
-        if config.checkpoint_freq:
-            files["checkpoints"] = out / "checkpoints"
-        files["tensorboard"] = out / "tb"
-        try:
-            from .plotting import plot_learning_curves
-
-            files["learning_curve"] = plot_learning_curves(
-                {f"shield={config.shield} (RLlib)": summary}, out / "learning_curve.png")
-        except ImportError:  # matplotlib is the viz extra; the run itself succeeded
-            pass
+        write_run_files(out, config, summary, files, f"shield={config.shield} (RLlib)")
     return TrainResult(model=model, summary=summary, files=files)
 
 
