@@ -1,6 +1,8 @@
 """Env steps per second through TorchRL: the batched env (:mod:`mlccst_env.torchrl`, B copies,
 tensors in and out) beside the PettingZoo route (``PettingZooWrapper`` over the parallel env),
-raw and shielded, N = 8, random actions in the action spec, measured in one run.
+raw and shielded, N = 8, random actions in the action spec, and VMAS's ``navigation`` with as
+many agents on the CPU as the anchor (the ``bench`` extra; its ratio is to the raw
+``PettingZooWrapper``), measured in one run.
 
     python benchmarks/bench_torchrl.py --seconds 3 --batch 1 8 64
 
@@ -53,7 +55,19 @@ def main(argv=None) -> int:
             e.set_seed(0)
             r = _rate(e, args.seconds)
             rows.append(("mlccst_env.torchrl", b, shield, r, r / base))
-    print("| path | B | shield | env steps/s | x PettingZooWrapper |\n|---|---:|---|---:|---:|")
+    try:  # the anchor: VMAS navigation, batched on the CPU, unshielded (the bench extra)
+        from torchrl.envs.libs.vmas import VmasEnv
+
+        base = next(r for p, _, sh, r, _ in rows if p == "PettingZooWrapper" and sh is None)
+        for b in args.batch:
+            vm = VmasEnv("navigation", num_envs=b, n_agents=args.num_robots,
+                         continuous_actions=True, device="cpu", max_steps=300)
+            r = _rate(vm, args.seconds)
+            rows.append(("VMAS navigation (anchor)", b, None, r, r / base))
+    except ImportError:
+        print("VMAS not installed (pip install -e '.[bench]'): no anchor row", file=sys.stderr)
+    print("| path | B | shield | env steps/s | x PettingZooWrapper (same shield) |\n"
+          "|---|---:|---|---:|---:|")
     for path, b, shield, r, x in rows:
         print(f"| {path} | {b} | {shield or 'raw'} | {r:,.0f} | {x:.1f}x |")
     return 0
