@@ -226,3 +226,26 @@ def test_a_summary_from_before_v2_loads_as_a_v1_run():
     assert cfg.env_version == 1
     assert cfg.env_options() == {"slots": "even", "reward": "slot"}
     assert TrainConfig.from_dict(TINY.to_dict()).env_version == 2
+
+
+def test_an_interrupt_that_surfaces_through_c_code_still_names_resume(tmp_path, monkeypatch,
+                                                                      capsys):
+    """A SIGINT handled while numba's dispatcher runs reaches the caller as a SystemError
+    chained to the interrupt (``errors.interrupt_of``): train still says how to resume."""
+    from mlccst_env import cli
+    from mlccst_env.experiments.workers import Interrupted
+    from mlccst_env.training import ppo
+
+    def interrupted(*args, **kwargs):
+        try:
+            raise Interrupted()
+        except Interrupted as exc:
+            raise SystemError("<numba dispatcher> returned a result with an exception set") \
+                from exc
+
+    monkeypatch.setattr(ppo, "train", interrupted)
+    rc = cli.main(["train", "--num-robots", "4", "--timesteps", "256", "--no-progress",
+                   "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err
+    assert rc == 130
+    assert "--resume --out" in err and "interrupted by SIGINT" in err

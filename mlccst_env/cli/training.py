@@ -11,7 +11,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import ConfigError
+from ..errors import ConfigError, interrupt_of
 from ..shield.params import METHODS
 from ..training.config import (
     BACKENDS,
@@ -207,6 +207,11 @@ def _rllib_options(args, config: TrainConfig):
                         address=args.address)
 
 
+def _stopped(out) -> None:
+    print(f"mlccst train: stopped; the run's last checkpoint is kept: `mlccst train "
+          f"--resume --out {out}` continues it", file=sys.stderr)
+
+
 def _train(args) -> int:
     from ..training.ppo import train
 
@@ -216,9 +221,14 @@ def _train(args) -> int:
     try:
         res = train(config, out_dir=out, overwrite=args.overwrite, resume=args.resume,
                     rllib=rllib)
+    except Exception as exc:  # a signal that surfaced through C code (numba's dispatcher)
+        interrupt = interrupt_of(exc)
+        if interrupt is None:
+            raise
+        _stopped(out)
+        raise interrupt from None
     except KeyboardInterrupt:
-        print(f"mlccst train: stopped; the run's last checkpoint is kept: `mlccst train "
-              f"--resume --out {out}` continues it", file=sys.stderr)
+        _stopped(out)
         raise
     s = res.summary
     if args.resume and res.summary["config"] != config.to_dict():
