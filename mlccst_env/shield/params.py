@@ -52,7 +52,7 @@ class ShieldParams:
     :param solver: any installed qpsolvers solver name, ``"compiled"`` (``"auto"`` with the
         working-set QPs of up to 64 variables solved by the package's compiled dual active set,
         ``kernels.projection_qp``, daqp as its fallback: the same answers to ~1e-16 per call,
-        1.05-1.2x faster calls at N = 8-16, ``benchmarks/bench_qp.py``; not the default because
+        1.03-1.13x faster calls at N = 8-64, ``benchmarks/bench_qp.py``; not the default because
         rollouts then differ from daqp's in the last digits, which seeded figures would show),
         or ``"auto"`` (default): daqp (dense
         dual active set) for QPs up to 400 variables, clarabel (sparse interior point) above.
