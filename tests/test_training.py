@@ -28,12 +28,7 @@ SMOKE = TrainConfig(num_robots=N, max_cycles=64, timesteps=2048, n_steps=128, ba
                     n_epochs=2, checkpoint_freq=1024, shield="mlccst", progress=False, seed=3)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 class SpeedCheck(BaseCallback):

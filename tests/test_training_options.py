@@ -30,12 +30,7 @@ TINY = TrainConfig(num_robots=4, max_cycles=40, timesteps=1024, n_steps=64, batc
                    n_epochs=1, checkpoint_freq=512, progress=False, seed=1)
 
 
-@pytest.fixture(autouse=True)
-def _one_thread():
-    old = th.get_num_threads()
-    th.set_num_threads(1)
-    yield
-    th.set_num_threads(old)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
 
 def test_seed_ranges_are_disjoint_and_large_enough():

@@ -29,12 +29,12 @@ from benchmarl.algorithms import MappoConfig
 from benchmarl.environments import Task, TaskClass
 from benchmarl.experiment import Experiment, ExperimentConfig
 from benchmarl.models.mlp import MlpConfig
+
+# CONFIG: the same task config (``group_map`` "robot" | "subgroup" may be added: a keyword of
+# LOSCoordinationEnv); LOSTaskFlags: the task's flags (continuous actions, state, max_steps)
+from benchmarl_mlccst import CONFIG, LOSTaskFlags  # noqa: E402  (the sibling script)
 from torchrl.data import Composite
 from torchrl.envs import EnvBase
-
-#: the task config (the same keys as docs/examples/los_coordination.yaml; ``group_map``
-#: "robot" | "subgroup" may be added: a keyword of LOSCoordinationEnv)
-CONFIG = {"max_cycles": 50, "num_robots": 8, "scenario": "paper", "shield": "mlccst"}
 
 
 def make_batched_env(num_envs: int, seed: int | None, device, **config) -> EnvBase:
@@ -46,28 +46,13 @@ def make_batched_env(num_envs: int, seed: int | None, device, **config) -> EnvBa
     return env
 
 
-class LOSCoordinationBatchedClass(TaskClass):
+class LOSCoordinationBatchedClass(LOSTaskFlags, TaskClass):
     """Specs as in BenchMARL's VmasClass: the env's unbatched specs, split into observation,
     info and state."""
 
     def get_env_fun(self, num_envs, continuous_actions, seed, device) -> Callable[[], EnvBase]:
         config = copy.deepcopy(dict(self.config))
         return lambda: make_batched_env(num_envs, seed, device, **config)
-
-    def supports_continuous_actions(self) -> bool:
-        return True
-
-    def supports_discrete_actions(self) -> bool:
-        return False
-
-    def has_state(self) -> bool:  # env.state(): a centralised critic for MAPPO
-        return True
-
-    def has_render(self, env) -> bool:
-        return False
-
-    def max_steps(self, env) -> int:  # the evaluation rollout length
-        return self.config["max_cycles"]
 
     def group_map(self, env) -> dict[str, list[str]]:
         # the env's group_map holds robot indices; BenchMARL wants agent names
@@ -97,10 +82,6 @@ class LOSCoordinationBatchedClass(TaskClass):
 
     def action_mask_spec(self, env) -> None:
         return None
-
-    @staticmethod
-    def env_name() -> str:
-        return "mlccst"
 
 
 class LOSCoordinationBatchedTask(Task):

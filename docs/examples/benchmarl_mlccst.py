@@ -37,14 +37,8 @@ def make_pettingzoo_env(max_cycles: int, num_robots: int, scenario: str, shield:
     return par if shield is None else MLCCSTShield(par, method=shield)
 
 
-class LOSCoordinationClass(PettingZooClass):
-    """PettingZooClass already derives the observation/info/state/action specs from the
-    wrapped env; only the env factory and a few flags differ."""
-
-    def get_env_fun(self, num_envs, continuous_actions, seed, device) -> Callable[[], EnvBase]:
-        config = dict(self.config)
-        return lambda: PettingZooWrapper(env=make_pettingzoo_env(**config), seed=seed,
-                                         device=device, return_state=True)
+class LOSTaskFlags:
+    """What the task is, whatever the env route (also used by benchmarl_batched.py)."""
 
     def supports_continuous_actions(self) -> bool:
         return True
@@ -64,6 +58,16 @@ class LOSCoordinationClass(PettingZooClass):
     @staticmethod
     def env_name() -> str:
         return "mlccst"
+
+
+class LOSCoordinationClass(LOSTaskFlags, PettingZooClass):
+    """PettingZooClass already derives the observation/info/state/action specs from the
+    wrapped env; only the env factory and the flags differ."""
+
+    def get_env_fun(self, num_envs, continuous_actions, seed, device) -> Callable[[], EnvBase]:
+        config = dict(self.config)
+        return lambda: PettingZooWrapper(env=make_pettingzoo_env(**config), seed=seed,
+                                         device=device, return_state=True)
 
 
 class LOSCoordinationTask(Task):
