@@ -764,6 +764,9 @@ def test_faulty_solver_inside_env_step_falls_back_and_stays_safe(monkeypatch, fa
     monkeypatch.setattr(backends, "_daqp_raw", lambda H, q, *a: bad(
         len(q), lambda: real_raw(H, q, *a)))
     env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=120))
+    # the faults are the Python backends': the compiled fast path calls daqp's C function and
+    # hands every QP it does not solve to this path (tests/test_fused_filter.py)
+    env.filter.fast_path = None
     env.reset(seed=1)
     base = env.unwrapped
     policy = TaskPolicy(base.scenario, base.obs_layout)

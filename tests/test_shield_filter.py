@@ -146,6 +146,9 @@ def test_a_failing_solver_is_reported_as_a_failure_not_as_infeasible(monkeypatch
 
     monkeypatch.setattr(backends, "_daqp_raw", crash)
     monkeypatch.setattr(backends, "_backend", crash)
+    # the Python path's backends: the compiled fast path calls daqp's C function directly
+    # and hands every QP it does not solve to this path (tests/test_fused_filter.py)
+    filt.fast_path = None
     u, rep = filt(x, u_hat)
     assert rep.status == "zero" and np.all(u == 0)
     assert rep.solver_failures == 3  # as posed, held and relaxed: each tier's call failed

@@ -66,8 +66,16 @@ they differ (``_cache``).
 from ._cache import invalidate_stale
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .daqp_bridge import bridge_ready as daqp_bridge_ready
+from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import OPTIMAL as QP_OPTIMAL
 from .dense_qp import projection_qp
+from .fused_filter import FIXED as FUSED_FIXED
+from .fused_filter import MCCST as FUSED_MCCST
+from .fused_filter import MLCCST as FUSED_MLCCST
+from .fused_filter import SLOW_REASONS, filter_fast
+from .fused_filter import SOLVER_COMPILED as FUSED_SOLVER_COMPILED
+from .fused_filter import SOLVER_DAQP as FUSED_SOLVER_DAQP
 from .geometry import (
     OBSTACLE_FIELDS,
     contains,
@@ -102,7 +110,13 @@ from .waypoints import waypoints
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
 
 __all__ = [
+    "FUSED_FIXED",
+    "FUSED_MCCST",
+    "FUSED_MLCCST",
+    "FUSED_SOLVER_COMPILED",
+    "FUSED_SOLVER_DAQP",
     "OBSTACLE_FIELDS",
+    "SLOW_REASONS",
     "QP_OPTIMAL",
     "ROW_PARAMS",
     "VERIFY_PARAMS",
@@ -110,11 +124,15 @@ __all__ = [
     "candidate_edges",
     "clip_saturate",
     "configuration_scores",
+    "daqp_bridge_ready",
+    "daqp_settings",
+    "daqp_solve",
     "candidate_graph",
     "contains",
     "dense_problem",
     "edge_thickness",
     "facet_update",
+    "filter_fast",
     "greedy_accept",
     "los_margins",
     "observations",

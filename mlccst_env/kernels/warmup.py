@@ -15,6 +15,7 @@ import numpy as np
 from ..geometry import Obstacles, box
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
+from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .geometry import (
     contains,
@@ -121,6 +122,10 @@ def warmup(which: str = "all") -> dict[str, float]:
                                        np.zeros((4, 1)), obs, 0.05),
         "facet_update": lambda: facet_update(x, edges[:, 0].copy(), edges[:, 1].copy(), verts,
                                              0.1, 1, False),
+        "daqp_solve": lambda: daqp_solve(np.eye(2), -x[0].copy(), np.ones((1, 2)),
+                                         np.array([1.0, 1.0, 0.5]),
+                                         np.array([-1.0, -1.0, -1e30]), daqp_settings()),
+        "filter_fast": lambda: _filter_call(obstacles, x),
     }
     names = FILTER_KERNELS if which == "filter" else tuple(calls)
     out = {}
@@ -133,6 +138,14 @@ def warmup(which: str = "all") -> dict[str, float]:
         _rollouts()
         out["rollout"] = time.perf_counter() - t0
     return out
+
+
+def _filter_call(obstacles: Obstacles, x: np.ndarray) -> None:
+    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_fast`)."""
+    from ..shield import MLCCSTFilter
+
+    filt = MLCCSTFilter(obstacles, np.zeros(len(x), dtype=np.int64), method="mlccst")
+    filt(x, np.full_like(x, 0.05))
 
 
 def _rollouts() -> None:

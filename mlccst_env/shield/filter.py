@@ -39,6 +39,7 @@ from ..world.dynamics import Dynamics, make_dynamics
 from ..world.limits import WorldLimits
 from .barriers import Rows
 from .candidates import CandidateGraph, candidate_graph, edge_thickness
+from .fast import FastPath
 from .motion import RobotState, check_headings
 from .params import METHODS, ShieldParams, check_compatible, resolve_limits
 from .qp import check_solver, solve_active_set, solve_projection, solve_relaxed
@@ -126,6 +127,10 @@ class MLCCSTFilter:
         self._fixed_tree: np.ndarray | None = None
         self._last_u: np.ndarray | None = None
         self.calls = 0
+        #: the compiled fast path (:mod:`.fast`), or None where the configuration has none
+        #: (unicycles, ``prune=False``, ``verify=False``, a qpsolvers backend by name, method
+        #: ``none``); set ``filt.fast_path = None`` to run every call through the Python stages
+        self.fast_path: FastPath | None = FastPath.build(self)
 
     @classmethod
     def from_scenario(cls, scenario, method: str = "mlccst", params=None,
@@ -180,6 +185,10 @@ class MLCCSTFilter:
         if self.method == "none":
             return u_hat.copy(), make_report(self.method, "unfiltered", u_hat, u_hat, empty,
                                              empty, self.groups, self.speed, t0)
+        if self.fast_path is not None:
+            fast = self.fast_path.run(self, x, u_hat, t0)
+            if fast is not None:
+                return fast
         c = state.bodies
         base = base_check(c, self.setup)
         graph = candidate_graph(c, self.setup)

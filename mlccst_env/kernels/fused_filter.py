@@ -1,0 +1,252 @@
+"""The filter's common case in one compiled call: :func:`filter_fast`.
+
+``MLCCSTFilter.filter_checked`` (``shield/filter.py``) runs its stages as separate kernels with
+Python between them. For the common case - a safe state, every working-set QP solved by daqp,
+the step verified within its backtracks, no re-plan - this kernel runs the same kernels in the
+same order on the same arrays: base check (:func:`~.verify.violations`), candidates
+(:func:`~.candidates.candidate_graph`), tree (:func:`~.tree.tree_weights`,
+:func:`~.tree.spanning_tree`; ``fixed``: :func:`~.candidates.edge_thickness` and the edge flags
+of the stored tree), rows (:func:`~.qp.los_margins`, :func:`~.rows.barrier_rows`), the active
+set of ``shield.qp.active_set.solve_active_set`` (:func:`~.qp.speed_nearest`,
+:func:`~.qp.screen_rows`, :func:`~.qp.row_components`, :func:`~.qp.facet_update`,
+:func:`~.qp.dense_problem`, daqp through :mod:`.daqp_bridge` or :func:`~.dense_qp.projection_qp`,
+:func:`~.qp.qp_check`), the step's check (:func:`~.qp.speed_project`,
+:func:`~.verify.verify_step`) and the report's figures (:func:`~.qp.report_figures`). Its
+answers are the Python path's bit for bit (``tests/test_fused_filter.py`` compares them on
+thousands of states).
+
+Whenever the Python path would leave the common case the kernel returns ``slow = True`` and
+nothing else: the caller then runs the Python path from the start, which takes the recovery
+tiers exactly as before. The reasons (:data:`SLOW_REASONS`, the code it returns):
+
+1. the state is already unsafe (a pair, obstacle or wall flag);
+2. a hard row (safety, obstacle, wall) is violated at zero velocity (recovery rows);
+3. a working-set QP was not solved (infeasible, daqp failed, or the bridge is off);
+4. a block has more variables than daqp takes here (``auto``: clarabel's share);
+5. the active set did not settle, or its answer is not feasible to ``FEASIBILITY_TOL``;
+6. no halving of the step verified (the per-robot "stopped" search);
+7. ``mlccst`` would re-plan the tree (a backtracked step broke an enforced edge).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from ._grid import HELPER, JIT
+from .candidates import candidate_graph, edge_thickness
+from .daqp_bridge import daqp_solve
+from .dense_qp import OPTIMAL, projection_qp
+from .qp import (
+    dense_problem,
+    facet_update,
+    los_margins,
+    qp_check,
+    report_figures,
+    row_components,
+    screen_rows,
+    speed_nearest,
+    speed_project,
+)
+from .rows import barrier_rows
+from .tree import spanning_tree, tree_weights
+from .verify import verify_step, violations
+
+__all__ = ["FAST", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST", "MLCCST", "SLOW_REASONS",
+           "filter_fast"]
+
+MLCCST, FIXED, MCCST = 0, 1, 2  # method codes
+#: solver modes: daqp for blocks up to ``max_daqp_vars``; ``compiled``: projection_qp first
+SOLVER_DAQP, SOLVER_COMPILED = 0, 1
+FAST = 0
+SLOW_REASONS = ("", "unsafe state", "hard row violated at zero velocity",
+                "working-set QP not solved", "block beyond daqp's size", "active set unsettled",
+                "no halving verified", "mlccst re-plan")
+#: the float parameters (``fp``) and int parameters (``ip``) of :func:`filter_fast`
+FP_FIELDS = ("r_comm", "cap", "fraction", "delta_floor", "delta", "gamma", "los_weight",
+             "los_reach", "los_cap", "box", "offset", "u_max", "tighten", "feasibility_tol",
+             "screen", "dt", "corrected_tol", "compiled_tol")
+IP_FIELDS = ("method", "uses_los", "has_samples", "wall", "exact", "prune", "solver",
+             "max_daqp_vars", "compiled_max_vars", "batch", "max_backtracks", "sides",
+             "bridge_ok", "kinds")
+_RECOVERABLE = 2  # row kinds 0..2 (safety, obstacle, wall) are hard: b < 0 needs recovery
+
+
+@njit(**HELPER)
+def _dense_solve(q, A, bu, bl, compiled, compiled_max, compiled_tol, settings, bridge_ok):
+    """``shield.qp.active_set._dense_solve``: ``(x, ok)``."""
+    n = q.shape[0]
+    if compiled and n <= compiled_max:
+        x, status, _ = projection_qp(q, A, bu, bl, compiled_tol,
+                                     20 * (n + A.shape[0]) + 50)
+        if status == OPTIMAL:
+            return x, True
+    if not bridge_ok:
+        return q, False
+    H = np.eye(n)
+    x, flag = daqp_solve(H, q, A, bu, bl, settings)
+    if flag <= 0:
+        return x, False
+    for v in range(n):
+        if not np.isfinite(x[v]):
+            return x, False
+    return x, True
+
+
+@njit(**HELPER)
+def _working_block(u_hat_m, i, ci, j, cj, b, block_rows, local, k, box, verts, normals,
+                   offset, u_max, sides, tighten, compiled, compiled_max, compiled_tol,
+                   settings, bridge_ok):
+    """``shield.qp.active_set._daqp_working`` for one batch of blocks: ``(uk (k, 2), ok)``."""
+    none = np.zeros(0, dtype=np.int64)
+    if box > 0.0:
+        bound = box
+        fr, ff = none, none
+    else:
+        bound = u_max
+        fr, ff, _ = facet_update(u_hat_m, none, none, normals, offset, 1, True)
+    q = -u_hat_m.ravel()
+    uk = u_hat_m
+    for _ in range(sides + 1):
+        A, bu, bl = dense_problem(i, ci, j, cj, b, block_rows, local, k, fr, ff, normals,
+                                  offset, bound, tighten)
+        x, ok = _dense_solve(q, A, bu, bl, compiled, compiled_max, compiled_tol, settings,
+                             bridge_ok)
+        if not ok:
+            return uk, False
+        uk = x.reshape(k, 2)
+        if box > 0.0:
+            break
+        fr, ff, added = facet_update(uk, fr, ff, normals, offset, 1, False)
+        if not added:
+            break
+    return uk, True
+
+
+@njit(**HELPER)
+def _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset, fp, ip, settings):
+    """``shield.qp.active_set.solve_active_set`` with daqp (or the compiled solver):
+    ``(u (N, 2), code)``, code :data:`FAST` or a slow reason."""
+    n = u_hat.shape[0]
+    u0 = speed_nearest(u_hat, box, verts, normals, offset)
+    if b.shape[0] == 0:
+        return u0, FAST
+    u_max, tighten, feas_tol, screen, compiled_tol = fp[11], fp[12], fp[13], fp[14], fp[17]
+    compiled = ip[6] == SOLVER_COMPILED
+    max_daqp, compiled_max, batch, sides, bridge_ok = ip[7], ip[8], ip[9], ip[11], ip[12] != 0
+    work = screen_rows(i, ci, j, cj, b, u0, screen)
+    u = u0
+    for _ in range(b.shape[0] + 1):
+        if not work.any():
+            return u, FAST
+        u = u0.copy()
+        robots, start, local, row_block = row_components(i, j, work, n, batch)
+        batches = start.shape[0] - 1
+        for c in range(batches):
+            members = robots[start[c]:start[c + 1]]
+            k = members.shape[0]
+            if 2 * k > max_daqp:
+                return u, 4
+            block_rows = (row_block == c) if batches > 1 else work
+            uk, ok = _working_block(u_hat[members], i, ci, j, cj, b, block_rows, local, k, box,
+                                    verts, normals, offset, u_max, sides, tighten, compiled,
+                                    compiled_max, compiled_tol, settings, bridge_ok)
+            if not ok:
+                return u, 3
+            for r in range(k):
+                u[members[r], 0] = uk[r, 0]
+                u[members[r], 1] = uk[r, 1]
+        new, viol = qp_check(i, ci, j, cj, b, u, work, feas_tol, box, normals, offset)
+        if not new:
+            return u, FAST if viol <= feas_tol else 5
+    return u, 5
+
+
+@njit(**JIT)
+def filter_fast(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
+                fixed_tree: np.ndarray, fixed_state: int, obs, sgrid, fp: np.ndarray,
+                ip: np.ndarray, rp: np.ndarray, verts: np.ndarray, normals: np.ndarray,
+                vp: np.ndarray, mean: np.ndarray, cov: np.ndarray, settings: np.ndarray):
+    """One call of the filter on the common case (module docstring).
+
+    Inputs: bodies ``x`` and nominal ``u_hat`` (N, 2) float64; ``groups`` (N,), ``sizes``
+    (M,) int64; ``fixed_tree`` (T, 2) int64 and ``fixed_state`` (0: not ``fixed`` or no tree
+    stored yet, 1: use the stored tree); the filter's packed obstacles, sample grid, row and
+    verify parameters, speed set (``verts``, ``normals``), sample moments, daqp settings; the
+    scalars ``fp`` (:data:`FP_FIELDS`) and ``ip`` (:data:`IP_FIELDS`).
+
+    Returns ``(code, u (N, 2), status (0 optimal, 1 backtracked), backtracks, tree (T, 2),
+    broken (B, 2), rows_total, rows_kept, row_counts (kinds,), candidates, penalised,
+    deviation (N,), mean deviation, corrected (N,) bool, spans (M,) bool)``; with ``code`` a
+    slow reason (:data:`SLOW_REASONS`) only ``code`` means anything.
+    """
+    n = x.shape[0]
+    r_comm, cap, fraction, delta_floor, delta = fp[0], fp[1], fp[2], fp[3], fp[4]
+    gamma, los_weight, los_reach, los_cap = fp[5], fp[6], fp[7], fp[8]
+    box, offset, dt, corrected_tol = fp[9], fp[10], fp[15], fp[16]
+    method = ip[0]
+    uses_los, has_samples, wall, exact, prune = ip[1] != 0, ip[2] != 0, ip[3] != 0, \
+        ip[4] != 0, ip[5] != 0
+    max_backtracks, kinds = ip[10], ip[13]
+    no_edges = np.zeros((0, 2), dtype=np.int64)
+    m = sizes.shape[0]
+    dummy = (np.zeros((n, 2)), np.int64(0), np.int64(0), no_edges, no_edges, np.int64(0),
+             np.int64(0), np.zeros(kinds, dtype=np.int64), np.int64(0), np.int64(0),
+             np.zeros(n), 0.0, np.zeros(n, dtype=np.bool_), np.zeros(m, dtype=np.bool_))
+    # base check: an unsafe state takes the recovery path
+    if violations(x, no_edges, obs, vp, wall, False).any():
+        return (np.int64(1),) + dummy
+    edges, delta_c, penalised, _ = candidate_graph(x, r_comm, obs, sgrid, uses_los, cap,
+                                                   fraction, delta_floor, delta)
+    if method == FIXED and fixed_state == 1:
+        tree = fixed_tree
+        _, delta_t, _ = edge_thickness(x, tree, obs, sgrid, cap, fraction, delta_floor, delta,
+                                       uses_los)
+        flags = violations(x, tree, obs, vp, wall, uses_los)
+        broken = flags[3:]
+    else:
+        w = tree_weights(x, u_hat, edges, delta_c, r_comm, gamma, mean, cov,
+                         uses_los and has_samples)
+        tree, index = spanning_tree(n, edges, groups, w, penalised)
+        delta_t = delta_c[index]
+        broken = np.zeros(tree.shape[0], dtype=np.bool_)
+    intact = ~broken
+    live = tree[intact]
+    live_delta = delta_t[intact]
+    broken_edges = tree[broken]
+    # rows
+    t_live = live.shape[0]
+    f = sgrid[0].shape[0]
+    total = n * (n - 1) // 2 + n * f + (4 * n if wall else 0) + t_live
+    if uses_los and f > 0:
+        total += t_live * f
+    los = uses_los and has_samples and t_live > 0
+    margin = los_margins(live_delta, los_weight, los_reach, los_cap) if los else live_delta
+    i, ci, j, cj, b, kind, _, _ = barrier_rows(x, live, live_delta, margin, sgrid, rp, box,
+                                               verts, wall, los, exact, prune)
+    for r in range(b.shape[0]):
+        if b[r] < 0.0 and kind[r] <= _RECOVERABLE:
+            return (np.int64(2),) + dummy
+    # the QP on its working set
+    u_qp, code = _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset, fp, ip,
+                             settings)
+    if code != FAST:
+        return (np.int64(code),) + dummy
+    # the step, checked exactly (single integrator: the bodies move with u)
+    u_in = speed_project(u_qp, box, normals, offset)
+    _, k, failed = verify_step(x, u_in, live, obs, vp, wall, uses_los, dt, max_backtracks)
+    if k > max_backtracks:
+        return (np.int64(6),) + dummy
+    if k > 0 and method == MLCCST and failed.any():
+        return (np.int64(7),) + dummy
+    u = u_in * 0.5**k
+    dev, mean_dev, change, spans = report_figures(u, u_hat, tree, groups, sizes, box, verts,
+                                                  normals, offset)
+    corrected = change > corrected_tol
+    counts = np.zeros(kinds, dtype=np.int64)
+    for r in range(kind.shape[0]):
+        counts[kind[r]] += 1
+    status = np.int64(1) if k > 0 else np.int64(0)
+    return (np.int64(FAST), u, status, np.int64(k), tree, broken_edges, np.int64(total),
+            np.int64(b.shape[0]), counts, np.int64(edges.shape[0]),
+            np.int64(penalised.sum()), dev, mean_dev, corrected, spans)

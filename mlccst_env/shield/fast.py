@@ -1,0 +1,121 @@
+"""The filter's compiled fast path: :class:`FastPath`, what ``MLCCSTFilter`` tries first.
+
+One call of :func:`mlccst_env.kernels.filter_fast` runs every stage of the common case (a
+safe state, the working-set QPs solved by daqp, the step verified within its backtracks, no
+re-plan) and returns the report's figures; this module packs the filter's constants for it
+once, turns its outputs into a :class:`~.report.ShieldReport` and keeps the filter's state
+(the ``fixed`` tree, the warm start) as the Python path does. When the kernel says the call
+left the common case, :meth:`FastPath.run` returns None and the filter runs its Python stages
+from the start, so the recovery tiers are reached exactly as before and every answer is the
+Python path's bit for bit (``tests/test_fused_filter.py``).
+
+The fast path exists for single-integrator bodies with ``prune`` and ``verify`` on and the
+solvers ``"auto"``, ``"daqp"`` and ``"compiled"``; other configurations (unicycles, whose
+body map and sliding target stay in Python; a qpsolvers backend by name) always take the
+Python path. :attr:`FastPath.slow_calls` counts, per reason (``kernels.SLOW_REASONS``), the
+calls that went to the Python path.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
+
+import numpy as np
+import qpsolvers
+
+from .. import kernels as K
+from .barriers import KIND_NAMES
+from .qp.active_set import BATCH_ROBOTS, COMPILED_MAX_VARS, COMPILED_TOL
+from .qp.assembly import FEASIBILITY_TOL, ROW_TIGHTENING
+from .qp.backends import AUTO_DENSE_MAX_VARS, COMPILED
+from .report import CORRECTED_TOL, STATUSES, ShieldReport
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .filter import MLCCSTFilter
+
+__all__ = ["FastPath"]
+
+_METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
+_NO_EDGES = np.zeros((0, 2), dtype=np.int64)
+_NO_EDGES.setflags(write=False)
+#: the screening threshold of ``solve_active_set`` (its default)
+SCREEN = 0.02
+_NO_LIMIT = np.iinfo(np.int64).max // 4
+
+
+@dataclass
+class FastPath:
+    """The packed constants of one filter for :func:`mlccst_env.kernels.filter_fast`.
+
+    :ivar args: the kernel's arguments after ``fixed_state`` (obstacles ... daqp settings).
+    :ivar slow_calls: calls handed to the Python path, by reason.
+    """
+
+    args: tuple
+    slow_calls: dict[str, int] = field(default_factory=dict)
+
+    @classmethod
+    def build(cls, filt: MLCCSTFilter) -> FastPath | None:
+        """The fast path of ``filt``, or None where its configuration has none (module
+        docstring)."""
+        p, setup, lim = filt.params, filt.setup, filt.limits
+        if (filt.method not in _METHODS or setup.unicycle or not p.prune or not p.verify
+                or p.solver not in ("auto", "daqp", COMPILED)):
+            return None
+        box, verts, normals, offset = setup.speed._kernel_args
+        h_min = 1.0 / p.clearance_fraction**2 - 1.0
+        fp = np.array([
+            lim.r_comm, p.delta / p.clearance_fraction, p.clearance_fraction,
+            setup.delta_floor, p.delta, p.gamma, float(p.los_margin),
+            float(lim.dt * lim.pair_speed), float(0.5 * p.gamma * h_min), box, offset,
+            setup.speed.u_max, ROW_TIGHTENING, FEASIBILITY_TOL, SCREEN, lim.dt, CORRECTED_TOL,
+            COMPILED_TOL], dtype=np.float64)
+        if p.solver == "daqp" or "clarabel" not in qpsolvers.available_solvers:
+            max_daqp = _NO_LIMIT  # resolve_solver: daqp at any size
+        else:
+            max_daqp = AUTO_DENSE_MAX_VARS
+        ip = np.array([
+            _METHODS[filt.method], setup.uses_los, setup.has_samples, setup.inner is not None,
+            p.los_derivative == "exact", p.prune,
+            K.FUSED_SOLVER_COMPILED if p.solver == COMPILED else K.FUSED_SOLVER_DAQP,
+            max_daqp, COMPILED_MAX_VARS, BATCH_ROBOTS, p.max_backtracks, setup.speed.sides,
+            K.daqp_bridge_ready(), len(KIND_NAMES)], dtype=np.int64)
+        args = (setup.kernel_obstacles, setup.kernel_samples, fp, ip, setup.kernel_rows,
+                verts, normals, setup.kernel_verify,
+                np.ascontiguousarray(setup.sample_mean, dtype=np.float64),
+                np.ascontiguousarray(setup.sample_cov, dtype=np.float64), K.daqp_settings())
+        return cls(args)
+
+    def run(self, filt: MLCCSTFilter, x: np.ndarray, u_hat: np.ndarray,
+            t0: float) -> tuple[np.ndarray, ShieldReport] | None:
+        """``(u, report)`` of one call on validated ``x``, ``u_hat`` (N, 2), or None when the
+        call needs the Python path (then nothing of the filter's state changed)."""
+        stored = filt.method == "fixed" and filt._fixed_tree is not None
+        tree_in = filt._fixed_tree if stored else _NO_EDGES
+        out = K.filter_fast(x, u_hat, filt.groups, filt._sizes, tree_in, int(stored),
+                            *self.args)
+        code = int(out[0])
+        if code:
+            reason = K.SLOW_REASONS[code]
+            self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
+            return None
+        (_, u, status, backtracks, tree, broken, total, kept, counts, candidates, penalised,
+         dev, mean, corrected, spans) = out
+        t1 = time.perf_counter()
+        if filt.method == "fixed" and not stored:
+            filt._fixed_tree = tree
+        if stored:
+            tree = tree.copy()  # the kernel hands the stored tree back
+        filt._last_u = u.ravel().copy()
+        rep = ShieldReport(
+            method=filt.method, status=STATUSES[status], edges=tree, broken_edges=broken,
+            rows_total=int(total), rows_kept=int(kept),
+            row_counts=dict(zip(KIND_NAMES, counts.tolist(), strict=True)),
+            deviation=mean, deviation_per_robot=dev, intervened=bool(corrected.any()),
+            corrected=corrected, spans_team=bool(len(tree) == len(u) - 1),
+            spans_subgroups=spans, num_candidates=int(candidates),
+            num_penalised=int(penalised), backtracks=int(backtracks), time_qp=t1 - t0)
+        rep.time_total = time.perf_counter() - t0
+        return u, rep
