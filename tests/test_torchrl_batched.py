@@ -31,16 +31,27 @@ def test_specs_are_clean(shield, groups):
     assert int(td["next", "done"].sum()) == 3 * 2  # every copy truncated at 15 and 30
 
 
-def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step():
+@pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst"])
+def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
+    """The compiled batch step (one filter call for all copies, ``wrappers.batch``) gives
+    every copy exactly what its own PettingZoo env and shield give, infos included."""
+    from mlccst_env.shield.report import INFO_KEYS
+
     b, n, steps = 3, 8, 40
-    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=25, scripted=False)
+    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=25, scripted=False,
+                             shield=method)
+    assert env.batch_shield is not None
     env.set_seed(7)
     td = env.reset()
-    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25))
+    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25), method=method)
             for _ in range(b)]
     ref_obs = [r.reset(seed=7 + k)[0] for k, r in enumerate(refs)]
     rng = np.random.default_rng(0)
-    for _ in range(steps):
+    ip = env.batch_shield.fast.args[3]  # kernels.fused_filter.IP_FIELDS
+    for step in range(steps):
+        # steps 20-29 without the daqp bridge: every copy that needs a QP takes its
+        # wrapper's Python path for that step, so both paths are compared
+        ip[12] = 0 if 20 <= step < 30 else 1
         a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
         for k in range(b):
             np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
@@ -53,14 +64,14 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step():
             ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
             np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
                                        [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
-            for key in ("shield_status", "shield_corrected", "cost", "task_distance",
-                        "connected"):
+            for key in (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"):
                 np.testing.assert_allclose(
                     out["next", "robot", "info", key][k].numpy(),
                     np.array([infos[x][key] for x in agents], dtype=np.float32))
             assert bool(out["next", "done"][k]) == trunc[agents[0]]
             if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
                 ref_obs[k] = ref.reset()[0]
+    assert env.batch_shield.fast.slow_calls.get("working-set QP not solved", 0) > 0
 
 
 def test_bad_arguments_are_refused():

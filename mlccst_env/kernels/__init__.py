@@ -73,7 +73,7 @@ from .dense_qp import projection_qp
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
-from .fused_filter import SLOW_REASONS, filter_fast
+from .fused_filter import SLOW_REASONS, filter_batch, filter_fast
 from .fused_filter import SOLVER_COMPILED as FUSED_SOLVER_COMPILED
 from .fused_filter import SOLVER_DAQP as FUSED_SOLVER_DAQP
 from .geometry import (
@@ -132,6 +132,7 @@ __all__ = [
     "dense_problem",
     "edge_thickness",
     "facet_update",
+    "filter_batch",
     "filter_fast",
     "greedy_accept",
     "los_margins",

@@ -53,7 +53,7 @@ from .tree import spanning_tree, tree_weights
 from .verify import verify_step, violations
 
 __all__ = ["FAST", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST", "MLCCST", "SLOW_REASONS",
-           "filter_fast"]
+           "filter_batch", "filter_fast"]
 
 MLCCST, FIXED, MCCST = 0, 1, 2  # method codes
 #: solver modes: daqp for blocks up to ``max_daqp_vars``; ``compiled``: projection_qp first
@@ -167,6 +167,59 @@ def filter_fast(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.
                 fixed_tree: np.ndarray, fixed_state: int, obs, sgrid, fp: np.ndarray,
                 ip: np.ndarray, rp: np.ndarray, verts: np.ndarray, normals: np.ndarray,
                 vp: np.ndarray, mean: np.ndarray, cov: np.ndarray, settings: np.ndarray):
+    """One call of the filter on the common case: :func:`_filter_one` (its docstring has
+    the arguments and outputs)."""
+    return _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip,
+                       rp, verts, normals, vp, mean, cov, settings)
+
+
+@njit(**JIT)
+def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
+                 fixed_trees: np.ndarray, fixed_counts: np.ndarray, fixed_state: np.ndarray,
+                 obs, sgrid, fp: np.ndarray, ip: np.ndarray, rp: np.ndarray,
+                 verts: np.ndarray, normals: np.ndarray, vp: np.ndarray, mean: np.ndarray,
+                 cov: np.ndarray, settings: np.ndarray):
+    """:func:`_filter_one` for B copies of one filter set-up (the batched env): states ``x``
+    and nominals ``u_hat`` (B, N, 2), the ``fixed`` trees (B, N - 1, 2) with their edge
+    counts (B,) and states (B,). Returns ``(code (B,), u (B, N, 2), status (B,), backtracks
+    (B,), tree (B, N - 1, 2) padded with -1, tree count (B,), broken count (B,), deviation
+    (B, N), corrected (B, N) bool, spans (B, M) bool)``; a copy with a nonzero code (a slow
+    reason) needs the Python path and its other rows mean nothing."""
+    b_count, n = x.shape[0], x.shape[1]
+    m = sizes.shape[0]
+    code = np.zeros(b_count, dtype=np.int64)
+    u = np.zeros((b_count, n, 2))
+    status = np.zeros(b_count, dtype=np.int64)
+    back = np.zeros(b_count, dtype=np.int64)
+    trees = np.full((b_count, max(n - 1, 0), 2), -1, dtype=np.int64)
+    counts = np.zeros(b_count, dtype=np.int64)
+    broken = np.zeros(b_count, dtype=np.int64)
+    dev = np.zeros((b_count, n))
+    corrected = np.zeros((b_count, n), dtype=np.bool_)
+    spans = np.zeros((b_count, m), dtype=np.bool_)
+    for b in range(b_count):
+        out = _filter_one(np.ascontiguousarray(x[b]), np.ascontiguousarray(u_hat[b]), groups,
+                          sizes, np.ascontiguousarray(fixed_trees[b, :fixed_counts[b]]),
+                          fixed_state[b], obs, sgrid, fp, ip, rp, verts, normals, vp, mean,
+                          cov, settings)
+        code[b] = out[0]
+        if out[0] != FAST:
+            continue
+        u[b] = out[1]
+        status[b], back[b] = out[2], out[3]
+        tree = out[4]
+        counts[b] = tree.shape[0]
+        trees[b, :tree.shape[0]] = tree
+        broken[b] = out[5].shape[0]
+        dev[b] = out[11]
+        corrected[b] = out[13]
+        spans[b] = out[14]
+    return code, u, status, back, trees, counts, broken, dev, corrected, spans
+
+
+@njit(**HELPER)
+def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip, rp,
+                verts, normals, vp, mean, cov, settings):
     """One call of the filter on the common case (module docstring).
 
     Inputs: bodies ``x`` and nominal ``u_hat`` (N, 2) float64; ``groups`` (N,), ``sizes``

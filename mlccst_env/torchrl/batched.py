@@ -13,6 +13,7 @@ from ..envs.actions import from_array, to_velocity
 from ..errors import ConfigError
 from ..shield.params import METHODS
 from ..shield.report import INFO_KEYS, neutral_info
+from ..wrappers.batch import BatchShield
 
 __all__ = ["LOSCoordinationEnv"]
 
@@ -74,6 +75,10 @@ class LOSCoordinationEnv(EnvBase):
                               for g in range(base.scenario.num_subgroups)}
         self._info_keys = _TEAM_KEYS + _ROBOT_KEYS + (INFO_KEYS if shield is not None else ())
         self._seeds: list[int | None] = [None] * int(num_envs)
+        #: the compiled filter step of all copies (single integrator, one map), else None:
+        #: each copy is filtered by its own wrapper (``mlccst_env.wrappers.batch``)
+        self.batch_shield = BatchShield.build(self.copies) if shield not in (None, "none") \
+            else None
         self._make_specs(base)
 
     # ------------------------------------------------------------------ specs
@@ -118,9 +123,10 @@ class LOSCoordinationEnv(EnvBase):
         self._seeds = [None if seed is None else seed + k for k in range(len(self.copies))]
         return seed
 
-    def _fill_infos(self, out: np.ndarray, k: int, copy, rep) -> None:
+    def _fill_infos(self, out: np.ndarray, k: int, copy, rep, shield=None) -> None:
         """Write copy k's infos into ``out`` (keys, B, N) float32, in :attr:`_info_keys`
-        order (the env's team and robot figures, then the shield's)."""
+        order (the env's team and robot figures, then the shield's: of ``rep``, or the rows
+        ``shield`` (keys, N) of the compiled batch step)."""
         base = copy.unwrapped
         team = base._team_info(base.world)
         row = 0
@@ -132,6 +138,11 @@ class LOSCoordinationEnv(EnvBase):
             out[row, k] = robot[key]
             row += 1
         if self.shield_method is None:
+            return
+        if shield is not None:
+            cost = _ROBOT_KEYS.index("cost") + len(_TEAM_KEYS)
+            out[cost, k] += shield[INFO_KEYS.index("shield_corrected")]
+            out[row:row + len(INFO_KEYS), k] = shield
             return
         if rep is None:
             for v in neutral_info().values():
@@ -178,11 +189,17 @@ class LOSCoordinationEnv(EnvBase):
         states = []
         for k, copy in enumerate(self.copies):
             base = copy.unwrapped
-            if mask is None or mask[k] or base.world is None:
+            reset = mask is None or mask[k] or base.world is None
+            if reset:
                 copy.reset(seed=self._seeds[k])
                 self._seeds[k] = None
             obs[k] = base._obs
-            self._fill_infos(infos, k, copy, getattr(copy, "last_report", None))
+            if self.batch_shield is not None:
+                if reset:
+                    self.batch_shield.reset_infos(k)
+                self._fill_infos(infos, k, copy, None, self.batch_shield.shield_infos[:, k])
+            else:
+                self._fill_infos(infos, k, copy, getattr(copy, "last_report", None))
             if self.return_state:
                 states.append(base.state())
         return self._pack(obs, infos, state=np.stack(states) if states else None)
@@ -203,6 +220,19 @@ class LOSCoordinationEnv(EnvBase):
         reward = np.empty((len(self.copies), n))
         done = np.zeros(len(self.copies), dtype=bool)
         states = []
+        if self.batch_shield is not None:
+            u_hat = np.empty_like(actions)
+            for k in range(len(self.copies)):
+                u_hat[k] = to_velocity(from_array(actions[k], n), self._u_max, self._scale)
+            olist, reward, done, _ = self.batch_shield.step(u_hat)
+            shield = self.batch_shield.shield_infos
+            for k, copy in enumerate(self.copies):
+                obs[k] = olist[k]
+                self._fill_infos(infos, k, copy, None, shield[:, k])
+                if self.return_state:
+                    states.append(copy.unwrapped.state())
+            return self._pack(obs, infos, reward, done,
+                              np.stack(states) if states else None)
         for k, copy in enumerate(self.copies):
             u_hat = to_velocity(from_array(actions[k], n), self._u_max, self._scale)
             if self.shield_method is None:

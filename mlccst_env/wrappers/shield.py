@@ -50,18 +50,25 @@ class ShieldStats:
     time_qp: float = 0.0
 
     def add(self, rep: ShieldReport, collided: bool, disconnected: bool) -> None:
-        self.steps += 1
-        self.intervened += int(rep.intervened)
-        self.fallbacks += int(rep.fallback)
-        self.solver_failures += int(rep.solver_failures)
-        self.backtracks += rep.backtracks
-        self.collisions += int(collided)
-        self.disconnections += int(disconnected)
-        self.status_counts[rep.status] = self.status_counts.get(rep.status, 0) + 1
+        self.add_figures(rep.status, rep.intervened, rep.fallback, rep.solver_failures,
+                         rep.backtracks, collided, disconnected)
         self.time_total += rep.time_total
         self.time_graph += rep.time_graph
         self.time_tree += rep.time_tree
         self.time_qp += rep.time_qp
+
+    def add_figures(self, status: str, intervened: bool, fallback: bool, solver_failures: int,
+                    backtracks: int, collided: bool, disconnected: bool) -> None:
+        """One step's figures without a report (the batched env's compiled path, which
+        times the batch, not the copies)."""
+        self.steps += 1
+        self.intervened += int(intervened)
+        self.fallbacks += int(fallback)
+        self.solver_failures += int(solver_failures)
+        self.backtracks += backtracks
+        self.collisions += int(collided)
+        self.disconnections += int(disconnected)
+        self.status_counts[status] = self.status_counts.get(status, 0) + 1
 
     def as_dict(self) -> dict:
         d = dict(self.__dict__)

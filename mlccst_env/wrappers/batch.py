@@ -1,0 +1,171 @@
+"""B shielded copies of one map stepped with one compiled filter call: :class:`BatchShield`.
+
+The batched TorchRL env (:mod:`mlccst_env.torchrl`) holds B :class:`~.shield.MLCCSTShield`
+copies of the same map. Instead of B filter calls, :meth:`BatchShield.step` filters all B
+nominal commands in one call of :func:`mlccst_env.kernels.filter_batch` (the fast path of
+``MLCCSTFilter``, ``shield/fast.py``, once per copy inside compiled code), applies each copy's
+certified command with the env's own ``advance`` and writes the shield's flat infos for all
+copies as arrays. A copy whose call leaves the common case (an unsafe state, recovery rows, a
+QP daqp does not solve, a re-plan, ...) takes its wrapper's ordinary ``step_array`` for that
+step, so every copy's answers are the ones its own wrapper would give, bit for bit.
+
+Not kept on the compiled path (to keep B small objects per step out of the loop): the
+wrappers' ``last_report`` is None after a compiled step (the infos carry its figures, and
+:attr:`BatchShield.shield_infos` the last ones of every copy); ``stats`` is kept.
+
+Used only where it is exact: single-integrator bodies, a filter with a fast path, and copies
+that share one map (the same obstacles, workspace, subgroups and knobs; checked when built).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import kernels as K
+from ..metrics import is_collision
+from ..shield.fast import FastPath
+from ..shield.report import INFO_KEYS, STATUSES, neutral_info
+
+__all__ = ["BatchShield"]
+
+_ROW = {k: r for r, k in enumerate(INFO_KEYS)}
+
+
+def _same_map(a, b) -> bool:
+    """The two filters would build the same fast-path arguments."""
+    if a.method != b.method or a.params != b.params or a.limits != b.limits:
+        return False
+    if not np.array_equal(a.groups, b.groups):
+        return False
+    sa, sb = a.setup, b.setup
+    if not np.array_equal(sa.samples, sb.samples):
+        return False
+    wa, wb = sa.workspace, sb.workspace
+    if (wa is None) != (wb is None) or (wa is not None and not np.array_equal(wa, wb)):
+        return False
+    return all(np.array_equal(x, y) for x, y in zip(sa.kernel_obstacles, sb.kernel_obstacles,
+                                                     strict=True))
+
+
+class BatchShield:
+    """The compiled filter step of B shielded copies (module docstring); build it with
+    :meth:`build` (None where it does not apply)."""
+
+    def __init__(self, copies: list, fast: FastPath):
+        self.copies = copies
+        self.fast = fast
+        ref = copies[0].filter
+        self.method = ref.method
+        self.n = ref.n
+        self.groups = ref.groups
+        self.sizes = ref._sizes
+        b = len(copies)
+        self._trees = np.full((b, max(self.n - 1, 0), 2), -1, dtype=np.int64)
+        self._counts = np.zeros(b, dtype=np.int64)
+        self._fixed = np.zeros(b, dtype=np.int64)
+        #: the shield's flat infos (:data:`INFO_KEYS`, B, N) of every copy's last step
+        self.shield_infos = np.empty((len(INFO_KEYS), b, self.n))
+        for k in range(b):
+            self.reset_infos(k)
+
+    @classmethod
+    def build(cls, copies: list) -> BatchShield | None:
+        """The batch step of ``copies`` (MLCCSTShield wrappers directly over the env), or None
+        unless every copy has a compiled fast path over the same map."""
+        if not copies or not all(hasattr(c, "filter") and c.env is c.unwrapped
+                                 for c in copies):
+            return None
+        ref = copies[0].filter
+        if ref.fast_path is None or any(c.filter.fast_path is None
+                                        or not _same_map(ref, c.filter) for c in copies):
+            return None
+        return cls(copies, ref.fast_path)
+
+    def reset_infos(self, k: int) -> None:
+        """Copy k was reset: its shield infos are the neutral ones."""
+        for key, v in neutral_info().items():
+            self.shield_infos[_ROW[key], k] = v
+
+    def step(self, u_hat: np.ndarray):
+        """Filter and apply the validated nominal commands ``u_hat`` (B, N, 2) m/s: returns
+        ``(obs list, rewards (B, N), truncated (B,) bool, reports)`` with ``reports[k]`` the
+        :class:`~mlccst_env.shield.ShieldReport` of a copy that took the Python path, else
+        None (its figures are in :attr:`shield_infos`)."""
+        copies = self.copies
+        b = len(copies)
+        x = np.empty((b, self.n, 2))
+        for k, c in enumerate(copies):
+            c.unwrapped.check_can_step()
+            x[k] = c.unwrapped.world.positions
+        if self.method == "fixed":
+            for k, c in enumerate(copies):
+                tree = c.filter._fixed_tree
+                self._fixed[k] = tree is not None
+                if tree is not None:
+                    self._counts[k] = len(tree)
+                    self._trees[k, :len(tree)] = tree
+        code, u, status, back, trees, counts, broken, dev, corrected, spans = K.filter_batch(
+            x, u_hat, self.groups, self.sizes, self._trees, self._counts, self._fixed,
+            *self.fast.args)
+        obs: list = [None] * b
+        rew = np.empty((b, self.n))
+        trunc = np.zeros(b, dtype=bool)
+        reports: list = [None] * b
+        fast = code == 0
+        for k, c in enumerate(copies):
+            if not fast[k]:
+                reason = K.SLOW_REASONS[int(code[k])]
+                self.fast.slow_calls[reason] = self.fast.slow_calls.get(reason, 0) + 1
+                obs[k], rew[k], trunc[k], reports[k] = c.step_array(u_hat[k])
+                continue
+            base, filt, uk = c.unwrapped, c.filter, u[k]
+            filt.calls += 1
+            filt._last_u = uk.ravel().copy()
+            tree = trees[k, :counts[k]]
+            if self.method == "fixed" and filt._fixed_tree is None:
+                filt._fixed_tree = tree.copy()
+            c.last_report, c.last_nominal, c.last_applied = None, u_hat[k], uk
+            base.enforced_edges = tree
+            if base.obs_layout.correction:
+                base.shield_correction = uk - u_hat[k]
+            obs[k], r, trunc[k] = base.advance(uk)
+            if c.correction_penalty or c.intervention_penalty:
+                r = r - ((c.correction_penalty / c.limits.u_max**2) * dev[k]
+                         + c.intervention_penalty * corrected[k])
+            rew[k] = r
+            conn = base.world.connectivity()
+            collided = is_collision(conn.min_robot_distance, conn.min_obstacle_distance,
+                                    c.limits)
+            disconnected = not (conn.connected and all(conn.subgroup_connected))
+            c.stats.add_figures(STATUSES[int(status[k])], bool(corrected[k].any()), False, 0,
+                                int(back[k]), collided, disconnected)
+        self._write_infos(fast, status, back, counts, broken, dev, corrected, spans)
+        for k in np.flatnonzero(~fast).tolist():
+            rows = reports[k].robot_info_arrays(self.groups)
+            for key, v in rows.items():
+                self.shield_infos[_ROW[key], k] = v
+        return obs, rew, trunc, reports
+
+    def _write_infos(self, fast, status, back, counts, broken, dev, corrected, spans) -> None:
+        """The flat shield infos of the copies that took the compiled path, all at once."""
+        out = self.shield_infos
+        idx = np.flatnonzero(fast)
+        if len(idx) == 0:
+            return
+        n = self.n
+
+        def put(key, v):
+            out[_ROW[key], idx] = v
+
+        put("shield_status", status[idx, None])
+        put("shield_intervened", corrected[idx].any(axis=1)[:, None])
+        put("shield_corrected", corrected[idx])
+        put("shield_fallback", False)
+        put("shield_unsafe", False)
+        put("shield_deviation", dev[idx])
+        put("shield_spans_team", (counts[idx] == n - 1)[:, None])
+        put("shield_spans_subgroup", spans[idx][:, self.groups])
+        put("shield_backtracks", back[idx, None])
+        put("shield_num_edges", counts[idx, None])
+        put("shield_num_broken_edges", broken[idx, None])
+        put("shield_solver_failures", 0)
