@@ -170,3 +170,27 @@ def test_daqp_bridge_is_daqp_bit_for_bit():
             assert np.array_equal(x1, x2)
         flags.add(int(e1))
     assert 1 in flags and -1 in flags  # both optimal and infeasible problems were compared
+
+
+@pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst"])
+def test_an_infeasible_qp_takes_the_python_path_and_its_fallback(method):
+    """Subgroup 0's only edge (0, 4) is at the range limit, so its range row asks the two to
+    approach, and subgroup 1's robots packed at r_safe in between forbid it: the QP as posed
+    (and held) is infeasible; the fast path hands the call to Python, which relaxes it."""
+    from mlccst_env.geometry import Obstacles
+    from mlccst_env.world import WorldLimits
+
+    gap = 0.1 + 1e-5
+    x = np.array([[k * gap, 0.0] for k in range(5)])
+    groups = np.array([0, 1, 1, 1, 0])
+    lim = WorldLimits(r_comm=4 * gap + 1e-6, r_safe=0.1)
+    fast = MLCCSTFilter(Obstacles.empty(), groups, limits=lim, method=method)
+    slow = MLCCSTFilter(Obstacles.empty(), groups, limits=lim, method=method)
+    slow.fast_path = None
+    u_hat = np.zeros((5, 2))
+    u_hat[0, 0], u_hat[4, 0] = -0.1, 0.1
+    assert_same_call(fast, slow, x, u_hat)
+    _, rep = fast.filter_checked(x, u_hat)
+    assert rep.status == "relaxed" and rep.message.startswith("QP infeasible")
+    assert [0, 4] in rep.edges.tolist()
+    assert fast.fast_path.slow_calls == {"working-set QP not solved": 2}

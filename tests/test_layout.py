@@ -128,6 +128,7 @@ def test_a_failing_backend_is_a_result_not_an_exception(monkeypatch, fault):
     sol = backends.solve_daqp_bounds(np.eye(4), np.zeros(4), z, np.ones(4), -np.ones(4))
     assert sol.status == "failed" and sol.x is None and sol.message
     filt = MLCCSTFilter(Obstacles.empty(), [0, 0])  # two robots about to collide: QP needed
+    filt.fast_path = None  # the Python path's backends (the fast path calls daqp's C function)
     u, rep = filt(np.array([[0.0, 0.0], [0.05, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))
     assert rep.status == "zero" and np.all(u == 0) and "failed" in rep.message
 
