@@ -81,3 +81,15 @@ def test_bad_arguments_are_refused():
         LOSCoordinationEnv(num_envs=0)
     with pytest.raises(ConfigError, match="shield"):
         LOSCoordinationEnv(num_envs=1, shield="cbf")
+
+
+def test_a_non_finite_action_names_its_copy_and_robot():
+    from mlccst_env.errors import InputError
+
+    env = LOSCoordinationEnv(num_envs=3, num_robots=8, max_cycles=20)
+    td = env.reset()
+    a = torch.zeros(3, 8, 2)
+    a[1, 5, 0] = float("nan")
+    td["robot", "action"] = a
+    with pytest.raises(InputError, match="copy 1: action has a non-finite entry at robot 5"):
+        env.step(td)

@@ -10,7 +10,7 @@ from torchrl.envs import EnvBase
 
 from .. import validation as V
 from ..envs.actions import from_array, to_velocity
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..shield.params import METHODS
 from ..shield.report import INFO_KEYS, neutral_info
 from ..wrappers.batch import BatchShield
@@ -221,9 +221,13 @@ class LOSCoordinationEnv(EnvBase):
         done = np.zeros(len(self.copies), dtype=bool)
         states = []
         if self.batch_shield is not None:
-            u_hat = np.empty_like(actions)
-            for k in range(len(self.copies)):
-                u_hat[k] = to_velocity(from_array(actions[k], n), self._u_max, self._scale)
+            if not np.isfinite(actions).all():  # name the copy and the robot
+                for k in range(len(self.copies)):
+                    try:
+                        from_array(actions[k], n)
+                    except InputError as exc:
+                        raise InputError(f"copy {k}: {exc}") from None
+            u_hat = to_velocity(actions, self._u_max, self._scale)  # one compiled pass
             olist, reward, done, _ = self.batch_shield.step(u_hat)
             shield = self.batch_shield.shield_infos
             for k, copy in enumerate(self.copies):
