@@ -194,7 +194,7 @@ class LOSCoordinationEnv(EnvBase):
                 copy.reset(seed=self._seeds[k])
                 self._seeds[k] = None
             obs[k] = base._obs
-            if self.batch_shield is not None:
+            if self.batch_shield is not None:  # the last step's figures of every copy
                 if reset:
                     self.batch_shield.reset_infos(k)
                 self._fill_infos(infos, k, copy, None, self.batch_shield.shield_infos[:, k])
@@ -220,7 +220,7 @@ class LOSCoordinationEnv(EnvBase):
         reward = np.empty((len(self.copies), n))
         done = np.zeros(len(self.copies), dtype=bool)
         states = []
-        if self.batch_shield is not None:
+        if self.batch_shield is not None and self.batch_shield.applies():
             if not np.isfinite(actions).all():  # name the copy and the robot
                 for k in range(len(self.copies)):
                     try:
@@ -244,6 +244,8 @@ class LOSCoordinationEnv(EnvBase):
                 rep = None
             else:
                 o, r, t, rep = copy.step_array(u_hat)
+                if self.batch_shield is not None:  # copies on different maps this episode
+                    self.batch_shield.record(k, rep)
             obs[k], reward[k], done[k] = o, r, t
             self._fill_infos(infos, k, copy, rep)
             if self.return_state:

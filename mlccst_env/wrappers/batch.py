@@ -14,7 +14,8 @@ wrappers' ``last_report`` is None after a compiled step (the infos carry its fig
 :attr:`BatchShield.shield_infos` the last ones of every copy); ``stats`` is kept.
 
 Used only where it is exact: single-integrator bodies, a filter with a fast path, and copies
-that share one map (the same obstacles, workspace, subgroups and knobs; checked when built).
+that share one map (the same obstacles, workspace, subgroups and knobs; checked when built and
+again whenever a copy's wrapper builds a new filter, :meth:`BatchShield.applies`).
 """
 
 from __future__ import annotations
@@ -54,6 +55,8 @@ class BatchShield:
     def __init__(self, copies: list, fast: FastPath):
         self.copies = copies
         self.fast = fast
+        self._filters = [c.filter for c in copies]
+        self._valid = True
         ref = copies[0].filter
         self.method = ref.method
         self.n = ref.n
@@ -80,6 +83,23 @@ class BatchShield:
                                         or not _same_map(ref, c.filter) for c in copies):
             return None
         return cls(copies, ref.fast_path)
+
+    def applies(self) -> bool:
+        """Whether the copies still share one map: a wrapper that built a new filter (a new
+        map at reset, ``scenario="random"``) is checked once against the reference; while
+        they differ, :meth:`step` must not be used (the caller steps each copy itself)."""
+        filters = [c.filter for c in self.copies]
+        if any(f is not g for f, g in zip(filters, self._filters, strict=True)):
+            self._filters = filters
+            ref = filters[0]
+            self._valid = ref.fast_path is not None and all(
+                f.fast_path is not None and _same_map(ref, f) for f in filters)
+            if self._valid and ref.fast_path is not None:
+                slow = self.fast.slow_calls
+                self.fast = ref.fast_path
+                for key, v in slow.items():  # keep the counts across maps
+                    self.fast.slow_calls[key] = self.fast.slow_calls.get(key, 0) + v
+        return self._valid
 
     def reset_infos(self, k: int) -> None:
         """Copy k was reset: its shield infos are the neutral ones."""
@@ -141,10 +161,13 @@ class BatchShield:
                                 int(back[k]), collided, disconnected)
         self._write_infos(fast, status, back, counts, broken, dev, corrected, spans)
         for k in np.flatnonzero(~fast).tolist():
-            rows = reports[k].robot_info_arrays(self.groups)
-            for key, v in rows.items():
-                self.shield_infos[_ROW[key], k] = v
+            self.record(k, reports[k])
         return obs, rew, trunc, reports
+
+    def record(self, k: int, rep) -> None:
+        """Copy k's step was filtered by its wrapper (report ``rep``): keep its infos."""
+        for key, v in rep.robot_info_arrays(self.groups).items():
+            self.shield_infos[_ROW[key], k] = v
 
     def _write_infos(self, fast, status, back, counts, broken, dev, corrected, spans) -> None:
         """The flat shield infos of the copies that took the compiled path, all at once."""
