@@ -183,3 +183,20 @@ def test_team_step_fills_the_same_figures(name, n):
                                       O.roadmap_waypoints(w.roadmap, w.positions, w.targets))
         np.testing.assert_array_equal(w.target_distances(),
                                       np.linalg.norm(w.positions - w.targets, axis=1))
+
+
+@pytest.mark.parametrize("name", ["paper", "scale"])
+def test_task_distances_kernel_is_the_numpy_oracle(name):
+    """World.task_distances (compiled) against metrics.task_distances (numpy), bit for bit,
+    on random points of every built-in family with sites and circles."""
+    from mlccst_env import metrics
+    from mlccst_env.scenarios import load_scenario
+
+    sc = load_scenario(name, num_robots=16)
+    rng = np.random.default_rng(4)
+    sites, radii = np.array(sc.sites), np.array(sc.radii)
+    assert (radii > 0).any() or name == "scale"
+    for _ in range(50):
+        x = rng.uniform(-2, 2, (sc.num_robots, 2))
+        got = K.task_distances(x, np.array(sc.groups), sites, radii)
+        assert np.array_equal(got, metrics.task_distances(x, sc))

@@ -17,6 +17,7 @@ from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
+from .distances import task_distances
 from .geometry import (
     contains,
     point_distance,
@@ -126,6 +127,8 @@ def warmup(which: str = "all") -> dict[str, float]:
                                          np.array([1.0, 1.0, 0.5]),
                                          np.array([-1.0, -1.0, -1e30]), daqp_settings()),
         "filter_fast": lambda: _filter_call(obstacles, x),
+        "task_distances": lambda: task_distances(x, np.zeros(4, dtype=np.int64), x[:1].copy(),
+                                                 np.zeros(1)),
     }
     names = FILTER_KERNELS if which == "filter" else tuple(calls)
     out = {}

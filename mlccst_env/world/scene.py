@@ -46,6 +46,14 @@ class Scene:
         return kernels.sample_grid(self.samples, 0.1)
 
     @cached_property
+    def task_regions(self) -> tuple[np.ndarray, np.ndarray]:
+        """The subgroups' sites (M, 2) and circle radii (M,) as writable float64 copies, the
+        arguments of :func:`mlccst_env.kernels.task_distances` (the scenario's are
+        read-only, which the compiled kernels would compile a second time for)."""
+        return (np.array(self.scenario.sites, dtype=np.float64),
+                np.array(self.scenario.radii, dtype=np.float64))
+
+    @cached_property
     def roadmap(self) -> Roadmap:
         return Roadmap(self.scenario.obstacles, self.scenario.workspace)
 

@@ -235,8 +235,10 @@ class World:
         """Distance (N,) of each robot to its subgroup's task region (the site, or the
         circle itself: :func:`metrics.task_distances`; cached until the next step)."""
         d = self._cache.get("task")
-        if d is None:
-            d = self._cache["task"] = metrics.task_distances(self.positions, self.scenario)
+        if d is None:  # metrics.task_distances, compiled (the env reads it every step)
+            sites, radii = self._scene.task_regions
+            d = self._cache["task"] = _kernels().task_distances(self.positions, self.groups,
+                                                                sites, radii)
         return d
 
     def task_distance(self, per_subgroup: bool = False):
