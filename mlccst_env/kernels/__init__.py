@@ -69,8 +69,8 @@ from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import bridge_ready as daqp_bridge_ready
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import OPTIMAL as QP_OPTIMAL
-from .distances import task_distances
 from .dense_qp import projection_qp
+from .distances import task_distances
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
