@@ -35,7 +35,13 @@ Modules (one job each):
 - ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
 - ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
   connected: ``world.tasks``' holdable slot layout);
-- ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop).
+- ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop);
+- ``distances``: ``task_distances`` (``metrics.task_distances``);
+- ``daqp_bridge``: ``daqp_solve`` (``daqp.solve``'s own C function, called from compiled code;
+  oracle ``daqp.solve`` bit for bit, checked at first use by ``bridge_ready``);
+- ``fused_filter``: ``filter_fast``, ``filter_batch`` (the filter's common case in one call,
+  of one state or of B copies; oracle: ``MLCCSTFilter`` with ``fast_path = None``, bit for
+  bit, ``tests/test_fused_filter.py``).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
 ``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
