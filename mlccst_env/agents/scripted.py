@@ -42,6 +42,11 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
 
 
+def _rendezvous(scenario: Scenario) -> np.ndarray:
+    """Bool (M,): the subgroups that do rendezvous."""
+    return np.array([g.behavior is Behavior.RENDEZVOUS for g in scenario.subgroups])
+
+
 class TaskPolicy(Policy):
     """Biased rendezvous / circle formation per subgroup (module docstring).
 
@@ -54,8 +59,8 @@ class TaskPolicy(Policy):
                  k_p: float = 2.0, k_c: float = 1.0, *, action_scale: str = "unit"):
         super().__init__(scenario, layout, action_scale=action_scale)
         self.k_p, self.k_c = float(k_p), float(k_c)
-        self._rendezvous = np.array(
-            [g.behavior is Behavior.RENDEZVOUS for g in scenario.subgroups])
+        self._rendezvous = _rendezvous(scenario)
+        self._rz_scenario = scenario
 
     def _pull(self, to_wp: np.ndarray, to_target: np.ndarray) -> np.ndarray:
         at_target = np.linalg.norm(to_wp - to_target, axis=1) < 1e-9
@@ -67,6 +72,8 @@ class TaskPolicy(Policy):
         """Nominal controls (N, 2) for the whole team from the world state."""
         x = world.positions
         u = self._pull(world.waypoints() - x, world.targets - x)
+        if world.scenario is not self._rz_scenario:  # a new map (scenario="random")
+            self._rendezvous, self._rz_scenario = _rendezvous(world.scenario), world.scenario
         rz = self._rendezvous[world.groups]
         e = world.los_edges()
         if len(e):

@@ -149,10 +149,13 @@ class CentralizedLOSEnv(gymnasium.Env):
         return info
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
-        super().reset(seed=V.seed("reset()", seed))
+        seed = V.seed("reset()", seed)
+        super().reset(seed=seed)
         if self.shield is not None:
             self.shield.reset_filter()
-        self.par._reset_world(self.np_random)
+        self.par._reset_world(self.np_random, map_seed=seed)  # a new map for "random"
+        if self.shield is not None:
+            self.shield.sync_scenario()
         return self._team_obs(), self._team_info()
 
     def step(self, action):

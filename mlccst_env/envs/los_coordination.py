@@ -12,7 +12,7 @@ from .. import validation as V
 from ..errors import ConfigError, InputError
 from ..geometry import _kernels
 from ..metrics import collided_robots, is_collision
-from ..scenarios import Scenario, load_scenario
+from ..scenarios import MapGenerator, Scenario, scenario_source
 from ..world import DYNAMICS, World
 from ..world.tasks import SLOT_LAYOUTS
 from . import actions as A
@@ -135,7 +135,12 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Arguments
 
-    - ``scenario="paper"``: built-in name, TOML path, or a Scenario.
+    - ``scenario="paper"``: built-in name, TOML path, or a Scenario; ``"random:SEED"`` the
+      generated map SEED (:func:`mlccst_env.scenarios.generate`); ``"random"`` (or a
+      :class:`~mlccst_env.scenarios.MapGenerator`, or a TOML file with a ``[generator]``
+      table without ``seed``) a new generated map at every reset: ``reset(seed=S)`` plays map
+      S, an unseeded reset a map whose seed the env's generator draws (``map_seed``). Every
+      map of a generator has the same N, M and workspace, so the spaces do not change.
     - ``num_robots=None``: override the robot count (split evenly over the subgroups).
     - ``dynamics="single_integrator"`` or ``"unicycle"``.
     - ``max_cycles=1500``: episode length (``max_steps=`` is its deprecated alias).
@@ -211,7 +216,14 @@ class LOSCoordinationEnv(ParallelEnv):
             raise ConfigError(f"params must be a dict of world-limit overrides, got {params!r}")
         if dynamics not in DYNAMICS:
             raise ConfigError(f"dynamics must be one of {', '.join(DYNAMICS)}, got {dynamics!r}")
-        self.scenario = load_scenario(scenario, num_robots, **(params or {}))
+        source = scenario_source(scenario, num_robots, **(params or {}))
+        #: the map generator of ``scenario="random"`` (a new map per episode), else None
+        self.maps: MapGenerator | None = source if isinstance(source, MapGenerator) else None
+        #: the seed of the current map (``scenario="random"``; map 0 before the first reset)
+        self.map_seed: int | None = None
+        if self.maps is not None:
+            self.map_seed, source = 0, self.maps.generate(0)
+        self.scenario: Scenario = source  # type: ignore[assignment]
         self.limits = self.scenario.limits
         self._velocity_map = A.velocity_map(self.limits.u_max, self.action_scale)
         self.dynamics_name = dynamics
@@ -296,13 +308,29 @@ class LOSCoordinationEnv(ParallelEnv):
     # ------------------------------------------------------------------ episode
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode; a seed (an integer >= 0) makes a new generator, no seed continues
-        the current one."""
+        the current one. With ``scenario="random"`` the episode is on a new map: map ``seed``
+        (``"random:SEED"``), or without a seed one whose seed the generator draws."""
         seed = V.seed("reset()", seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
-        return self._reset_world(self._rng)
+        return self._reset_world(self._rng, map_seed=seed)
 
-    def _reset_world(self, rng: np.random.Generator):
+    def _use_map(self, seed: int) -> None:
+        """Make map ``seed`` of :attr:`maps` the scenario (the renderers and the scripted
+        command follow it; the spaces do not depend on it)."""
+        if self.maps is None or seed == self.map_seed:
+            return
+        self.scenario = self.maps.generate(seed)
+        self.map_seed = seed
+        self.close()  # the renderers draw one scenario's obstacles
+        if self._scripted_policy is not None:
+            from ..agents.scripted import TaskPolicy
+
+            self._scripted_policy = TaskPolicy(self.scenario, self.obs_layout)
+
+    def _reset_world(self, rng: np.random.Generator, map_seed: int | None = None):
+        if self.maps is not None:
+            self._use_map(int(rng.integers(2**63 - 1)) if map_seed is None else map_seed)
         w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name, self.slots)
         self.agents = list(self.possible_agents)
         self.enforced_edges = None

@@ -155,10 +155,10 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
                        **env_options)
     shield = MLCCSTShield(env, method=config.method, **knobs)
     base = env.unwrapped
-    scenario, limits = base.scenario, base.limits
+    limits = base.limits
     _check_policy_observation(policy, base)
     obs, _ = shield.reset(seed=config.seed)
-    world = base.world
+    scenario, world = base.scenario, base.world  # after reset: "random" draws the map there
     if policy is None:
         from ..agents import TaskPolicy
 

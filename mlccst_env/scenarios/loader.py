@@ -10,6 +10,7 @@ message saying where they go.
 
 from __future__ import annotations
 
+import dataclasses
 import sys
 from collections.abc import Mapping
 from pathlib import Path
@@ -21,6 +22,7 @@ from ..errors import ConfigError, ScenarioError
 from ..geometry import Obstacles
 from ..world.limits import WorldLimits
 from .builtin import BUILTIN, FILE_SCENARIOS, paper_scenario, scale_scenario, scenario_file
+from .generate import MapGenerator, parse_random
 from .spec import Behavior, Scenario, Subgroup, as_array, as_box
 
 if sys.version_info >= (3, 11):
@@ -28,7 +30,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-__all__ = ["load_scenario", "scenario_from_dict"]
+__all__ = ["load_scenario", "scenario_from_dict", "scenario_source"]
 
 _TOP_KEYS = {"name", "workspace", "dt", "params", "obstacles", "subgroups"}
 _OBSTACLE_KEYS = {"vertices"}
@@ -145,17 +147,83 @@ def _subgroup(sg: Any, where: str, source: str) -> Subgroup:
     return Subgroup(behavior, site, count, radius, pos, start)
 
 
+_GENERATOR_KEYS = {f.name for f in dataclasses.fields(MapGenerator)} - {"limits"} | {"seed"}
+_PER_EPISODE = ("draws a new map at every reset: give it to parallel_env(scenario=...), or name "
+                "one map with 'random:SEED' (a [generator] table with seed = SEED)")
+
+
+def _generator(data: Mapping, source: str, num_robots: int | None,
+               **limit_overrides) -> MapGenerator | Scenario:
+    """A scenario file's ``[generator]`` table: the :class:`MapGenerator` of its knobs, or
+    the map of its ``seed``."""
+    _check_keys(data, {"name", "generator", "params"}, "scenario")
+    table = data["generator"]
+    _check_keys(table, _GENERATOR_KEYS, "[generator]")
+    params = data.get("params", {})
+    if not isinstance(params, Mapping):
+        raise ScenarioError(f"{source}: params must be a table ([params]), got {params!r}")
+    try:
+        limits = _limits(dict(params), **limit_overrides)
+    except ConfigError as exc:
+        raise ScenarioError(f"{source}: [params]: {exc}") from None
+    knobs = {k: v for k, v in table.items() if k != "seed"}
+    if num_robots is not None:
+        knobs["num_robots"] = num_robots
+    try:
+        gen = MapGenerator(limits=limits, **knobs)
+        seed = table.get("seed")
+        return gen if seed is None else gen.generate(seed)
+    except ConfigError as exc:
+        raise ScenarioError(f"{source}: [generator]: {exc}") from None
+
+
+def scenario_source(spec: str | Path | Scenario | MapGenerator, num_robots: int | None = None,
+                    **limit_overrides) -> Scenario | MapGenerator:
+    """What a scenario argument names: a :class:`Scenario` (everything
+    :func:`load_scenario` takes, ``"random:SEED"`` included) or, for a new map per episode,
+    a :class:`~mlccst_env.scenarios.MapGenerator` (``"random"``, a generator, or a scenario
+    file whose ``[generator]`` table has no ``seed``); ``num_robots`` and ``limit_overrides``
+    apply to both."""
+    if isinstance(spec, MapGenerator):
+        changes: dict[str, Any] = {}
+        if num_robots is not None:
+            changes["num_robots"] = num_robots
+        if limit_overrides:
+            changes["limits"] = _limits(spec.limits.to_dict(), **limit_overrides)
+        return spec.replace(**changes) if changes else spec
+    random, seed = parse_random(spec)
+    if random:
+        gen = MapGenerator(**({} if num_robots is None else {"num_robots": num_robots}),
+                           limits=_limits(None, **limit_overrides))
+        return gen if seed is None else gen.generate(seed)
+    return _load(spec, num_robots, **limit_overrides)
+
+
 def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = None,
                   **limit_overrides) -> Scenario:
-    """A built-in scenario by name or a TOML scenario file.
+    """A built-in scenario by name, a generated map or a TOML scenario file.
 
     :param name_or_path: ``"paper"``, ``"scale"``, a shipped file's name (``"narrow_doors"``,
-        ``"concave"``), a path to a ``.toml`` file, or a :class:`Scenario`.
+        ``"concave"``), ``"random:SEED"`` (:func:`~mlccst_env.scenarios.generate` with the
+        default knobs), a path to a ``.toml`` file (a ``[generator]`` table in it names a
+        generated map by its ``seed``), or a :class:`Scenario`.
     :param num_robots: override the robot count (split evenly over the subgroups); refused for
-        scenarios with explicit positions.
+        scenarios with explicit positions (a generated map is drawn with it instead).
     :param limit_overrides: :class:`~mlccst_env.world.WorldLimits` fields to override
         (``r_comm=0.6``; an unknown name raises :class:`~mlccst_env.errors.ConfigError`).
+
+    ``"random"`` (a new map per episode) is not one scenario: :func:`scenario_source` and
+    ``parallel_env(scenario="random")`` take it.
     """
+    src = scenario_source(name_or_path, num_robots, **limit_overrides)
+    if isinstance(src, MapGenerator):
+        raise ScenarioError(f"scenario {str(name_or_path)!r} {_PER_EPISODE}")
+    return src
+
+
+def _load(name_or_path: str | Path | Scenario, num_robots: int | None = None,
+          **limit_overrides) -> Scenario | MapGenerator:
+    """:func:`load_scenario` of everything but ``"random..."`` (which may be a generator)."""
     if isinstance(name_or_path, Scenario):
         sc = name_or_path
         if limit_overrides:
@@ -170,8 +238,8 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
     path = scenario_file(key) if key in FILE_SCENARIOS else Path(key)
     if path.suffix != ".toml" and not path.exists():
         raise ScenarioError(
-            f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN + FILE_SCENARIOS)}) "
-            f"nor a TOML file"
+            f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN + FILE_SCENARIOS)}), "
+            f"'random' / 'random:SEED' nor a TOML file"
         )
     if not path.is_file():
         raise ScenarioError(f"scenario file {str(path)!r} does not exist")
@@ -187,6 +255,8 @@ def load_scenario(name_or_path: str | Path | Scenario, num_robots: int | None = 
     except OSError as exc:
         raise ScenarioError(f"scenario file {str(path)!r} cannot be read: {exc}") from None
     try:
+        if isinstance(data, Mapping) and "generator" in data:
+            return _generator(data, str(path), num_robots, **limit_overrides)
         sc = scenario_from_dict(data, source=str(path), **limit_overrides)
     except ScenarioError as exc:
         msg = str(exc)

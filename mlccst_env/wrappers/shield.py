@@ -116,6 +116,8 @@ class MLCCSTShield(BaseParallelWrapper):
                                              low=0.0)
         self.filter = MLCCSTFilter.from_scenario(base.scenario, method=method,
                                                  dynamics=base.dynamics_name, **params)
+        self._knobs = dict(params)
+        self._scenario = base.scenario  # the scenario the filter was built for
         self.method = method
         self.stats = ShieldStats()
         self.last_report: ShieldReport | None = None
@@ -135,9 +137,19 @@ class MLCCSTShield(BaseParallelWrapper):
     def reset(self, seed=None, options=None):
         self.reset_filter()
         obs, infos = self.env.reset(seed=seed, options=options)
+        self.sync_scenario()
         for info in infos.values():
             info.update(neutral_info())
         return obs, infos
+
+    def sync_scenario(self) -> None:
+        """Rebuild the filter when the env's scenario changed (``scenario="random"``: a new
+        map at every reset; :meth:`reset` calls it, the centralised Gymnasium view too)."""
+        base = self.unwrapped
+        if base.scenario is not self._scenario:
+            self.filter = MLCCSTFilter.from_scenario(base.scenario, method=self.method,
+                                                     dynamics=base.dynamics_name, **self._knobs)
+            self._scenario = base.scenario
 
     def reset_filter(self) -> None:
         """Forget the episode's filter state (tree, last report) without resetting the env;

@@ -1,0 +1,166 @@
+"""The scripted policy under each shield method on generated maps (docs/results.md).
+
+    python benchmarks/generated_maps.py --seeds 0:100 --sizes 8 40 --methods mlccst \\
+        --steps 1500 --out runs/generated_maps           # appends to generated_maps.csv
+    python benchmarks/generated_maps.py --report --out runs/generated_maps
+
+One rollout per (method, N, dynamics, seed) on ``scenario="random"`` with that seed, i.e. the
+generated map ``random:SEED`` (``mlccst_env.scenarios.generate``) and its start; the rows go
+to ``OUT/generated_maps.csv`` as they finish, and a rerun skips the rows already there, so
+the sweep can be stopped and resumed. ``--report`` (also run at the end of a sweep) writes
+``generated_maps.json`` (per method, N, dynamics: maps, collision steps, LOS-disconnected
+steps, fallbacks, final task distance, team success), ``generated_maps.md`` (the table) and
+``generated_maps.png``. Collisions and disconnections are the rollout metrics: exact
+geometry on the robots' bodies (``World.connectivity``). A team succeeds when its final task
+distance D_ave is below ``SUCCESS_DISTANCE`` with no collision and no disconnected step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+COLUMNS = ("method", "num_robots", "dynamics", "seed", "steps", "collision_steps",
+           "disconnected_steps", "fallbacks", "final_task_distance", "min_robot_distance",
+           "min_obstacle_distance", "mean_filter_ms", "success", "wall_s")
+#: final D_ave (m) below which the team counts as having done its task
+SUCCESS_DISTANCE = 0.05
+DYNAMICS = ("single_integrator", "unicycle")
+
+
+def _seeds(text: str) -> list[int]:
+    lo, _, hi = text.partition(":")
+    return list(range(int(lo), int(hi))) if hi else [int(lo)]
+
+
+def run(args) -> None:
+    from tqdm import tqdm
+
+    from mlccst_env.experiments import RolloutConfig, run_rollout
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    path = out / "generated_maps.csv"
+    done = set()
+    if path.exists():
+        with path.open() as fh:
+            done = {(r["method"], int(r["num_robots"]), r["dynamics"], int(r["seed"]),
+                     int(r["steps"])) for r in csv.DictReader(fh)}
+    jobs = [(m, n, d, s) for m in args.methods for n in args.sizes for d in args.dynamics
+            for s in _seeds(args.seeds) if (m, n, d, s, args.steps) not in done]
+    new = not path.exists()
+    with path.open("a", newline="") as fh:
+        w = csv.DictWriter(fh, COLUMNS)
+        if new:
+            w.writeheader()
+        for m, n, d, s in tqdm(jobs, desc="rollouts", unit="run"):
+            t = time.perf_counter()
+            cfg = RolloutConfig(scenario="random", num_robots=n, method=m, dynamics=d,
+                                steps=args.steps, seed=s, animation=False)
+            a = run_rollout(cfg, progress=False).summary["aggregates"]
+            ok = (a["final_task_distance"] < SUCCESS_DISTANCE and a["collision_steps"] == 0
+                  and a["disconnected_steps"] == 0)
+            w.writerow({"method": m, "num_robots": n, "dynamics": d, "seed": s,
+                        "steps": args.steps, "collision_steps": a["collision_steps"],
+                        "disconnected_steps": a["disconnected_steps"],
+                        "fallbacks": a["fallbacks"],
+                        "final_task_distance": a["final_task_distance"],
+                        "min_robot_distance": a["min_robot_distance"],
+                        "min_obstacle_distance": a["min_obstacle_distance"],
+                        "mean_filter_ms": a["mean_filter_ms"], "success": int(ok),
+                        "wall_s": time.perf_counter() - t})
+            fh.flush()
+
+
+def report(out: Path) -> dict:
+    with (out / "generated_maps.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["method"], int(r["num_robots"]), r["dynamics"], int(r["steps"])),
+                          []).append(r)
+    order = {"mlccst": 0, "fixed": 1, "mccst": 2, "none": 3}
+    table = []
+    for (m, n, d, steps), rs in sorted(groups.items(),
+                                       key=lambda kv: (kv[0][1], kv[0][2], order.get(
+                                           kv[0][0], 9), kv[0][3])):
+        def col(k, rs=rs):
+            return np.array([float(r[k]) for r in rs])
+        table.append({
+            "method": m, "num_robots": n, "dynamics": d, "steps": steps, "maps": len(rs),
+            "collision_steps": int(col("collision_steps").sum()),
+            "maps_with_collision": int((col("collision_steps") > 0).sum()),
+            "disconnected_steps": int(col("disconnected_steps").sum()),
+            "maps_disconnected": int((col("disconnected_steps") > 0).sum()),
+            "fallbacks": int(col("fallbacks").sum()),
+            "final_task_distance_mean": float(col("final_task_distance").mean()),
+            "final_task_distance_median": float(np.median(col("final_task_distance"))),
+            "success_rate": float(col("success").mean()),
+            "min_robot_distance": float(col("min_robot_distance").min()),
+            "min_obstacle_distance": float(col("min_obstacle_distance").min()),
+            "mean_wall_s": float(col("wall_s").mean())})
+    (out / "generated_maps.json").write_text(json.dumps(
+        {"success_distance": SUCCESS_DISTANCE, "groups": table}, indent=2))
+    lines = ["| N | dynamics | method | maps x steps | collision steps (maps) | "
+             "LOS-disconnected steps (maps) | fallbacks | final D_ave mean / median [m] | "
+             "team success |", "|---|---|---|---|---|---|---|---|---|"]
+    for g in table:
+        lines.append(
+            f"| {g['num_robots']} | {g['dynamics'].replace('_', ' ')} | {g['method']} | "
+            f"{g['maps']} x {g['steps']} | {g['collision_steps']} ({g['maps_with_collision']}) "
+            f"| {g['disconnected_steps']} ({g['maps_disconnected']}) | {g['fallbacks']} | "
+            f"{g['final_task_distance_mean']:.3f} / {g['final_task_distance_median']:.3f} | "
+            f"{100 * g['success_rate']:.0f} % |")
+    (out / "generated_maps.md").write_text("\n".join(lines) + "\n")
+    _figure(table, out / "generated_maps.png")
+    print("\n".join(lines))
+    return {"groups": table}
+
+
+def _figure(table: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = [("maps_with_collision", "maps with a collision"),
+            ("maps_disconnected", "maps with a LOS disconnection"),
+            ("final_task_distance_mean", "mean final D_ave [m]"),
+            ("success_rate", "team success")]
+    labels = [f"{g['method']}\nN={g['num_robots']}\n{g['dynamics'][:4]}" for g in table]
+    fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8))
+    colors = {"mlccst": "tab:red", "fixed": "tab:orange", "mccst": "tab:blue",
+              "none": "tab:gray"}
+    for ax, (k, title) in zip(axes, keys, strict=True):
+        ax.bar(range(len(table)), [g[k] for g in table],
+               color=[colors.get(g["method"], "k") for g in table])
+        ax.set_xticks(range(len(table)), labels, fontsize=6)
+        ax.set_title(title, fontsize=9)
+    fig.suptitle("scripted policy on generated maps (random:SEED)", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--seeds", default="0:100", help="map seeds LO:HI (HI excluded) or one")
+    p.add_argument("--sizes", nargs="+", type=int, default=[8, 40])
+    p.add_argument("--methods", nargs="+", default=["mlccst", "fixed", "mccst", "none"])
+    p.add_argument("--dynamics", nargs="+", default=list(DYNAMICS), choices=DYNAMICS)
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--out", default="runs/generated_maps")
+    p.add_argument("--report", action="store_true", help="only (re)write the report")
+    args = p.parse_args(argv)
+    if not args.report:
+        run(args)
+    report(Path(args.out))
+
+
+if __name__ == "__main__":
+    main()
