@@ -1,6 +1,7 @@
 """The ``mlccst`` command line (also ``python -m mlccst_env``; ``train.py`` is ``mlccst train``):
 
-- ``rollout``, ``compare``, ``scale`` - the paper's experiments (:mod:`.experiments`);
+- ``rollout``, ``compare``, ``scale`` - the paper's experiments, ``maps`` - a gallery of
+  generated maps (:mod:`.experiments`);
 - ``train``, ``eval`` - PPO with the shield in the loop, and its evaluation (:mod:`.training`).
 
 A thin layer over :mod:`mlccst_env.experiments` and :mod:`mlccst_env.training`; every option is

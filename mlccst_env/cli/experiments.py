@@ -1,4 +1,5 @@
-"""``mlccst rollout | compare | scale``: the paper's experiments (see ``docs/cli.md``)."""
+"""``mlccst rollout | compare | scale``: the paper's experiments, and ``mlccst maps``: a gallery of
+generated maps (see ``docs/cli.md``)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,9 @@ __all__ = ["add_commands"]
 
 def _common(p: argparse.ArgumentParser, steps: int = 1500) -> None:
     p.add_argument("--scenario", default="paper",
-                   help="built-in scenario name (paper, scale) or a scenario .toml file")
+                   help="built-in scenario name (paper, scale), a scenario .toml file, "
+                        "'random:SEED' (a generated map) or 'random' (the map of --seed; a "
+                        "new map per trial in scale)")
     p.add_argument("--dynamics", default="single_integrator", choices=DYNAMICS)
     p.add_argument("--steps", type=int, default=steps, help="control steps per episode")
     p.add_argument("--solver", default=None,
@@ -88,6 +91,64 @@ def add_commands(sub) -> None:
     p.add_argument("--out", default="runs/scale", help="output directory")
     p.set_defaults(handler=_scale)
 
+    _add_maps(sub)
+
+
+def _add_maps(sub) -> None:
+    p = sub.add_parser("maps", help="a gallery of generated maps (PNG), and their TOML files",
+                       description="Draw the generated maps random:SEED of the given seeds "
+                       "into OUT/maps.png (starts, task sites, task configuration) with "
+                       "OUT/maps.json; --export also writes each as OUT/random_SEED.toml, a "
+                       "scenario file the loader reads back identically.")
+    p.add_argument("--seeds", default="0:12", metavar="LO:HI",
+                   help="map seeds: LO:HI (HI excluded), one seed, or a comma list "
+                        "(default %(default)s)")
+    p.add_argument("--num-robots", type=int, default=40, help="team size N (default 40)")
+    p.add_argument("--num-subgroups", type=int, default=4, help="subgroups M (default 4)")
+    p.add_argument("--obstacles", type=int, nargs="+", default=None, metavar="N",
+                   help="obstacle count, or LO HI (default: about one per 2 m^2 to one per m^2)")
+    p.add_argument("--size", type=float, nargs=2, default=(3.2, 2.0), metavar=("W", "H"),
+                   help="workspace width and height in m (default 3.2 2.0)")
+    p.add_argument("--behaviors", default=None, metavar="B",
+                   help="'random' (drawn per map) or comma-separated names, one per subgroup "
+                        "(default: subgroup 0 rendezvous, the others circle)")
+    p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                   help="world-limit override, repeatable (e.g. --param r_comm=0.6)")
+    p.add_argument("--columns", type=int, default=4, help="maps per row (default 4)")
+    p.add_argument("--export", action="store_true", help="write OUT/random_SEED.toml too")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--out", default="runs/maps", help="output directory")
+    p.set_defaults(handler=_maps)
+
+
+def _maps(args) -> int:
+    from ..errors import ConfigError
+    from ..experiments import parse_param
+    from ..experiments.maps import parse_seeds, run_maps
+    from ..scenarios import MapGenerator
+    from ..world import WorldLimits
+
+    params = dict(parse_param(t) for t in args.param)
+    try:
+        limits = WorldLimits.from_dict(params)
+    except ConfigError as exc:
+        raise ConfigError(f"--param: {exc} (maps take world limits only)") from None
+    if args.obstacles is not None and len(args.obstacles) > 2:
+        raise ConfigError(f"--obstacles takes a count or LO HI, got {args.obstacles}")
+    behaviors = args.behaviors
+    if behaviors is not None and behaviors != "random":
+        behaviors = [b.strip() for b in behaviors.split(",")]
+    gen = MapGenerator(num_robots=args.num_robots, num_subgroups=args.num_subgroups,
+                       behaviors=behaviors, size=tuple(args.size), limits=limits,
+                       obstacles=None if args.obstacles is None else tuple(args.obstacles))
+    res = run_maps(parse_seeds(args.seeds), args.out, gen, export=args.export,
+                   columns=args.columns, progress=not args.quiet)
+    redrawn = sum(m["draws"] - 1 for m in res["maps"])
+    print(f"{len(res['maps'])} maps ({redrawn} obstacle layouts redrawn); wrote "
+          f"{', '.join(sorted(p.name for p in res['paths'].values()))}"
+          f"{' and one random_SEED.toml per map' if args.export else ''} to {args.out}")
+    return 0
+
 
 def _params(args) -> dict:
     from ..experiments import parse_param
@@ -112,10 +173,10 @@ def _config(args, method: str):
 
 def _check_scenario(config) -> None:
     """Load the scenario once so a bad file or N fails before any work starts."""
-    from ..scenarios import load_scenario
+    from ..scenarios import scenario_source
 
     limit_overrides, _ = config.split_params()
-    load_scenario(config.scenario, config.num_robots, **limit_overrides)
+    scenario_source(config.scenario, config.num_robots, **limit_overrides)
 
 
 def _note(args, skipped) -> None:

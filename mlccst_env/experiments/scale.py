@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ConfigError, interrupt_of, require
-from ..scenarios import load_scenario
+from ..scenarios import scenario_source
 from ..shield.params import METHODS, ShieldParams, split_params
 from ..shield.qp import check_solver
 from .compare import DEFAULT_METHODS
@@ -144,7 +144,7 @@ def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenar
     for n in dict.fromkeys(sizes):  # fail fast, before any worker starts
         TrialSpec(n, 0, methods[0], str(scenario), steps, dynamics,
                   dict(params or {})).rollout_config()
-        load_scenario(str(scenario), n, **limit_overrides)
+        scenario_source(str(scenario), n, **limit_overrides)  # 'random' is a generator
     if any(m != "none" for m in methods):
         solver = dict(params or {}).get("solver", ShieldParams().solver)
         if not isinstance(solver, str):
@@ -251,8 +251,8 @@ def run_scale(sizes: Sequence[int] = DEFAULT_SIZES, trials: int = 10,
         if stats and figure:
             from .plots import scale_figure
 
-            r_safe = load_scenario(str(scenario), specs[0].size,
-                                   **split_params(params)[0]).limits.r_safe
+            r_safe = scenario_source(str(scenario), specs[0].size,
+                                     **split_params(params)[0]).limits.r_safe
             fig, skip = optional("scale.png", "viz", scale_figure, stats, out / "scale.png",
                                  r_safe)
             if fig is not None:
