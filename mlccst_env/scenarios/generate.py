@@ -55,14 +55,18 @@ knob                default                 range / meaning
                                             centred on the origin (the paper's)
 ``kinds``           all of :data:`KINDS`    which shapes to draw from (uniformly)
 ``obstacle_size``   (0.2, 0.6)              extent of a free-standing shape (m), 0.05 ...
-                                            half the smaller side
+                                            half the smaller side (the default's top is
+                                            capped there too)
 ``thickness``       (0.06, 0.15)            L / U / door wall thickness (m), 0.02 ... 0.5
 ``door_width``      (0.18, 0.3)             door width (m), 2 clearance + 2 cells ... 1
 ``gap``             0.2                     least obstacle-obstacle and obstacle-border
                                             distance (m), 2 clearance + 2 cells ... 1
 ``radius``          (0.15, 0.3)             circle radius (m), 0.05 ... a quarter of the
-                                            smaller side; raised where the slots of a
-                                            subgroup would be closer than 3 r_safe
+                                            smaller side (the default's top is capped
+                                            there); raised where the even slots of a
+                                            subgroup would be closer than 3 r_safe, and
+                                            lowered where neighbouring ones would be
+                                            farther than 0.9 of a holdable link
 ``clearance``       ``None`` (1.5 r_obs)    free-space clearance (m), r_obs ... 0.5
 ``limits``          ``WorldLimits()``       the maps' world limits
 ``max_draws``       100                     obstacle layouts before giving up, 1 ... 10000
@@ -159,11 +163,11 @@ class MapGenerator:
     obstacles: Any = None
     size: Any = (3.2, 2.0)
     kinds: Any = KINDS
-    obstacle_size: Any = (0.2, 0.6)
+    obstacle_size: Any = None
     thickness: Any = (0.06, 0.15)
     door_width: Any = (0.18, 0.3)
     gap: float = 0.2
-    radius: Any = (0.15, 0.3)
+    radius: Any = None
     clearance: float | None = None
     limits: WorldLimits = field(default_factory=WorldLimits)
     max_draws: int = 100
@@ -201,11 +205,14 @@ class MapGenerator:
             "generate", "clearance", self.clearance, low=lim.r_obs, high=0.5)
         put("clearance", float(c))
         narrow = 2 * c + 2 * GRID_CELL
-        put("obstacle_size", _range("obstacle_size", self.obstacle_size, 0.05, min(w, h) / 2))
+        small = min(w, h)
+        size = (0.2, min(0.6, small / 2)) if self.obstacle_size is None else self.obstacle_size
+        put("obstacle_size", _range("obstacle_size", size, 0.05, small / 2))
         put("thickness", _range("thickness", self.thickness, 0.02, 0.5))
         put("door_width", _range("door_width", self.door_width, narrow, 1.0))
         put("gap", V.number("generate", "gap", self.gap, low=narrow, high=1.0))
-        put("radius", _range("radius", self.radius, 0.05, min(w, h) / 4))
+        radius = (0.15, min(0.3, small / 4)) if self.radius is None else self.radius
+        put("radius", _range("radius", radius, 0.05, small / 4))
         put("max_draws", V.integer("generate", "max_draws", self.max_draws, low=1, high=10000))
         # the start block must fit the workspace (shrunk by r_wall and the obstacle margin)
         cols, rows, s = self._block_shape()
