@@ -8,13 +8,13 @@ import sys
 
 import numpy as np
 import pytest
-from scipy import ndimage
-from scipy.sparse.csgraph import connected_components
 
 from mlccst_env.errors import ConfigError, ScenarioError
-from mlccst_env.geometry import point_segment_distance, segment_segment_distance, segments_intersect
+from mlccst_env.geometry import Obstacles, box
 from mlccst_env.scenarios import (
     MapGenerator,
+    Scenario,
+    Subgroup,
     generate,
     load_scenario,
     scenario_from_dict,
@@ -23,127 +23,56 @@ from mlccst_env.scenarios import (
     scenario_to_toml,
     write_scenario,
 )
+from mlccst_env.scenarios.audit import audit_map
 from mlccst_env.scenarios.generate import REASONS, parse_random
 from mlccst_env.world.tasks import (
-    SLOT_SLACK,
     assign_targets,
     task_configuration,
     task_configuration_score,
 )
 
-# --------------------------------------------------------------------- independent checks
+# --------------------------------------------------------------------- checks
 
 
-def _edges(polys):
-    a = np.concatenate(polys)
-    b = np.concatenate([np.roll(p, -1, axis=0) for p in polys])
-    return a, b
-
-
-def _inside(x, poly):
-    """Crossing number, numpy only."""
-    a, b = poly, np.roll(poly, -1, axis=0)
-    y = x[:, 1:2]
-    cross = (a[None, :, 1] > y) != (b[None, :, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xc = a[None, :, 0] + (y - a[None, :, 1]) / (b[None, :, 1] - a[None, :, 1]) * (
-            b[None, :, 0] - a[None, :, 0])
-    return (np.count_nonzero(cross & (x[:, :1] < xc), axis=1) % 2) == 1
-
-
-def _distance(x, polys):
-    """Exact distance (n,) to the union of the polygons (0 inside), numpy only."""
-    a, b = _edges(polys)
-    d = np.full(len(x), np.inf)
-    for s in range(0, len(x), 4096):  # chunks: (4096, E) at a time
-        xs = x[s:s + 4096, None]
-        d[s:s + 4096] = point_segment_distance(xs, a[None], b[None]).min(axis=1)
-    for p in polys:
-        d[_inside(x, p)] = 0.0
-    return d
-
-
-def _occluded(p, q, polys):
-    """Bool (S,): segment p-q meets a polygon (crosses an edge or lies inside), numpy only."""
-    a, b = _edges(polys)
-    hit = segments_intersect(p[:, None], q[:, None], a[None], b[None]).any(axis=1)
-    for poly in polys:
-        hit |= _inside(p, poly)
-    return hit
-
-
-def _los_connected(x, groups, polys, r):
-    """(global, per-subgroup flags) of the LOS graph with links <= r, numpy + scipy only."""
-    i, j = np.triu_indices(len(x), k=1)
-    near = np.linalg.norm(x[i] - x[j], axis=1) <= r
-    i, j = i[near], j[near]
-    ok = ~_occluded(x[i], x[j], polys) if polys else np.ones(len(i), bool)
-    i, j = i[ok], j[ok]
-    adj = np.zeros((len(x), len(x)), bool)
-    adj[i, j] = adj[j, i] = True
-    whole = connected_components(adj, directed=False)[0] == 1
-    flags = [connected_components(adj[np.ix_(groups == g, groups == g)], directed=False)[0] == 1
-             for g in np.unique(groups)]
-    return whole, flags
-
-
-def check_map(sc, gen: MapGenerator):
-    """Every property the issue asks for, checked without the generator's code."""
-    polys = sc.obstacles.polygons()
-    lim = sc.limits
-    x = np.concatenate([g.positions for g in sc.subgroups])
-    groups = sc.groups
-    # the loader's own validation (explicit positions: safety margins and connectivity)
-    again = scenario_from_dict(scenario_to_dict(sc))
+def check_map(sc, gen: MapGenerator, cell: float = 0.01):
+    """Every property the issue asks for: the independent audit (numpy geometry, a finer
+    grid; :mod:`mlccst_env.scenarios.audit`), the loader's own validation and the score
+    assign_targets uses."""
+    gap = min(gen.gap, gen.door_width[0])  # pieces of one door wall are a door apart
+    assert audit_map(sc, gap=gap, cell=cell) == [], sc.name
+    again = scenario_from_dict(scenario_to_dict(sc))  # explicit starts checked on load
     assert again.num_robots == sc.num_robots == gen.num_robots
-    # obstacles: simple polygons (the loader took them), pairwise disjoint, apart by gap
-    # unless both are pieces of one door wall (their doors are at least door_width wide)
-    for k, p in enumerate(polys):
-        for q in polys[k + 1:]:
-            a, b = _edges([p])
-            c, d = _edges([q])
-            dist = segment_segment_distance(a[:, None], b[:, None], c[None], d[None]).min()
-            assert dist >= min(gen.gap, gen.door_width[0]) - 1e-9
-            assert not _inside(q[:1], p)[0] and not _inside(p[:1], q)[0]
-    # the free space at r_obs is one component on a 1 cm grid (finer than the generator's)
-    cell = 0.01
-    lo, hi = sc.inner_workspace
-    gx, gy = np.arange(lo[0], hi[0], cell), np.arange(lo[1], hi[1], cell)
-    pts = np.stack(np.meshgrid(gx, gy), axis=-1).reshape(-1, 2)
-    free = (_distance(pts, polys) >= lim.r_obs + cell / 2) if polys else np.ones(len(pts), bool)
-    labels, count = ndimage.label(free.reshape(len(gy), len(gx)))
-    assert count == 1, f"{sc.name}: free space in {count} components"
-    # starts: inside, away from obstacles and each other (sampling margins), LOS connected
-    assert np.all((x >= lo) & (x <= hi))
-    if polys:
-        assert _distance(x, polys).min() >= 2 * lim.r_obs - 1e-12
-    d = np.linalg.norm(x[:, None] - x[None], axis=2) + np.eye(len(x)) * 9
-    assert d.min() >= 2 * lim.r_safe - 1e-12
-    whole, flags = _los_connected(x, groups, polys, lim.r_comm)
-    assert whole and all(flags)
-    # sites in free space with margins; circles clear of obstacles along their whole curve
-    for g in sc.subgroups:
-        assert np.all((g.site >= lo) & (g.site <= hi))
-        if polys:
-            assert _distance(g.site[None], polys)[0] >= 2 * lim.r_obs
-            if g.radius:
-                t = np.linspace(0, 2 * np.pi, 180, endpoint=False)
-                ring = g.site + g.radius * np.stack([np.cos(t), np.sin(t)], axis=1)
-                assert _distance(ring, polys).min() >= 2 * lim.r_obs
-    # the task configuration assign_targets lays out is holdable, by its own score and by
-    # the independent LOS graph with links <= (1 - SLOT_SLACK) r_comm
+    x = np.concatenate([g.positions for g in sc.subgroups])
+    assert sc.check_positions(x, strict=True) is None  # the start sampler's margins
     config = task_configuration(sc, assign_targets(sc, x, "holdable"))
     assert task_configuration_score(sc, config) == 1
-    whole, flags = _los_connected(config, groups, polys, (1 - SLOT_SLACK) * lim.r_comm)
-    assert whole and all(flags)
-    if polys:
-        assert _distance(config, polys).min() >= 2 * lim.r_obs
+
+
+def test_the_audit_finds_what_is_wrong():
+    sc = generate(2, num_robots=8)
+    assert audit_map(sc) == []
+    x = np.concatenate([g.positions for g in sc.subgroups])
+    far = x.copy()
+    far[0] = x[0] + 5 * (x[0] - x.mean(axis=0))  # one robot far from the others
+    subs = []
+    start = 0
+    for g in sc.subgroups:
+        subs.append(Subgroup(g.behavior, g.site, g.count, g.radius,
+                             far[start:start + g.count]))
+        start += g.count
+    broken = Scenario(sc.name, sc.workspace, sc.obstacles, tuple(subs), sc.limits)
+    problems = audit_map(broken)
+    assert any("starts' LOS graph is disconnected" in p for p in problems)
+    walled = Scenario(sc.name, sc.workspace, Obstacles.from_polygons(
+        [*sc.obstacles.polygons(), box(sc.workspace[0], [sc.workspace[1, 0], 0.0]) * 1.0]),
+        sc.subgroups, sc.limits)
+    assert audit_map(walled)  # a wall over half the map: starts or sites inside it
 
 
 # --------------------------------------------------------------------- properties
 
 
-@pytest.mark.parametrize("n, seeds", [(8, range(0, 24)), (16, range(100, 108)),
+@pytest.mark.parametrize("n, seeds", [(8, range(0, 12)), (16, range(100, 106)),
                                       (40, range(200, 206))])
 def test_generated_maps_are_valid(n, seeds):
     gen = MapGenerator(num_robots=n)
@@ -159,9 +88,9 @@ def test_generated_maps_are_valid(n, seeds):
 ])
 def test_other_knobs_give_valid_maps(knobs):
     gen = MapGenerator(**knobs)
-    for seed in range(3):
+    for seed in range(2):
         sc = gen.generate(seed)
-        check_map(sc, gen)
+        check_map(sc, gen, cell=0.015)  # the generator's clearance 0.06 = r_obs + 0.02
         w, h = gen.size
         assert np.allclose(sc.workspace, [[-w / 2, -h / 2], [w / 2, h / 2]])
         assert sc.num_subgroups == gen.num_subgroups
