@@ -72,7 +72,8 @@ def draw_map(ax, gen_map: GeneratedMap) -> None:
     for g, sub in enumerate(sc.subgroups):
         c = _color(g)
         if sub.radius:
-            ax.add_patch(Circle(sub.site, sub.radius, fill=False, ls="--", lw=0.8, ec=c,
+            ax.add_patch(Circle((float(sub.site[0]), float(sub.site[1])), sub.radius,
+                                fill=False, ls="--", lw=0.8, ec=c,
                                 zorder=1))
         ax.plot(*sub.site, marker="X", ms=6, color=c, mec="black", mew=0.5, zorder=5)
         mine = sc.groups == g

@@ -101,8 +101,8 @@ def audit_map(sc: Scenario, gap: float = 0.0, clearance: float | None = None,
     for k, p in enumerate(polys):
         for m, q in enumerate(polys[k + 1:], start=k + 1):
             a, b = _edges([p])
-            c, d = _edges([q])
-            dist = segment_segment_distance(a[:, None], b[:, None], c[None], d[None]).min()
+            e, f = _edges([q])
+            dist = segment_segment_distance(a[:, None], b[:, None], e[None], f[None]).min()
             if dist < max(gap, 1e-12) - 1e-9 or _inside(q[:1], p)[0] or _inside(p[:1], q)[0]:
                 problems.append(f"obstacles {k} and {m} are {dist:.4f} m apart (< {gap})")
     lo, hi = sc.inner_workspace

@@ -168,7 +168,7 @@ class MapGenerator:
     door_width: Any = (0.18, 0.3)
     gap: float = 0.2
     radius: Any = None
-    clearance: float | None = None
+    clearance: Any = None
     limits: WorldLimits = field(default_factory=WorldLimits)
     max_draws: int = 100
 
@@ -297,7 +297,7 @@ class MapGenerator:
         if obstacles is None:
             redraws["obstacle_placement"] += 1
             return None
-        fs = free_space(obstacles, self.workspace, self.limits.r_wall, self.clearance,
+        fs = free_space(obstacles, self.workspace, self.limits.r_wall, float(self.clearance),
                         GRID_CELL)
         if fs.components != 1:
             redraws["free_space"] += 1
