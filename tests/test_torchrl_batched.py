@@ -83,6 +83,43 @@ def test_bad_arguments_are_refused():
         LOSCoordinationEnv(num_envs=1, shield="cbf")
 
 
+@pytest.mark.parametrize("scenario", ["random", "random:3"])
+def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario):
+    """A map per episode: the copies' maps differ (``random``), so the batch step must give
+    way to each copy's own wrapper; one fixed generated map (``random:3``) takes the compiled
+    batch step. Either way every copy is its PettingZoo env with its seed."""
+    from mlccst_env.shield.report import INFO_KEYS
+
+    b, n = 2, 8
+    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=12, scenario=scenario)
+    env.set_seed(11)
+    td = env.reset()
+    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=12,
+                                                 scenario=scenario)) for _ in range(b)]
+    ref_obs = [r.reset(seed=11 + k)[0] for k, r in enumerate(refs)]
+    assert env.batch_shield.applies() == (scenario != "random")
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
+        for k in range(b):
+            np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
+                                          np.stack([ref_obs[k][x] for x in
+                                                    refs[k].possible_agents]))
+        td["robot", "action"] = torch.from_numpy(a)
+        out, td = env.step_and_maybe_reset(td)
+        for k, ref in enumerate(refs):
+            agents = ref.possible_agents
+            ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
+            np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
+                                       [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
+            for key in (*INFO_KEYS, "cost", "task_distance"):
+                np.testing.assert_allclose(
+                    out["next", "robot", "info", key][k].numpy(),
+                    np.array([infos[x][key] for x in agents], dtype=np.float32))
+            if trunc[agents[0]]:
+                ref_obs[k] = ref.reset()[0]
+
+
 def test_a_non_finite_action_names_its_copy_and_robot():
     from mlccst_env.errors import InputError
 
