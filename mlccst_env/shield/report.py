@@ -108,7 +108,9 @@ def neutral_info(team: bool = False) -> dict:
 
 @dataclass
 class ShieldReport:
-    """What one filter call did. Arrays are fresh copies; times are in seconds.
+    """What one filter call did. Arrays are fresh copies; times are in seconds (a call on
+    the compiled fast path, ``shield/fast.py``, runs every stage in one kernel: its time is
+    ``time_qp``, and ``time_graph`` / ``time_tree`` are 0).
 
     :ivar edges: enforced tree edges (T, 2), T <= N - 1 (T = N - 1 when the tree spans).
     :ivar broken_edges: enforced edges (B, 2) already out of range / occluded at the call's
