@@ -15,6 +15,7 @@ from ..errors import ConfigError, interrupt_of
 from ..shield.params import METHODS
 from ..training.config import (
     BACKENDS,
+    CRITICS,
     ENV_VERSIONS,
     LEARN_FROM,
     RLLIB_POLICIES,
@@ -34,7 +35,7 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "other_neighbours", "team_reward", "team_reward_scope", "cost_limit", "timesteps",
            "seed", "n_envs", "num_cpus", "torch_threads", "checkpoint_freq", "n_steps",
            "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init",
-           "backend")
+           "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm")
 
 
 def add_commands(sub) -> None:
@@ -117,13 +118,27 @@ def add_commands(sub) -> None:
     run.add_argument("--ent-coef", type=float, default=_DEFAULT.ent_coef)
     run.add_argument("--gamma", type=float, default=_DEFAULT.gamma,
                      help="discount factor (default %(default)s)")
+    run.add_argument("--gae-lambda", type=float, default=_DEFAULT.gae_lambda,
+                     help="GAE lambda (default %(default)s)")
+    run.add_argument("--clip-range", type=float, default=_DEFAULT.clip_range,
+                     help="PPO ratio clip (default %(default)s)")
+    run.add_argument("--vf-coef", type=float, default=_DEFAULT.vf_coef,
+                     help="value loss coefficient (default %(default)s)")
+    run.add_argument("--max-grad-norm", type=float, default=_DEFAULT.max_grad_norm,
+                     help="gradient clipping norm (default %(default)s)")
     run.add_argument("--log-std-init", type=float, default=_DEFAULT.log_std_init,
                      help="initial log std of the Gaussian policy (default %(default)s)")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
     rl = p.add_argument_group("backend")
     rl.add_argument("--backend", default=_DEFAULT.backend, choices=BACKENDS,
-                    help="PPO implementation: Stable-Baselines3 (default) or RLlib on Ray "
-                         "(the rllib extra; docs/cluster.md)")
+                    help="PPO implementation: Stable-Baselines3 (default), RLlib on Ray "
+                         "(the rllib extra; docs/cluster.md) or MAPPO / IPPO from TorchRL on "
+                         "the batched env (the torchrl extra; docs/training.md)")
+    rl.add_argument("--critic", default=_DEFAULT.critic, choices=CRITICS,
+                    help="torchrl: a critic centralised on the env's state (mappo, default) "
+                         "or on the robot's own observation (ippo)")
+    rl.add_argument("--no-value-norm", action="store_true",
+                    help="torchrl: no PopArt normalisation of the critic's targets")
     rl.add_argument("--address", default=None, metavar="HEAD:6379",
                     help="rllib: join this Ray cluster (default: a private local runtime)")
     rl.add_argument("--num-env-runners", type=int, default=0, metavar="K",
@@ -180,6 +195,7 @@ def _config(args) -> TrainConfig:
     fields = {name: getattr(args, name) for name in _FIELDS}
     fields["max_cycles"] = _DEFAULT.max_cycles if max_cycles is None else max_cycles
     fields["progress"] = not args.no_progress
+    fields["value_norm"] = not args.no_value_norm
     if args.episode_lengths is not None:
         fields["episode_lengths"] = tuple(args.episode_lengths)
     if args.lagrangian_gains is not None:

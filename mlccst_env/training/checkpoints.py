@@ -1,9 +1,14 @@
 """Checkpoints a training run can resume from: :class:`Checkpointer`, :func:`latest_checkpoint`.
 
 Every ``freq`` timesteps, ``checkpoints/ppo_<t>_steps.zip`` (the SB3 model, as SB3's own
-``CheckpointCallback`` names it) and ``checkpoints/state_<t>.json`` (what the run's callbacks
-know: shield statistics, episode curve, PPO losses, the Lagrange multiplier) are written, the
-model first and each atomically, so the newest pair with both files is always complete.
+``CheckpointCallback`` names it; RLlib: the folder ``rllib_<t>_steps/``; TorchRL:
+``torchrl_<t>_steps.pt``, networks, optimiser and value normaliser in one ``torch.save``) and
+``checkpoints/state_<t>.json`` (what the run's callbacks know: shield statistics, episode
+curve, PPO losses, the Lagrange multiplier) are written, the model first and each
+atomically, so the newest pair with both files is always complete.
+
+:func:`latest_checkpoint` needs no backend's packages; :class:`Checkpointer` is an SB3
+callback (the ``train`` extra).
 """
 
 from __future__ import annotations
@@ -12,18 +17,24 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import require
+from ..errors import MissingDependencyError, require
 from ..experiments.records import atomic_path, read_json, write_json
 
 if TYPE_CHECKING:  # pragma: no cover
     from stable_baselines3.common.callbacks import BaseCallback as _BaseCallback
 else:
-    _BaseCallback = require("stable_baselines3.common.callbacks", "train").BaseCallback
+    try:
+        _BaseCallback = require("stable_baselines3.common.callbacks", "train").BaseCallback
+    except MissingDependencyError:  # the torchrl backend needs only latest_checkpoint
+        class _BaseCallback:
+            def __init__(self, *args, **kwargs):
+                require("stable_baselines3.common.callbacks", "train")
 
 __all__ = ["Checkpointer", "latest_checkpoint", "read_state"]
 
-#: a checkpoint's model: SB3's ``ppo_<t>_steps.zip``, or RLlib's ``rllib_<t>_steps/`` folder
-_MODEL = re.compile(r"(?:ppo_(\d+)_steps\.zip|rllib_(\d+)_steps)$")
+#: a checkpoint's model: SB3's ``ppo_<t>_steps.zip``, RLlib's ``rllib_<t>_steps/`` folder or
+#: TorchRL's ``torchrl_<t>_steps.pt``
+_MODEL = re.compile(r"(?:ppo_(\d+)_steps\.zip|rllib_(\d+)_steps|torchrl_(\d+)_steps\.pt)$")
 
 
 def latest_checkpoint(folder: str | Path) -> tuple[int, Path, Path] | None:
@@ -37,7 +48,7 @@ def latest_checkpoint(folder: str | Path) -> tuple[int, Path, Path] | None:
         m = _MODEL.match(p.name)
         if not m or (p.is_dir() != (m.group(2) is not None)):
             continue
-        t = m.group(1) or m.group(2)
+        t = m.group(1) or m.group(2) or m.group(3)
         state = folder / f"state_{t}.json"
         if state.is_file():
             found.append((int(t), p, state))

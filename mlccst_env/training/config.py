@@ -16,12 +16,15 @@ from ..errors import ConfigError
 from ..shield.params import METHODS, split_params
 from ..world.dynamics import DYNAMICS
 
-__all__ = ["BACKENDS", "ENV_VERSIONS", "LEARN_FROM", "RLLIB_POLICIES", "TEAM_SCOPES",
-           "TrainConfig"]
+__all__ = ["BACKENDS", "CRITICS", "ENV_VERSIONS", "LEARN_FROM", "RLLIB_POLICIES",
+           "TEAM_SCOPES", "TrainConfig"]
 
 LEARN_FROM = ("nominal", "applied")
 #: PPO implementations a run can train with (:func:`mlccst_env.training.train`)
-BACKENDS = ("sb3", "rllib")
+BACKENDS = ("sb3", "rllib", "torchrl")
+#: the torchrl backend's critics: centralised on the env's state (MAPPO) or on the robot's
+#: own observation (IPPO)
+CRITICS = ("mappo", "ippo")
 #: how the RLlib backend maps robots to policies (its run option, not a TrainConfig field)
 RLLIB_POLICIES = ("shared", "subgroup")
 #: ``los_coordination`` versions a run can train on (1: v1's even slots and slot reward)
@@ -110,7 +113,18 @@ class TrainConfig(V.ConfigMixin):
         run directory; ``n_envs`` copies per env runner). The ``rllib`` backend has no SB3
         callbacks, so ``learn_from="applied"``, ``penalty_ramp``, ``cost_limit`` and
         ``mixed_sizes`` are ``sb3`` only, and its env copies run in Ray env runners instead
-        of ``num_cpus`` worker processes.
+        of ``num_cpus`` worker processes. ``"torchrl"``: MAPPO / IPPO from TorchRL's pieces
+        on the batched :class:`mlccst_env.torchrl.LOSCoordinationEnv`
+        (:mod:`~mlccst_env.training.torchrl_backend`; ``n_envs`` is the env's batch size B;
+        ``cost_limit`` is supported, ``learn_from="applied"``, ``penalty_ramp``,
+        ``mixed_sizes`` and ``num_cpus`` are not).
+    :param critic: the torchrl backend's value function: ``"mappo"`` (the default: each
+        robot's value is a shared MLP of its own observation and the env's global
+        ``state()``, Yu et al.'s agent-specific global state) or ``"ippo"`` (of its own
+        observation only). Other backends: ``"mappo"`` (unused).
+    :param value_norm: the torchrl backend normalises the critic's target and prediction by
+        a running PopArt estimate of the return's mean and scale (MAPPO's value
+        normalisation). Other backends: ``True`` (unused).
 
     PPO (SB3 names; per-slot ``n_steps``, so one rollout is ``n_steps * N * n_envs``):
 
@@ -160,6 +174,8 @@ class TrainConfig(V.ConfigMixin):
     checkpoint_freq: int = 50_000
     progress: bool = True
     backend: str = "sb3"
+    critic: str = "mappo"
+    value_norm: bool = True
     n_steps: int = 256
     batch_size: int = 512
     n_epochs: int = 10
@@ -231,6 +247,22 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "shield", self.shield, METHODS)
         V.choice("", "learn_from", self.learn_from, LEARN_FROM)
         V.choice("", "backend", self.backend, BACKENDS)
+        V.choice("", "critic", self.critic, CRITICS)
+        V.boolean("", "value_norm", self.value_norm)
+        if self.backend != "torchrl" and (self.critic != "mappo" or not self.value_norm):
+            raise ConfigError("critic and value_norm are options of backend 'torchrl' (SB3 "
+                              "and RLlib train a per-robot critic without value "
+                              "normalisation)")
+        if self.backend == "torchrl":
+            unsupported = [name for name, on in (
+                ("learn_from='applied'", self.learn_from == "applied"),
+                ("penalty_ramp", bool(self.penalty_ramp)),
+                ("mixed_sizes", bool(self.mixed_sizes)),
+                ("num_cpus", self.num_cpus > 1)) if on]
+            if unsupported:
+                raise ConfigError(f"{', '.join(unsupported)}: not available with backend "
+                                  f"'torchrl' (one batched env of n_envs copies in this "
+                                  f"process, PPO on the sampled action); leave them unset")
         if self.backend == "rllib":
             sb3_only = [name for name, on in (
                 ("learn_from='applied'", self.learn_from == "applied"),

@@ -14,6 +14,15 @@ the mean of the paired difference learned - scripted with its bootstrap confiden
 on how many seeds the learned policy was better. Default seeds are
 :data:`~mlccst_env.training.seeds.TEST_SEEDS`, default horizons the training ``max_cycles``
 and the paper's 1,500 steps.
+
+**Team success** (:data:`SUCCESS_TOL`): a team has succeeded at step t when every robot is
+within 1 cm of its task region (``mlccst_env.metrics.task_distances`` of the positions after
+step t). At each horizon h, ``team_success`` is 1 when that holds at step h (the end of the
+h-step episode) and ``first_success_step`` is the first step t <= h at which it holds, or
+h + 1 when it never does (so lower is better and a team that never gets there ranks last).
+Both are paired by seed like every other metric; for ``team_success`` the result also has
+McNemar's exact test (``p_value``: a two-sided binomial test of the seeds where only one of
+the two policies succeeded) and the counts of succeeded teams.
 """
 
 from __future__ import annotations
@@ -27,14 +36,17 @@ from .config import TrainConfig
 from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
-__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "evaluate", "format_table", "paired_ci",
-           "scripted_return"]
+__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "evaluate", "format_table",
+           "mcnemar_p", "paired_ci", "scripted_return", "success_steps"]
 
-#: aggregates of ``run_rollout`` compared (lower is better except the lambda_2 ones)
-COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "intervened_fraction",
-                "disconnected_steps", "collision_steps", "fallbacks", "mean_perturbation",
-                "min_lambda2")
-_HIGHER_IS_BETTER = ("min_lambda2",)
+#: aggregates of ``run_rollout`` compared, and team success (lower is better except the
+#: lambda_2 ones and ``team_success``)
+COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "team_success",
+                "first_success_step", "intervened_fraction", "disconnected_steps",
+                "collision_steps", "fallbacks", "mean_perturbation", "min_lambda2")
+_HIGHER_IS_BETTER = ("min_lambda2", "team_success")
+#: a robot is on its task region within this distance (m): team success (module docstring)
+SUCCESS_TOL = 0.01
 #: the paper's episode length, evaluated beside the training horizon
 LONG_HORIZON = 1500
 #: the scripted policy's records by rollout (evaluations that write nothing reuse them: the
@@ -56,11 +68,37 @@ def paired_ci(diff, confidence: float = 0.95, resamples: int = 10_000,
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
-def _figures(records: list[dict]) -> dict:
+def mcnemar_p(trained, scripted) -> float:
+    """McNemar's exact test of paired successes (0/1 per seed): the two-sided binomial test
+    of the seeds where exactly one policy succeeded (1.0 when there are none)."""
+    from scipy.stats import binomtest
+
+    a, b = np.asarray(trained, dtype=bool), np.asarray(scripted, dtype=bool)
+    only_a, only_b = int(np.sum(a & ~b)), int(np.sum(b & ~a))
+    if only_a + only_b == 0:
+        return 1.0
+    return float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
+
+
+def success_steps(positions: np.ndarray, scenario, tol: float = SUCCESS_TOL) -> np.ndarray:
+    """Per step t = 1..T (the positions (T+1, N, 2) after each step): whether every robot
+    is within ``tol`` of its task region (bool (T,))."""
+    x = np.asarray(positions, dtype=float)[1:]
+    g = np.asarray(scenario.groups)
+    r = np.linalg.norm(x - np.asarray(scenario.sites)[g], axis=-1)
+    d = np.abs(r - np.asarray(scenario.radii)[g])
+    return np.all(d <= tol, axis=-1)
+
+
+def _figures(records: list[dict], success: np.ndarray) -> dict:
     from ..experiments.rollout import summarize
 
     agg = summarize(records)
     agg["intervened_fraction"] = agg["intervened_steps"] / max(agg["steps"], 1)
+    h = len(records)
+    hit = np.flatnonzero(success[:h])
+    agg["team_success"] = float(bool(h and success[h - 1]))
+    agg["first_success_step"] = float(hit[0] + 1 if len(hit) else h + 1)
     return {k: float(agg[k]) for k in COMPARE_KEYS}
 
 
@@ -92,6 +130,8 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
         policy was better) and ``n``.
     """
     from ..experiments import RolloutConfig, run_rollout
+    from ..scenarios import load_scenario
+    from ..shield.params import split_params
 
     path = Path(model)
     model_path = model_file(path)
@@ -106,6 +146,7 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                                          residual=config.residual),
                 "scripted": None}
     seeds = [int(s) for s in seeds]
+    scenario = load_scenario(base.scenario, base.num_robots, **split_params(base.params)[0])
 
     def run(out: Path | None) -> list[dict]:
         rows = []
@@ -115,15 +156,18 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                 sub = out / f"{name}_seed{seed}" if out is not None else None
                 key = (name == "scripted" and out is None
                        and json.dumps([cfg.to_dict(), options], sort_keys=True))
-                records = _SCRIPTED.get(key) if key else None
-                if records is None:
-                    records = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
-                                          env_options=options).records
+                cached = _SCRIPTED.get(key) if key else None
+                if cached is None:
+                    res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
+                                      env_options=options)
+                    cached = (res.records, success_steps(res.trajectory["positions"],
+                                                         scenario))
                     if key:
-                        _SCRIPTED[key] = records
+                        _SCRIPTED[key] = cached
+                records, success = cached
                 for h in hs:
                     rows.append({"policy": name, "seed": seed, "horizon": h,
-                                 **_figures(records[:h])})
+                                 **_figures(records[:h], success)})
         return rows
 
     result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
@@ -158,6 +202,9 @@ def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
             out[h][key] = {"trained": float(a.mean()), "scripted": float(b.mean()),
                            "diff": float(d.mean()), "ci": [lo, hi],
                            "better": int(better.sum()), "n": len(d)}
+            if key == "team_success":
+                out[h][key].update(p_value=mcnemar_p(a, b), trained_count=int(a.sum()),
+                                   scripted_count=int(b.sum()))
     return out
 
 
@@ -166,11 +213,12 @@ def _write(result: dict, out: Path) -> None:
 
     write_json(out / "eval_summary.json", result)
     write_text(out / "comparison.md", format_table(result) + "\n")
-    rows = [{"horizon": h, "metric": k, **{f: v for f, v in s.items() if f != "ci"},
-             "ci_low": s["ci"][0], "ci_high": s["ci"][1]}
+    rows = [{"horizon": h, "metric": k, **{f: s[f] for f in ("trained", "scripted", "diff",
+                                                              "better", "n")},
+             "ci_low": s["ci"][0], "ci_high": s["ci"][1], "p_value": s.get("p_value", "")}
             for h, per in result["stats"].items() for k, s in per.items()]
     write_csv(out / "comparison.csv", rows, ("horizon", "metric", "trained", "scripted", "diff",
-                                             "ci_low", "ci_high", "better", "n"))
+                                             "ci_low", "ci_high", "better", "n", "p_value"))
     try:
         _plot(result, out / "comparison.png")
     except ImportError:  # the viz extra; the numbers are written
@@ -239,7 +287,11 @@ def format_table(result: dict) -> str:
             f"learned better |", "|---:|---|---:|---:|---|---:|"]
     for h, per in result["stats"].items():
         for key, s in per.items():
+            note = ""
+            if "p_value" in s:  # team success: the counts and McNemar's exact test
+                note = (f" ({s['trained_count']} vs {s['scripted_count']} teams, McNemar p = "
+                        f"{s['p_value']:.3g})")
             rows.append(f"| {h} | {key} | {s['trained']:.4g} | {s['scripted']:.4g} | "
-                        f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}] | "
+                        f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}]{note} | "
                         f"{s['better']} / {s['n']} |")
     return "\n".join(rows)

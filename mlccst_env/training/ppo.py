@@ -18,7 +18,8 @@ unless ``overwrite``, built beside it and swapped in complete, resumable with ``
 
 With ``config.backend="rllib"`` the same run directory is written by RLlib's PPO
 (:mod:`.rllib_backend`), with the exported network ``policy.json`` + ``policy.pt`` in place of
-``final_model.zip``.
+``final_model.zip``; with ``config.backend="torchrl"`` by MAPPO / IPPO on the batched TorchRL
+env (:mod:`.torchrl_backend`), with the same exported network.
 
 Load a trained policy with :func:`~mlccst_env.training.load_trained` (policy and the shielded
 env it was trained in) or :class:`~mlccst_env.training.TrainedPolicy`.
@@ -30,7 +31,6 @@ import time
 from pathlib import Path
 
 from ..errors import ConfigError, require
-from .adapter import make_vec_env
 from .config import TrainConfig
 from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
 from .results import TrainResult, versions, wrapper_stats, write_run_files
@@ -79,8 +79,9 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     if rllib is not None and config.backend != "rllib":
         raise ConfigError("RLlib options (policies, env runners, address) need backend "
                           "'rllib'")
-    if callbacks and config.backend == "rllib":
-        raise ConfigError("callbacks are SB3 callbacks; backend 'rllib' takes none")
+    if callbacks and config.backend != "sb3":
+        raise ConfigError(f"callbacks are SB3 callbacks; backend {config.backend!r} takes "
+                          f"none")
     from .rundir import TrainRunDir
 
     rundir = None
@@ -96,6 +97,10 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
         from .rllib_backend import learn
 
         result = learn(config, rundir, rllib)
+    elif config.backend == "torchrl":
+        from .torchrl_backend import learn as learn_torchrl
+
+        result = learn_torchrl(config, rundir)
     else:
         result = _learn(config, rundir, callbacks)
     if rundir is not None:
@@ -108,6 +113,8 @@ def _require_backend(config: TrainConfig) -> None:
     """The backend's packages, or one line naming its extra."""
     if config.backend == "rllib":
         require("ray.rllib", "rllib")
+    elif config.backend == "torchrl":
+        require("torchrl", "torchrl")
     else:
         require("stable_baselines3", "train")
 
@@ -118,6 +125,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     from stable_baselines3.common.callbacks import CallbackList
     from stable_baselines3.common.vec_env import VecMonitor
 
+    from .adapter import make_vec_env
     from .callbacks import (
         LearnFromApplied,
         PenaltyRamp,
