@@ -113,7 +113,7 @@ def test_an_interrupted_run_resumes_from_its_last_checkpoint(tmp_path, monkeypat
     calls = []
 
     def stop_after_first_checkpoint(path, data):
-        res = real(path, data)
+        real(path, data)
         calls.append(path)
         raise KeyboardInterrupt
 
@@ -219,3 +219,17 @@ def test_critic_options_belong_to_the_torchrl_backend():
     old = TrainConfig().to_dict()
     del old["critic"], old["value_norm"]  # a summary from before the fields
     assert TrainConfig.from_dict(old).critic == "mappo"
+
+
+def test_a_checkpoint_exports_as_an_evaluable_run(run, tmp_path):
+    x = np.random.default_rng(0).normal(size=(6, TrainedPolicy(run).model.obs_dim))
+    x = x.astype(np.float32)
+    final = TrainedPolicy(run).predict(x)[0]
+    last = tb.export_checkpoint(run / "checkpoints" / "torchrl_512_steps.pt", tmp_path / "c512")
+    np.testing.assert_allclose(TrainedPolicy(last).predict(x)[0], final, atol=1e-6)
+    first = tb.export_checkpoint(run / "checkpoints" / "torchrl_256_steps.pt", tmp_path / "c256")
+    summary = json.loads((first / "train_summary.json").read_text())
+    assert summary["timesteps"] == 256 and TrainConfig.from_dict(summary["config"]) == TINY
+    assert np.abs(TrainedPolicy(first).predict(x)[0] - final).max() > 1e-6  # an earlier policy
+    pol, env = load_trained(first)
+    assert pol.residual and env.unwrapped.obs_layout.dim == x.shape[1]

@@ -70,7 +70,7 @@ from .checkpoints import latest_checkpoint
 from .config import TrainConfig
 
 __all__ = ["FINAL_CHECKPOINT", "DrawnEpisodeLengths", "build_loss", "build_modules",
-           "export_weights", "learn", "load_networks", "make_env"]
+           "export_checkpoint", "export_weights", "learn", "load_networks", "make_env"]
 
 #: the finished run's networks (state dicts), beside the exported policy
 FINAL_CHECKPOINT = "torchrl_model.pt"
@@ -261,21 +261,80 @@ def build_loss(config: TrainConfig, actor, critic):
     return loss
 
 
-def load_networks(run: str | Path):
-    """``(actor, critic, loss)`` of a finished torchrl run directory (its
-    ``torchrl_model.pt``), e.g. to continue in TorchRL or to check the export."""
+def _dims(config: TrainConfig) -> dict:
+    """Observation and state sizes and team size of ``config``'s env (from a one-copy probe)."""
+    env = make_env(config.replace(n_envs=1, episode_lengths=()), seed=0)
+    spec = env.observation_spec
+    dims = {"obs": int(spec[GROUP, "observation"].shape[-1]),
+            "state": int(spec["state"].shape[-1]),
+            "robots": int(spec[GROUP, "observation"].shape[-2])}
+    env.close()
+    return dims
+
+
+def _checkpoint_config(path: Path) -> TrainConfig:
+    """The configuration of the run a checkpoint or final model belongs to (the finished
+    run's summary, or an unfinished run's ``train_state.json``)."""
+    from .policy import SUMMARY
+    from .rundir import STATE_FILE
+
+    for d in (path.parent, path.parent.parent):
+        if (d / SUMMARY).is_file():
+            return TrainConfig.from_dict(read_json(d / SUMMARY, "training summary")["config"])
+        if (d / STATE_FILE).is_file():
+            return TrainConfig.from_dict(read_json(d / STATE_FILE, "training state")["config"])
+    from ..errors import InputError
+
+    raise InputError(f"no train_summary.json or train_state.json next to {path} or one "
+                     f"directory up: not a file of a torchrl training run")
+
+
+def load_networks(path: str | Path):
+    """``(actor, critic, loss)`` of a torchrl run: its directory (``torchrl_model.pt``) or a
+    checkpoint ``checkpoints/torchrl_<t>_steps.pt`` (of a finished or an unfinished run),
+    e.g. to continue in TorchRL, to check the export or to export a checkpoint."""
     import torch
 
-    from .policy import load_summary
-
-    run = Path(run)
-    config = TrainConfig.from_dict(load_summary(run)["config"])
-    saved = torch.load(run / FINAL_CHECKPOINT, map_location="cpu", weights_only=False)
-    dims = saved["dims"]
+    path = Path(path)
+    if path.is_dir():
+        path = path / FINAL_CHECKPOINT
+    config = _checkpoint_config(path)
+    saved = torch.load(path, map_location="cpu", weights_only=False)
+    dims = saved.get("dims") or _dims(config)
     actor, critic, _, _ = build_modules(config, dims["obs"], dims["state"], dims["robots"])
     loss = build_loss(config, actor, critic)
-    loss.load_state_dict(saved["loss"])
+    loss.load_state_dict(_params_only(saved["loss"]))
     return actor, critic, loss
+
+
+def _params_only(state: dict) -> dict:
+    """A loss state dict without a MultiAgentMLP's ``_empty_net`` entries (a stale view of
+    its parameters that a stateful init can leave behind; the parameters are ``params``)."""
+    return {k: v for k, v in state.items() if "._empty_net." not in k}
+
+
+def export_checkpoint(checkpoint: str | Path, out: str | Path) -> Path:
+    """Export the actor of a torchrl checkpoint as a small run directory ``out`` that
+    ``mlccst eval`` and :func:`~.policy.load_trained` read (``policy.json``, ``policy.pt``
+    and a ``train_summary.json`` with the run's config and the checkpoint's timesteps):
+    how to evaluate a checkpoint while the run goes on. Returns ``out``."""
+    from .policy import SUMMARY
+    from .rllib_modules import export_policy
+
+    checkpoint, out = Path(checkpoint), Path(out)
+    config = _checkpoint_config(checkpoint)
+    actor, _, _ = load_networks(checkpoint)
+    mean = actor.module[0].module[0]  # TensorDictModule(Sequential(ResidualMean, scale))
+    mlp, scale = mean.mlp, actor.module[0].module[1]
+    out.mkdir(parents=True, exist_ok=True)
+    obs_dim = int(mlp.n_agent_inputs)
+    export_policy(export_weights(mlp, scale), out, config, obs_dim, 2, None,
+                  {"backend": "torchrl", "critic": config.critic,
+                   "checkpoint": str(checkpoint)})
+    digits = "".join(ch for ch in checkpoint.stem if ch.isdigit())
+    write_json(out / SUMMARY, {"config": config.to_dict(), "exported_from": str(checkpoint),
+                               "timesteps": int(digits) if digits else None})
+    return out
 
 
 def export_weights(actor_mlp, scale) -> dict:
@@ -456,7 +515,7 @@ def learn(config: TrainConfig, rundir) -> object:
     optim = th.optim.Adam(loss.parameters(), lr=config.learning_rate, eps=1e-5)
     if last is not None:
         saved = th.load(last[1], map_location="cpu", weights_only=False)
-        loss.load_state_dict(saved["loss"])
+        loss.load_state_dict(_params_only(saved["loss"]))
         optim.load_state_dict(saved["optim"])
     frames = config.n_steps * config.n_envs  # team steps of the B copies per rollout
     per_frame = num_robots
