@@ -37,7 +37,7 @@ from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
 __all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "evaluate", "format_table",
-           "mcnemar_p", "paired_ci", "scripted_return", "success_steps"]
+           "mcnemar_p", "paired_ci", "scripted_return", "success_figures", "success_steps"]
 
 #: aggregates of ``run_rollout`` compared, and team success (lower is better except the
 #: lambda_2 ones and ``team_success``)
@@ -90,15 +90,21 @@ def success_steps(positions: np.ndarray, scenario, tol: float = SUCCESS_TOL) -> 
     return np.all(d <= tol, axis=-1)
 
 
+def success_figures(success: np.ndarray, horizon: int) -> tuple[float, float]:
+    """``(team_success, first_success_step)`` of an h-step episode from
+    :func:`success_steps` (module docstring): 1.0 when the team holds at step h, else 0.0;
+    the first step t <= h at which it holds, else h + 1."""
+    h = int(horizon)
+    hit = np.flatnonzero(np.asarray(success[:h], dtype=bool))
+    return float(bool(h and success[h - 1])), float(hit[0] + 1 if len(hit) else h + 1)
+
+
 def _figures(records: list[dict], success: np.ndarray) -> dict:
     from ..experiments.rollout import summarize
 
     agg = summarize(records)
     agg["intervened_fraction"] = agg["intervened_steps"] / max(agg["steps"], 1)
-    h = len(records)
-    hit = np.flatnonzero(success[:h])
-    agg["team_success"] = float(bool(h and success[h - 1]))
-    agg["first_success_step"] = float(hit[0] + 1 if len(hit) else h + 1)
+    agg["team_success"], agg["first_success_step"] = success_figures(success, len(records))
     return {k: float(agg[k]) for k in COMPARE_KEYS}
 
 

@@ -1,0 +1,77 @@
+"""``mlccst eval``'s team success: every robot within 1 cm of its task region, at the horizon
+and the first step it holds, paired across seeds (bootstrap CI and McNemar's exact test)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from mlccst_env import metrics
+from mlccst_env.scenarios import load_scenario
+from mlccst_env.training.evaluate import (
+    SUCCESS_TOL,
+    _stats,
+    mcnemar_p,
+    success_figures,
+    success_steps,
+)
+
+
+def _on_region(scenario, rng) -> np.ndarray:
+    """Positions (N, 2) exactly on each robot's task region (the circle, or the site)."""
+    g = scenario.groups
+    angle = rng.uniform(0, 2 * np.pi, len(g))
+    r = scenario.radii[g]
+    return scenario.sites[g] + r[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)
+
+
+def test_success_is_every_robot_within_a_centimetre_of_its_region():
+    sc = load_scenario("paper", 8)
+    rng = np.random.default_rng(0)
+    on = _on_region(sc, rng)
+    far = on.copy()
+    far[3, 0] += 0.02  # one robot 2 cm off its region
+    near = on.copy()
+    g3 = sc.groups[3]
+    d = near[3] - sc.sites[g3]
+    unit = d / np.linalg.norm(d) if np.linalg.norm(d) > 0 else np.array([1.0, 0.0])
+    near[3] = near[3] + 0.9 * SUCCESS_TOL * unit  # 9 mm off: still on
+    start = on + 1.0  # the step-0 state is not a step
+    got = success_steps(np.stack([start, on, far, near]), sc)
+    assert got.tolist() == [True, False, True]
+    for x, ok in zip((on, far, near), got, strict=True):  # the package's own distance
+        assert (metrics.task_distances(x, sc).max() <= SUCCESS_TOL) == ok
+
+
+def test_success_figures_at_each_horizon():
+    s = np.array([False, False, True, True, False])
+    assert success_figures(s, 5) == (0.0, 3.0)  # there at step 3, lost it by the end
+    assert success_figures(s, 4) == (1.0, 3.0)
+    assert success_figures(s, 2) == (0.0, 3.0)  # never within 2 steps: h + 1
+    assert success_figures(np.ones(3, dtype=bool), 3) == (1.0, 1.0)
+
+
+def test_mcnemar_counts_only_the_discordant_seeds():
+    assert mcnemar_p([1, 0, 1], [1, 0, 1]) == 1.0
+    # 6 seeds where only the learned policy succeeded, none the other way: 2 / 2^6
+    assert mcnemar_p([1] * 6 + [1, 0], [0] * 6 + [1, 0]) == pytest.approx(2 / 64)
+    assert mcnemar_p([0, 0, 1], [1, 1, 0]) == pytest.approx(1.0)
+
+
+def test_paired_stats_report_success_counts_and_the_test():
+    rows = []
+    for seed in range(10):
+        for policy, ok in (("trained", seed < 8), ("scripted", seed < 2)):
+            rows.append({"policy": policy, "seed": seed, "horizon": 50,
+                         **{k: 0.0 for k in ("final_task_distance", "mean_task_distance",
+                                              "intervened_fraction", "disconnected_steps",
+                                              "collision_steps", "fallbacks",
+                                              "mean_perturbation", "min_lambda2")},
+                         "team_success": float(ok), "first_success_step": 10.0 if ok else 51.0})
+    st = _stats(rows, [50], 0.95)[50]
+    s = st["team_success"]
+    assert (s["trained_count"], s["scripted_count"], s["better"]) == (8, 2, 6)
+    assert s["diff"] == pytest.approx(0.6) and s["ci"][0] > 0
+    assert s["p_value"] == pytest.approx(2 / 64)
+    f = st["first_success_step"]
+    assert f["better"] == 6 and f["diff"] == pytest.approx(-41 * 0.6)
