@@ -75,3 +75,21 @@ def test_paired_stats_report_success_counts_and_the_test():
     assert s["p_value"] == pytest.approx(2 / 64)
     f = st["first_success_step"]
     assert f["better"] == 6 and f["diff"] == pytest.approx(-41 * 0.6)
+
+
+def test_compare_runs_pairs_two_learned_policies_by_seed():
+    from mlccst_env.errors import InputError
+    from mlccst_env.training.evaluate import compare_runs
+
+    def result(values, seeds=(1, 2, 3)):
+        rows = [{"policy": "trained", "seed": s, "horizon": 10, "final_task_distance": v}
+                for s, v in zip(seeds, values, strict=True)]
+        rows += [{"policy": "scripted", "seed": s, "horizon": 10, "final_task_distance": 9.0}
+                 for s in seeds]
+        return {"seeds": list(seeds), "horizons": [10], "per_seed": rows[::-1]}
+
+    c = compare_runs(result([0.1, 0.5, 0.2]), result([0.3, 0.4, 0.6]))[10]
+    assert c["diff"] == pytest.approx((-0.2 + 0.1 - 0.4) / 3) and c["better"] == 2
+    assert c["n"] == 3 and c["ci"][0] <= c["diff"] <= c["ci"][1]
+    with pytest.raises(InputError, match="same seeds"):
+        compare_runs(result([0.1] * 3), result([0.1] * 3, seeds=(4, 5, 6)))

@@ -36,8 +36,9 @@ from .config import TrainConfig
 from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
-__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "evaluate", "format_table",
-           "mcnemar_p", "paired_ci", "scripted_return", "success_figures", "success_steps"]
+__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "compare_runs", "evaluate",
+           "format_table", "mcnemar_p", "paired_ci", "scripted_return", "success_figures",
+           "success_steps"]
 
 #: aggregates of ``run_rollout`` compared, and team success (lower is better except the
 #: lambda_2 ones and ``team_success``)
@@ -211,6 +212,33 @@ def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
             if key == "team_success":
                 out[h][key].update(p_value=mcnemar_p(a, b), trained_count=int(a.sum()),
                                    scripted_count=int(b.sum()))
+    return out
+
+
+def compare_runs(a: dict | str | Path, b: dict | str | Path, metric: str = "final_task_distance",
+                 confidence: float = 0.95) -> dict:
+    """Two learned policies paired by seed: ``a`` - ``b`` of ``metric`` at every horizon both
+    evaluations have, from their ``eval_summary.json`` (or :func:`evaluate`'s result); the
+    seeds must be the same (the scripted policy is then the same too). Returns ``{h: {"a",
+    "b", "diff", "ci", "better", "n"}}`` (``better``: seeds where ``a`` was better)."""
+    from ..errors import InputError
+    from ..experiments.records import read_json
+
+    res = [read_json(Path(x) / "eval_summary.json" if Path(x).is_dir() else Path(x),
+                     "evaluation summary") if not isinstance(x, dict) else x for x in (a, b)]
+    if sorted(res[0]["seeds"]) != sorted(res[1]["seeds"]):
+        raise InputError("compare_runs needs two evaluations on the same seeds")
+    out: dict = {}
+    for h in sorted(set(res[0]["horizons"]) & set(res[1]["horizons"])):
+        vals = [np.array([r[metric] for r in sorted(
+            (r for r in x["per_seed"] if r["policy"] == "trained" and r["horizon"] == h),
+            key=lambda r: r["seed"])]) for x in res]
+        d = vals[0] - vals[1]
+        lo, hi = paired_ci(d, confidence)
+        better = d > 0 if metric in _HIGHER_IS_BETTER else d < 0
+        out[h] = {"a": float(vals[0].mean()), "b": float(vals[1].mean()),
+                  "diff": float(d.mean()), "ci": [lo, hi], "better": int(better.sum()),
+                  "n": len(d)}
     return out
 
 
