@@ -13,34 +13,61 @@ from mlccst_env.training.evaluate import (
     _stats,
     mcnemar_p,
     success_figures,
+    success_regions,
     success_steps,
 )
+from mlccst_env.world.tasks import CLUSTER_SPACING
 
 
 def _on_region(scenario, rng) -> np.ndarray:
-    """Positions (N, 2) exactly on each robot's task region (the circle, or the site)."""
+    """Positions (N, 2) on each robot's task region: on its circle, or a rendezvous pair
+    r_safe apart astride its site (the closest the shield lets them get)."""
     g = scenario.groups
     angle = rng.uniform(0, 2 * np.pi, len(g))
     r = scenario.radii[g]
-    return scenario.sites[g] + r[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)
+    x = scenario.sites[g] + r[:, None] * np.stack([np.cos(angle), np.sin(angle)], 1)
+    for k in np.flatnonzero(scenario.radii == 0).tolist():
+        idx = np.flatnonzero(g == k)
+        half = 0.5 * scenario.limits.r_safe * np.array([1.0, 0.0])
+        x[idx] = scenario.sites[k] + np.array([half, -half])[: len(idx)]
+    return x
 
 
 def test_success_is_every_robot_within_a_centimetre_of_its_region():
     sc = load_scenario("paper", 8)
+    assert (sc.radii == 0).sum() == 1  # one rendezvous subgroup (of two robots)
     rng = np.random.default_rng(0)
     on = _on_region(sc, rng)
+    circle = int(np.flatnonzero(sc.radii[sc.groups] > 0)[0])
     far = on.copy()
-    far[3, 0] += 0.02  # one robot 2 cm off its region
+    far[circle] += 0.02 * (on[circle] - sc.sites[sc.groups[circle]]) / sc.radii[sc.groups[circle]]
     near = on.copy()
-    g3 = sc.groups[3]
-    d = near[3] - sc.sites[g3]
-    unit = d / np.linalg.norm(d) if np.linalg.norm(d) > 0 else np.array([1.0, 0.0])
-    near[3] = near[3] + 0.9 * SUCCESS_TOL * unit  # 9 mm off: still on
+    near[circle] += 0.009 * (on[circle] - sc.sites[sc.groups[circle]]) / sc.radii[
+        sc.groups[circle]]
     start = on + 1.0  # the step-0 state is not a step
     got = success_steps(np.stack([start, on, far, near]), sc)
     assert got.tolist() == [True, False, True]
-    for x, ok in zip((on, far, near), got, strict=True):  # the package's own distance
-        assert (metrics.task_distances(x, sc).max() <= SUCCESS_TOL) == ok
+    # the circle robots: the package's own task distance
+    for x, ok in zip((on, far, near), got, strict=True):
+        circ = sc.radii[sc.groups] > 0
+        assert (metrics.task_distances(x, sc)[circ].max() <= SUCCESS_TOL) == ok
+
+
+def test_a_rendezvous_region_is_the_disc_its_robots_pack_into():
+    sc = load_scenario("paper", 8)
+    sites, radii, discs = success_regions(sc)
+    k = int(np.flatnonzero(sc.radii == 0)[0])
+    assert discs.tolist() == (sc.radii == 0).tolist()
+    # two robots: the site and one lattice neighbour 1.25 r_safe away
+    assert radii[k] == pytest.approx(CLUSTER_SPACING * sc.limits.r_safe)
+    assert radii[~discs] == pytest.approx(sc.radii[~discs])
+    on = _on_region(sc, np.random.default_rng(1))
+    idx = np.flatnonzero(sc.groups == k)
+    out = on.copy()
+    out[idx[0]] = sites[k] + np.array([radii[k] + 0.015, 0.0])  # 1.5 cm outside the disc
+    inside = on.copy()
+    inside[idx[0]] = sites[k] + np.array([radii[k] + 0.005, 0.0])
+    assert success_steps(np.stack([on, on, out, inside]), sc).tolist() == [True, False, True]
 
 
 def test_success_figures_at_each_horizon():

@@ -16,10 +16,11 @@ on how many seeds the learned policy was better. Default seeds are
 and the paper's 1,500 steps.
 
 **Team success** (:data:`SUCCESS_TOL`): a team has succeeded at step t when every robot is
-within 1 cm of its task region (``mlccst_env.metrics.task_distances`` of the positions after
-step t). At each horizon h, ``team_success`` is 1 when that holds at step h (the end of the
-h-step episode) and ``first_success_step`` is the first step t <= h at which it holds, or
-h + 1 when it never does (so lower is better and a team that never gets there ranks last).
+within 1 cm of its task region after step t (:func:`success_regions`: a circle subgroup's
+circle, a rendezvous subgroup's packed disc around its site). At each horizon h,
+``team_success`` is 1 when that holds at step h (the end of the h-step episode) and
+``first_success_step`` is the first step t <= h at which it holds, or h + 1 when it never
+does (so lower is better and a team that never gets there ranks last).
 Both are paired by seed like every other metric; for ``team_success`` the result also has
 McNemar's exact test (``p_value``: a two-sided binomial test of the seeds where only one of
 the two policies succeeded) and the counts of succeeded teams.
@@ -38,7 +39,7 @@ from .seeds import TEST_SEEDS
 
 __all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "compare_runs", "evaluate",
            "format_table", "mcnemar_p", "paired_ci", "scripted_return", "success_figures",
-           "success_steps"]
+           "success_regions", "success_steps"]
 
 #: aggregates of ``run_rollout`` compared, and team success (lower is better except the
 #: lambda_2 ones and ``team_success``)
@@ -81,13 +82,36 @@ def mcnemar_p(trained, scripted) -> float:
     return float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
 
 
+def success_regions(scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per subgroup the task region team success asks for: ``(sites (M, 2), radii (M,),
+    discs (M,) bool)``. A circle subgroup's region is its circle (the distance is
+    ``| |x - site| - r |``, as :func:`mlccst_env.metrics.task_distances`); a rendezvous
+    subgroup's is the disc its robots pack into around the site under the shield
+    (:func:`mlccst_env.world.tasks.task_configuration`: a triangular lattice of spacing
+    ``CLUSTER_SPACING r_safe``), radius its farthest lattice point (the distance is
+    ``max(0, |x - site| - radius)``): two robots ``r_safe`` apart can never both be within
+    1 cm of a point."""
+    from ..world.tasks import Behavior, task_configuration
+
+    groups = np.asarray(scenario.groups)
+    sites = np.asarray(scenario.sites, dtype=float)
+    radii = np.asarray(scenario.radii, dtype=float).copy()
+    discs = np.array([sub.behavior is Behavior.RENDEZVOUS for sub in scenario.subgroups])
+    if discs.any():
+        packed = task_configuration(scenario, np.zeros((len(groups), 2)))
+        for g in np.flatnonzero(discs).tolist():
+            radii[g] = float(np.linalg.norm(packed[groups == g] - sites[g], axis=1).max())
+    return sites, radii, discs
+
+
 def success_steps(positions: np.ndarray, scenario, tol: float = SUCCESS_TOL) -> np.ndarray:
     """Per step t = 1..T (the positions (T+1, N, 2) after each step): whether every robot
-    is within ``tol`` of its task region (bool (T,))."""
+    is within ``tol`` of its task region (:func:`success_regions`), bool (T,)."""
     x = np.asarray(positions, dtype=float)[1:]
     g = np.asarray(scenario.groups)
-    r = np.linalg.norm(x - np.asarray(scenario.sites)[g], axis=-1)
-    d = np.abs(r - np.asarray(scenario.radii)[g])
+    sites, radii, discs = success_regions(scenario)
+    r = np.linalg.norm(x - sites[g], axis=-1)
+    d = np.where(discs[g], np.maximum(r - radii[g], 0.0), np.abs(r - radii[g]))
     return np.all(d <= tol, axis=-1)
 
 
