@@ -15,7 +15,10 @@ timed calls cycling through the states in order (the filter's warm start sees a 
 split over ``--rounds`` interleaved rounds and capped at ``--budget`` seconds per N and tree.
 "call" is the wall time of ``filt(x, u_hat)``; graph / tree / QP / total are the report's
 ``time_graph``, ``time_tree``, ``time_qp`` (everything after the tree: rows, QP, exact check),
-``time_total``. The growth exponent is log(t_1024 / t_256) / log 4 of the median call.
+``time_total`` (on the compiled fast path of trees that have one, ``MLCCSTFilter.fast_path``,
+graph and tree are 0 and QP is the whole kernel call; "fast path" is the share of timed calls
+it answered, "-" for a tree without one). The growth exponent is log(t_1024 / t_256) / log 4
+of the median call.
 
 ``--baseline REF`` measures a git ref in a worker process on the *same* states (saved by this
 process, loaded there) and prints both columns and the speed-up (see ``_timing.py``).
@@ -39,7 +42,7 @@ from pathlib import Path
 import _timing as T
 import numpy as np
 
-TARGETS_MS = {8: 0.15, 64: 0.5, 1024: 25.0}
+TARGETS_MS = {8: 0.03, 64: 0.5, 1024: 25.0}  # N = 8: issue 26 (0.15 before it)
 TARGET_EXPONENT = 1.1
 _STATE: dict[int, dict] = {}  # per process: N -> filter, states, cursor
 
@@ -149,6 +152,8 @@ def run(n: int, calls: int) -> dict:
     filt, states = st["filt"], st["states"]
     rec: dict[str, list] = {k: [] for k in ("call", "graph", "tree", "qp", "total", "kept")}
     statuses: dict[str, int] = {}
+    fp = getattr(filt, "fast_path", None)
+    slow0 = sum(fp.slow_calls.values()) if fp is not None else 0
     for _ in range(calls):
         x, u_hat = states[st["pos"] % len(states)]
         st["pos"] += 1
@@ -163,6 +168,7 @@ def run(n: int, calls: int) -> dict:
         s = str(getattr(rep, "status", "?"))
         statuses[s] = statuses.get(s, 0) + 1
     rec["statuses"] = statuses
+    rec["slow"] = None if fp is None else sum(fp.slow_calls.values()) - slow0
     return rec
 
 
@@ -174,16 +180,19 @@ def _stage_table(label: str, sizes, prep, rec, sources):
     rows = []
     for n in sizes:
         r, p = rec[n], prep[n]
-        ms = {k: (1e3 * T.median(v), 1e3 * T.p95(v)) for k, v in r.items()
-              if k not in ("statuses", "kept")}
+        ms = {k: (T.fmt(1e3 * T.median(v), 3), T.fmt(1e3 * T.p95(v), 3)) for k, v in r.items()
+              if k not in ("statuses", "kept", "slow")}
         bad = sum(c for s, c in r["statuses"].items() if s != "optimal")
         rows.append([f"{n}" + ("" if sources[n] == n else f" (of {sources[n]})"),
                      len(r["call"]), p["warmup"], 1e3 * p["setup_s"], 1e3 * p["first_s"],
                      *ms["call"], *ms["total"], *ms["graph"], *ms["tree"], *ms["qp"],
-                     int(np.median(r["kept"])), bad])
+                     int(np.median(r["kept"])), bad,
+                     "-" if r["slow"] is None
+                     else f"{100 * (1 - r['slow'] / len(r['call'])):.0f} %"])
     T.print_table(["N", "calls", "warm-up", "setup ms", "first call ms", "call median ms",
                    "call p95 ms", "total median", "total p95", "graph median", "graph p95",
-                   "tree median", "tree p95", "QP median", "QP p95", "rows kept", "non-optimal"],
+                   "tree median", "tree p95", "QP median", "QP p95", "rows kept", "non-optimal",
+                   "fast path"],
                   rows, title=f"### {label}: filter call, ms")
 
 
@@ -247,7 +256,9 @@ def main(argv=None):
                     out = t.call("run", n=n, calls=per_round[t.label, n])
                     dst = rec[t.label][n]
                     for key, v in out.items():
-                        if key == "statuses":
+                        if key == "slow":
+                            dst[key] = None if v is None else dst.get(key, 0) + v
+                        elif key == "statuses":
                             st = dst.setdefault(key, {})
                             for s, c in v.items():
                                 st[s] = st.get(s, 0) + c
@@ -268,10 +279,11 @@ def main(argv=None):
         row = [str(n)]
         if len(targets) > 1:
             b, c = med["baseline"][n], med["current"][n]
-            row += [b, c, T.fmt(T.ratio(b, c), 2, "x"), p95["baseline"][n], p95["current"][n],
+            row += [T.fmt(b, 3), T.fmt(c, 3), T.fmt(T.ratio(b, c), 2, "x"),
+                    T.fmt(p95["baseline"][n], 3), T.fmt(p95["current"][n], 3),
                     T.fmt(T.ratio(p95["baseline"][n], p95["current"][n]), 2, "x")]
         else:
-            row += [med["current"][n], p95["current"][n]]
+            row += [T.fmt(med["current"][n], 3), T.fmt(p95["current"][n], 3)]
         row += [_fmt_target(n), T.met(med["current"][n], TARGETS_MS[n])
                 if n in TARGETS_MS else "-"]
         rows.append(row)
@@ -289,7 +301,7 @@ def main(argv=None):
         rows = []
         for t in targets:
             e = T.growth_exponent(lo, med[t.label][lo], hi, med[t.label][hi])
-            rows.append([t.label, med[t.label][lo], med[t.label][hi], e,
+            rows.append([t.label, T.fmt(med[t.label][lo], 3), T.fmt(med[t.label][hi], 3), e,
                          f"<= {TARGET_EXPONENT}" if (lo, hi) == (256, 1024) else "-",
                          T.met(e, TARGET_EXPONENT) if (lo, hi) == (256, 1024) else "-"])
         T.print_table(["tree", f"N = {lo} median ms", f"N = {hi} median ms",
