@@ -1,8 +1,8 @@
 """Shared helpers of the benchmark scripts: statistics, Markdown tables, and the baseline.
 
-Not a benchmark itself. ``bench_filter.py``, ``bench_env.py`` and ``bench_ppo.py`` describe their
-measurement as *tasks* (plain functions with JSON-serialisable arguments and results) and run
-them on one or two *targets*:
+Not a benchmark itself. ``bench_filter.py``, ``bench_env.py``, ``bench_ppo.py``,
+``bench_torchrl.py`` and ``bench_qp.py`` describe their measurement as *tasks* (plain
+functions with JSON-serialisable arguments and results) and run them on one or two *targets*:
 
 - :class:`LocalTarget` - the tree this process imports (``mlccst_env.__file__`` is printed);
 - :class:`ChildTarget` - ``--baseline REF``: ``git worktree add --detach <tmp> REF`` of the
