@@ -27,7 +27,8 @@ from numba import njit
 # array they take from a tuple is incref'd / decref'd per call (atomic calls that numba's
 # refcount pruning often fails to remove after inlining; measured 2.5x on point_distance).
 # Helpers that allocate (HELPER) keep it.
-JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy"}
+JIT: dict[str, Any] = {"cache": True, "nogil": True, "error_model": "numpy",
+                       "no_cfunc_wrapper": True}
 HELPER: dict[str, Any] = {"cache": False, "nogil": True, "error_model": "numpy",
                           "no_cpython_wrapper": True, "no_cfunc_wrapper": True}
 READ: dict[str, Any] = {**HELPER, "_nrt": False}

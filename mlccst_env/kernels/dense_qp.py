@@ -113,7 +113,7 @@ def projection_qp(q: np.ndarray, A: np.ndarray, bupper: np.ndarray, blower: np.n
     stale = False
     it = 0
     while it < max_iter:
-        p, worst = -1, tol  # the most violated constraint
+        p, worst = np.int64(-1), tol  # the most violated constraint (typed: see _grid.JIT)
         for c in range(nc):
             s = _dot(cols, vals, ptr[c], ptr[c + 1], x) - d[c]
             if s > worst:

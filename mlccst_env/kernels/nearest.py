@@ -56,7 +56,7 @@ def _nearest(px: float, py: float, k: int, skip: int, pts: np.ndarray, ids: np.n
     Writes squared distances / rows to ``best_d`` / ``best_t``; returns how many were found."""
     cx, cy = cell_of(px, ox, cell, nx), cell_of(py, oy, cell, ny)
     gx1, gy1 = ox + nx * cell, oy + ny * cell
-    count = 0
+    count = np.int64(0)  # typed, not Literal[int](0): one _offer compile
     ring = 0
     while True:
         for gy in range(max(cy - ring, 0), min(cy + ring, ny - 1) + 1):
@@ -90,7 +90,7 @@ def _nearest(px: float, py: float, k: int, skip: int, pts: np.ndarray, ids: np.n
 
 @njit(**READ)
 def _brute_nearest(px, py, k, skip, pts, ids, best_d, best_t) -> int:
-    count = 0
+    count = np.int64(0)  # typed, not Literal[int](0): one _offer compile
     for t in range(pts.shape[0]):
         if t == skip:
             continue
@@ -146,11 +146,17 @@ def observations(x: np.ndarray, groups: np.ndarray, m: int, targets: np.ndarray,
                 row[c + 2] = 1.0
                 row[c + 3] = 1.0 if groups[j] == groups[i] else 0.0
                 pair = min(i, j) * n + max(i, j)
-                q = np.searchsorted(key, pair)
+                q, hi = 0, key.shape[0]  # np.searchsorted(key, pair): numba's own loop
+                while q < hi:
+                    mid = q + ((hi - q) >> 1)
+                    if key[mid] < pair:
+                        q = mid + 1
+                    else:
+                        hi = mid
                 row[c + 4] = 1.0 if q < key.shape[0] and key[q] == pair else 0.0
         if kp > 0:
-            got = _nearest(x[i, 0], x[i, 1], kp, -1, spts, sids, sstart, smeta[0], smeta[1],
-                           smeta[2], sdims[0], sdims[1], best_d, best_t)
+            got = _nearest(x[i, 0], x[i, 1], kp, np.int64(-1), spts, sids, sstart, smeta[0],
+                           smeta[1], smeta[2], sdims[0], sdims[1], best_d, best_t)
             for t in range(got):
                 c = op0 + 3 * t
                 row[c] = spts[best_t[t], 0] - x[i, 0]

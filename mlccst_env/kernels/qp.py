@@ -314,8 +314,13 @@ def facet_update(u: np.ndarray, fr: np.ndarray, ff: np.ndarray, normals: np.ndar
     have = np.zeros((n, sides), dtype=np.bool_)
     for q in range(fr.shape[0]):
         have[fr[q], ff[q]] = True
-    out_r = list(fr)
-    out_f = list(ff)
+    # at most one pair per (robot, facet) beyond the given ones (``have``): preallocated, a
+    # typed list costs more compile time than it saves
+    out_r = np.empty(fr.shape[0] + n * sides, dtype=np.int64)
+    out_f = np.empty(out_r.shape[0], dtype=np.int64)
+    count = fr.shape[0]
+    for q in range(count):
+        out_r[q], out_f[q] = fr[q], ff[q]
     added = False
     width = 2.0 * np.pi / sides
     for r in range(n):
@@ -332,15 +337,15 @@ def facet_update(u: np.ndarray, fr: np.ndarray, ff: np.ndarray, normals: np.ndar
                 continue
             if not have[r, wf]:
                 have[r, wf] = True
-                out_r.append(r)
-                out_f.append(wf)
+                out_r[count], out_f[count] = r, wf
+                count += 1
                 added = True
         centre = int(math.floor(math.atan2(u[r, 1], u[r, 0]) / width))
         for o in range(-spread, spread + 1):
             f = (centre + o) % sides
             if not have[r, f]:
                 have[r, f] = True
-                out_r.append(r)
-                out_f.append(f)
+                out_r[count], out_f[count] = r, f
+                count += 1
                 added = True
-    return np.array(out_r, dtype=np.int64), np.array(out_f, dtype=np.int64), added
+    return out_r[:count].copy(), out_f[:count].copy(), added

@@ -130,7 +130,7 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
     lam = 0.0
     everyone = np.arange(n)
     if with_lambda2 and connected and n > 1:
-        lam = _lambda2(everyone, everyone, edges, groups, -1)
+        lam = _lambda2(everyone, everyone, edges, groups, np.int64(-1))
     parent = np.arange(n)
     for e in range(count):
         i, j = edges[e, 0], edges[e, 1]
@@ -157,7 +157,12 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
         for g in range(m):
             if not flags[g] or size[g] <= 1:
                 continue
-            members = np.flatnonzero(groups == g)
+            members = np.empty(size[g], dtype=np.int64)  # = np.flatnonzero(groups == g)
+            t = 0
+            for i in range(n):
+                if groups[i] == g:
+                    members[t] = i
+                    t += 1
             for t in range(members.shape[0]):
                 local[members[t]] = t
             sub_lam[g] = _lambda2(members, local, edges, groups, g)
@@ -176,7 +181,7 @@ def team_step(bodies: np.ndarray, x: np.ndarray, targets: np.ndarray, groups: np
     controlled points ``x`` and their targets (see :func:`team_figures`, :func:`waypoints`,
     :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``)."""
     edges, connected, lam, flags, sub_lam, min_robot, min_obs = team_figures(
-        bodies, groups, m, obs, r_comm, True)
+        bodies, groups, m, obs, r_comm, np.bool_(True))
     wp = waypoints(x, targets, tidx, nodes, ctg, obs, clear)
     out = observations(x, groups, m, targets, wp, edges, sgrid, k, ko)
     dist = np.empty(x.shape[0])

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._grid import JIT
+from ._grid import HELPER, JIT
 
 __all__ = ["spanning_tree", "tree_weights"]
 
@@ -68,14 +68,27 @@ def spanning_tree(n: int, edges: np.ndarray, groups: np.ndarray, w: np.ndarray,
     idx = np.empty(max(n - 1, 0), dtype=np.int64)
     if e_count == 0 or n < 2:
         return out[:0].copy(), idx[:0].copy()
-    by_w = np.argsort(-w, kind="mergesort")
+    neg = np.empty(e_count)
+    for k in range(e_count):
+        neg[k] = -w[k]
+    by_w = _stable_argsort(neg)
+    # stable sort by block (4 values): a counting sort, = by_w[argsort(block, "mergesort")]
     block = np.empty(e_count, dtype=np.int64)
+    fill = np.zeros(5, dtype=np.int64)
     for k in range(e_count):
         e = by_w[k]
         cross = groups[edges[e, 0]] != groups[edges[e, 1]]
         block[k] = 2 * np.int64(cross) + np.int64(penalised[e])
-    order = by_w[np.argsort(block, kind="mergesort")]
-    parent = np.arange(n)
+        fill[block[k] + 1] += 1
+    for b in range(4):
+        fill[b + 1] += fill[b]
+    order = np.empty(e_count, dtype=np.int64)
+    for k in range(e_count):
+        order[fill[block[k]]] = by_w[k]
+        fill[block[k]] += 1
+    parent = np.empty(n, dtype=np.int64)
+    for v in range(n):
+        parent[v] = v
     count = 0
     for k in range(e_count):
         e = order[k]
@@ -95,6 +108,52 @@ def spanning_tree(n: int, edges: np.ndarray, groups: np.ndarray, w: np.ndarray,
         count += 1
         if count == n - 1:
             break
-    tree = out[:count]
-    order = np.argsort(tree[:, 0] * n + tree[:, 1])
-    return tree[order].copy(), idx[:count][order].copy()
+    keys = np.empty(count)  # i n + j < 2^53: exact, and distinct (any sort gives one order)
+    for t in range(count):
+        keys[t] = out[t, 0] * n + out[t, 1]
+    order = _stable_argsort(keys)
+    tree = np.empty((count, 2), dtype=np.int64)
+    index = np.empty(count, dtype=np.int64)
+    for t in range(count):
+        tree[t, 0], tree[t, 1] = out[order[t], 0], out[order[t], 1]
+        index[t] = idx[order[t]]
+    return tree, index
+
+
+@njit(**HELPER)
+def _stable_argsort(keys: np.ndarray) -> np.ndarray:
+    """``np.argsort(keys, kind="mergesort")`` for float64 keys (NaNs last, numpy's order): a
+    bottom-up merge sort. A stable sort's result is unique, so this is the same permutation;
+    numba's own argsort compiles a generic sort per dtype (seconds of cold compile)."""
+    n = keys.shape[0]
+    idx = np.empty(n, dtype=np.int64)
+    tmp = np.empty(n, dtype=np.int64)
+    for t in range(n):
+        idx[t] = t
+    width = 1
+    while width < n:
+        lo = 0
+        while lo < n:
+            mid, hi = min(lo + width, n), min(lo + 2 * width, n)
+            i, j, k = lo, mid, lo
+            while i < mid and j < hi:
+                a, b = keys[idx[j]], keys[idx[i]]
+                if a < b or (b != b and a == a):  # right strictly first (lt_floats)
+                    tmp[k] = idx[j]
+                    j += 1
+                else:
+                    tmp[k] = idx[i]
+                    i += 1
+                k += 1
+            while i < mid:
+                tmp[k] = idx[i]
+                i += 1
+                k += 1
+            while j < hi:
+                tmp[k] = idx[j]
+                j += 1
+                k += 1
+            lo = hi
+        idx, tmp = tmp, idx
+        width *= 2
+    return idx

@@ -21,7 +21,7 @@ __all__ = ["waypoints"]
 def _sees(px, py, qx, qy, c, obs, buf) -> bool:
     """``Roadmap._clear``: the segment keeps distance >= c (c > 0) / is unoccluded (c = 0)."""
     if c > 0.0:
-        return clearance(px, py, qx, qy, c, False, obs, buf) >= c
+        return clearance(px, py, qx, qy, c, np.bool_(False), obs, buf) >= c
     return not occluded(px, py, qx, qy, obs, buf)
 
 
