@@ -63,6 +63,7 @@ with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc
 they differ (``_cache``).
 """
 
+from . import _notice
 from ._cache import invalidate_stale
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
@@ -100,6 +101,7 @@ from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
 from .waypoints import waypoints
 
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
+_notice.install()  # one line before the first cold compile of a process
 
 __all__ = [
     "OBSTACLE_FIELDS",

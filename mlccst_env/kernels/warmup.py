@@ -1,18 +1,40 @@
 """Compile (or load from the on-disk cache) every kernel once, with the argument types the
 filter uses: float64 C-contiguous points, int64 edges, Python / numpy scalars.
 
-``python -m mlccst_env.kernels`` runs it and prints the seconds per kernel; run it once after
-installing (e.g. in the Makefile's install step) so the first filter call of ``make demo``
-loads cached machine code instead of compiling (see the package README).
+``python -m mlccst_env.kernels`` runs it (in parallel processes when the cache is cold) and
+prints the seconds per kernel; run it once after installing (e.g. in the Makefile's install
+step) so the first filter call of ``make demo`` loads cached machine code instead of
+compiling (see the package README).
+
+The kernels are the list :data:`ENTRIES`. To add a kernel, append an :class:`Entry`: its
+name, the dispatcher, one call with the package's argument types (a function of the shared
+:class:`Fixture`) and its cold compile seconds measured by ``benchmarks/bench_kernels.py``
+(they schedule the processes and give the first-use line its estimate, :mod:`._notice`)::
+
+    Entry("my_kernel", my_kernel, lambda f: my_kernel(f.x, f.obs, 0.5), 1.0)
+
+A kernel whose arguments come from package objects can call the package instead (see
+``rollout``). Every dispatcher exported by the package must have an entry
+(``tests/test_kernels.py``).
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import importlib
+import os
+import pkgutil
+import sys
 import time
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from ..geometry import Obstacles, box
+from . import _notice
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .dense_qp import projection_qp
@@ -46,92 +68,356 @@ from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 from .waypoints import waypoints
 
+__all__ = ["ENTRIES", "FILTER_KERNELS", "Entry", "Fixture", "warmup"]
+
 FILTER_KERNELS = ("candidate_graph", "barrier_rows", "verify_step")
 
 
-def warmup(which: str = "all") -> dict[str, float]:
-    """Seconds (wall) of the first call of each kernel in this process: ``"filter"`` the
-    three kernels of one filter call (:data:`FILTER_KERNELS`), ``"all"`` every kernel, then
-    (``"rollout"``) a few filtered env steps of every method, both dynamics and both speed
-    sets, so every argument type the package passes is compiled too."""
+@dataclass(frozen=True)
+class Fixture:
+    """Small inputs of every kernel (one obstacle, four robots), built once per process."""
+
+    obstacles: Obstacles
+    obs: tuple
+    sgrid: tuple
+    x: np.ndarray
+    edges: np.ndarray
+    d: np.ndarray
+    rp: np.ndarray
+    vp: np.ndarray
+    verts: np.ndarray
+
+
+@functools.lru_cache(maxsize=1)
+def fixture() -> Fixture:
     obstacles = Obstacles.from_polygons([box((0.4, 0.4), (0.6, 0.6))])
-    obs = prepare_obstacles(obstacles)
-    samples = obstacles.sample_boundary(0.05)
-    sgrid = sample_grid(samples)
-    x = np.array([[0.1, 0.1], [0.3, 0.1], [0.1, 0.3], [0.9, 0.9]])
-    edges = np.array([[0, 1], [0, 2]], dtype=np.int64)
-    d = np.full(len(edges), 0.05)
     ws = np.array([[0.0, 0.0], [1.0, 1.0]])
-    rp = row_params(0.04, 0.041, 0.5, 10.0, 0.2, 0.005, 0.02, ws)
-    vp = verify_params(0.04, 0.04, 0.02, 0.5, 1e-9, ws)
-    verts = np.array([[0.2, 0.0], [0.0, 0.2], [-0.2, 0.0], [0.0, -0.2]])
-    calls = {
-        "candidate_graph": lambda: candidate_graph(x, 0.5, obs, sgrid, True, 0.0556, 0.9, 0.0125,
-                                                   0.05),
-        "barrier_rows": lambda: barrier_rows(x, edges, d, d, sgrid, rp, 0.0, verts, True, True,
-                                             False, True),
-        "verify_step": lambda: verify_step(x, np.zeros_like(x), edges, obs, vp, True, True, 0.033,
-                                           4),
-        "edge_thickness": lambda: edge_thickness(x, edges, obs, sgrid, 0.0556, 0.9, 0.0125, 0.05,
-                                                 True),
-        "violations": lambda: violations(x, edges, obs, vp, True, True),
-        "candidate_edges": lambda: candidate_edges(x, 0.5, obs, True),
-        "segments_occluded": lambda: segments_occluded(x, x[::-1].copy(), obs),
-        "segment_clearance": lambda: segment_clearance(x, x[::-1].copy(), obs, 0.1, True),
-        "point_distance": lambda: point_distance(x, obs, 0.04),
-        "signed_distance": lambda: signed_distance(x, obs, 0.04),
-        "contains": lambda: contains(x, obs),
-        "pairs_within": lambda: pairs_within(x, 0.5),
-        "points_near": lambda: points_near(x, sgrid, 0.1),
-        "tree_weights": lambda: tree_weights(x, x, edges, d, 0.5, 10.0, x[0], np.eye(2), True),
-        "spanning_tree": lambda: spanning_tree(4, edges, np.zeros(4, dtype=np.int64), d,
-                                               np.zeros(2, dtype=np.bool_)),
-        "speed_nearest": lambda: speed_nearest(x, 0.0, verts, verts, 0.1),
-        "speed_project": lambda: speed_project(x, 0.0, verts, 0.1),
-        "screen_rows": lambda: screen_rows(edges[:, 0].copy(), x[:2].copy(),
-                                           edges[:, 1].copy(), x[:2].copy(), d, x, 0.02),
-        "qp_check": lambda: qp_check(edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(),
-                                     x[:2].copy(), d, x, np.zeros(2, dtype=np.bool_), 1e-7,
-                                     0.0, verts, 0.1),
-        "speed_excess": lambda: speed_excess(x, 0.0, verts, 0.1),
-        "los_margins": lambda: los_margins(d, 0.5, 0.01, 1.0),
-        "row_components": lambda: row_components(edges[:, 0].copy(), edges[:, 1].copy(),
-                                                 np.ones(2, dtype=np.bool_), 4, 16),
-        "dense_problem": lambda: dense_problem(
-            edges[:, 0].copy(), x[:2].copy(), edges[:, 1].copy(), x[:2].copy(), d,
-            np.ones(2, dtype=np.bool_), np.arange(4), 4, edges[:, 0].copy(),
-            edges[:, 1].copy(), verts, 0.1, 0.2, 1e-7),
-        "projection_qp": lambda: projection_qp(-x[0].copy(), np.ones((1, 2)),
-                                               np.array([1.0, 1.0, 0.5]),
-                                               np.array([-1.0, -1.0, -1e30]), 1e-12, 50),
-        "report_figures": lambda: report_figures(x, x, edges, np.zeros(4, dtype=np.int64),
-                                                 np.array([4]), 0.0, verts, verts, 0.1),
-        "greedy_accept": lambda: greedy_accept(x, x[:1].copy(), 2, 0.08),
-        "configuration_scores": lambda: configuration_scores(
-            x, np.arange(2), np.stack([x[:2], x[2:]]), np.zeros(4, dtype=np.int64), 1, obs,
-            0.5),
-        "team_step": lambda: team_step(x, x, x[::-1].copy(), np.zeros(4, dtype=np.int64), 1,
-                                       obs, 0.5, np.zeros(4, dtype=np.int64), verts,
-                                       np.zeros((4, 1)), 0.05, sgrid, 6, 4),
-        "clip_saturate": lambda: clip_saturate(x, 1.0, 0.2, 0.2),
-        "team_figures": lambda: team_figures(x, np.zeros(4, dtype=np.int64), 1, obs, 0.5, True),
-        "observations": lambda: observations(x, np.zeros(4, dtype=np.int64), 1, x, x, edges,
-                                             sgrid, 6, 4),
-        "waypoints": lambda: waypoints(x, x[::-1].copy(), np.zeros(4, dtype=np.int64), verts,
-                                       np.zeros((4, 1)), obs, 0.05),
-        "facet_update": lambda: facet_update(x, edges[:, 0].copy(), edges[:, 1].copy(), verts,
-                                             0.1, 1, False),
-    }
-    names = FILTER_KERNELS if which == "filter" else tuple(calls)
+    edges = np.array([[0, 1], [0, 2]], dtype=np.int64)
+    return Fixture(
+        obstacles=obstacles,
+        obs=prepare_obstacles(obstacles),
+        sgrid=sample_grid(obstacles.sample_boundary(0.05)),
+        x=np.array([[0.1, 0.1], [0.3, 0.1], [0.1, 0.3], [0.9, 0.9]]),
+        edges=edges,
+        d=np.full(len(edges), 0.05),
+        rp=row_params(0.04, 0.041, 0.5, 10.0, 0.2, 0.005, 0.02, ws),
+        vp=verify_params(0.04, 0.04, 0.02, 0.5, 1e-9, ws),
+        verts=np.array([[0.2, 0.0], [0.0, 0.2], [-0.2, 0.0], [0.0, -0.2]]),
+    )
+
+
+@dataclass(frozen=True)
+class Entry:
+    """One kernel of the warm-up: ``call(fixture())`` compiles (or loads) ``kernel``.
+
+    ``seconds``: its cold compile, wall, in one process of the 2-core development machine
+    (``benchmarks/bench_kernels.py``'s per-kernel column; helpers it shares with kernels
+    listed before it are counted there). ``group``: entries of one group compile in one
+    process, in list order (e.g. a kernel with the kernels it calls); default: its name."""
+
+    name: str
+    kernel: Any
+    call: Callable[[Fixture], object]
+    seconds: float
+    group: str = ""
+
+
+def _i(n: int) -> np.ndarray:
+    return np.zeros(n, dtype=np.int64)
+
+
+def _col(f: Fixture, c: int) -> np.ndarray:
+    return f.edges[:, c].copy()
+
+
+ENTRIES: list[Entry] = [
+    Entry("candidate_graph", candidate_graph,
+          lambda f: candidate_graph(f.x, 0.5, f.obs, f.sgrid, True, 0.0556, 0.9, 0.0125, 0.05),
+          2.9),
+    Entry("barrier_rows", barrier_rows,
+          lambda f: barrier_rows(f.x, f.edges, f.d, f.d, f.sgrid, f.rp, 0.0, f.verts, True, True,
+                                 False, True), 2.4),
+    Entry("verify_step", verify_step,
+          lambda f: verify_step(f.x, np.zeros_like(f.x), f.edges, f.obs, f.vp, True, True, 0.033,
+                                4), 1.3),
+    Entry("edge_thickness", edge_thickness,
+          lambda f: edge_thickness(f.x, f.edges, f.obs, f.sgrid, 0.0556, 0.9, 0.0125, 0.05,
+                                   True), 0.4),
+    Entry("violations", violations,
+          lambda f: violations(f.x, f.edges, f.obs, f.vp, True, True), 0.3),
+    Entry("candidate_edges", candidate_edges,
+          lambda f: candidate_edges(f.x, 0.5, f.obs, True), 0.6),
+    Entry("segments_occluded", segments_occluded,
+          lambda f: segments_occluded(f.x, f.x[::-1].copy(), f.obs), 0.3),
+    Entry("segment_clearance", segment_clearance,
+          lambda f: segment_clearance(f.x, f.x[::-1].copy(), f.obs, 0.1, True), 0.3),
+    Entry("point_distance", point_distance, lambda f: point_distance(f.x, f.obs, 0.04), 0.2),
+    Entry("signed_distance", signed_distance, lambda f: signed_distance(f.x, f.obs, 0.04), 0.2),
+    Entry("contains", contains, lambda f: contains(f.x, f.obs), 0.2),
+    Entry("pairs_within", pairs_within, lambda f: pairs_within(f.x, 0.5), 0.4),
+    Entry("points_near", points_near, lambda f: points_near(f.x, f.sgrid, 0.1), 0.6),
+    Entry("tree_weights", tree_weights,
+          lambda f: tree_weights(f.x, f.x, f.edges, f.d, 0.5, 10.0, f.x[0], np.eye(2), True),
+          0.4),
+    Entry("spanning_tree", spanning_tree,
+          lambda f: spanning_tree(4, f.edges, _i(4), f.d, np.zeros(2, dtype=np.bool_)), 1.2),
+    Entry("speed_nearest", speed_nearest,
+          lambda f: speed_nearest(f.x, 0.0, f.verts, f.verts, 0.1), 0.4, "qp"),
+    Entry("speed_project", speed_project, lambda f: speed_project(f.x, 0.0, f.verts, 0.1), 0.2),
+    Entry("screen_rows", screen_rows,
+          lambda f: screen_rows(_col(f, 0), f.x[:2].copy(), _col(f, 1), f.x[:2].copy(), f.d,
+                                f.x, 0.02), 0.3),
+    Entry("speed_excess", speed_excess, lambda f: speed_excess(f.x, 0.0, f.verts, 0.1), 0.1,
+          "qp"),
+    Entry("qp_check", qp_check,  # calls speed_excess
+          lambda f: qp_check(_col(f, 0), f.x[:2].copy(), _col(f, 1), f.x[:2].copy(), f.d, f.x,
+                             np.zeros(2, dtype=np.bool_), 1e-7, 0.0, f.verts, 0.1), 0.3, "qp"),
+    Entry("los_margins", los_margins, lambda f: los_margins(f.d, 0.5, 0.01, 1.0), 0.1),
+    Entry("row_components", row_components,
+          lambda f: row_components(_col(f, 0), _col(f, 1), np.ones(2, dtype=np.bool_), 4, 16),
+          0.8),
+    Entry("dense_problem", dense_problem,
+          lambda f: dense_problem(_col(f, 0), f.x[:2].copy(), _col(f, 1), f.x[:2].copy(), f.d,
+                                  np.ones(2, dtype=np.bool_), np.arange(4), 4, _col(f, 0),
+                                  _col(f, 1), f.verts, 0.1, 0.2, 1e-7), 0.6),
+    Entry("projection_qp", projection_qp,
+          lambda f: projection_qp(-f.x[0].copy(), np.ones((1, 2)), np.array([1.0, 1.0, 0.5]),
+                                  np.array([-1.0, -1.0, -1e30]), 1e-12, 50), 2.0),
+    Entry("report_figures", report_figures,  # calls speed_nearest
+          lambda f: report_figures(f.x, f.x, f.edges, _i(4), np.array([4]), 0.0, f.verts,
+                                   f.verts, 0.1), 0.3, "qp"),
+    Entry("greedy_accept", greedy_accept, lambda f: greedy_accept(f.x, f.x[:1].copy(), 2, 0.08),
+          0.2),
+    Entry("configuration_scores", configuration_scores,
+          lambda f: configuration_scores(f.x, np.arange(2), np.stack([f.x[:2], f.x[2:]]), _i(4),
+                                         1, f.obs, 0.5), 0.8),
+    Entry("team_figures", team_figures,
+          lambda f: team_figures(f.x, _i(4), 1, f.obs, 0.5, True), 2.3, "team"),
+    Entry("waypoints", waypoints,
+          lambda f: waypoints(f.x, f.x[::-1].copy(), _i(4), f.verts, np.zeros((4, 1)), f.obs,
+                              0.05), 1.0, "team"),
+    Entry("observations", observations,
+          lambda f: observations(f.x, _i(4), 1, f.x, f.x, f.edges, f.sgrid, 6, 4), 1.5, "team"),
+    Entry("team_step", team_step,  # calls the three above
+          lambda f: team_step(f.x, f.x, f.x[::-1].copy(), _i(4), 1, f.obs, 0.5, _i(4), f.verts,
+                              np.zeros((4, 1)), 0.05, f.sgrid, 6, 4), 1.5, "team"),
+    Entry("clip_saturate", clip_saturate, lambda f: clip_saturate(f.x, 1.0, 0.2, 0.2), 0.2),
+    Entry("facet_update", facet_update,
+          lambda f: facet_update(f.x, _col(f, 0), _col(f, 1), f.verts, 0.1, 1, False), 0.6),
+]
+
+
+def entry_names(which: str | Sequence[str] = "all") -> tuple[str, ...]:
+    """``"filter"``: :data:`FILTER_KERNELS`; ``"all"`` / ``"rollout"``: every entry; or the
+    given names."""
+    if isinstance(which, str):
+        if which == "filter":
+            return FILTER_KERNELS
+        if which in ("all", "rollout"):
+            return tuple(e.name for e in ENTRIES)
+        which = (which,)
+    known = {e.name for e in ENTRIES}
+    unknown = [n for n in which if n not in known]
+    if unknown:
+        raise ValueError(f"no warm-up entry {unknown}; known: {sorted(known)}")
+    return tuple(which)
+
+
+def is_cached(entry: Entry) -> bool:
+    """Whether numba's on-disk index of ``entry.kernel`` lists a current compile (a cheap
+    hint: it may still be for other argument types, which then compile)."""
+    try:
+        return bool(entry.kernel._cache._cache_file._load_index())
+    except Exception:
+        return False
+
+
+def _run(names: Sequence[str], bar: Any = None) -> dict[str, float]:
+    """Seconds (wall) of the first call of each named entry in this process."""
+    by_name = {e.name: e for e in ENTRIES}
+    f = fixture()
     out = {}
     for name in names:
+        if bar is not None:
+            bar.set_postfix_str(name, refresh=True)
         t0 = time.perf_counter()
-        calls[name]()
+        by_name[name].call(f)
         out[name] = time.perf_counter() - t0
-    if which in ("all", "rollout"):
-        t0 = time.perf_counter()
-        _rollouts()
-        out["rollout"] = time.perf_counter() - t0
+        if bar is not None:
+            bar.update(1)
+    return out
+
+
+def package_dispatchers() -> dict[str, Any]:
+    """Every numba dispatcher defined in this package's modules, by ``module.name``."""
+    from numba.core.registry import CPUDispatcher
+
+    pkg = sys.modules[__package__]
+    out = {}
+    for m in pkgutil.iter_modules(pkg.__path__):
+        if m.name.startswith("__"):
+            continue
+        mod = importlib.import_module(f"{__package__}.{m.name}")
+        for name, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher) and obj.__module__ == mod.__name__:
+                out[f"{m.name}.{name}"] = obj
+    return out
+
+
+def extra_specialisations() -> list[str]:
+    """Dispatchers of this package compiled (in this process) for more than one signature or
+    for a literal one: each is a second cold compile. A literal comes from a constant passed
+    from compiled code (``f(x, True)``, ``g(-1)``): pass ``np.bool_(True)``, ``np.int64(-1)``.
+    (``reserve`` / ``reserve2`` are generic by design: one per dtype.)"""
+    out = []
+    for name, d in package_dispatchers().items():
+        sigs = [str(s) for s in d.overloads]
+        if name.startswith("_grid.reserve"):
+            sigs = [s for s in sigs if "Literal" in s]
+        if len(sigs) > 1 or any("Literal" in s for s in sigs):
+            out.append(f"{name}: {len(sigs)} signatures ({'; '.join(s[:160] for s in sigs)})")
+    return out
+
+
+@contextlib.contextmanager
+def _serialised_cache_saves() -> Iterator[None]:
+    """While warm-up processes compile side by side, one saves to numba's cache at a time.
+
+    Numba's save reads a function's index, adds the new signature and writes it back; two
+    processes saving *different* signatures of one function at once can each pick the same
+    data file name, and an index could then name a file holding the other signature's code.
+    The warm-up compiles one signature per kernel, but a kernel that calls another with
+    other argument types (a literal constant) would make one; a lock file in the cache
+    directory (POSIX ``fcntl``; elsewhere nothing is locked) rules it out."""
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - Windows
+        yield
+        return
+    path = os.path.join(_notice.cache_dir(), "mlccst_kernels.lock")
+    try:
+        lock = open(path, "a")  # noqa: SIM115 - held for the whole block
+    except OSError:
+        yield
+        return
+    patched = []
+
+    def locked(save: Callable) -> Callable:
+        def run(sig: Any, cres: Any) -> Any:
+            fcntl.flock(lock, fcntl.LOCK_EX)
+            try:
+                return save(sig, cres)
+            finally:
+                fcntl.flock(lock, fcntl.LOCK_UN)
+        return run
+
+    for d in package_dispatchers().values():
+        cache = getattr(d, "_cache", None)
+        if cache is not None and hasattr(cache, "save_overload"):
+            cache.save_overload = locked(cache.save_overload)
+            patched.append(cache)
+    try:
+        yield
+    finally:
+        for cache in patched:
+            del cache.save_overload  # back to the class's method
+        lock.close()
+
+
+def _worker(names: Sequence[str]) -> tuple[dict[str, float], list[str]]:
+    """Run in a warm-up process: compile ``names``; return their seconds and any extra
+    specialisations."""
+    with _notice.quiet(), _serialised_cache_saves():
+        times = _run(names)
+    return times, extra_specialisations()
+
+
+def _schedule(names: Sequence[str]) -> list[list[str]]:
+    """The named entries as tasks (one per group, list order inside), longest first."""
+    by_name = {e.name: e for e in ENTRIES}
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        e = by_name[name]
+        groups.setdefault(e.group or e.name, []).append(name)
+    return sorted(groups.values(), key=lambda t: -sum(by_name[n].seconds for n in t))
+
+
+def _parallel(names: Sequence[str], jobs: int, bar: Any) -> tuple[dict[str, float], list[str]]:
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    out: dict[str, float] = {}
+    extra: set[str] = set()
+    ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold numba
+    with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
+        futures = {pool.submit(_worker, task): task for task in _schedule(names)}
+        for fut in as_completed(futures):
+            times, more = fut.result()
+            out.update(times)
+            extra.update(more)
+            if bar is not None:
+                bar.set_postfix_str(",".join(futures[fut]), refresh=False)
+                bar.update(len(futures[fut]))
+    return out, sorted(extra)
+
+
+def default_jobs() -> int:
+    """Processes for a cold warm-up: the cores this process may use, at most 4."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cores = os.cpu_count() or 1
+    return max(1, min(cores, 4))
+
+
+def warmup(which: str | Sequence[str] = "all", jobs: int = 1,
+           progress: bool = False) -> dict[str, float]:
+    """Seconds (wall) of the first call of each kernel: ``"filter"`` the three kernels of one
+    filter call (:data:`FILTER_KERNELS`), ``"all"`` every entry of :data:`ENTRIES` (or the
+    given entry names), then for ``"all"`` / ``"rollout"`` a few filtered env steps of every
+    method, both dynamics and both speed sets (``"rollout"``), so every argument type the
+    package passes is compiled too.
+
+    ``jobs > 1`` and a cold cache: the entries compile in that many fresh processes (spawned;
+    each kernel's machine code lands in the on-disk cache), then this process loads them all
+    (``"load"``) and runs the rollouts; the per-kernel figures are then the workers'.
+    ``progress``: a tqdm bar on stderr (instead of the first-use line of :mod:`._notice`)."""
+    names = entry_names(which)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(names) + (which in ("all", "rollout")), unit="kernel",
+                   desc="numba kernels", file=sys.stderr, leave=True)
+    out: dict[str, float] = {}
+    try:
+        with _notice.quiet() if progress else contextlib.nullcontext():
+            by_name = {e.name: e for e in ENTRIES}
+            cold = [n for n in names if not is_cached(by_name[n])]
+            if jobs > 1 and len(cold) > 1:
+                times, extra = _parallel(cold, min(jobs, len(_schedule(cold))), bar)
+                out.update(times)
+                rest = _run(names)  # loads what the workers cached (compiles what they missed)
+                out.update({n: v for n, v in rest.items() if n not in times})
+                out["load"] = sum(v for n, v in rest.items() if n in times)
+                if extra:
+                    import warnings
+
+                    warnings.warn("kernels compiled for a second signature (a second cold "
+                                  "compile each): " + " | ".join(extra), stacklevel=2)
+            else:
+                out.update(_run(names, bar))
+            if which in ("all", "rollout"):
+                if bar is not None:
+                    bar.set_postfix_str("rollout", refresh=True)
+                t0 = time.perf_counter()
+                _rollouts()
+                out["rollout"] = time.perf_counter() - t0
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
     return out
 
 
