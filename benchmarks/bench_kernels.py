@@ -6,23 +6,35 @@ smallest ``scale`` member), its obstacles and boundary samples (spacing 0.02), t
 graph and spanning tree the filter builds there, and a saturated pull toward each robot's
 task target as the control. Each cell is the median us per call over repeated calls.
 
-Cold JIT: a fresh subprocess per row with ``NUMBA_CACHE_DIR`` a new empty directory (every
-kernel compiled), then the same directory again (every kernel loaded from the cache).
+Cold JIT: a fresh subprocess per row with ``NUMBA_CACHE_DIR`` a new empty directory calls
+every warm-up entry in turn (``warmup("all")``: each kernel's first call compiles it, helpers
+it shares with an earlier kernel are counted there; then the rollouts), then the same
+directory again (every kernel loaded from the cache), then the whole warm-up command
+``python -m mlccst_env.kernels`` on another empty directory (wall, and CPU of all its
+processes: it compiles in parallel processes). ``--baseline REF`` runs the same for a git
+ref (a temporary worktree), interleaved round by round, with the paired ratios.
 
     python benchmarks/bench_kernels.py                  # N = 8 64 256 1024, cold JIT
     python benchmarks/bench_kernels.py --sizes 64 --no-jit
+    python benchmarks/bench_kernels.py --jit-only --rounds 3 --baseline main
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import math
 import os
+import resource
 import subprocess
 import sys
 import tempfile
 import time
 import warnings
+from pathlib import Path
 
+import _timing as T
 import numpy as np
 from scipy.spatial import cKDTree
 
@@ -139,46 +151,124 @@ def kernel_table(sizes):
 
 
 COLD = """
-import time
+import json, sys, time
 t0 = time.perf_counter(); c0 = time.process_time()
+import mlccst_env
 from mlccst_env.kernels.warmup import warmup
 t_import = time.perf_counter() - t0
-f = warmup("filter")
-t_filter = sum(f.values())
-a = warmup("all")
-t_rest = sum(a.values()) - sum(a[k] for k in f)
-print(t_import, t_filter, t_rest, time.process_time() - c0)
+kernels = warmup("all")
+print(json.dumps({"file": mlccst_env.__file__, "import": t_import, "kernels": kernels,
+                  "cpu": time.process_time() - c0}))
 """
 
 
-def jit_table(repeats):
-    print("| cache | import s | first filter call (3 kernels) s | all other kernels s "
-          "| total wall s | total CPU s |")
-    print("|---|---|---|---|---|---|")
-    for r in range(repeats):
-        with tempfile.TemporaryDirectory() as d:
-            env = dict(os.environ, NUMBA_CACHE_DIR=d)
-            for label in ("empty (cold compile)", "warm (on-disk cache)"):
-                t0 = time.perf_counter()
-                out = subprocess.run([sys.executable, "-c", COLD], env=env, check=True,
-                                     capture_output=True, text=True).stdout.split()
-                wall = time.perf_counter() - t0
-                imp, filt, rest, cpu = (float(v) for v in out)
-                print(f"| {label} (run {r + 1}) | {imp:.2f} | {filt:.2f} | {rest:.2f} "
-                      f"| {wall:.2f} | {cpu:.2f} |")
+def _cold_run(tree: Path | None, cache: str) -> dict:
+    """One process of ``tree`` (None: this checkout) calling every warm-up entry in turn
+    with the cache directory ``cache``: per-kernel first-call seconds, CPU seconds."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore")
+    root = tree or Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = str(root)
+    t0 = time.perf_counter()
+    out = subprocess.run([sys.executable, "-c", COLD], env=env, cwd=root, check=True,
+                         capture_output=True, text=True).stdout.strip().splitlines()[-1]
+    res = json.loads(out)
+    if not res["file"].startswith(str(root)):
+        raise RuntimeError(f"{root}: the run imported {res['file']}")
+    res["wall"] = time.perf_counter() - t0
+    return res
+
+
+def _command_run(tree: Path | None, cache: str) -> tuple[float, float]:
+    """Wall and CPU seconds (its processes included) of ``python -m mlccst_env.kernels``."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache, PYTHONWARNINGS="ignore")
+    root = tree or Path(__file__).resolve().parents[1]
+    env["PYTHONPATH"] = str(root)
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "mlccst_env.kernels"], env=env, cwd=root, check=True,
+                   capture_output=True)
+    wall = time.perf_counter() - t0
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def jit_table(rounds: int, baseline: str | None, repo: Path, command: bool) -> None:
+    """Cold compile per kernel (one process, every warm-up entry in turn, empty cache), the
+    warm load (same cache again), and the whole warm-up command; with ``baseline`` the same
+    for that git ref, interleaved round by round (current, baseline, baseline, current ...)."""
+    with contextlib.ExitStack() as stack:
+        trees: dict[str, Path | None] = {"current": None}
+        if baseline:
+            trees["baseline"] = stack.enter_context(T.baseline_worktree(repo, baseline))
+            print(f"baseline: {T.describe_ref(repo, baseline)}")
+        runs: dict[str, list[dict]] = {k: [] for k in trees}
+        for r in range(rounds):
+            for label in T.order_for_round(list(trees), r):
+                with tempfile.TemporaryDirectory() as d:
+                    cold = _cold_run(trees[label], d)
+                    warm = _cold_run(trees[label], d)
+                    cold["warm"] = sum(warm["kernels"].values())
+                with tempfile.TemporaryDirectory() as d:
+                    cold["command"] = _command_run(trees[label], d) if command else (0.0, 0.0)
+                runs[label].append(cold)
+            print(f"round {r + 1}/{rounds}: " + ", ".join(
+                f"{k} {sum(v[-1]['kernels'].values()):.1f} s" for k, v in runs.items())
+                + f" (load {os.getloadavg()[0]:.1f})", flush=True)
+    labels = list(trees)
+    names: list[str] = []
+    for label in labels:
+        for run in runs[label]:
+            names += [n for n in run["kernels"] if n not in names]
+
+    def med(label: str, get) -> float:
+        return T.median([get(run) for run in runs[label]])
+
+    rows = []
+    for name in names:
+        row: list = [name]
+        for label in labels:
+            row.append(med(label, lambda run, name=name: run["kernels"].get(name, math.nan)))
+        if baseline:
+            row.append(T.fmt(T.ratio(row[2], row[1]), 2, "x"))
+        rows.append(row)
+    figures = {
+        "total cold, one process (wall s)": lambda run: sum(run["kernels"].values()),
+        "total cold, one process (CPU s)": lambda run: run["cpu"],
+        "total warm (cache loads, s)": lambda run: run["warm"],
+    }
+    if command:
+        figures["python -m mlccst_env.kernels, cold (wall s)"] = lambda run: run["command"][0]
+        figures["python -m mlccst_env.kernels, cold (CPU s, all processes)"] = (
+            lambda run: run["command"][1])
+    for title, get in figures.items():
+        row = [f"**{title}**"] + [med(label, get) for label in labels]
+        if baseline:
+            pairs = [T.ratio(get(a), get(b)) for a, b in
+                     zip(runs["baseline"], runs["current"], strict=True)]
+            row.append(T.fmt(T.median(pairs), 2, "x") + " (paired)")
+        rows.append(row)
+    head = ["kernel (first call, empty cache)"] + [f"{label} s" for label in labels]
+    if baseline:
+        head.append("baseline / current")
+    T.print_table(head, rows, title=f"Cold JIT, median of {rounds} rounds (2-core machine; "
+                                     "a kernel's row includes helpers first compiled there)")
 
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[8, 64, 256, 1024])
     ap.add_argument("--no-jit", action="store_true", help="skip the cold-JIT subprocesses")
-    ap.add_argument("--jit-repeats", type=int, default=2)
+    ap.add_argument("--jit-only", action="store_true", help="only the cold-JIT table")
+    ap.add_argument("--no-command", action="store_true",
+                    help="skip timing the whole python -m mlccst_env.kernels")
+    T.add_common_args(ap, rounds=2)
     args = ap.parse_args()
     print(f"load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} cores\n")
-    kernel_table(args.sizes)
+    if not args.jit_only:
+        kernel_table(args.sizes)
     if not args.no_jit:
         print()
-        jit_table(args.jit_repeats)
+        jit_table(args.rounds, args.baseline, args.repo, not args.no_command)
 
 
 if __name__ == "__main__":

@@ -113,13 +113,17 @@ class Entry:
     ``seconds``: its cold compile, wall, in one process of the 2-core development machine
     (``benchmarks/bench_kernels.py``'s per-kernel column; helpers it shares with kernels
     listed before it are counted there). ``group``: entries of one group compile in one
-    process, in list order (e.g. a kernel with the kernels it calls); default: its name."""
+    process, in list order (e.g. a kernel with the kernels it calls); default: its name.
+    ``after``: entries whose processes must have finished first, so that this one links
+    their cached machine code instead of compiling them again (a kernel calling many
+    others)."""
 
     name: str
     kernel: Any
     call: Callable[[Fixture], object]
     seconds: float
     group: str = ""
+    after: tuple[str, ...] = ()
 
 
 def _i(n: int) -> np.ndarray:
@@ -343,21 +347,40 @@ def _schedule(names: Sequence[str]) -> list[list[str]]:
 
 
 def _parallel(names: Sequence[str], jobs: int, bar: Any) -> tuple[dict[str, float], list[str]]:
+    """Compile the named entries in ``jobs`` spawned processes: the longest ready task next,
+    a task ready when the tasks of its entries' ``after`` are done."""
     import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+    by_name = {e.name: e for e in ENTRIES}
+    pending = _schedule(names)
+    needs = {id(t): {a for n in t for a in by_name[n].after if a in names and a not in t}
+             for t in pending}
+    done: set[str] = set()
     out: dict[str, float] = {}
     extra: set[str] = set()
     ctx = multiprocessing.get_context("spawn")  # no fork of a process that may hold numba
     with ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        futures = {pool.submit(_worker, task): task for task in _schedule(names)}
-        for fut in as_completed(futures):
-            times, more = fut.result()
-            out.update(times)
-            extra.update(more)
-            if bar is not None:
-                bar.set_postfix_str(",".join(futures[fut]), refresh=False)
-                bar.update(len(futures[fut]))
+        running: dict[Any, list[str]] = {}
+        while pending or running:
+            for task in [t for t in pending if needs[id(t)] <= done]:
+                if len(running) >= jobs:
+                    break
+                pending.remove(task)
+                running[pool.submit(_worker, task)] = task
+            if not running:  # an unmet 'after' (not in this run): run the rest anyway
+                needs = {k: set() for k in needs}
+                continue
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for fut in finished:
+                task = running.pop(fut)
+                times, more = fut.result()
+                out.update(times)
+                extra.update(more)
+                done.update(task)
+                if bar is not None:
+                    bar.set_postfix_str(",".join(task), refresh=False)
+                    bar.update(len(task))
     return out, sorted(extra)
 
 
