@@ -49,12 +49,24 @@ Fortran-ordered, sliced or read-only array (``Obstacles`` arrays and ``Scenario.
 read-only; the packers copy them) silently triggers a fresh compile (seconds), not an error.
 Kernels hold no state and release the GIL, so they are thread-safe.
 
-Cold JIT (``benchmarks/bench_kernels.py``, 2 shared cores under load ~3): compiling the three
-kernels of one filter call (``candidate_graph``, ``barrier_rows``, ``verify_step``) takes
-11-15 s wall (~10 s CPU) the first time on a machine, the other kernels 4-8 s more; with the
-on-disk cache warm the same first calls take 0.03-0.06 s (plus ~0.2 s to import numba).
-``python -m mlccst_env.kernels`` (module ``warmup``) compiles everything once; run it at
-install time so ``make demo`` never compiles.
+Cold JIT (``benchmarks/bench_kernels.py --jit-only --baseline REF``): every kernel is
+compiled once per machine into numba's on-disk cache and loaded from it afterwards (all of
+them in ~1 s). ``python -m mlccst_env.kernels`` (module ``warmup``: the list ``ENTRIES``, one
+entry per kernel) compiles everything, in parallel processes when the cache is cold, with a
+progress bar; ``make`` runs it at install time so ``make demo`` never compiles. Without it,
+the first kernel call of a process that has to compile logs one line first (``_notice``: the
+``mlccst_env.kernels`` logger, WARNING, stderr unless logging is configured): what compiles,
+about how long, where it is cached. Cold compile figures (2-core machine): COLDFIGURES.
+
+Compile time is mostly numba typing and LLVM per specialisation, so: one signature per kernel
+(numba compiles one specialisation per argument type: a float32, Fortran-ordered, sliced or
+read-only array, or a *literal* constant passed from compiled code, ``f(x, True)`` or
+``g(-1)``, compiles a second one; pass ``np.bool_(True)`` / ``np.int64(-1)``; the warm-up
+command warns about any kernel it saw compiled twice); no numba-IR inlining (``inline=``);
+helpers without Python / C wrappers and not cached (``_grid``); no generic numpy routines
+whose numba implementation is large for what they do here (``np.argsort`` compiled a
+generic sort per dtype, ~3 s: ``tree._stable_argsort``).
+
 The cache lives in ``mlccst_env/kernels/__pycache__`` (or under ``NUMBA_CACHE_DIR``); parallel
 processes (pytest-xdist) may compile concurrently, numba writes cache files atomically. Numba
 keys a cached function on its own source file only, so a kernel that inlined an edited helper

@@ -275,11 +275,18 @@ def extra_specialisations() -> list[str]:
     (``reserve`` / ``reserve2`` are generic by design: one per dtype.)"""
     out = []
     for name, d in package_dispatchers().items():
-        sigs = [str(s) for s in d.overloads]
+        sigs = [tuple(s) for s in d.overloads]
+        literal = [s for s in sigs if any("Literal" in str(t) for t in s)]
         if name.startswith("_grid.reserve"):
-            sigs = [s for s in sigs if "Literal" in s]
-        if len(sigs) > 1 or any("Literal" in s for s in sigs):
-            out.append(f"{name}: {len(sigs)} signatures ({'; '.join(s[:160] for s in sigs)})")
+            sigs = literal
+        if len(sigs) > 1 or literal:
+            width = max(len(s) for s in sigs)
+            diff = [k for k in range(width)
+                    if len({str(s[k]) if k < len(s) else "-" for s in sigs}) > 1
+                    or any("Literal" in str(s[k]) for s in sigs if k < len(s))]
+            args = "; ".join(f"argument {k}: " + " / ".join(
+                sorted({str(s[k]) if k < len(s) else "-" for s in sigs})) for k in diff)
+            out.append(f"{name} ({len(sigs)} signatures; {args})")
     return out
 
 
