@@ -39,11 +39,11 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from mlccst_env import kernels as K
+from mlccst_env.geometry import GEOM_TOL
 from mlccst_env.graph import range_edges
 from mlccst_env.scenarios import assign_targets, load_scenario
 from mlccst_env.shield import MLCCSTFilter
 from mlccst_env.shield import barriers as B
-from mlccst_env.shield.filter import GEOM_TOL
 
 warnings.filterwarnings("ignore")
 

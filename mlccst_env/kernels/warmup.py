@@ -410,7 +410,9 @@ def warmup(which: str | Sequence[str] = "all", jobs: int = 1,
 
     ``jobs > 1`` and a cold cache: the entries compile in that many fresh processes (spawned;
     each kernel's machine code lands in the on-disk cache), then this process loads them all
-    (``"load"``) and runs the rollouts; the per-kernel figures are then the workers'.
+    (``"load"``) and runs the rollouts; the per-kernel figures are then the workers'. (The
+    processes are spawned: a script calling this with ``jobs > 1`` needs the usual
+    ``if __name__ == "__main__":`` guard.)
     ``progress``: a tqdm bar on stderr (instead of the first-use line of :mod:`._notice`)."""
     names = entry_names(which)
     bar = None
@@ -428,6 +430,8 @@ def warmup(which: str | Sequence[str] = "all", jobs: int = 1,
                 times, extra = _parallel(cold, min(jobs, len(_schedule(cold))), bar)
                 out.update(times)
                 rest = _run(names)  # loads what the workers cached (compiles what they missed)
+                if bar is not None:
+                    bar.update(len(names) - len(cold))
                 out.update({n: v for n, v in rest.items() if n not in times})
                 out["load"] = sum(v for n, v in rest.items() if n in times)
                 if extra:
