@@ -64,6 +64,9 @@ def _fake_dispatcher(module: str):
 def test_notice_once_per_process_for_this_package_only(monkeypatch, caplog):
     monkeypatch.setattr(_notice._State, "logged", False)
     caplog.set_level(logging.WARNING, logger="mlccst_env.kernels")
+    monkeypatch.setenv(_notice.ENV_SWITCH, "0")  # the suite's setting (conftest): silent
+    assert not _notice.on_compile(_fake_dispatcher("mlccst_env.kernels.team"))
+    monkeypatch.setenv(_notice.ENV_SWITCH, "1")
     assert not _notice.on_compile(_fake_dispatcher("numpy.linalg"))  # not ours
     assert not _notice.on_compile(_fake_dispatcher("mlccst_env.kernels_other"))
     with _notice.quiet():
@@ -91,6 +94,7 @@ def _first_calls(cache: Path) -> list[str]:
             "clip_saturate(np.zeros((3, 2)), 1.0, 0.2, 0.2)\n"
             "los_margins(np.ones(2), 0.5, 0.01, 1.0)\n")
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), PYTHONPATH=str(ROOT))
+    env[_notice.ENV_SWITCH] = "1"  # the suite silences it (conftest)
     out = subprocess.run([sys.executable, "-c", code], env=env, cwd=ROOT, capture_output=True,
                          text=True, timeout=600, check=True)
     return [line for line in out.stderr.splitlines() if line.startswith("mlccst_env:")]

@@ -11,7 +11,9 @@ WARNING: what is compiling, about how long it takes, and where it is cached::
 
 WARNING, because a library should not print: without logging configured Python writes it to
 stderr (the last-resort handler); an application that configures logging gets it through its
-handlers; ``logging.getLogger("mlccst_env.kernels").setLevel(logging.ERROR)`` silences it.
+handlers; ``logging.getLogger("mlccst_env.kernels").setLevel(logging.ERROR)`` silences it,
+and so does the environment variable ``MLCCST_ENV_COMPILE_NOTICE=0`` (also in subprocesses:
+the test suite sets it, since its tests read their commands' stderr line by line).
 It is logged once per process and never when every kernel loads from the cache: the hook is
 numba's ``"numba:compile"`` event (``numba.core.event``), which numba broadcasts only after
 the cache lookup missed. ``python -m mlccst_env.kernels`` shows its own progress instead
@@ -33,6 +35,7 @@ __all__ = ["install", "message", "quiet"]
 LOGGER = logging.getLogger("mlccst_env.kernels")
 _PACKAGE = __name__.rpartition(".")[0]  # "mlccst_env.kernels"
 _FALLBACK_SECONDS = 30.0  # if the warm-up table cannot be read (see estimate_seconds)
+ENV_SWITCH = "MLCCST_ENV_COMPILE_NOTICE"  # "0": no line
 
 
 class _State:
@@ -76,6 +79,8 @@ def on_compile(dispatcher: Any) -> bool:
     """Log :func:`message` if ``dispatcher`` is ours and nothing was logged in this process
     yet (and not inside :func:`quiet`); return whether it logged."""
     if _State.logged or _State.quiet or not is_ours(dispatcher):
+        return False
+    if os.environ.get(ENV_SWITCH, "1").strip() == "0":
         return False
     _State.logged = True
     LOGGER.warning(message(dispatcher))
