@@ -14,7 +14,7 @@ ap.add_argument("which", nargs="*", default=["all"],
                      "a few rollouts; default) or entry names of warmup.ENTRIES")
 ap.add_argument("--jobs", "-j", type=int, default=default_jobs(),
                 help="processes compiling side by side when the cache is cold (default: the "
-                     "usable cores, at most 4)")
+                     "idle cores, at most 4; 1 on a busy machine)")
 ap.add_argument("--no-progress", action="store_true", help="no progress bar")
 args = ap.parse_args()
 which = args.which[0] if len(args.which) == 1 else args.which

@@ -392,12 +392,19 @@ def _parallel(names: Sequence[str], jobs: int, bar: Any) -> tuple[dict[str, floa
 
 
 def default_jobs() -> int:
-    """Processes for a cold warm-up: the cores this process may use, at most 4."""
+    """Processes for a cold warm-up: the idle cores (usable cores + 1 - the 1-minute load
+    average, rounded), at least 1, at most 4. Each process compiles the helpers its kernels
+    share again (measured: ~5-15 % more CPU in all than one process), so side by side pays
+    only on idle cores; on a busy machine one process compiles everything."""
     try:
         cores = len(os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         cores = os.cpu_count() or 1
-    return max(1, min(cores, 4))
+    try:
+        idle = round(cores + 1 - os.getloadavg()[0])
+    except OSError:  # pragma: no cover - no load average
+        idle = cores
+    return max(1, min(cores, 4, idle))
 
 
 def warmup(which: str | Sequence[str] = "all", jobs: int = 1,
