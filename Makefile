@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml Makefile
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray,torchrl]'
-	# compile the numba kernels once into their on-disk cache (~30 s), so no run compiles
+	# compile the numba kernels once into their on-disk cache (~37 s of CPU; parallel on idle cores), so no run compiles
 	$(PY) -m mlccst_env.kernels
 	touch $(STAMP)
 

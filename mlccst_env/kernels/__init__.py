@@ -56,7 +56,12 @@ entry per kernel) compiles everything, in parallel processes when the cache is c
 progress bar; ``make`` runs it at install time so ``make demo`` never compiles. Without it,
 the first kernel call of a process that has to compile logs one line first (``_notice``: the
 ``mlccst_env.kernels`` logger, WARNING, stderr unless logging is configured): what compiles,
-about how long, where it is cached. Cold compile figures (2-core machine): COLDFIGURES.
+about how long, where it is cached. Measured (2-core shared machine under load 13-14, two
+interleaved rounds, an empty cache each): every kernel in one process 37 s CPU, before the
+changes below 51 s (paired 0.68x and 0.78x; wall 0.57x); ``spanning_tree`` 4x less, the env's
+team kernels 1.6x less. Two warm-up processes side by side cost 5-16 % more CPU in all (each
+compiles the shared helpers again) and gained no wall time on those busy cores, so the
+command starts as many as there are idle cores.
 
 Compile time is mostly numba typing and LLVM per specialisation, so: one signature per kernel
 (numba compiles one specialisation per argument type: a float32, Fortran-ordered, sliced or
