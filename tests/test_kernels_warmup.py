@@ -32,6 +32,8 @@ def test_every_exported_kernel_has_a_warmup_entry():
                if isinstance(obj, CPUDispatcher) and id(obj) not in covered]
     assert missing == [], f"add a warmup.Entry for {missing}"
     assert all(isinstance(e.kernel, CPUDispatcher) and e.seconds > 0 for e in warmup.ENTRIES)
+    # the first-use line quotes the entries' sum
+    assert _notice.COLD_SECONDS == pytest.approx(sum(e.seconds for e in warmup.ENTRIES))
 
 
 def test_entry_names_and_schedule():

@@ -6,7 +6,7 @@ about to *compile* (not load from the on-disk cache) a dispatcher defined in
 ``mlccst_env.kernels``, this module logs one line on the ``mlccst_env.kernels`` logger at
 WARNING: what is compiling, about how long it takes, and where it is cached::
 
-    mlccst_env: compiling the numba kernels on first use (about 25 s in all on 2 cores); cached
+    mlccst_env: compiling the numba kernels on first use (about 37 s in all on 2 cores); cached
     in <dir> for later runs (python -m mlccst_env.kernels compiles them all ahead)
 
 WARNING, because a library should not print: without logging configured Python writes it to
@@ -34,7 +34,11 @@ __all__ = ["install", "message", "quiet"]
 
 LOGGER = logging.getLogger("mlccst_env.kernels")
 _PACKAGE = __name__.rpartition(".")[0]  # "mlccst_env.kernels"
-_FALLBACK_SECONDS = 30.0  # if the warm-up table cannot be read (see estimate_seconds)
+#: about how long compiling every kernel takes: the sum of the warm-up entries' seconds
+#: (``warmup.ENTRIES``, CPU of one process on the 2-core development machine); a constant,
+#: since importing the warm-up here would close an import cycle (tests/test_kernels_warmup.py
+#: checks that the two agree: add a kernel's seconds here too)
+COLD_SECONDS = 36.7
 ENV_SWITCH = "MLCCST_ENV_COMPILE_NOTICE"  # "0": no line
 
 
@@ -59,13 +63,8 @@ def cache_dir(dispatcher: Any = None) -> str:
 
 
 def estimate_seconds() -> float:
-    """About how long compiling every kernel takes: the sum of the warm-up table's reference
-    seconds (:data:`.warmup.ENTRIES`, one process on the 2-core development machine)."""
-    try:
-        from .warmup import ENTRIES
-    except ImportError:  # pragma: no cover - a compile during the package's own import
-        return _FALLBACK_SECONDS
-    return float(sum(e.seconds for e in ENTRIES))
+    """About how long compiling every kernel takes (:data:`COLD_SECONDS`)."""
+    return COLD_SECONDS
 
 
 def message(dispatcher: Any = None) -> str:
