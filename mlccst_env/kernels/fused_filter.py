@@ -104,7 +104,8 @@ def _working_block(u_hat_m, i, ci, j, cj, b, block_rows, local, k, box, verts, n
         fr, ff = none, none
     else:
         bound = u_max
-        fr, ff, _ = facet_update(u_hat_m, none, none, normals, offset, 1, True)
+        fr, ff, _ = facet_update(u_hat_m, none, none, normals, offset, np.int64(1),
+                                 np.bool_(True))
     q = -u_hat_m.ravel()
     uk = u_hat_m
     for _ in range(sides + 1):
@@ -117,7 +118,8 @@ def _working_block(u_hat_m, i, ci, j, cj, b, block_rows, local, k, box, verts, n
         uk = x.reshape(k, 2)
         if box > 0.0:
             break
-        fr, ff, added = facet_update(uk, fr, ff, normals, offset, 1, False)
+        fr, ff, added = facet_update(uk, fr, ff, normals, offset, np.int64(1),
+                                     np.bool_(False))
         if not added:
             break
     return uk, True
@@ -247,7 +249,7 @@ def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp
              np.int64(0), np.zeros(kinds, dtype=np.int64), np.int64(0), np.int64(0),
              np.zeros(n), 0.0, np.zeros(n, dtype=np.bool_), np.zeros(m, dtype=np.bool_))
     # base check: an unsafe state takes the recovery path
-    if violations(x, no_edges, obs, vp, wall, False).any():
+    if violations(x, no_edges, obs, vp, wall, np.bool_(False)).any():
         return (np.int64(1),) + dummy
     edges, delta_c, penalised, _ = candidate_graph(x, r_comm, obs, sgrid, uses_los, cap,
                                                    fraction, delta_floor, delta)

@@ -38,8 +38,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["FastPath"]
 
 _METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
-_NO_EDGES = np.zeros((0, 2), dtype=np.int64)
-_NO_EDGES.setflags(write=False)
+_NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
 #: the screening threshold of ``solve_active_set`` (its default)
 SCREEN = 0.02
 _NO_LIMIT = np.iinfo(np.int64).max // 4
