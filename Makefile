@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml Makefile
 	# torch first and pinned: a CPU build is on disk; anything else pulls a multi-GB CUDA build
 	$(PY) -m pip install --quiet torch==2.13.0
 	$(PY) -m pip install --quiet -e '.[viz,train,solvers,dev,ray,torchrl]'
-	# compile the numba kernels once into their on-disk cache (~37 s of CPU; parallel on idle cores), so no run compiles
+	# compile the numba kernels once into their on-disk cache (~46 s of CPU; parallel on idle cores), so no run compiles
 	$(PY) -m mlccst_env.kernels
 	touch $(STAMP)
 
@@ -26,7 +26,7 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q
 
-# Quick pass of the three speed benchmarks (small sizes, few rounds; see benchmarks/README.md
+# Quick pass of the five speed benchmarks (small sizes, few rounds; see benchmarks/README.md
 # for the full runs). BASELINE=<git ref> adds the before column measured in the same run:
 #   make bench BASELINE=bccb3dd
 BENCH_BASE = $(if $(BASELINE),--baseline $(BASELINE))
@@ -35,6 +35,8 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench_filter.py --sizes 8 64 256 --calls 60 --rounds 3 $(BENCH_BASE)
 	$(PY) benchmarks/bench_env.py --seconds 0.3 --rounds 3 $(BENCH_BASE)
 	$(PY) benchmarks/bench_ppo.py --timesteps 4096 --rounds 1 $(BENCH_BASE)
+	$(PY) benchmarks/bench_qp.py --sizes 8 64 --states 30 --rounds 3 $(BENCH_BASE)
+	$(PY) benchmarks/bench_torchrl.py --batch 64 --seconds 0.5 --rounds 3 $(BENCH_BASE)
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check mlccst_env tests benchmarks train.py
