@@ -9,9 +9,10 @@ generated map ``random:SEED`` (``mlccst_env.scenarios.generate``) and its start;
 to ``OUT/generated_maps.csv`` as they finish, and a rerun skips the rows already there, so
 the sweep can be stopped and resumed. ``--report`` (also run at the end of a sweep) writes
 ``generated_maps.json`` (per method, N, dynamics: maps, collision steps, LOS-disconnected
-steps, fallbacks, final task distance, team success), ``generated_maps.md`` (the table) and
-``generated_maps.png``. Collisions and disconnections are the rollout metrics: exact
-geometry on the robots' bodies (``World.connectivity``). A team succeeds when its final task
+steps, fallbacks, final task distance, team success; over every rollout, and paired: only the
+maps every method of that N and dynamics ran), ``generated_maps.md`` (both tables) and
+``generated_maps.png`` (the paired one). Collisions and disconnections are the rollout
+metrics: exact geometry on the robots' bodies (``World.connectivity``). A team succeeds when its final task
 distance D_ave is below ``SUCCESS_DISTANCE`` with no collision and no disconnected step.
 """
 
@@ -77,13 +78,7 @@ def run(args) -> None:
             fh.flush()
 
 
-def report(out: Path) -> dict:
-    with (out / "generated_maps.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
-    groups: dict[tuple, list[dict]] = {}
-    for r in rows:
-        groups.setdefault((r["method"], int(r["num_robots"]), r["dynamics"], int(r["steps"])),
-                          []).append(r)
+def _table(groups: dict) -> list[dict]:
     order = {"mlccst": 0, "fixed": 1, "mccst": 2, "none": 3}
     table = []
     for (m, n, d, steps), rs in sorted(groups.items(),
@@ -93,33 +88,61 @@ def report(out: Path) -> dict:
             return np.array([float(r[k]) for r in rs])
         table.append({
             "method": m, "num_robots": n, "dynamics": d, "steps": steps, "maps": len(rs),
+            "seeds": sorted(int(r["seed"]) for r in rs),
             "collision_steps": int(col("collision_steps").sum()),
             "maps_with_collision": int((col("collision_steps") > 0).sum()),
             "disconnected_steps": int(col("disconnected_steps").sum()),
             "maps_disconnected": int((col("disconnected_steps") > 0).sum()),
             "fallbacks": int(col("fallbacks").sum()),
+            "maps_with_fallback": int((col("fallbacks") > 0).sum()),
             "final_task_distance_mean": float(col("final_task_distance").mean()),
             "final_task_distance_median": float(np.median(col("final_task_distance"))),
             "success_rate": float(col("success").mean()),
             "min_robot_distance": float(col("min_robot_distance").min()),
             "min_obstacle_distance": float(col("min_obstacle_distance").min()),
             "mean_wall_s": float(col("wall_s").mean())})
-    (out / "generated_maps.json").write_text(json.dumps(
-        {"success_distance": SUCCESS_DISTANCE, "groups": table}, indent=2))
+    return table
+
+
+def _markdown(table: list[dict]) -> list[str]:
     lines = ["| N | dynamics | method | maps x steps | collision steps (maps) | "
-             "LOS-disconnected steps (maps) | fallbacks | final D_ave mean / median [m] | "
-             "team success |", "|---|---|---|---|---|---|---|---|---|"]
+             "LOS-disconnected steps (maps) | fallbacks (maps) | final D_ave mean / median "
+             "[m] | team success |", "|---|---|---|---|---|---|---|---|---|"]
     for g in table:
         lines.append(
             f"| {g['num_robots']} | {g['dynamics'].replace('_', ' ')} | {g['method']} | "
             f"{g['maps']} x {g['steps']} | {g['collision_steps']} ({g['maps_with_collision']}) "
-            f"| {g['disconnected_steps']} ({g['maps_disconnected']}) | {g['fallbacks']} | "
-            f"{g['final_task_distance_mean']:.3f} / {g['final_task_distance_median']:.3f} | "
-            f"{100 * g['success_rate']:.0f} % |")
-    (out / "generated_maps.md").write_text("\n".join(lines) + "\n")
-    _figure(table, out / "generated_maps.png")
-    print("\n".join(lines))
-    return {"groups": table}
+            f"| {g['disconnected_steps']} ({g['maps_disconnected']}) | {g['fallbacks']} "
+            f"({g['maps_with_fallback']}) | {g['final_task_distance_mean']:.3f} / "
+            f"{g['final_task_distance_median']:.3f} | {100 * g['success_rate']:.0f} % |")
+    return lines
+
+
+def report(out: Path) -> dict:
+    """``all``: every row by (method, N, dynamics, steps); ``paired``: per (N, dynamics,
+    steps) only the seeds every method of it ran, so the methods are compared on the same
+    maps."""
+    with (out / "generated_maps.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["method"], int(r["num_robots"]), r["dynamics"], int(r["steps"])),
+                          []).append(r)
+    common: dict[tuple, set] = {}
+    for (_m, n, d, steps), rs in groups.items():
+        seeds = {int(r["seed"]) for r in rs}
+        common[(n, d, steps)] = common.get((n, d, steps), seeds) & seeds
+    paired = {k: [r for r in rs if int(r["seed"]) in common[k[1:]]]
+              for k, rs in groups.items()}
+    every, same = _table(groups), _table(paired)
+    (out / "generated_maps.json").write_text(json.dumps(
+        {"success_distance": SUCCESS_DISTANCE, "all": every, "paired": same}, indent=2))
+    text = ["All rollouts:", "", *_markdown(every), "",
+            "Paired (per N and dynamics, the maps every method ran):", "", *_markdown(same)]
+    (out / "generated_maps.md").write_text("\n".join(text) + "\n")
+    _figure(same, out / "generated_maps.png")
+    print("\n".join(text))
+    return {"all": every, "paired": same}
 
 
 def _figure(table: list[dict], path: Path) -> None:
@@ -141,7 +164,8 @@ def _figure(table: list[dict], path: Path) -> None:
                color=[colors.get(g["method"], "k") for g in table])
         ax.set_xticks(range(len(table)), labels, fontsize=6)
         ax.set_title(title, fontsize=9)
-    fig.suptitle("scripted policy on generated maps (random:SEED)", fontsize=10)
+    fig.suptitle("scripted policy on generated maps random:SEED, the same maps for every method "
+                 "of an N and dynamics", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
