@@ -12,8 +12,9 @@ the sweep can be stopped and resumed. ``--report`` (also run at the end of a swe
 steps, fallbacks, final task distance, team success; over every rollout, and paired: only the
 maps every method of that N and dynamics ran), ``generated_maps.md`` (both tables) and
 ``generated_maps.png`` (the paired one). Collisions and disconnections are the rollout
-metrics: exact geometry on the robots' bodies (``World.connectivity``). A team succeeds when its final task
-distance D_ave is below ``SUCCESS_DISTANCE`` with no collision and no disconnected step.
+metrics: exact geometry on the robots' bodies (``World.connectivity``). A team succeeds when
+its final task distance D_ave is below ``SUCCESS_DISTANCE`` with no collision and no
+disconnected step.
 """
 
 from __future__ import annotations
