@@ -2,8 +2,8 @@
 
 Every free-standing shape is drawn centred at the origin (:func:`draw_shape`) and placed by the
 generator; a door wall (:func:`door_wall`) spans the whole workspace and is 2 or 3 boxes with
-1 or 2 gaps (the doors) between them. All polygons are simple, counter-clockwise and at least
-``thickness`` thick, so :meth:`mlccst_env.geometry.Obstacles.from_polygons` accepts them.
+1 or 2 gaps (the doors) between them. All polygons are simple and non-degenerate, so
+:meth:`mlccst_env.geometry.Obstacles.from_polygons` accepts them.
 
 ====================  ========================================================================
 kind                  shape (extent ``e`` drawn in the ``obstacle_size`` range)
@@ -13,8 +13,7 @@ kind                  shape (extent ``e`` drawn in the ``obstacle_size`` range)
 ``convex``            3-8 points at sorted angles (gaps <= 0.9 pi) on an ellipse of semi-axes
                       in [0.25 e, 0.5 e], turned by a uniform angle
 ``l_wall``            L of arms in [0.5 e, e] (at least twice the wall thickness) and the
-                      wall thickness, turned by a multiple of
-                      90 degrees plus up to 20 degrees
+                      wall thickness, turned by a multiple of 90 degrees plus up to 20
 ``u_wall``            U of width in [0.6 e, e] (its pocket at least ``pocket`` wide), depth in
                       [0.5 e, e] and the wall thickness, turned like the L
 ``door``              a wall across the workspace (vertical or horizontal) at a uniform
