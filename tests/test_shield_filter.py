@@ -230,3 +230,30 @@ def test_only_the_speed_limit_is_not_an_intervention(angle):
     u, rep = filt(np.array([[0.0, 0.0], [0.08, 0.0]]), np.array([[0.2, 0.0], [-0.2, 0.0]]))
     assert rep.intervened and rep.corrected.tolist() == [True, True]
     assert rep.info(0, 0)["shield_corrected"] and rep.info()["shield_num_corrected"] == 2
+
+
+def test_the_replan_keeps_every_subgroup_spanned():
+    """A unicycle state of generated map random:6 (N = 40, step 871 of the scripted rollout):
+    the first plan's step breaks an edge inside subgroup 3, and the tree re-planned without it
+    spans the team only through a cross edge. The filter must keep a tree that spans every
+    subgroup it spanned (it kept the re-plan before, and subgroup 3 disconnected)."""
+    from pathlib import Path
+
+    from mlccst_env.graph import is_connected, los_edges
+    from mlccst_env.scenarios import load_scenario
+    from mlccst_env.world import make_dynamics
+
+    d = np.load(Path(__file__).with_name("data") / "hard_states.npz")
+    sc = load_scenario(str(d["replan_scenario"]), num_robots=40)
+    x, th, u_hat = d["replan_x"], d["replan_th"], d["replan_u"]
+    filt = MLCCSTFilter.from_scenario(sc, method="mlccst", dynamics="unicycle")
+    u, rep = filt(x, u_hat, headings=th)
+    assert rep.spans_team and rep.spans_subgroups.all()
+    dyn = make_dynamics("unicycle")
+    x1, th1 = dyn.step(x, th, u, sc.dt)
+    bodies = dyn.body_centers(x1, th1)
+    groups = np.asarray(sc.groups)
+    for g in range(sc.num_subgroups):
+        members = np.flatnonzero(groups == g)
+        e = los_edges(bodies[members], sc.obstacles, sc.limits.r_comm)
+        assert is_connected(len(members), e), f"subgroup {g} disconnected"

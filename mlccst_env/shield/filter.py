@@ -207,8 +207,10 @@ class MLCCSTFilter:
                 break
             graph = graph.without(plan.failed)
             tree2, delta2, _ = self._tree(c, state.body_velocity(u_hat), graph)
-            if len(tree2) < len(tree):
-                break  # without those edges the tree would not span what it spanned
+            if len(tree2) < len(tree) or (self._spanned(tree) & ~self._spanned(tree2)).any():
+                break  # without those edges the tree would not span what it spanned: the team
+                # or a subgroup (a tree that spans the team through a cross edge instead of
+                # the subgroup's own link lets that subgroup disconnect)
             plan2 = self._plan(state, u_hat, tree2, delta2, base)
             if plan2.backtracks >= plan.backtracks:
                 break
@@ -226,6 +228,12 @@ class MLCCSTFilter:
         return plan.u, rep
 
     # ------------------------------------------------------------------ stages
+    def _spanned(self, tree: np.ndarray) -> np.ndarray:
+        """Bool (M,): ``tree`` (a forest) spans subgroup m (has sizes[m] - 1 edges inside)."""
+        g = self.groups
+        inside = g[tree[:, 0]] == g[tree[:, 1]]
+        return np.bincount(g[tree[inside, 0]], minlength=self.num_groups) == self._sizes - 1
+
     def _tree(self, bodies, v_hat, graph: CandidateGraph):
         """(tree (T, 2), thickness (T,), broken (T,) bool or None: none broken): the enforced
         edges this call, for bodies (N, 2) moving at ``v_hat`` (N, 2) under the nominal
