@@ -120,3 +120,22 @@ def test_compare_runs_pairs_two_learned_policies_by_seed():
     assert c["n"] == 3 and c["ci"][0] <= c["diff"] <= c["ci"][1]
     with pytest.raises(InputError, match="same seeds"):
         compare_runs(result([0.1] * 3), result([0.1] * 3, seeds=(4, 5, 6)))
+
+
+@pytest.mark.parametrize("scenario", ["random", "random:3"])
+def test_eval_on_maps_the_policy_never_saw(scenario):
+    """``mlccst eval --scenario``: the shipped model (trained on ``paper``) on generated maps,
+    paired with the scripted policy; with ``random`` each seed S plays map random:S, whose
+    task regions decide team success."""
+    from pathlib import Path
+
+    from mlccst_env.training.evaluate import evaluate
+
+    model = Path(__file__).parents[1] / "models" / "ppo_mlccst_n8"
+    res = evaluate(model, seeds=[2000, 2001], horizons=[4], animation=False, progress=False,
+                   scenario=scenario)
+    assert res["rollout_config"]["scenario"] == scenario
+    rows = res["per_seed"]
+    assert {(r["policy"], r["seed"]) for r in rows} == {
+        (p, s) for p in ("trained", "scripted") for s in (2000, 2001)}
+    assert all(r["horizon"] == 4 for r in rows)

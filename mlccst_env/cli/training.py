@@ -175,6 +175,10 @@ def add_commands(sub) -> None:
     p.add_argument("--num-robots", type=int, default=None,
                    help="team size (default: the training one; the shared policy's "
                         "observation does not depend on N)")
+    p.add_argument("--scenario", default=None,
+                   help="evaluate on another scenario (default: the training one): a built-in "
+                        "name, a TOML file, 'random:S' (one generated map) or 'random' (seed S "
+                        "plays the generated map random:S)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default=None,
@@ -292,7 +296,7 @@ def _eval(args) -> int:
     res = evaluate(model, seeds=seeds, horizons=args.horizons, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
                    progress=not args.no_progress, overwrite=args.overwrite,
-                   num_robots=args.num_robots)
+                   num_robots=args.num_robots, scenario=args.scenario)
     print(f"{res['model']}: shield={res['method']}, N = {res['rollout_config']['num_robots']}, "
           f"{len(res['seeds'])} seeds ({res['seeds'][0]}...{res['seeds'][-1]}), paired by seed")
     print(format_table(res))

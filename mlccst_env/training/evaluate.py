@@ -136,7 +136,7 @@ def _figures(records: list[dict], success: np.ndarray) -> dict:
 def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
              out_dir: str | Path | None = None, animation: bool = True, progress: bool = True,
              overwrite: bool = False, num_robots: int | None = None,
-             confidence: float = 0.95) -> dict:
+             confidence: float = 0.95, scenario: str | None = None) -> dict:
     """Roll out the trained model and the scripted policy on ``seeds``; compare them paired.
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
@@ -155,6 +155,9 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     :param animation: write ``rollout.gif`` for the first seed of each policy.
     :param overwrite: replace an earlier evaluation in ``out_dir`` (else refused).
     :param confidence: level of the paired intervals.
+    :param scenario: evaluate on another scenario than the training one (default): a built-in
+        name, a TOML file, ``"random:S"`` (one generated map) or ``"random"`` (seed S plays the
+        generated map ``random:S``: maps the policy never saw).
     :returns: ``{"model", "rollout_config", "method", "seeds", "horizons", "per_seed",
         "stats"}``; ``stats[h][key]`` has ``trained``, ``scripted`` (means), ``diff`` (mean
         of learned - scripted), ``ci`` (its interval), ``better`` (seeds where the learned
@@ -169,7 +172,8 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     config = TrainConfig.from_dict(load_summary(path)["config"])
     method = shield or config.shield
     hs = sorted({int(h) for h in (horizons or (config.max_cycles, LONG_HORIZON))})
-    base = RolloutConfig(scenario=config.scenario, num_robots=num_robots or config.num_robots,
+    base = RolloutConfig(scenario=scenario or config.scenario,
+                         num_robots=num_robots or config.num_robots,
                          method=method, dynamics=config.dynamics, steps=hs[-1],
                          params=dict(config.params))
     options = config.env_options()
@@ -177,7 +181,15 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                                          residual=config.residual),
                 "scripted": None}
     seeds = [int(s) for s in seeds]
-    scenario = load_scenario(base.scenario, base.num_robots, **split_params(base.params)[0])
+    limits = split_params(base.params)[0]
+    per_seed_map = base.scenario == "random"  # seed S plays the generated map random:S
+    fixed_map = None if per_seed_map else load_scenario(base.scenario, base.num_robots, **limits)
+
+    def map_of(seed: int):
+        """The scenario seed ``seed`` plays (its task regions decide team success)."""
+        if fixed_map is not None:
+            return fixed_map
+        return load_scenario(f"random:{seed}", base.num_robots, **limits)
 
     def run(out: Path | None) -> list[dict]:
         rows = []
@@ -192,7 +204,7 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                     res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
                                       env_options=options)
                     cached = (res.records, success_steps(res.trajectory["positions"],
-                                                         scenario))
+                                                         map_of(seed)))
                     if key:
                         _SCRIPTED[key] = cached
                 records, success = cached
