@@ -64,7 +64,8 @@ the first kernel call of a process that has to compile logs one line first (``_n
 ``mlccst_env.kernels`` logger, WARNING, stderr unless logging is configured): what compiles,
 about how long, where it is cached. Measured (2-core shared machine under load 13-14, two
 interleaved rounds, an empty cache each): every kernel in one process 37 s CPU, before the
-changes below 51 s (paired 0.68x and 0.78x; wall 0.57x); ``spanning_tree`` 4x less, the env's
+changes below 51 s (paired 0.68x and 0.78x; wall 0.57x), 44 s with the fused filter kernels
+(``filter_fast``, ``filter_batch``, which link the others); ``spanning_tree`` 4x less, the env's
 team kernels 1.6x less. Two warm-up processes side by side cost 5-16 % more CPU in all (each
 compiles the shared helpers again) and gained no wall time on those busy cores, so the
 command starts as many as there are idle cores.
