@@ -31,6 +31,32 @@ def test_specs_are_clean(shield, groups):
     assert int(td["next", "done"].sum()) == 3 * 2  # every copy truncated at 15 and 30
 
 
+def step_and_compare(env, td, refs, ref_obs, rng, keys):
+    """One batched step of random actions against each copy's PettingZoo reference (refs,
+    their last observations ref_obs, updated in place): observations, rewards, the infos
+    ``keys`` and the done flags must agree. Returns the next root TensorDict."""
+    b, n = len(refs), env.num_robots
+    a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
+    for k in range(b):
+        np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
+                                      np.stack([ref_obs[k][x] for x in refs[k].possible_agents]))
+    td["robot", "action"] = torch.from_numpy(a)
+    out, td = env.step_and_maybe_reset(td)
+    for k, ref in enumerate(refs):
+        agents = ref.possible_agents
+        ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
+        np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
+                                   [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
+        for key in keys:
+            np.testing.assert_allclose(out["next", "robot", "info", key][k].numpy(),
+                                       np.array([infos[x][key] for x in agents],
+                                                dtype=np.float32))
+        assert bool(out["next", "done"][k]) == trunc[agents[0]]
+        if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
+            ref_obs[k] = ref.reset()[0]
+    return td
+
+
 @pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst"])
 def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
     """The compiled batch step (one filter call for all copies, ``wrappers.batch``) gives
@@ -52,25 +78,8 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
         # steps 20-29 without the daqp bridge: every copy that needs a QP takes its
         # wrapper's Python path for that step, so both paths are compared
         ip[12] = 0 if 20 <= step < 30 else 1
-        a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
-        for k in range(b):
-            np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
-                                          np.stack([ref_obs[k][x] for x in
-                                                    refs[k].possible_agents]))
-        td["robot", "action"] = torch.from_numpy(a)
-        out, td = env.step_and_maybe_reset(td)
-        for k, ref in enumerate(refs):
-            agents = ref.possible_agents
-            ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
-            np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
-                                       [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
-            for key in (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"):
-                np.testing.assert_allclose(
-                    out["next", "robot", "info", key][k].numpy(),
-                    np.array([infos[x][key] for x in agents], dtype=np.float32))
-            assert bool(out["next", "done"][k]) == trunc[agents[0]]
-            if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
-                ref_obs[k] = ref.reset()[0]
+        td = step_and_compare(env, td, refs, ref_obs, rng,
+                              (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"))
     assert env.batch_shield.fast.slow_calls.get("working-set QP not solved", 0) > 0
 
 
@@ -100,24 +109,7 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
     assert env.batch_shield.applies() == (scenario != "random")
     rng = np.random.default_rng(1)
     for _ in range(30):
-        a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
-        for k in range(b):
-            np.testing.assert_array_equal(td["robot", "observation"][k].numpy(),
-                                          np.stack([ref_obs[k][x] for x in
-                                                    refs[k].possible_agents]))
-        td["robot", "action"] = torch.from_numpy(a)
-        out, td = env.step_and_maybe_reset(td)
-        for k, ref in enumerate(refs):
-            agents = ref.possible_agents
-            ref_obs[k], rew, _, trunc, infos = ref.step(dict(zip(agents, a[k], strict=True)))
-            np.testing.assert_allclose(out["next", "robot", "reward"][k, :, 0].numpy(),
-                                       [rew[x] for x in agents], rtol=1e-6, atol=1e-6)
-            for key in (*INFO_KEYS, "cost", "task_distance"):
-                np.testing.assert_allclose(
-                    out["next", "robot", "info", key][k].numpy(),
-                    np.array([infos[x][key] for x in agents], dtype=np.float32))
-            if trunc[agents[0]]:
-                ref_obs[k] = ref.reset()[0]
+        td = step_and_compare(env, td, refs, ref_obs, rng, (*INFO_KEYS, "cost", "task_distance"))
 
 
 def test_a_non_finite_action_names_its_copy_and_robot():

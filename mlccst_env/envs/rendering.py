@@ -30,6 +30,23 @@ def _color(g: int) -> str:
     return SUBGROUP_COLORS[g % len(SUBGROUP_COLORS)]
 
 
+def draw_frame(ax, scenario, lw: float) -> None:
+    """The workspace box (line width ``lw``) and the obstacles of ``scenario`` in the axes
+    ``ax``, with limits, equal aspect and no ticks: what every picture of a map starts from."""
+    from matplotlib.collections import PolyCollection
+    from matplotlib.patches import Rectangle
+
+    ws = scenario.workspace
+    ax.set_xlim(ws[0, 0], ws[1, 0])
+    ax.set_ylim(ws[0, 1], ws[1, 1])
+    ax.set_aspect("equal")
+    ax.set_xticks([])
+    ax.set_yticks([])
+    ax.add_patch(Rectangle(ws[0], *(ws[1] - ws[0]), fill=False, lw=lw, ec="black"))
+    ax.add_collection(PolyCollection(scenario.obstacles.polygons(), facecolors="black",
+                                     edgecolors="black", zorder=2))
+
+
 class Renderer:
     """A reusable figure for one scenario.
 
@@ -41,9 +58,9 @@ class Renderer:
 
     def __init__(self, scenario, width: int = 640, height: int = 420, human: bool = False):
         mpl = require("matplotlib", "viz")
-        from matplotlib.collections import LineCollection, PolyCollection
+        from matplotlib.collections import LineCollection
         from matplotlib.figure import Figure
-        from matplotlib.patches import Circle, Rectangle
+        from matplotlib.patches import Circle
 
         dpi = 100
         self.human = False
@@ -60,16 +77,8 @@ class Renderer:
 
             FigureCanvasAgg(self.fig)
         self.scenario = scenario
-        ws = scenario.workspace
         ax = self.fig.add_axes((0.02, 0.02, 0.96, 0.96))
-        ax.set_xlim(ws[0, 0], ws[1, 0])
-        ax.set_ylim(ws[0, 1], ws[1, 1])
-        ax.set_aspect("equal")
-        ax.set_xticks([])
-        ax.set_yticks([])
-        ax.add_patch(Rectangle(ws[0], *(ws[1] - ws[0]), fill=False, lw=1.5, ec="black"))
-        ax.add_collection(PolyCollection(scenario.obstacles.polygons(), facecolors="black",
-                                         edgecolors="black", zorder=2))
+        draw_frame(ax, scenario, 1.5)
         for g, sub in enumerate(scenario.subgroups):
             if sub.radius:
                 ax.add_patch(Circle(sub.site, sub.radius, fill=False, ls="--", lw=1.0,

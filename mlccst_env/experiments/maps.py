@@ -44,21 +44,13 @@ def parse_seeds(text: str) -> list[int]:
 
 def draw_map(ax, gen_map: GeneratedMap) -> None:
     """Draw one generated map into the matplotlib axes ``ax`` (module docstring)."""
-    from matplotlib.collections import LineCollection, PolyCollection
-    from matplotlib.patches import Circle, Rectangle
+    from matplotlib.collections import LineCollection
+    from matplotlib.patches import Circle
 
-    from ..envs.rendering import _color
+    from ..envs.rendering import _color, draw_frame
 
     sc = gen_map.scenario
-    ws = sc.workspace
-    ax.set_xlim(ws[0, 0], ws[1, 0])
-    ax.set_ylim(ws[0, 1], ws[1, 1])
-    ax.set_aspect("equal")
-    ax.set_xticks([])
-    ax.set_yticks([])
-    ax.add_patch(Rectangle(ws[0], *(ws[1] - ws[0]), fill=False, lw=1.2, ec="black"))
-    ax.add_collection(PolyCollection(sc.obstacles.polygons(), facecolors="black",
-                                     edgecolors="black", zorder=2))
+    draw_frame(ax, sc, 1.2)
     x = np.concatenate([g.positions for g in sc.subgroups])
     config = task_configuration(sc, assign_targets(sc, x, "holdable"))
     from ..geometry import _kernels

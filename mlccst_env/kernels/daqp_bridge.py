@@ -43,7 +43,7 @@ __all__ = ["VERIFIED_VERSIONS", "bridge_ready", "daqp_settings", "daqp_solve"]
 
 #: daqp releases whose struct layout the bridge was checked against (see the module docstring)
 VERIFIED_VERSIONS = ("0.11.0",)
-#: the package's daqp options (``shield.qp.backends.SOLVER_OPTIONS["daqp"]``)
+#: the package's daqp options, here and through Python (``shield.qp.backends.SOLVER_OPTIONS``)
 PRIMAL_TOL, ITER_LIMIT = 1e-10, 5000
 
 _SETTINGS_WORDS = 32  # 256 bytes >= sizeof(DAQPSettings) = 136

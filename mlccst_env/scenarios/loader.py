@@ -64,12 +64,7 @@ def scenario_from_dict(data: Mapping, source: str = "<dict>", **limit_overrides)
     name = str(data.get("name", Path(source).stem))
     workspace = as_box(data["workspace"], "workspace")
     table = data.get("params", {})
-    if not isinstance(table, Mapping):
-        raise ScenarioError(f"{source}: params must be a table ([params]), got {table!r}")
-    try:
-        limits = _limits(dict(table), **limit_overrides)
-    except ConfigError as exc:
-        raise ScenarioError(f"{source}: [params]: {exc}") from None
+    limits = _file_limits(data, source, **limit_overrides)
     if "dt" in data:
         try:
             dt = WorldLimits(dt=data["dt"]).dt
@@ -152,6 +147,18 @@ _PER_EPISODE = ("draws a new map at every reset: give it to parallel_env(scenari
                 "one map with 'random:SEED' (a [generator] table with seed = SEED)")
 
 
+def _file_limits(data: Mapping, source: str, **limit_overrides) -> WorldLimits:
+    """The world limits of a scenario file's ``[params]`` table (with ``limit_overrides``),
+    or :class:`ScenarioError` naming the file."""
+    table = data.get("params", {})
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"{source}: params must be a table ([params]), got {table!r}")
+    try:
+        return _limits(dict(table), **limit_overrides)
+    except ConfigError as exc:
+        raise ScenarioError(f"{source}: [params]: {exc}") from None
+
+
 def _generator(data: Mapping, source: str, num_robots: int | None,
                **limit_overrides) -> MapGenerator | Scenario:
     """A scenario file's ``[generator]`` table: the :class:`MapGenerator` of its knobs, or
@@ -159,13 +166,7 @@ def _generator(data: Mapping, source: str, num_robots: int | None,
     _check_keys(data, {"name", "generator", "params"}, "scenario")
     table = data["generator"]
     _check_keys(table, _GENERATOR_KEYS, "[generator]")
-    params = data.get("params", {})
-    if not isinstance(params, Mapping):
-        raise ScenarioError(f"{source}: params must be a table ([params]), got {params!r}")
-    try:
-        limits = _limits(dict(params), **limit_overrides)
-    except ConfigError as exc:
-        raise ScenarioError(f"{source}: [params]: {exc}") from None
+    limits = _file_limits(data, source, **limit_overrides)
     knobs = {k: v for k, v in table.items() if k != "seed"}
     if num_robots is not None:
         knobs["num_robots"] = num_robots

@@ -27,10 +27,11 @@ import qpsolvers
 
 from .. import kernels as K
 from .barriers import KIND_NAMES
-from .qp.active_set import BATCH_ROBOTS, COMPILED_MAX_VARS, COMPILED_TOL
+from .qp.active_set import BATCH_ROBOTS, COMPILED_MAX_VARS, COMPILED_TOL, SCREEN
 from .qp.assembly import FEASIBILITY_TOL, ROW_TIGHTENING
 from .qp.backends import AUTO_DENSE_MAX_VARS, COMPILED
 from .report import CORRECTED_TOL, STATUSES, ShieldReport
+from .rows import los_margin_args
 
 if TYPE_CHECKING:  # pragma: no cover
     from .filter import MLCCSTFilter
@@ -39,8 +40,6 @@ __all__ = ["FastPath"]
 
 _METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
 _NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
-#: the screening threshold of ``solve_active_set`` (its default)
-SCREEN = 0.02
 _NO_LIMIT = np.iinfo(np.int64).max // 4
 
 
@@ -64,11 +63,9 @@ class FastPath:
                 or p.solver not in ("auto", "daqp", COMPILED)):
             return None
         box, verts, normals, offset = setup.speed._kernel_args
-        h_min = 1.0 / p.clearance_fraction**2 - 1.0
         fp = np.array([
             lim.r_comm, p.delta / p.clearance_fraction, p.clearance_fraction,
-            setup.delta_floor, p.delta, p.gamma, float(p.los_margin),
-            float(lim.dt * lim.pair_speed), float(0.5 * p.gamma * h_min), box, offset,
+            setup.delta_floor, p.delta, p.gamma, *los_margin_args(setup), box, offset,
             setup.speed.u_max, ROW_TIGHTENING, FEASIBILITY_TOL, SCREEN, lim.dt, CORRECTED_TOL,
             COMPILED_TOL], dtype=np.float64)
         if p.solver == "daqp" or "clarabel" not in qpsolvers.available_solvers:

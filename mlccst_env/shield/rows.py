@@ -38,14 +38,19 @@ class Problem:
     slide: B.Rows | None = None
 
 
+def los_margin_args(setup: FilterSetup) -> tuple[float, float, float]:
+    """``(weight, reach, cap)`` of :func:`mlccst_env.kernels.los_margins` (see
+    :func:`los_margin`), computed once here for the Python path and the compiled one."""
+    p, lim = setup.params, setup.limits
+    h_min = 1.0 / p.clearance_fraction**2 - 1.0
+    return float(p.los_margin), float(lim.dt * lim.pair_speed), float(0.5 * p.gamma * h_min)
+
+
 def los_margin(delta: np.ndarray, setup: FilterSetup) -> np.ndarray:
     """Per-edge LOS margin (E,): the curvature term ``los_margin (dt 2 u_max / delta)^2``,
     capped at half of what zero velocity leaves at the nearest sample (``h >= 1 /
     clearance_fraction^2 - 1`` there), so u = 0 always satisfies the row."""
-    p, lim = setup.params, setup.limits
-    h_min = 1.0 / p.clearance_fraction**2 - 1.0
-    return K.los_margins(np.ascontiguousarray(delta, dtype=np.float64), float(p.los_margin),
-                         float(lim.dt * lim.pair_speed), float(0.5 * p.gamma * h_min))
+    return K.los_margins(np.ascontiguousarray(delta, dtype=np.float64), *los_margin_args(setup))
 
 
 def _kernel_rows(x: np.ndarray, tree: np.ndarray, delta: np.ndarray, setup: FilterSetup,

@@ -156,6 +156,8 @@ def _daqp_working(u_hat: np.ndarray, rows: Rows, work: np.ndarray, local: np.nda
 
 
 _NO_FACETS = np.zeros(0, dtype=np.int64)
+#: normalised residual below which a row enters the first working set (``solve_active_set``)
+SCREEN = 0.02
 #: robots per working-set QP when packing independent blocks (``kernels.row_components``):
 #: a solver call costs ~20 us of Python at any size, a dense solve grows like k^3, so small
 #: blocks share a call and large ones get their own (measured, benchmarks/bench_filter.py)
@@ -181,7 +183,7 @@ def solve_active_set(
     rows: Rows,
     speed: SpeedSet,
     solver: str = "auto",
-    screen: float = 0.02,
+    screen: float = SCREEN,
     initvals: np.ndarray | None = None,
 ) -> QPResult:
     """:func:`solve_projection` on a working set of rows, grown until no row is violated.

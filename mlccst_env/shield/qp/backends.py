@@ -19,6 +19,8 @@ import qpsolvers
 import scipy.sparse as sp
 
 from ...errors import ConfigError, interrupt_of
+from ...kernels.daqp_bridge import ITER_LIMIT as DAQP_ITER_LIMIT
+from ...kernels.daqp_bridge import PRIMAL_TOL as DAQP_PRIMAL_TOL
 from .results import FAILED, INFEASIBLE, SOLVED, QPSolution
 
 __all__ = ["AUTO_DENSE_MAX_VARS", "COMPILED", "SPARSE_NATIVE", "check_solver", "resolve_solver",
@@ -29,7 +31,8 @@ SOLVER_OPTIONS = {
     "proxqp": {"eps_abs": 1e-9, "eps_rel": 0.0},
     "osqp": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 20000},
     "clarabel": {"tol_feas": 1e-10, "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10},
-    "daqp": {"primal_tol": 1e-10, "iter_limit": 5000},
+    # the compiled filter's daqp calls use the same (kernels.daqp_bridge)
+    "daqp": {"primal_tol": DAQP_PRIMAL_TOL, "iter_limit": DAQP_ITER_LIMIT},
 }
 AUTO_DENSE_MAX_VARS = 400  # measured: daqp (dense) wins below, clarabel (sparse) above
 #: backends that take sparse matrices natively (the others get dense arrays)
