@@ -67,7 +67,6 @@ from ..errors import require
 from ..experiments.records import read_json, write_json
 from .checkpoints import latest_checkpoint
 from .config import TrainConfig
-
 from .torchrl_modules import (  # noqa: F401 - the backend's public names
     _FLAGS,
     FINAL_CHECKPOINT,
