@@ -15,6 +15,7 @@ import numpy as np
 
 from ..errors import require
 from ..experiments.workers import check_signals
+from .shield_totals import new_totals, summarize
 
 __all__ = ["LearnFromApplied", "PIDLagrangian", "PenaltyRamp", "ProgressBar",
            "TrainingRecorder"]
@@ -56,9 +57,7 @@ class TrainingRecorder(_BaseCallback):
         self.n_envs = len(self.team_sizes)
         self.offsets = np.concatenate([[0], np.cumsum(self.team_sizes)]).astype(int)
         n_envs = self.n_envs
-        self.shield: dict[str, Any] = {
-            "steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
-            "disconnections": 0, "status_counts": {}, "max_applied_speed": 0.0}
+        self.shield: dict[str, Any] = new_totals()
         self.episodes: list[dict] = []
         self.updates: list[dict] = []
         self._ret = np.zeros(int(self.offsets[-1]))
@@ -110,11 +109,7 @@ class TrainingRecorder(_BaseCallback):
 
     def shield_summary(self) -> dict:
         """:attr:`shield` plus the fractions per team step."""
-        s = dict(self.shield, status_counts=dict(self.shield["status_counts"]))
-        steps = max(s["steps"], 1)
-        for key in ("intervened", "fallbacks", "collisions", "disconnections"):
-            s[f"{key}_fraction"] = s[key] / steps
-        return s
+        return summarize(self.shield)
 
     def _capture_update(self) -> None:
         n_updates = int(getattr(self.model, "_n_updates", 0))

@@ -189,7 +189,8 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
     from .adapter import make_parallel_env
     from .policy import ExportedPolicy
     from .results import TrainResult, versions, wrapper_stats, write_run_files
-    from .rllib_env import make_env, new_shield
+    from .rllib_env import make_env
+    from .shield_totals import new_totals
 
     options = options or RLlibOptions()
     out = rundir.path if rundir is not None else None
@@ -229,7 +230,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
                 residual=config.residual, seed=config.seed))
         algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
                                            inference_only=True, timeout_seconds=60.0)
-        recorder = state.get("recorder") or {"shield": new_shield(), "episodes": [],
+        recorder = state.get("recorder") or {"shield": new_totals(), "episodes": [],
                                              "updates": []}
         writer = tb_writer(out)
         if config.progress:

@@ -21,34 +21,16 @@ with three additions:
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 from ray.rllib.env.wrappers.pettingzoo_env import ParallelPettingZooEnv
 
 from .adapter import make_parallel_env
 from .config import TrainConfig
+from .shield_totals import new_totals
 
-__all__ = ["ShieldedMultiAgentEnv", "make_env", "merge_shield", "new_shield"]
-
-
-def new_shield() -> dict[str, Any]:
-    """Empty shield figures (the keys of ``TrainingRecorder.shield``)."""
-    return {"steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
-            "disconnections": 0, "status_counts": {}, "max_applied_speed": 0.0}
+__all__ = ["ShieldedMultiAgentEnv", "make_env"]
 
 
-def merge_shield(total: dict, part: dict) -> dict:
-    """Add the figures ``part`` into ``total`` (in place; returns it)."""
-    for key, v in part.items():
-        if key == "status_counts":
-            for status, c in v.items():
-                total[key][status] = total[key].get(status, 0) + c
-        elif key == "max_applied_speed":
-            total[key] = max(total[key], v)
-        else:
-            total[key] += v
-    return total
 
 
 class ShieldedMultiAgentEnv(ParallelPettingZooEnv):
@@ -66,7 +48,7 @@ class ShieldedMultiAgentEnv(ParallelPettingZooEnv):
         self.base_seed, self.worker_index = int(seed), int(worker_index)
         self.n_envs = int(config.n_envs)
         self.copy = max(self.worker_index - 1, 0) * self.n_envs
-        self._shield = new_shield()
+        self._shield = new_totals()
         self._episodes: list[dict] = []
         self._steps = 0  # robot-steps since the last drain
         self._ret = np.zeros(len(self.possible_agents))
@@ -119,7 +101,7 @@ class ShieldedMultiAgentEnv(ParallelPettingZooEnv):
         the last drain at its end) and ``shield`` (the figures' increments)."""
         out = {"copy": self.copy, "steps": self._steps, "episodes": self._episodes,
                "shield": self._shield}
-        self._shield, self._episodes, self._steps = new_shield(), [], 0
+        self._shield, self._episodes, self._steps = new_totals(), [], 0
         return out
 
 

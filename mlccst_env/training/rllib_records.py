@@ -57,12 +57,12 @@ def collect(algo, recorder: dict, timesteps: int) -> tuple[int, int]:
     timestep count and the number of copies. An episode's ``timesteps`` is the count when it
     ended: the one before this iteration plus its copy's robot-steps times the copies (they
     step in lockstep; exact with one copy)."""
-    from .rllib_env import merge_shield
+    from .shield_totals import merge_totals
 
     parts = [p for r in algo.env_runner_group.foreach_env_runner(drain) for p in r]
     new = []
     for part in parts:
-        merge_shield(recorder["shield"], part["shield"])
+        merge_totals(recorder["shield"], part["shield"])
         for ep in part["episodes"]:
             steps = ep.pop("steps")
             new.append(dict(ep, timesteps=timesteps + steps * len(parts)))

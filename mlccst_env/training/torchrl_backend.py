@@ -60,6 +60,7 @@ import logging
 import time
 import warnings
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -67,8 +68,8 @@ from ..errors import require
 from ..experiments.records import read_json, write_json
 from .checkpoints import latest_checkpoint
 from .config import TrainConfig
+from .shield_totals import new_totals, summarize
 from .torchrl_modules import (  # noqa: F401 - the backend's public names
-    _FLAGS,
     FINAL_CHECKPOINT,
     GROUP,
     DrawnEpisodeLengths,
@@ -91,9 +92,7 @@ class _Records:
 
     def __init__(self, num_envs: int, num_robots: int, limits, state: dict | None = None):
         state = state or {}
-        self.shield = dict(state.get("shield") or {
-            "steps": 0, "intervened": 0, "fallbacks": 0, "collisions": 0,
-            "disconnections": 0, "status_counts": {}, "max_applied_speed": None})
+        self.shield: dict[str, Any] = dict(state.get("shield") or new_totals())
         self.episodes: list[dict] = list(state.get("episodes", []))
         self.updates: list[dict] = list(state.get("updates", []))
         self.n, self.b, self.limits = num_robots, num_envs, limits
@@ -147,11 +146,7 @@ class _Records:
                 self._int[k] = 0
 
     def summary(self) -> dict:
-        s = dict(self.shield, status_counts=dict(self.shield["status_counts"]))
-        steps = max(s["steps"], 1)
-        for key in _FLAGS:
-            s[f"{key}_fraction"] = s[key] / steps
-        return s
+        return summarize(self.shield)
 
 
 class _Lagrangian:

@@ -21,8 +21,6 @@ __all__ = ["FINAL_CHECKPOINT", "GROUP", "DrawnEpisodeLengths", "build_loss", "bu
 #: the finished run's networks (state dicts), beside the exported policy
 FINAL_CHECKPOINT = "torchrl_model.pt"
 GROUP = "robot"
-_FLAGS = ("intervened", "fallbacks", "collisions", "disconnections")
-
 
 def _transform_base():
     return require("torchrl.envs", "torchrl").Transform
