@@ -194,3 +194,51 @@ def test_an_infeasible_qp_takes_the_python_path_and_its_fallback(method):
     assert rep.status == "relaxed" and rep.message.startswith("QP infeasible")
     assert [0, 4] in rep.edges.tolist()
     assert fast.fast_path.slow_calls == {"working-set QP not solved": 2}
+
+
+_BROKEN_DAQP = """
+import json, sys, warnings
+import daqp
+real = daqp.solve
+def broken(*args, **kwargs):
+    if sys.argv[1] == "raise":
+        raise RuntimeError("daqp is broken")
+    return real(*args, **kwargs)[:2]  # an answer of another shape
+daqp.solve = broken  # before the first filter of the process is built
+import mlccst_env
+from mlccst_env.agents import TaskPolicy
+from mlccst_env.wrappers import MLCCSTShield
+with warnings.catch_warnings(record=True) as caught:
+    warnings.simplefilter("always")
+    env = MLCCSTShield(mlccst_env.parallel_env(scenario="paper", num_robots=8))
+    env.reset(seed=0)
+    policy = TaskPolicy(env.unwrapped.scenario)
+    fallbacks = 0
+    for _ in range(40):
+        u = policy.team_action(env.unwrapped.world)
+        _, _, _, _, infos = env.step(env.unwrapped.velocity_to_action(u))
+        fallbacks += bool(infos["robot_0"]["shield_fallback"])
+mine = [str(w.message) for w in caught if "daqp" in str(w.message)]
+print(json.dumps({"warnings": mine, "fallbacks": fallbacks, "stats": env.stats.as_dict()}))
+"""
+
+
+@pytest.mark.parametrize(("mode", "reason"), [("raise", "RuntimeError: daqp is broken"),
+                                              ("shape", "ValueError")])
+def test_a_broken_daqp_turns_the_bridge_off_and_the_env_still_steps(mode, reason):
+    """``daqp.solve`` raising, or answering in another shape, before the first filter is
+    built: the bridge's self-test turns it off with one warning naming the reason, and a
+    shielded env steps; the QPs daqp cannot solve are reported fallbacks, nothing raises."""
+    import json
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _BROKEN_DAQP, mode], capture_output=True,
+                         text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-2000:]
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert len(res["warnings"]) == 1, res["warnings"]
+    assert "bridge is off" in res["warnings"][0] and reason in res["warnings"][0]
+    assert res["stats"]["steps"] == 40
+    assert res["fallbacks"] > 0 and res["stats"]["solver_failures"] > 0
+    assert res["stats"]["collisions"] == 0

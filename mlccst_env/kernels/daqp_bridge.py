@@ -143,7 +143,10 @@ def _self_test(settings: np.ndarray, count: int = 200) -> bool:
 
 def bridge_ready() -> bool:
     """Whether :func:`daqp_solve` may be used in this process: daqp is a release in
-    :data:`VERIFIED_VERSIONS` and the self-test passed (run once, at first use)."""
+    :data:`VERIFIED_VERSIONS` and the self-test passed (run once, at first use). A daqp whose
+    ``solve`` raises or answers in another shape fails the self-test: the bridge is off, one
+    ``RuntimeWarning`` names the reason, and the filter solves through Python (where a
+    solver fault inside a step is a reported fallback, never an exception)."""
     if not _READY:
         ok, why = False, ""
         try:
@@ -155,11 +158,16 @@ def bridge_ready() -> bool:
         elif version not in VERIFIED_VERSIONS:
             why = f"daqp {version} is not one of the verified releases {VERIFIED_VERSIONS}"
         else:
-            ok = _self_test(daqp_settings())
-            why = "" if ok else f"daqp {version} gave different answers through the bridge"
+            try:
+                ok = _self_test(daqp_settings())
+                why = "" if ok else f"daqp {version} gave different answers through the bridge"
+            except Exception as exc:  # noqa: BLE001 - a broken daqp turns the bridge off
+                ok = False
+                why = (f"daqp {version} failed the bridge's self-test: {type(exc).__name__}: "
+                       f"{' '.join(str(exc).split())[:160]}")
         if not ok:
-            warnings.warn(f"mlccst_env: the compiled filter calls daqp through Python ({why}); "
-                          "results are unchanged, the filter is slower", RuntimeWarning,
-                          stacklevel=2)
+            warnings.warn(f"mlccst_env: the daqp C bridge is off ({why}); the filter calls "
+                          "daqp through Python: slower, and a solver fault is reported as a "
+                          "fallback, never raised", RuntimeWarning, stacklevel=2)
         _READY.append(ok)
     return _READY[0]
