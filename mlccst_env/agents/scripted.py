@@ -70,8 +70,19 @@ class TaskPolicy(Policy):
 
     def team_action(self, world) -> np.ndarray:
         """Nominal controls (N, 2) for the whole team from the world state."""
+        return self.command(world, *self.plan(world))
+
+    def plan(self, world) -> tuple[np.ndarray, np.ndarray]:
+        """``(targets (N, 2), waypoints (N, 2))`` the law pulls toward this step: the world's
+        own (the slots assigned at reset and the roadmap's next waypoints toward them)."""
+        return world.targets, world.waypoints()
+
+    def command(self, world, targets: np.ndarray, waypoints: np.ndarray) -> np.ndarray:
+        """The law of the module docstring toward ``targets`` (N, 2) through ``waypoints``
+        (N, 2) (:meth:`team_action` passes the world's own): what a policy that moves the
+        targets (:class:`~.escape.EscapePolicy`) commands."""
         x = world.positions
-        u = self._pull(world.waypoints() - x, world.targets - x)
+        u = self._pull(waypoints - x, targets - x)
         if world.scenario is not self._rz_scenario:  # a new map (scenario="random")
             self._rendezvous, self._rz_scenario = _rendezvous(world.scenario), world.scenario
         rz = self._rendezvous[world.groups]

@@ -21,12 +21,18 @@ from .observation import ObservationLayout, build_observations
 if TYPE_CHECKING:  # pragma: no cover
     from .rendering import Renderer
 
-__all__ = ["REWARDS", "TEAM_SCOPES", "LOSCoordinationEnv"]
+__all__ = ["ACTION_MODES", "NOMINALS", "REWARDS", "TEAM_SCOPES", "LOSCoordinationEnv"]
 
 #: what the progress reward measures: the task region (v2) or the own slot (v1)
 REWARDS = ("task", "slot")
 #: whose mean progress the team term of the reward shares
 TEAM_SCOPES = ("subgroup", "team")
+#: the nominal controllers behind the scripted block and the sub-goal actions
+NOMINALS = ("task", "escape")
+#: what an action is: the velocity command, or the offset of the nominal controller's target
+ACTION_MODES = ("command", "subgoal")
+#: the progress clock restarts when the team's mean task distance falls by this much (m)
+CLOCK_PROGRESS = 0.005
 
 
 class LOSCoordinationEnv(ParallelEnv):
@@ -60,7 +66,8 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Observation Space
 
-    Per agent ``Box(low, high, (6 + M + 5K + 3K_o + 4H + 2C + 5K_s + 5K_x + 2S,), float32)``;
+    Per agent ``Box(low, high, (6 + M + 5K + 3K_o + 4H + 2C + 5K_s + 5K_x + T + 2R + 2P + 2S,),
+    float32)``;
     52 with the defaults (M = 4, K = 6, K_o = 4, the optional blocks off). Relative vectors
     are ``other - own`` in metres, world frame.
 
@@ -83,7 +90,14 @@ class LOSCoordinationEnv(ParallelEnv):
     |                        |       | block; ``own_neighbours``)                            |
     | next 5K_x              | 5K_x  | K_x nearest robots of other subgroups                 |
     |                        |       | (``other_neighbours``)                                |
-    | last 2S (scripted)     | 2S    | the scripted ``TaskPolicy`` command, u / u_max        |
+    | next T (time_left)     | T     | share of the episode still to run (T = 1 with         |
+    |                        |       | ``time_left=True``)                                   |
+    | next 2R (in_region)    | 2R    | own in-region flag (within 1 cm of the task region),  |
+    |                        |       | share of the team in its regions (``in_region=True``) |
+    | next 2P                | 2P    | steps since the team's D_ave last fell by 5 mm / 100, |
+    | (progress_clock)       |       | clipped to 3; 1 while the nominal controller escapes  |
+    |                        |       | a stall (``progress_clock=True``)                     |
+    | last 2S (scripted)     | 2S    | the nominal controller's command, u / u_max           |
     |                        |       | (``scripted=True``: S = 1; what a residual adds to)   |
 
     ``state()`` (for centralised critics): ``Box((6N,), float32)``, all positions (2N), all
@@ -102,7 +116,11 @@ class LOSCoordinationEnv(ParallelEnv):
     subgroup (``team_reward_scope="subgroup"``) or of the whole team (``"team"``), so a robot
     that relays or makes room is paid for the others' progress. ``c = disconnect_penalty``
     (a finite number >= 0, default 0) applies when the global LOS graph or the robot's
-    subgroup LOS graph is disconnected after the step.
+    subgroup LOS graph is disconnected after the step. Two terms pay for arriving (both 0 by
+    default): ``region_reward`` per robot and step within
+    :data:`~mlccst_env.metrics.SUCCESS_TOL` of its task region (the circle, or the
+    rendezvous subgroup's packed disc: :meth:`region_distances`), and ``success_reward`` to
+    every robot on each step the whole team is (team success, the evaluation's definition).
 
     ## Starting State
 
@@ -152,6 +170,17 @@ class LOSCoordinationEnv(ParallelEnv):
       (a size-independent view); ``scripted=False``: the scripted command block.
     - ``slots="holdable"`` (or v1's ``"even"``), ``reward="task"`` (or v1's ``"slot"``),
       ``team_reward=0.0``, ``team_reward_scope="subgroup"`` (or ``"team"``).
+    - ``nominal="task"``: the controller behind the scripted block and the sub-goal actions,
+      the plain :class:`~mlccst_env.agents.TaskPolicy` or ``"escape"``
+      (:class:`~mlccst_env.agents.EscapePolicy`, which leaves the shield's deadlocks).
+    - ``action_mode="command"``: an action is the velocity command (above); ``"subgoal"``:
+      an action moves the nominal controller's target and next waypoint by
+      ``subgoal_range`` (m, default 0.25) times the clipped action, and the robot is
+      commanded by the nominal law toward the moved point (action 0 = the nominal command
+      exactly), so a policy chooses *where* to go, not how fast.
+    - ``time_left=False``, ``in_region=False``, ``progress_clock=False``: the episode
+      observation blocks above; ``region_reward=0.0``, ``success_reward=0.0``: the arrival
+      terms of the reward.
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -163,6 +192,9 @@ class LOSCoordinationEnv(ParallelEnv):
 
     ## Version History
 
+    - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
+      "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
+      ``region_reward`` / ``success_reward`` terms.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -191,7 +223,11 @@ class LOSCoordinationEnv(ParallelEnv):
                  held_edges: int = 0, correction: bool = False, own_neighbours: int = 0,
                  other_neighbours: int = 0, scripted: bool = False, slots: str = "holdable",
                  reward: str = "task", team_reward: float = 0.0,
-                 team_reward_scope: str = "subgroup"):
+                 team_reward_scope: str = "subgroup", nominal: str = "task",
+                 action_mode: str = "command", subgoal_range: float = 0.25,
+                 time_left: bool = False, in_region: bool = False,
+                 progress_clock: bool = False, region_reward: float = 0.0,
+                 success_reward: float = 0.0):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -207,6 +243,14 @@ class LOSCoordinationEnv(ParallelEnv):
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
         V.boolean("", "correction", correction)
         V.boolean("", "scripted", scripted)
+        for key, v in (("time_left", time_left), ("in_region", in_region),
+                       ("progress_clock", progress_clock)):
+            V.boolean("", key, v)
+        self.nominal = V.choice("", "nominal", nominal, NOMINALS)
+        self.action_mode = V.choice("", "action_mode", action_mode, ACTION_MODES)
+        self.subgoal_range = V.number("", "subgoal_range", subgoal_range, low=0.0)
+        self.region_reward = V.number("", "region_reward", region_reward, low=0.0)
+        self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)
         self.team_reward = V.number("", "team_reward", team_reward, low=0.0, high=1.0)
@@ -238,12 +282,13 @@ class LOSCoordinationEnv(ParallelEnv):
         self.obs_layout = ObservationLayout(self.scenario.num_subgroups, int(neighbours),
                                             int(obstacle_points), int(held_edges),
                                             bool(correction), int(own_neighbours),
-                                            int(other_neighbours), bool(scripted))
+                                            int(other_neighbours), bool(scripted),
+                                            bool(time_left), bool(in_region),
+                                            bool(progress_clock))
+        #: the nominal controller of the scripted block, the sub-goal actions and the
+        #: progress clock's escape flag (None when nothing needs it)
         self._scripted_policy = None
-        if scripted:
-            from ..agents.scripted import TaskPolicy
-
-            self._scripted_policy = TaskPolicy(self.scenario, self.obs_layout)
+        self._make_nominal()
         bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
         ws = self.scenario.workspace
@@ -263,6 +308,8 @@ class LOSCoordinationEnv(ParallelEnv):
         self._renderer: Renderer | None = None
         self._other_renderers: dict[str, Renderer] = {}
         self._obs: np.ndarray | None = None
+        self._plan: tuple | None = None  # (step, world, the nominal's plan) of one state
+        self._regions: tuple | None = None  # (scenario, success regions)
 
     # ------------------------------------------------------------------ spaces
     def _require_world(self, call: str) -> World:
@@ -323,10 +370,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.scenario = self.maps.generate(seed)
         self.map_seed = seed
         self.close()  # the renderers draw one scenario's obstacles
-        if self._scripted_policy is not None:
-            from ..agents.scripted import TaskPolicy
-
-            self._scripted_policy = TaskPolicy(self.scenario, self.obs_layout)
+        self._make_nominal()
 
     def _reset_world(self, rng: np.random.Generator, map_seed: int | None = None):
         if self.maps is not None:
@@ -335,6 +379,8 @@ class LOSCoordinationEnv(ParallelEnv):
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
         self.shield_correction = None
+        self._plan = None
+        self._clock = [float(w.task_distances().mean()), 0]  # best D_ave, its step
         obs = self._observe(w)  # caches the target distances too
         self._prev = self._distances(w)
         infos = self._infos(w)
@@ -349,15 +395,74 @@ class LOSCoordinationEnv(ParallelEnv):
     def _observe_array(self, w: World) -> np.ndarray:
         """Observations (N, dim) float32 of ``w`` (kept as the env's last observation)."""
         obs = self._obs = build_observations(w, self.obs_layout, self.enforced_edges,
-                                             self.shield_correction, self._scripted_command)
+                                             self.shield_correction, self._scripted_command,
+                                             self._episode_blocks)
         return obs
 
-    def _scripted_command(self) -> np.ndarray:
-        """The scripted command (N, 2) m/s in the current state (``scripted=True``)."""
+    def region_distances(self) -> np.ndarray:
+        """Distance (N,) of each robot to the task region team success asks for
+        (:func:`mlccst_env.metrics.region_distances`: a circle, or a rendezvous subgroup's
+        packed disc); a robot within :data:`~mlccst_env.metrics.SUCCESS_TOL` is in it."""
+        from ..metrics import region_distances, success_regions
+
+        w = self._require_world("region_distances()")
+        if self._regions is None or self._regions[0] is not self.scenario:
+            self._regions = (self.scenario, success_regions(self.scenario))
+        return region_distances(w.positions, w.groups, self._regions[1])
+
+    def _episode_blocks(self) -> dict:
+        """The observation blocks the env fills from its episode state (:mod:`.observation`,
+        ``time_left``, ``in_region``, ``progress_clock``)."""
+        from ..metrics import SUCCESS_TOL
+        from .observation import CLOCK_CAP, CLOCK_STEPS
+
+        w = self._require_world("observe")
+        n, lay, out = w.num_robots, self.obs_layout, {}
+        if lay.time_left:
+            out["time_left"] = np.full(n, max(self.max_cycles - w.steps, 0) / self.max_cycles)
+        if lay.in_region:
+            inside = self.region_distances() <= SUCCESS_TOL
+            out["in_region"] = np.stack([inside, np.full(n, inside.mean())], axis=1)
+        if lay.progress_clock:
+            clock = min((w.steps - self._clock[1]) / CLOCK_STEPS, CLOCK_CAP)
+            policy = self._scripted_policy
+            self._nominal_plan()  # the escape flag is of this state's plan
+            escaping = float(getattr(policy, "escaping", False))
+            out["progress_clock"] = np.tile([clock, escaping], (n, 1))
+        return out
+
+    def _make_nominal(self) -> None:
+        """(Re)build the nominal controller for the current scenario where an option needs it
+        (the scripted block, sub-goal actions, the progress clock with ``nominal="escape"``)."""
+        needed = (self.obs_layout.scripted or self.action_mode == "subgoal"
+                  or (self.obs_layout.progress_clock and self.nominal == "escape"))
+        if not needed:
+            self._scripted_policy = None
+            return
+        from ..agents import EscapePolicy, TaskPolicy
+
+        cls = EscapePolicy if self.nominal == "escape" else TaskPolicy
+        self._scripted_policy = cls(self.scenario, self.obs_layout,
+                                    action_scale=self.action_scale)
+
+    def _nominal_plan(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """The nominal controller's ``(targets, waypoints)`` of the current state, computed
+        once per state (the escape controller advances its stall history when asked)."""
         policy = self._scripted_policy
-        if policy is None:  # pragma: no cover - only called when the layout has the block
+        if policy is None:
+            return None
+        w = self._require_world("observe")
+        if self._plan is None or self._plan[0] != w.steps or self._plan[1] is not w:
+            self._plan = (w.steps, w, policy.plan(w))
+        return self._plan[2]
+
+    def _scripted_command(self) -> np.ndarray:
+        """The nominal command (N, 2) m/s in the current state (``scripted=True``)."""
+        policy = self._scripted_policy
+        plan = self._nominal_plan()
+        if policy is None or plan is None:  # pragma: no cover - only with the block
             raise ConfigError("the env was built without scripted=True")
-        return policy.team_action(self._require_world("observe"))
+        return policy.command(self._require_world("observe"), *plan)
 
     @property
     def scripted_command(self) -> np.ndarray | None:
@@ -444,8 +549,25 @@ class LOSCoordinationEnv(ParallelEnv):
     def actions_to_array(self, actions: dict) -> np.ndarray:
         """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it
         commands (:func:`mlccst_env.envs.actions.to_velocity`)."""
-        # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
-        return _kernels().clip_saturate(A.from_dict(actions, self._index), *self._velocity_map)
+        return self.action_array_to_velocity(A.from_dict(actions, self._index))
+
+    def action_array_to_velocity(self, a: np.ndarray) -> np.ndarray:
+        """The joint velocity (N, 2) float64 m/s that the validated action array ``a``
+        (N, 2) float64 commands: the action clipped to its box and scaled by u_max, the
+        speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.actions.
+        to_velocity`), or (``"subgoal"``) the nominal controller's command toward its
+        target and waypoint moved by ``subgoal_range`` times the clipped action."""
+        if self.action_mode == "command":
+            # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
+            return _kernels().clip_saturate(a, *self._velocity_map)
+        plan = self._nominal_plan()
+        policy = self._scripted_policy
+        if plan is None or policy is None:  # pragma: no cover - built with the controller
+            raise ConfigError("sub-goal actions need the nominal controller")
+        bound = self.action_spaces[self.possible_agents[0]].high[0]
+        off = self.subgoal_range * np.clip(a, -bound, bound) / bound
+        targets, waypoints = plan
+        return policy.command(self._require_world("step()"), targets + off, waypoints + off)
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``
@@ -480,8 +602,16 @@ class LOSCoordinationEnv(ParallelEnv):
         w.step(u, checked=True)
         # first: one compiled call fills the observations and caches the LOS graph,
         # connectivity and target distances the reward and infos read (World.observe)
+        d_ave = float(w.task_distances().mean())
+        if d_ave <= self._clock[0] - CLOCK_PROGRESS:
+            self._clock = [d_ave, w.steps]
         obs = self._observe_array(w)
         reward = self._progress(w)
+        if self.region_reward or self.success_reward:
+            from ..metrics import SUCCESS_TOL
+
+            inside = self.region_distances() <= SUCCESS_TOL
+            reward = reward + self.region_reward * inside + self.success_reward * inside.all()
         if self.disconnect_penalty:
             c = w.connectivity()
             sub_ok = np.asarray(c.subgroup_connected)[w.groups]

@@ -1,7 +1,7 @@
 """Fixed-size per-robot observations, built for the whole team at once (one compiled call).
 
-Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H + 2 C + 5 K_s + 5 K_x + 2 S``; the env's class
-docstring has the table):
+Layout (``obs_dim = 6 + M + 5 K + 3 K_o + 4 H + 2 C + 5 K_s + 5 K_x + T + 2 R + 2 P + 2 S``;
+the env's class docstring has the table):
 
 =====================  =====  ===========================================================
 slice                  size   content
@@ -25,9 +25,21 @@ slice                  size   content
                               (dx, dy, valid, same_subgroup = 1, los); padded rows all 0
 ``other_neighbours``   5 K_x  the K_x nearest robots of the other subgroups, likewise
                               (same_subgroup = 0)
-``scripted``           2 S    with ``scripted=True`` (S = 1): the scripted
-                              :class:`~mlccst_env.agents.TaskPolicy` command of this robot in
-                              this state, ``u / u_max`` (what a residual policy adds to)
+``time_left``          T      with ``time_left=True`` (T = 1): the share of the episode still
+                              to run, ``(max_cycles - step) / max_cycles`` in [0, 1]
+``in_region``          2 R    with ``in_region=True`` (R = 1): 1 when this robot is within
+                              :data:`~mlccst_env.metrics.SUCCESS_TOL` of its task region,
+                              and the share of the team that is (1: team success)
+``progress_clock``     2 P    with ``progress_clock=True`` (P = 1): the steps since the
+                              team's mean task distance last fell by 5 mm, in units of
+                              :data:`CLOCK_STEPS` steps clipped to :data:`CLOCK_CAP`, and 1
+                              while the nominal controller is in an escape (``nominal=
+                              "escape"``, :class:`~mlccst_env.agents.EscapePolicy`)
+``scripted``           2 S    with ``scripted=True`` (S = 1): the nominal controller's
+                              command of this robot in this state (``nominal="task"``: the
+                              :class:`~mlccst_env.agents.TaskPolicy`, ``"escape"``: the
+                              :class:`~mlccst_env.agents.EscapePolicy`), ``u / u_max``
+                              (what a residual policy adds to); always the last block
 =====================  =====  ===========================================================
 
 The two subgroup blocks make an observation whose content does not depend on the team size:
@@ -52,11 +64,18 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ObservationLayout", "build_observations", "held_edge_features",
-           "subgroup_neighbour_features"]
+__all__ = ["CLOCK_CAP", "CLOCK_STEPS", "ENV_BLOCKS", "ObservationLayout", "build_observations",
+           "held_edge_features", "subgroup_neighbour_features"]
+
+#: the progress clock counts steps in units of this many steps ...
+CLOCK_STEPS = 100
+#: ... and is clipped here (300 steps without progress)
+CLOCK_CAP = 3.0
 
 _SIZES_AFTER_BASE = ("held_edges", "correction", "own_neighbours", "other_neighbours",
-                     "scripted")
+                     "time_left", "in_region", "progress_clock", "scripted")
+#: the blocks the env fills from its own episode state (:func:`build_observations` ``blocks``)
+ENV_BLOCKS = ("time_left", "in_region", "progress_clock")
 
 
 @dataclass(frozen=True)
@@ -71,6 +90,9 @@ class ObservationLayout:
     own_neighbours: int = 0
     other_neighbours: int = 0
     scripted: bool = False
+    time_left: bool = False
+    in_region: bool = False
+    progress_clock: bool = False
 
     @property
     def base_dim(self) -> int:
@@ -93,6 +115,8 @@ class ObservationLayout:
                 "held_edges": 4 * self.held_edges, "correction": 2 * self.correction,
                 "own_neighbours": 5 * self.own_neighbours,
                 "other_neighbours": 5 * self.other_neighbours,
+                "time_left": int(self.time_left), "in_region": 2 * self.in_region,
+                "progress_clock": 2 * self.progress_clock,
                 "scripted": 2 * self.scripted}[name]
 
     def _start(self, name: str) -> int:
@@ -126,6 +150,8 @@ class ObservationLayout:
         for name, k in (("own_neighbours", self.own_neighbours),
                         ("other_neighbours", self.other_neighbours)):
             out[name] = obs[..., self.slice(name)].reshape(*lead, k, 5)
+        for name in ENV_BLOCKS:
+            out[name] = obs[..., self.slice(name)]
         out["scripted"] = obs[..., self.slice("scripted")]
         return out
 
@@ -151,21 +177,27 @@ class ObservationLayout:
             rows = np.arange(k) * 5 + self._start(name)
             for c in (2, 3, 4):
                 low[rows + c], high[rows + c] = 0.0, 1.0
+        low[self.slice("time_left")], high[self.slice("time_left")] = 0.0, 1.0
+        low[self.slice("in_region")], high[self.slice("in_region")] = 0.0, 1.0
+        clock = self.slice("progress_clock")
+        low[clock], high[clock] = 0.0, [CLOCK_CAP, 1.0][:clock.stop - clock.start]
         low[self.slice("scripted")], high[self.slice("scripted")] = -1.0, 1.0
         return low.astype(np.float32), high.astype(np.float32)
 
 
 def build_observations(world, layout: ObservationLayout, edges: np.ndarray | None = None,
                        correction: np.ndarray | None = None,
-                       scripted=None) -> np.ndarray:
+                       scripted=None, blocks: dict | None = None) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
     compiled call with the rest of the state's figures (:meth:`World.observe`,
     :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by
     distance (ties by index), the LOS flag from the world's LOS edges; then, when the layout
     has them, the held-edge block of the tree ``edges`` (:func:`held_edge_features`), the
     shield's last ``correction`` (N, 2) m/s (``None``: zero), the subgroup neighbour blocks
-    (:func:`subgroup_neighbour_features`) and the ``scripted`` command (N, 2) m/s (an array,
-    or a callable returning it, called once the world's figures of this state are cached)."""
+    (:func:`subgroup_neighbour_features`), the env's episode blocks (:data:`ENV_BLOCKS`:
+    ``blocks[name]`` (N, size), or a callable returning that dict, called once the world's
+    figures of this state are cached) and the ``scripted`` command (N, 2) m/s (an array, or
+    a callable returning it, likewise)."""
     obs = world.observe(layout.neighbours, layout.obstacle_points)
     if not layout.extra:
         return obs
@@ -184,6 +216,11 @@ def build_observations(world, layout: ObservationLayout, edges: np.ndarray | Non
                                                  world.los_edges(), layout.own_neighbours,
                                                  layout.other_neighbours)
         parts += [own.reshape(n, -1), other.reshape(n, -1)]
+    if any(layout._size(name) for name in ENV_BLOCKS):
+        given = blocks() if callable(blocks) else (blocks or {})
+        for name in ENV_BLOCKS:
+            if layout._size(name):
+                parts.append(np.asarray(given[name], dtype=np.float32).reshape(n, -1))
     if layout.scripted:
         cmd = scripted() if callable(scripted) else scripted  # after observe(): cached figures
         parts.append(np.zeros((n, 2), dtype=np.float32) if cmd is None
