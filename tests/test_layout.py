@@ -215,3 +215,37 @@ def test_the_package_has_no_import_cycle():
         if v not in index:
             visit(v)
     assert cycles == []
+
+
+def _code_lines(path) -> int:
+    """Lines of ``path`` that hold code: not blank, not only a comment, not in a docstring."""
+    import ast
+    import io
+    import tokenize
+
+    src = path.read_text(encoding="utf-8")
+    docs: set[int] = set()
+    for node in ast.walk(ast.parse(src)):
+        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)):
+            first = node.body[0] if node.body else None
+            if (isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+                    and isinstance(first.value.value, str)):
+                docs.update(range(first.lineno, first.end_lineno + 1))
+    skip = (tokenize.COMMENT, tokenize.NL, tokenize.NEWLINE, tokenize.INDENT, tokenize.DEDENT,
+            tokenize.ENDMARKER)
+    lines = {n for tok in tokenize.generate_tokens(io.StringIO(src).readline)
+             if tok.type not in skip for n in range(tok.start[0], tok.end[0] + 1)}
+    return len(lines - docs)
+
+
+def test_no_module_passes_400_code_lines():
+    """STYLE.md: modules stay small (one job each); the map generator was 411."""
+    from pathlib import Path
+
+    import mlccst_env
+
+    root = Path(mlccst_env.__file__).parent
+    big = {str(p.relative_to(root)): n for p in sorted(root.rglob("*.py"))
+           if (n := _code_lines(p)) > 400}
+    assert big == {}
+    assert _code_lines(root / "scenarios" / "layout.py") > 100  # the counter counts code

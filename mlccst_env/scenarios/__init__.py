@@ -5,8 +5,9 @@
 - :mod:`.builtin` - ``paper`` (the paper's Fig. 1, table in its docstring) and ``scale``;
 - :mod:`.loader` - TOML files (docs/design.md, "Scenario files"), :func:`load_scenario` and
   :func:`scenario_source` (a scenario, or a generator for a new map per episode);
-- :mod:`.generate` - :func:`generate`, the seeded map generator (:class:`MapGenerator`), with
-  :mod:`.shapes` (its obstacles) and :mod:`.freespace` (its free-space check);
+- :mod:`.generate` - :func:`generate`, the seeded map generator (:class:`MapGenerator`, its
+  knobs validated in :mod:`.knobs`), with :mod:`.layout` (its pipeline), :mod:`.shapes` (its
+  obstacles) and :mod:`.freespace` (its free-space check);
 - :mod:`.export` - a scenario as a TOML file the loader reads back identically.
 """
 
