@@ -15,7 +15,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "number", "renamed", "seed"]
+__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "number", "renamed", "seed",
+           "unknown"]
 
 
 def is_int(v: Any) -> bool:
@@ -87,6 +88,18 @@ def seed(where: str, v: Any) -> int | None:
     if not (is_int(v) and v >= 0):
         raise ConfigError(f"{where}: seed must be None or an integer >= 0, got {v!r}")
     return int(v)
+
+
+def unknown(where: str, what: str, name: str, known: Iterable[str]) -> ConfigError:
+    """The error for an unknown ``what`` (``"knob"``, ``"key"``, ...) ``name`` of ``where``:
+    it names the value, the nearest known name when it is a near miss (``difflib``) and
+    every known one. Returned, for the caller to raise."""
+    import difflib
+
+    known = sorted(known)
+    near = difflib.get_close_matches(str(name), known, n=1)
+    hint = f"; did you mean {near[0]!r}?" if near else ""
+    return ConfigError(f"{where}: unknown {what} {name!r}{hint} (known: {', '.join(known)})")
 
 
 def renamed(where: str, new_name: str, new: Any, old_name: str, old: Any, default: Any) -> Any:

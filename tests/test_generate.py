@@ -104,11 +104,20 @@ def test_obstacle_kinds_and_counts():
         for p in sc.obstacles.polygons():  # axis-aligned boxes
             assert len(p) == 4 and len(np.unique(np.round(p[:, 0], 12))) == 2
     doors = MapGenerator(num_robots=8, obstacles=1, kinds=["door"])
-    sc = doors.generate(0)
+    drawn = doors.draw(0)
+    sc = drawn.scenario
     assert sc.obstacles.num_polygons in (2, 3)  # one wall, 1 or 2 doors
+    assert drawn.obstacles == 1  # ... and one obstacle, as the knob counts it
     lo, hi = sc.obstacles.bounds()
     span = np.maximum.reduce(hi) - np.minimum.reduce(lo)
     assert np.isclose(span, sc.workspace[1] - sc.workspace[0]).any()  # border to border
+
+
+def test_a_door_wall_counts_as_one_obstacle():
+    gen = MapGenerator(num_robots=8, obstacles=2, kinds=["door", "box"])
+    maps = [gen.draw(s) for s in range(6)]
+    assert [m.obstacles for m in maps] == [2] * 6
+    assert any(m.scenario.obstacles.num_polygons > 2 for m in maps)  # some have a door wall
 
 
 def test_behaviors():
@@ -199,11 +208,29 @@ def test_bad_knobs_are_refused(knobs, match):
         MapGenerator(**knobs)
 
 
+def test_no_seed_is_a_fresh_map_named_by_its_seed():
+    """``seed=None`` is what the message of a bad seed promises (None or an integer >= 0):
+    a fresh map, whose seed is kept so that it can be drawn again."""
+    gen = MapGenerator(num_robots=8)
+    fresh = gen.draw(None)
+    assert fresh.seed >= 0 and fresh.scenario.name == f"random:{fresh.seed}"
+    assert scenario_to_toml(gen.generate(fresh.seed)) == scenario_to_toml(fresh.scenario)
+    assert generate(None, num_robots=8).name != fresh.scenario.name  # another one each time
+
+
+def test_an_unknown_knob_is_named_with_the_near_miss():
+    with pytest.raises(ConfigError, match=r"generate: unknown knob 'obstacle_sise'; did you "
+                                          r"mean 'obstacle_size'\?"):
+        generate(0, obstacle_sise=0.3)
+    with pytest.raises(ConfigError, match=r"unknown knob 'colour' \(known: behaviors, "):
+        MapGenerator(colour="red")
+    with pytest.raises(ConfigError, match="did you mean 'num_robots'"):
+        MapGenerator().replace(num_robot=8)
+
+
 def test_bad_seed_and_spelling():
-    with pytest.raises(ConfigError, match="seed must be"):
+    with pytest.raises(ConfigError, match="seed must be None or an integer >= 0, got -1"):
         generate(-1)
-    with pytest.raises(ConfigError, match="seed must be"):
-        MapGenerator().generate(None)
     with pytest.raises(ScenarioError, match="'random:SEED' needs an integer seed >= 0, got 'x'"):
         load_scenario("random:x")
     with pytest.raises(ScenarioError, match="draws a new map at every reset"):

@@ -1,6 +1,8 @@
 """A new generated map per episode: the PettingZoo env, the shield, the Gymnasium view, the
 experiments and the command line on ``scenario="random"`` / ``"random:SEED"``."""
 
+import json
+
 import numpy as np
 import pytest
 from pettingzoo.test import parallel_api_test, parallel_seed_test
@@ -162,6 +164,17 @@ def test_cli_on_generated_maps(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "--seeds expects LO:HI" in err and "--obstacles takes a count or LO HI" in err
     assert "maps take world limits only" in err and "'random:SEED' needs an integer" in err
+
+
+def test_maps_takes_one_obstacle_count_and_names_the_limit(tmp_path, capsys):
+    out = tmp_path / "one"
+    assert main(["maps", "--seeds", "0:2", "--obstacles", "5", "--num-robots", "8", "--quiet",
+                 "--out", str(out)]) == 0
+    maps = json.loads((out / "maps.json").read_text())["maps"]
+    assert [m["obstacles"] for m in maps] == [5, 5]
+    assert main(["maps", "--obstacles", "100", "--quiet", "--out", str(tmp_path / "many")]) == 1
+    assert "generate.obstacles must be an integer >= 0 and <= 64, got 100" in \
+        capsys.readouterr().err
 
 
 def test_batched_torchrl_env_takes_a_map_per_episode():

@@ -106,7 +106,8 @@ def _add_maps(sub) -> None:
     p.add_argument("--num-robots", type=int, default=40, help="team size N (default 40)")
     p.add_argument("--num-subgroups", type=int, default=4, help="subgroups M (default 4)")
     p.add_argument("--obstacles", type=int, nargs="+", default=None, metavar="N",
-                   help="obstacle count, or LO HI (default: about one per 2 m^2 to one per m^2)")
+                   help="obstacle count N (0 ... 64), or a range LO HI; a door wall counts "
+                        "as one (default: about one per 2 m^2 to one per m^2)")
     p.add_argument("--size", type=float, nargs=2, default=(3.2, 2.0), metavar=("W", "H"),
                    help="workspace width and height in m (default 3.2 2.0)")
     p.add_argument("--behaviors", default=None, metavar="B",
@@ -138,9 +139,12 @@ def _maps(args) -> int:
     behaviors = args.behaviors
     if behaviors is not None and behaviors != "random":
         behaviors = [b.strip() for b in behaviors.split(",")]
+    obstacles = args.obstacles
+    if obstacles is not None:  # one count, or a (lo, hi) range
+        obstacles = obstacles[0] if len(obstacles) == 1 else tuple(obstacles)
     gen = MapGenerator(num_robots=args.num_robots, num_subgroups=args.num_subgroups,
                        behaviors=behaviors, size=tuple(args.size), limits=limits,
-                       obstacles=None if args.obstacles is None else tuple(args.obstacles))
+                       obstacles=obstacles)
     res = run_maps(parse_seeds(args.seeds), args.out, gen, export=args.export,
                    columns=args.columns, progress=not args.quiet)
     redrawn = sum(m["draws"] - 1 for m in res["maps"])

@@ -5,8 +5,9 @@ drawn; the gallery ``maps.png`` shows each with its obstacles (black), start pos
 (dots) and start boxes' area, task sites (crosses, circles dashed) and the task configuration
 the team is sent to (``assign_targets(..., "holdable")``: hollow circles, its LOS links
 grey), in the subgroup colours of the renderer. ``maps.json`` lists every map's seed, name,
-obstacle count, draws and redraw reasons; with ``export=True`` each map is also written as
-``random_SEED.toml``, a scenario file the loader reads back identically.
+obstacle count (a door wall is one obstacle) and polygon count, draws and redraw reasons;
+with ``export=True`` each map is also written as ``random_SEED.toml``, a scenario file the
+loader reads back identically.
 """
 
 from __future__ import annotations
@@ -71,7 +72,7 @@ def draw_map(ax, gen_map: GeneratedMap) -> None:
         mine = sc.groups == g
         ax.scatter(*x[mine].T, s=6, color=c, zorder=4)
         ax.scatter(*config[mine].T, s=10, facecolors="none", edgecolors=c, lw=0.6, zorder=4)
-    ax.set_title(f"{sc.name}  ({sc.obstacles.num_polygons} obstacles, "
+    ax.set_title(f"{sc.name}  ({gen_map.obstacles} obstacles, "
                  f"{gen_map.draws} draw{'s' if gen_map.draws > 1 else ''})", fontsize=7)
 
 
@@ -89,8 +90,8 @@ def run_maps(seeds: list[int], out_dir: str | Path, generator: MapGenerator | No
     paths: dict[str, Path] = {}
     records = []
     for m in maps:
-        rec = {"seed": m.seed, "name": m.scenario.name,
-               "obstacles": m.scenario.obstacles.num_polygons, "draws": m.draws,
+        rec = {"seed": m.seed, "name": m.scenario.name, "obstacles": m.obstacles,
+               "polygons": m.scenario.obstacles.num_polygons, "draws": m.draws,
                "redraws": {k: v for k, v in m.redraws.items() if v}}
         if export:
             p = write_scenario(m.scenario, out / f"random_{m.seed}.toml",

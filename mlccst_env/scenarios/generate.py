@@ -2,7 +2,8 @@
 
 ``generate(seed, ...)`` returns a :class:`~mlccst_env.scenarios.Scenario` named
 ``"random:SEED"``, the same for the same seed and knobs in every process (one
-``numpy.random.default_rng(seed)`` drives every draw). A map is drawn in this order, and a
+``numpy.random.default_rng(seed)`` drives every draw); ``seed=None`` is a fresh map, its
+seed drawn from the OS's entropy and kept in the name. A map is drawn in this order, and a
 draw that fails a check is redrawn from the same generator (so deterministically), the
 reason counted in :attr:`GeneratedMap.redraws`:
 
@@ -54,8 +55,10 @@ knob                default                 range / meaning
                                             paper's; the same for every map, so the
                                             observation's subgroup one-hot tells it);
                                             ``"random"``: drawn per map; or M names
-``obstacles``       ``None``                count range 0 ... 64; ``None``: about one per
-                                            2 m^2 to one per m^2 (3 ... 6 at the default size)
+``obstacles``       ``None``                count range 0 ... 64 (a door wall is one
+                                            obstacle, though it is 2 or 3 polygons);
+                                            ``None``: about one per 2 m^2 to one per m^2
+                                            (3 ... 6 at the default size)
 ``size``            (3.2, 2.0)              workspace width, height (m), each 1 ... 100,
                                             centred on the origin (the paper's)
 ``kinds``           all of :data:`KINDS`    which shapes to draw from (uniformly)
@@ -93,10 +96,14 @@ __all__ = ["GRID_CELL", "KINDS", "REASONS", "GeneratedMap", "MapGenerator", "gen
            "parse_random"]
 
 
-def generate(seed: int, num_robots: int = 40, num_subgroups: int = 4, behaviors: Any = None,
-             obstacles: Any = None, size: Any = (3.2, 2.0), **knobs) -> Scenario:
+def generate(seed: int | None, num_robots: int = 40, num_subgroups: int = 4,
+             behaviors: Any = None, obstacles: Any = None, size: Any = (3.2, 2.0),
+             **knobs) -> Scenario:
     """The generated map of ``seed`` (module docstring; ``knobs``: the other fields of
-    :class:`MapGenerator`, ``limits`` a :class:`~mlccst_env.world.WorldLimits` or a dict)."""
+    :class:`MapGenerator`, ``limits`` a :class:`~mlccst_env.world.WorldLimits` or a dict;
+    an unknown knob is a :class:`~mlccst_env.errors.ConfigError` naming it). ``seed=None``
+    draws a fresh map whose seed S (from the OS's entropy) is in its name ``"random:S"``,
+    so ``generate(S)`` draws it again (:meth:`MapGenerator.draw`)."""
     if isinstance(knobs.get("limits"), dict):
         knobs["limits"] = WorldLimits.from_dict(knobs["limits"])
     return MapGenerator(num_robots, num_subgroups, behaviors, obstacles, size,

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 import numpy as np
@@ -20,10 +20,13 @@ from .layout import GRID_CELL, GeneratedMap, draw
 from .shapes import KINDS
 from .spec import Scenario, capacity
 
-__all__ = ["MAX_OBSTACLES", "MapGenerator"]
+__all__ = ["FRESH_SEEDS", "MAX_OBSTACLES", "MapGenerator"]
 
 #: the most obstacles a map may have (the ``obstacles`` knob's upper end)
 MAX_OBSTACLES = 64
+#: a fresh map's seed (``draw(None)``) is drawn from 0 ... FRESH_SEEDS - 1 (the range an
+#: unseeded ``reset()`` of ``scenario="random"`` draws its map seed from)
+FRESH_SEEDS = 2**63 - 1
 
 
 def _range(name: str, v: Any, low: float, high: float, integer: bool = False,
@@ -64,6 +67,15 @@ class MapGenerator:
     clearance: Any = None
     limits: WorldLimits = field(default_factory=WorldLimits)
     max_draws: int = 100
+
+    def __new__(cls, *args: Any, **knobs: Any) -> MapGenerator:
+        """An unknown knob is a :class:`ConfigError` naming it (and the knob it is a near
+        miss of), before the dataclass's ``__init__`` would raise a bare ``TypeError``."""
+        names = [f.name for f in fields(cls)]
+        for name in knobs:
+            if name not in names:
+                raise V.unknown("generate", "knob", name, names)
+        return super().__new__(cls)
 
     def __post_init__(self):
         def put(name, value):
@@ -162,14 +174,17 @@ class MapGenerator:
         return cols, rows, round(s, 2)
 
     # ------------------------------------------------------------------ public
-    def generate(self, seed: int) -> Scenario:
-        """The map of ``seed`` (an integer >= 0)."""
+    def generate(self, seed: int | None) -> Scenario:
+        """The map of ``seed`` (an integer >= 0, or ``None``: a fresh map, :meth:`draw`)."""
         return self.draw(seed).scenario
 
-    def draw(self, seed: int) -> GeneratedMap:
-        """The map of ``seed`` with its redraw counts (:mod:`.generate`)."""
+    def draw(self, seed: int | None) -> GeneratedMap:
+        """The map of ``seed`` with its redraw counts (:mod:`.generate`). ``seed=None``
+        draws a fresh map, as numpy's ``default_rng(None)`` does: its seed S comes from the
+        OS's entropy and is kept (``GeneratedMap.seed``, the name ``"random:S"``), so
+        ``draw(S)`` gives the same map again."""
+        seed = V.seed("generate", seed)
         if seed is None:
-            raise ConfigError("generate: seed must be an integer >= 0, got None")
-        seed = int(V.seed("generate", seed))  # type: ignore[arg-type]
+            seed = int(np.random.default_rng().integers(FRESH_SEEDS))
         return draw(self, seed)
 

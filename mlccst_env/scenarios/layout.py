@@ -53,13 +53,16 @@ _RING = np.stack([np.cos(np.linspace(0, 2 * np.pi, 48, endpoint=False)),
 @dataclass(frozen=True)
 class GeneratedMap:
     """One generated map and how it was found: ``scenario``, ``seed``, ``draws`` (obstacle
-    layouts drawn, the last one kept) and ``redraws`` (reason -> failed draws, every key of
-    :data:`REASONS`)."""
+    layouts drawn, the last one kept), ``redraws`` (reason -> failed draws, every key of
+    :data:`REASONS`) and ``obstacles``, how many obstacles it has as the ``obstacles`` knob
+    counts them: a door wall is one obstacle, whatever number of boxes (2 or 3, the
+    polygons of ``scenario.obstacles``) it is made of."""
 
     scenario: Scenario
     seed: int
     draws: int
     redraws: dict
+    obstacles: int
 
 
 def draw(gen: MapGenerator, seed: int) -> GeneratedMap:
@@ -71,7 +74,7 @@ def draw(gen: MapGenerator, seed: int) -> GeneratedMap:
     for k in range(gen.max_draws):
         got = _layout(gen, rng, seed, redraws)
         if got is not None:
-            return GeneratedMap(got, seed, k + 1, redraws)
+            return GeneratedMap(got[0], seed, k + 1, redraws, got[1])
     worst = ", ".join(f"{r}: {c}" for r, c in redraws.items() if c)
     raise ScenarioError(
         f"generate(seed={seed}): no valid map in {gen.max_draws} obstacle layouts "
@@ -80,12 +83,14 @@ def draw(gen: MapGenerator, seed: int) -> GeneratedMap:
 
 
 def _layout(gen: MapGenerator, rng: np.random.Generator, seed: int, redraws: dict
-            ) -> Scenario | None:
-    """One obstacle layout and up to ``_TASK_TRIES`` task / start draws on it."""
-    obstacles = _obstacles(gen, rng)
-    if obstacles is None:
+            ) -> tuple[Scenario, int] | None:
+    """One obstacle layout and up to ``_TASK_TRIES`` task / start draws on it: the map and
+    its obstacle count, or None."""
+    placed = _obstacles(gen, rng)
+    if placed is None:
         redraws["obstacle_placement"] += 1
         return None
+    obstacles, count = placed
     fs = free_space(obstacles, gen.workspace, gen.limits.r_wall, float(gen.clearance),
                     GRID_CELL)
     if fs.components != 1:
@@ -94,18 +99,19 @@ def _layout(gen: MapGenerator, rng: np.random.Generator, seed: int, redraws: dic
     for _ in range(_TASK_TRIES):
         sc, why = _task(gen, rng, seed, obstacles)
         if sc is not None:
-            return sc
+            return sc, count
         redraws[why] += 1
     return None
 
 
-def _obstacles(gen: MapGenerator, rng: np.random.Generator) -> Obstacles | None:
+def _obstacles(gen: MapGenerator, rng: np.random.Generator) -> tuple[Obstacles, int] | None:
+    """The obstacles of one layout and how many were placed (a door wall one), or None."""
     lo, hi = gen.obstacles
     count = int(rng.integers(lo, hi + 1))
     ws = gen.workspace
     polys: list[np.ndarray] = []
     placed: list[Obstacles] = []  # each polygon on its own (validated once)
-    walls = 0
+    walls = placed_count = 0
     for _ in range(count):
         kind = gen.kinds[int(rng.integers(len(gen.kinds)))]
         if kind == "door" and walls:  # one door wall a map; another kind instead
@@ -119,10 +125,11 @@ def _obstacles(gen: MapGenerator, rng: np.random.Generator) -> Obstacles | None:
                 polys.extend(pieces)
                 placed.extend(Obstacles.from_polygons([v]) for v in pieces)
                 walls += kind == "door"
+                placed_count += 1
                 break
         else:
             return None
-    return Obstacles.from_polygons(polys)
+    return Obstacles.from_polygons(polys), placed_count
 
 
 def _place(gen: MapGenerator, kind: str, rng: np.random.Generator, ws: np.ndarray
