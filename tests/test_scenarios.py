@@ -184,6 +184,25 @@ def test_other_errors(tmp_path):
         load_scenario(write(tmp_path, "workspace = [[", "bad.toml"))
 
 
+def test_toml_text_or_an_unusable_path_is_named_not_an_os_error():
+    """The text of a scenario file where its path belongs: the project's error naming the
+    argument (it was a bare ``OSError``, 'File name too long'), and what to call instead."""
+    import sys
+
+    from mlccst_env.scenarios import scenario_from_dict
+
+    tomllib = pytest.importorskip("tomllib" if sys.version_info >= (3, 11) else "tomli")
+
+    text = GOOD * 3  # longer than a file name may be
+    with pytest.raises(ScenarioError, match=r"load_scenario: name_or_path is TOML text "
+                                            r"\('name = \"two_rooms\"'.*scenario_from_dict"):
+        load_scenario(text)
+    assert scenario_from_dict(tomllib.loads(GOOD)).name == "two_rooms"  # the way it names
+    with pytest.raises(ScenarioError, match="name_or_path 'xxxx.* is neither a scenario name "
+                                            "nor a usable file path"):
+        load_scenario("x" * 300)
+
+
 @pytest.mark.parametrize("n", [64, 256, 1024])
 def test_scale_family_keeps_density_and_starts_connected(n):
     sc = load_scenario("scale", num_robots=n)

@@ -231,18 +231,29 @@ def _load(name_or_path: str | Path | Scenario, num_robots: int | None = None,
             sc = sc.with_limits(**_limits(sc.limits.to_dict(), **limit_overrides).to_dict())
         return sc if num_robots is None else sc.with_num_robots(num_robots)
     key = str(name_or_path)
+    if "\n" in key:  # never a name or a path: the text of a scenario file
+        first = key.strip().splitlines()[0] if key.strip() else ""
+        raise ScenarioError(
+            f"load_scenario: name_or_path is TOML text ({first[:40]!r}...), not a scenario "
+            f"name or file; pass scenario_from_dict(tomllib.loads(text)), or write the text "
+            f"to a .toml file and pass its path")
     if key in BUILTIN:
         limits = _limits(None, **limit_overrides)  # validates the names with the hint
         make = paper_scenario if key == "paper" else scale_scenario
         return make(num_robots, **{k: v for k, v in limits.to_dict().items()
                                    if k in limit_overrides})
     path = scenario_file(key) if key in FILE_SCENARIOS else Path(key)
-    if path.suffix != ".toml" and not path.exists():
+    try:
+        exists, is_file = path.exists(), path.is_file()
+    except OSError as exc:  # a name too long for a path, ...
+        raise ScenarioError(f"load_scenario: name_or_path {key[:60]!r} is neither a scenario "
+                            f"name nor a usable file path ({exc.strerror or exc})") from None
+    if path.suffix != ".toml" and not exists:
         raise ScenarioError(
             f"unknown scenario {key!r}: not a built-in ({', '.join(BUILTIN + FILE_SCENARIOS)}), "
             f"'random' / 'random:SEED' nor a TOML file"
         )
-    if not path.is_file():
+    if not is_file:
         raise ScenarioError(f"scenario file {str(path)!r} does not exist")
     try:
         with path.open("rb") as fh:
