@@ -35,15 +35,11 @@ SUCCESS_DISTANCE = 0.05
 DYNAMICS = ("single_integrator", "unicycle")
 
 
-def _seeds(text: str) -> list[int]:
-    lo, _, hi = text.partition(":")
-    return list(range(int(lo), int(hi))) if hi else [int(lo)]
-
-
 def run(args) -> None:
     from tqdm import tqdm
 
     from mlccst_env.experiments import RolloutConfig, run_rollout
+    from mlccst_env.experiments.seeds import parse_seeds
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -54,7 +50,7 @@ def run(args) -> None:
             done = {(r["method"], int(r["num_robots"]), r["dynamics"], int(r["seed"]),
                      int(r["steps"])) for r in csv.DictReader(fh)}
     jobs = [(m, n, d, s) for m in args.methods for n in args.sizes for d in args.dynamics
-            for s in _seeds(args.seeds) if (m, n, d, s, args.steps) not in done]
+            for s in parse_seeds(args.seeds) if (m, n, d, s, args.steps) not in done]
     new = not path.exists()
     with path.open("a", newline="") as fh:
         w = csv.DictWriter(fh, COLUMNS)
@@ -174,7 +170,9 @@ def _figure(table: list[dict], path: Path) -> None:
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--seeds", default="0:100", help="map seeds LO:HI (HI excluded) or one")
+    p.add_argument("--seeds", default="0:100",
+                   help="map seeds: LO:HI (HI excluded), LO-HI (HI included), one seed, or a "
+                        "comma list of those (mlccst maps' syntax)")
     p.add_argument("--sizes", nargs="+", type=int, default=[8, 40])
     p.add_argument("--methods", nargs="+", default=["mlccst", "fixed", "mccst", "none"])
     p.add_argument("--dynamics", nargs="+", default=list(DYNAMICS), choices=DYNAMICS)

@@ -94,3 +94,32 @@ def test_module_entry_point_bad_option_has_no_traceback():
     assert r.returncode == 2 and "Traceback" not in r.stderr
     r = run_module("--help")
     assert r.returncode == 0 and "rollout" in r.stdout and "scale" in r.stdout
+
+
+def test_every_seeds_option_has_one_syntax_and_meaning(capsys):
+    """``LO:HI`` excludes HI and ``LO-HI`` includes it, in ``maps --seeds`` and ``eval
+    --seeds`` alike (``maps`` read only the first, ``eval`` only the second); ``eval`` keeps
+    its named sets."""
+    from mlccst_env.cli import build_parser
+    from mlccst_env.cli.training import parse_seeds as eval_seeds
+    from mlccst_env.errors import ConfigError
+    from mlccst_env.experiments import maps
+    from mlccst_env.experiments.seeds import parse_seeds
+    from mlccst_env.training.seeds import TEST_SEEDS
+
+    for parse in (parse_seeds, maps.parse_seeds, eval_seeds):
+        assert parse("0:3") == parse("0-2") == parse("0,1,2") == (0, 1, 2)
+        assert parse("7") == (7,) and parse("0:2,10-11") == (0, 1, 10, 11)
+        for bad, why in (("5:5", "names no seed"), ("1,1", "seed 1 twice"), ("-1", ">= 0"),
+                         ("a:b", "--seeds expects LO:HI")):
+            with pytest.raises(ConfigError, match=why):
+                parse(bad)
+    assert eval_seeds("test") == TEST_SEEDS
+    with pytest.raises(ConfigError, match="--seeds expects"):
+        maps.parse_seeds("test")  # the named sets are eval's
+    parser = build_parser()
+    for command in (["maps"], ["eval", "MODEL"]):
+        with pytest.raises(SystemExit):
+            parser.parse_args([*command, "--help"])
+        text = " ".join(capsys.readouterr().out.split())
+        assert "LO:HI (HI excluded), LO-HI (HI included)" in text, command

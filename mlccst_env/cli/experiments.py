@@ -100,8 +100,9 @@ def _add_maps(sub) -> None:
                        "into OUT/maps.png (starts, task sites, task configuration) with "
                        "OUT/maps.json; --export also writes each as OUT/random_SEED.toml, a "
                        "scenario file the loader reads back identically.")
-    p.add_argument("--seeds", default="0:12", metavar="LO:HI",
-                   help="map seeds: LO:HI (HI excluded), one seed, or a comma list "
+    p.add_argument("--seeds", default="0:12", metavar="SEEDS",
+                   help="map seeds: LO:HI (HI excluded), LO-HI (HI included), one seed, or a "
+                        "comma list of those; 0:3 and 0-2 are both 0, 1, 2 "
                         "(default %(default)s)")
     p.add_argument("--num-robots", type=int, default=40, help="team size N (default 40)")
     p.add_argument("--num-subgroups", type=int, default=4, help="subgroups M (default 4)")
@@ -125,7 +126,8 @@ def _add_maps(sub) -> None:
 def _maps(args) -> int:
     from ..errors import ConfigError
     from ..experiments import parse_param
-    from ..experiments.maps import parse_seeds, run_maps
+    from ..experiments.maps import run_maps
+    from ..experiments.seeds import parse_seeds
     from ..scenarios import MapGenerator
     from ..world import WorldLimits
 
@@ -145,7 +147,7 @@ def _maps(args) -> int:
     gen = MapGenerator(num_robots=args.num_robots, num_subgroups=args.num_subgroups,
                        behaviors=behaviors, size=tuple(args.size), limits=limits,
                        obstacles=obstacles)
-    res = run_maps(parse_seeds(args.seeds), args.out, gen, export=args.export,
+    res = run_maps(list(parse_seeds(args.seeds)), args.out, gen, export=args.export,
                    columns=args.columns, progress=not args.quiet)
     redrawn = sum(m["draws"] - 1 for m in res["maps"])
     print(f"{len(res['maps'])} maps ({redrawn} obstacle layouts redrawn); wrote "

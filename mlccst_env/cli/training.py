@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from ..errors import ConfigError, interrupt_of
+from ..experiments.seeds import SEEDS_SYNTAX
 from ..shield.params import METHODS
 from ..training.config import (
     BACKENDS,
@@ -25,7 +26,7 @@ from ..training.config import (
 from ..training.seeds import SELECTION_SEEDS, TEST_SEEDS
 from ..world.dynamics import DYNAMICS
 
-__all__ = ["add_commands", "parse_seeds", "train_py_main"]
+__all__ = ["NAMED_SEEDS", "add_commands", "parse_seeds", "train_py_main"]
 
 _DEFAULT = TrainConfig()
 #: TrainConfig fields set one to one from an option of the same name
@@ -164,10 +165,11 @@ def add_commands(sub) -> None:
                    help="final_model.zip, a checkpoint, or the run directory written by train")
     p.add_argument("--shield", default=None, choices=METHODS,
                    help="filter in the loop (default: the one it was trained with)")
-    p.add_argument("--seeds", "--eval-seeds", dest="seeds", default="test",
-                   help=f"comma-separated start-state seeds, or 'test' "
-                        f"({TEST_SEEDS[0]}-{TEST_SEEDS[-1]}, the default: nothing was chosen "
-                        f"on them) or 'selection' ({SELECTION_SEEDS[0]}-{SELECTION_SEEDS[-1]})")
+    p.add_argument("--seeds", "--eval-seeds", dest="seeds", default="test", metavar="SEEDS",
+                   help=f"start-state seeds: {SEEDS_SYNTAX} (0:3 and 0-2 are both 0, 1, 2), "
+                        f"or 'test' ({TEST_SEEDS[0]}-{TEST_SEEDS[-1]}, the default: nothing "
+                        f"was chosen on them) or 'selection' "
+                        f"({SELECTION_SEEDS[0]}-{SELECTION_SEEDS[-1]})")
     p.add_argument("--horizons", "--steps", "--eval-steps", dest="horizons", type=int,
                    nargs="+", default=None, metavar="T",
                    help="episode lengths to report (default: the training max_cycles and "
@@ -261,24 +263,16 @@ def _train(args) -> int:
     return 0
 
 
+#: the seed sets ``mlccst eval --seeds`` takes by name
+NAMED_SEEDS = {"test": TEST_SEEDS, "selection": SELECTION_SEEDS}
+
+
 def parse_seeds(text: str) -> tuple[int, ...]:
-    """``"test"``, ``"selection"`` or comma-separated integers (ranges ``a-b`` allowed)."""
-    named = {"test": TEST_SEEDS, "selection": SELECTION_SEEDS}
-    if text in named:
-        return named[text]
-    out: list[int] = []
-    try:
-        for part in (p.strip() for p in text.split(",")):
-            if not part:
-                continue
-            lo, dash, hi = part.partition("-")
-            out.extend(range(int(lo), int(hi) + 1) if dash else [int(lo)])
-    except ValueError:
-        raise ConfigError(f"--seeds expects 'test', 'selection' or integers like 100,101 or "
-                          f"100-119, got {text!r}") from None
-    if not out or min(out) < 0:
-        raise ConfigError(f"--seeds needs at least one seed >= 0, got {text!r}")
-    return tuple(out)
+    """``mlccst eval --seeds``: the one seed syntax
+    (:func:`mlccst_env.experiments.seeds.parse_seeds`) plus the sets of :data:`NAMED_SEEDS`."""
+    from ..experiments.seeds import parse_seeds as parse
+
+    return parse(text, named=NAMED_SEEDS)
 
 
 def _eval(args) -> int:

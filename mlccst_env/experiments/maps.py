@@ -19,28 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ConfigError, require
+from ..errors import require
 from ..scenarios import MapGenerator, write_scenario
 from ..scenarios.generate import GeneratedMap
 from ..world.tasks import assign_targets, task_configuration
+from .seeds import parse_seeds  # noqa: F401 - the gallery's name of the one seed parser
 
 __all__ = ["draw_map", "parse_seeds", "run_maps"]
-
-
-def parse_seeds(text: str) -> list[int]:
-    """``"0:12"`` -> 0..11, ``"3"`` -> [3], ``"1,5,9"`` -> [1, 5, 9]."""
-    try:
-        if ":" in text:
-            lo, hi = (int(v) for v in text.split(":"))
-            seeds = list(range(lo, hi))
-        else:
-            seeds = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ConfigError(f"--seeds expects LO:HI (HI excluded), one seed or a comma list, "
-                          f"got {text!r}") from None
-    if not seeds or min(seeds) < 0:
-        raise ConfigError(f"--seeds must name at least one seed >= 0, got {text!r}")
-    return seeds
 
 
 def draw_map(ax, gen_map: GeneratedMap) -> None:
