@@ -177,6 +177,47 @@ def test_maps_takes_one_obstacle_count_and_names_the_limit(tmp_path, capsys):
         capsys.readouterr().err
 
 
+def test_maps_keeps_the_run_directory_contract(tmp_path, capsys):
+    """``maps --out`` as ``train`` / ``rollout``: a used one is refused without --overwrite,
+    the gallery is swapped in complete (no map file of the earlier one stays beside the new
+    ones) and run.json lists every file."""
+    from mlccst_env.experiments import verify_run
+
+    out = tmp_path / "maps"
+    args = ["maps", "--num-robots", "8", "--export", "--quiet", "--out", str(out)]
+    assert main([*args, "--seeds", "0:2"]) == 0
+    man = verify_run(out)
+    assert man["kind"] == "maps"
+    assert sorted(man["files"]) == ["maps.json", "maps.png", "random_0.toml", "random_1.toml"]
+    assert json.loads((out / "maps.json").read_text())["run_id"] == man["run_id"]
+    before = (out / "maps.json").read_bytes()
+    assert main([*args, "--seeds", "5"]) == 1
+    assert f"--out {out} holds a maps run" in capsys.readouterr().err
+    assert (out / "maps.json").read_bytes() == before
+    assert main([*args, "--seeds", "5", "--overwrite"]) == 0
+    assert sorted(p.name for p in out.iterdir()) == ["maps.json", "maps.png", "random_5.toml",
+                                                     "run.json"]
+    assert verify_run(out)["run_id"] != man["run_id"]
+    assert [p.name for p in tmp_path.iterdir()] == ["maps"]  # no staging directory left
+    assert main(["maps", "--columns", "0", "--quiet", "--out", str(tmp_path / "c")]) == 1
+    assert "columns must be an integer >= 1, got 0" in capsys.readouterr().err
+    assert not (tmp_path / "c").exists()
+
+
+def test_the_gallery_has_a_legend_of_its_marks():
+    from mlccst_env.experiments.maps import LEGEND, gallery_figure
+
+    fig = gallery_figure([MapGenerator(num_robots=8).draw(0)])
+    try:
+        assert [t.get_text() for t in fig.legends[0].get_texts()] == list(LEGEND) == [
+            "obstacle", "start", "task site", "circle task region", "task configuration",
+            "its LOS links"]
+    finally:
+        import matplotlib.pyplot as plt
+
+        plt.close(fig)
+
+
 def test_batched_torchrl_env_takes_a_map_per_episode():
     pytest.importorskip("torchrl")
     from mlccst_env.torchrl import LOSCoordinationEnv

@@ -99,7 +99,9 @@ def _add_maps(sub) -> None:
                        description="Draw the generated maps random:SEED of the given seeds "
                        "into OUT/maps.png (starts, task sites, task configuration) with "
                        "OUT/maps.json; --export also writes each as OUT/random_SEED.toml, a "
-                       "scenario file the loader reads back identically.")
+                       "scenario file the loader reads back identically. OUT is a run "
+                       "directory like rollout's: refused when used unless --overwrite, "
+                       "written all or nothing, its files listed in OUT/run.json.")
     p.add_argument("--seeds", default="0:12", metavar="SEEDS",
                    help="map seeds: LO:HI (HI excluded), LO-HI (HI included), one seed, or a "
                         "comma list of those; 0:3 and 0-2 are both 0, 1, 2 "
@@ -116,10 +118,14 @@ def _add_maps(sub) -> None:
                         "(default: subgroup 0 rendezvous, the others circle)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="world-limit override, repeatable (e.g. --param r_comm=0.6)")
-    p.add_argument("--columns", type=int, default=4, help="maps per row (default 4)")
+    p.add_argument("--columns", type=int, default=4, help="maps per row, >= 1 (default 4)")
     p.add_argument("--export", action="store_true", help="write OUT/random_SEED.toml too")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/maps", help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the gallery (or other run) already in --out: the new one is "
+                        "swapped in complete, nothing of the old stays; without it such an "
+                        "--out is refused")
     p.set_defaults(handler=_maps)
 
 
@@ -148,7 +154,7 @@ def _maps(args) -> int:
                        behaviors=behaviors, size=tuple(args.size), limits=limits,
                        obstacles=obstacles)
     res = run_maps(list(parse_seeds(args.seeds)), args.out, gen, export=args.export,
-                   columns=args.columns, progress=not args.quiet)
+                   columns=args.columns, progress=not args.quiet, overwrite=args.overwrite)
     redrawn = sum(m["draws"] - 1 for m in res["maps"])
     print(f"{len(res['maps'])} maps ({redrawn} obstacle layouts redrawn); wrote "
           f"{', '.join(sorted(p.name for p in res['paths'].values()))}"

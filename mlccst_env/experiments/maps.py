@@ -7,25 +7,30 @@ the team is sent to (``assign_targets(..., "holdable")``: hollow circles, its LO
 grey), in the subgroup colours of the renderer. ``maps.json`` lists every map's seed, name,
 obstacle count (a door wall is one obstacle) and polygon count, draws and redraw reasons;
 with ``export=True`` each map is also written as ``random_SEED.toml``, a scenario file the
-loader reads back identically.
+loader reads back identically. The gallery has a legend of these marks (:data:`LEGEND`).
+
+The output directory keeps the contract of ``mlccst rollout``, ``compare`` and ``train``
+(:mod:`.outputs`): a used ``--out`` is refused without ``overwrite``, the gallery is written
+all or nothing with one run id (in ``maps.json`` and ``run.json``), and its manifest
+``run.json`` lists every file of it.
 """
 
 from __future__ import annotations
 
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..errors import require
+from ..errors import ConfigError, require
 from ..scenarios import MapGenerator, write_scenario
 from ..scenarios.generate import GeneratedMap
 from ..world.tasks import assign_targets, task_configuration
+from .records import atomic_path, write_json
 from .seeds import parse_seeds  # noqa: F401 - the gallery's name of the one seed parser
 
-__all__ = ["draw_map", "parse_seeds", "run_maps"]
+__all__ = ["LEGEND", "draw_map", "gallery_figure", "legend_handles", "parse_seeds", "run_maps"]
 
 
 def draw_map(ax, gen_map: GeneratedMap) -> None:
@@ -61,47 +66,103 @@ def draw_map(ax, gen_map: GeneratedMap) -> None:
                  f"{gen_map.draws} draw{'s' if gen_map.draws > 1 else ''})", fontsize=7)
 
 
-def run_maps(seeds: list[int], out_dir: str | Path, generator: MapGenerator | None = None,
-             export: bool = False, columns: int = 4, progress: bool = True) -> dict[str, Any]:
-    """Draw the maps of ``seeds`` into ``OUT/maps.png`` (+ ``maps.json``, and
-    ``random_SEED.toml`` per map with ``export``); returns ``{"maps": [...], "paths":
-    {...}}``."""
-    from tqdm.auto import tqdm
+#: what the gallery's legend names, in its order (:func:`legend_handles`)
+LEGEND = ("obstacle", "start", "task site", "circle task region", "task configuration",
+          "its LOS links")
 
-    gen = generator or MapGenerator()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    maps = [gen.draw(s) for s in tqdm(seeds, desc="maps", unit="map", disable=not progress)]
-    paths: dict[str, Path] = {}
-    records = []
-    for m in maps:
-        rec = {"seed": m.seed, "name": m.scenario.name, "obstacles": m.obstacles,
-               "polygons": m.scenario.obstacles.num_polygons, "draws": m.draws,
-               "redraws": {k: v for k, v in m.redraws.items() if v}}
-        if export:
-            p = write_scenario(m.scenario, out / f"random_{m.seed}.toml",
-                               header=f"mlccst_env.scenarios.generate: map {m.scenario.name}\n"
-                                      f"{_knobs(gen)}")
-            rec["file"] = p.name
-        records.append(rec)
-    (out / "maps.json").write_text(json.dumps({"generator": _knobs(gen), "maps": records},
-                                              indent=2), encoding="utf-8")
-    paths["json"] = out / "maps.json"
+
+def legend_handles() -> list:
+    """The legend of :func:`draw_map`'s marks (labels :data:`LEGEND`), in a neutral colour:
+    the colour of a mark on a map is its subgroup's."""
+    from matplotlib.lines import Line2D
+    from matplotlib.patches import Patch
+
+    grey = (0.35, 0.35, 0.35)
+    return [Patch(facecolor="black", label=LEGEND[0]),
+            Line2D([], [], ls="", marker="o", ms=3, color=grey, label=LEGEND[1]),
+            Line2D([], [], ls="", marker="X", ms=6, color=grey, mec="black", mew=0.5,
+                   label=LEGEND[2]),
+            Line2D([], [], ls="--", lw=0.8, color=grey, label=LEGEND[3]),
+            Line2D([], [], ls="", marker="o", ms=4, mfc="none", color=grey, mew=0.6,
+                   label=LEGEND[4]),
+            Line2D([], [], lw=0.8, color=(0.6, 0.6, 0.6), label=LEGEND[5])]
+
+
+def gallery_figure(maps: list[GeneratedMap], columns: int = 4):
+    """The gallery of ``maps`` (:func:`draw_map` each, ``columns`` per row) with the legend
+    of its marks below them; a matplotlib figure (the caller closes it)."""
     plt = require("matplotlib.pyplot", "viz")
     cols = max(1, min(columns, len(maps)))
     rows = math.ceil(len(maps) / cols)
-    w, h = gen.size
-    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, 3.2 * cols * h / w * rows / cols
-                                                  + 0.3 * rows), squeeze=False)
+    lo, hi = maps[0].scenario.workspace
+    w, h = hi - lo
+    legend = 0.35  # inches below the maps
+    height = 3.2 * h / w * rows + 0.3 * rows + legend
+    fig, axes = plt.subplots(rows, cols, figsize=(3.2 * cols, height), squeeze=False)
     for ax in axes.ravel()[len(maps):]:
         ax.axis("off")
     for ax, m in zip(axes.ravel(), maps, strict=False):
         draw_map(ax, m)
-    fig.tight_layout()
-    fig.savefig(out / "maps.png", dpi=130)
-    plt.close(fig)
-    paths["png"] = out / "maps.png"
-    return {"maps": records, "paths": paths}
+    fig.legend(handles=legend_handles(), loc="lower center", ncol=len(LEGEND), fontsize=7,
+               frameon=False, title="colour: the subgroup", title_fontsize=7)
+    fig.tight_layout(rect=(0.0, legend / height + 0.02, 1.0, 1.0))
+    return fig
+
+
+def run_maps(seeds: list[int], out_dir: str | Path, generator: MapGenerator | None = None,
+             export: bool = False, columns: int = 4, progress: bool = True,
+             overwrite: bool = False) -> dict[str, Any]:
+    """Draw the maps of ``seeds`` into ``OUT/maps.png`` (+ ``maps.json``, and
+    ``random_SEED.toml`` per map with ``export``); returns ``{"maps": [...], "paths":
+    {...}, "run_id": ...}``.
+
+    ``out_dir`` is a run directory like a rollout's (:mod:`.outputs`): one holding a run is
+    refused unless ``overwrite``; the gallery is built in a hidden sibling and swapped in
+    complete with its manifest ``run.json`` (every file with its size and hash), so an
+    overwrite leaves no map file of the earlier gallery beside the new ones.
+    """
+    from tqdm.auto import tqdm
+
+    from .. import validation as V
+    from .outputs import Staging
+
+    V.integer("", "columns", columns, low=1)
+    seeds = [V.integer("", "seeds", s, low=0) for s in seeds]
+    if not seeds:
+        raise ConfigError("run_maps needs at least one seed")
+    require("matplotlib.pyplot", "viz")  # before anything is drawn or written
+    gen = generator or MapGenerator()
+    with Staging(out_dir, "maps", overwrite) as st:
+        out = st.path
+        maps = [gen.draw(s) for s in tqdm(seeds, desc="maps", unit="map",
+                                          disable=not progress)]
+        paths: dict[str, Path] = {}
+        records = []
+        for m in maps:
+            rec = {"seed": m.seed, "name": m.scenario.name, "obstacles": m.obstacles,
+                   "polygons": m.scenario.obstacles.num_polygons, "draws": m.draws,
+                   "redraws": {k: v for k, v in m.redraws.items() if v}}
+            if export:
+                p = write_scenario(m.scenario, out / f"random_{m.seed}.toml",
+                                   header=f"mlccst_env.scenarios.generate: map "
+                                          f"{m.scenario.name}\n{_knobs(gen)}")
+                rec["file"] = p.name
+            records.append(rec)
+        paths["json"] = write_json(out / "maps.json", {"run_id": st.run_id,
+                                                       "generator": _knobs(gen),
+                                                       "maps": records})
+        fig = gallery_figure(maps, columns)
+        paths["png"] = out / "maps.png"
+        try:
+            with atomic_path(paths["png"]) as tmp:
+                fig.savefig(tmp, dpi=130, format="png")
+        finally:
+            import matplotlib.pyplot as plt
+
+            plt.close(fig)
+        st.commit()
+    return {"maps": records, "paths": {k: st.final(p) for k, p in paths.items()},
+            "run_id": st.run_id}
 
 
 def _knobs(gen: MapGenerator) -> str:

@@ -1,13 +1,15 @@
 """Output directories: one run per ``--out``, a run id in every file, all-or-nothing writes.
 
-**What a run directory is.** ``run_rollout`` and ``run_compare`` write ``run.json`` last (the
-manifest: ``run_id``, ``kind``, ``created_utc``, package version and, per file, its size and
-SHA-256); ``run_scale`` keeps its sweep manifest in ``scale.json``. A directory *holds a run*
-when it contains ``run.json``, ``summary.json``, ``compare.json``, ``scale.json``,
-``metrics.csv`` or ``scale.csv`` (the last five also mark runs written before ``run.json``
-existed, or cut short by a crash), or a sub-folder with one of those (a compare run's method
-folders). A missing or empty directory is free. Any other non-empty directory is *foreign* and
-is never written into or deleted, even with ``overwrite``.
+**What a run directory is.** ``run_rollout``, ``run_compare``, ``train``, ``evaluate`` and
+``run_maps`` write ``run.json`` last (the manifest: ``run_id``, ``kind``, ``created_utc``,
+package version and, per file, its size and SHA-256); ``run_scale`` keeps its sweep manifest
+in ``scale.json``. A directory *holds a run* when it contains one of :data:`MARKERS`:
+``run.json``, or a file that also marks runs written before ``run.json`` existed or cut
+short by a crash (``summary.json``, ``compare.json``, ``scale.json``, ``metrics.csv``,
+``scale.csv``, ``train_summary.json``, ``eval_summary.json``, ``maps.json``), or a
+sub-folder with one of those (a compare run's method folders). A missing or empty directory
+is free. Any other non-empty directory is *foreign* and is never written into or deleted,
+even with ``overwrite``.
 
 **Overwrite.** An ``--out`` that holds a run is refused unless ``overwrite=True`` (or, for a
 sweep with the same settings, the resume applies). Overwrite does not delete first: the new
@@ -48,10 +50,10 @@ __all__ = ["MARKERS", "RUN_FILE", "OutState", "RunDirError", "Staging", "check_o
 RUN_FILE = "run.json"
 #: files whose presence marks a directory as holding a run (see the module docstring)
 MARKERS = (RUN_FILE, "summary.json", "compare.json", "scale.json", "metrics.csv", "scale.csv",
-           "train_summary.json", "eval_summary.json")
+           "train_summary.json", "eval_summary.json", "maps.json")
 _KIND_OF = {"scale.json": "scale", "scale.csv": "scale", "compare.json": "compare",
             "train_summary.json": "train", "eval_summary.json": "eval",
-            "summary.json": "rollout", "metrics.csv": "rollout"}
+            "summary.json": "rollout", "metrics.csv": "rollout", "maps.json": "maps"}
 
 
 class RunDirError(ConfigError):
