@@ -9,12 +9,20 @@ generated map ``random:SEED`` (``mlccst_env.scenarios.generate``) and its start;
 to ``OUT/generated_maps.csv`` as they finish, and a rerun skips the rows already there, so
 the sweep can be stopped and resumed. ``--report`` (also run at the end of a sweep) writes
 ``generated_maps.json`` (per method, N, dynamics: maps, collision steps, LOS-disconnected
-steps, fallbacks, final task distance, team success; over every rollout, and paired: only the
-maps every method of that N and dynamics ran), ``generated_maps.md`` (both tables) and
-``generated_maps.png`` (the paired one). Collisions and disconnections are the rollout
-metrics: exact geometry on the robots' bodies (``World.connectivity``). A team succeeds when
-its final task distance D_ave is below ``SUCCESS_DISTANCE`` with no collision and no
-disconnected step.
+steps, fallbacks, final task distance, team success, final D_ave under 5 cm; over every
+rollout, and paired: only the maps every method of that N and dynamics ran),
+``generated_maps.md`` (both tables) and ``generated_maps.png`` (the paired one). Collisions
+and disconnections are the rollout metrics: exact geometry on the robots' bodies
+(``World.connectivity``).
+
+Two task figures per rollout: ``team_success``, the package's one definition
+(``mlccst_env.metrics``: every robot within 1 cm of its task region after the last step, as
+the rollout summary and ``mlccst eval`` report it), and ``near_sites``: the final *mean*
+task distance D_ave below ``NEAR_DISTANCE`` (5 cm) with no collision and no disconnected
+step, which the tables of docs/results.md (measured before ``team_success`` was a column)
+report. A CSV written before has the second under its old name ``success`` and no
+``team_success``: ``--report`` reads it (team success shown as "-"), a sweep does not append
+to it (another ``--out``).
 """
 
 from __future__ import annotations
@@ -29,9 +37,11 @@ import numpy as np
 
 COLUMNS = ("method", "num_robots", "dynamics", "seed", "steps", "collision_steps",
            "disconnected_steps", "fallbacks", "final_task_distance", "min_robot_distance",
-           "min_obstacle_distance", "mean_filter_ms", "success", "wall_s")
-#: final D_ave (m) below which the team counts as having done its task
-SUCCESS_DISTANCE = 0.05
+           "min_obstacle_distance", "mean_filter_ms", "team_success", "first_success_step",
+           "near_sites", "wall_s")
+#: ``near_sites``: the final D_ave (m) below which (with no collision and no disconnected
+#: step) a team counts as near its sites; not team success (module docstring)
+NEAR_DISTANCE = 0.05
 DYNAMICS = ("single_integrator", "unicycle")
 
 
@@ -47,8 +57,13 @@ def run(args) -> None:
     done = set()
     if path.exists():
         with path.open() as fh:
+            reader = csv.DictReader(fh)
+            if tuple(reader.fieldnames or ()) != COLUMNS:
+                raise SystemExit(f"{path} has other columns (written by an older version: "
+                                 f"'success' is now 'near_sites', beside 'team_success'); "
+                                 f"sweep into another --out, --report still reads it")
             done = {(r["method"], int(r["num_robots"]), r["dynamics"], int(r["seed"]),
-                     int(r["steps"])) for r in csv.DictReader(fh)}
+                     int(r["steps"])) for r in reader}
     jobs = [(m, n, d, s) for m in args.methods for n in args.sizes for d in args.dynamics
             for s in parse_seeds(args.seeds) if (m, n, d, s, args.steps) not in done]
     new = not path.exists()
@@ -61,8 +76,8 @@ def run(args) -> None:
             cfg = RolloutConfig(scenario="random", num_robots=n, method=m, dynamics=d,
                                 steps=args.steps, seed=s, animation=False)
             a = run_rollout(cfg, progress=False).summary["aggregates"]
-            ok = (a["final_task_distance"] < SUCCESS_DISTANCE and a["collision_steps"] == 0
-                  and a["disconnected_steps"] == 0)
+            near = (a["final_task_distance"] < NEAR_DISTANCE and a["collision_steps"] == 0
+                    and a["disconnected_steps"] == 0)
             w.writerow({"method": m, "num_robots": n, "dynamics": d, "seed": s,
                         "steps": args.steps, "collision_steps": a["collision_steps"],
                         "disconnected_steps": a["disconnected_steps"],
@@ -70,8 +85,10 @@ def run(args) -> None:
                         "final_task_distance": a["final_task_distance"],
                         "min_robot_distance": a["min_robot_distance"],
                         "min_obstacle_distance": a["min_obstacle_distance"],
-                        "mean_filter_ms": a["mean_filter_ms"], "success": int(ok),
-                        "wall_s": time.perf_counter() - t})
+                        "mean_filter_ms": a["mean_filter_ms"],
+                        "team_success": int(a["team_success"]),
+                        "first_success_step": a["first_success_step"] or "",  # "": never
+                        "near_sites": int(near), "wall_s": time.perf_counter() - t})
             fh.flush()
 
 
@@ -94,7 +111,10 @@ def _table(groups: dict) -> list[dict]:
             "maps_with_fallback": int((col("fallbacks") > 0).sum()),
             "final_task_distance_mean": float(col("final_task_distance").mean()),
             "final_task_distance_median": float(np.median(col("final_task_distance"))),
-            "success_rate": float(col("success").mean()),
+            "team_success_rate": (float(col("team_success").mean())
+                                  if all("team_success" in r for r in rs) else None),
+            "near_sites_rate": float(np.mean([float(r.get("near_sites", r.get("success")))
+                                              for r in rs])),
             "min_robot_distance": float(col("min_robot_distance").min()),
             "min_obstacle_distance": float(col("min_obstacle_distance").min()),
             "mean_wall_s": float(col("wall_s").mean())})
@@ -104,14 +124,18 @@ def _table(groups: dict) -> list[dict]:
 def _markdown(table: list[dict]) -> list[str]:
     lines = ["| N | dynamics | method | maps x steps | collision steps (maps) | "
              "LOS-disconnected steps (maps) | fallbacks (maps) | final D_ave mean / median "
-             "[m] | team success |", "|---|---|---|---|---|---|---|---|---|"]
+             "[m] | team success | final D_ave < 5 cm, safe |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     for g in table:
+        team = g["team_success_rate"]
         lines.append(
             f"| {g['num_robots']} | {g['dynamics'].replace('_', ' ')} | {g['method']} | "
             f"{g['maps']} x {g['steps']} | {g['collision_steps']} ({g['maps_with_collision']}) "
             f"| {g['disconnected_steps']} ({g['maps_disconnected']}) | {g['fallbacks']} "
             f"({g['maps_with_fallback']}) | {g['final_task_distance_mean']:.3f} / "
-            f"{g['final_task_distance_median']:.3f} | {100 * g['success_rate']:.0f} % |")
+            f"{g['final_task_distance_median']:.3f} | "
+            f"{'-' if team is None else f'{100 * team:.0f} %'} | "
+            f"{100 * g['near_sites_rate']:.0f} % |")
     return lines
 
 
@@ -133,7 +157,7 @@ def report(out: Path) -> dict:
               for k, rs in groups.items()}
     every, same = _table(groups), _table(paired)
     (out / "generated_maps.json").write_text(json.dumps(
-        {"success_distance": SUCCESS_DISTANCE, "all": every, "paired": same}, indent=2))
+        {"near_distance": NEAR_DISTANCE, "all": every, "paired": same}, indent=2))
     text = ["All rollouts:", "", *_markdown(every), "",
             "Paired (per N and dynamics, the maps every method ran):", "", *_markdown(same)]
     (out / "generated_maps.md").write_text("\n".join(text) + "\n")
@@ -151,7 +175,9 @@ def _figure(table: list[dict], path: Path) -> None:
     keys = [("maps_with_collision", "maps with a collision"),
             ("maps_disconnected", "maps with a LOS disconnection"),
             ("final_task_distance_mean", "mean final D_ave [m]"),
-            ("success_rate", "team success")]
+            ("team_success_rate", "team success (every robot within 1 cm)"),
+            ("near_sites_rate", "final D_ave < 5 cm, safe")]
+    keys = [(k, title) for k, title in keys if any(g[k] is not None for g in table)]
     labels = [f"{g['method']}\nN={g['num_robots']}\n{g['dynamics'][:4]}" for g in table]
     fig, axes = plt.subplots(1, len(keys), figsize=(4.2 * len(keys), 3.8))
     colors = {"mlccst": "tab:red", "fixed": "tab:orange", "mccst": "tab:blue",

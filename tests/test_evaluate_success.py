@@ -1,5 +1,6 @@
-"""``mlccst eval``'s team success: every robot within 1 cm of its task region, at the horizon
-and the first step it holds, paired across seeds (bootstrap CI and McNemar's exact test)."""
+"""Team success, the package's one definition (``mlccst_env.metrics``): every robot within 1 cm
+of its task region, at the horizon and the first step it holds; in the rollout summary, and in
+``mlccst eval`` paired across seeds (bootstrap CI and McNemar's exact test)."""
 
 from __future__ import annotations
 
@@ -11,6 +12,7 @@ from mlccst_env.scenarios import load_scenario
 from mlccst_env.training.evaluate import (
     SUCCESS_TOL,
     _stats,
+    format_table,
     mcnemar_p,
     success_figures,
     success_regions,
@@ -94,14 +96,78 @@ def test_paired_stats_report_success_counts_and_the_test():
                                               "intervened_fraction", "disconnected_steps",
                                               "collision_steps", "fallbacks",
                                               "mean_perturbation", "min_lambda2")},
-                         "team_success": float(ok), "first_success_step": 10.0 if ok else 51.0})
+                         "team_success": float(ok), "first_success_step": 10.0 if ok else None})
     st = _stats(rows, [50], 0.95)[50]
     s = st["team_success"]
     assert (s["trained_count"], s["scripted_count"], s["better"]) == (8, 2, 6)
     assert s["diff"] == pytest.approx(0.6) and s["ci"][0] > 0
     assert s["p_value"] == pytest.approx(2 / 64)
-    f = st["first_success_step"]
+    f = st["first_success_step"]  # never (None) counts as step 51, and the stats say so
     assert f["better"] == 6 and f["diff"] == pytest.approx(-41 * 0.6)
+    assert (f["never_counts_as"], f["trained_never"], f["scripted_never"]) == (51, 2, 8)
+    assert "(2 vs 8 teams never, counted as step 51)" in format_table(
+        {"stats": {50: st}, "confidence": 0.95})
+
+
+def test_one_definition_of_team_success_everywhere():
+    """eval, the rollout summary and the benchmark share mlccst_env.metrics' definition;
+    the old names stay importable from training.evaluate."""
+    import importlib
+    import sys
+    from pathlib import Path
+
+    from mlccst_env.training import evaluate
+
+    assert evaluate.SUCCESS_TOL is metrics.SUCCESS_TOL == 0.01
+    for name in ("success_regions", "success_steps", "success_figures"):
+        assert getattr(evaluate, name) is getattr(metrics, name)
+    sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
+    try:
+        bench = importlib.import_module("generated_maps")
+    finally:
+        sys.path.pop(0)
+    assert "team_success" in bench.COLUMNS and "success" not in bench.COLUMNS
+    assert bench.NEAR_DISTANCE == 0.05  # the old figure, under its own name
+
+
+ON_TASK = """
+name = "on_task"
+workspace = [[-1.0, -1.0], [1.0, 1.0]]
+[[subgroups]]
+behavior = "circle"
+site = [0.0, 0.0]
+radius = 0.15
+positions = [[0.2, 0.0], [-0.2, 0.0]]
+[[subgroups]]
+behavior = "rendezvous"
+site = [0.45, 0.0]
+positions = [[0.45, 0.0], [0.5, 0.0]]
+"""
+
+
+def test_the_rollout_summary_reports_team_success_of_its_trajectory(tmp_path):
+    """summary.json's team_success and first_success_step are success_figures of the
+    trajectory it ran; a team that never got there has first_success_step null."""
+    from mlccst_env.experiments import RolloutConfig, run_rollout
+
+    path = tmp_path / "on_task.toml"
+    path.write_text(ON_TASK)  # circle robots 5 cm outside their circle: there in a while
+    res = run_rollout(RolloutConfig(scenario=str(path), steps=30, animation=False),
+                      progress=False)
+    agg = res.summary["aggregates"]
+    success = success_steps(res.trajectory["positions"], load_scenario(path))
+    team, first = success_figures(success, 30)
+    assert agg["team_success"] is True and team == 1.0
+    assert agg["first_success_step"] == first and 1 < first < 30
+    out = tmp_path / "never"
+    res = run_rollout(RolloutConfig(num_robots=8, steps=20, animation=False), out_dir=out,
+                      progress=False)
+    success = success_steps(res.trajectory["positions"], load_scenario("paper", 8))
+    assert success_figures(success, 20) == (0.0, 21.0)  # never: h + 1 in paired stats
+    import json
+
+    written = json.loads((out / "summary.json").read_text())["aggregates"]
+    assert written["team_success"] is False and written["first_success_step"] is None
 
 
 def test_compare_runs_pairs_two_learned_policies_by_seed():

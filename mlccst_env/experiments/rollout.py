@@ -3,7 +3,10 @@
 Per step t = 1..T (the state *after* step t, the controls *of* step t) the record holds the
 paper's metrics (:data:`METRIC_COLUMNS`): D_min to robots and to obstacles, D_ave to the task
 region, lambda_2 of the LOS graph (global, and the minimum over subgroups), the average control
-perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status.
+perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status. The
+summary's aggregates add team success as :mod:`mlccst_env.metrics` defines it, once for the
+package: ``team_success`` (every robot within 1 cm of its task region after the last step)
+and ``first_success_step`` (the first step it held; ``None``, JSON ``null``: never).
 """
 
 from __future__ import annotations
@@ -20,7 +23,7 @@ import numpy as np
 from .._version import __version__
 from ..errors import ConfigError
 from ..los_coordination_v2 import parallel_env
-from ..metrics import is_collision
+from ..metrics import is_collision, success_steps, success_summary
 from ..shield.report import FALLBACK_STATUSES
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
@@ -230,7 +233,8 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
         "versions": _versions(),
         "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "aggregates": dict(summarize(records), wall_time_s=wall,
-                           status_counts=dict(shield.stats.status_counts)),
+                           status_counts=dict(shield.stats.status_counts),
+                           **success_summary(success_steps(positions, scenario), steps)),
     }
     paths: dict[str, Path] = {}
     if out is not None:

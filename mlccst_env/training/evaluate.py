@@ -15,15 +15,19 @@ on how many seeds the learned policy was better. Default seeds are
 :data:`~mlccst_env.training.seeds.TEST_SEEDS`, default horizons the training ``max_cycles``
 and the paper's 1,500 steps.
 
-**Team success** (:data:`SUCCESS_TOL`): a team has succeeded at step t when every robot is
-within 1 cm of its task region after step t (:func:`success_regions`: a circle subgroup's
-circle, a rendezvous subgroup's packed disc around its site). At each horizon h,
-``team_success`` is 1 when that holds at step h (the end of the h-step episode) and
-``first_success_step`` is the first step t <= h at which it holds, or h + 1 when it never
-does (so lower is better and a team that never gets there ranks last).
-Both are paired by seed like every other metric; for ``team_success`` the result also has
-McNemar's exact test (``p_value``: a two-sided binomial test of the seeds where only one of
-the two policies succeeded) and the counts of succeeded teams.
+**Team success** is the package's one definition (:mod:`mlccst_env.metrics`,
+:data:`SUCCESS_TOL`; the rollout's ``summary.json`` reports it the same way): a team has
+succeeded at step t when every robot is within 1 cm of its task region after step t
+(:func:`success_regions`: a circle subgroup's circle, a rendezvous subgroup's packed disc
+around its site). At each horizon h a per-seed row has ``team_success`` 1.0 when that holds
+at step h (the end of the h-step episode) and ``first_success_step``, the first step t <= h at
+which it holds, or ``None`` (JSON ``null``) when it never does. Both are paired by seed like
+every other metric; there a ``None`` first step counts as h + 1 (so lower is better and a
+team that never gets there ranks last), and the statistics say so: ``never_counts_as`` (h +
+1), ``trained_never`` and ``scripted_never`` (teams that never got there). For
+``team_success`` the result also has McNemar's exact test (``p_value``: a two-sided binomial
+test of the seeds where only one of the two policies succeeded) and the counts of succeeded
+teams.
 """
 
 from __future__ import annotations
@@ -33,6 +37,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..metrics import (  # noqa: F401 - team success, importable here as before
+    SUCCESS_TOL,
+    success_figures,
+    success_regions,
+    success_steps,
+    success_summary,
+)
 from .config import TrainConfig
 from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
@@ -47,8 +58,6 @@ COMPARE_KEYS = ("final_task_distance", "mean_task_distance", "team_success",
                 "first_success_step", "intervened_fraction", "disconnected_steps",
                 "collision_steps", "fallbacks", "mean_perturbation", "min_lambda2")
 _HIGHER_IS_BETTER = ("min_lambda2", "team_success")
-#: a robot is on its task region within this distance (m): team success (module docstring)
-SUCCESS_TOL = 0.01
 #: the paper's episode length, evaluated beside the training horizon
 LONG_HORIZON = 1500
 #: the scripted policy's records by rollout (evaluations that write nothing reuse them: the
@@ -82,55 +91,20 @@ def mcnemar_p(trained, scripted) -> float:
     return float(binomtest(only_a, only_a + only_b, 0.5).pvalue)
 
 
-def success_regions(scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Per subgroup the task region team success asks for: ``(sites (M, 2), radii (M,),
-    discs (M,) bool)``. A circle subgroup's region is its circle (the distance is
-    ``| |x - site| - r |``, as :func:`mlccst_env.metrics.task_distances`); a rendezvous
-    subgroup's is the disc its robots pack into around the site under the shield
-    (:func:`mlccst_env.world.tasks.task_configuration`: a triangular lattice of spacing
-    ``CLUSTER_SPACING r_safe``), radius its farthest lattice point (the distance is
-    ``max(0, |x - site| - radius)``): two robots ``r_safe`` apart can never both be within
-    1 cm of a point."""
-    from ..world.tasks import Behavior, task_configuration
-
-    groups = np.asarray(scenario.groups)
-    sites = np.asarray(scenario.sites, dtype=float)
-    radii = np.asarray(scenario.radii, dtype=float).copy()
-    discs = np.array([sub.behavior is Behavior.RENDEZVOUS for sub in scenario.subgroups])
-    if discs.any():
-        packed = task_configuration(scenario, np.zeros((len(groups), 2)))
-        for g in np.flatnonzero(discs).tolist():
-            radii[g] = float(np.linalg.norm(packed[groups == g] - sites[g], axis=1).max())
-    return sites, radii, discs
-
-
-def success_steps(positions: np.ndarray, scenario, tol: float = SUCCESS_TOL) -> np.ndarray:
-    """Per step t = 1..T (the positions (T+1, N, 2) after each step): whether every robot
-    is within ``tol`` of its task region (:func:`success_regions`), bool (T,)."""
-    x = np.asarray(positions, dtype=float)[1:]
-    g = np.asarray(scenario.groups)
-    sites, radii, discs = success_regions(scenario)
-    r = np.linalg.norm(x - sites[g], axis=-1)
-    d = np.where(discs[g], np.maximum(r - radii[g], 0.0), np.abs(r - radii[g]))
-    return np.all(d <= tol, axis=-1)
-
-
-def success_figures(success: np.ndarray, horizon: int) -> tuple[float, float]:
-    """``(team_success, first_success_step)`` of an h-step episode from
-    :func:`success_steps` (module docstring): 1.0 when the team holds at step h, else 0.0;
-    the first step t <= h at which it holds, else h + 1."""
-    h = int(horizon)
-    hit = np.flatnonzero(np.asarray(success[:h], dtype=bool))
-    return float(bool(h and success[h - 1])), float(hit[0] + 1 if len(hit) else h + 1)
-
-
 def _figures(records: list[dict], success: np.ndarray) -> dict:
     from ..experiments.rollout import summarize
 
     agg = summarize(records)
     agg["intervened_fraction"] = agg["intervened_steps"] / max(agg["steps"], 1)
-    agg["team_success"], agg["first_success_step"] = success_figures(success, len(records))
-    return {k: float(agg[k]) for k in COMPARE_KEYS}
+    agg.update(success_summary(success, len(records)))  # first_success_step None: never
+    return {k: None if agg[k] is None else float(agg[k]) for k in COMPARE_KEYS}
+
+
+def _value(row: dict, key: str) -> float:
+    """A per-seed figure for the paired statistics: ``first_success_step`` None (never)
+    counts as h + 1 (module docstring)."""
+    v = row[key]
+    return float(row["horizon"]) + 1.0 if v is None and key == "first_success_step" else v
 
 
 def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
@@ -237,8 +211,8 @@ def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
                         key=lambda r: r["seed"]) for p in ("trained", "scripted")}
         out[h] = {}
         for key in COMPARE_KEYS:
-            a = np.array([r[key] for r in at["trained"]])
-            b = np.array([r[key] for r in at["scripted"]])
+            a = np.array([_value(r, key) for r in at["trained"]])
+            b = np.array([_value(r, key) for r in at["scripted"]])
             d = a - b
             lo, hi = paired_ci(d, confidence)
             better = d > 0 if key in _HIGHER_IS_BETTER else d < 0
@@ -248,6 +222,10 @@ def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
             if key == "team_success":
                 out[h][key].update(p_value=mcnemar_p(a, b), trained_count=int(a.sum()),
                                    scripted_count=int(b.sum()))
+            if key == "first_success_step":  # the teams that never got there, named
+                out[h][key].update(never_counts_as=h + 1,
+                                   trained_never=int(np.sum(a > h)),
+                                   scripted_never=int(np.sum(b > h)))
     return out
 
 
@@ -266,7 +244,7 @@ def compare_runs(a: dict | str | Path, b: dict | str | Path, metric: str = "fina
         raise InputError("compare_runs needs two evaluations on the same seeds")
     out: dict = {}
     for h in sorted(set(res[0]["horizons"]) & set(res[1]["horizons"])):
-        vals = [np.array([r[metric] for r in sorted(
+        vals = [np.array([_value(r, metric) for r in sorted(
             (r for r in x["per_seed"] if r["policy"] == "trained" and r["horizon"] == h),
             key=lambda r: r["seed"])]) for x in res]
         d = vals[0] - vals[1]
@@ -361,6 +339,9 @@ def format_table(result: dict) -> str:
             if "p_value" in s:  # team success: the counts and McNemar's exact test
                 note = (f" ({s['trained_count']} vs {s['scripted_count']} teams, McNemar p = "
                         f"{s['p_value']:.3g})")
+            if "never_counts_as" in s:  # first success step: the teams that never got there
+                note = (f" ({s['trained_never']} vs {s['scripted_never']} teams never, "
+                        f"counted as step {s['never_counts_as']})")
             rows.append(f"| {h} | {key} | {s['trained']:.4g} | {s['scripted']:.4g} | "
                         f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}]{note} | "
                         f"{s['better']} / {s['n']} |")
