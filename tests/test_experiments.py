@@ -58,6 +58,26 @@ def test_rollout_writes_every_file(short_run):
     assert summary["files"]["gif"] == "rollout.gif"
 
 
+def test_filter_warmup_is_reported_apart_from_the_mean(short_run):
+    """The first filter call (compile / warm-up, ~160 ms) is filter_warmup_ms; the mean, p95
+    and max are of the steps after it, so the mean can no longer sit above the p95."""
+    from mlccst_env.experiments import summarize
+
+    res, _ = short_run
+    ms = np.array([r["filter_ms"] for r in res.records])
+    agg = res.summary["aggregates"]
+    assert agg["filter_warmup_ms"] == ms[0]
+    assert agg["mean_filter_ms"] == pytest.approx(ms[1:].mean())
+    assert agg["p95_filter_ms"] == pytest.approx(np.percentile(ms[1:], 95))
+    assert agg["max_filter_ms"] == ms[1:].max()
+    rows = [dict(res.records[0], filter_ms=160.0)] + [dict(r, filter_ms=0.1 * (k + 1))
+                                                      for k, r in enumerate(res.records[1:])]
+    s = summarize(rows)  # a slow first call moves none of the three
+    assert s["filter_warmup_ms"] == 160.0 and s["max_filter_ms"] == pytest.approx(0.1 * (T - 1))
+    assert s["mean_filter_ms"] <= s["p95_filter_ms"]
+    assert summarize(rows[:1])["mean_filter_ms"] == 160.0  # one step: its own
+
+
 def test_summary_config_reruns_to_the_same_numbers(short_run, tmp_path):
     res, out = short_run
     summary = json.loads((out / "summary.json").read_text())

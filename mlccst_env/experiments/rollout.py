@@ -43,7 +43,8 @@ METRIC_COLUMNS = (
 #: columns of ``metrics.csv``: the per-step metrics plus the run id (the same in every row)
 METRICS_CSV_COLUMNS = (*METRIC_COLUMNS, "run_id")
 #: summary keys that depend on the machine (wall clock), excluded from rerun comparisons
-TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "wall_time_s")
+TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "filter_warmup_ms",
+               "wall_time_s")
 
 
 @dataclass
@@ -278,7 +279,11 @@ def _record(t, world, rep, limits, num_enforced) -> dict:
 
 
 def summarize(records: list[dict]) -> dict:
-    """Aggregates of per-step records (means, minima, counts); see the README table."""
+    """Aggregates of per-step records (means, minima, counts); see the README table. The
+    first step's filter call carries the compile / warm-up of the compiled paths (about
+    160 ms, against well under a millisecond after it): it is ``filter_warmup_ms``, and the
+    mean, p95 and max filter times are of the steps after it (of the one step when there
+    is only one)."""
     if not records:
         return {"steps": 0}
 
@@ -286,6 +291,7 @@ def summarize(records: list[dict]) -> dict:
         return np.array([r[k] for r in records], dtype=float)
 
     ms = col("filter_ms")
+    warmup, ms = float(ms[0]), (ms[1:] if len(ms) > 1 else ms)
     conn, sub = col("connected").astype(bool), col("subgroups_connected").astype(bool)
     statuses = [r["status"] for r in records]
     return {
@@ -293,6 +299,7 @@ def summarize(records: list[dict]) -> dict:
         "mean_filter_ms": float(ms.mean()),
         "p95_filter_ms": float(np.percentile(ms, 95)),
         "max_filter_ms": float(ms.max()),
+        "filter_warmup_ms": warmup,
         "min_robot_distance": float(col("min_robot_distance").min()),
         "min_obstacle_distance": float(col("min_obstacle_distance").min()),
         "final_task_distance": float(records[-1]["task_distance"]),
