@@ -100,6 +100,55 @@ def test_the_export_is_the_trained_actor_and_eval_and_load_trained_read_it(run, 
     assert "team_success" in stats["40"] and "first_success_step" in stats["40"]
 
 
+RANDOM = TrainConfig(backend="torchrl", num_robots=N, max_cycles=20, n_envs=2, n_steps=16,
+                     batch_size=32, n_epochs=1, timesteps=256, checkpoint_freq=0,
+                     progress=False, seed=5)
+
+
+@pytest.mark.parametrize("scenario", ["random", "random:3"])
+def test_torchrl_trains_on_generated_maps(tmp_path, scenario):
+    """``mlccst train --backend torchrl --scenario random`` loaded 'random' as a file (and
+    left a .partial that blocked the same --out): every backend takes random / random:S."""
+    out = tmp_path / "maps"
+    args = ["train", "--backend", "torchrl", "--scenario", scenario, "--num-robots", str(N),
+            "--max-cycles", "20", "--n-envs", "2", "--n-steps", "16", "--batch-size", "32",
+            "--n-epochs", "1", "--timesteps", "256", "--checkpoint-freq", "0", "--seed", "5",
+            "--no-progress", "--out", str(out)]
+    assert mlccst_main(args) == 0
+    assert verify_run(out)["kind"] == "train" and not unfinished_runs(out)
+    s = json.loads((out / "train_summary.json").read_text())
+    assert s["config"]["scenario"] == scenario and s["timesteps"] == 256
+    assert s["episodes"] and s["shield"]["steps"] == 256 // N
+
+
+def test_a_failed_start_leaves_nothing_that_blocks_the_same_out(tmp_path, monkeypatch):
+    """A run that fails before its first checkpoint removes its partial directory (nothing
+    to resume), for the torchrl and SB3 backends alike; one with a checkpoint keeps it."""
+    from mlccst_env.training import adapter
+
+    def broken(*args, **kwargs):
+        raise ConfigError("the backend refused the settings")
+
+    out = tmp_path / "run"
+    for module, name, cfg in ((tb, "make_env", RANDOM), (adapter, "make_vec_env",
+                                                          TrainConfig(num_robots=N))):
+        with monkeypatch.context() as m:
+            m.setattr(module, name, broken)
+            with pytest.raises(ConfigError, match="refused the settings"):
+                train(cfg, out_dir=out)
+        assert not unfinished_runs(out) and not out.exists(), cfg.backend
+    real = tb.write_json
+
+    def fail_after_first_checkpoint(path, data):
+        real(path, data)
+        raise RuntimeError("disk went away")
+
+    monkeypatch.setattr(tb, "write_json", fail_after_first_checkpoint)
+    with pytest.raises(RuntimeError, match="disk went away"):
+        train(RANDOM.replace(checkpoint_freq=128), out_dir=out)
+    assert len(unfinished_runs(out)) == 1  # its checkpoint: --resume continues it
+
+
 def test_a_used_out_is_refused_without_overwrite(run, capsys):
     before = (run / "policy.pt").read_bytes()
     assert mlccst_main([*CLI, "--out", str(run)]) == 1

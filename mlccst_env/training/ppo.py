@@ -30,7 +30,7 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
-from ..errors import ConfigError, require
+from ..errors import ConfigError, interrupt_of, require
 from .config import TrainConfig
 from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
 from .results import TrainResult, versions, wrapper_stats, write_run_files
@@ -92,17 +92,22 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
             config = TrainConfig.from_dict(stored)
     elif resume:
         raise ConfigError("resume needs the run directory (out_dir)")
-    _require_backend(config)  # a resumed run's stored backend
-    if config.backend == "rllib":
-        from .rllib_backend import learn
+    try:
+        _require_backend(config)  # a resumed run's stored backend
+        if config.backend == "rllib":
+            from .rllib_backend import learn
 
-        result = learn(config, rundir, rllib)
-    elif config.backend == "torchrl":
-        from .torchrl_backend import learn as learn_torchrl
+            result = learn(config, rundir, rllib)
+        elif config.backend == "torchrl":
+            from .torchrl_backend import learn as learn_torchrl
 
-        result = learn_torchrl(config, rundir)
-    else:
-        result = _learn(config, rundir, callbacks)
+            result = learn_torchrl(config, rundir)
+        else:
+            result = _learn(config, rundir, callbacks)
+    except Exception as exc:  # a failed start leaves nothing that blocks the same out_dir
+        if rundir is not None and interrupt_of(exc) is None:
+            rundir.abandon()
+        raise
     if rundir is not None:
         rundir.commit()
         result.files = {k: rundir.final(p) for k, p in result.files.items()}

@@ -9,8 +9,11 @@ are written there and the directory is swapped in at ``--out`` with its manifest
 rollout's staging directory is. So ``--out`` only ever holds the earlier run untouched or the
 new run complete.
 
-If the run stops before that (an error, Ctrl-C, a kill, a machine that goes away), the
-partial directory stays with its last checkpoint: ``mlccst train --resume --out DIR``
+A run that fails before its first checkpoint (a bad setting that only the backend finds,
+say) removes its partial directory (:meth:`TrainRunDir.abandon`): nothing in it could be
+resumed, and it would block the next start into the same ``--out``. If the run stops later
+(an error, Ctrl-C, a kill, a machine that goes away), the partial directory stays with its
+last checkpoint: ``mlccst train --resume --out DIR``
 continues it (:class:`TrainRunDir` with ``resume=True``) with its stored configuration, from
 the weights, timestep count, statistics and Lagrange multiplier of the last checkpoint. The
 env copies start fresh episodes (seeded with ``seed + timesteps``), so a resumed run is not
@@ -129,6 +132,15 @@ class TrainRunDir:
             if isinstance(exc, OutputError):
                 raise
             raise OutputError(self.out, exc.strerror or str(exc)) from exc
+
+    def abandon(self) -> bool:
+        """After a failed start: remove the partial directory when it holds no checkpoint
+        (nothing to resume), so the same ``--out`` is free for the next run; a run with a
+        checkpoint stays for ``--resume``. Returns whether it was removed."""
+        if self.path is None or not self.path.is_dir() or _done(self.path):
+            return False
+        shutil.rmtree(self.path, ignore_errors=True)
+        return not self.path.exists()
 
     def final(self, p: Path) -> Path:
         """Where a path inside the partial directory lives after the commit."""

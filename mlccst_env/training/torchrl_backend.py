@@ -187,13 +187,11 @@ class _Lagrangian:
                 "prev_error": self._prev, "history": list(self.history)}
 
 
-def _limits(config: TrainConfig):
-    """The run's world limits (r_safe, r_obs: what counts as a collision)."""
-    from ..scenarios import load_scenario
-    from ..shield.params import split_params
-
-    return load_scenario(config.scenario, config.num_robots,
-                         **split_params(config.params)[0]).limits
+def _limits(env):
+    """The run's world limits (r_safe, r_obs: what counts as a collision), from the env's
+    copies: the scenario as ``parallel_env`` resolves it for every backend (a built-in, a
+    file, ``"random"`` / ``"random:S"``), not loaded again from the config."""
+    return getattr(env, "base_env", env).copies[0].unwrapped.limits
 
 
 def _tb_writer(out: Path | None):
@@ -251,7 +249,7 @@ def learn(config: TrainConfig, rundir) -> object:
     frames = config.n_steps * config.n_envs  # team steps of the B copies per rollout
     per_frame = num_robots
     minibatch = max(1, min(config.batch_size // num_robots, frames))
-    records = _Records(config.n_envs, num_robots, _limits(config), state.get("recorder"))
+    records = _Records(config.n_envs, num_robots, _limits(env), state.get("recorder"))
     lagrangian = (_Lagrangian(config.cost_limit, config.lagrangian_gains,
                               state.get("lagrangian"))
                   if config.cost_limit is not None else None)
