@@ -51,6 +51,10 @@ def step_and_compare(env, td, refs, ref_obs, rng, keys):
             np.testing.assert_allclose(out["next", "robot", "info", key][k].numpy(),
                                        np.array([infos[x][key] for x in agents],
                                                 dtype=np.float32))
+        # each robot's applied speed of the step (m/s): what the training records count
+        np.testing.assert_allclose(out["next", "robot", "info", "applied_speed"][k].numpy(),
+                                   np.linalg.norm(ref.last_applied, axis=1), rtol=1e-6,
+                                   atol=1e-7)
         assert bool(out["next", "done"][k]) == trunc[agents[0]]
         if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
             ref_obs[k] = ref.reset()[0]
@@ -72,6 +76,7 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
     refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25), method=method)
             for _ in range(b)]
     ref_obs = [r.reset(seed=7 + k)[0] for k, r in enumerate(refs)]
+    assert not td["robot", "info", "applied_speed"].any()  # nothing applied at a reset
     rng = np.random.default_rng(0)
     ip = env.batch_shield.fast.args[3]  # kernels.fused_filter.IP_FIELDS
     for step in range(steps):

@@ -100,6 +100,13 @@ def test_the_export_is_the_trained_actor_and_eval_and_load_trained_read_it(run, 
     assert "team_success" in stats["40"] and "first_success_step" in stats["40"]
 
 
+def test_the_summary_reports_the_largest_applied_speed(run):
+    """As the SB3 and RLlib backends: the largest speed the shield let a robot drive at
+    (it stayed at its start value 0.0), never above u_max."""
+    s = json.loads((run / "train_summary.json").read_text())["shield"]
+    assert 0.0 < s["max_applied_speed"] <= 0.2 * (1 + 1e-6)
+
+
 RANDOM = TrainConfig(backend="torchrl", num_robots=N, max_cycles=20, n_envs=2, n_steps=16,
                      batch_size=32, n_epochs=1, timesteps=256, checkpoint_freq=0,
                      progress=False, seed=5)

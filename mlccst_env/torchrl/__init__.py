@@ -25,7 +25,9 @@ key                                 shape         content
                                                   (``connected``, ``task_distance``,
                                                   ``cost``, ...) and the shield's flat
                                                   ``shield_*`` figures, as PettingZooWrapper
-                                                  stores them
+                                                  stores them, and (shielded) the
+                                                  robot's ``applied_speed`` (m/s, 0 after a
+                                                  reset)
 ``"state"``                         (B, 6N)       with ``return_state=True``: the env's
                                                   ``state()`` (for centralised critics)
 ==================================  ============  ========================================

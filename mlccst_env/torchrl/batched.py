@@ -73,7 +73,8 @@ class LOSCoordinationEnv(EnvBase):
         else:
             self.group_map = {f"subgroup_{g}": np.flatnonzero(groups == g).tolist()
                               for g in range(base.scenario.num_subgroups)}
-        self._info_keys = _TEAM_KEYS + _ROBOT_KEYS + (INFO_KEYS if shield is not None else ())
+        self._info_keys = _TEAM_KEYS + _ROBOT_KEYS + (
+            (*INFO_KEYS, "applied_speed") if shield is not None else ())
         self._seeds: list[int | None] = [None] * int(num_envs)
         #: the compiled filter step of all copies (single integrator, one map), else None:
         #: each copy is filtered by its own wrapper (``mlccst_env.wrappers.batch``)
@@ -123,10 +124,12 @@ class LOSCoordinationEnv(EnvBase):
         self._seeds = [None if seed is None else seed + k for k in range(len(self.copies))]
         return seed
 
-    def _fill_infos(self, out: np.ndarray, k: int, copy, rep, shield=None) -> None:
+    def _fill_infos(self, out: np.ndarray, k: int, copy, rep, shield=None,
+                    moved: bool = True) -> None:
         """Write copy k's infos into ``out`` (keys, B, N) float32, in :attr:`_info_keys`
         order (the env's team and robot figures, then the shield's: of ``rep``, or the rows
-        ``shield`` (keys, N) of the compiled batch step)."""
+        ``shield`` (keys, N) of the compiled batch step, and last the robots' applied speed
+        of the copy's last step, 0 when it was just reset: ``moved=False``)."""
         base = copy.unwrapped
         team = base._team_info(base.world)
         row = 0
@@ -139,6 +142,9 @@ class LOSCoordinationEnv(EnvBase):
             row += 1
         if self.shield_method is None:
             return
+        applied = getattr(copy, "last_applied", None)
+        out[len(self._info_keys) - 1, k] = (np.linalg.norm(applied, axis=1)
+                                            if moved and applied is not None else 0.0)
         if shield is not None:
             cost = _ROBOT_KEYS.index("cost") + len(_TEAM_KEYS)
             out[cost, k] += shield[INFO_KEYS.index("shield_corrected")]
@@ -197,9 +203,11 @@ class LOSCoordinationEnv(EnvBase):
             if self.batch_shield is not None:  # the last step's figures of every copy
                 if reset:
                     self.batch_shield.reset_infos(k)
-                self._fill_infos(infos, k, copy, None, self.batch_shield.shield_infos[:, k])
+                self._fill_infos(infos, k, copy, None, self.batch_shield.shield_infos[:, k],
+                                 moved=not reset)
             else:
-                self._fill_infos(infos, k, copy, getattr(copy, "last_report", None))
+                self._fill_infos(infos, k, copy, getattr(copy, "last_report", None),
+                                 moved=not reset)
             if self.return_state:
                 states.append(base.state())
         return self._pack(obs, infos, state=np.stack(states) if states else None)

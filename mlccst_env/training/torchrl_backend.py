@@ -124,6 +124,8 @@ class _Records:
         s["steps"] += int(done.size)
         s["intervened"] += int(intervened.sum())
         s["fallbacks"] += int((team("shield_fallback") > 0.5).sum())
+        speed = info.get("applied_speed")  # (B, T, N) m/s, as the other backends count it
+        s["max_applied_speed"] = max(float(s["max_applied_speed"]), float(speed.max()))
         s["collisions"] += int(collided.sum())
         s["disconnections"] += int(disconnected.sum())
         codes, counts = np.unique(team("shield_status").astype(int), return_counts=True)
