@@ -16,11 +16,11 @@ and disconnections are the rollout metrics: exact geometry on the robots' bodies
 (``World.connectivity``).
 
 Two task figures per rollout: ``team_success``, the package's one definition
-(``mlccst_env.metrics``: every robot within 1 cm of its task region after the last step, as
-the rollout summary and ``mlccst eval`` report it), and ``near_sites``: the final *mean*
-task distance D_ave below ``NEAR_DISTANCE`` (5 cm) with no collision and no disconnected
-step, which the tables of docs/results.md (measured before ``team_success`` was a column)
-report. A CSV written before has the second under its old name ``success`` and no
+(``mlccst_env.experiments.success``: every robot within 1 cm of its task region after the
+last step, as the rollout summary and ``mlccst eval`` report it), and ``near_sites``: the
+final *mean* task distance D_ave below ``NEAR_DISTANCE`` (5 cm) with no collision and no
+disconnected step, which the tables of docs/results.md (measured before ``team_success``
+was a column) report. A CSV written before has the second under its old name ``success`` and no
 ``team_success``: ``--report`` reads it (team success shown as "-"), a sweep does not append
 to it (another ``--out``).
 """

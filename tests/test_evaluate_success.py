@@ -1,6 +1,7 @@
-"""Team success, the package's one definition (``mlccst_env.metrics``): every robot within 1 cm
-of its task region, at the horizon and the first step it holds; in the rollout summary, and in
-``mlccst eval`` paired across seeds (bootstrap CI and McNemar's exact test)."""
+"""Team success, the package's one definition (``mlccst_env.experiments.success``): every
+robot within 1 cm of its task region, at the horizon and the first step it holds; in the
+rollout summary, and in ``mlccst eval`` paired across seeds (bootstrap CI and McNemar's exact
+test)."""
 
 from __future__ import annotations
 
@@ -110,17 +111,18 @@ def test_paired_stats_report_success_counts_and_the_test():
 
 
 def test_one_definition_of_team_success_everywhere():
-    """eval, the rollout summary and the benchmark share mlccst_env.metrics' definition;
+    """eval, the rollout summary and the benchmark share experiments.success' definition;
     the old names stay importable from training.evaluate."""
     import importlib
     import sys
     from pathlib import Path
 
+    from mlccst_env.experiments import success
     from mlccst_env.training import evaluate
 
-    assert evaluate.SUCCESS_TOL is metrics.SUCCESS_TOL == 0.01
+    assert evaluate.SUCCESS_TOL is success.SUCCESS_TOL == 0.01
     for name in ("success_regions", "success_steps", "success_figures"):
-        assert getattr(evaluate, name) is getattr(metrics, name)
+        assert getattr(evaluate, name) is getattr(success, name)
     sys.path.insert(0, str(Path(__file__).parents[1] / "benchmarks"))
     try:
         bench = importlib.import_module("generated_maps")

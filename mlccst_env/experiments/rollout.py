@@ -4,7 +4,7 @@ Per step t = 1..T (the state *after* step t, the controls *of* step t) the recor
 paper's metrics (:data:`METRIC_COLUMNS`): D_min to robots and to obstacles, D_ave to the task
 region, lambda_2 of the LOS graph (global, and the minimum over subgroups), the average control
 perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status. The
-summary's aggregates add team success as :mod:`mlccst_env.metrics` defines it, once for the
+summary's aggregates add team success as :mod:`.success` defines it, once for the
 package: ``team_success`` (every robot within 1 cm of its task region after the last step)
 and ``first_success_step`` (the first step it held; ``None``, JSON ``null``: never).
 """
@@ -23,13 +23,14 @@ import numpy as np
 from .._version import __version__
 from ..errors import ConfigError
 from ..los_coordination_v2 import parallel_env
-from ..metrics import is_collision, success_steps, success_summary
+from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
 from .media import Skipped, plan_media
 from .outputs import Staging, new_run_id
 from .records import atomic_path, write_csv, write_json
+from .success import success_steps, success_summary
 from .workers import check_signals
 
 __all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable",

@@ -15,7 +15,7 @@ on how many seeds the learned policy was better. Default seeds are
 :data:`~mlccst_env.training.seeds.TEST_SEEDS`, default horizons the training ``max_cycles``
 and the paper's 1,500 steps.
 
-**Team success** is the package's one definition (:mod:`mlccst_env.metrics`,
+**Team success** is the package's one definition (:mod:`mlccst_env.experiments.success`,
 :data:`SUCCESS_TOL`; the rollout's ``summary.json`` reports it the same way): a team has
 succeeded at step t when every robot is within 1 cm of its task region after step t
 (:func:`success_regions`: a circle subgroup's circle, a rendezvous subgroup's packed disc
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..metrics import (  # noqa: F401 - team success, importable here as before
+from ..experiments.success import (  # noqa: F401 - team success, importable here as before
     SUCCESS_TOL,
     success_figures,
     success_regions,
