@@ -6,6 +6,9 @@
   ``| |x_i - site| - r |``, the distance to the circle itself, not to the robot's slot);
 - algebraic LOS connectivity lambda_2: :func:`lambda2`, :func:`subgroup_lambda2`;
 - average control perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``: :func:`control_perturbation`.
+
+Team success (every robot within 1 cm of its task region) is defined once in
+:mod:`mlccst_env.experiments.success`.
 """
 
 from __future__ import annotations

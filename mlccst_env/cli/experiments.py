@@ -99,14 +99,18 @@ def _add_maps(sub) -> None:
                        description="Draw the generated maps random:SEED of the given seeds "
                        "into OUT/maps.png (starts, task sites, task configuration) with "
                        "OUT/maps.json; --export also writes each as OUT/random_SEED.toml, a "
-                       "scenario file the loader reads back identically.")
-    p.add_argument("--seeds", default="0:12", metavar="LO:HI",
-                   help="map seeds: LO:HI (HI excluded), one seed, or a comma list "
+                       "scenario file the loader reads back identically. OUT is a run "
+                       "directory like rollout's: refused when used unless --overwrite, "
+                       "written all or nothing, its files listed in OUT/run.json.")
+    p.add_argument("--seeds", default="0:12", metavar="SEEDS",
+                   help="map seeds: LO:HI (HI excluded), LO-HI (HI included), one seed, or a "
+                        "comma list of those; 0:3 and 0-2 are both 0, 1, 2 "
                         "(default %(default)s)")
     p.add_argument("--num-robots", type=int, default=40, help="team size N (default 40)")
     p.add_argument("--num-subgroups", type=int, default=4, help="subgroups M (default 4)")
     p.add_argument("--obstacles", type=int, nargs="+", default=None, metavar="N",
-                   help="obstacle count, or LO HI (default: about one per 2 m^2 to one per m^2)")
+                   help="obstacle count N (0 ... 64), or a range LO HI; a door wall counts "
+                        "as one (default: about one per 2 m^2 to one per m^2)")
     p.add_argument("--size", type=float, nargs=2, default=(3.2, 2.0), metavar=("W", "H"),
                    help="workspace width and height in m (default 3.2 2.0)")
     p.add_argument("--behaviors", default=None, metavar="B",
@@ -114,17 +118,22 @@ def _add_maps(sub) -> None:
                         "(default: subgroup 0 rendezvous, the others circle)")
     p.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                    help="world-limit override, repeatable (e.g. --param r_comm=0.6)")
-    p.add_argument("--columns", type=int, default=4, help="maps per row (default 4)")
+    p.add_argument("--columns", type=int, default=4, help="maps per row, >= 1 (default 4)")
     p.add_argument("--export", action="store_true", help="write OUT/random_SEED.toml too")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--out", default="runs/maps", help="output directory")
+    p.add_argument("--overwrite", action="store_true",
+                   help="replace the gallery (or other run) already in --out: the new one is "
+                        "swapped in complete, nothing of the old stays; without it such an "
+                        "--out is refused")
     p.set_defaults(handler=_maps)
 
 
 def _maps(args) -> int:
     from ..errors import ConfigError
     from ..experiments import parse_param
-    from ..experiments.maps import parse_seeds, run_maps
+    from ..experiments.maps import run_maps
+    from ..experiments.seeds import parse_seeds
     from ..scenarios import MapGenerator
     from ..world import WorldLimits
 
@@ -138,11 +147,14 @@ def _maps(args) -> int:
     behaviors = args.behaviors
     if behaviors is not None and behaviors != "random":
         behaviors = [b.strip() for b in behaviors.split(",")]
+    obstacles = args.obstacles
+    if obstacles is not None:  # one count, or a (lo, hi) range
+        obstacles = obstacles[0] if len(obstacles) == 1 else tuple(obstacles)
     gen = MapGenerator(num_robots=args.num_robots, num_subgroups=args.num_subgroups,
                        behaviors=behaviors, size=tuple(args.size), limits=limits,
-                       obstacles=None if args.obstacles is None else tuple(args.obstacles))
-    res = run_maps(parse_seeds(args.seeds), args.out, gen, export=args.export,
-                   columns=args.columns, progress=not args.quiet)
+                       obstacles=obstacles)
+    res = run_maps(list(parse_seeds(args.seeds)), args.out, gen, export=args.export,
+                   columns=args.columns, progress=not args.quiet, overwrite=args.overwrite)
     redrawn = sum(m["draws"] - 1 for m in res["maps"])
     print(f"{len(res['maps'])} maps ({redrawn} obstacle layouts redrawn); wrote "
           f"{', '.join(sorted(p.name for p in res['paths'].values()))}"

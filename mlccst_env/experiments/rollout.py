@@ -3,7 +3,10 @@
 Per step t = 1..T (the state *after* step t, the controls *of* step t) the record holds the
 paper's metrics (:data:`METRIC_COLUMNS`): D_min to robots and to obstacles, D_ave to the task
 region, lambda_2 of the LOS graph (global, and the minimum over subgroups), the average control
-perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status.
+perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``, the filter's wall time and QP status. The
+summary's aggregates add team success as :mod:`.success` defines it, once for the
+package: ``team_success`` (every robot within 1 cm of its task region after the last step)
+and ``first_success_step`` (the first step it held; ``None``, JSON ``null``: never).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from .config import RolloutConfig
 from .media import Skipped, plan_media
 from .outputs import Staging, new_run_id
 from .records import atomic_path, write_csv, write_json
+from .success import success_steps, success_summary
 from .workers import check_signals
 
 __all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable",
@@ -40,7 +44,8 @@ METRIC_COLUMNS = (
 #: columns of ``metrics.csv``: the per-step metrics plus the run id (the same in every row)
 METRICS_CSV_COLUMNS = (*METRIC_COLUMNS, "run_id")
 #: summary keys that depend on the machine (wall clock), excluded from rerun comparisons
-TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "wall_time_s")
+TIMING_KEYS = ("mean_filter_ms", "max_filter_ms", "p95_filter_ms", "filter_warmup_ms",
+               "wall_time_s")
 
 
 @dataclass
@@ -230,7 +235,8 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
         "versions": _versions(),
         "created_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "aggregates": dict(summarize(records), wall_time_s=wall,
-                           status_counts=dict(shield.stats.status_counts)),
+                           status_counts=dict(shield.stats.status_counts),
+                           **success_summary(success_steps(positions, scenario), steps)),
     }
     paths: dict[str, Path] = {}
     if out is not None:
@@ -274,7 +280,11 @@ def _record(t, world, rep, limits, num_enforced) -> dict:
 
 
 def summarize(records: list[dict]) -> dict:
-    """Aggregates of per-step records (means, minima, counts); see the README table."""
+    """Aggregates of per-step records (means, minima, counts); see the README table. The
+    first step's filter call carries the compile / warm-up of the compiled paths (about
+    160 ms, against well under a millisecond after it): it is ``filter_warmup_ms``, and the
+    mean, p95 and max filter times are of the steps after it (of the one step when there
+    is only one)."""
     if not records:
         return {"steps": 0}
 
@@ -282,6 +292,7 @@ def summarize(records: list[dict]) -> dict:
         return np.array([r[k] for r in records], dtype=float)
 
     ms = col("filter_ms")
+    warmup, ms = float(ms[0]), (ms[1:] if len(ms) > 1 else ms)
     conn, sub = col("connected").astype(bool), col("subgroups_connected").astype(bool)
     statuses = [r["status"] for r in records]
     return {
@@ -289,6 +300,7 @@ def summarize(records: list[dict]) -> dict:
         "mean_filter_ms": float(ms.mean()),
         "p95_filter_ms": float(np.percentile(ms, 95)),
         "max_filter_ms": float(ms.max()),
+        "filter_warmup_ms": warmup,
         "min_robot_distance": float(col("min_robot_distance").min()),
         "min_obstacle_distance": float(col("min_obstacle_distance").min()),
         "final_task_distance": float(records[-1]["task_distance"]),
