@@ -8,7 +8,7 @@
 - average control perturbation ``(1/N) sum_i |u_i - u_hat_i|^2``: :func:`control_perturbation`.
 
 Team success (every robot within 1 cm of its task region) is defined once in
-:mod:`mlccst_env.experiments.success`.
+:mod:`mlccst_env.world.success`.
 """
 
 from __future__ import annotations

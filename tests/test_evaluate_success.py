@@ -1,4 +1,4 @@
-"""Team success, the package's one definition (``mlccst_env.experiments.success``): every
+"""Team success, the package's one definition (``mlccst_env.world.success``): every
 robot within 1 cm of its task region, at the horizon and the first step it holds; in the
 rollout summary, and in ``mlccst eval`` paired across seeds (bootstrap CI and McNemar's exact
 test)."""
@@ -111,14 +111,14 @@ def test_paired_stats_report_success_counts_and_the_test():
 
 
 def test_one_definition_of_team_success_everywhere():
-    """eval, the rollout summary and the benchmark share experiments.success' definition;
+    """eval, the rollout summary and the benchmark share world.success' definition;
     the old names stay importable from training.evaluate."""
     import importlib
     import sys
     from pathlib import Path
 
-    from mlccst_env.experiments import success
     from mlccst_env.training import evaluate
+    from mlccst_env.world import success
 
     assert evaluate.SUCCESS_TOL is success.SUCCESS_TOL == 0.01
     for name in ("success_regions", "success_steps", "success_figures"):

@@ -12,5 +12,5 @@ from .escape import EscapePolicy
 from .scripted import RandomPolicy, TaskPolicy, ZeroPolicy, saturate
 from .stress import RandomHeadingPolicy, ScatterPolicy, TowardObstaclesPolicy
 
-__all__ = ["EscapePolicy", "Policy", "RandomHeadingPolicy", "RandomPolicy", "ScatterPolicy", "TaskPolicy",
-           "TowardObstaclesPolicy", "ZeroPolicy", "saturate"]
+__all__ = ["EscapePolicy", "Policy", "RandomHeadingPolicy", "RandomPolicy", "ScatterPolicy",
+           "TaskPolicy", "TowardObstaclesPolicy", "ZeroPolicy", "saturate"]

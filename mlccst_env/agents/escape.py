@@ -10,7 +10,7 @@ leaves. Noise does not leave it either; structure does: targets that move the eq
 The policy is :class:`TaskPolicy` (same gains, same roadmap waypoints, same consensus, the
 same commands bit for bit) until a **stall**: the team's mean task distance D_ave fell by
 less than ``min_progress`` (5 mm) over the last ``window`` (60) steps while the team is not
-done (every robot within :data:`~mlccst_env.metrics.SUCCESS_TOL` of its task region). An
+done (every robot within :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region). An
 **escape** then runs for ``duration`` (60) steps:
 
 1. **Kept slots on the nearest circle points.** Every circle robot's slot becomes the point
@@ -69,6 +69,7 @@ from .scripted import TaskPolicy
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..scenarios import Scenario
+    from ..world import World
 
 __all__ = ["ESCAPE_MODES", "SLOT_CHOICES", "EscapePolicy", "chain_parents", "nearest_slots"]
 
@@ -176,7 +177,7 @@ class EscapePolicy(TaskPolicy):
     # ------------------------------------------------------------------ state
     def reset(self) -> None:
         """Forget the episode: the D_ave history, the kept slots, the escape."""
-        self._world = None
+        self._world: World | None = None
         self._last_step = -1
         self._history: deque[float] = deque(maxlen=self.window + 1)
         self._slots: np.ndarray | None = None  # kept slots (N, 2), or None: the world's
@@ -188,7 +189,7 @@ class EscapePolicy(TaskPolicy):
         #: whether the last plan was an escape's
         self.escaping = False
 
-    def _sync(self, world) -> None:
+    def _sync(self, world: World) -> None:
         if world is not self._world or world.steps < self._last_step:
             self.reset()
             self._world = world
@@ -196,7 +197,7 @@ class EscapePolicy(TaskPolicy):
 
     # ------------------------------------------------------------------ the escape
     def _done(self, world) -> bool:
-        from ..metrics import SUCCESS_TOL, region_distances, success_regions
+        from ..world.success import SUCCESS_TOL, region_distances, success_regions
 
         if self._regions is None or self._regions[0] is not world.scenario:
             self._regions = (world.scenario, success_regions(world.scenario))

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..experiments.config import SCRIPTED_POLICIES
 from ..shield.params import METHODS
 from ..world.dynamics import DYNAMICS
 
@@ -44,12 +45,17 @@ def _media(p: argparse.ArgumentParser) -> None:
     p.add_argument("--frame-width", type=int, default=640, help="frame width in pixels")
     p.add_argument("--fps", type=int, default=15, help="animation frame rate")
     p.add_argument("--no-animation", action="store_true", help="skip rollout.gif / .mp4")
+    p.add_argument("--policy", default="scripted", choices=SCRIPTED_POLICIES,
+                   help="the nominal controller: 'scripted' (the plain task policy, the "
+                        "paper's) or 'escape' (the same with an escape from the shield's "
+                        "deadlocks, mlccst_env.agents.EscapePolicy)")
 
 
 def add_commands(sub) -> None:
     """Add ``rollout``, ``compare`` and ``scale`` to the subparsers ``sub``."""
     p = sub.add_parser("rollout", help="one episode: metrics.csv, summary.json, GIF, snapshots",
-                       description="Run one shielded episode of the scripted task policy.")
+                       description="Run one shielded episode of a scripted task policy "
+                                   "(--policy).")
     _common(p)
     _media(p)
     p.add_argument("--method", default="mlccst", choices=METHODS)
@@ -179,7 +185,7 @@ def _config(args, method: str):
         dynamics=args.dynamics, steps=args.steps, seed=args.seed, params=_params(args),
         save_trajectory=args.save_trajectory, animation=not args.no_animation,
         frame_stride=args.frame_stride, frame_width=args.frame_width, fps=args.fps,
-        snapshots=parse_snapshots(args.snapshots),
+        snapshots=parse_snapshots(args.snapshots), policy=args.policy,
     )
 
 
@@ -208,7 +214,7 @@ def _rollout(args) -> int:
                       overwrite=args.overwrite)
     _note(args, res.skipped)
     agg = res.summary["aggregates"]
-    print(f"{config.method}: N={res.summary['num_robots']} steps={agg['steps']} "
+    print(f"{config.method}, {config.policy}: N={res.summary['num_robots']} steps={agg['steps']} "
           f"filter {agg['mean_filter_ms']:.2f} ms/step, min D robots "
           f"{agg['min_robot_distance']:.4f} m, min D obstacles {agg['min_obstacle_distance']:.4f}"
           f" m, final D_ave {agg['final_task_distance']:.4f} m, LOS-disconnected steps "

@@ -157,8 +157,8 @@ def add_commands(sub) -> None:
     p.set_defaults(handler=_train)
 
     p = sub.add_parser(
-        "eval", help="a trained policy against the scripted one, behind the shield",
-        description="Roll a trained policy and the scripted policy out on the same seeds and "
+        "eval", help="a trained policy against the scripted ones, behind the shield",
+        description="Roll a trained policy and the scripted baselines out on the same seeds and "
                     "compare them paired by seed, with bootstrap confidence intervals (same "
                     "metrics, summary.json and GIF as `mlccst rollout`).")
     p.add_argument("model", metavar="MODEL",
@@ -181,6 +181,11 @@ def add_commands(sub) -> None:
                    help="evaluate on another scenario (default: the training one): a built-in "
                         "name, a TOML file, 'random:S' (one generated map) or 'random' (seed S "
                         "plays the generated map random:S)")
+    p.add_argument("--baselines", nargs="+", default=["scripted"], metavar="POLICY",
+                   help="scripted controllers to compare with, each paired by seed: "
+                        "'scripted' (the plain task policy, the default) and/or 'escape' "
+                        "(the task policy with its deadlock escape); the first is the "
+                        "summary's 'stats'")
     p.add_argument("--no-animation", action="store_true", help="skip the GIFs")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.add_argument("--out", default=None,
@@ -290,7 +295,8 @@ def _eval(args) -> int:
     res = evaluate(model, seeds=seeds, horizons=args.horizons, shield=args.shield,
                    out_dir=out, animation=not args.no_animation,
                    progress=not args.no_progress, overwrite=args.overwrite,
-                   num_robots=args.num_robots, scenario=args.scenario)
+                   num_robots=args.num_robots, scenario=args.scenario,
+                   baselines=tuple(args.baselines))
     print(f"{res['model']}: shield={res['method']}, N = {res['rollout_config']['num_robots']}, "
           f"{len(res['seeds'])} seeds ({res['seeds'][0]}...{res['seeds'][-1]}), paired by seed")
     print(format_table(res))

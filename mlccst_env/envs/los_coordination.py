@@ -19,6 +19,7 @@ from . import actions as A
 from .observation import ObservationLayout, build_observations
 
 if TYPE_CHECKING:  # pragma: no cover
+    from ..agents import TaskPolicy
     from .rendering import Renderer
 
 __all__ = ["ACTION_MODES", "NOMINALS", "REWARDS", "TEAM_SCOPES", "LOSCoordinationEnv"]
@@ -118,7 +119,7 @@ class LOSCoordinationEnv(ParallelEnv):
     (a finite number >= 0, default 0) applies when the global LOS graph or the robot's
     subgroup LOS graph is disconnected after the step. Two terms pay for arriving (both 0 by
     default): ``region_reward`` per robot and step within
-    :data:`~mlccst_env.metrics.SUCCESS_TOL` of its task region (the circle, or the
+    :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region (the circle, or the
     rendezvous subgroup's packed disc: :meth:`region_distances`), and ``success_reward`` to
     every robot on each step the whole team is (team success, the evaluation's definition).
 
@@ -287,7 +288,7 @@ class LOSCoordinationEnv(ParallelEnv):
                                             bool(progress_clock))
         #: the nominal controller of the scripted block, the sub-goal actions and the
         #: progress clock's escape flag (None when nothing needs it)
-        self._scripted_policy = None
+        self._scripted_policy: TaskPolicy | None = None
         self._make_nominal()
         bound = A.action_bound(self.limits.u_max, self.action_scale)
         low, high = self.obs_layout.bounds(self.scenario.workspace)
@@ -401,9 +402,9 @@ class LOSCoordinationEnv(ParallelEnv):
 
     def region_distances(self) -> np.ndarray:
         """Distance (N,) of each robot to the task region team success asks for
-        (:func:`mlccst_env.metrics.region_distances`: a circle, or a rendezvous subgroup's
-        packed disc); a robot within :data:`~mlccst_env.metrics.SUCCESS_TOL` is in it."""
-        from ..metrics import region_distances, success_regions
+        (:func:`mlccst_env.world.success.region_distances`: a circle, or a rendezvous subgroup's
+        packed disc); a robot within :data:`~mlccst_env.world.success.SUCCESS_TOL` is in it."""
+        from ..world.success import region_distances, success_regions
 
         w = self._require_world("region_distances()")
         if self._regions is None or self._regions[0] is not self.scenario:
@@ -413,7 +414,7 @@ class LOSCoordinationEnv(ParallelEnv):
     def _episode_blocks(self) -> dict:
         """The observation blocks the env fills from its episode state (:mod:`.observation`,
         ``time_left``, ``in_region``, ``progress_clock``)."""
-        from ..metrics import SUCCESS_TOL
+        from ..world.success import SUCCESS_TOL
         from .observation import CLOCK_CAP, CLOCK_STEPS
 
         w = self._require_world("observe")
@@ -608,7 +609,7 @@ class LOSCoordinationEnv(ParallelEnv):
         obs = self._observe_array(w)
         reward = self._progress(w)
         if self.region_reward or self.success_reward:
-            from ..metrics import SUCCESS_TOL
+            from ..world.success import SUCCESS_TOL
 
             inside = self.region_distances() <= SUCCESS_TOL
             reward = reward + self.region_reward * inside + self.success_reward * inside.all()

@@ -28,7 +28,7 @@ slice                  size   content
 ``time_left``          T      with ``time_left=True`` (T = 1): the share of the episode still
                               to run, ``(max_cycles - step) / max_cycles`` in [0, 1]
 ``in_region``          2 R    with ``in_region=True`` (R = 1): 1 when this robot is within
-                              :data:`~mlccst_env.metrics.SUCCESS_TOL` of its task region,
+                              :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region,
                               and the share of the team that is (1: team success)
 ``progress_clock``     2 P    with ``progress_clock=True`` (P = 1): the steps since the
                               team's mean task distance last fell by 5 mm, in units of
@@ -187,7 +187,7 @@ class ObservationLayout:
 
 def build_observations(world, layout: ObservationLayout, edges: np.ndarray | None = None,
                        correction: np.ndarray | None = None,
-                       scripted=None, blocks: dict | None = None) -> np.ndarray:
+                       scripted=None, blocks=None) -> np.ndarray:
     """Observations (N, dim) float32 of every robot of ``world`` (a :class:`World`), in one
     compiled call with the rest of the state's figures (:meth:`World.observe`,
     :func:`mlccst_env.kernels.observations`): k nearest robots and boundary samples by

@@ -18,7 +18,10 @@ from ..errors import ConfigError
 from ..shield.params import METHODS, ShieldParams, split_params
 from ..world import DYNAMICS, WorldLimits
 
-__all__ = ["RolloutConfig", "parse_param", "parse_snapshots"]
+__all__ = ["SCRIPTED_POLICIES", "RolloutConfig", "parse_param", "parse_snapshots"]
+
+#: the package's scripted nominal controllers a rollout can run by name (``policy``)
+SCRIPTED_POLICIES = ("scripted", "escape")
 
 _TYPES = {"float": float, "int": int, "str": str, "bool": bool}
 
@@ -45,6 +48,10 @@ class RolloutConfig(V.ConfigMixin):
     :param frame_width: animation/snapshot width in pixels (height follows the workspace).
     :param fps: animation frame rate.
     :param snapshots: steps (0..T) written as ``snapshot_tNNNN.png``.
+    :param policy: the scripted nominal controller when the caller gives no policy object:
+        ``"scripted"`` (the plain :class:`~mlccst_env.agents.TaskPolicy`, the paper's) or
+        ``"escape"`` (:class:`~mlccst_env.agents.EscapePolicy`, which leaves the shield's
+        deadlocks).
     """
 
     config_kind = "rollout config"
@@ -62,6 +69,7 @@ class RolloutConfig(V.ConfigMixin):
     frame_width: int = 640
     fps: int = 15
     snapshots: tuple = ()
+    policy: str = "scripted"
 
     def __post_init__(self):
         if not isinstance(self.scenario, (str, os.PathLike)):
@@ -77,6 +85,7 @@ class RolloutConfig(V.ConfigMixin):
         object.__setattr__(self, "snapshots", tuple(int(s) for s in snaps))
         V.choice("", "method", self.method, METHODS)
         V.choice("", "dynamics", self.dynamics, DYNAMICS)
+        V.choice("", "policy", self.policy, SCRIPTED_POLICIES)
         if self.num_robots is not None:
             V.integer("", "num_robots", self.num_robots, low=2)
         for name, low in (("steps", 1), ("frame_stride", 1), ("frame_width", 64), ("fps", 1)):

@@ -25,12 +25,12 @@ from ..errors import ConfigError
 from ..los_coordination_v2 import parallel_env
 from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
+from ..world.success import success_steps, success_summary
 from ..wrappers import MLCCSTShield
 from .config import RolloutConfig
 from .media import Skipped, plan_media
 from .outputs import Staging, new_run_id
 from .records import atomic_path, write_csv, write_json
-from .success import success_steps, success_summary
 from .workers import check_signals
 
 __all__ = ["METRICS_CSV_COLUMNS", "METRIC_COLUMNS", "TIMING_KEYS", "RolloutResult", "comparable",
@@ -111,7 +111,8 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         takes the stacked agent observations (N, obs_dim) float32, in ``possible_agents``
         order, and returns (N, 2) env actions (``los_coordination_v2``: ``[-1, 1]``, times
         u_max m/s; clipped to the action box by the env), like a trained SB3 policy or the
-        package policies' ``predict``. Default: ``TaskPolicy(scenario)``. ``team_action``
+        package policies' ``predict``. Default: the scripted controller ``config.policy`` names
+        (``TaskPolicy(scenario)`` or ``EscapePolicy(scenario)``). ``team_action``
         (m/s) wins when both exist. A policy's ``env_options`` dict (a
         :class:`~mlccst_env.training.TrainedPolicy` trained with ``held_edges``) is passed to
         the env, so it gets the observation it was trained on.
@@ -165,9 +166,10 @@ def simulate(config: RolloutConfig, policy, out: Path | None, run_id: str, anima
     obs, _ = shield.reset(seed=config.seed)
     scenario, world = base.scenario, base.world  # after reset: "random" draws the map there
     if policy is None:
-        from ..agents import TaskPolicy
+        from ..agents import EscapePolicy, TaskPolicy
 
-        policy = TaskPolicy(scenario, base.obs_layout)
+        cls = EscapePolicy if config.policy == "escape" else TaskPolicy
+        policy = cls(scenario, base.obs_layout)
     agents = list(base.possible_agents)
     n, steps = len(agents), config.steps
     skipped = list(skipped or [])

@@ -15,7 +15,7 @@ on how many seeds the learned policy was better. Default seeds are
 :data:`~mlccst_env.training.seeds.TEST_SEEDS`, default horizons the training ``max_cycles``
 and the paper's 1,500 steps.
 
-**Team success** is the package's one definition (:mod:`mlccst_env.experiments.success`,
+**Team success** is the package's one definition (:mod:`mlccst_env.world.success`,
 :data:`SUCCESS_TOL`; the rollout's ``summary.json`` reports it the same way): a team has
 succeeded at step t when every robot is within 1 cm of its task region after step t
 (:func:`success_regions`: a circle subgroup's circle, a rendezvous subgroup's packed disc
@@ -37,7 +37,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..experiments.success import (  # noqa: F401 - team success, importable here as before
+from ..world.success import (  # noqa: F401 - team success, importable here as before
     SUCCESS_TOL,
     success_figures,
     success_regions,
@@ -110,8 +110,10 @@ def _value(row: dict, key: str) -> float:
 def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
              out_dir: str | Path | None = None, animation: bool = True, progress: bool = True,
              overwrite: bool = False, num_robots: int | None = None,
-             confidence: float = 0.95, scenario: str | None = None) -> dict:
-    """Roll out the trained model and the scripted policy on ``seeds``; compare them paired.
+             confidence: float = 0.95, scenario: str | None = None,
+             baselines=("scripted",)) -> dict:
+    """Roll out the trained model and the scripted baselines on ``seeds``; compare them
+    paired.
 
     :param model: a model file (``final_model.zip``, a checkpoint) or the run directory.
     :param seeds: start-state seeds (default :data:`~mlccst_env.training.seeds.TEST_SEEDS`,
@@ -132,11 +134,33 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     :param scenario: evaluate on another scenario than the training one (default): a built-in
         name, a TOML file, ``"random:S"`` (one generated map) or ``"random"`` (seed S plays the
         generated map ``random:S``: maps the policy never saw).
-    :returns: ``{"model", "rollout_config", "method", "seeds", "horizons", "per_seed",
-        "stats"}``; ``stats[h][key]`` has ``trained``, ``scripted`` (means), ``diff`` (mean
-        of learned - scripted), ``ci`` (its interval), ``better`` (seeds where the learned
-        policy was better) and ``n``.
+    :param baselines: the scripted controllers to compare with (names of
+        :data:`~mlccst_env.experiments.config.SCRIPTED_POLICIES`: ``"scripted"``, the plain
+        task policy, and ``"escape"``, :class:`~mlccst_env.agents.EscapePolicy`), each rolled
+        out on the same seeds under the trained policy's env options; their per-seed rows
+        carry their own ``policy`` name and ``<name>_seed<S>/`` rollouts.
+    :returns: ``{"model", "rollout_config", "method", "seeds", "horizons", "baselines",
+        "per_seed", "stats", "comparisons"}``; ``comparisons[b][h][key]`` compares the
+        learned policy with baseline b: ``trained`` and ``baseline`` (the means; the
+        baseline's also under its own name), ``diff`` (mean of learned - baseline), ``ci``
+        (its interval), ``better`` (seeds where the learned policy was better) and ``n``;
+        ``stats`` is the first baseline's (so ``stats[h][key]["scripted"]`` is the plain
+        policy's mean with the default baselines).
     """
+    from ..experiments.config import SCRIPTED_POLICIES
+    from ..validation import choice
+
+    names = tuple(baselines) if not isinstance(baselines, str) else (baselines,)
+    if not names:
+        from ..errors import ConfigError
+
+        raise ConfigError(f"evaluate needs at least one baseline of {SCRIPTED_POLICIES}")
+    for name in names:
+        choice("evaluate", "baselines", name, SCRIPTED_POLICIES)
+    if len(set(names)) != len(names):
+        from ..errors import ConfigError
+
+        raise ConfigError(f"evaluate baselines must differ, got {list(names)}")
     from ..experiments import RolloutConfig, run_rollout
     from ..scenarios import load_scenario
     from ..shield.params import split_params
@@ -151,9 +175,9 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                          method=method, dynamics=config.dynamics, steps=hs[-1],
                          params=dict(config.params))
     options = config.env_options()
-    policies = {"trained": TrainedPolicy(model_path, env_options=options,
-                                         residual=config.residual),
-                "scripted": None}
+    policies: dict = {"trained": TrainedPolicy(model_path, env_options=options,
+                                               residual=config.residual)}
+    policies.update(dict.fromkeys(names))
     seeds = [int(s) for s in seeds]
     limits = split_params(base.params)[0]
     per_seed_map = base.scenario == "random"  # seed S plays the generated map random:S
@@ -171,11 +195,12 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
             cfg = base.replace(seed=seed, animation=bool(animation and k == 0))
             for name, policy in policies.items():
                 sub = out / f"{name}_seed{seed}" if out is not None else None
-                key = (name == "scripted" and out is None
-                       and json.dumps([cfg.to_dict(), options], sort_keys=True))
+                run_cfg = cfg if policy is not None else cfg.replace(policy=name)
+                key = (policy is None and out is None
+                       and json.dumps([run_cfg.to_dict(), options], sort_keys=True))
                 cached = _SCRIPTED.get(key) if key else None
                 if cached is None:
-                    res = run_rollout(cfg, policy=policy, out_dir=sub, progress=progress,
+                    res = run_rollout(run_cfg, policy=policy, out_dir=sub, progress=progress,
                                       env_options=options)
                     cached = (res.records, success_steps(res.trajectory["positions"],
                                                          map_of(seed)))
@@ -188,44 +213,52 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
         return rows
 
     result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
-              "seeds": seeds, "horizons": hs, "confidence": confidence}
+              "seeds": seeds, "horizons": hs, "confidence": confidence,
+              "baselines": list(names)}
+
+    def compare(rows: list[dict]) -> None:
+        result["per_seed"] = rows
+        result["comparisons"] = {b: _stats(rows, hs, confidence, b) for b in names}
+        result["stats"] = result["comparisons"][names[0]]
+
     if out_dir is None:
-        result["per_seed"] = run(None)
-        result["stats"] = _stats(result["per_seed"], hs, confidence)
+        compare(run(None))
         return result
     from ..experiments.outputs import Staging
 
     with Staging(out_dir, "eval", overwrite) as st:
-        result["per_seed"] = run(st.path)
-        result["stats"] = _stats(result["per_seed"], hs, confidence)
+        compare(run(st.path))
         _write(result, st.path)
         st.commit()
     result["out"] = str(st.out)
     return result
 
 
-def _stats(rows: list[dict], horizons: list[int], confidence: float) -> dict:
+def _stats(rows: list[dict], horizons: list[int], confidence: float,
+           baseline: str = "scripted", learned: str = "trained") -> dict:
+    """Paired statistics of policy ``learned`` against ``baseline`` (:func:`evaluate`'s
+    ``comparisons``); the baseline's figures are under ``baseline`` and under its name."""
     out: dict = {}
     for h in horizons:
         at = {p: sorted((r for r in rows if r["policy"] == p and r["horizon"] == h),
-                        key=lambda r: r["seed"]) for p in ("trained", "scripted")}
+                        key=lambda r: r["seed"]) for p in (learned, baseline)}
         out[h] = {}
         for key in COMPARE_KEYS:
-            a = np.array([_value(r, key) for r in at["trained"]])
-            b = np.array([_value(r, key) for r in at["scripted"]])
+            a = np.array([_value(r, key) for r in at[learned]])
+            b = np.array([_value(r, key) for r in at[baseline]])
             d = a - b
             lo, hi = paired_ci(d, confidence)
             better = d > 0 if key in _HIGHER_IS_BETTER else d < 0
-            out[h][key] = {"trained": float(a.mean()), "scripted": float(b.mean()),
-                           "diff": float(d.mean()), "ci": [lo, hi],
-                           "better": int(better.sum()), "n": len(d)}
+            s = out[h][key] = {"trained": float(a.mean()), "baseline": float(b.mean()),
+                               baseline: float(b.mean()), "diff": float(d.mean()),
+                               "ci": [lo, hi], "better": int(better.sum()), "n": len(d)}
             if key == "team_success":
-                out[h][key].update(p_value=mcnemar_p(a, b), trained_count=int(a.sum()),
-                                   scripted_count=int(b.sum()))
+                s.update(p_value=mcnemar_p(a, b), trained_count=int(a.sum()),
+                         baseline_count=int(b.sum()), **{f"{baseline}_count": int(b.sum())})
             if key == "first_success_step":  # the teams that never got there, named
-                out[h][key].update(never_counts_as=h + 1,
-                                   trained_never=int(np.sum(a > h)),
-                                   scripted_never=int(np.sum(b > h)))
+                s.update(never_counts_as=h + 1, trained_never=int(np.sum(a > h)),
+                         baseline_never=int(np.sum(b > h)),
+                         **{f"{baseline}_never": int(np.sum(b > h))})
     return out
 
 
@@ -261,12 +294,16 @@ def _write(result: dict, out: Path) -> None:
 
     write_json(out / "eval_summary.json", result)
     write_text(out / "comparison.md", format_table(result) + "\n")
-    rows = [{"horizon": h, "metric": k, **{f: s[f] for f in ("trained", "scripted", "diff",
-                                                              "better", "n")},
-             "ci_low": s["ci"][0], "ci_high": s["ci"][1], "p_value": s.get("p_value", "")}
-            for h, per in result["stats"].items() for k, s in per.items()]
-    write_csv(out / "comparison.csv", rows, ("horizon", "metric", "trained", "scripted", "diff",
-                                             "ci_low", "ci_high", "better", "n", "p_value"))
+    comparisons = result.get("comparisons") or {"scripted": result["stats"]}
+    rows = [{"baseline": b, "horizon": h, "metric": k, "trained": s["trained"],
+             "baseline_mean": s["baseline"], "diff": s["diff"], "ci_low": s["ci"][0],
+             "ci_high": s["ci"][1], "better": s["better"], "n": s["n"],
+             "p_value": s.get("p_value", "")}
+            for b, stats in comparisons.items() for h, per in stats.items()
+            for k, s in per.items()]
+    write_csv(out / "comparison.csv", rows, ("baseline", "horizon", "metric", "trained",
+                                             "baseline_mean", "diff", "ci_low", "ci_high",
+                                             "better", "n", "p_value"))
     try:
         _plot(result, out / "comparison.png")
     except ImportError:  # the viz extra; the numbers are written
@@ -274,7 +311,8 @@ def _write(result: dict, out: Path) -> None:
 
 
 def _plot(result: dict, path: Path) -> None:
-    """Final task distance per seed, learned against scripted, one panel per horizon."""
+    """Final task distance per seed, learned against each baseline (one colour each), one
+    panel per horizon."""
     from ..errors import require
 
     require("matplotlib", "viz")
@@ -284,22 +322,27 @@ def _plot(result: dict, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     hs = result["horizons"]
-    fig, axes = plt.subplots(1, len(hs), figsize=(3.4 * len(hs), 3.4), dpi=100, squeeze=False)
+    names = list(result.get("comparisons") or ["scripted"])
+    fig, axes = plt.subplots(1, len(hs), figsize=(3.4 * len(hs), 3.6), dpi=100, squeeze=False)
     for ax, h in zip(axes[0], hs, strict=True):
         rows = [r for r in result["per_seed"] if r["horizon"] == h]
         get = {p: np.array([r["final_task_distance"] for r in sorted(
             (r for r in rows if r["policy"] == p), key=lambda r: r["seed"])])
-            for p in ("trained", "scripted")}
-        top = max(float(get["trained"].max()), float(get["scripted"].max())) * 1.05
+            for p in ("trained", *names)}
+        top = max(float(v.max()) for v in get.values()) * 1.05 or 1.0
         ax.plot([0, top], [0, top], color="0.6", lw=1)
-        ax.scatter(get["scripted"], get["trained"], s=14, color="C0")
-        s = result["stats"][h]["final_task_distance"]
-        ax.set_title(f"{h} steps: diff {s['diff']:+.3f} m\n"
-                     f"CI [{s['ci'][0]:+.3f}, {s['ci'][1]:+.3f}]", fontsize=9)
-        ax.set_xlabel("scripted final task distance [m]")
+        title = [f"{h} steps"]
+        for k, name in enumerate(names):
+            ax.scatter(get[name], get["trained"], s=14, color=f"C{k}", label=name)
+            s = result.get("comparisons", {}).get(name, result["stats"])[h][
+                "final_task_distance"]
+            title.append(f"vs {name} {s['diff']:+.3f} [{s['ci'][0]:+.3f}, {s['ci'][1]:+.3f}]")
+        ax.set_title("\n".join(title), fontsize=8)
+        ax.set_xlabel("baseline final task distance [m]")
         ax.set_ylabel("learned [m]")
         ax.set_xlim(0, top)
         ax.set_ylim(0, top)
+        ax.legend(fontsize=7, loc="upper left")
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -328,21 +371,26 @@ def scripted_return(config: TrainConfig, seeds=(0, 1, 2)) -> float:
 
 
 def format_table(result: dict) -> str:
-    """Markdown table: per horizon and metric, both means, the paired difference with its
-    interval, and on how many seeds the learned policy was better."""
+    """Markdown tables, one per baseline: per horizon and metric, both means, the paired
+    difference with its interval, and on how many seeds the learned policy was better."""
     level = int(round(100 * result.get("confidence", 0.95)))
-    rows = [f"| steps | metric | learned | scripted | learned - scripted [{level} % CI] | "
-            f"learned better |", "|---:|---|---:|---:|---|---:|"]
-    for h, per in result["stats"].items():
-        for key, s in per.items():
-            note = ""
-            if "p_value" in s:  # team success: the counts and McNemar's exact test
-                note = (f" ({s['trained_count']} vs {s['scripted_count']} teams, McNemar p = "
-                        f"{s['p_value']:.3g})")
-            if "never_counts_as" in s:  # first success step: the teams that never got there
-                note = (f" ({s['trained_never']} vs {s['scripted_never']} teams never, "
-                        f"counted as step {s['never_counts_as']})")
-            rows.append(f"| {h} | {key} | {s['trained']:.4g} | {s['scripted']:.4g} | "
-                        f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}]{note} | "
-                        f"{s['better']} / {s['n']} |")
-    return "\n".join(rows)
+    comparisons = result.get("comparisons") or {"scripted": result["stats"]}
+    tables = []
+    for name, stats in comparisons.items():
+        rows = [f"| steps | metric | learned | {name} | learned - {name} [{level} % CI] | "
+                f"learned better |", "|---:|---|---:|---:|---|---:|"]
+        for h, per in stats.items():
+            for key, s in per.items():
+                base = s.get("baseline", s.get(name))
+                note = ""
+                if "p_value" in s:  # team success: the counts and McNemar's exact test
+                    note = (f" ({s['trained_count']} vs {s[f'{name}_count']} teams, McNemar "
+                            f"p = {s['p_value']:.3g})")
+                if "never_counts_as" in s:  # first success step: the teams never there
+                    note = (f" ({s['trained_never']} vs {s[f'{name}_never']} teams never, "
+                            f"counted as step {s['never_counts_as']})")
+                rows.append(f"| {h} | {key} | {s['trained']:.4g} | {base:.4g} | "
+                            f"{s['diff']:+.4g} [{s['ci'][0]:+.4g}, {s['ci'][1]:+.4g}]{note} | "
+                            f"{s['better']} / {s['n']} |")
+        tables.append("\n".join(rows))
+    return "\n\n".join(tables)

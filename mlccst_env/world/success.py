@@ -7,16 +7,18 @@ episode, :func:`success_summary` gives ``team_success`` (it holds at step h, the
 ``first_success_step`` (the first step t <= h at which it holds, ``None`` when it never
 does); :func:`success_figures` gives the same as two numbers for paired statistics, "never"
 as h + 1 there (so a team that never gets there ranks last). Pure numpy functions of
-positions and a scenario, without torch or training code: the rollout and
-``mlccst_env.training.evaluate`` import them from here.
+positions and a scenario, without torch or training code: a property of the task, so the
+env (its ``in_region`` block and arrival rewards), the escape controller, the rollout and
+``mlccst_env.training.evaluate`` import them from here. :func:`region_distances` gives each
+robot's distance to its region (the per-robot figure behind all of them).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["SUCCESS_TOL", "success_figures", "success_regions", "success_steps",
-           "success_summary"]
+__all__ = ["SUCCESS_TOL", "region_distances", "success_figures", "success_regions",
+           "success_steps", "success_summary"]
 
 #: a robot is on its task region within this distance (m): team success (module docstring)
 SUCCESS_TOL = 0.01
@@ -31,7 +33,7 @@ def success_regions(scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ``CLUSTER_SPACING r_safe``), radius its farthest lattice point (the distance is
     ``max(0, |x - site| - radius)``): two robots ``r_safe`` apart can never both be within
     1 cm of a point."""
-    from ..world.tasks import Behavior, task_configuration
+    from .tasks import Behavior, task_configuration
 
     groups = np.asarray(scenario.groups)
     sites = np.asarray(scenario.sites, dtype=float)
@@ -44,14 +46,21 @@ def success_regions(scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return sites, radii, discs
 
 
+def region_distances(x: np.ndarray, groups: np.ndarray, regions: tuple) -> np.ndarray:
+    """Distance (..., N) of robots ``x`` (..., N, 2) with subgroup labels ``groups`` (N,) to
+    their task regions ``regions`` (:func:`success_regions`): ``| |x - site| - r |`` for a
+    circle, ``max(0, |x - site| - radius)`` for a rendezvous subgroup's disc."""
+    sites, radii, discs = regions
+    g = np.asarray(groups)
+    r = np.linalg.norm(np.asarray(x, dtype=float) - sites[g], axis=-1)
+    return np.where(discs[g], np.maximum(r - radii[g], 0.0), np.abs(r - radii[g]))
+
+
 def success_steps(positions: np.ndarray, scenario, tol: float = SUCCESS_TOL) -> np.ndarray:
     """Per step t = 1..T (the positions (T+1, N, 2) after each step): whether every robot
     is within ``tol`` of its task region (:func:`success_regions`), bool (T,)."""
     x = np.asarray(positions, dtype=float)[1:]
-    g = np.asarray(scenario.groups)
-    sites, radii, discs = success_regions(scenario)
-    r = np.linalg.norm(x - sites[g], axis=-1)
-    d = np.where(discs[g], np.maximum(r - radii[g], 0.0), np.abs(r - radii[g]))
+    d = region_distances(x, scenario.groups, success_regions(scenario))
     return np.all(d <= tol, axis=-1)
 
 

@@ -1,0 +1,125 @@
+"""The env options for learned teams that finish (``los_coordination_v2``): the nominal
+controller (plain or escape), sub-goal actions, the episode observation blocks and the
+arrival rewards; all off by default, each checked against its definition."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mlccst_env
+from mlccst_env.agents import EscapePolicy, TaskPolicy
+from mlccst_env.envs.observation import CLOCK_STEPS
+from mlccst_env.errors import ConfigError
+from mlccst_env.world.success import SUCCESS_TOL, region_distances, success_regions
+from mlccst_env.wrappers import MLCCSTShield
+
+ALL = dict(time_left=True, in_region=True, progress_clock=True, scripted=True)
+
+
+def test_the_defaults_are_unchanged():
+    env = mlccst_env.parallel_env(num_robots=8)
+    assert env.observation_space("robot_0").shape == (52,)
+    assert env.nominal == "task" and env.action_mode == "command"
+    assert env._scripted_policy is None
+
+
+def test_blocks_grow_the_observation_before_the_scripted_block():
+    env = mlccst_env.parallel_env(num_robots=8, **ALL)
+    lay = env.obs_layout
+    assert env.observation_space("robot_0").shape == (52 + 1 + 2 + 2 + 2,)
+    assert lay.slice("scripted").stop == lay.dim  # a residual reads the last two entries
+    obs, _ = env.reset(seed=0)
+    space = env.observation_space("robot_0")
+    assert all(space.contains(o) for o in obs.values())
+
+
+@pytest.mark.parametrize("nominal", ["task", "escape"])
+def test_a_zero_subgoal_is_the_nominal_command_exactly(nominal):
+    """``action_mode="subgoal"``: action 0 commands what the nominal controller commands
+    (a second controller in lockstep gives the same velocities bit for bit); another action
+    moves its target."""
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, nominal=nominal,
+                                               action_mode="subgoal", max_cycles=200))
+    env.reset(seed=1000)
+    base = env.unwrapped
+    twin = (EscapePolicy if nominal == "escape" else TaskPolicy)(base.scenario)
+    zero = np.zeros((8, 2))
+    for _ in range(200):
+        u = base.action_array_to_velocity(zero)
+        assert np.array_equal(u, twin.team_action(base.world))
+        moved = base.action_array_to_velocity(np.full((8, 2), 0.5))
+        assert not np.array_equal(moved, u)
+        env.step(dict.fromkeys(base.possible_agents, np.zeros(2)))
+    assert np.array_equal(base.world.positions, base.world.positions)  # stepped 200 times
+    assert base.world.steps == 200
+
+
+def test_the_scripted_block_holds_the_escape_command():
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, nominal="escape", scripted=True))
+    obs, _ = env.reset(seed=1000)  # its first escape starts at step 432
+    base = env.unwrapped
+    twin = EscapePolicy(base.scenario)
+    escaped = False
+    for _ in range(520):
+        u = twin.team_action(base.world)
+        block = np.stack([obs[a][-2:] for a in base.possible_agents])
+        assert np.allclose(block, (u / base.limits.u_max).astype(np.float32))
+        escaped |= twin.escaping
+        obs, *_ = env.step(base.velocity_to_action(u))
+    assert escaped  # the block followed the controller through an escape
+
+
+def test_time_left_in_region_and_the_progress_clock():
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=400, nominal="escape",
+                                               **ALL))
+    obs, _ = env.reset(seed=1002)
+    base = env.unwrapped
+    lay, policy = base.obs_layout, TaskPolicy(base.scenario)
+    regions = success_regions(base.scenario)
+    best, last = base.world.task_distance(), 0
+    for t in range(1, 401):
+        obs, *_ = env.step(base.velocity_to_action(policy.team_action(base.world)))
+        v = lay.split(np.stack([obs[a] for a in base.possible_agents]))
+        assert np.allclose(v["time_left"], (400 - t) / 400)
+        inside = region_distances(base.world.positions, base.world.groups,
+                                  regions) <= SUCCESS_TOL
+        assert np.array_equal(v["in_region"][:, 0], inside.astype(np.float32))
+        assert np.allclose(v["in_region"][:, 1], inside.mean())
+        d = base.world.task_distance()
+        if d <= best - 0.005:
+            best, last = d, t
+        assert np.allclose(v["progress_clock"][:, 0], min((t - last) / CLOCK_STEPS, 3.0))
+    assert last > 0 and v["progress_clock"][0, 0] > 0  # it moved, then it stalled
+
+
+def test_arrival_rewards_pay_the_robots_in_their_regions():
+    """Two envs, the same seed and commands: the reward difference is region_reward per
+    robot in its region plus success_reward when all are."""
+    kw = dict(num_robots=8, max_cycles=700)
+    plain = mlccst_env.parallel_env(**kw)
+    paid = mlccst_env.parallel_env(region_reward=0.5, success_reward=2.0, **kw)
+    plain.reset(seed=1003)
+    paid.reset(seed=1003)
+    policy = TaskPolicy(plain.scenario)
+    regions = success_regions(plain.scenario)
+    seen = set()
+    for _ in range(700):
+        a = plain.velocity_to_action(policy.team_action(plain.world))
+        _, r0, *_ = plain.step(a)
+        _, r1, *_ = paid.step(a)
+        inside = region_distances(plain.world.positions, plain.world.groups,
+                                  regions) <= SUCCESS_TOL
+        want = 0.5 * inside + 2.0 * inside.all()
+        got = np.array([r1[k] - r0[k] for k in plain.possible_agents])
+        assert np.allclose(got, want)
+        seen.add((bool(inside.any()), bool(inside.all())))
+    assert (True, True) in seen and (True, False) in seen  # both terms were exercised
+
+
+def test_bad_options_are_named():
+    for kw, name in ((dict(nominal="smart"), "nominal"), (dict(action_mode="goal"), "action_mode"),
+                     (dict(subgoal_range=-1.0), "subgoal_range"),
+                     (dict(region_reward=-0.1), "region_reward"), (dict(time_left=1), "time_left")):
+        with pytest.raises(ConfigError, match=name):
+            mlccst_env.parallel_env(num_robots=8, **kw)
