@@ -11,6 +11,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..envs.los_coordination import ACTION_MODES, NOMINALS
 from ..errors import ConfigError, interrupt_of
 from ..experiments.seeds import SEEDS_SYNTAX
 from ..shield.params import METHODS
@@ -36,7 +37,9 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "other_neighbours", "team_reward", "team_reward_scope", "cost_limit", "timesteps",
            "seed", "n_envs", "num_cpus", "torch_threads", "checkpoint_freq", "n_steps",
            "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init",
-           "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm")
+           "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
+           "nominal", "action_mode", "subgoal_range", "region_reward", "success_reward",
+           "time_left", "in_region", "progress_clock")
 
 
 def add_commands(sub) -> None:
@@ -66,6 +69,26 @@ def add_commands(sub) -> None:
                      help="filter in the loop (default %(default)s)")
     env.add_argument("--residual", action="store_true",
                      help="learn a residual on top of the scripted policy's command")
+    env.add_argument("--nominal", default=_DEFAULT.nominal, choices=NOMINALS,
+                     help="the controller a residual adds to and sub-goals move: 'task' (the "
+                          "plain scripted policy, default) or 'escape' (its deadlock escape)")
+    env.add_argument("--action-mode", default=_DEFAULT.action_mode, choices=ACTION_MODES,
+                     help="'command' (the action is the velocity, default) or 'subgoal' (the "
+                          "action moves the nominal controller's target and waypoint)")
+    env.add_argument("--subgoal-range", type=float, default=_DEFAULT.subgoal_range,
+                     metavar="M", help="largest sub-goal offset in m (default %(default)s)")
+    env.add_argument("--observe-time-left", dest="time_left", action="store_true",
+                     help="observe the share of the episode still to run")
+    env.add_argument("--observe-in-region", dest="in_region", action="store_true",
+                     help="observe the own in-region flag and the team's share in its regions")
+    env.add_argument("--observe-progress", dest="progress_clock", action="store_true",
+                     help="observe the steps since the team last made progress and the "
+                          "nominal controller's escape flag")
+    env.add_argument("--region-reward", type=float, default=_DEFAULT.region_reward,
+                     help="reward per robot and step within 1 cm of its task region")
+    env.add_argument("--success-reward", type=float, default=_DEFAULT.success_reward,
+                     help="reward to every robot on each step the whole team is in its "
+                          "regions (team success)")
     env.add_argument("--learn-from", default=_DEFAULT.learn_from, choices=LEARN_FROM,
                      help="action stored for the policy gradient: the sampled (nominal) one or "
                           "the shield's applied one (default %(default)s; docs/training.md)")

@@ -37,6 +37,10 @@ class LOSCoordinationEnv(EnvBase):
     :param shield_params: the filter's knobs (``MLCCSTShield(..., **shield_params)``);
         ``correction_penalty`` / ``intervention_penalty`` are taken there too.
     :param device: where the output tensors live (the simulation runs on the CPU).
+    :param episode_lengths: ``(lo, hi)``: each copy's episode length (its env's
+        ``max_cycles``, which the ``time_left`` observation reads) drawn from [lo, hi] at its
+        reset, from a generator seeded ``[seed + k, 0x1E]`` by :meth:`set_seed` (``[k,
+        0x1E]`` before); ``None``: every episode is ``max_cycles`` long.
     :param env_kwargs: everything else goes to :func:`mlccst_env.parallel_env` (scenario,
         dynamics, max_cycles, observation options, reward terms, ...).
     """
@@ -44,7 +48,8 @@ class LOSCoordinationEnv(EnvBase):
     def __init__(self, num_envs: int = 1, num_robots: int | None = 8,
                  shield: str | None = "mlccst", group_map: str = "robot",
                  return_state: bool = False, shield_params: dict | None = None,
-                 device: str | torch.device = "cpu", **env_kwargs):
+                 device: str | torch.device = "cpu", episode_lengths: tuple | None = None,
+                 **env_kwargs):
         V.integer("", "num_envs", num_envs, low=1)
         if shield is not None:
             V.choice("", "shield", shield, METHODS)
@@ -67,6 +72,15 @@ class LOSCoordinationEnv(EnvBase):
         self.shield_method = shield
         self.return_state = bool(return_state)
         self._u_max, self._scale = base.limits.u_max, base.action_scale
+        #: actions are sub-goal offsets (``action_mode="subgoal"``): each copy maps its own
+        self._subgoal = base.action_mode != "command"
+        if episode_lengths is not None:
+            lo, hi = (int(v) for v in episode_lengths)
+            if not 1 <= lo <= hi:
+                raise ConfigError(f"episode_lengths must be (lo, hi) with 1 <= lo <= hi, got "
+                                  f"{list(episode_lengths)}")
+        self.episode_lengths = None if episode_lengths is None else (lo, hi)
+        self._length_rngs = [np.random.default_rng([k, 0x1E]) for k in range(int(num_envs))]
         groups = np.asarray(base.scenario.groups)
         if group_map == "robot":
             self.group_map = {"robot": list(range(self.num_robots))}
@@ -122,6 +136,9 @@ class LOSCoordinationEnv(EnvBase):
         """Copy b is reset next with ``seed + b``."""
         seed = V.seed("set_seed()", seed)
         self._seeds = [None if seed is None else seed + k for k in range(len(self.copies))]
+        if seed is not None:
+            self._length_rngs = [np.random.default_rng([seed + k, 0x1E])
+                                 for k in range(len(self.copies))]
         return seed
 
     def _fill_infos(self, out: np.ndarray, k: int, copy, rep, shield=None,
@@ -197,6 +214,9 @@ class LOSCoordinationEnv(EnvBase):
             base = copy.unwrapped
             reset = mask is None or mask[k] or base.world is None
             if reset:
+                if self.episode_lengths is not None:
+                    lo, hi = self.episode_lengths
+                    base.max_cycles = int(self._length_rngs[k].integers(lo, hi + 1))
                 copy.reset(seed=self._seeds[k])
                 self._seeds[k] = None
             obs[k] = base._obs
@@ -235,7 +255,11 @@ class LOSCoordinationEnv(EnvBase):
                         from_array(actions[k], n)
                     except InputError as exc:
                         raise InputError(f"copy {k}: {exc}") from None
-            u_hat = to_velocity(actions, self._u_max, self._scale)  # one compiled pass
+            if self._subgoal:  # each copy's nominal controller moved by its actions
+                u_hat = np.stack([c.unwrapped.action_array_to_velocity(actions[k])
+                                  for k, c in enumerate(self.copies)])
+            else:
+                u_hat = to_velocity(actions, self._u_max, self._scale)  # one compiled pass
             olist, reward, done, _ = self.batch_shield.step(u_hat)
             shield = self.batch_shield.shield_infos
             for k, copy in enumerate(self.copies):
@@ -246,7 +270,9 @@ class LOSCoordinationEnv(EnvBase):
             return self._pack(obs, infos, reward, done,
                               np.stack(states) if states else None)
         for k, copy in enumerate(self.copies):
-            u_hat = to_velocity(from_array(actions[k], n), self._u_max, self._scale)
+            a = from_array(actions[k], n)
+            u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._subgoal
+                     else to_velocity(a, self._u_max, self._scale))
             if self.shield_method is None:
                 o, r, t = copy.advance(u_hat)
                 rep = None

@@ -94,6 +94,21 @@ class TrainConfig(V.ConfigMixin):
         empty: every copy has ``num_robots``. In-process copies only.
     :param params: world-limit overrides (given to the env) and shield knobs (given to the
         shield) in one mapping, as for :class:`~mlccst_env.experiments.RolloutConfig`.
+    :param nominal: the controller behind the scripted block (``residual``) and the
+        sub-goal actions: ``"task"`` (the plain :class:`~mlccst_env.agents.TaskPolicy`) or
+        ``"escape"`` (:class:`~mlccst_env.agents.EscapePolicy`).
+    :param action_mode: ``"command"`` (the action is the velocity command) or
+        ``"subgoal"`` (the action moves the nominal controller's target and waypoint by
+        ``subgoal_range`` m times the action; the policy's last layer starts at zero, so
+        training starts from the nominal controller itself). Not with ``residual``.
+    :param subgoal_range: the largest sub-goal offset (m).
+    :param time_left, in_region, progress_clock: the episode observation blocks of
+        ``los_coordination`` (the share of the episode left; the own in-region flag and the
+        team's share in its regions; the steps since the team last made progress and the
+        nominal controller's escape flag).
+    :param region_reward: the reward per robot and step in its task region (within 1 cm).
+    :param success_reward: the reward to every robot on each step the whole team is in its
+        regions (team success).
 
     Run:
 
@@ -166,6 +181,14 @@ class TrainConfig(V.ConfigMixin):
     lagrangian_gains: tuple = (1.0, 0.05, 0.0)
     mixed_sizes: tuple = ()
     params: dict = field(default_factory=dict)
+    nominal: str = "task"
+    action_mode: str = "command"
+    subgoal_range: float = 0.25
+    time_left: bool = False
+    in_region: bool = False
+    progress_clock: bool = False
+    region_reward: float = 0.0
+    success_reward: float = 0.0
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -234,6 +257,23 @@ class TrainConfig(V.ConfigMixin):
             raise ConfigError(f"env_version must be one of {ENV_VERSIONS}, got "
                               f"{self.env_version!r}")
         V.boolean("", "residual", self.residual)
+        from ..envs.los_coordination import ACTION_MODES, NOMINALS
+
+        V.choice("", "nominal", self.nominal, NOMINALS)
+        V.choice("", "action_mode", self.action_mode, ACTION_MODES)
+        V.number("", "subgoal_range", self.subgoal_range, low=0.0)
+        for name in ("time_left", "in_region", "progress_clock"):
+            V.boolean("", name, getattr(self, name))
+        for name in ("region_reward", "success_reward"):
+            V.number("", name, getattr(self, name), low=0.0)
+        if self.residual and self.action_mode == "subgoal":
+            raise ConfigError("residual adds to a velocity command; a sub-goal action is an "
+                              "offset that is 0 at the nominal command already: use one")
+        if self.nominal != "task" and not (self.residual or self.action_mode == "subgoal"
+                                           or self.progress_clock):
+            raise ConfigError(f"nominal={self.nominal!r} drives the residual's scripted "
+                              f"command or the sub-goal actions; set residual or "
+                              f"action_mode='subgoal'")
         V.number("", "team_reward", self.team_reward, low=0.0, high=1.0)
         V.choice("", "team_reward_scope", self.team_reward_scope, TEAM_SCOPES)
         if self.cost_limit is not None:
@@ -317,13 +357,16 @@ class TrainConfig(V.ConfigMixin):
         if self.team_reward:
             out["team_reward"] = self.team_reward
             out["team_reward_scope"] = self.team_reward_scope
+        for name in ("region_reward", "success_reward"):
+            if getattr(self, name):
+                out[name] = getattr(self, name)
         return out
 
     def env_options(self) -> dict[str, Any]:
-        """The env options this run's policy needs to see what it was trained on (empty: the
-        defaults of ``los_coordination_v2``): the observation options and, for a v1 run,
-        v1's task; :class:`~mlccst_env.training.TrainedPolicy` carries them as
-        ``env_options``."""
+        """The env options this run's policy needs to see and act as it was trained (empty:
+        the defaults of ``los_coordination_v2``): the observation options, the nominal
+        controller and the action mode, and, for a v1 run, v1's task;
+        :class:`~mlccst_env.training.TrainedPolicy` carries them as ``env_options``."""
         out: dict[str, Any] = {}
         if self.env_version == 1:
             from ..los_coordination_v1 import V1_TASK
@@ -341,7 +384,21 @@ class TrainConfig(V.ConfigMixin):
             out["other_neighbours"] = self.other_neighbours
         if self.residual:
             out["scripted"] = True
+        for name in ("time_left", "in_region", "progress_clock"):
+            if getattr(self, name):
+                out[name] = True
+        if self.action_mode != "command":
+            out["action_mode"] = self.action_mode
+            out["subgoal_range"] = self.subgoal_range
+        if self.nominal != "task":
+            out["nominal"] = self.nominal
         return out
+
+    @property
+    def zero_output(self) -> bool:
+        """Whether the policy's action layer starts at zero: the run starts from the nominal
+        controller (a residual, or sub-goal offsets of 0)."""
+        return self.residual or self.action_mode == "subgoal"
 
     def team_sizes(self) -> tuple[int | None, ...]:
         """Team size of each env copy (``None``: the scenario's own count)."""

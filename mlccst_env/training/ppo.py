@@ -153,7 +153,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     else:
         model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
                         tensorboard_log=tb, **_ppo_kwargs(config, vec.num_envs))
-        if config.residual:
+        if config.zero_output:  # a residual, or sub-goal offsets: start at the nominal
             from .residual import zero_output_layer
 
             zero_output_layer(model.policy)

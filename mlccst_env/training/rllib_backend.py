@@ -227,7 +227,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
         else:
             algo.learner_group.foreach_learner(partial(
                 init_modules, modules=modules, log_std_init=config.log_std_init,
-                residual=config.residual, seed=config.seed))
+                residual=config.zero_output, seed=config.seed))
         algo.env_runner_group.sync_weights(from_worker_or_learner_group=algo.learner_group,
                                            inference_only=True, timeout_seconds=60.0)
         recorder = state.get("recorder") or {"shield": new_totals(), "episodes": [],

@@ -15,9 +15,9 @@ tutorial's loop).
 size B), group ``"robot"`` of N, ``return_state=True``; the run's env options, reward terms
 and shield knobs as :meth:`TrainConfig.env_kwargs` / :meth:`TrainConfig.shield_kwargs` give
 them to the other backends. Copy b starts from ``seed + b`` (``set_seed``); a resumed run
-from ``seed + timesteps``. ``episode_lengths`` are drawn per copy and episode by
-:class:`DrawnEpisodeLengths`, a TorchRL transform that truncates the copy (the env itself
-runs with ``max_cycles`` = the longest drawn length).
+from ``seed + timesteps``. ``episode_lengths`` are drawn per copy and episode by the batched
+env itself (its ``episode_lengths``: each copy's ``max_cycles``, which its ``time_left``
+observation reads), from generators seeded ``[seed + b, 0x1E]``.
 
 **Actor.** One network shared by all robots (``MultiAgentMLP(centralized=False,
 share_params=True)``, ``net_arch``, tanh) giving the mean of a diagonal Gaussian with a
@@ -72,7 +72,6 @@ from .shield_totals import new_totals, summarize
 from .torchrl_modules import (  # noqa: F401 - the backend's public names
     FINAL_CHECKPOINT,
     GROUP,
-    DrawnEpisodeLengths,
     _params_only,
     build_loss,
     build_modules,
@@ -82,7 +81,7 @@ from .torchrl_modules import (  # noqa: F401 - the backend's public names
     make_env,
 )
 
-__all__ = ["FINAL_CHECKPOINT", "DrawnEpisodeLengths", "build_loss", "build_modules",
+__all__ = ["FINAL_CHECKPOINT", "build_loss", "build_modules",
            "export_checkpoint", "export_weights", "learn", "load_networks", "make_env"]
 
 

@@ -9,65 +9,15 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-import numpy as np
-
-from ..errors import require
 from ..experiments.records import read_json, write_json
 from .config import TrainConfig
 
-__all__ = ["FINAL_CHECKPOINT", "GROUP", "DrawnEpisodeLengths", "build_loss", "build_modules",
+__all__ = ["FINAL_CHECKPOINT", "GROUP", "build_loss", "build_modules",
            "export_checkpoint", "export_weights", "load_networks", "make_env"]
 
 #: the finished run's networks (state dicts), beside the exported policy
 FINAL_CHECKPOINT = "torchrl_model.pt"
 GROUP = "robot"
-
-def _transform_base():
-    return require("torchrl.envs", "torchrl").Transform
-
-
-class DrawnEpisodeLengths(_transform_base()):  # type: ignore[misc]
-    """Truncate each copy of a batched env after a length drawn from ``[lo, hi]`` per episode.
-
-    The draw of copy k uses a generator seeded with ``[seed + k, 0x1E]`` (the SB3 backend's
-    :class:`~.adapter.StepRecorder` seeds its draws the same way). At the drawn step the
-    copy's root and group ``done`` / ``truncated`` are set, so the collector resets it.
-    """
-
-    def __init__(self, num_envs: int, lo: int, hi: int, seed: int, group: str = GROUP):
-        import torch
-
-        super().__init__(in_keys=[], out_keys=[])
-        self.lo, self.hi, self.group = int(lo), int(hi), group
-        self.rngs = [np.random.default_rng([int(seed) + k, 0x1E]) for k in range(num_envs)]
-        self.count = torch.zeros(num_envs, dtype=torch.long)
-        self.limit = torch.full((num_envs,), self.hi, dtype=torch.long)
-
-    def _draw(self, copies) -> None:
-        for k in copies:
-            self.count[k] = 0
-            self.limit[k] = int(self.rngs[k].integers(self.lo, self.hi + 1))
-
-    def _reset(self, tensordict, tensordict_reset):
-        n = len(self.rngs)
-        mask = None
-        if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(n, -1).any(-1).cpu().numpy()
-        self._draw(range(n) if mask is None else np.flatnonzero(mask))
-        return tensordict_reset
-
-    def _step(self, tensordict, next_tensordict):
-        self.count += 1
-        trunc = self.count >= self.limit
-        if bool(trunc.any()):
-            for key in ("done", "truncated"):
-                root = next_tensordict.get(key)
-                next_tensordict.set(key, root | trunc.reshape(root.shape))
-                per = next_tensordict.get((self.group, key))
-                next_tensordict.set((self.group, key),
-                                    per | trunc[:, None, None].expand(per.shape))
-        return next_tensordict
-
 
 def make_env(config: TrainConfig, seed: int):
     """The batched training env of ``config`` (module docstring), seeded with ``seed``."""
@@ -75,19 +25,13 @@ def make_env(config: TrainConfig, seed: int):
 
     kwargs = config.env_kwargs()
     lengths = config.episode_lengths
-    if lengths:
-        kwargs["max_cycles"] = max(int(lengths[1]), 1)
     num_robots = kwargs.pop("num_robots")
     knobs = dict(config.shield_kwargs(), correction_penalty=config.correction_penalty,
                  intervention_penalty=config.intervention_penalty)
+    # drawn episode lengths are each copy's own max_cycles (what time_left observes)
     env = LOSCoordinationEnv(num_envs=config.n_envs, num_robots=num_robots,
                              shield=config.shield, group_map=GROUP, return_state=True,
-                             shield_params=knobs, **kwargs)
-    if lengths:
-        from torchrl.envs import TransformedEnv
-
-        env = TransformedEnv(env, DrawnEpisodeLengths(config.n_envs, lengths[0], lengths[1],
-                                                      seed))
+                             shield_params=knobs, episode_lengths=lengths or None, **kwargs)
     env.set_seed(int(seed))
     return env
 
@@ -149,7 +93,7 @@ def build_modules(config: TrainConfig, obs_dim: int, state_dim: int, num_robots:
     actor_mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2, n_agents=num_robots,
                               centralized=False, share_params=True, depth=len(arch),
                               num_cells=arch, activation_class=torch.nn.Tanh)
-    _init_mlp(actor_mlp, 0.01, zero_last=config.residual)
+    _init_mlp(actor_mlp, 0.01, zero_last=config.zero_output)
     scale = AddStateIndependentNormalScale(2, scale_mapping="exp",
                                            init_value=float(config.log_std_init))
     mean = TensorDictModule(torch.nn.Sequential(ResidualMean(actor_mlp, config.residual), scale),
