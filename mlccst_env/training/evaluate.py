@@ -49,7 +49,8 @@ from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
 __all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "compare_runs", "evaluate",
-           "format_table", "mcnemar_p", "paired_ci", "scripted_return", "success_figures",
+           "format_table", "mcnemar_p", "paired_ci", "paired_stats", "policy_rows",
+           "scripted_return", "success_figures",
            "success_regions", "success_steps"]
 
 #: aggregates of ``run_rollout`` compared, and team success (lower is better except the
@@ -161,9 +162,7 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
         from ..errors import ConfigError
 
         raise ConfigError(f"evaluate baselines must differ, got {list(names)}")
-    from ..experiments import RolloutConfig, run_rollout
-    from ..scenarios import load_scenario
-    from ..shield.params import split_params
+    from ..experiments import RolloutConfig
 
     path = Path(model)
     model_path = model_file(path)
@@ -179,38 +178,9 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
                                                residual=config.residual)}
     policies.update(dict.fromkeys(names))
     seeds = [int(s) for s in seeds]
-    limits = split_params(base.params)[0]
-    per_seed_map = base.scenario == "random"  # seed S plays the generated map random:S
-    fixed_map = None if per_seed_map else load_scenario(base.scenario, base.num_robots, **limits)
-
-    def map_of(seed: int):
-        """The scenario seed ``seed`` plays (its task regions decide team success)."""
-        if fixed_map is not None:
-            return fixed_map
-        return load_scenario(f"random:{seed}", base.num_robots, **limits)
 
     def run(out: Path | None) -> list[dict]:
-        rows = []
-        for k, seed in enumerate(seeds):
-            cfg = base.replace(seed=seed, animation=bool(animation and k == 0))
-            for name, policy in policies.items():
-                sub = out / f"{name}_seed{seed}" if out is not None else None
-                run_cfg = cfg if policy is not None else cfg.replace(policy=name)
-                key = (policy is None and out is None
-                       and json.dumps([run_cfg.to_dict(), options], sort_keys=True))
-                cached = _SCRIPTED.get(key) if key else None
-                if cached is None:
-                    res = run_rollout(run_cfg, policy=policy, out_dir=sub, progress=progress,
-                                      env_options=options)
-                    cached = (res.records, success_steps(res.trajectory["positions"],
-                                                         map_of(seed)))
-                    if key:
-                        _SCRIPTED[key] = cached
-                records, success = cached
-                for h in hs:
-                    rows.append({"policy": name, "seed": seed, "horizon": h,
-                                 **_figures(records[:h], success)})
-        return rows
+        return policy_rows(base, seeds, policies, hs, out, animation, progress, options)
 
     result = {"model": str(model_path), "rollout_config": base.to_dict(), "method": method,
               "seeds": seeds, "horizons": hs, "confidence": confidence,
@@ -234,10 +204,70 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     return result
 
 
+def policy_rows(base, seeds, policies: dict, horizons, out: Path | None = None,
+                animation: bool = False, progress: bool = False,
+                env_options: dict | None = None) -> list[dict]:
+    """Per-seed figures of several policies on the same start states: for every seed and
+    policy one rollout of ``base`` (a :class:`~mlccst_env.experiments.RolloutConfig` of the
+    longest horizon) and one row per horizon (``policy``, ``seed``, ``horizon`` and the
+    :data:`COMPARE_KEYS`). ``policies`` maps a name to a policy object, or to ``None`` for
+    the scripted controller of that name (``"scripted"``, ``"escape"``; those rollouts are
+    cached in-process when nothing is written). ``out``: each rollout's files in
+    ``out/<name>_seed<S>/`` (the first seed's with a GIF when ``animation``). With
+    ``base.scenario == "random"`` seed S plays the generated map ``random:S``."""
+    from ..experiments import run_rollout
+    from ..scenarios import load_scenario
+    from ..shield.params import split_params
+
+    options = dict(env_options or {})
+    hs = sorted(int(h) for h in horizons)
+    limits = split_params(base.params)[0]
+    per_seed_map = base.scenario == "random"  # seed S plays the generated map random:S
+    fixed_map = None if per_seed_map else load_scenario(base.scenario, base.num_robots, **limits)
+
+    def map_of(seed: int):
+        """The scenario seed ``seed`` plays (its task regions decide team success)."""
+        if fixed_map is not None:
+            return fixed_map
+        return load_scenario(f"random:{seed}", base.num_robots, **limits)
+
+    rows = []
+    for k, seed in enumerate(int(s) for s in seeds):
+        cfg = base.replace(seed=seed, animation=bool(animation and k == 0))
+        for name, policy in policies.items():
+            sub = out / f"{name}_seed{seed}" if out is not None else None
+            run_cfg = cfg if policy is not None else cfg.replace(policy=name)
+            key = (policy is None and out is None
+                   and json.dumps([run_cfg.to_dict(), options], sort_keys=True))
+            cached = _SCRIPTED.get(key) if key else None
+            if cached is None:
+                res = run_rollout(run_cfg, policy=policy, out_dir=sub, progress=progress,
+                                  env_options=options)
+                cached = (res.records, success_steps(res.trajectory["positions"],
+                                                     map_of(seed)))
+                if key:
+                    _SCRIPTED[key] = cached
+            records, success = cached
+            for h in hs:
+                rows.append({"policy": name, "seed": seed, "horizon": h,
+                             **_figures(records[:h], success)})
+    return rows
+
+
+def paired_stats(rows: list[dict], horizons, confidence: float = 0.95,
+                 baseline: str = "scripted", learned: str = "trained") -> dict:
+    """Paired statistics of policy ``learned`` against ``baseline`` over the rows of
+    :func:`policy_rows` (:func:`evaluate`'s ``comparisons``): per horizon and
+    :data:`COMPARE_KEYS` entry both means (the baseline's under ``baseline`` and under its
+    name), the mean difference ``learned - baseline`` with its bootstrap interval, the seeds
+    where ``learned`` was better, and for team success McNemar's test and the counts."""
+    return _stats(rows, sorted(int(h) for h in horizons), confidence, baseline, learned)
+
+
 def _stats(rows: list[dict], horizons: list[int], confidence: float,
            baseline: str = "scripted", learned: str = "trained") -> dict:
-    """Paired statistics of policy ``learned`` against ``baseline`` (:func:`evaluate`'s
-    ``comparisons``); the baseline's figures are under ``baseline`` and under its name."""
+    """:func:`paired_stats` (the baseline's figures are under ``baseline`` and under its
+    name)."""
     out: dict = {}
     for h in horizons:
         at = {p: sorted((r for r in rows if r["policy"] == p and r["horizon"] == h),
