@@ -16,7 +16,7 @@ and disconnections are the rollout metrics: exact geometry on the robots' bodies
 (``World.connectivity``).
 
 Two task figures per rollout: ``team_success``, the package's one definition
-(``mlccst_env.experiments.success``: every robot within 1 cm of its task region after the
+(``mlccst_env.world.success``: every robot within 1 cm of its task region after the
 last step, as the rollout summary and ``mlccst eval`` report it), and ``near_sites``: the
 final *mean* task distance D_ave below ``NEAR_DISTANCE`` (5 cm) with no collision and no
 disconnected step, which the tables of docs/results.md (measured before ``team_success``

@@ -603,9 +603,10 @@ class LOSCoordinationEnv(ParallelEnv):
         w.step(u, checked=True)
         # first: one compiled call fills the observations and caches the LOS graph,
         # connectivity and target distances the reward and infos read (World.observe)
-        d_ave = float(w.task_distances().mean())
-        if d_ave <= self._clock[0] - CLOCK_PROGRESS:
-            self._clock = [d_ave, w.steps]
+        if self.obs_layout.progress_clock:
+            d_ave = float(w.task_distances().mean())
+            if d_ave <= self._clock[0] - CLOCK_PROGRESS:
+                self._clock = [d_ave, w.steps]
         obs = self._observe_array(w)
         reward = self._progress(w)
         if self.region_reward or self.success_reward:

@@ -61,6 +61,7 @@ without a shield and in the reset observation, where the block is all zero).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -99,16 +100,27 @@ class ObservationLayout:
         """Size without the optional blocks (what the compiled observation kernel fills)."""
         return 6 + self.num_subgroups + 5 * self.neighbours + 3 * self.obstacle_points
 
-    @property
+    @cached_property
     def extra(self) -> bool:
         """Whether any block beyond the kernel's is present."""
         return any(self._size(n) for n in _SIZES_AFTER_BASE)
+
+    @cached_property
+    def env_blocks(self) -> bool:
+        """Whether any block the env fills from its episode state (:data:`ENV_BLOCKS`) is
+        present."""
+        return any(self._size(n) for n in ENV_BLOCKS)
 
     @property
     def dim(self) -> int:
         return self.base_dim + sum(self._size(n) for n in _SIZES_AFTER_BASE)
 
     def _size(self, name: str) -> int:
+        return self._sizes[name]
+
+    @cached_property
+    def _sizes(self) -> dict[str, int]:
+        """Every block's size (computed once: the env reads them at every step)."""
         return {"position": 2, "subgroup": self.num_subgroups, "target": 2, "waypoint": 2,
                 "neighbours": 5 * self.neighbours,
                 "obstacle_points": 3 * self.obstacle_points,
@@ -117,7 +129,7 @@ class ObservationLayout:
                 "other_neighbours": 5 * self.other_neighbours,
                 "time_left": int(self.time_left), "in_region": 2 * self.in_region,
                 "progress_clock": 2 * self.progress_clock,
-                "scripted": 2 * self.scripted}[name]
+                "scripted": 2 * self.scripted}
 
     def _start(self, name: str) -> int:
         m, k = self.num_subgroups, self.neighbours
@@ -216,7 +228,7 @@ def build_observations(world, layout: ObservationLayout, edges: np.ndarray | Non
                                                  world.los_edges(), layout.own_neighbours,
                                                  layout.other_neighbours)
         parts += [own.reshape(n, -1), other.reshape(n, -1)]
-    if any(layout._size(name) for name in ENV_BLOCKS):
+    if layout.env_blocks:
         given = blocks() if callable(blocks) else (blocks or {})
         for name in ENV_BLOCKS:
             if layout._size(name):
