@@ -36,8 +36,8 @@ from typing import TYPE_CHECKING
 
 from ..errors import ConfigError, require
 
-if TYPE_CHECKING:  # pragma: no cover - the trial type only; scale.py imports this module
-    from .scale import TrialSpec
+if TYPE_CHECKING:  # pragma: no cover - the trial type only
+    from .trials import TrialSpec
 
 __all__ = ["run_ray"]
 

@@ -34,22 +34,21 @@ from __future__ import annotations
 
 import os
 import signal
-import time
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, interrupt_of, require
+from ..errors import ConfigError, require
 from ..scenarios import scenario_source
 from ..shield.params import METHODS, ShieldParams, split_params
 from ..shield.qp import check_solver
 from .compare import DEFAULT_METHODS
-from .config import RolloutConfig
 from .media import Skipped, optional
 from .records import markdown_table, write_text
 from .sweepfiles import open_sweep
+from .trials import TrialSpec, run_trial
 from .workers import Interrupted, check_signals, deferred_signals, handle_signals, run_pool
 
 __all__ = ["BACKENDS", "CSV_COLUMNS", "DEFAULT_SIZES", "METRIC_KEYS", "ScaleResult",
@@ -65,63 +64,6 @@ TRIAL_COLUMNS = ("size", "seed", "method", "status", "error", "steps", *METRIC_K
                  "max_filter_ms", *METRIC_KEYS[1:], "wall_time_s")
 #: the ``scale.csv`` header: a trial row plus the sweep's run id
 CSV_COLUMNS = (*TRIAL_COLUMNS, "run_id")
-
-
-@dataclass(frozen=True)
-class TrialSpec:
-    """One trial of a sweep: the rollout settings (no output files) and its grid key."""
-
-    size: int
-    seed: int
-    method: str
-    scenario: str = "paper"
-    steps: int = 1500
-    dynamics: str = "single_integrator"
-    params: dict = field(default_factory=dict)
-
-    @property
-    def key(self) -> tuple[int, int, str]:
-        return (int(self.size), int(self.seed), str(self.method))
-
-    def rollout_config(self) -> RolloutConfig:
-        return RolloutConfig(scenario=self.scenario, num_robots=self.size, method=self.method,
-                             dynamics=self.dynamics, steps=self.steps, seed=self.seed,
-                             params=dict(self.params), animation=False)
-
-
-def run_trial(spec: TrialSpec) -> dict:
-    """Run one trial and return its ``scale.csv`` row; never raises for a failing trial.
-
-    Pure: the result depends only on ``spec`` (apart from the timing columns). An exception
-    inside the rollout gives ``status="failed"`` with a one-line ``error``.
-    """
-    from .rollout import run_rollout
-
-    row = {"size": spec.size, "seed": spec.seed, "method": spec.method, "steps": spec.steps,
-           "status": "ok", "error": ""}
-    start = time.perf_counter()
-    try:
-        res = run_rollout(spec.rollout_config(), out_dir=None, progress=False)
-    except Exception as exc:  # noqa: BLE001 - a trial's failure is data, recorded in the row
-        interrupt = interrupt_of(exc)
-        if interrupt is not None:  # a signal, not a failure of the trial
-            raise interrupt from None
-        msg = " ".join(str(exc).split())
-        row.update(status="failed", error=f"{type(exc).__name__}: {msg}"[:500],
-                   wall_time_s=time.perf_counter() - start)
-        return row
-    agg = res.summary["aggregates"]
-    row.update(
-        mean_filter_ms=agg["mean_filter_ms"], max_filter_ms=agg["max_filter_ms"],
-        min_robot_distance=agg["min_robot_distance"],
-        min_obstacle_distance=agg["min_obstacle_distance"],
-        final_task_distance=agg["final_task_distance"], min_lambda2=agg["min_lambda2"],
-        mean_lambda2=agg["mean_lambda2"],
-        disconnected_fraction=agg["disconnected_steps"] / max(agg["steps"], 1),
-        mean_perturbation=agg["mean_perturbation"], fallbacks=agg["fallbacks"],
-        collisions=agg["collision_steps"], wall_time_s=time.perf_counter() - start,
-    )
-    return row
 
 
 def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenario: str = "paper",

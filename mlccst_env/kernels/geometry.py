@@ -15,7 +15,7 @@ scratch array of length >= K (allocate once per kernel call with :func:`scratch`
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 import numpy as np
 from numba import njit
@@ -23,8 +23,22 @@ from numba import njit
 from ._grid import HELPER, JIT, READ, box_grid, cell_of
 from ._primitives import point_seg_dist, seg_intersect, seg_seg_dist
 
-if TYPE_CHECKING:  # pragma: no cover - geometry.Obstacles calls these kernels
-    from ..geometry import Obstacles
+
+class PolygonSet(Protocol):
+    """What :func:`prepare_obstacles` reads of an obstacle set (``mlccst_env.geometry.
+    Obstacles`` has it; a protocol, so the kernels do not import the module that calls
+    them)."""
+
+    @property
+    def edge_start(self) -> np.ndarray: ...
+
+    @property
+    def edge_end(self) -> np.ndarray: ...
+
+    @property
+    def offsets(self) -> np.ndarray: ...
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]: ...
 
 __all__ = ["OBSTACLE_FIELDS", "contains", "point_distance", "prepare_obstacles",
            "segment_clearance", "segments_occluded", "signed_distance"]
@@ -33,7 +47,7 @@ OBSTACLE_FIELDS = ("edge_start", "edge_end", "offsets", "poly_lo", "poly_hi",
                    "grid_meta", "grid_dims", "grid_start", "grid_items")
 
 
-def prepare_obstacles(obstacles: Obstacles, cell: float | None = None) -> tuple:
+def prepare_obstacles(obstacles: PolygonSet, cell: float | None = None) -> tuple:
     """Pack an :class:`~mlccst_env.geometry.Obstacles` for the kernels (once per obstacle set).
 
     Returns a plain tuple (a namedtuple costs ~0.7 us more per kernel call) laid out as

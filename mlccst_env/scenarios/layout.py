@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -29,8 +29,9 @@ from .sampling import sample_start
 from .shapes import door_wall, draw_shape
 from .spec import Scenario, Subgroup
 
-if TYPE_CHECKING:
-    from .knobs import MapGenerator
+#: the validated knobs of a draw: a :class:`~.knobs.MapGenerator` (typed loosely here, so the
+#: drawing does not import the knobs module that calls it)
+MapGenerator = Any
 
 __all__ = ["GRID_CELL", "REASONS", "GeneratedMap", "draw"]
 

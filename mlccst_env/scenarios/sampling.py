@@ -14,7 +14,7 @@ Margins (the ``paper`` scenario's docstring lists them too):
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 from scipy.spatial import cKDTree
@@ -22,8 +22,8 @@ from scipy.spatial import cKDTree
 from ..errors import ScenarioError
 from ..geometry import _kernels
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .spec import Scenario
+#: a :class:`~.spec.Scenario` (typed loosely here: spec.py calls these functions)
+Scenario = Any
 
 __all__ = ["check_start", "sample_start"]
 

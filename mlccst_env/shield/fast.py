@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Any, Protocol
 
 import numpy as np
 import qpsolvers
@@ -33,8 +33,19 @@ from .qp.backends import AUTO_DENSE_MAX_VARS, COMPILED
 from .report import CORRECTED_TOL, STATUSES, ShieldReport
 from .rows import los_margin_args
 
-if TYPE_CHECKING:  # pragma: no cover
-    from .filter import MLCCSTFilter
+
+class _Filter(Protocol):
+    """What the fast path reads and keeps of its :class:`~.filter.MLCCSTFilter` (a protocol,
+    so this module does not import the filter, which imports it)."""
+
+    method: str
+    params: Any
+    setup: Any
+    limits: Any
+    groups: np.ndarray
+    _sizes: np.ndarray
+    _fixed_tree: np.ndarray | None
+    _last_u: np.ndarray | None
 
 __all__ = ["FastPath"]
 
@@ -55,7 +66,7 @@ class FastPath:
     slow_calls: dict[str, int] = field(default_factory=dict)
 
     @classmethod
-    def build(cls, filt: MLCCSTFilter) -> FastPath | None:
+    def build(cls, filt: _Filter) -> FastPath | None:
         """The fast path of ``filt``, or None where its configuration has none (module
         docstring)."""
         p, setup, lim = filt.params, filt.setup, filt.limits
@@ -84,7 +95,7 @@ class FastPath:
                 np.ascontiguousarray(setup.sample_cov, dtype=np.float64), K.daqp_settings())
         return cls(args)
 
-    def run(self, filt: MLCCSTFilter, x: np.ndarray, u_hat: np.ndarray,
+    def run(self, filt: _Filter, x: np.ndarray, u_hat: np.ndarray,
             t0: float) -> tuple[np.ndarray, ShieldReport] | None:
         """``(u, report)`` of one call on validated ``x``, ``u_hat`` (N, 2), or None when the
         call needs the Python path (then nothing of the filter's state changed)."""

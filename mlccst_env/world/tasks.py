@@ -37,12 +37,13 @@ from __future__ import annotations
 
 import enum
 import math
-from typing import TYPE_CHECKING
+from typing import Any
 
 import numpy as np
 
-if TYPE_CHECKING:  # pragma: no cover
-    from ..scenarios import Scenario
+#: a :class:`~mlccst_env.scenarios.Scenario` (typed loosely here: the scenarios import this
+#: module for :class:`Behavior` and their task checks)
+Scenario = Any
 
 __all__ = ["CLUSTER_SPACING", "SLOT_LAYOUTS", "SLOT_SLACK", "Behavior", "assign_targets",
            "task_configuration", "task_configuration_score"]
