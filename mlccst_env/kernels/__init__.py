@@ -87,7 +87,7 @@ with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc
 they differ (``_cache``).
 """
 
-from . import _notice
+from . import _notice, env_step
 from ._cache import invalidate_stale
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
@@ -96,6 +96,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import OPTIMAL as QP_OPTIMAL
 from .dense_qp import projection_qp
 from .distances import task_distances
+from .env_step import env_batch
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
@@ -158,6 +159,8 @@ __all__ = [
     "contains",
     "dense_problem",
     "edge_thickness",
+    "env_batch",
+    "env_step",
     "facet_update",
     "filter_batch",
     "filter_fast",

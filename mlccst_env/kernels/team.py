@@ -175,13 +175,14 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
 @njit(**JIT)
 def team_step(bodies: np.ndarray, x: np.ndarray, targets: np.ndarray, groups: np.ndarray,
               m: int, obs, r_comm: float, tidx: np.ndarray, nodes: np.ndarray,
-              ctg: np.ndarray, clear: float, sgrid, k: int, ko: int):
+              ctg: np.ndarray, clear: float, sgrid, k: int, ko: int, with_lambda2: bool):
     """Everything the env reads after a step, in one call: ``(*team_figures(bodies),
     waypoints (N, 2), observations (N, dim) float32, target distances (N,))`` for bodies,
     controlled points ``x`` and their targets (see :func:`team_figures`, :func:`waypoints`,
-    :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``)."""
+    :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``);
+    ``with_lambda2=False`` leaves the lambda_2 figures 0.0 (nothing else reads them)."""
     edges, connected, lam, flags, sub_lam, min_robot, min_obs = team_figures(
-        bodies, groups, m, obs, r_comm, np.bool_(True))
+        bodies, groups, m, obs, r_comm, with_lambda2)
     wp = waypoints(x, targets, tidx, nodes, ctg, obs, clear)
     out = observations(x, groups, m, targets, wp, edges, sgrid, k, ko)
     dist = np.empty(x.shape[0])

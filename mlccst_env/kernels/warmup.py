@@ -40,6 +40,7 @@ from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
+from .env_step import env_batch
 from .fused_filter import filter_batch, filter_fast
 from .geometry import (
     contains,
@@ -166,6 +167,20 @@ def _batch_call(f: Fixture) -> None:
                  *filt.fast_path.args)
 
 
+def _advance_call(f: Fixture) -> None:
+    """One call of :func:`.env_step.env_batch` on two copies of the built-in scenario (as
+    ``envs.batch.BatchAdvance``, the package's own call)."""
+    from .. import parallel_env
+    from ..envs.batch import BatchAdvance
+
+    envs = [parallel_env(num_robots=4, max_cycles=3).unwrapped for _ in range(2)]
+    for k, e in enumerate(envs):
+        e.reset(seed=k)
+    adv = BatchAdvance.build(envs)
+    assert adv is not None
+    adv.advance(np.zeros((2, 4, 2)), np.ones(2, dtype=np.bool_))
+
+
 ENTRIES: list[Entry] = [
     Entry("candidate_graph", candidate_graph,
           lambda f: candidate_graph(f.x, 0.5, f.obs, f.sgrid, True, 0.0556, 0.9, 0.0125, 0.05),
@@ -236,7 +251,8 @@ ENTRIES: list[Entry] = [
           lambda f: observations(f.x, _i(4), 1, f.x, f.x, f.edges, f.sgrid, 6, 4), 2.7, "team"),
     Entry("team_step", team_step,  # calls the three above
           lambda f: team_step(f.x, f.x, f.x[::-1].copy(), _i(4), 1, f.obs, 0.5, _i(4), f.verts,
-                              np.zeros((4, 1)), 0.05, f.sgrid, 6, 4), 1.7, "team"),
+                              np.zeros((4, 1)), 0.05, f.sgrid, 6, 4, np.bool_(True)), 1.7,
+          "team"),
     Entry("clip_saturate", clip_saturate, lambda f: clip_saturate(f.x, 1.0, 0.2, 0.2), 0.2),
     Entry("facet_update", facet_update,
           lambda f: facet_update(f.x, _col(f, 0), _col(f, 1), f.verts, 0.1, 1, False), 0.6),
@@ -248,6 +264,8 @@ ENTRIES: list[Entry] = [
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
     Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
+    Entry("env_batch", env_batch, lambda f: _advance_call(f), 4.0, "env",
+          ("team_step", "task_distances")),
 ]
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -10,18 +11,34 @@ from torchrl.envs import EnvBase
 
 from .. import validation as V
 from ..envs.actions import from_array, to_velocity
+from ..envs.batch import BatchAdvance
 from ..errors import ConfigError, InputError
 from ..shield.params import METHODS
 from ..shield.report import INFO_KEYS, neutral_info
 from ..wrappers.batch import BatchShield
 
-__all__ = ["LOSCoordinationEnv"]
+__all__ = ["INFO_LEVELS", "LOSCoordinationEnv"]
+
+#: the ``info_level`` choices (:class:`LOSCoordinationEnv`)
+INFO_LEVELS = ("full", "basic")
+#: the infos ``info_level="basic"`` leaves out (NaN)
+_DIAGNOSTICS = ("lambda2", "subgroup_lambda2")
 
 #: the env's infos shared by the team, broadcast to every robot
 _TEAM_KEYS = ("connected", "lambda2", "all_subgroups_connected", "min_robot_distance",
               "min_obstacle_distance", "step")
 _ROBOT_KEYS = ("subgroup", "subgroup_connected", "subgroup_lambda2", "target_distance",
                "task_distance", "cost")
+
+
+def _threads_like_torch() -> None:
+    """The compiled kernels' threads (``prange`` over the copies) set to torch's count, so
+    ``torch.set_num_threads(1)`` means one busy core; each copy's arithmetic is its own, so
+    any count gives the same bits."""
+    most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
+    want = max(1, min(torch.get_num_threads(), most))
+    if numba.get_num_threads() != want:
+        numba.set_num_threads(want)
 
 
 class LOSCoordinationEnv(EnvBase):
@@ -41,6 +58,12 @@ class LOSCoordinationEnv(EnvBase):
         ``max_cycles``, which the ``time_left`` observation reads) drawn from [lo, hi] at its
         reset, from a generator seeded ``[seed + k, 0x1E]`` by :meth:`set_seed` (``[k,
         0x1E]`` before); ``None``: every episode is ``max_cycles`` long.
+    :param info_level: ``"full"`` (the default): every info; ``"basic"``: the per-step
+        diagnostics no observation or reward reads are not computed, and their infos
+        (``lambda2``, ``subgroup_lambda2``) are NaN: the algebraic connectivity is an
+        eigenvalue problem per subgroup and per team, about 40 % of the compiled env step
+        at N = 8 (``benchmarks/bench_torchrl.py``). Observations, rewards, costs and every
+        other info are the same at both levels.
     :param env_kwargs: everything else goes to :func:`mlccst_env.parallel_env` (scenario,
         dynamics, max_cycles, observation options, reward terms, ...).
     """
@@ -49,12 +72,13 @@ class LOSCoordinationEnv(EnvBase):
                  shield: str | None = "mlccst", group_map: str = "robot",
                  return_state: bool = False, shield_params: dict | None = None,
                  device: str | torch.device = "cpu", episode_lengths: tuple | None = None,
-                 **env_kwargs):
+                 info_level: str = "full", **env_kwargs):
         V.integer("", "num_envs", num_envs, low=1)
         if shield is not None:
             V.choice("", "shield", shield, METHODS)
         V.choice("", "group_map", group_map, ("robot", "subgroup"))
         V.boolean("", "return_state", return_state)
+        self.info_level = V.choice("", "info_level", info_level, INFO_LEVELS)
         if shield_params is not None and not isinstance(shield_params, dict):
             raise ConfigError(f"shield_params must be a dict of filter knobs, got "
                               f"{shield_params!r}")
@@ -94,6 +118,14 @@ class LOSCoordinationEnv(EnvBase):
         #: each copy is filtered by its own wrapper (``mlccst_env.wrappers.batch``)
         self.batch_shield = BatchShield.build(self.copies) if shield not in (None, "none") \
             else None
+        #: the compiled advance of all copies (world step, observations, rewards, infos in
+        #: one call; ``mlccst_env.envs.batch``) where it reproduces the env, else None
+        self.batch_advance = None
+        if shield is None or self.batch_shield is not None:
+            pens = [(float(getattr(c, "correction_penalty", 0.0)),
+                     float(getattr(c, "intervention_penalty", 0.0))) for c in self.copies]
+            self.batch_advance = BatchAdvance.build([c.unwrapped for c in self.copies], pens,
+                                                    lambda2=self.info_level == "full")
         self._make_specs(base)
 
     # ------------------------------------------------------------------ specs
@@ -181,6 +213,9 @@ class LOSCoordinationEnv(EnvBase):
               state=None) -> TensorDict:
         """The output TensorDict of B copies (obs (B, N, dim), infos (keys, B, N))."""
         b = self.batch_size
+        if self.info_level == "basic":
+            for key in _DIAGNOSTICS:
+                infos[self._info_keys.index(key)] = np.nan
         td = TensorDict({}, batch_size=b, device=self.device)
         obs_t = torch.from_numpy(obs)
         info_t = torch.from_numpy(infos)
@@ -230,6 +265,11 @@ class LOSCoordinationEnv(EnvBase):
                                  moved=not reset)
             if self.return_state:
                 states.append(base.state())
+        adv = self.batch_advance
+        if adv is not None and adv.applies():
+            for k in range(len(self.copies)):
+                if mask is None or mask[k]:
+                    adv.load(k)
         return self._pack(obs, infos, state=np.stack(states) if states else None)
 
     def _new_arrays(self) -> tuple[np.ndarray, np.ndarray]:
@@ -240,6 +280,7 @@ class LOSCoordinationEnv(EnvBase):
                 np.empty((len(self._info_keys), b, n), dtype=np.float32))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
+        _threads_like_torch()
         n = self.num_robots
         actions = np.empty((len(self.copies), n, 2))
         for name, members in self.group_map.items():
@@ -260,8 +301,12 @@ class LOSCoordinationEnv(EnvBase):
                                   for k, c in enumerate(self.copies)])
             else:
                 u_hat = to_velocity(actions, self._u_max, self._scale)  # one compiled pass
-            olist, reward, done, _ = self.batch_shield.step(u_hat)
+            adv = self.batch_advance
+            adv = adv if adv is not None and adv.applies() else None
+            olist, reward, done, _ = self.batch_shield.step(u_hat, advance=adv)
             shield = self.batch_shield.shield_infos
+            if adv is not None:
+                return self._pack_advanced(adv, olist, reward, done, infos, shield)
             for k, copy in enumerate(self.copies):
                 obs[k] = olist[k]
                 self._fill_infos(infos, k, copy, None, shield[:, k])
@@ -269,6 +314,20 @@ class LOSCoordinationEnv(EnvBase):
                     states.append(copy.unwrapped.state())
             return self._pack(obs, infos, reward, done,
                               np.stack(states) if states else None)
+        adv = self.batch_advance
+        if self.shield_method is None and adv is not None and adv.applies():
+            if not np.isfinite(actions).all():
+                for k in range(len(self.copies)):
+                    try:
+                        from_array(actions[k], n)
+                    except InputError as exc:
+                        raise InputError(f"copy {k}: {exc}") from None
+            for copy in self.copies:
+                copy.unwrapped.check_can_step()
+            u = to_velocity(actions, self._u_max, self._scale)
+            adv.advance(u, np.ones(len(self.copies), dtype=bool))
+            return self._pack_advanced(adv, [None] * len(self.copies), adv.rew, adv.trunc,
+                                       infos, None)
         for k, copy in enumerate(self.copies):
             a = from_array(actions[k], n)
             u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._subgoal
@@ -286,6 +345,26 @@ class LOSCoordinationEnv(EnvBase):
                 states.append(copy.unwrapped.state())
         return self._pack(obs, infos, reward, done,
                           np.stack(states) if states else None)
+
+    def _pack_advanced(self, adv, olist, reward, done, infos, shield) -> TensorDict:
+        """The output of a step that :class:`BatchAdvance` did for the copies whose
+        ``olist[k]`` is None (the others took their wrapper's Python path and hold their
+        results there): its observation, reward, done and info rows, the shield's rows (the
+        kernel's cost already counts the shield's corrected robots) and the applied speed."""
+        obs = adv.obs.copy()
+        rew = np.array(adv.rew)
+        trunc = np.array(adv.trunc)
+        rows = len(adv.info)
+        infos[:rows] = adv.info
+        slow = [k for k, o in enumerate(olist) if o is not None]
+        for k in slow:
+            obs[k], rew[k], trunc[k] = olist[k], reward[k], done[k]
+        if shield is not None and self.batch_shield is not None:
+            infos[rows:rows + len(shield)] = shield
+            infos[-1] = np.linalg.norm(self.batch_shield.applied, axis=2)
+            for k in slow:
+                self._fill_infos(infos, k, self.copies[k], None, shield[:, k])
+        return self._pack(obs, infos, rew, trunc, adv.states() if self.return_state else None)
 
     def close(self, *, raise_if_closed: bool = True) -> None:  # noqa: D102 - EnvBase's
         for copy in self.copies:

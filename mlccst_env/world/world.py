@@ -198,7 +198,7 @@ class World:
         fig = _kernels().team_step(
             self.bodies, self.positions, table[0], self.groups, self.scenario.num_subgroups,
             self.obstacles.kernel_arrays(), self.limits.r_comm, table[1], rm.nodes, table[2],
-            rm.clearance, self.sample_grid, neighbours, points)
+            rm.clearance, self.sample_grid, neighbours, points, np.bool_(True))
         cache = self._cache
         cache["fig"], cache["wp"], cache["dist"] = fig[:7], fig[7], fig[9]
         return fig[8]

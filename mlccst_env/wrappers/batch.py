@@ -106,17 +106,25 @@ class BatchShield:
         for key, v in neutral_info().items():
             self.shield_infos[_ROW[key], k] = v
 
-    def step(self, u_hat: np.ndarray):
+    def step(self, u_hat: np.ndarray, advance=None):
         """Filter and apply the validated nominal commands ``u_hat`` (B, N, 2) m/s: returns
         ``(obs list, rewards (B, N), truncated (B,) bool, reports)`` with ``reports[k]`` the
         :class:`~mlccst_env.shield.ShieldReport` of a copy that took the Python path, else
-        None (its figures are in :attr:`shield_infos`)."""
+        None (its figures are in :attr:`shield_infos`). ``advance``: the copies' compiled
+        advance (:class:`~mlccst_env.envs.batch.BatchAdvance`, applying), which then steps
+        every copy the filter kept on its compiled path in one call (its ``obs``, ``rew``,
+        ``info`` rows hold their results; the returned lists hold the rest)."""
         copies = self.copies
         b = len(copies)
-        x = np.empty((b, self.n, 2))
-        for k, c in enumerate(copies):
-            c.unwrapped.check_can_step()
-            x[k] = c.unwrapped.world.positions
+        if advance is not None:
+            for c in copies:
+                c.unwrapped.check_can_step()
+            x = advance.x
+        else:
+            x = np.empty((b, self.n, 2))
+            for k, c in enumerate(copies):
+                c.unwrapped.check_can_step()
+                x[k] = c.unwrapped.world.positions
         if self.method == "fixed":
             for k, c in enumerate(copies):
                 tree = c.filter._fixed_tree
@@ -137,6 +145,8 @@ class BatchShield:
                 reason = K.SLOW_REASONS[int(code[k])]
                 self.fast.slow_calls[reason] = self.fast.slow_calls.get(reason, 0) + 1
                 obs[k], rew[k], trunc[k], reports[k] = c.step_array(u_hat[k])
+                if advance is not None:
+                    advance.load(k)
                 continue
             base, filt, uk = c.unwrapped, c.filter, u[k]
             filt.calls += 1
@@ -148,6 +158,8 @@ class BatchShield:
             base.enforced_edges = tree
             if base.obs_layout.correction:
                 base.shield_correction = uk - u_hat[k]
+            if advance is not None:
+                continue
             obs[k], r, trunc[k] = base.advance(uk)
             if c.correction_penalty or c.intervention_penalty:
                 r = r - ((c.correction_penalty / c.limits.u_max**2) * dev[k]
@@ -159,9 +171,21 @@ class BatchShield:
             disconnected = not (conn.connected and all(conn.subgroup_connected))
             c.stats.add_figures(STATUSES[int(status[k])], bool(corrected[k].any()), False, 0,
                                 int(back[k]), collided, disconnected)
+        if advance is not None and fast.any():
+            advance.advance(u, fast, u_hat, trees, counts, dev, corrected)
+            info = advance.info
+            collided = advance.collided
+            disconnected = (info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)
+            for k in np.flatnonzero(fast).tolist():
+                copies[k].stats.add_figures(STATUSES[int(status[k])],
+                                            bool(corrected[k].any()), False, 0, int(back[k]),
+                                            bool(collided[k]), bool(disconnected[k]))
         self._write_infos(fast, status, back, counts, broken, dev, corrected, spans)
         for k in np.flatnonzero(~fast).tolist():
             self.record(k, reports[k])
+            u[k] = copies[k].last_applied
+        #: every copy's applied command (B, N, 2) m/s of the last step
+        self.applied = u
         return obs, rew, trunc, reports
 
     def record(self, k: int, rep) -> None:

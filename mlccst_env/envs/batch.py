@@ -1,0 +1,240 @@
+"""B copies of the env on one map advanced by one compiled call: :class:`BatchAdvance`.
+
+The batched TorchRL env holds B PettingZoo envs (:class:`~.los_coordination.LOSCoordinationEnv`,
+shielded or not). :meth:`BatchAdvance.advance` does their ``advance`` (the world's step, the
+observation, reward, truncation and the batched env's info rows) for all of them in one call
+of :func:`mlccst_env.kernels.env_batch`, on state arrays with a leading copy axis that it
+keeps: positions, the reward's last distances, step counters, episode lengths, targets and
+their waypoint tables. Each copy's env is brought up to date afterwards (its world's
+positions and step, its last observation and distances, the tree and correction its next
+observation shows), so anything that reads or steps a copy by itself (a reset, a copy the
+filter sends to its Python path, a user) sees the same state it would have without this
+class; :meth:`load` takes a copy's state back into the arrays after such a Python step or a
+reset.
+
+It applies where the kernel reproduces the env exactly (:meth:`supports`): single-integrator
+bodies, ``action_mode="command"``, an observation of the kernel's blocks with the held-edge and
+correction blocks at most, no team-scope team reward; and while every copy plays the same map
+(checked by :meth:`applies` whenever a copy's scenario object changes). Copies whose state
+shows a collision get their per-robot cost from the exact collided set in Python.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .. import kernels as K
+from ..geometry import GEOM_TOL
+from ..metrics import collided_robots
+
+__all__ = ["BatchAdvance"]
+
+_ROW = {key: r for r, key in enumerate(K.env_step.INFO_ROWS)}
+
+
+def _supports(base) -> bool:
+    lay = base.obs_layout
+    return (base.dynamics_name == "single_integrator" and base.action_mode == "command"
+            and base.render_mode != "human"
+            and not (lay.own_neighbours or lay.other_neighbours or lay.env_blocks
+                     or lay.scripted)
+            and not (base.team_reward and base.team_reward_scope == "team"))
+
+
+class BatchAdvance:
+    """The compiled advance of B env copies on one map (module docstring); build it with
+    :meth:`build` (None where it does not apply).
+
+    :ivar obs: the last observations (B, N, D) float32.
+    :ivar info: the last info rows (:data:`mlccst_env.kernels.env_step.INFO_ROWS`, B, N)
+        float32.
+    :ivar waypoints: the copies' next waypoints (B, N, 2) after the last advance.
+    """
+
+    def states(self) -> np.ndarray:
+        """Every copy's ``env.state()`` (B, 6N) float32 from the arrays: positions, vectors to
+        the targets, vectors to the waypoints (of the last advance or load)."""
+        b, x = self.b, self.x
+        return np.concatenate([x.reshape(b, -1), (self.targets - x).reshape(b, -1),
+                               (self.waypoints - x).reshape(b, -1)], axis=1).astype(np.float32)
+
+    def __init__(self, envs: list, penalties: list[tuple[float, float]] | None = None,
+                 lambda2: bool = True):
+        self.lambda2 = bool(lambda2)
+        self.envs = envs
+        ref = envs[0]
+        self._scenario = ref.scenario
+        b, n = len(envs), len(ref.possible_agents)
+        self.b, self.n = b, n
+        self.x = np.zeros((b, n, 2))
+        self.prev = np.zeros((b, n))
+        self.steps = np.zeros(b, dtype=np.int64)
+        self.max_cycles = np.zeros(b, dtype=np.int64)
+        self.targets = np.zeros((b, n, 2))
+        self.tidx = np.zeros((b, n), dtype=np.int64)
+        self.obs = np.zeros((b, n, ref.obs_layout.dim), dtype=np.float32)
+        self.rew = np.zeros((b, n))
+        self.trunc = np.zeros(b, dtype=bool)
+        self.info = np.zeros((len(K.env_step.INFO_ROWS), b, n), dtype=np.float32)
+        self.collided = np.zeros(b, dtype=bool)
+        self.waypoints = np.zeros((b, n, 2))
+        self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
+        self._no_counts = np.zeros(b, dtype=np.int64)
+        self._zeros = np.zeros((b, n))
+        self._no_corrected = np.zeros((b, n), dtype=bool)
+        self._penalties = penalties or [(0.0, 0.0)] * b
+        self._seen = [e.scenario for e in envs]
+        self._valid = True
+        #: how many batched advances ran (a count for tests and profiles)
+        self.calls = 0
+        self._map()
+        for k in range(b):
+            self.load(k)
+
+    @staticmethod
+    def supports(base) -> bool:
+        """Whether the kernel reproduces this env's advance (module docstring)."""
+        return _supports(base)
+
+    @classmethod
+    def build(cls, envs: list, penalties: list[tuple[float, float]] | None = None,
+              lambda2: bool = True) -> BatchAdvance | None:
+        """The compiled advance of ``envs`` (PettingZoo envs, unwrapped), or None unless
+        every copy is supported and they share one scenario and the same settings.
+        ``penalties``: each copy's shield penalties (correction, intervention);
+        ``lambda2=False``: the lambda_2 info rows are not computed (0.0)."""
+        if not envs or not all(_supports(e) for e in envs):
+            return None
+        if not all(_same(envs[0], e) for e in envs):
+            return None
+        pens = penalties or [(0.0, 0.0)] * len(envs)
+        if len(set(pens)) != 1:
+            return None
+        return cls(envs, pens, lambda2)
+
+    def applies(self) -> bool:
+        """Whether the copies still share one map (a copy of ``scenario="random"`` draws a
+        new one at reset; checked again only when a copy's scenario object changed): the
+        constants are rebuilt when they all moved to one map."""
+        if all(e.scenario is s for e, s in zip(self.envs, self._seen, strict=True)):
+            return self._valid
+        self._seen = [e.scenario for e in self.envs]
+        self._valid = all(_same(self.envs[0], e) for e in self.envs)
+        if self._valid:
+            self._scenario = self.envs[0].scenario
+            self._map()
+            for k in range(self.b):
+                self.load(k)
+        return self._valid
+
+    def _map(self) -> None:
+        """The map's constants for the kernel."""
+        ref = self.envs[0]
+        sc, lim = ref.scenario, ref.limits
+        from ..world.scene import scene
+        from ..world.success import SUCCESS_TOL, success_regions
+
+        sn = scene(sc)
+        self._scene = sn
+        lo, hi = sc.inner_workspace
+        self.lo, self.hi = (np.ascontiguousarray(v, dtype=np.float64) for v in (lo, hi))
+        self.groups = np.ascontiguousarray(sc.groups, dtype=np.int64)
+        rm = sn.roadmap
+        self.nodes = np.ascontiguousarray(rm.nodes, dtype=np.float64)
+        self.ctg = np.full((self.b, len(self.nodes), max(self.n, 1)), np.inf)
+        self.sites, self.radii = sn.task_regions
+        rs, rr, rd = success_regions(sc)
+        self.rsites = np.array(rs, dtype=np.float64)
+        self.rradii = np.array(rr, dtype=np.float64)
+        self.rdiscs = np.array(rd, dtype=np.bool_)
+        cp, ip_ = self._penalties[0]
+        ep = {"dt": lim.dt, "progress_scale": lim.dt * lim.u_max,
+              "team_weight": ref.team_reward, "disconnect_penalty": ref.disconnect_penalty,
+              "region_reward": ref.region_reward, "success_reward": ref.success_reward,
+              "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
+              "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
+              "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
+              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL}
+        self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
+        lay = ref.obs_layout
+        ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
+              "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
+              "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups}
+        self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
+        self._obstacles = sc.obstacles.kernel_arrays()
+        self._sgrid = sn.sample_grid
+
+    def load(self, k: int) -> None:
+        """Take copy k's state (after a reset or a step in Python) into the arrays."""
+        env = self.envs[k]
+        w = env.world
+        if w is None:
+            return
+        self.x[k] = w.positions
+        self.steps[k] = w.steps
+        self.max_cycles[k] = env.max_cycles
+        self.prev[k] = env._prev
+        targets, tidx, cost = w._table()
+        self.targets[k] = targets
+        self.tidx[k] = tidx
+        self.ctg[k, :, :cost.shape[1]] = cost
+        self.waypoints[k] = w.waypoints()
+        if env._obs is not None:
+            self.obs[k] = env._obs
+
+    def advance(self, u: np.ndarray, active: np.ndarray, u_hat: np.ndarray | None = None,
+                trees: np.ndarray | None = None, counts: np.ndarray | None = None,
+                dev: np.ndarray | None = None, corrected: np.ndarray | None = None) -> None:
+        """Apply ``u`` (B, N, 2) m/s to the copies with ``active`` (B,) bool (validated
+        commands, the filter's output or the clipped actions), in one compiled call; the
+        shield's tree, nominal, deviation and corrected flags of each copy where there is a
+        shield. Results in :attr:`obs`, :attr:`rew`, :attr:`trunc`, :attr:`info`; each
+        active copy's env is brought up to date."""
+        u = np.ascontiguousarray(u, dtype=np.float64)
+        self.calls += 1
+        K.env_batch(self.x, u, self.lo, self.hi, self.groups, self._obstacles, self.targets,
+                    self.tidx, self.nodes, self.ctg, self._sgrid, self.sites, self.radii,
+                    self.rsites, self.rradii, self.rdiscs, self.prev, self.steps,
+                    self.max_cycles, self._no_tree if trees is None else trees,
+                    self._no_counts if counts is None else counts,
+                    u if u_hat is None else np.ascontiguousarray(u_hat, dtype=np.float64),
+                    self._zeros if dev is None else dev,
+                    self._no_corrected if corrected is None else corrected,
+                    self.ep, self.ip, np.ascontiguousarray(active, dtype=np.bool_),
+                    self.obs, self.rew, self.trunc, self.info, self.collided, self.waypoints)
+        for k in np.flatnonzero(active).tolist():
+            env = self.envs[k]
+            w = env.world
+            w.positions = self.x[k].copy()
+            w.steps = int(self.steps[k])
+            w._cache = {"wp": self.waypoints[k].copy()}
+            env._prev = self.prev[k].copy()
+            env._obs = self.obs[k]
+            if self.trunc[k]:
+                env.agents = []
+            if self.collided[k]:  # the exact per-robot collision cost, as the env's _costs
+                hit = collided_robots(w.positions, env.scenario.obstacles, env.limits)
+                self.info[_ROW["cost"], k] += hit.astype(np.float32)
+
+
+def _same_scenario(a, b) -> bool:
+    """The two scenarios are the same map: subgroups, obstacles, workspace, limits."""
+    if a is b:
+        return True
+    if (a.limits != b.limits or a.dt != b.dt or a.num_subgroups != b.num_subgroups
+            or [s.behavior for s in a.subgroups] != [s.behavior for s in b.subgroups]):
+        return False
+    pairs = ((a.groups, b.groups), (a.sites, b.sites), (a.radii, b.radii),
+             (a.workspace, b.workspace), (a.obstacles.vertices, b.obstacles.vertices),
+             (a.obstacles.offsets, b.obstacles.offsets))
+    return all(np.array_equal(p, q) for p, q in pairs)
+
+
+def _same(a, b) -> bool:
+    """Two envs the kernel may step with one set of constants: the same map and the same
+    settings that enter it."""
+    return (_same_scenario(a.scenario, b.scenario) and a.obs_layout == b.obs_layout
+            and a.limits == b.limits and a.reward_kind == b.reward_kind
+            and a.team_reward == b.team_reward and a.team_reward_scope == b.team_reward_scope
+            and a.disconnect_penalty == b.disconnect_penalty
+            and a.region_reward == b.region_reward and a.success_reward == b.success_reward)
