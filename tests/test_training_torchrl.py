@@ -277,6 +277,25 @@ def test_critic_options_belong_to_the_torchrl_backend():
     assert TrainConfig.from_dict(old).critic == "mappo"
 
 
+def test_mlccst_eval_takes_a_torchrl_checkpoint(run, tmp_path, capsys):
+    """``mlccst eval RUN/checkpoints/torchrl_<t>_steps.pt`` evaluates that checkpoint (its
+    actor exported once beside it) instead of failing in SB3's loader."""
+    ckpt = run / "checkpoints" / "torchrl_256_steps.pt"
+    out = tmp_path / "ev"
+    assert mlccst_main(["eval", str(ckpt), "--seeds", "0", "--horizons", "4",
+                        "--no-animation", "--no-progress", "--out", str(out)]) == 0
+    exported = run / "checkpoints" / "export_256"
+    assert (exported / "policy.json").is_file()
+    assert "exported the checkpoint's actor" in capsys.readouterr().err
+    summary = json.loads((out / "eval_summary.json").read_text())
+    x = np.random.default_rng(1).normal(size=(3, TrainedPolicy(run).model.obs_dim))
+    x = x.astype(np.float32)
+    np.testing.assert_allclose(TrainedPolicy(exported).predict(x)[0],
+                               TrainedPolicy(tb.export_checkpoint(ckpt, tmp_path / "c"))
+                               .predict(x)[0])
+    assert summary["seeds"] == [0]
+
+
 def test_a_checkpoint_exports_as_an_evaluable_run(run, tmp_path):
     x = np.random.default_rng(0).normal(size=(6, TrainedPolicy(run).model.obs_dim))
     x = x.astype(np.float32)

@@ -303,6 +303,26 @@ def parse_seeds(text: str) -> tuple[int, ...]:
     return parse(text, named=NAMED_SEEDS)
 
 
+def _exported_torchrl_checkpoint(model: Path) -> Path:
+    """A torchrl checkpoint ``checkpoints/torchrl_<t>_steps.pt`` is evaluated through its
+    exported actor, written once beside it as ``checkpoints/export_<t>/`` (what
+    :func:`~mlccst_env.training.torchrl_backend.export_checkpoint` makes); anything else
+    is returned as given."""
+    import re
+
+    m = re.fullmatch(r"torchrl_(\d+)_steps\.pt", model.name)
+    if not model.is_file() or m is None:
+        return model
+    from ..training.policy import EXPORT_SPEC
+    from ..training.torchrl_backend import export_checkpoint
+
+    out = model.with_name(f"export_{m.group(1)}")
+    if not (out / EXPORT_SPEC).is_file():
+        export_checkpoint(model, out)
+        print(f"exported the checkpoint's actor to {out}", file=sys.stderr)
+    return out
+
+
 def _eval(args) -> int:
     from ..training.evaluate import evaluate, format_table
     from ..training.policy import run_dir_of
@@ -313,6 +333,7 @@ def _eval(args) -> int:
         raise ConfigError(f"MODEL {model} does not exist: pass a run directory written by "
                           f"mlccst train or a model file inside one")
     run_dir = model if model.is_dir() else run_dir_of(model)
+    model = _exported_torchrl_checkpoint(model)
     name = run_dir.resolve().name + (f"-n{args.num_robots}" if args.num_robots else "")
     out = Path(args.out) if args.out else Path("runs") / "eval" / name
     res = evaluate(model, seeds=seeds, horizons=args.horizons, shield=args.shield,
