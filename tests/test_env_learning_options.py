@@ -117,9 +117,50 @@ def test_arrival_rewards_pay_the_robots_in_their_regions():
     assert (True, True) in seen and (True, False) in seen  # both terms were exercised
 
 
+@pytest.mark.parametrize("weight", [0.0, 0.5])
+def test_progress_reward_weighs_the_progress_term(weight):
+    """The same seed and commands: the weighted env pays ``weight`` times the default env's
+    progress term, plus the arrival terms unchanged."""
+    kw = dict(num_robots=8, max_cycles=60, region_reward=0.1, success_reward=1.0)
+    plain = mlccst_env.parallel_env(**kw)
+    weighted = mlccst_env.parallel_env(progress_reward=weight, **kw)
+    plain.reset(seed=1004)
+    weighted.reset(seed=1004)
+    policy = TaskPolicy(plain.scenario)
+    regions = success_regions(plain.scenario)
+    moved = False
+    for _ in range(60):
+        a = plain.velocity_to_action(policy.team_action(plain.world))
+        _, r0, *_ = plain.step(a)
+        _, r1, *_ = weighted.step(a)
+        inside = region_distances(plain.world.positions, plain.world.groups,
+                                  regions) <= SUCCESS_TOL
+        arrival = 0.1 * inside + 1.0 * inside.all()
+        progress = np.array([r0[k] for k in plain.possible_agents]) - arrival
+        got = np.array([r1[k] for k in plain.possible_agents])
+        assert np.allclose(got, weight * progress + arrival)
+        moved |= bool(np.abs(progress).max() > 0.1)
+    assert moved
+
+
 def test_bad_options_are_named():
     for kw, name in ((dict(nominal="smart"), "nominal"), (dict(action_mode="goal"), "action_mode"),
                      (dict(subgoal_range=-1.0), "subgoal_range"),
-                     (dict(region_reward=-0.1), "region_reward"), (dict(time_left=1), "time_left")):
+                     (dict(region_reward=-0.1), "region_reward"), (dict(time_left=1), "time_left"),
+                     (dict(progress_reward=-1.0), "progress_reward")):
         with pytest.raises(ConfigError, match=name):
             mlccst_env.parallel_env(num_robots=8, **kw)
+
+
+def test_the_reward_weights_reach_the_training_env():
+    from mlccst_env.training import TrainConfig
+    from mlccst_env.training.adapter import make_parallel_env
+
+    cfg = TrainConfig(region_reward=0.05, success_reward=0.5, progress_reward=0.0)
+    kw = cfg.env_kwargs()
+    assert (kw["region_reward"], kw["success_reward"], kw["progress_reward"]) == (0.05, 0.5, 0.0)
+    assert "progress_reward" not in TrainConfig().env_kwargs()
+    base = make_parallel_env(cfg).shield.unwrapped
+    assert (base.region_reward, base.success_reward, base.progress_reward) == (0.05, 0.5, 0.0)
+    with pytest.raises(ConfigError, match="progress_reward"):
+        TrainConfig(progress_reward=-0.5)

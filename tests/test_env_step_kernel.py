@@ -19,7 +19,7 @@ CASES = {
     "mlccst": dict(shield="mlccst"),
     "mlccst-held-correction-penalties": dict(
         shield="mlccst", held_edges=3, correction=True, team_reward=0.5,
-        disconnect_penalty=0.2, region_reward=0.05, success_reward=0.5,
+        disconnect_penalty=0.2, region_reward=0.05, success_reward=0.5, progress_reward=0.3,
         shield_params={"correction_penalty": 0.3, "intervention_penalty": 0.1}),
     "fixed": dict(shield="fixed"),
     "raw": dict(shield=None, held_edges=2),

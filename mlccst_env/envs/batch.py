@@ -154,7 +154,8 @@ class BatchAdvance:
               "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
               "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
               "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
-              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL}
+              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
+              "progress_weight": ref.progress_reward}
         self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
         lay = ref.obs_layout
         ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
@@ -237,4 +238,5 @@ def _same(a, b) -> bool:
             and a.limits == b.limits and a.reward_kind == b.reward_kind
             and a.team_reward == b.team_reward and a.team_reward_scope == b.team_reward_scope
             and a.disconnect_penalty == b.disconnect_penalty
-            and a.region_reward == b.region_reward and a.success_reward == b.success_reward)
+            and a.region_reward == b.region_reward and a.success_reward == b.success_reward
+            and a.progress_reward == b.progress_reward)

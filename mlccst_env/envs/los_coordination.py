@@ -117,7 +117,9 @@ class LOSCoordinationEnv(ParallelEnv):
     subgroup (``team_reward_scope="subgroup"``) or of the whole team (``"team"``), so a robot
     that relays or makes room is paid for the others' progress. ``c = disconnect_penalty``
     (a finite number >= 0, default 0) applies when the global LOS graph or the robot's
-    subgroup LOS graph is disconnected after the step. Two terms pay for arriving (both 0 by
+    subgroup LOS graph is disconnected after the step. ``progress_reward`` (>= 0, default 1)
+    weighs the progress term: 0 leaves only the arrival terms below, so a step that backs off
+    to let others through (a deadlock escape) costs nothing. Two terms pay for arriving (both 0 by
     default): ``region_reward`` per robot and step within
     :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region (the circle, or the
     rendezvous subgroup's packed disc: :meth:`region_distances`), and ``success_reward`` to
@@ -181,7 +183,7 @@ class LOSCoordinationEnv(ParallelEnv):
       exactly), so a policy chooses *where* to go, not how fast.
     - ``time_left=False``, ``in_region=False``, ``progress_clock=False``: the episode
       observation blocks above; ``region_reward=0.0``, ``success_reward=0.0``: the arrival
-      terms of the reward.
+      terms of the reward; ``progress_reward=1.0``: the progress term's weight.
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -195,7 +197,7 @@ class LOSCoordinationEnv(ParallelEnv):
 
     - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
       "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
-      ``region_reward`` / ``success_reward`` terms.
+      ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -228,7 +230,7 @@ class LOSCoordinationEnv(ParallelEnv):
                  action_mode: str = "command", subgoal_range: float = 0.25,
                  time_left: bool = False, in_region: bool = False,
                  progress_clock: bool = False, region_reward: float = 0.0,
-                 success_reward: float = 0.0):
+                 success_reward: float = 0.0, progress_reward: float = 1.0):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -251,6 +253,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.action_mode = V.choice("", "action_mode", action_mode, ACTION_MODES)
         self.subgoal_range = V.number("", "subgoal_range", subgoal_range, low=0.0)
         self.region_reward = V.number("", "region_reward", region_reward, low=0.0)
+        self.progress_reward = V.number("", "progress_reward", progress_reward, low=0.0)
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)
@@ -483,6 +486,8 @@ class LOSCoordinationEnv(ParallelEnv):
         d = self._distances(w)
         p = (self._prev - d) / (self.limits.dt * self.limits.u_max)
         self._prev = d
+        if self.progress_reward != 1.0:
+            p = self.progress_reward * p
         wt = self.team_reward
         if wt:
             if self.team_reward_scope == "team":

@@ -37,7 +37,8 @@ __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "env_batch"]
 #: the float scalars of :func:`env_batch` (``ep``), in order
 EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "region_reward",
              "success_reward", "success_tol", "correction_coef", "intervention_penalty",
-             "r_comm", "clearance", "held_step", "u_max", "r_safe_tol", "r_obs_tol")
+             "r_comm", "clearance", "held_step", "u_max", "r_safe_tol", "r_obs_tol",
+             "progress_weight")
 #: the integer switches of :func:`env_batch` (``ip``), in order
 IP_FIELDS = ("reward_task", "k", "ko", "held", "correction", "with_lambda2", "num_subgroups")
 #: the info rows :func:`env_batch` writes (the batched env's team keys, then its robot keys)
@@ -132,6 +133,8 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     for i in range(n):
         p[i] = (prev[b, i] - d[i]) / ep[1]
         prev[b, i] = d[i]
+        if ep[15] != 1.0:
+            p[i] = ep[15] * p[i]
     wt = ep[2]
     if wt != 0.0:  # the subgroup's mean progress (np.bincount's order: by robot index)
         tot = np.zeros(m)

@@ -109,6 +109,8 @@ class TrainConfig(V.ConfigMixin):
     :param region_reward: the reward per robot and step in its task region (within 1 cm).
     :param success_reward: the reward to every robot on each step the whole team is in its
         regions (team success).
+    :param progress_reward: the weight of the progress term (1; 0: only the arrival terms
+        and penalties).
 
     Run:
 
@@ -189,6 +191,7 @@ class TrainConfig(V.ConfigMixin):
     progress_clock: bool = False
     region_reward: float = 0.0
     success_reward: float = 0.0
+    progress_reward: float = 1.0
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -264,7 +267,7 @@ class TrainConfig(V.ConfigMixin):
         V.number("", "subgoal_range", self.subgoal_range, low=0.0)
         for name in ("time_left", "in_region", "progress_clock"):
             V.boolean("", name, getattr(self, name))
-        for name in ("region_reward", "success_reward"):
+        for name in ("region_reward", "success_reward", "progress_reward"):
             V.number("", name, getattr(self, name), low=0.0)
         if self.residual and self.action_mode == "subgoal":
             raise ConfigError("residual adds to a velocity command; a sub-goal action is an "
@@ -360,6 +363,8 @@ class TrainConfig(V.ConfigMixin):
         for name in ("region_reward", "success_reward"):
             if getattr(self, name):
                 out[name] = getattr(self, name)
+        if self.progress_reward != 1.0:
+            out["progress_reward"] = self.progress_reward
         return out
 
     def env_options(self) -> dict[str, Any]:
