@@ -81,27 +81,29 @@ def _even(site: np.ndarray, radius: float, rel: np.ndarray) -> tuple[np.ndarray,
     return order, site + radius * np.stack([np.cos(phi), np.sin(phi)], axis=1)
 
 
+#: the rotations of a candidate set, in steps of ``_TURN``: 0, +1, -1, +2, ... (71 of them)
+_ROTATIONS = np.array([0] + [s * k for k in range(1, 37) for s in (1, -1)][:-1])
+
+
 def _candidates(site: np.ndarray, radius: float, n: int, phi0: float,
                 r_link: float) -> np.ndarray:
     """Candidate slot sets (C, n, 2) of one circle, least change first: the even spread
     rotated by 0, +5, -5, +10, ... degrees (within one slot spacing), then each narrower arc
     (:data:`_CHORDS`, :data:`_SHARES`) centred at ``phi0`` rotated the same way around the
     whole circle."""
-    sets = []
     full = 2 * np.pi / n
-    ks = np.array([0] + [s * k for k in range(1, 37) for s in (1, -1)][:-1])
+    ks = _ROTATIONS
+    turns = phi0 + ks * _TURN  # (phi0 + k turn) + offset: the per-set loop's order of operations
     keep = np.abs(ks) * _TURN <= full / 2 + 1e-12
-    for k in ks[keep]:
-        sets.append(phi0 + k * _TURN + full * np.arange(n))
+    sets = [turns[keep][:, None] + full * np.arange(n)]
     if n >= 2:
         steps = [2 * math.asin(c * r_link / (2 * radius)) for c in _CHORDS
                  if c * r_link < 2 * radius]
         steps = [s for s in steps if s < full] + [f * full for f in _SHARES]
         for step in steps:
             offsets = (np.arange(n) - (n - 1) / 2) * step
-            for k in ks:
-                sets.append(phi0 + k * _TURN + offsets)
-    phi = np.array(sets)
+            sets.append(turns[:, None] + offsets)
+    phi = np.concatenate(sets)
     return site + radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
 
 
