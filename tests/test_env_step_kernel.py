@@ -22,7 +22,9 @@ CASES = {
         disconnect_penalty=0.2, region_reward=0.05, success_reward=0.5, progress_reward=0.3,
         shield_params={"correction_penalty": 0.3, "intervention_penalty": 0.1}),
     "fixed": dict(shield="fixed"),
-    "raw": dict(shield=None, held_edges=2),
+    "residual-blocks": dict(shield="mlccst", scripted=True, time_left=True, in_region=True,
+                            episode_lengths=(9, 21)),
+    "raw": dict(shield=None, held_edges=2, scripted=True),
 }
 
 
@@ -80,6 +82,11 @@ def test_the_advance_declines_what_it_does_not_reproduce():
 
     uni = mlccst_env.parallel_env(num_robots=8, dynamics="unicycle").unwrapped
     assert not BatchAdvance.supports(uni)
+    esc = mlccst_env.parallel_env(num_robots=8, scripted=True, nominal="escape").unwrapped
+    assert not BatchAdvance.supports(esc)  # the escape controller keeps state: Python
+    clock = mlccst_env.parallel_env(num_robots=8, progress_clock=True).unwrapped
+    assert not BatchAdvance.supports(clock)
+    assert BatchAdvance.supports(mlccst_env.parallel_env(num_robots=8, scripted=True).unwrapped)
     sub = mlccst_env.parallel_env(num_robots=8, action_mode="subgoal").unwrapped
     assert not BatchAdvance.supports(sub)
     env = LOSCoordinationEnv(num_envs=2, num_robots=8, dynamics="unicycle")

@@ -13,8 +13,9 @@ class; :meth:`load` takes a copy's state back into the arrays after such a Pytho
 reset.
 
 It applies where the kernel reproduces the env exactly (:meth:`supports`): single-integrator
-bodies, ``action_mode="command"``, an observation of the kernel's blocks with the held-edge and
-correction blocks at most, no team-scope team reward; and while every copy plays the same map
+bodies, ``action_mode="command"``, an observation of the kernel's blocks with at most the
+held-edge, correction, ``time_left``, ``in_region`` and (plain controller) ``scripted``
+blocks, no team-scope team reward, no human rendering; and while every copy plays the same map
 (checked by :meth:`applies` whenever a copy's scenario object changes). Copies whose state
 shows a collision get their per-robot cost from the exact collided set in Python.
 """
@@ -26,6 +27,7 @@ import numpy as np
 from .. import kernels as K
 from ..geometry import GEOM_TOL
 from ..metrics import collided_robots
+from ..world.tasks import Behavior
 
 __all__ = ["BatchAdvance"]
 
@@ -36,8 +38,8 @@ def _supports(base) -> bool:
     lay = base.obs_layout
     return (base.dynamics_name == "single_integrator" and base.action_mode == "command"
             and base.render_mode != "human"
-            and not (lay.own_neighbours or lay.other_neighbours or lay.env_blocks
-                     or lay.scripted)
+            and not (lay.own_neighbours or lay.other_neighbours or lay.progress_clock
+                     or (lay.scripted and base.nominal != "task"))
             and not (base.team_reward and base.team_reward_scope == "team"))
 
 
@@ -130,7 +132,7 @@ class BatchAdvance:
     def _map(self) -> None:
         """The map's constants for the kernel."""
         ref = self.envs[0]
-        sc, lim = ref.scenario, ref.limits
+        sc, lim, lay = ref.scenario, ref.limits, ref.obs_layout
         from ..world.scene import scene
         from ..world.success import SUCCESS_TOL, success_regions
 
@@ -155,12 +157,18 @@ class BatchAdvance:
               "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
               "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
               "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
-              "progress_weight": ref.progress_reward}
+              "progress_weight": ref.progress_reward, "k_p": 0.0, "k_c": 0.0,
+              "nominal_u_max": lim.u_max}
+        nominal = ref._scripted_policy if lay.scripted else None
+        if nominal is not None:  # the plain controller's gains (TaskPolicy)
+            ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
+        self.rz = np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
+                           dtype=np.bool_)
         self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
-        lay = ref.obs_layout
         ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
               "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
-              "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups}
+              "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups,
+              "time_left": lay.time_left, "in_region": lay.in_region, "scripted": lay.scripted}
         self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
         self._obstacles = sc.obstacles.kernel_arrays()
         self._sgrid = sn.sample_grid
@@ -195,7 +203,7 @@ class BatchAdvance:
         self.calls += 1
         K.env_batch(self.x, u, self.lo, self.hi, self.groups, self._obstacles, self.targets,
                     self.tidx, self.nodes, self.ctg, self._sgrid, self.sites, self.radii,
-                    self.rsites, self.rradii, self.rdiscs, self.prev, self.steps,
+                    self.rsites, self.rradii, self.rdiscs, self.rz, self.prev, self.steps,
                     self.max_cycles, self._no_tree if trees is None else trees,
                     self._no_counts if counts is None else counts,
                     u if u_hat is None else np.ascontiguousarray(u_hat, dtype=np.float64),
@@ -235,6 +243,7 @@ def _same(a, b) -> bool:
     """Two envs the kernel may step with one set of constants: the same map and the same
     settings that enter it."""
     return (_same_scenario(a.scenario, b.scenario) and a.obs_layout == b.obs_layout
+            and a.nominal == b.nominal
             and a.limits == b.limits and a.reward_kind == b.reward_kind
             and a.team_reward == b.team_reward and a.team_reward_scope == b.team_reward_scope
             and a.disconnect_penalty == b.disconnect_penalty

@@ -15,10 +15,11 @@ the batched env's copy-for-copy test): the same kernels and numpy's operation or
 same bits. Every scalar the env computes in Python (``dt u_max``, ``c / u_max**2``) comes in
 precomputed (``ep``: :data:`EP_FIELDS`), since Python's ``**`` and numba's may differ.
 
-Not covered (the batched env steps those copies in Python): unicycle bodies, the
-per-subgroup neighbour blocks, the episode blocks, the scripted block, a team-scope team
-reward, and a collision (its per-robot cost needs the exact collided set; the kernel flags
-the copy).
+Also the ``time_left`` and ``in_region`` blocks and the ``scripted`` block of the plain
+controller (``nominal="task"``: ``agents.TaskPolicy.command``). Not covered (the batched env
+steps those copies in Python): unicycle bodies, the per-subgroup neighbour blocks, the
+progress clock, the escape controller's block, a team-scope team reward, and a collision
+(its per-robot cost needs the exact collided set; the kernel flags the copy).
 """
 
 from __future__ import annotations
@@ -38,9 +39,10 @@ __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "env_batch"]
 EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "region_reward",
              "success_reward", "success_tol", "correction_coef", "intervention_penalty",
              "r_comm", "clearance", "held_step", "u_max", "r_safe_tol", "r_obs_tol",
-             "progress_weight")
+             "progress_weight", "k_p", "k_c", "nominal_u_max")
 #: the integer switches of :func:`env_batch` (``ip``), in order
-IP_FIELDS = ("reward_task", "k", "ko", "held", "correction", "with_lambda2", "num_subgroups")
+IP_FIELDS = ("reward_task", "k", "ko", "held", "correction", "with_lambda2", "num_subgroups",
+             "time_left", "in_region", "scripted")
 #: the info rows :func:`env_batch` writes (the batched env's team keys, then its robot keys)
 INFO_ROWS = ("connected", "lambda2", "all_subgroups_connected", "min_robot_distance",
              "min_obstacle_distance", "step", "subgroup", "subgroup_connected",
@@ -91,9 +93,63 @@ def _held_block(x: np.ndarray, tree: np.ndarray, count: int, h: int, r_comm: flo
 
 
 @njit(**HELPER)
+def _task_command(x, targets, wp, groups, rz, edges, k_p, k_c, u_max, scale, out, col):
+    """``agents.TaskPolicy.command`` (the plain controller: pull toward the waypoint, LOS
+    consensus within rendezvous subgroups, saturation at ``u_max``) divided by ``scale`` into
+    ``out[:, col:col + 2]`` (float32), numpy's operation order (``np.add.at`` over the
+    edges' first robots, then over their second ones)."""
+    n = x.shape[0]
+    u = np.empty((n, 2))
+    for i in range(n):
+        w0, w1 = wp[i, 0] - x[i, 0], wp[i, 1] - x[i, 1]
+        t0, t1 = targets[i, 0] - x[i, 0], targets[i, 1] - x[i, 1]
+        a0, a1 = w0 - t0, w1 - t1
+        if math.sqrt(a0 * a0 + a1 * a1) < 1e-9:
+            u[i, 0], u[i, 1] = k_p * w0, k_p * w1
+        else:
+            d = max(math.sqrt(w0 * w0 + w1 * w1), 1e-12)
+            u[i, 0], u[i, 1] = (u_max * w0) / d, (u_max * w1) / d
+    ne = edges.shape[0]
+    if ne > 0:
+        cons = np.zeros((n, 2))
+        for e in range(ne):
+            i, j = edges[e, 0], edges[e, 1]
+            if groups[i] == groups[j] and rz[groups[i]]:
+                cons[i, 0] += x[j, 0] - x[i, 0]
+                cons[i, 1] += x[j, 1] - x[i, 1]
+        for e in range(ne):
+            i, j = edges[e, 0], edges[e, 1]
+            if groups[i] == groups[j] and rz[groups[i]]:
+                cons[j, 0] += x[i, 0] - x[j, 0]
+                cons[j, 1] += x[i, 1] - x[j, 1]
+        for i in range(n):
+            u[i, 0] = u[i, 0] + k_c * cons[i, 0]
+            u[i, 1] = u[i, 1] + k_c * cons[i, 1]
+    for i in range(n):
+        f = min(1.0, u_max / max(math.sqrt(u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]), 1e-300))
+        out[i, col] = np.float32((u[i, 0] * f) / scale)
+        out[i, col + 1] = np.float32((u[i, 1] * f) / scale)
+
+
+@njit(**HELPER)
+def _region_inside(xb, groups, rsites, rradii, rdiscs, tol):
+    """Bool (N,): each robot within ``tol`` of its success region
+    (``world.success.region_distances``)."""
+    n = xb.shape[0]
+    inside = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        g = groups[i]
+        dx, dy = xb[i, 0] - rsites[g, 0], xb[i, 1] - rsites[g, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        rd = max(r - rradii[g], 0.0) if rdiscs[g] else abs(r - rradii[g])
+        inside[i] = rd <= tol
+    return inside
+
+
+@njit(**HELPER)
 def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
-         rsites, rradii, rdiscs, prev, steps, max_cycles, trees, counts, u_hat, dev,
-         corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out):
+         rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
+         dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out):
     """Copy b of :func:`env_batch`."""
     n = x.shape[1]
     dt = ep[0]
@@ -126,6 +182,25 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
             for c in range(2):
                 obs_out[b, i, col + c] = np.float32((u[b, i, c] - u_hat[b, i, c]) / ep[12])
         col += 2
+    if ip[7]:  # time_left: the share of the episode left
+        left = np.float32(max(max_cycles[b] - steps[b], 0) / max_cycles[b])
+        for i in range(n):
+            obs_out[b, i, col] = left
+        col += 1
+    if ip[8]:  # in_region: the own flag, the team's share
+        inside = _region_inside(xb, groups, rsites, rradii, rdiscs, ep[6])
+        arrived = 0
+        for i in range(n):
+            arrived += 1 if inside[i] else 0
+        share = np.float32(arrived / n)
+        for i in range(n):
+            obs_out[b, i, col] = np.float32(1.0 if inside[i] else 0.0)
+            obs_out[b, i, col + 1] = share
+        col += 2
+    if ip[9]:  # the plain controller's command of this state
+        _task_command(xb, targets[b], wp, groups, rz, edges, ep[16], ep[17], ep[18], ep[12],
+                      obs_out[b], col)
+        col += 2
     # reward: progress on the task (or slot) distance, as LOSCoordinationEnv._progress
     task = task_distances(xb, groups, sites, radii)
     d = task if ip[0] else dist
@@ -148,14 +223,9 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     for g in range(m):
         all_sub = all_sub and flags[g]
     if ep[4] != 0.0 or ep[5] != 0.0:  # arrival: region_distances <= SUCCESS_TOL
-        inside = np.empty(n, dtype=np.bool_)
+        inside = _region_inside(xb, groups, rsites, rradii, rdiscs, ep[6])
         every = True
         for i in range(n):
-            g = groups[i]
-            dx, dy = xb[i, 0] - rsites[g, 0], xb[i, 1] - rsites[g, 1]
-            r = math.sqrt(dx * dx + dy * dy)
-            rd = max(r - rradii[g], 0.0) if rdiscs[g] else abs(r - rradii[g])
-            inside[i] = rd <= ep[6]
             every = every and inside[i]
         for i in range(n):
             p[i] = p[i] + ep[4] * inside[i] + ep[5] * every
@@ -189,8 +259,8 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
 
 @njit(parallel=True, **JIT)
 def env_batch(x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
-              rsites, rradii, rdiscs, prev, steps, max_cycles, trees, counts, u_hat, dev,
-              corrected, ep, ip, active, obs_out, rew, trunc, info, collided, wp_out):
+              rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
+              dev, corrected, ep, ip, active, obs_out, rew, trunc, info, collided, wp_out):
     """Advance the copies with ``active[b]`` of one map by the applied commands ``u``
     (B, N, 2) m/s, in place and into the outputs (module docstring).
 
@@ -201,12 +271,14 @@ def env_batch(x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites
     ``corrected`` (B, N) bool (zeros without a shield). The map: ``lo``, ``hi`` (2,) the
     shrunk workspace, ``groups`` (N,), the packed obstacles ``obs``, roadmap ``nodes``
     (V, 2), sample grid, task ``sites`` (M, 2) / ``radii`` (M,) and the success regions
-    ``rsites``, ``rradii``, ``rdiscs``. Outputs: observations ``obs_out`` (B, N, D) float32,
+    ``rsites``, ``rradii``, ``rdiscs``, and ``rz`` (M,) bool the rendezvous subgroups (the
+    plain controller's consensus, for the ``scripted`` block). Outputs: observations
+    ``obs_out`` (B, N, D) float32,
     rewards ``rew`` (B, N), ``trunc`` (B,) bool, ``info`` (:data:`INFO_ROWS`, B, N) float32
     ``collided`` (B,) bool (the copy's minimum distances show a collision) and the next
     waypoints ``wp_out`` (B, N, 2)."""
     for b in prange(x.shape[0]):
         if active[b]:
             _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
-                 rsites, rradii, rdiscs, prev, steps, max_cycles, trees, counts, u_hat, dev,
-                 corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out)
+                 rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
+                 dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out)

@@ -287,6 +287,7 @@ def learn(config: TrainConfig, rundir) -> object:
             s["lagrangian"] = lagrangian.state()
         write_json(folder / f"state_{timesteps}.json", s)
 
+    needed = [*loss.in_keys, (GROUP, "advantage"), (GROUP, "value_target")]
     try:
         for data in (collector if timesteps < config.timesteps else ()):
             check_signals()
@@ -297,7 +298,9 @@ def learn(config: TrainConfig, rundir) -> object:
                 loss.value_estimator(data, params=loss.critic_network_params,
                                      target_params=loss.target_critic_network_params)
             buffer.empty()
-            buffer.extend(data.reshape(-1))
+            # only what the loss reads: every minibatch is a gather of its rows, and the
+            # collected batch carries ~30 info and next-step entries per robot besides
+            buffer.extend(data.select(*needed, strict=False).reshape(-1))
             sums: dict[str, float] = {}
             count = 0
             for _ in range(config.n_epochs):
