@@ -164,3 +164,41 @@ def test_the_reward_weights_reach_the_training_env():
     assert (base.region_reward, base.success_reward, base.progress_reward) == (0.05, 0.5, 0.0)
     with pytest.raises(ConfigError, match="progress_reward"):
         TrainConfig(progress_reward=-0.5)
+
+
+@pytest.mark.parametrize("mode", ["command", "subgoal"])
+def test_hold_in_region_commands_arrived_robots_by_the_nominal_controller(mode):
+    """With hold_in_region, an arrived robot gets the nominal command whatever its action;
+    the robots still on their way get what the action commands."""
+    from mlccst_env.envs.actions import to_velocity
+    from mlccst_env.world.success import SUCCESS_TOL
+
+    env = mlccst_env.parallel_env(num_robots=8, max_cycles=700, scripted=True,
+                                  action_mode=mode, hold_in_region=True)
+    env.reset(seed=1003)
+    base = env.unwrapped
+    policy = TaskPolicy(env.scenario)
+    rng = np.random.default_rng(0)
+    seen_held = False
+    for _ in range(700):
+        a = rng.uniform(-1, 1, (8, 2))
+        arrived = base.region_distances() <= SUCCESS_TOL
+        u = base.action_array_to_velocity(a)
+        targets, waypoints = policy.plan(base.world)
+        nominal = policy.command(base.world, targets, waypoints)
+        if mode == "command":
+            free = to_velocity(a, base.limits.u_max, base.action_scale)
+        else:
+            off = base.subgoal_range * a
+            free = policy.command(base.world, targets + off, waypoints + off)
+        np.testing.assert_allclose(u[arrived], nominal[arrived])
+        if mode == "command":  # a sub-goal's robots are coupled by the consensus term
+            np.testing.assert_allclose(u[~arrived], free[~arrived])
+        seen_held |= bool(arrived.any() and not arrived.all())
+        # drive with the nominal controller so robots arrive
+        env.step(env.velocity_to_action(nominal) if mode == "command"
+                 else dict.fromkeys(env.possible_agents, np.zeros(2)))
+    assert seen_held
+    assert mlccst_env.parallel_env(hold_in_region=True).unwrapped._scripted_policy is not None
+    with pytest.raises(ConfigError, match="hold_in_region"):
+        mlccst_env.parallel_env(hold_in_region=1)

@@ -184,6 +184,11 @@ class LOSCoordinationEnv(ParallelEnv):
     - ``time_left=False``, ``in_region=False``, ``progress_clock=False``: the episode
       observation blocks above; ``region_reward=0.0``, ``success_reward=0.0``: the arrival
       terms of the reward; ``progress_reward=1.0``: the progress term's weight.
+    - ``hold_in_region=False``: ``True`` commands every robot that is within
+      :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region (the 1 cm of team
+      success) by the nominal controller, whatever its action (a residual's or a sub-goal's
+      correction applies only to the robots still on their way): a learned correction cannot
+      hover an arrived robot just outside the tolerance.
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -197,7 +202,8 @@ class LOSCoordinationEnv(ParallelEnv):
 
     - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
       "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
-      ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight.
+      ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight,
+      ``hold_in_region``.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -230,7 +236,8 @@ class LOSCoordinationEnv(ParallelEnv):
                  action_mode: str = "command", subgoal_range: float = 0.25,
                  time_left: bool = False, in_region: bool = False,
                  progress_clock: bool = False, region_reward: float = 0.0,
-                 success_reward: float = 0.0, progress_reward: float = 1.0):
+                 success_reward: float = 0.0, progress_reward: float = 1.0,
+                 hold_in_region: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -254,6 +261,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.subgoal_range = V.number("", "subgoal_range", subgoal_range, low=0.0)
         self.region_reward = V.number("", "region_reward", region_reward, low=0.0)
         self.progress_reward = V.number("", "progress_reward", progress_reward, low=0.0)
+        self.hold_in_region = V.boolean("", "hold_in_region", hold_in_region)
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)
@@ -439,6 +447,7 @@ class LOSCoordinationEnv(ParallelEnv):
         """(Re)build the nominal controller for the current scenario where an option needs it
         (the scripted block, sub-goal actions, the progress clock with ``nominal="escape"``)."""
         needed = (self.obs_layout.scripted or self.action_mode == "subgoal"
+                  or self.hold_in_region
                   or (self.obs_layout.progress_clock and self.nominal == "escape"))
         if not needed:
             self._scripted_policy = None
@@ -563,17 +572,32 @@ class LOSCoordinationEnv(ParallelEnv):
         speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.actions.
         to_velocity`), or (``"subgoal"``) the nominal controller's command toward its
         target and waypoint moved by ``subgoal_range`` times the clipped action."""
-        if self.action_mode == "command":
+        if self.action_mode == "command" and not self.hold_in_region:
             # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
             return _kernels().clip_saturate(a, *self._velocity_map)
         plan = self._nominal_plan()
         policy = self._scripted_policy
         if plan is None or policy is None:  # pragma: no cover - built with the controller
-            raise ConfigError("sub-goal actions need the nominal controller")
+            raise ConfigError("sub-goal actions and hold_in_region need the nominal controller")
+        world = self._require_world("step()")
+        targets, waypoints = plan
+        if self.action_mode == "command":  # hold_in_region
+            u = _kernels().clip_saturate(a, *self._velocity_map)
+            held = self._arrived()
+            if held.any():
+                u[held] = policy.command(world, targets, waypoints)[held]
+            return u
         bound = self.action_spaces[self.possible_agents[0]].high[0]
         off = self.subgoal_range * np.clip(a, -bound, bound) / bound
-        targets, waypoints = plan
-        return policy.command(self._require_world("step()"), targets + off, waypoints + off)
+        if self.hold_in_region:
+            off[self._arrived()] = 0.0
+        return policy.command(world, targets + off, waypoints + off)
+
+    def _arrived(self) -> np.ndarray:
+        """Bool (N,): the robots within SUCCESS_TOL of their task regions now."""
+        from ..world.success import SUCCESS_TOL
+
+        return self.region_distances() <= SUCCESS_TOL
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``

@@ -111,6 +111,8 @@ class TrainConfig(V.ConfigMixin):
         regions (team success).
     :param progress_reward: the weight of the progress term (1; 0: only the arrival terms
         and penalties).
+    :param hold_in_region: a robot within its task region is commanded by the nominal
+        controller, whatever the policy's action (``los_coordination``'s option).
 
     Run:
 
@@ -192,6 +194,7 @@ class TrainConfig(V.ConfigMixin):
     region_reward: float = 0.0
     success_reward: float = 0.0
     progress_reward: float = 1.0
+    hold_in_region: bool = False
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -265,7 +268,7 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "nominal", self.nominal, NOMINALS)
         V.choice("", "action_mode", self.action_mode, ACTION_MODES)
         V.number("", "subgoal_range", self.subgoal_range, low=0.0)
-        for name in ("time_left", "in_region", "progress_clock"):
+        for name in ("time_left", "in_region", "progress_clock", "hold_in_region"):
             V.boolean("", name, getattr(self, name))
         for name in ("region_reward", "success_reward", "progress_reward"):
             V.number("", name, getattr(self, name), low=0.0)
@@ -397,6 +400,8 @@ class TrainConfig(V.ConfigMixin):
             out["subgoal_range"] = self.subgoal_range
         if self.nominal != "task":
             out["nominal"] = self.nominal
+        if self.hold_in_region:
+            out["hold_in_region"] = True
         return out
 
     @property
