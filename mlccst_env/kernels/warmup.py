@@ -264,7 +264,7 @@ ENTRIES: list[Entry] = [
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
     Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
-    Entry("env_batch", env_batch, lambda f: _advance_call(f), 4.0, "env",
+    Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
           ("team_step", "task_distances")),
 ]
 
