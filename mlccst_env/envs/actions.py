@@ -30,7 +30,7 @@ from ..geometry import _kernels
 from ..world.limits import saturate
 
 __all__ = ["ACTION_SCALES", "action_bound", "agent_index", "check_action_scale", "from_array",
-           "from_dict", "to_velocity", "velocity_map", "velocity_to_action"]
+           "from_dict", "through_nominal", "to_velocity", "velocity_map", "velocity_to_action"]
 
 ACTION_SCALES = ("unit", "velocity")
 
@@ -132,3 +132,26 @@ def from_array(action, n: int) -> np.ndarray:
         robot = int(np.argwhere(~np.isfinite(a))[0, 0])
         raise InputError(f"action has a non-finite entry at robot {robot}")
     return a
+
+
+def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """The joint velocity (N, 2) m/s of the validated actions ``a`` (N, 2) of ``env`` (a
+    ``LOSCoordinationEnv`` with its nominal controller) where the controller is involved:
+    ``action_mode="subgoal"`` (the controller toward its ``plan`` = (targets, waypoints)
+    moved by ``subgoal_range`` times the clipped action) and/or ``hold_in_region`` (a robot
+    within ``SUCCESS_TOL`` of its task region gets the controller's own command)."""
+    from ..world.success import SUCCESS_TOL
+
+    policy, world = env._scripted_policy, env._require_world("step()")
+    targets, waypoints = plan
+    held = env.region_distances() <= SUCCESS_TOL if env.hold_in_region else None
+    if env.action_mode == "command":  # hold_in_region
+        u = _kernels().clip_saturate(a, *env._velocity_map)
+        if held is not None and held.any():
+            u[held] = policy.command(world, targets, waypoints)[held]
+        return u
+    bound = env.action_spaces[env.possible_agents[0]].high[0]
+    off = env.subgoal_range * np.clip(a, -bound, bound) / bound
+    if held is not None:
+        off[held] = 0.0
+    return policy.command(world, targets + off, waypoints + off)

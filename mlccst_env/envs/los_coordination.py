@@ -576,28 +576,9 @@ class LOSCoordinationEnv(ParallelEnv):
             # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
             return _kernels().clip_saturate(a, *self._velocity_map)
         plan = self._nominal_plan()
-        policy = self._scripted_policy
-        if plan is None or policy is None:  # pragma: no cover - built with the controller
+        if plan is None or self._scripted_policy is None:  # pragma: no cover - built with it
             raise ConfigError("sub-goal actions and hold_in_region need the nominal controller")
-        world = self._require_world("step()")
-        targets, waypoints = plan
-        if self.action_mode == "command":  # hold_in_region
-            u = _kernels().clip_saturate(a, *self._velocity_map)
-            held = self._arrived()
-            if held.any():
-                u[held] = policy.command(world, targets, waypoints)[held]
-            return u
-        bound = self.action_spaces[self.possible_agents[0]].high[0]
-        off = self.subgoal_range * np.clip(a, -bound, bound) / bound
-        if self.hold_in_region:
-            off[self._arrived()] = 0.0
-        return policy.command(world, targets + off, waypoints + off)
-
-    def _arrived(self) -> np.ndarray:
-        """Bool (N,): the robots within SUCCESS_TOL of their task regions now."""
-        from ..world.success import SUCCESS_TOL
-
-        return self.region_distances() <= SUCCESS_TOL
+        return A.through_nominal(self, a, plan)
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``

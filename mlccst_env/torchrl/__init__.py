@@ -32,6 +32,13 @@ key                                 shape         content
                                                   ``state()`` (for centralised critics)
 ==================================  ============  ========================================
 
+``info_level="basic"`` skips the algebraic connectivity (``lambda2``, ``subgroup_lambda2``
+are NaN), which nothing the policy sees or is paid depends on. On one map, single-integrator
+bodies and the observation blocks of :class:`~mlccst_env.envs.batch.BatchAdvance`, every
+copy's step (filter, dynamics, observations, rewards, infos) is one compiled call; the rest
+(resets, unicycles, per-episode maps, the escape controller's blocks) runs per copy, with
+the same results bit for bit.
+
 Copies whose episode ended are reset by TorchRL's auto-reset (``"_reset"``); copy b is seeded
 with ``seed + b`` by :meth:`set_seed` (and continues its own generator otherwise), so a run is
 reproducible whatever B is.
