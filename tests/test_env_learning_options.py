@@ -202,3 +202,30 @@ def test_hold_in_region_commands_arrived_robots_by_the_nominal_controller(mode):
     assert mlccst_env.parallel_env(hold_in_region=True).unwrapped._scripted_policy is not None
     with pytest.raises(ConfigError, match="hold_in_region"):
         mlccst_env.parallel_env(hold_in_region=1)
+
+
+def test_hold_fade_scales_the_correction_by_the_distance_to_the_region():
+    """With hold_fade f, a robot at region distance d gets nominal + s (action - nominal),
+    s = (d - SUCCESS_TOL) / f clipped to [0, 1]."""
+    from mlccst_env.envs.actions import to_velocity
+    from mlccst_env.world.success import SUCCESS_TOL
+
+    env = mlccst_env.parallel_env(num_robots=8, max_cycles=400, scripted=True,
+                                  hold_in_region=True, hold_fade=0.1)
+    env.reset(seed=1003)
+    base = env.unwrapped
+    policy = TaskPolicy(env.scenario)
+    rng = np.random.default_rng(1)
+    shares = set()
+    for _ in range(400):
+        a = rng.uniform(-1, 1, (8, 2))
+        s = np.clip((base.region_distances() - SUCCESS_TOL) / 0.1, 0.0, 1.0)
+        nominal = policy.command(base.world, *policy.plan(base.world))
+        free = to_velocity(a, base.limits.u_max, base.action_scale)
+        np.testing.assert_allclose(base.action_array_to_velocity(a),
+                                   nominal + s[:, None] * (free - nominal), atol=1e-12)
+        shares |= {0 if v == 0 else 1 if v == 1 else 2 for v in s}
+        env.step(env.velocity_to_action(nominal))
+    assert shares == {0, 1, 2}  # held, free and faded robots were all seen
+    with pytest.raises(ConfigError, match="hold_fade"):
+        mlccst_env.parallel_env(hold_fade=0.1)

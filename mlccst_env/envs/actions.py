@@ -139,19 +139,26 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     ``LOSCoordinationEnv`` with its nominal controller) where the controller is involved:
     ``action_mode="subgoal"`` (the controller toward its ``plan`` = (targets, waypoints)
     moved by ``subgoal_range`` times the clipped action) and/or ``hold_in_region`` (a robot
-    within ``SUCCESS_TOL`` of its task region gets the controller's own command)."""
+    within ``SUCCESS_TOL`` of its task region gets the controller's own command; with
+    ``hold_fade`` f > 0 the correction, action minus the controller's command or the sub-goal
+    offset, is scaled by ``(d - SUCCESS_TOL) / f`` clipped to [0, 1] at region distance d)."""
     from ..world.success import SUCCESS_TOL
 
     policy, world = env._scripted_policy, env._require_world("step()")
     targets, waypoints = plan
-    held = env.region_distances() <= SUCCESS_TOL if env.hold_in_region else None
+    keep = None  # the share (N,) of each robot's correction that applies
+    if env.hold_in_region:
+        d = env.region_distances()
+        keep = (np.clip((d - SUCCESS_TOL) / env.hold_fade, 0.0, 1.0) if env.hold_fade > 0
+                else (d > SUCCESS_TOL).astype(float))
     if env.action_mode == "command":  # hold_in_region
         u = _kernels().clip_saturate(a, *env._velocity_map)
-        if held is not None and held.any():
-            u[held] = policy.command(world, targets, waypoints)[held]
+        if keep is not None and (held := keep < 1.0).any():
+            nominal = policy.command(world, targets, waypoints)
+            u[held] = nominal[held] + keep[held, None] * (u[held] - nominal[held])
         return u
     bound = env.action_spaces[env.possible_agents[0]].high[0]
     off = env.subgoal_range * np.clip(a, -bound, bound) / bound
-    if held is not None:
-        off[held] = 0.0
+    if keep is not None:
+        off = off * keep[:, None]
     return policy.command(world, targets + off, waypoints + off)

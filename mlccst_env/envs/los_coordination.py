@@ -188,7 +188,9 @@ class LOSCoordinationEnv(ParallelEnv):
       :data:`~mlccst_env.world.success.SUCCESS_TOL` of its task region (the 1 cm of team
       success) by the nominal controller, whatever its action (a residual's or a sub-goal's
       correction applies only to the robots still on their way): a learned correction cannot
-      hover an arrived robot just outside the tolerance.
+      hover an arrived robot just outside the tolerance; ``hold_fade=0.0`` (m): with it > 0
+      the correction also fades linearly to zero over the last ``hold_fade`` m before the
+      region (:func:`mlccst_env.envs.actions.through_nominal`).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -203,7 +205,7 @@ class LOSCoordinationEnv(ParallelEnv):
     - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
       "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
       ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight,
-      ``hold_in_region``.
+      ``hold_in_region``, ``hold_fade``.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -237,7 +239,7 @@ class LOSCoordinationEnv(ParallelEnv):
                  time_left: bool = False, in_region: bool = False,
                  progress_clock: bool = False, region_reward: float = 0.0,
                  success_reward: float = 0.0, progress_reward: float = 1.0,
-                 hold_in_region: bool = False):
+                 hold_in_region: bool = False, hold_fade: float = 0.0):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -262,6 +264,9 @@ class LOSCoordinationEnv(ParallelEnv):
         self.region_reward = V.number("", "region_reward", region_reward, low=0.0)
         self.progress_reward = V.number("", "progress_reward", progress_reward, low=0.0)
         self.hold_in_region = V.boolean("", "hold_in_region", hold_in_region)
+        self.hold_fade = V.number("", "hold_fade", hold_fade, low=0.0)
+        if self.hold_fade and not self.hold_in_region:
+            raise ConfigError("hold_fade shapes hold_in_region's hold: set hold_in_region=True")
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)

@@ -113,6 +113,8 @@ class TrainConfig(V.ConfigMixin):
         and penalties).
     :param hold_in_region: a robot within its task region is commanded by the nominal
         controller, whatever the policy's action (``los_coordination``'s option).
+    :param hold_fade: with ``hold_in_region``, the policy's correction fades linearly to
+        zero over the last ``hold_fade`` m before the region.
 
     Run:
 
@@ -195,6 +197,7 @@ class TrainConfig(V.ConfigMixin):
     success_reward: float = 0.0
     progress_reward: float = 1.0
     hold_in_region: bool = False
+    hold_fade: float = 0.0
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -270,8 +273,11 @@ class TrainConfig(V.ConfigMixin):
         V.number("", "subgoal_range", self.subgoal_range, low=0.0)
         for name in ("time_left", "in_region", "progress_clock", "hold_in_region"):
             V.boolean("", name, getattr(self, name))
-        for name in ("region_reward", "success_reward", "progress_reward"):
+        for name in ("region_reward", "success_reward", "progress_reward", "hold_fade"):
             V.number("", name, getattr(self, name), low=0.0)
+        if self.hold_fade and not self.hold_in_region:
+            raise ConfigError("hold_fade shapes hold_in_region's hold: give --hold-in-region "
+                              "too")
         if self.residual and self.action_mode == "subgoal":
             raise ConfigError("residual adds to a velocity command; a sub-goal action is an "
                               "offset that is 0 at the nominal command already: use one")
@@ -402,6 +408,8 @@ class TrainConfig(V.ConfigMixin):
             out["nominal"] = self.nominal
         if self.hold_in_region:
             out["hold_in_region"] = True
+        if self.hold_fade:
+            out["hold_fade"] = self.hold_fade
         return out
 
     @property
