@@ -195,3 +195,23 @@ def test_eval_against_both_scripted_baselines():
     assert "learned - escape" in table and "learned - scripted" in table
     with pytest.raises(ConfigError, match="baselines"):
         evaluate(model, seeds=[1000], horizons=[5], baselines=("plain",))
+
+
+def test_a_baseline_ignores_the_trained_policys_action_options():
+    """policy_rows: the scripted baselines run in the env without the options that change
+    how an action is applied (hold_in_region, the escape nominal, sub-goal actions), which
+    would replace their own commands; the trained policy's observation options are harmless
+    to them and stay."""
+    from mlccst_env.experiments import RolloutConfig
+    from mlccst_env.training.evaluate import policy_rows
+
+    base = RolloutConfig(num_robots=8, steps=120)
+    plain = policy_rows(base, [1002], {"scripted": None}, [120], progress=False)
+    options = {"hold_in_region": True, "hold_fade": 0.1, "nominal": "escape",
+               "scripted": True, "held_edges": 3, "time_left": True}
+    with_options = policy_rows(base, [1002], {"scripted": None}, [120], progress=False,
+                               env_options=options)
+    assert plain == with_options
+    sub = policy_rows(base, [1002], {"scripted": None}, [120], progress=False,
+                      env_options={"action_mode": "subgoal", "subgoal_range": 0.25})
+    assert sub == plain

@@ -48,8 +48,8 @@ from .config import TrainConfig
 from .policy import TrainedPolicy, load_summary, model_file
 from .seeds import TEST_SEEDS
 
-__all__ = ["COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "compare_runs", "evaluate",
-           "format_table", "mcnemar_p", "paired_ci", "paired_stats", "policy_rows",
+__all__ = ["ACTION_OPTIONS", "COMPARE_KEYS", "LONG_HORIZON", "SUCCESS_TOL", "compare_runs",
+           "evaluate", "format_table", "mcnemar_p", "paired_ci", "paired_stats", "policy_rows",
            "scripted_return", "success_figures",
            "success_regions", "success_steps"]
 
@@ -204,6 +204,11 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     return result
 
 
+#: env options that change how an action is applied: a trained policy's, never a scripted
+#: baseline's (:func:`policy_rows`)
+ACTION_OPTIONS = ("action_mode", "subgoal_range", "hold_in_region", "hold_fade", "nominal")
+
+
 def policy_rows(base, seeds, policies: dict, horizons, out: Path | None = None,
                 animation: bool = False, progress: bool = False,
                 env_options: dict | None = None) -> list[dict]:
@@ -220,6 +225,10 @@ def policy_rows(base, seeds, policies: dict, horizons, out: Path | None = None,
     from ..shield.params import split_params
 
     options = dict(env_options or {})
+    # a scripted baseline commands velocities itself: the options that change how an action
+    # is applied (sub-goal offsets, the hold near the regions, the env's own controller) are
+    # the trained policy's, not the baseline's (they would replace its commands)
+    baseline_options = {k: v for k, v in options.items() if k not in ACTION_OPTIONS}
     hs = sorted(int(h) for h in horizons)
     limits = split_params(base.params)[0]
     per_seed_map = base.scenario == "random"  # seed S plays the generated map random:S
@@ -237,12 +246,13 @@ def policy_rows(base, seeds, policies: dict, horizons, out: Path | None = None,
         for name, policy in policies.items():
             sub = out / f"{name}_seed{seed}" if out is not None else None
             run_cfg = cfg if policy is not None else cfg.replace(policy=name)
+            opts = options if policy is not None else baseline_options
             key = (policy is None and out is None
-                   and json.dumps([run_cfg.to_dict(), options], sort_keys=True))
+                   and json.dumps([run_cfg.to_dict(), opts], sort_keys=True))
             cached = _SCRIPTED.get(key) if key else None
             if cached is None:
                 res = run_rollout(run_cfg, policy=policy, out_dir=sub, progress=progress,
-                                  env_options=options)
+                                  env_options=opts)
                 cached = (res.records, success_steps(res.trajectory["positions"],
                                                      map_of(seed)))
                 if key:
