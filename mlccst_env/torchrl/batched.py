@@ -31,6 +31,17 @@ _ROBOT_KEYS = ("subgroup", "subgroup_connected", "subgroup_lambda2", "target_dis
                "task_distance", "cost")
 
 
+def _check_finite(actions: np.ndarray) -> None:
+    """Raise the InputError naming the copy and the robot of a non-finite action (B, N, 2)."""
+    if np.isfinite(actions).all():
+        return
+    for k in range(len(actions)):
+        try:
+            from_array(actions[k], actions.shape[1])
+        except InputError as exc:
+            raise InputError(f"copy {k}: {exc}") from None
+
+
 def _threads_like_torch() -> None:
     """The compiled kernels' threads (``prange`` over the copies) set to torch's count, so
     ``torch.set_num_threads(1)`` means one busy core; each copy's arithmetic is its own, so
@@ -290,12 +301,7 @@ class LOSCoordinationEnv(EnvBase):
         done = np.zeros(len(self.copies), dtype=bool)
         states = []
         if self.batch_shield is not None and self.batch_shield.applies():
-            if not np.isfinite(actions).all():  # name the copy and the robot
-                for k in range(len(self.copies)):
-                    try:
-                        from_array(actions[k], n)
-                    except InputError as exc:
-                        raise InputError(f"copy {k}: {exc}") from None
+            _check_finite(actions)
             if self._subgoal:  # each copy's nominal controller moved by its actions
                 u_hat = np.stack([c.unwrapped.action_array_to_velocity(actions[k])
                                   for k, c in enumerate(self.copies)])
@@ -316,12 +322,7 @@ class LOSCoordinationEnv(EnvBase):
                               np.stack(states) if states else None)
         adv = self.batch_advance
         if self.shield_method is None and adv is not None and adv.applies():
-            if not np.isfinite(actions).all():
-                for k in range(len(self.copies)):
-                    try:
-                        from_array(actions[k], n)
-                    except InputError as exc:
-                        raise InputError(f"copy {k}: {exc}") from None
+            _check_finite(actions)
             for copy in self.copies:
                 copy.unwrapped.check_can_step()
             u = to_velocity(actions, self._u_max, self._scale)
