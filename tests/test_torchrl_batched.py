@@ -127,3 +127,32 @@ def test_a_non_finite_action_names_its_copy_and_robot():
     td["robot", "action"] = a
     with pytest.raises(InputError, match="copy 1: action has a non-finite entry at robot 5"):
         env.step(td)
+
+
+_THREADS = """
+import torch
+torch.set_num_threads(1)
+torch.ones(64, 64) @ torch.ones(64, 64)  # torch's OpenMP pool in use before numba's starts
+import numba
+from mlccst_env.torchrl import LOSCoordinationEnv
+env = LOSCoordinationEnv(num_envs=2, num_robots=8, shield="mlccst", max_cycles=10)
+env.set_seed(0)
+td = env.reset()
+for _ in range(3):
+    td = env.step_and_maybe_reset(env.rand_action(td))[1]
+print(torch.get_num_threads(), numba.get_num_threads())
+"""
+
+
+def test_one_torch_thread_stays_one():
+    """Starting numba's OpenMP pool (the compiled step's first call) set the process's
+    OpenMP count, torch's, to the core count: ``torch.set_num_threads(1)`` became 2 threads
+    of torch and 2 of numba after the first step. A fresh process, so numba's pool starts
+    here."""
+    import subprocess
+    import sys
+
+    out = subprocess.run([sys.executable, "-c", _THREADS], capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split()[-2:] == ["1", "1"]

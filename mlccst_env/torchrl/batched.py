@@ -46,9 +46,14 @@ def _threads_like_torch() -> None:
     """The compiled kernels' threads (``prange`` over the copies) set to torch's count, so
     ``torch.set_num_threads(1)`` means one busy core; each copy's arithmetic is its own, so
     any count gives the same bits."""
-    most = numba.config.NUMBA_NUM_THREADS  # type: ignore[attr-defined]
-    want = max(1, min(torch.get_num_threads(), most))
-    if numba.get_num_threads() != want:
+    asked = torch.get_num_threads()
+    # the first numba.get_num_threads() starts numba's thread pool; with its OpenMP layer
+    # that sets the process's OpenMP count, which is torch's: 1 thread asked became 2
+    have = numba.get_num_threads()
+    if torch.get_num_threads() != asked:
+        torch.set_num_threads(asked)
+    want = max(1, min(asked, numba.config.NUMBA_NUM_THREADS))  # type: ignore[attr-defined]
+    if have != want:
         numba.set_num_threads(want)
 
 
