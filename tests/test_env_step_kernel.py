@@ -25,7 +25,20 @@ CASES = {
     "residual-blocks": dict(shield="mlccst", scripted=True, time_left=True, in_region=True,
                             episode_lengths=(9, 21)),
     "raw": dict(shield=None, held_edges=2, scripted=True),
+    # issue 32's training env: the escape controller's block and the progress clock are
+    # filled per copy after the kernel (stalls start from step 60: the episodes run to 90)
+    "escape-residual": dict(shield="mlccst", scripted=True, nominal="escape", held_edges=3,
+                            correction=True, time_left=True, in_region=True,
+                            progress_clock=True, hold_in_region=True, hold_fade=0.1,
+                            region_reward=0.05, success_reward=0.5, progress_reward=0.0,
+                            episode_lengths=(70, 90)),
+    # the actions are mapped per copy by the batched env (sub-goals; the hold without a
+    # shield), the advance is the kernel's
+    "escape-subgoal": dict(shield="mlccst", nominal="escape", action_mode="subgoal",
+                           progress_clock=True, hold_in_region=True, episode_lengths=(70, 90)),
+    "raw-hold": dict(shield=None, scripted=True, hold_in_region=True, hold_fade=0.1),
 }
+STEPS = {"escape-residual": 200, "escape-subgoal": 100}
 
 
 def _leaves(td) -> dict:
@@ -47,7 +60,8 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
         tds.append(e.reset())
     np.testing.assert_array_equal(tds[0]["robot", "observation"], tds[1]["robot", "observation"])
     rng = np.random.default_rng(3)
-    for _ in range(40):
+    steps, escaped = STEPS.get(case, 40), False
+    for _ in range(steps):
         a = torch.from_numpy(rng.uniform(-1, 1, (b, n, 2)).astype(np.float32))
         outs = []
         for k, e in enumerate(envs):
@@ -55,13 +69,19 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
             out, tds[k] = e.step_and_maybe_reset(tds[k])
             outs.append(out)
         got, want = _leaves(outs[0]["next"]), _leaves(outs[1]["next"])
+        if kw.get("progress_clock"):  # some copy's nominal controller escaped a stall
+            clock = fast.copies[0].unwrapped.obs_layout.slice("progress_clock")
+            escaped = escaped or bool((got["robot", "observation"][..., clock][..., 1]
+                                       > 0).any())
         assert got.keys() == want.keys()
         for key, v in want.items():
             np.testing.assert_array_equal(got[key].numpy(), v.numpy(), err_msg=str(key))
         for c_fast, c_slow in zip(fast.copies, slow.copies, strict=True):
             np.testing.assert_array_equal(c_fast.unwrapped.world.positions,
                                           c_slow.unwrapped.world.positions)
-    assert fast.batch_advance.calls == 40
+    assert fast.batch_advance.calls == steps
+    if case == "escape-residual":  # the escape's own state was exercised
+        assert escaped
 
 
 def test_the_returned_tensors_do_not_share_the_kernels_buffers():
@@ -82,13 +102,16 @@ def test_the_advance_declines_what_it_does_not_reproduce():
 
     uni = mlccst_env.parallel_env(num_robots=8, dynamics="unicycle").unwrapped
     assert not BatchAdvance.supports(uni)
-    esc = mlccst_env.parallel_env(num_robots=8, scripted=True, nominal="escape").unwrapped
-    assert not BatchAdvance.supports(esc)  # the escape controller keeps state: Python
-    clock = mlccst_env.parallel_env(num_robots=8, progress_clock=True).unwrapped
-    assert not BatchAdvance.supports(clock)
+    own = mlccst_env.parallel_env(num_robots=8, own_neighbours=2).unwrapped
+    assert not BatchAdvance.supports(own)
+    team = mlccst_env.parallel_env(num_robots=8, team_reward=0.5,
+                                   team_reward_scope="team").unwrapped
+    assert not BatchAdvance.supports(team)
+    # the escape controller's block and the progress clock: filled per copy after the kernel
+    esc = mlccst_env.parallel_env(num_robots=8, scripted=True, nominal="escape",
+                                  progress_clock=True).unwrapped
+    assert BatchAdvance.supports(esc)
     assert BatchAdvance.supports(mlccst_env.parallel_env(num_robots=8, scripted=True).unwrapped)
-    sub = mlccst_env.parallel_env(num_robots=8, action_mode="subgoal").unwrapped
-    assert not BatchAdvance.supports(sub)
     env = LOSCoordinationEnv(num_envs=2, num_robots=8, dynamics="unicycle")
     assert env.batch_advance is None
 

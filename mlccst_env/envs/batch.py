@@ -13,11 +13,14 @@ class; :meth:`load` takes a copy's state back into the arrays after such a Pytho
 reset.
 
 It applies where the kernel reproduces the env exactly (:meth:`supports`): single-integrator
-bodies, ``action_mode="command"``, an observation of the kernel's blocks with at most the
-held-edge, correction, ``time_left``, ``in_region`` and (plain controller) ``scripted``
-blocks, no team-scope team reward, no human rendering; and while every copy plays the same map
-(checked by :meth:`applies` whenever a copy's scenario object changes). Copies whose state
-shows a collision get their per-robot cost from the exact collided set in Python.
+bodies (any action mode: the caller maps the actions to commands), an observation of the
+kernel's blocks with at most the held-edge, correction, ``time_left``, ``in_region``,
+``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human rendering.
+The progress clock and the escape controller's scripted block are Python state: each copy
+fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
+compiled. It applies while every copy plays the same map (checked by :meth:`applies`
+whenever a copy's scenario object changes). Copies whose state shows a collision get their
+per-robot cost from the exact collided set in Python.
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from .. import kernels as K
 from ..geometry import GEOM_TOL
 from ..metrics import collided_robots
 from ..world.tasks import Behavior
+from .episode import fill_caller_blocks
 
 __all__ = ["BatchAdvance"]
 
@@ -36,11 +40,14 @@ _ROW = {key: r for r, key in enumerate(K.env_step.INFO_ROWS)}
 
 def _supports(base) -> bool:
     lay = base.obs_layout
-    return (base.dynamics_name == "single_integrator" and base.action_mode == "command"
-            and base.render_mode != "human"
-            and not (lay.own_neighbours or lay.other_neighbours or lay.progress_clock
-                     or (lay.scripted and base.nominal != "task"))
+    return (base.dynamics_name == "single_integrator" and base.render_mode != "human"
+            and not (lay.own_neighbours or lay.other_neighbours)
             and not (base.team_reward and base.team_reward_scope == "team"))
+
+
+def _caller_scripted(base) -> bool:
+    """The scripted block is filled in Python after the kernel (the escape controller's)."""
+    return bool(base.obs_layout.scripted and base.nominal != "task")
 
 
 class BatchAdvance:
@@ -168,7 +175,12 @@ class BatchAdvance:
         ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
               "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
               "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups,
-              "time_left": lay.time_left, "in_region": lay.in_region, "scripted": lay.scripted}
+              "time_left": lay.time_left, "in_region": lay.in_region,
+              "scripted": (K.env_step.SCRIPTED_CALLER if _caller_scripted(ref)
+                           else K.env_step.SCRIPTED_TASK if lay.scripted
+                           else K.env_step.SCRIPTED_NONE),
+              "clock": lay.progress_clock}
+        self._caller = (_caller_scripted(ref), bool(lay.progress_clock))
         self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
         self._obstacles = sc.obstacles.kernel_arrays()
         self._sgrid = sn.sample_grid
@@ -219,6 +231,8 @@ class BatchAdvance:
             w._cache = {"wp": self.waypoints[k].copy()}
             env._prev = self.prev[k].copy()
             env._obs = self.obs[k]
+            if self._caller[0] or self._caller[1]:
+                fill_caller_blocks(env, self.obs[k], self._caller[0])
             if self.trunc[k]:
                 env.agents = []
             if self.collided[k]:  # the exact per-robot collision cost, as the env's _costs

@@ -16,6 +16,7 @@ from ..scenarios import MapGenerator, Scenario, scenario_source
 from ..world import DYNAMICS, World
 from ..world.tasks import SLOT_LAYOUTS
 from . import actions as A
+from .episode import episode_blocks, tick_clock
 from .observation import ObservationLayout, build_observations
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -32,8 +33,6 @@ TEAM_SCOPES = ("subgroup", "team")
 NOMINALS = ("task", "escape")
 #: what an action is: the velocity command, or the offset of the nominal controller's target
 ACTION_MODES = ("command", "subgoal")
-#: the progress clock restarts when the team's mean task distance falls by this much (m)
-CLOCK_PROGRESS = 0.005
 
 
 class LOSCoordinationEnv(ParallelEnv):
@@ -428,25 +427,9 @@ class LOSCoordinationEnv(ParallelEnv):
         return region_distances(w.positions, w.groups, self._regions[1])
 
     def _episode_blocks(self) -> dict:
-        """The observation blocks the env fills from its episode state (:mod:`.observation`,
-        ``time_left``, ``in_region``, ``progress_clock``)."""
-        from ..world.success import SUCCESS_TOL
-        from .observation import CLOCK_CAP, CLOCK_STEPS
-
-        w = self._require_world("observe")
-        n, lay, out = w.num_robots, self.obs_layout, {}
-        if lay.time_left:
-            out["time_left"] = np.full(n, max(self.max_cycles - w.steps, 0) / self.max_cycles)
-        if lay.in_region:
-            inside = self.region_distances() <= SUCCESS_TOL
-            out["in_region"] = np.stack([inside, np.full(n, inside.mean())], axis=1)
-        if lay.progress_clock:
-            clock = min((w.steps - self._clock[1]) / CLOCK_STEPS, CLOCK_CAP)
-            policy = self._scripted_policy
-            self._nominal_plan()  # the escape flag is of this state's plan
-            escaping = float(getattr(policy, "escaping", False))
-            out["progress_clock"] = np.tile([clock, escaping], (n, 1))
-        return out
+        """The observation blocks the env fills from its episode state
+        (:func:`.episode.episode_blocks`)."""
+        return episode_blocks(self)
 
     def _make_nominal(self) -> None:
         """(Re)build the nominal controller for the current scenario where an option needs it
@@ -619,9 +602,7 @@ class LOSCoordinationEnv(ParallelEnv):
         # first: one compiled call fills the observations and caches the LOS graph,
         # connectivity and target distances the reward and infos read (World.observe)
         if self.obs_layout.progress_clock:
-            d_ave = float(w.task_distances().mean())
-            if d_ave <= self._clock[0] - CLOCK_PROGRESS:
-                self._clock = [d_ave, w.steps]
+            tick_clock(self, w)
         obs = self._observe_array(w)
         reward = self._progress(w)
         if self.region_reward or self.success_reward:

@@ -16,10 +16,13 @@ same bits. Every scalar the env computes in Python (``dt u_max``, ``c / u_max**2
 precomputed (``ep``: :data:`EP_FIELDS`), since Python's ``**`` and numba's may differ.
 
 Also the ``time_left`` and ``in_region`` blocks and the ``scripted`` block of the plain
-controller (``nominal="task"``: ``agents.TaskPolicy.command``). Not covered (the batched env
-steps those copies in Python): unicycle bodies, the per-subgroup neighbour blocks, the
-progress clock, the escape controller's block, a team-scope team reward, and a collision
-(its per-robot cost needs the exact collided set; the kernel flags the copy).
+controller (``nominal="task"``: ``agents.TaskPolicy.command``). The columns of the progress
+clock (``ip["clock"]``) and of another controller's scripted block (``ip["scripted"] ==
+SCRIPTED_CALLER``: the escape controller, whose stall history is Python state) are left for
+the caller to fill (``envs.batch.BatchAdvance``). Not covered (the batched env steps those
+copies in Python): unicycle bodies, the per-subgroup neighbour blocks, a team-scope team
+reward, and a collision (its per-robot cost needs the exact collided set; the kernel flags
+the copy).
 """
 
 from __future__ import annotations
@@ -33,7 +36,8 @@ from ._grid import HELPER, JIT
 from .distances import task_distances
 from .team import team_step
 
-__all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "env_batch"]
+__all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "SCRIPTED_CALLER", "SCRIPTED_NONE",
+           "SCRIPTED_TASK", "env_batch"]
 
 #: the float scalars of :func:`env_batch` (``ep``), in order
 EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "region_reward",
@@ -42,7 +46,9 @@ EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "regio
              "progress_weight", "k_p", "k_c", "nominal_u_max")
 #: the integer switches of :func:`env_batch` (``ip``), in order
 IP_FIELDS = ("reward_task", "k", "ko", "held", "correction", "with_lambda2", "num_subgroups",
-             "time_left", "in_region", "scripted")
+             "time_left", "in_region", "scripted", "clock")
+#: ``ip["scripted"]``: no block, the plain controller's block, a block left to the caller
+SCRIPTED_NONE, SCRIPTED_TASK, SCRIPTED_CALLER = 0, 1, 2
 #: the info rows :func:`env_batch` writes (the batched env's team keys, then its robot keys)
 INFO_ROWS = ("connected", "lambda2", "all_subgroups_connected", "min_robot_distance",
              "min_obstacle_distance", "step", "subgroup", "subgroup_connected",
@@ -197,7 +203,9 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
             obs_out[b, i, col] = np.float32(1.0 if inside[i] else 0.0)
             obs_out[b, i, col + 1] = share
         col += 2
-    if ip[9]:  # the plain controller's command of this state
+    if ip[10]:  # the progress clock: its 2 columns are the caller's (envs.batch)
+        col += 2
+    if ip[9] == 1:  # the plain controller's command of this state
         _task_command(xb, targets[b], wp, groups, rz, edges, ep[16], ep[17], ep[18], ep[12],
                       obs_out[b], col)
         col += 2

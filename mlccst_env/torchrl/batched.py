@@ -307,11 +307,7 @@ class LOSCoordinationEnv(EnvBase):
         states = []
         if self.batch_shield is not None and self.batch_shield.applies():
             _check_finite(actions)
-            if self._subgoal:  # each copy's nominal controller moved by its actions
-                u_hat = np.stack([c.unwrapped.action_array_to_velocity(actions[k])
-                                  for k, c in enumerate(self.copies)])
-            else:
-                u_hat = to_velocity(actions, self._u_max, self._scale)  # one compiled pass
+            u_hat = self._velocities(actions)
             adv = self.batch_advance
             adv = adv if adv is not None and adv.applies() else None
             olist, reward, done, _ = self.batch_shield.step(u_hat, advance=adv)
@@ -330,8 +326,7 @@ class LOSCoordinationEnv(EnvBase):
             _check_finite(actions)
             for copy in self.copies:
                 copy.unwrapped.check_can_step()
-            u = to_velocity(actions, self._u_max, self._scale)
-            adv.advance(u, np.ones(len(self.copies), dtype=bool))
+            adv.advance(self._velocities(actions), np.ones(len(self.copies), dtype=bool))
             return self._pack_advanced(adv, [None] * len(self.copies), adv.rew, adv.trunc,
                                        infos, None)
         for k, copy in enumerate(self.copies):
@@ -351,6 +346,15 @@ class LOSCoordinationEnv(EnvBase):
                 states.append(copy.unwrapped.state())
         return self._pack(obs, infos, reward, done,
                           np.stack(states) if states else None)
+
+    def _velocities(self, actions: np.ndarray) -> np.ndarray:
+        """The copies' commands (B, N, 2) m/s of validated ``actions`` (B, N, 2): through each
+        copy's nominal controller (sub-goal actions, ``hold_in_region``), else one compiled
+        clip."""
+        if self._subgoal:
+            return np.stack([c.unwrapped.action_array_to_velocity(actions[k])
+                             for k, c in enumerate(self.copies)])
+        return to_velocity(actions, self._u_max, self._scale)
 
     def _pack_advanced(self, adv, olist, reward, done, infos, shield) -> TensorDict:
         """The output of a step that :class:`BatchAdvance` did for the copies whose

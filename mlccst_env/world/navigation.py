@@ -29,6 +29,10 @@ from ..geometry import Obstacles, _kernels
 __all__ = ["Roadmap"]
 
 
+#: how many target sets :meth:`Roadmap.target_table` keeps
+_TABLES = 256
+
+
 class Roadmap:
     """Visibility roadmap around ``obstacles`` inside ``workspace`` (2, 2)."""
 
@@ -64,6 +68,9 @@ class Roadmap:
         self.dist = shortest_path(w, directed=False) if v else np.zeros((0, 0))
         self._targets: np.ndarray | None = None
         self._cost: np.ndarray | None = None
+        # target_table of the last target sets: the copies of a batched env share this
+        # roadmap, each with its own targets (the escape controller's change every stall)
+        self._tables: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def _sees(self, p: np.ndarray, q: np.ndarray, clearance: float) -> np.ndarray:
         """Bool (S,): segments [p, q] (S, 2) keep clearance >= ``clearance`` (> 0 if 0)."""
@@ -98,10 +105,19 @@ class Roadmap:
     def target_table(self, targets: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(column (N,) int64 of each target in the cost table, cost-to-go (V, T) of every
         node to every distinct target): what :meth:`waypoints` needs about ``targets`` (N, 2);
-        compute it once while the targets stay the same."""
-        uniq, inv = np.unique(np.asarray(targets, dtype=float), axis=0, return_inverse=True)
-        cost = np.ascontiguousarray(self.cost_to_go(uniq), dtype=np.float64)
-        return inv.ravel().astype(np.int64), cost
+        compute it once while the targets stay the same (the last :data:`_TABLES` target
+        sets are kept: the same arrays for the same targets)."""
+        targets = np.ascontiguousarray(targets, dtype=float)
+        key = targets.tobytes() + bytes(str(targets.shape), "ascii")
+        hit = self._tables.pop(key, None)
+        if hit is None:
+            uniq, inv = np.unique(targets, axis=0, return_inverse=True)
+            hit = (inv.ravel().astype(np.int64),
+                   np.ascontiguousarray(self.cost_to_go(uniq), dtype=np.float64))
+            if len(self._tables) >= _TABLES:
+                del self._tables[next(iter(self._tables))]  # the least recently used
+        self._tables[key] = hit
+        return hit
 
     def waypoints(self, x: np.ndarray, targets: np.ndarray,
                   table: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
