@@ -229,3 +229,57 @@ def test_hold_fade_scales_the_correction_by_the_distance_to_the_region():
     assert shares == {0, 1, 2}  # held, free and faded robots were all seen
     with pytest.raises(ConfigError, match="hold_fade"):
         mlccst_env.parallel_env(hold_fade=0.1)
+
+
+def test_hold_escape_commands_every_robot_by_the_escape_while_it_escapes():
+    """With hold_escape, while the escape controller's plan of the state escapes a stall
+    every robot gets its command whatever the actions; otherwise the actions apply."""
+    from mlccst_env.agents import EscapePolicy
+    from mlccst_env.envs.actions import to_velocity
+    from mlccst_env.wrappers import MLCCSTShield
+
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=1500, scripted=True,
+                                               nominal="escape", hold_escape=True))
+    env.reset(seed=1000)  # the shielded team stalls on this start (test_escape.py)
+    base = env.unwrapped
+    policy = EscapePolicy(base.scenario)  # its twin, planned on the same states
+    rng = np.random.default_rng(2)
+    seen = set()
+    for _ in range(1500):
+        a = rng.uniform(-1, 1, (8, 2))
+        u = base.action_array_to_velocity(a)
+        nominal = policy.command(base.world, *policy.plan(base.world))
+        if policy.escaping:
+            np.testing.assert_array_equal(u, nominal)
+        else:
+            np.testing.assert_array_equal(u, to_velocity(a, base.limits.u_max,
+                                                         base.action_scale))
+        seen.add(policy.escaping)
+        env.step(base.velocity_to_action(nominal))
+        if len(seen) == 2 and not policy.escaping:
+            break
+    assert seen == {False, True}
+    with pytest.raises(ConfigError, match="hold_escape"):
+        mlccst_env.parallel_env(hold_escape=True)
+
+
+def test_hold_escape_reaches_the_training_env_and_its_baselines_drop_it():
+    import dataclasses
+
+    from mlccst_env.cli import build_parser
+    from mlccst_env.cli.training import _config
+    from mlccst_env.training import TrainConfig
+    from mlccst_env.training.adapter import make_parallel_env
+    from mlccst_env.training.evaluate import ACTION_OPTIONS
+
+    cfg = TrainConfig(residual=True, nominal="escape", hold_escape=True)
+    assert cfg.env_kwargs()["hold_escape"] is True
+    assert make_parallel_env(cfg).shield.unwrapped.hold_escape
+    assert TrainConfig.from_dict(dataclasses.asdict(cfg)).hold_escape
+    assert "hold_escape" not in TrainConfig().env_kwargs()
+    assert "hold_escape" in ACTION_OPTIONS  # a scripted baseline runs without it
+    args = build_parser().parse_args(["train", "--residual", "--nominal", "escape",
+                                      "--hold-escape"])
+    assert _config(args).hold_escape
+    with pytest.raises(ConfigError, match="hold_escape"):
+        TrainConfig(residual=True, hold_escape=True)

@@ -207,8 +207,8 @@ def test_a_baseline_ignores_the_trained_policys_action_options():
 
     base = RolloutConfig(num_robots=8, steps=120)
     plain = policy_rows(base, [1002], {"scripted": None}, [120], progress=False)
-    options = {"hold_in_region": True, "hold_fade": 0.1, "nominal": "escape",
-               "scripted": True, "held_edges": 3, "time_left": True}
+    options = {"hold_in_region": True, "hold_fade": 0.1, "hold_escape": True,
+               "nominal": "escape", "scripted": True, "held_edges": 3, "time_left": True}
     with_options = policy_rows(base, [1002], {"scripted": None}, [120], progress=False,
                                env_options=options)
     assert plain == with_options

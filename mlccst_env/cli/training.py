@@ -39,7 +39,7 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "batch_size", "n_epochs", "learning_rate", "ent_coef", "gamma", "log_std_init",
            "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
            "nominal", "action_mode", "subgoal_range", "region_reward", "success_reward",
-           "progress_reward", "hold_in_region", "hold_fade",
+           "progress_reward", "hold_in_region", "hold_fade", "hold_escape",
            "time_left", "in_region", "progress_clock")
 
 
@@ -96,6 +96,9 @@ def add_commands(sub) -> None:
     env.add_argument("--hold-fade", type=float, default=_DEFAULT.hold_fade, metavar="M",
                      help="with --hold-in-region: the correction fades to zero over the last "
                           "M metres before the region")
+    env.add_argument("--hold-escape", action="store_true",
+                     help="with --nominal escape: every robot takes the escape controller's "
+                          "command while it escapes a stall, whatever the policy's action")
     env.add_argument("--progress-reward", type=float, default=_DEFAULT.progress_reward,
                      help="weight of the progress term (default 1; 0: only the arrival "
                           "terms and penalties are paid)")

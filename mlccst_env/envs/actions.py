@@ -141,7 +141,9 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     moved by ``subgoal_range`` times the clipped action) and/or ``hold_in_region`` (a robot
     within ``SUCCESS_TOL`` of its task region gets the controller's own command; with
     ``hold_fade`` f > 0 the correction, action minus the controller's command or the sub-goal
-    offset, is scaled by ``(d - SUCCESS_TOL) / f`` clipped to [0, 1] at region distance d)."""
+    offset, is scaled by ``(d - SUCCESS_TOL) / f`` clipped to [0, 1] at region distance d)
+    and/or ``hold_escape`` (no robot's correction applies while the escape controller's plan
+    of this state escapes a stall)."""
     from ..world.success import SUCCESS_TOL
 
     policy, world = env._scripted_policy, env._require_world("step()")
@@ -151,7 +153,9 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
         d = env.region_distances()
         keep = (np.clip((d - SUCCESS_TOL) / env.hold_fade, 0.0, 1.0) if env.hold_fade > 0
                 else (d > SUCCESS_TOL).astype(float))
-    if env.action_mode == "command":  # hold_in_region
+    if env.hold_escape and getattr(policy, "escaping", False):
+        keep = np.zeros(len(a))
+    if env.action_mode == "command":  # a hold
         u = _kernels().clip_saturate(a, *env._velocity_map)
         if keep is not None and (held := keep < 1.0).any():
             nominal = policy.command(world, targets, waypoints)

@@ -189,7 +189,10 @@ class LOSCoordinationEnv(ParallelEnv):
       correction applies only to the robots still on their way): a learned correction cannot
       hover an arrived robot just outside the tolerance; ``hold_fade=0.0`` (m): with it > 0
       the correction also fades linearly to zero over the last ``hold_fade`` m before the
-      region (:func:`mlccst_env.envs.actions.through_nominal`).
+      region (:func:`mlccst_env.envs.actions.through_nominal`). ``hold_escape=False``:
+      ``True`` (with ``nominal="escape"``) commands every robot by the nominal controller
+      while it escapes a stall, whatever the actions (the correction cannot hold a team in
+      the deadlock the escape is moving it out of).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -204,7 +207,7 @@ class LOSCoordinationEnv(ParallelEnv):
     - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
       "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
       ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight,
-      ``hold_in_region``, ``hold_fade``.
+      ``hold_in_region``, ``hold_fade``, ``hold_escape``.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -238,7 +241,8 @@ class LOSCoordinationEnv(ParallelEnv):
                  time_left: bool = False, in_region: bool = False,
                  progress_clock: bool = False, region_reward: float = 0.0,
                  success_reward: float = 0.0, progress_reward: float = 1.0,
-                 hold_in_region: bool = False, hold_fade: float = 0.0):
+                 hold_in_region: bool = False, hold_fade: float = 0.0,
+                 hold_escape: bool = False):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -266,6 +270,10 @@ class LOSCoordinationEnv(ParallelEnv):
         self.hold_fade = V.number("", "hold_fade", hold_fade, low=0.0)
         if self.hold_fade and not self.hold_in_region:
             raise ConfigError("hold_fade shapes hold_in_region's hold: set hold_in_region=True")
+        self.hold_escape = V.boolean("", "hold_escape", hold_escape)
+        if self.hold_escape and self.nominal != "escape":
+            raise ConfigError("hold_escape holds the escape controller's escapes: set "
+                              "nominal='escape'")
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)
@@ -435,7 +443,7 @@ class LOSCoordinationEnv(ParallelEnv):
         """(Re)build the nominal controller for the current scenario where an option needs it
         (the scripted block, sub-goal actions, the progress clock with ``nominal="escape"``)."""
         needed = (self.obs_layout.scripted or self.action_mode == "subgoal"
-                  or self.hold_in_region
+                  or self.hold_in_region or self.hold_escape
                   or (self.obs_layout.progress_clock and self.nominal == "escape"))
         if not needed:
             self._scripted_policy = None
@@ -560,7 +568,7 @@ class LOSCoordinationEnv(ParallelEnv):
         speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.actions.
         to_velocity`), or (``"subgoal"``) the nominal controller's command toward its
         target and waypoint moved by ``subgoal_range`` times the clipped action."""
-        if self.action_mode == "command" and not self.hold_in_region:
+        if self.action_mode == "command" and not (self.hold_in_region or self.hold_escape):
             # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
             return _kernels().clip_saturate(a, *self._velocity_map)
         plan = self._nominal_plan()

@@ -113,7 +113,7 @@ class LOSCoordinationEnv(EnvBase):
         self.return_state = bool(return_state)
         self._u_max, self._scale = base.limits.u_max, base.action_scale
         #: actions are sub-goal offsets (``action_mode="subgoal"``): each copy maps its own
-        self._subgoal = base.action_mode != "command" or base.hold_in_region
+        self._subgoal = base.action_mode != "command" or base.hold_in_region or base.hold_escape
         if episode_lengths is not None:
             lo, hi = (int(v) for v in episode_lengths)
             if not 1 <= lo <= hi:

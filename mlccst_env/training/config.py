@@ -115,6 +115,8 @@ class TrainConfig(V.ConfigMixin):
         controller, whatever the policy's action (``los_coordination``'s option).
     :param hold_fade: with ``hold_in_region``, the policy's correction fades linearly to
         zero over the last ``hold_fade`` m before the region.
+    :param hold_escape: with ``nominal="escape"``, every robot is commanded by the escape
+        controller while it escapes a stall, whatever the policy's action.
 
     Run:
 
@@ -198,6 +200,7 @@ class TrainConfig(V.ConfigMixin):
     progress_reward: float = 1.0
     hold_in_region: bool = False
     hold_fade: float = 0.0
+    hold_escape: bool = False
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -271,13 +274,17 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "nominal", self.nominal, NOMINALS)
         V.choice("", "action_mode", self.action_mode, ACTION_MODES)
         V.number("", "subgoal_range", self.subgoal_range, low=0.0)
-        for name in ("time_left", "in_region", "progress_clock", "hold_in_region"):
+        for name in ("time_left", "in_region", "progress_clock", "hold_in_region",
+                     "hold_escape"):
             V.boolean("", name, getattr(self, name))
         for name in ("region_reward", "success_reward", "progress_reward", "hold_fade"):
             V.number("", name, getattr(self, name), low=0.0)
         if self.hold_fade and not self.hold_in_region:
             raise ConfigError("hold_fade shapes hold_in_region's hold: give --hold-in-region "
                               "too")
+        if self.hold_escape and self.nominal != "escape":
+            raise ConfigError("hold_escape holds the escape controller's escapes: give "
+                              "--nominal escape too")
         if self.residual and self.action_mode == "subgoal":
             raise ConfigError("residual adds to a velocity command; a sub-goal action is an "
                               "offset that is 0 at the nominal command already: use one")
@@ -410,6 +417,8 @@ class TrainConfig(V.ConfigMixin):
             out["hold_in_region"] = True
         if self.hold_fade:
             out["hold_fade"] = self.hold_fade
+        if self.hold_escape:
+            out["hold_escape"] = True
         return out
 
     @property
