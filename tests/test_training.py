@@ -13,6 +13,7 @@ pytest.importorskip("stable_baselines3")
 pytest.importorskip("supersuit")
 th = pytest.importorskip("torch")
 
+from shipped import drive_safely  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 
 from mlccst_env.cli import main as mlccst_main  # noqa: E402
@@ -349,18 +350,7 @@ def test_shipped_policy_is_safe_and_moves_robots_to_their_targets(n):
     assert policy.env_options == TrainConfig.from_dict(
         json.loads((SHIPPED / "train_summary.json").read_text())["config"]
     ).env_options()
-    obs, _ = env.reset(seed=123)
-    world = env.unwrapped.world
-    start = world.task_distance()
-    limits = env.unwrapped.limits
-    for _ in range(150):
-        obs, _, _, _, infos = env.step(policy.predict(obs)[0])
-        c = world.connectivity()
-        assert c.connected and all(c.subgroup_connected)
-        assert c.min_robot_distance >= limits.r_safe - 1e-9
-        assert c.min_obstacle_distance >= limits.r_obs - 1e-9
-    assert env.stats.fallbacks == 0 and env.stats.collisions == 0
-    assert world.task_distance() < 0.8 * start
+    drive_safely(env, policy)
 
 
 def test_shipped_model_is_small_and_documented():
