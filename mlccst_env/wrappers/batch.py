@@ -54,6 +54,7 @@ class BatchShield:
 
     def __init__(self, copies: list, fast: FastPath):
         self.copies = copies
+        self._bases = [c.unwrapped for c in copies]  # the wrappers wrap the env directly
         self.fast = fast
         self._filters = [c.filter for c in copies]
         self._valid = True
@@ -114,17 +115,17 @@ class BatchShield:
         advance (:class:`~mlccst_env.envs.batch.BatchAdvance`, applying), which then steps
         every copy the filter kept on its compiled path in one call (its ``obs``, ``rew``,
         ``info`` rows hold their results; the returned lists hold the rest)."""
-        copies = self.copies
+        copies, bases = self.copies, self._bases
         b = len(copies)
         if advance is not None:
-            for c in copies:
-                c.unwrapped.check_can_step()
+            for base in bases:
+                base.check_can_step()
             x = advance.x
         else:
             x = np.empty((b, self.n, 2))
-            for k, c in enumerate(copies):
-                c.unwrapped.check_can_step()
-                x[k] = c.unwrapped.world.positions
+            for k, base in enumerate(bases):
+                base.check_can_step()
+                x[k] = base.world.positions
         if self.method == "fixed":
             for k, c in enumerate(copies):
                 tree = c.filter._fixed_tree
@@ -140,24 +141,26 @@ class BatchShield:
         trunc = np.zeros(b, dtype=bool)
         reports: list = [None] * b
         fast = code == 0
-        for k, c in enumerate(copies):
-            if not fast[k]:
+        fixed = self.method == "fixed"
+        for k, (c, base, fk, nk) in enumerate(zip(copies, bases, fast.tolist(),
+                                                   counts.tolist(), strict=True)):
+            if not fk:
                 reason = K.SLOW_REASONS[int(code[k])]
                 self.fast.slow_calls[reason] = self.fast.slow_calls.get(reason, 0) + 1
                 obs[k], rew[k], trunc[k], reports[k] = c.step_array(u_hat[k])
                 if advance is not None:
                     advance.load(k)
                 continue
-            base, filt, uk = c.unwrapped, c.filter, u[k]
+            filt, uk, hk = c.filter, u[k], u_hat[k]
             filt.calls += 1
             filt._last_u = uk.ravel().copy()
-            tree = trees[k, :counts[k]]
-            if self.method == "fixed" and filt._fixed_tree is None:
+            tree = trees[k, :nk]
+            if fixed and filt._fixed_tree is None:
                 filt._fixed_tree = tree.copy()
-            c.last_report, c.last_nominal, c.last_applied = None, u_hat[k], uk
+            c.last_report, c.last_nominal, c.last_applied = None, hk, uk
             base.enforced_edges = tree
             if base.obs_layout.correction:
-                base.shield_correction = uk - u_hat[k]
+                base.shield_correction = uk - hk
             if advance is not None:
                 continue
             obs[k], r, trunc[k] = base.advance(uk)
@@ -175,11 +178,12 @@ class BatchShield:
             advance.advance(u, fast, u_hat, trees, counts, dev, corrected)
             info = advance.info
             collided = advance.collided
-            disconnected = (info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)
+            disconnected = ((info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)).tolist()
+            hit, moved = collided.tolist(), corrected.any(axis=1).tolist()
+            codes, backs = status.tolist(), back.tolist()
             for k in np.flatnonzero(fast).tolist():
-                copies[k].stats.add_figures(STATUSES[int(status[k])],
-                                            bool(corrected[k].any()), False, 0, int(back[k]),
-                                            bool(collided[k]), bool(disconnected[k]))
+                copies[k].stats.add_figures(STATUSES[codes[k]], moved[k], False, 0, backs[k],
+                                            hit[k], disconnected[k])
         self._write_infos(fast, status, back, counts, broken, dev, corrected, spans)
         for k in np.flatnonzero(~fast).tolist():
             self.record(k, reports[k])
