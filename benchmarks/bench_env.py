@@ -33,7 +33,7 @@ import _timing as T
 import numpy as np
 
 # (kind, N) -> at least this many times MPE2's N = 8 steps/s
-TARGETS_X_MPE = {("raw", 8): 20.0, ("shielded", 8): 5.0, ("shielded", 40): 2.0}
+TARGETS_X_MPE = {("raw", 8): 20.0, ("shielded", 8): 10.0, ("shielded", 40): 4.0}  # issue 33
 _ENVS: dict[str, dict] = {}
 
 
@@ -56,12 +56,15 @@ def _episode_kwarg() -> str:
     return "max_steps"
 
 
-def _make_mlccst(n: int, episode: int, shielded: bool, scenario: str | None):
+def _make_mlccst(n: int, episode: int, shielded: bool, scenario: str | None,
+                 info_level: str = "full"):
     import mlccst_env
 
-    kw = {"num_robots": n}
+    kw: dict = {"num_robots": n}
     if scenario:
         kw["scenario"] = scenario
+    if info_level != "full":  # a tree without the option refuses it: not for old baselines
+        kw["info_level"] = info_level
     name = _episode_kwarg()
     try:
         env = mlccst_env.parallel_env(**kw, **{name: episode})
@@ -92,12 +95,12 @@ def mpe_available() -> str | None:
 
 
 def prepare(key: str, kind: str, n: int, episode: int, seed: int, pool: int, warmup: int,
-            scenario: str | None) -> dict:
+            scenario: str | None, info_level: str = "full") -> dict:
     t0 = time.perf_counter()
     if kind == "mpe":
         env = _make_mpe(n, episode)
     else:
-        env = _make_mlccst(n, episode, kind == "shielded", scenario)
+        env = _make_mlccst(n, episode, kind == "shielded", scenario, info_level)
     env.reset(seed=seed)
     build = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
@@ -168,6 +171,9 @@ def main(argv=None):
                                  epilog=__doc__.split("\n\n", 1)[1])
     ap.add_argument("--sizes", type=int, nargs="+", default=[8, 40], help="team sizes N")
     ap.add_argument("--scenario", default=None, help="mlccst scenario (default: the env's)")
+    ap.add_argument("--info-level", default="full", choices=("full", "basic"),
+                    help="the env's info_level (basic: no lambda2 infos; trees since "
+                         "2026-12-24 only)")
     ap.add_argument("--seconds", type=float, default=1.0,
                     help="timed stepping per configuration and round")
     ap.add_argument("--episode", type=int, default=300, help="episode length of every env")
@@ -197,7 +203,8 @@ def main(argv=None):
             info[t.label, kind, n] = t.call("prepare", key=key, kind=kind, n=n,
                                             episode=args.episode, seed=args.seed,
                                             pool=args.pool, warmup=args.warmup,
-                                            scenario=args.scenario)
+                                            scenario=args.scenario,
+                                            info_level=args.info_level)
         kwarg = ", ".join(f"{t.label} {info[(t.label, *configs[0])]['episode_kwarg']}="
                           for t in targets)
         print(f"\nrandom actions in the action space (seed {args.seed}, pool {args.pool}); "

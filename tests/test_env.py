@@ -337,3 +337,36 @@ def test_correction_block_shows_the_shields_last_change_of_the_own_command():
     assert seen  # some step had a correction to show
     with pytest.raises(ConfigError, match="correction"):
         mlccst_env.parallel_env(num_robots=8, correction="yes")
+
+
+def test_info_level_basic_skips_lambda2_and_changes_nothing_else():
+    """info_level="basic": the lambda2 infos are NaN, every observation, reward and other
+    info is the same as at "full" (under the shield, over steps and a reset)."""
+    from mlccst_env.wrappers import MLCCSTShield
+
+    envs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=8, max_cycles=20, info_level=lv))
+            for lv in ("full", "basic")]
+    for e in envs:
+        e.reset(seed=7)
+    rng = np.random.default_rng(0)
+    seen = 0
+    for _ in range(45):
+        if not envs[0].agents:
+            for e in envs:
+                e.reset(seed=8)
+        a = {agent: rng.uniform(-1, 1, 2) for agent in envs[0].agents}
+        steps = [e.step(a) for e in envs]
+        (obs_f, rew_f, _, _, inf_f), (obs_b, rew_b, _, _, inf_b) = steps
+        for agent in obs_f:
+            np.testing.assert_array_equal(obs_f[agent], obs_b[agent])
+            assert rew_f[agent] == rew_b[agent]
+            for key, v in inf_f[agent].items():
+                if key in ("lambda2", "subgroup_lambda2"):
+                    assert np.isnan(inf_b[agent][key]) and np.isfinite(v)
+                    seen += 1
+                else:
+                    np.testing.assert_array_equal(inf_b[agent][key], v, err_msg=key)
+    assert seen > 0
+    assert np.isnan(envs[1].unwrapped.world.connectivity().lambda2)
+    with pytest.raises(ConfigError, match="info_level"):
+        mlccst_env.parallel_env(info_level="all")

@@ -23,7 +23,8 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..agents import TaskPolicy
     from .rendering import Renderer
 
-__all__ = ["ACTION_MODES", "NOMINALS", "REWARDS", "TEAM_SCOPES", "LOSCoordinationEnv"]
+__all__ = ["ACTION_MODES", "INFO_LEVELS", "NOMINALS", "REWARDS", "TEAM_SCOPES",
+           "LOSCoordinationEnv"]
 
 #: what the progress reward measures: the task region (v2) or the own slot (v1)
 REWARDS = ("task", "slot")
@@ -33,6 +34,8 @@ TEAM_SCOPES = ("subgroup", "team")
 NOMINALS = ("task", "escape")
 #: what an action is: the velocity command, or the offset of the nominal controller's target
 ACTION_MODES = ("command", "subgoal")
+#: ``info_level``: every info, or all but the lambda_2 diagnostics (NaN, not computed)
+INFO_LEVELS = ("full", "basic")
 
 
 class LOSCoordinationEnv(ParallelEnv):
@@ -197,6 +200,9 @@ class LOSCoordinationEnv(ParallelEnv):
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
     - ``disconnect_penalty=0.0``.
+    - ``info_level="full"``: ``"basic"`` skips the lambda_2 eigenvalue problems (about 40 %
+      of the compiled team step at N = 8): the ``lambda2`` and ``subgroup_lambda2`` infos
+      are NaN; observations, rewards and every other info are the same.
 
     Attributes for wrappers: ``world``, ``scenario``, ``limits``, ``obs_layout``,
     ``action_scale``, ``max_cycles`` and ``enforced_edges`` (None or (E, 2) int array, drawn
@@ -242,7 +248,7 @@ class LOSCoordinationEnv(ParallelEnv):
                  progress_clock: bool = False, region_reward: float = 0.0,
                  success_reward: float = 0.0, progress_reward: float = 1.0,
                  hold_in_region: bool = False, hold_fade: float = 0.0,
-                 hold_escape: bool = False):
+                 hold_escape: bool = False, info_level: str = "full"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -276,6 +282,7 @@ class LOSCoordinationEnv(ParallelEnv):
                               "nominal='escape'")
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
+        self.info_level = V.choice("", "info_level", info_level, INFO_LEVELS)
         self.reward_kind = V.choice("", "reward", reward, REWARDS)
         self.team_reward = V.number("", "team_reward", team_reward, low=0.0, high=1.0)
         self.team_reward_scope = V.choice("", "team_reward_scope", team_reward_scope,
@@ -400,6 +407,7 @@ class LOSCoordinationEnv(ParallelEnv):
         if self.maps is not None:
             self._use_map(int(rng.integers(2**63 - 1)) if map_seed is None else map_seed)
         w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name, self.slots)
+        w.with_lambda2 = self.info_level == "full"
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
         self.shield_correction = None

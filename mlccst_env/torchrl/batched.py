@@ -12,6 +12,7 @@ from torchrl.envs import EnvBase
 from .. import validation as V
 from ..envs.actions import from_array, to_velocity
 from ..envs.batch import BatchAdvance
+from ..envs.los_coordination import INFO_LEVELS
 from ..errors import ConfigError, InputError
 from ..shield.params import METHODS
 from ..shield.report import INFO_KEYS, neutral_info
@@ -19,8 +20,6 @@ from ..wrappers.batch import BatchShield
 
 __all__ = ["INFO_LEVELS", "LOSCoordinationEnv"]
 
-#: the ``info_level`` choices (:class:`LOSCoordinationEnv`)
-INFO_LEVELS = ("full", "basic")
 #: the infos ``info_level="basic"`` leaves out (NaN)
 _DIAGNOSTICS = ("lambda2", "subgroup_lambda2")
 
@@ -104,7 +103,7 @@ class LOSCoordinationEnv(EnvBase):
 
         self.copies = []
         for _ in range(int(num_envs)):
-            par = parallel_env(num_robots=num_robots, **env_kwargs)
+            par = parallel_env(num_robots=num_robots, info_level=info_level, **env_kwargs)
             self.copies.append(par if shield is None
                                else MLCCSTShield(par, method=shield, **(shield_params or {})))
         base = self.copies[0].unwrapped

@@ -17,6 +17,7 @@ built once per scenario (:mod:`.scene`), the roadmap's cost-to-go once per episo
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -96,6 +97,9 @@ class World:
         self._scene: Scene = scene(scenario)
         self._waypoint_table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._cache: dict = {}
+        #: compute lambda_2 (:meth:`connectivity`'s ``lambda2``, ``subgroup_lambda2``); False:
+        #: they are NaN and the eigenvalue problems are skipped (an env's ``info_level``)
+        self.with_lambda2 = True
         if check:
             why = scenario.check_positions(self.bodies, strict=False,
                                            robots=np.arange(n))
@@ -198,7 +202,7 @@ class World:
         fig = _kernels().team_step(
             self.bodies, self.positions, table[0], self.groups, self.scenario.num_subgroups,
             self.obstacles.kernel_arrays(), self.limits.r_comm, table[1], rm.nodes, table[2],
-            rm.clearance, self.sample_grid, neighbours, points, np.bool_(True))
+            rm.clearance, self.sample_grid, neighbours, points, np.bool_(self.with_lambda2))
         cache = self._cache
         cache["fig"], cache["wp"], cache["dist"] = fig[:7], fig[7], fig[9]
         return fig[8]
@@ -209,7 +213,7 @@ class World:
         if fig is None:
             fig = self._cache["fig"] = _kernels().team_figures(
                 self.bodies, self.groups, self.scenario.num_subgroups,
-                self.obstacles.kernel_arrays(), self.limits.r_comm, True)
+                self.obstacles.kernel_arrays(), self.limits.r_comm, bool(self.with_lambda2))
         return fig
 
     def connectivity(self) -> Connectivity:
@@ -217,6 +221,8 @@ class World:
         c = self._cache.get("conn")
         if c is None:
             edges, connected, lam, flags, sub_lam, min_robot, min_obs = self._figures()
+            if not self.with_lambda2:
+                lam, sub_lam = math.nan, np.full(len(sub_lam), math.nan)
             c = self._cache["conn"] = Connectivity(
                 connected=connected, lambda2=lam, subgroup_connected=tuple(flags.tolist()),
                 subgroup_lambda2=tuple(sub_lam.tolist()), min_robot_distance=min_robot,
