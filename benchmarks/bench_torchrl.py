@@ -54,7 +54,8 @@ def versions() -> dict:
     return {"torch": torch.__version__, "torchrl": torchrl.__version__, "vmas": vm}
 
 
-def _build(path: str, b: int, shield: str | None, n: int, episode: int):
+def _build(path: str, b: int, shield: str | None, n: int, episode: int,
+           info_level: str = "full"):
     if path == "vmas":
         from torchrl.envs.libs.vmas import VmasEnv
 
@@ -73,7 +74,9 @@ def _build(path: str, b: int, shield: str | None, n: int, episode: int):
         return PettingZooWrapper(env=par)
     from mlccst_env.torchrl import LOSCoordinationEnv
 
-    return LOSCoordinationEnv(num_envs=b, num_robots=n, shield=shield, max_cycles=episode)
+    extra = {} if info_level == "full" else {"info_level": info_level}
+    return LOSCoordinationEnv(num_envs=b, num_robots=n, shield=shield, max_cycles=episode,
+                              **extra)
 
 
 def _steps(st: dict, limit: float, min_steps: int) -> dict:
@@ -91,13 +94,13 @@ def _steps(st: dict, limit: float, min_steps: int) -> dict:
 
 
 def prepare(key: str, path: str, b: int, shield: str | None, n: int, episode: int, seed: int,
-            warmup: float) -> dict:
+            warmup: float, info_level: str = "full") -> dict:
     """Build one configuration, reset it, step ``warmup`` seconds untimed."""
     import torch
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    env = _build(path, b, shield, n, episode)
+    env = _build(path, b, shield, n, episode, info_level)
     env.set_seed(seed)
     td = env.reset()
     build = time.perf_counter() - t0
@@ -153,6 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--episode", type=int, default=300, help="episode length of every env")
     ap.add_argument("--no-vmas", action="store_true", help="skip VMAS (and its ratios)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--info-level", default="full", choices=("full", "basic"),
+                    help="the batched env's info_level (basic: no lambda2 infos; both trees "
+                         "must have the option)")
     T.add_common_args(ap, rounds=3)
     args = ap.parse_args(argv)
     if args._worker:
@@ -178,7 +184,8 @@ def main(argv=None) -> int:
                 info[t.label, cfg] = t.call(
                     "prepare", key=f"{path}{b}{kind}", path=path, b=b,
                     shield="mlccst" if kind == "shielded" else None, n=n,
-                    episode=args.episode, seed=args.seed, warmup=args.warmup)
+                    episode=args.episode, seed=args.seed, warmup=args.warmup,
+                    **({} if path == "vmas" else {"info_level": args.info_level}))
             print(f"built {_name(path)} B = {b} {kind}: " + ", ".join(
                 f"{t.label} {info[t.label, cfg]['build_s']:.2f} s + first step "
                 f"{info[t.label, cfg]['first_step_s']:.2f} s"
