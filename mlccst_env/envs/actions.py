@@ -149,12 +149,12 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     policy, world = env._scripted_policy, env._require_world("step()")
     targets, waypoints = plan
     keep = None  # the share (N,) of each robot's correction that applies
-    if env.hold_in_region:
+    if env.hold_escape and getattr(policy, "escaping", False):
+        keep = np.zeros(len(a))
+    elif env.hold_in_region:
         d = env.region_distances()
         keep = (np.clip((d - SUCCESS_TOL) / env.hold_fade, 0.0, 1.0) if env.hold_fade > 0
                 else (d > SUCCESS_TOL).astype(float))
-    if env.hold_escape and getattr(policy, "escaping", False):
-        keep = np.zeros(len(a))
     if env.action_mode == "command":  # a hold
         u = _kernels().clip_saturate(a, *env._velocity_map)
         if keep is not None and (held := keep < 1.0).any():

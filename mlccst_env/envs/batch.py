@@ -172,15 +172,16 @@ class BatchAdvance:
         self.rz = np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
                            dtype=np.bool_)
         self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
+        caller = _caller_scripted(ref)
         ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
               "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
               "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups,
               "time_left": lay.time_left, "in_region": lay.in_region,
-              "scripted": (K.env_step.SCRIPTED_CALLER if _caller_scripted(ref)
+              "scripted": (K.env_step.SCRIPTED_CALLER if caller
                            else K.env_step.SCRIPTED_TASK if lay.scripted
                            else K.env_step.SCRIPTED_NONE),
               "clock": lay.progress_clock}
-        self._caller = (_caller_scripted(ref), bool(lay.progress_clock))
+        self._caller = (caller, bool(lay.progress_clock))
         self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
         self._obstacles = sc.obstacles.kernel_arrays()
         self._sgrid = sn.sample_grid

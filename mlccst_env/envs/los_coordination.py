@@ -450,8 +450,7 @@ class LOSCoordinationEnv(ParallelEnv):
     def _make_nominal(self) -> None:
         """(Re)build the nominal controller for the current scenario where an option needs it
         (the scripted block, sub-goal actions, the progress clock with ``nominal="escape"``)."""
-        needed = (self.obs_layout.scripted or self.action_mode == "subgoal"
-                  or self.hold_in_region or self.hold_escape
+        needed = (self.obs_layout.scripted or self.actions_through_nominal
                   or (self.obs_layout.progress_clock and self.nominal == "escape"))
         if not needed:
             self._scripted_policy = None
@@ -576,13 +575,19 @@ class LOSCoordinationEnv(ParallelEnv):
         speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.actions.
         to_velocity`), or (``"subgoal"``) the nominal controller's command toward its
         target and waypoint moved by ``subgoal_range`` times the clipped action."""
-        if self.action_mode == "command" and not (self.hold_in_region or self.hold_escape):
+        if not self.actions_through_nominal:
             # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
             return _kernels().clip_saturate(a, *self._velocity_map)
         plan = self._nominal_plan()
         if plan is None or self._scripted_policy is None:  # pragma: no cover - built with it
             raise ConfigError("sub-goal actions and hold_in_region need the nominal controller")
         return A.through_nominal(self, a, plan)
+
+    @property
+    def actions_through_nominal(self) -> bool:
+        """Whether an action's command goes through the nominal controller (sub-goal
+        actions, ``hold_in_region``, ``hold_escape``), not the plain clip and scale."""
+        return self.action_mode != "command" or self.hold_in_region or self.hold_escape
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``

@@ -111,8 +111,8 @@ class LOSCoordinationEnv(EnvBase):
         self.shield_method = shield
         self.return_state = bool(return_state)
         self._u_max, self._scale = base.limits.u_max, base.action_scale
-        #: actions are sub-goal offsets (``action_mode="subgoal"``): each copy maps its own
-        self._subgoal = base.action_mode != "command" or base.hold_in_region or base.hold_escape
+        #: each copy maps its own actions through its nominal controller (sub-goals, holds)
+        self._through_nominal = base.actions_through_nominal
         if episode_lengths is not None:
             lo, hi = (int(v) for v in episode_lengths)
             if not 1 <= lo <= hi:
@@ -330,7 +330,7 @@ class LOSCoordinationEnv(EnvBase):
                                        infos, None)
         for k, copy in enumerate(self.copies):
             a = from_array(actions[k], n)
-            u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._subgoal
+            u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._through_nominal
                      else to_velocity(a, self._u_max, self._scale))
             if self.shield_method is None:
                 o, r, t = copy.advance(u_hat)
@@ -348,9 +348,9 @@ class LOSCoordinationEnv(EnvBase):
 
     def _velocities(self, actions: np.ndarray) -> np.ndarray:
         """The copies' commands (B, N, 2) m/s of validated ``actions`` (B, N, 2): through each
-        copy's nominal controller (sub-goal actions, ``hold_in_region``), else one compiled
-        clip."""
-        if self._subgoal:
+        copy's nominal controller (:attr:`actions_through_nominal` of the env), else one
+        compiled clip."""
+        if self._through_nominal:
             return np.stack([c.unwrapped.action_array_to_velocity(actions[k])
                              for k, c in enumerate(self.copies)])
         return to_velocity(actions, self._u_max, self._scale)
