@@ -22,9 +22,14 @@ runs once per round, in this process (see ``_timing.py``).
     python benchmarks/bench_torchrl.py --baseline 563d310           # before / after
     python benchmarks/bench_torchrl.py --batch 64 --seconds 0.5 --rounds 3   # quick
 
-The targets (issue 26, N = 8): at B = 64 shielded >= 3x VMAS and >= 50x the shielded
-PettingZooWrapper, raw >= 10x VMAS; the copy-steps/s at B = 1,024 no lower than at B = 64.
-Prints Markdown tables; never asserts.
+``--variants`` adds shielded B = 64 rows of the batched env with unicycle bodies
+(``dynamics="unicycle"``) and with a new generated map per episode (``scenario="random"``),
+each against the single-integrator one-map shielded rate of the same tree and run.
+
+The targets (issues 26 and 33, N = 8): at B = 64 shielded >= 3x VMAS and >= 50x the shielded
+PettingZooWrapper, raw >= 10x VMAS; the copy-steps/s at B = 1,024 no lower than at B = 64;
+unicycle shielded >= 0.5x and a new map per episode >= 0.8x the single-integrator one-map
+shielded rate. Prints Markdown tables; never asserts.
 """
 
 from __future__ import annotations
@@ -38,6 +43,9 @@ import _timing as T
 _ENVS: dict[str, dict] = {}
 TARGET_B = 64
 TARGETS = {("shielded", "vmas"): 3.0, ("shielded", "pzw"): 50.0, ("raw", "vmas"): 10.0}
+#: shielded variants of the batched env (B = 64): their env options and target against the
+#: single-integrator one-map shielded rate
+VARIANTS = {"unicycle": ({"dynamics": "unicycle"}, 0.5), "random": ({"scenario": "random"}, 0.8)}
 
 
 # ------------------------------------------------------------------------ tasks
@@ -55,7 +63,7 @@ def versions() -> dict:
 
 
 def _build(path: str, b: int, shield: str | None, n: int, episode: int,
-           info_level: str = "full"):
+           info_level: str = "full", variant: str | None = None):
     if path == "vmas":
         from torchrl.envs.libs.vmas import VmasEnv
 
@@ -75,6 +83,8 @@ def _build(path: str, b: int, shield: str | None, n: int, episode: int,
     from mlccst_env.torchrl import LOSCoordinationEnv
 
     extra = {} if info_level == "full" else {"info_level": info_level}
+    if variant is not None:
+        extra.update(VARIANTS[variant][0])
     return LOSCoordinationEnv(num_envs=b, num_robots=n, shield=shield, max_cycles=episode,
                               **extra)
 
@@ -94,13 +104,13 @@ def _steps(st: dict, limit: float, min_steps: int) -> dict:
 
 
 def prepare(key: str, path: str, b: int, shield: str | None, n: int, episode: int, seed: int,
-            warmup: float, info_level: str = "full") -> dict:
+            warmup: float, info_level: str = "full", variant: str | None = None) -> dict:
     """Build one configuration, reset it, step ``warmup`` seconds untimed."""
     import torch
 
     torch.set_num_threads(1)
     t0 = time.perf_counter()
-    env = _build(path, b, shield, n, episode, info_level)
+    env = _build(path, b, shield, n, episode, info_level, variant)
     env.set_seed(seed)
     td = env.reset()
     build = time.perf_counter() - t0
@@ -136,7 +146,7 @@ TASKS = {"versions": versions, "prepare": prepare, "run": run, "slow_calls": slo
 # ------------------------------------------------------------------------ report
 def _name(path: str) -> str:
     return {"pzw": "PettingZooWrapper", "batched": "`LOSCoordinationEnv`",
-            "vmas": "VMAS `navigation`"}[path]
+            "vmas": "VMAS `navigation`"}.get(path, f"`LOSCoordinationEnv` ({path})")
 
 
 def _per_round(a: list, b: list) -> float:
@@ -156,6 +166,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episode", type=int, default=300, help="episode length of every env")
     ap.add_argument("--no-vmas", action="store_true", help="skip VMAS (and its ratios)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
+                    help="shielded B = 64 variants of the batched env (none: --variants)")
     ap.add_argument("--info-level", default="full", choices=("full", "basic"),
                     help="the batched env's info_level (basic: no lambda2 infos; both trees "
                          "must have the option)")
@@ -176,16 +188,19 @@ def main(argv=None) -> int:
               f"{args.seconds:g} s per configuration and round, {args.warmup:g} s warm-up")
         configs = [("pzw", 1, kind) for kind in ("raw", "shielded")]
         configs += [("batched", b, kind) for kind in ("raw", "shielded") for b in batches]
+        configs += [(v, TARGET_B, "shielded") for v in args.variants]
         vmas = [("vmas", b, "raw") for b in batches] if use_vmas else []
         info = {}
         for cfg in configs + vmas:
             path, b, kind = cfg
             for t in targets if path != "vmas" else [cur]:
                 info[t.label, cfg] = t.call(
-                    "prepare", key=f"{path}{b}{kind}", path=path, b=b,
+                    "prepare", key=f"{path}{b}{kind}",
+                    path="batched" if path in VARIANTS else path, b=b,
                     shield="mlccst" if kind == "shielded" else None, n=n,
                     episode=args.episode, seed=args.seed, warmup=args.warmup,
-                    **({} if path == "vmas" else {"info_level": args.info_level}))
+                    **({} if path == "vmas" else {"info_level": args.info_level}),
+                    **({"variant": path} if path in VARIANTS else {}))
             print(f"built {_name(path)} B = {b} {kind}: " + ", ".join(
                 f"{t.label} {info[t.label, cfg]['build_s']:.2f} s + first step "
                 f"{info[t.label, cfg]['first_step_s']:.2f} s"
@@ -203,7 +218,7 @@ def main(argv=None) -> int:
             print(f"round {r + 1}/{args.rounds} done, load average {T.load_average()}",
                   file=sys.stderr, flush=True)
         slow = {(t.label, cfg): t.call("slow_calls", key=f"{cfg[0]}{cfg[1]}{cfg[2]}")
-                for cfg in configs if cfg[0] == "batched" and cfg[2] == "shielded"
+                for cfg in configs if cfg[0] != "pzw" and cfg[2] == "shielded"
                 for t in targets}
         print(f"load average at the end: {T.load_average()}")
 
@@ -214,13 +229,16 @@ def main(argv=None) -> int:
     def x_pzw(label, cfg):
         return _per_round(rates[label, cfg], rates[label, ("pzw", 1, cfg[2])])
 
+    def x_one_map(label, cfg):
+        return _per_round(rates[label, cfg], rates[label, ("batched", TARGET_B, "shielded")])
+
     for t in targets:
         rows = []
         for cfg in configs + (vmas if t is cur else []):
             path, b, kind = cfg
             rr = rates[t.label, cfg]
             s = slow.get((t.label, cfg))
-            if path == "batched" and kind == "shielded":
+            if path not in ("pzw", "vmas") and kind == "shielded":
                 compiled = "yes" if info[t.label, cfg]["batch_shield"] else "no (per-copy loop)"
                 if s is not None:
                     compiled += f", {sum(s.values())} copy-steps to Python" + (
@@ -230,10 +248,13 @@ def main(argv=None) -> int:
             rows.append([_name(path), str(b), kind, f"{T.median(rr):,.0f}",
                          f"{min(rr):,.0f}-{max(rr):,.0f}",
                          T.fmt(x_pzw(t.label, cfg), 1, "x") if path != "vmas" else "-",
+                         T.fmt(x_one_map(t.label, cfg), 2, "x")
+                         if path in VARIANTS and TARGET_B in batches else "-",
                          T.fmt(x_vmas(t.label, cfg), 2, "x") if path != "vmas" else "1.00x",
                          compiled])
         T.print_table(["path", "B", "shield", "env steps/s (median)", "min-max",
-                       "x PettingZooWrapper (same shield)", "x VMAS (same B)",
+                       "x PettingZooWrapper (same shield)",
+                       "x single integrator, one map (B = 64)", "x VMAS (same B)",
                        "filter of all copies in one compiled call"], rows,
                       title=f"### {t.label}" + (f" ({t.ref})" if t.ref else "") +
                             f": env steps/s through TorchRL, N = {n}")
@@ -259,6 +280,11 @@ def main(argv=None) -> int:
                 "the PettingZooWrapper (same shield)"
             rows.append([f"B = 64 {kind}, x {what}", T.fmt(val, 2, "x"), f">= {limit:g}x",
                          T.met(val, limit, at_most=False) if val is not None else "-"])
+        for v in args.variants:
+            val = x_one_map(cur.label, (v, TARGET_B, "shielded"))
+            rows.append([f"B = 64 shielded, {v}, x single integrator on one map",
+                         T.fmt(val, 2, "x"), f">= {VARIANTS[v][1]:g}x",
+                         T.met(val, VARIANTS[v][1], at_most=False)])
     big = max(batches)
     if TARGET_B in batches and big > TARGET_B:
         for kind in ("raw", "shielded"):
@@ -268,7 +294,7 @@ def main(argv=None) -> int:
                          ">= 1x", T.met(val, 1.0, at_most=False)])
     if rows:
         T.print_table(["target (current tree)", "measured", "target", "met"], rows,
-                      title="### Targets (issue 26)")
+                      title="### Targets (issues 26 and 33)")
     return 0
 
 

@@ -51,10 +51,10 @@ def step_and_compare(env, td, refs, ref_obs, rng, keys):
             np.testing.assert_allclose(out["next", "robot", "info", key][k].numpy(),
                                        np.array([infos[x][key] for x in agents],
                                                 dtype=np.float32))
-        # each robot's applied speed of the step (m/s): what the training records count
-        np.testing.assert_allclose(out["next", "robot", "info", "applied_speed"][k].numpy(),
-                                   np.linalg.norm(ref.last_applied, axis=1), rtol=1e-6,
-                                   atol=1e-7)
+        if hasattr(ref, "last_applied"):  # shielded: each robot's applied speed (m/s)
+            np.testing.assert_allclose(
+                out["next", "robot", "info", "applied_speed"][k].numpy(),
+                np.linalg.norm(ref.last_applied, axis=1), rtol=1e-6, atol=1e-7)
         assert bool(out["next", "done"][k]) == trunc[agents[0]]
         if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
             ref_obs[k] = ref.reset()[0]
@@ -97,24 +97,42 @@ def test_bad_arguments_are_refused():
         LOSCoordinationEnv(num_envs=1, shield="cbf")
 
 
+@pytest.mark.parametrize("shield", ["mlccst", None])
 @pytest.mark.parametrize("scenario", ["random", "random:3"])
-def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario):
-    """A map per episode: the copies' maps differ (``random``), so the batch step must give
-    way to each copy's own wrapper; one fixed generated map (``random:3``) takes the compiled
-    batch step. Either way every copy is its PettingZoo env with its seed."""
+def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario, shield):
+    """A map per episode (``random``): the copies' maps differ, so the compiled step filters
+    and advances each copy with its own map's constants, one call each; one fixed generated
+    map (``random:3``) takes one call for all. Either way every copy is its PettingZoo env
+    with its seed, across the resets that draw new maps."""
     from mlccst_env.shield.report import INFO_KEYS
 
-    b, n = 2, 8
-    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=12, scenario=scenario)
+    b, n = 3, 8
+    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=12, scenario=scenario,
+                             shield=shield)
     env.set_seed(11)
     td = env.reset()
-    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=12,
-                                                 scenario=scenario)) for _ in range(b)]
+    refs = [mlccst_env.parallel_env(num_robots=n, max_cycles=12, scenario=scenario)
+            for _ in range(b)]
+    if shield is not None:
+        refs = [MLCCSTShield(r) for r in refs]
     ref_obs = [r.reset(seed=11 + k)[0] for k, r in enumerate(refs)]
-    assert env.batch_shield.applies() == (scenario != "random")
+    adv = env.batch_advance
+    assert adv is not None and adv.applies()
+    if shield is not None:
+        assert env.batch_shield.applies()
+        assert (env.batch_shield._fasts is not None) == (scenario == "random")
+    assert adv.per_copy == (scenario == "random")
     rng = np.random.default_rng(1)
+    keys = (*INFO_KEYS, "cost", "task_distance") if shield else ("cost", "task_distance")
+    maps: dict = {}  # the scenarios the copies played (kept alive: their ids stay theirs)
     for _ in range(30):
-        td = step_and_compare(env, td, refs, ref_obs, rng, (*INFO_KEYS, "cost", "task_distance"))
+        td = step_and_compare(env, td, refs, ref_obs, rng, keys)
+        maps.update((id(c.unwrapped.scenario), c.unwrapped.scenario) for c in env.copies)
+    assert adv.calls == 30  # every step compiled, across the resets
+    # a scenario object per copy; a new map in each of the 3 episodes of "random"
+    assert len(maps) == (b if scenario == "random:3" else 3 * b)
+    if shield is not None:
+        assert sum(env.batch_shield.fast.slow_calls.values()) < 30 * b
 
 
 def test_a_non_finite_action_names_its_copy_and_robot():

@@ -1,4 +1,4 @@
-"""B copies of the env on one map advanced by one compiled call: :class:`BatchAdvance`.
+"""B copies of the env advanced by one compiled call: :class:`BatchAdvance`.
 
 The batched TorchRL env holds B PettingZoo envs (:class:`~.los_coordination.LOSCoordinationEnv`,
 shielded or not). :meth:`BatchAdvance.advance` does their ``advance`` (the world's step, the
@@ -18,9 +18,10 @@ kernel's blocks with at most the held-edge, correction, ``time_left``, ``in_regi
 ``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human rendering.
 The progress clock and the escape controller's scripted block are Python state: each copy
 fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
-compiled. It applies while every copy plays the same map (checked by :meth:`applies`
-whenever a copy's scenario object changes). Copies whose state shows a collision get their
-per-robot cost from the exact collided set in Python.
+compiled. Copies that play one map share one call; copies on maps of their own (a new
+generated map per episode, ``scenario="random"``) get one call each with their map's
+constants, rebuilt for a copy when its scenario object changes (:meth:`applies`). Copies whose
+state shows a collision get their per-robot cost from the exact collided set in Python.
 """
 
 from __future__ import annotations
@@ -72,7 +73,6 @@ class BatchAdvance:
         self.lambda2 = bool(lambda2)
         self.envs = envs
         ref = envs[0]
-        self._scenario = ref.scenario
         b, n = len(envs), len(ref.possible_agents)
         self.b, self.n = b, n
         self.x = np.zeros((b, n, 2))
@@ -85,20 +85,28 @@ class BatchAdvance:
         self.rew = np.zeros((b, n))
         self.trunc = np.zeros(b, dtype=bool)
         self.info = np.zeros((len(K.env_step.INFO_ROWS), b, n), dtype=np.float32)
+        self._info1 = np.zeros((len(K.env_step.INFO_ROWS), 1, n), dtype=np.float32)
         self.collided = np.zeros(b, dtype=bool)
         self.waypoints = np.zeros((b, n, 2))
         self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
         self._no_counts = np.zeros(b, dtype=np.int64)
         self._zeros = np.zeros((b, n))
         self._no_corrected = np.zeros((b, n), dtype=bool)
-        self._penalties = penalties or [(0.0, 0.0)] * b
+        self._penalties = (penalties or [(0.0, 0.0)])[0]
         self._seen = [e.scenario for e in envs]
         self._valid = True
+        #: the blocks each copy fills in Python after the kernel (scripted, progress clock)
+        self._caller = (_caller_scripted(ref), bool(ref.obs_layout.progress_clock))
         #: how many batched advances ran (a count for tests and profiles)
         self.calls = 0
-        self._map()
-        for k in range(b):
-            self.load(k)
+        #: the kernel's map constants: one for every copy (one map), or one per copy
+        self._maps: list[_Map] = []
+        self._use_maps(list(range(b)))
+
+    @property
+    def per_copy(self) -> bool:
+        """Whether the copies play maps of their own (one kernel call per copy)."""
+        return len(self._maps) > 1
 
     @staticmethod
     def supports(base) -> bool:
@@ -109,12 +117,12 @@ class BatchAdvance:
     def build(cls, envs: list, penalties: list[tuple[float, float]] | None = None,
               lambda2: bool = True) -> BatchAdvance | None:
         """The compiled advance of ``envs`` (PettingZoo envs, unwrapped), or None unless
-        every copy is supported and they share one scenario and the same settings.
+        every copy is supported and they have the same settings (their maps may differ).
         ``penalties``: each copy's shield penalties (correction, intervention);
         ``lambda2=False``: the lambda_2 info rows are not computed (0.0)."""
         if not envs or not all(_supports(e) for e in envs):
             return None
-        if not all(_same(envs[0], e) for e in envs):
+        if not all(_same_settings(envs[0], e) for e in envs):
             return None
         pens = penalties or [(0.0, 0.0)] * len(envs)
         if len(set(pens)) != 1:
@@ -122,69 +130,35 @@ class BatchAdvance:
         return cls(envs, pens, lambda2)
 
     def applies(self) -> bool:
-        """Whether the copies still share one map (a copy of ``scenario="random"`` draws a
-        new one at reset; checked again only when a copy's scenario object changed): the
-        constants are rebuilt when they all moved to one map."""
-        if all(e.scenario is s for e, s in zip(self.envs, self._seen, strict=True)):
+        """Whether the kernel still steps the copies (the same settings), checked again only
+        when a copy's scenario object changed (a copy of ``scenario="random"`` draws a new
+        map at reset); the map constants of the copies that moved are rebuilt then."""
+        envs = self.envs
+        if all(e.scenario is s for e, s in zip(envs, self._seen, strict=True)):
             return self._valid
-        self._seen = [e.scenario for e in self.envs]
-        self._valid = all(_same(self.envs[0], e) for e in self.envs)
+        changed = [k for k, (e, s) in enumerate(zip(envs, self._seen, strict=True))
+                   if e.scenario is not s]
+        self._seen = [e.scenario for e in envs]
+        self._valid = all(_same_settings(envs[0], e) for e in envs)
         if self._valid:
-            self._scenario = self.envs[0].scenario
-            self._map()
-            for k in range(self.b):
-                self.load(k)
+            self._use_maps(changed)
         return self._valid
 
-    def _map(self) -> None:
-        """The map's constants for the kernel."""
-        ref = self.envs[0]
-        sc, lim, lay = ref.scenario, ref.limits, ref.obs_layout
-        from ..world.scene import scene
-        from ..world.success import SUCCESS_TOL, success_regions
-
-        sn = scene(sc)
-        self._scene = sn
-        lo, hi = sc.inner_workspace
-        self.lo, self.hi = (np.ascontiguousarray(v, dtype=np.float64) for v in (lo, hi))
-        self.groups = np.ascontiguousarray(sc.groups, dtype=np.int64)
-        rm = sn.roadmap
-        self.nodes = np.ascontiguousarray(rm.nodes, dtype=np.float64)
-        self.ctg = np.full((self.b, len(self.nodes), max(self.n, 1)), np.inf)
-        self.sites, self.radii = sn.task_regions
-        rs, rr, rd = success_regions(sc)
-        self.rsites = np.array(rs, dtype=np.float64)
-        self.rradii = np.array(rr, dtype=np.float64)
-        self.rdiscs = np.array(rd, dtype=np.bool_)
-        cp, ip_ = self._penalties[0]
-        ep = {"dt": lim.dt, "progress_scale": lim.dt * lim.u_max,
-              "team_weight": ref.team_reward, "disconnect_penalty": ref.disconnect_penalty,
-              "region_reward": ref.region_reward, "success_reward": ref.success_reward,
-              "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
-              "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
-              "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
-              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
-              "progress_weight": ref.progress_reward, "k_p": 0.0, "k_c": 0.0,
-              "nominal_u_max": lim.u_max}
-        nominal = ref._scripted_policy if lay.scripted else None
-        if nominal is not None:  # the plain controller's gains (TaskPolicy)
-            ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
-        self.rz = np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
-                           dtype=np.bool_)
-        self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
-        caller = _caller_scripted(ref)
-        ip = {"reward_task": ref.reward_kind == "task", "k": lay.neighbours,
-              "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
-              "with_lambda2": int(self.lambda2), "num_subgroups": sc.num_subgroups,
-              "time_left": lay.time_left, "in_region": lay.in_region,
-              "scripted": (K.env_step.SCRIPTED_CALLER if caller
-                           else K.env_step.SCRIPTED_TASK if lay.scripted
-                           else K.env_step.SCRIPTED_NONE),
-              "clock": lay.progress_clock}
-        self._caller = (caller, bool(lay.progress_clock))
-        self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
-        self._obstacles = sc.obstacles.kernel_arrays()
-        self._sgrid = sn.sample_grid
+    def _use_maps(self, changed: list[int]) -> None:
+        """The map constants after the copies ``changed`` moved to another map: one set
+        when every copy plays the same map, else one per copy."""
+        envs, b, pens = self.envs, self.b, self._penalties
+        if all(_same_scenario(envs[0].scenario, e.scenario) for e in envs[1:]):
+            self._maps = [_Map(envs[0], b, pens, self.lambda2)]
+            changed = list(range(b))
+        elif len(self._maps) != b or b == 1:
+            self._maps = [_Map(e, 1, pens, self.lambda2) for e in envs]
+            changed = list(range(b))
+        else:
+            for k in changed:
+                self._maps[k] = _Map(envs[k], 1, pens, self.lambda2)
+        for k in changed:
+            self.load(k)
 
     def load(self, k: int) -> None:
         """Take copy k's state (after a reset or a step in Python) into the arrays."""
@@ -199,7 +173,8 @@ class BatchAdvance:
         targets, tidx, cost = w._table()
         self.targets[k] = targets
         self.tidx[k] = tidx
-        self.ctg[k, :, :cost.shape[1]] = cost
+        m, row = (self._maps[0], k) if len(self._maps) == 1 else (self._maps[k], 0)
+        m.ctg[row, :, :cost.shape[1]] = cost
         self.waypoints[k] = w.waypoints()
         if env._obs is not None:
             self.obs[k] = env._obs
@@ -214,16 +189,18 @@ class BatchAdvance:
         active copy's env is brought up to date."""
         u = np.ascontiguousarray(u, dtype=np.float64)
         self.calls += 1
-        K.env_batch(self.x, u, self.lo, self.hi, self.groups, self._obstacles, self.targets,
-                    self.tidx, self.nodes, self.ctg, self._sgrid, self.sites, self.radii,
-                    self.rsites, self.rradii, self.rdiscs, self.rz, self.prev, self.steps,
-                    self.max_cycles, self._no_tree if trees is None else trees,
-                    self._no_counts if counts is None else counts,
-                    u if u_hat is None else np.ascontiguousarray(u_hat, dtype=np.float64),
-                    self._zeros if dev is None else dev,
-                    self._no_corrected if corrected is None else corrected,
-                    self.ep, self.ip, np.ascontiguousarray(active, dtype=np.bool_),
-                    self.obs, self.rew, self.trunc, self.info, self.collided, self.waypoints)
+        args = (u, u if u_hat is None else np.ascontiguousarray(u_hat, dtype=np.float64),
+                self._no_tree if trees is None else trees,
+                self._no_counts if counts is None else counts,
+                self._zeros if dev is None else dev,
+                self._no_corrected if corrected is None else corrected,
+                np.ascontiguousarray(active, dtype=np.bool_))
+        if len(self._maps) == 1:
+            self._call(self._maps[0], slice(0, self.b), self.info, *args)
+        else:  # a call per copy on its own map, its info rows through a contiguous buffer
+            for k in np.flatnonzero(active).tolist():
+                self._call(self._maps[k], slice(k, k + 1), self._info1, *args)
+                self.info[:, k] = self._info1[:, 0]
         for k in np.flatnonzero(active).tolist():
             env = self.envs[k]
             w = env.world
@@ -241,6 +218,69 @@ class BatchAdvance:
                 self.info[_ROW["cost"], k] += hit.astype(np.float32)
 
 
+    def _call(self, m: _Map, c: slice, info: np.ndarray, u, u_hat, trees, counts, dev,
+              corrected, active) -> None:
+        """One kernel call for the copies ``c`` (a slice) of map ``m``."""
+        K.env_batch(self.x[c], u[c], m.lo, m.hi, m.groups, m.obstacles, self.targets[c],
+                    self.tidx[c], m.nodes, m.ctg, m.sgrid, m.sites, m.radii, m.rsites,
+                    m.rradii, m.rdiscs, m.rz, self.prev[c], self.steps[c],
+                    self.max_cycles[c], trees[c], counts[c], u_hat[c], dev[c],
+                    corrected[c], m.ep, m.ip, active[c], self.obs[c], self.rew[c],
+                    self.trunc[c], info, self.collided[c], self.waypoints[c])
+
+
+class _Map:
+    """The kernel's constants of one map and the env settings that enter it, for ``b``
+    copies (their cost-to-go tables ``ctg`` (b, V, T) live here: V is the map's)."""
+
+    def __init__(self, env, b: int, penalties: tuple[float, float], lambda2: bool):
+        from ..world.scene import scene
+        from ..world.success import SUCCESS_TOL, success_regions
+
+        sc, lim, lay = env.scenario, env.limits, env.obs_layout
+        n = len(env.possible_agents)
+        sn = scene(sc)
+        lo, hi = sc.inner_workspace
+        self.lo, self.hi = (np.ascontiguousarray(v, dtype=np.float64) for v in (lo, hi))
+        self.groups = np.ascontiguousarray(sc.groups, dtype=np.int64)
+        rm = sn.roadmap
+        self.nodes = np.ascontiguousarray(rm.nodes, dtype=np.float64)
+        self.ctg = np.full((b, len(self.nodes), max(n, 1)), np.inf)
+        self.sites, self.radii = sn.task_regions
+        rs, rr, rd = success_regions(sc)
+        self.rsites = np.array(rs, dtype=np.float64)
+        self.rradii = np.array(rr, dtype=np.float64)
+        self.rdiscs = np.array(rd, dtype=np.bool_)
+        cp, ip_ = penalties
+        ep = {"dt": lim.dt, "progress_scale": lim.dt * lim.u_max,
+              "team_weight": env.team_reward, "disconnect_penalty": env.disconnect_penalty,
+              "region_reward": env.region_reward, "success_reward": env.success_reward,
+              "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
+              "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
+              "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
+              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
+              "progress_weight": env.progress_reward, "k_p": 0.0, "k_c": 0.0,
+              "nominal_u_max": lim.u_max}
+        nominal = env._scripted_policy if lay.scripted else None
+        if nominal is not None:  # the plain controller's gains (TaskPolicy)
+            ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
+        self.rz = np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
+                           dtype=np.bool_)
+        self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
+        caller = _caller_scripted(env)
+        ip = {"reward_task": env.reward_kind == "task", "k": lay.neighbours,
+              "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
+              "with_lambda2": int(lambda2), "num_subgroups": sc.num_subgroups,
+              "time_left": lay.time_left, "in_region": lay.in_region,
+              "scripted": (K.env_step.SCRIPTED_CALLER if caller
+                           else K.env_step.SCRIPTED_TASK if lay.scripted
+                           else K.env_step.SCRIPTED_NONE),
+              "clock": lay.progress_clock}
+        self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
+        self.obstacles = sc.obstacles.kernel_arrays()
+        self.sgrid = sn.sample_grid
+
+
 def _same_scenario(a, b) -> bool:
     """The two scenarios are the same map: subgroups, obstacles, workspace, limits."""
     if a is b:
@@ -254,10 +294,10 @@ def _same_scenario(a, b) -> bool:
     return all(np.array_equal(p, q) for p, q in pairs)
 
 
-def _same(a, b) -> bool:
-    """Two envs the kernel may step with one set of constants: the same map and the same
-    settings that enter it."""
-    return (_same_scenario(a.scenario, b.scenario) and a.obs_layout == b.obs_layout
+def _same_settings(a, b) -> bool:
+    """Two envs the kernel may step in one batch: the same robots and the same settings that
+    enter it (their maps may differ)."""
+    return (a.possible_agents == b.possible_agents and a.obs_layout == b.obs_layout
             and a.nominal == b.nominal
             and a.limits == b.limits and a.reward_kind == b.reward_kind
             and a.team_reward == b.team_reward and a.team_reward_scope == b.team_reward_scope

@@ -13,9 +13,12 @@ Not kept on the compiled path (to keep B small objects per step out of the loop)
 wrappers' ``last_report`` is None after a compiled step (the infos carry its figures, and
 :attr:`BatchShield.shield_infos` the last ones of every copy); ``stats`` is kept.
 
-Used only where it is exact: single-integrator bodies, a filter with a fast path, and copies
-that share one map (the same obstacles, workspace, subgroups and knobs; checked when built and
-again whenever a copy's wrapper builds a new filter, :meth:`BatchShield.applies`).
+Used only where it is exact: single-integrator bodies, a filter with a fast path, the same
+method, knobs and subgroups in every copy. Copies that share one map (the same obstacles,
+workspace and samples) are filtered in one call; copies on maps of their own (a new generated
+map per episode, ``scenario="random"``) in one call each, with their own filter's fast-path
+arguments (checked when built and again whenever a copy's wrapper builds a new filter,
+:meth:`BatchShield.applies`).
 """
 
 from __future__ import annotations
@@ -32,11 +35,16 @@ __all__ = ["BatchShield"]
 _ROW = {k: r for r, k in enumerate(INFO_KEYS)}
 
 
+def _same_filter(a, b) -> bool:
+    """The two filters may be batched: the same method, knobs, limits and subgroups (their
+    maps may differ)."""
+    return (a.method == b.method and a.params == b.params and a.limits == b.limits
+            and np.array_equal(a.groups, b.groups) and np.array_equal(a._sizes, b._sizes))
+
+
 def _same_map(a, b) -> bool:
     """The two filters would build the same fast-path arguments."""
-    if a.method != b.method or a.params != b.params or a.limits != b.limits:
-        return False
-    if not np.array_equal(a.groups, b.groups):
+    if not _same_filter(a, b):
         return False
     sa, sb = a.setup, b.setup
     if not np.array_equal(sa.samples, sb.samples):
@@ -58,6 +66,8 @@ class BatchShield:
         self.fast = fast
         self._filters = [c.filter for c in copies]
         self._valid = True
+        #: each copy's fast path when the copies play maps of their own, else None
+        self._fasts: list[FastPath] | None = None
         ref = copies[0].filter
         self.method = ref.method
         self.n = ref.n
@@ -75,26 +85,38 @@ class BatchShield:
     @classmethod
     def build(cls, copies: list) -> BatchShield | None:
         """The batch step of ``copies`` (MLCCSTShield wrappers directly over the env), or None
-        unless every copy has a compiled fast path over the same map."""
+        unless every copy has a compiled fast path and they may be batched (module
+        docstring)."""
         if not copies or not all(hasattr(c, "filter") and c.env is c.unwrapped
                                  for c in copies):
             return None
         ref = copies[0].filter
         if ref.fast_path is None or any(c.filter.fast_path is None
-                                        or not _same_map(ref, c.filter) for c in copies):
+                                        or not _same_filter(ref, c.filter) for c in copies):
             return None
-        return cls(copies, ref.fast_path)
+        out = cls(copies, ref.fast_path)
+        out._per_map([c.filter for c in copies])
+        return out
+
+    def _per_map(self, filters: list) -> None:
+        """One call for all copies when they share one map, else one per copy."""
+        ref = filters[0]
+        same = all(_same_map(ref, f) for f in filters[1:])
+        self._fasts = None if same else [f.fast_path for f in filters]
 
     def applies(self) -> bool:
-        """Whether the copies still share one map: a wrapper that built a new filter (a new
+        """Whether the compiled step still applies: a wrapper that built a new filter (a new
         map at reset, ``scenario="random"``) is checked once against the reference; while
-        they differ, :meth:`step` must not be used (the caller steps each copy itself)."""
+        they cannot be batched, :meth:`step` must not be used (the caller steps each copy
+        itself)."""
         filters = [c.filter for c in self.copies]
         if any(f is not g for f, g in zip(filters, self._filters, strict=True)):
             self._filters = filters
             ref = filters[0]
             self._valid = ref.fast_path is not None and all(
-                f.fast_path is not None and _same_map(ref, f) for f in filters)
+                f.fast_path is not None and _same_filter(ref, f) for f in filters)
+            if self._valid:
+                self._per_map(filters)
             if self._valid and ref.fast_path is not None:
                 slow = self.fast.slow_calls
                 self.fast = ref.fast_path
@@ -133,9 +155,8 @@ class BatchShield:
                 if tree is not None:
                     self._counts[k] = len(tree)
                     self._trees[k, :len(tree)] = tree
-        code, u, status, back, trees, counts, broken, dev, corrected, spans = K.filter_batch(
-            x, u_hat, self.groups, self.sizes, self._trees, self._counts, self._fixed,
-            *self.fast.args)
+        code, u, status, back, trees, counts, broken, dev, corrected, spans = \
+            self._filter(x, u_hat)
         obs: list = [None] * b
         rew = np.empty((b, self.n))
         trunc = np.zeros(b, dtype=bool)
@@ -191,6 +212,18 @@ class BatchShield:
         #: every copy's applied command (B, N, 2) m/s of the last step
         self.applied = u
         return obs, rew, trunc, reports
+
+    def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
+        """:func:`mlccst_env.kernels.filter_batch` of every copy: one call on one map, else
+        a call per copy with its own fast path, the outputs stacked."""
+        if self._fasts is None:
+            return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
+                                  self._fixed, *self.fast.args)
+        parts = [K.filter_batch(x[k:k + 1], u_hat[k:k + 1], self.groups, self.sizes,
+                                self._trees[k:k + 1], self._counts[k:k + 1],
+                                self._fixed[k:k + 1], *f.args)
+                 for k, f in enumerate(self._fasts)]
+        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
 
     def record(self, k: int, rep) -> None:
         """Copy k's step was filtered by its wrapper (report ``rep``): keep its infos."""
