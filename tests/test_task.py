@@ -99,9 +99,19 @@ def test_configuration_scores_kernel_matches_the_oracle():
             got = _kernels().configuration_scores(
                 np.ascontiguousarray(x), rows.astype(np.int64), np.ascontiguousarray(cands),
                 sc.groups.astype(np.int64), sc.num_subgroups, sc.obstacles.kernel_arrays(),
-                r_link)
+                r_link, 0)
             want = O.configuration_scores(x, rows, cands, sc.groups, sc.obstacles, r_link)
             np.testing.assert_array_equal(got, want)
+            # stop = 1: scored up to the first 1 (the least score), the rest above any score
+            cut = _kernels().configuration_scores(
+                np.ascontiguousarray(x), rows.astype(np.int64), np.ascontiguousarray(cands),
+                sc.groups.astype(np.int64), sc.num_subgroups, sc.obstacles.kernel_arrays(),
+                r_link, 1)
+            ones = np.flatnonzero(want == 1)
+            end = ones[0] + 1 if len(ones) else len(want)
+            np.testing.assert_array_equal(cut[:end], want[:end])
+            assert np.all(cut[end:] > n + sc.num_subgroups)
+            assert int(np.argmin(cut)) == int(np.argmin(want))
 
 
 def test_reward_is_progress_on_the_metric_and_v1_keeps_the_slot_reward():

@@ -20,15 +20,20 @@ __all__ = ["configuration_scores"]
 
 @njit(**JIT)
 def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
-                         groups: np.ndarray, m: int, obs, r_link: float) -> np.ndarray:
+                         groups: np.ndarray, m: int, obs, r_link: float,
+                         stop: int) -> np.ndarray:
     """Score (C,) int64 of each candidate configuration: ``x`` (N, 2) with its ``rows`` (k,)
     replaced by ``cands[c]`` (C, k, 2). The score is the number of connected components of
     the LOS graph (pairs within ``r_link``, segment not occluded) plus, for each of the ``m``
     subgroups, its induced subgraph's components minus one: 1 exactly when the
-    configuration is LOS connected globally and within every subgroup."""
+    configuration is LOS connected globally and within every subgroup.
+
+    ``stop`` > 0: the candidates after the first one scoring ``stop`` or less are not
+    scored (their score is ``n + m + 1``, more than any score). With ``stop = 1``, the least
+    score there is, ``argmin`` of the scores is the same as without it."""
     n = x.shape[0]
     c_count = cands.shape[0]
-    out = np.empty(c_count, dtype=np.int64)
+    out = np.full(c_count, n + m + 1, dtype=np.int64)
     y = x.copy()
     buf = scratch(obs)
     r2 = r_link * r_link
@@ -66,4 +71,6 @@ def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
                 seen[groups[i]] = True
                 present += 1
         out[c] = comps + sub_comps - present
+        if out[c] <= stop:
+            break
     return out

@@ -41,7 +41,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .fused_filter import filter_batch, filter_fast
+from .fused_filter import filter_batch
 from .geometry import (
     contains,
     point_distance,
@@ -153,7 +153,8 @@ def _filter(f: Fixture):
 
 
 def _filter_call(f: Fixture) -> None:
-    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_fast`)."""
+    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_batch` at
+    B = 1)."""
     _filter(f)(f.x, np.full_like(f.x, 0.05))
 
 
@@ -241,7 +242,7 @@ ENTRIES: list[Entry] = [
           0.3),
     Entry("configuration_scores", configuration_scores,
           lambda f: configuration_scores(f.x, np.arange(2), np.stack([f.x[:2], f.x[2:]]), _i(4),
-                                         1, f.obs, 0.5), 1.0),
+                                         1, f.obs, 0.5, 1), 1.0),
     Entry("team_figures", team_figures,
           lambda f: team_figures(f.x, _i(4), 1, f.obs, 0.5, True), 3.5, "team"),
     Entry("waypoints", waypoints,
@@ -262,8 +263,8 @@ ENTRIES: list[Entry] = [
                                daqp_settings()), 0.5),
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
-    Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
-    Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
+    Entry("filter_batch", filter_batch, lambda f: (_filter_call(f), _batch_call(f)), 6.0,
+          "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
           ("team_step", "task_distances")),
 ]

@@ -155,7 +155,7 @@ def task_configuration_score(scenario: Scenario, config: np.ndarray,
     return int(_kernels().configuration_scores(
         x, np.zeros(0, dtype=np.int64), np.zeros((1, 0, 2)),
         np.ascontiguousarray(scenario.groups, dtype=np.int64), scenario.num_subgroups,
-        scenario.obstacles.kernel_arrays(), r)[0])
+        scenario.obstacles.kernel_arrays(), r, 0)[0])
 
 
 def assign_targets(scenario: Scenario, positions: np.ndarray,
@@ -241,7 +241,8 @@ def _holdable(scenario: Scenario, targets: np.ndarray, circles: list) -> np.ndar
     config = np.ascontiguousarray(task_configuration(scenario, targets))
 
     def scores(rows: np.ndarray, cands: np.ndarray, base: np.ndarray) -> np.ndarray:
-        return k.configuration_scores(base, rows, cands, groups, m, obs, r_link)
+        # stop at the first holdable candidate (score 1, the least): argmin is unchanged
+        return k.configuration_scores(base, rows, cands, groups, m, obs, r_link, 1)
 
     none = np.zeros(0, dtype=np.int64)
     best = int(scores(none, np.zeros((1, 0, 2)), config)[0])
