@@ -168,6 +168,12 @@ def _batch_call(f: Fixture) -> None:
                  *filt.fast_path.args)
 
 
+def _fused_calls(f: Fixture) -> None:
+    """The fused filter kernel as both callers use it: one filter (B = 1), then two copies."""
+    _filter_call(f)
+    _batch_call(f)
+
+
 def _advance_call(f: Fixture) -> None:
     """One call of :func:`.env_step.env_batch` on two copies of the built-in scenario (as
     ``envs.batch.BatchAdvance``, the package's own call)."""
@@ -263,8 +269,7 @@ ENTRIES: list[Entry] = [
                                daqp_settings()), 0.5),
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
-    Entry("filter_batch", filter_batch, lambda f: (_filter_call(f), _batch_call(f)), 6.0,
-          "fused", _FUSED_CALLS),
+    Entry("filter_batch", filter_batch, _fused_calls, 6.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
           ("team_step", "task_distances")),
 ]

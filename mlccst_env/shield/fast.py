@@ -103,8 +103,8 @@ class FastPath:
         n = len(x)
         trees_in = np.full((1, max(n - 1, 0), 2), -1, dtype=np.int64)
         count_in = np.zeros(1, dtype=np.int64)
-        if stored:
-            tree_in = filt._fixed_tree
+        tree_in = filt._fixed_tree
+        if stored and tree_in is not None:
             trees_in[0, :len(tree_in)] = tree_in
             count_in[0] = len(tree_in)
         out = K.filter_batch(x[None], u_hat[None], filt.groups, filt._sizes, trees_in,
