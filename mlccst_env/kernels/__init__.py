@@ -39,9 +39,9 @@ Modules (one job each):
 - ``distances``: ``task_distances`` (``metrics.task_distances``);
 - ``daqp_bridge``: ``daqp_solve`` (``daqp.solve``'s own C function, called from compiled code;
   oracle ``daqp.solve`` bit for bit, checked at first use by ``bridge_ready``);
-- ``fused_filter``: ``filter_batch`` (the filter's common case in one call, of B copies;
-  the single filter calls it at B = 1, so it compiles once; oracle: ``MLCCSTFilter`` with
-  ``fast_path = None``, bit for bit, ``tests/test_fused_filter.py``).
+- ``fused_filter``: ``filter_fast``, ``filter_batch`` (the filter's common case in one call,
+  of one state or of B copies; oracle: ``MLCCSTFilter`` with ``fast_path = None``, bit for
+  bit, ``tests/test_fused_filter.py``).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
 ``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
@@ -100,7 +100,7 @@ from .env_step import env_batch
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
-from .fused_filter import SLOW_REASONS, filter_batch
+from .fused_filter import SLOW_REASONS, filter_batch, filter_fast
 from .fused_filter import SOLVER_COMPILED as FUSED_SOLVER_COMPILED
 from .fused_filter import SOLVER_DAQP as FUSED_SOLVER_DAQP
 from .geometry import (
@@ -163,6 +163,7 @@ __all__ = [
     "env_step",
     "facet_update",
     "filter_batch",
+    "filter_fast",
     "greedy_accept",
     "los_margins",
     "observations",

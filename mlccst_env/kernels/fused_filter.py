@@ -1,5 +1,4 @@
-"""The filter's common case in one compiled call: :func:`filter_batch`, for B copies (the
-single-copy filter calls it at B = 1: one kernel to compile, not two).
+"""The filter's common case in one compiled call: :func:`filter_fast`.
 
 ``MLCCSTFilter.filter_checked`` (``shield/filter.py``) runs its stages as separate kernels with
 Python between them. For the common case - a safe state, every working-set QP solved by daqp,
@@ -54,7 +53,7 @@ from .tree import spanning_tree, tree_weights
 from .verify import verify_step, violations
 
 __all__ = ["FAST", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST", "MLCCST", "SLOW_REASONS",
-           "filter_batch"]
+           "filter_batch", "filter_fast"]
 
 MLCCST, FIXED, MCCST = 0, 1, 2  # method codes
 #: solver modes: daqp for blocks up to ``max_daqp_vars``; ``compiled``: projection_qp first
@@ -63,7 +62,7 @@ FAST = 0
 SLOW_REASONS = ("", "unsafe state", "hard row violated at zero velocity",
                 "working-set QP not solved", "block beyond daqp's size", "active set unsettled",
                 "no halving verified", "mlccst re-plan")
-#: the float parameters (``fp``) and int parameters (``ip``) of :func:`filter_batch`
+#: the float parameters (``fp``) and int parameters (``ip``) of :func:`filter_fast`
 FP_FIELDS = ("r_comm", "cap", "fraction", "delta_floor", "delta", "gamma", "los_weight",
              "los_reach", "los_cap", "box", "offset", "u_max", "tighten", "feasibility_tol",
              "screen", "dt", "corrected_tol", "compiled_tol")
@@ -166,6 +165,17 @@ def _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset, fp, ip, set
 
 
 @njit(**JIT)
+def filter_fast(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
+                fixed_tree: np.ndarray, fixed_state: int, obs, sgrid, fp: np.ndarray,
+                ip: np.ndarray, rp: np.ndarray, verts: np.ndarray, normals: np.ndarray,
+                vp: np.ndarray, mean: np.ndarray, cov: np.ndarray, settings: np.ndarray):
+    """One call of the filter on the common case: :func:`_filter_one` (its docstring has
+    the arguments and outputs)."""
+    return _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip,
+                       rp, verts, normals, vp, mean, cov, settings)
+
+
+@njit(**JIT)
 def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
                  fixed_trees: np.ndarray, fixed_counts: np.ndarray, fixed_state: np.ndarray,
                  obs, sgrid, fp: np.ndarray, ip: np.ndarray, rp: np.ndarray,
@@ -175,10 +185,8 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
     and nominals ``u_hat`` (B, N, 2), the ``fixed`` trees (B, N - 1, 2) with their edge
     counts (B,) and states (B,). Returns ``(code (B,), u (B, N, 2), status (B,), backtracks
     (B,), tree (B, N - 1, 2) padded with -1, tree count (B,), broken count (B,), deviation
-    (B, N), corrected (B, N) bool, spans (B, M) bool, broken edges (B, N - 1, 2) padded with
-    -1, figures (B, 4 + kinds) int64: rows total, rows kept, candidates, penalised and the
-    row counts by kind, mean deviation (B,))``; a copy with a nonzero code (a slow reason)
-    needs the Python path and its other rows mean nothing."""
+    (B, N), corrected (B, N) bool, spans (B, M) bool)``; a copy with a nonzero code (a slow
+    reason) needs the Python path and its other rows mean nothing."""
     b_count, n = x.shape[0], x.shape[1]
     m = sizes.shape[0]
     code = np.zeros(b_count, dtype=np.int64)
@@ -191,9 +199,6 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
     dev = np.zeros((b_count, n))
     corrected = np.zeros((b_count, n), dtype=np.bool_)
     spans = np.zeros((b_count, m), dtype=np.bool_)
-    broken_edges = np.full((b_count, max(n - 1, 0), 2), -1, dtype=np.int64)
-    figures = np.zeros((b_count, 4 + ip[13]), dtype=np.int64)
-    mean_dev = np.zeros(b_count)
     for b in range(b_count):
         out = _filter_one(np.ascontiguousarray(x[b]), np.ascontiguousarray(u_hat[b]), groups,
                           sizes, np.ascontiguousarray(fixed_trees[b, :fixed_counts[b]]),
@@ -208,16 +213,10 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
         counts[b] = tree.shape[0]
         trees[b, :tree.shape[0]] = tree
         broken[b] = out[5].shape[0]
-        broken_edges[b, :out[5].shape[0]] = out[5]
-        figures[b, 0], figures[b, 1], figures[b, 2], figures[b, 3] = (out[6], out[7], out[9],
-                                                                      out[10])
-        figures[b, 4:] = out[8]
         dev[b] = out[11]
-        mean_dev[b] = out[12]
         corrected[b] = out[13]
         spans[b] = out[14]
-    return (code, u, status, back, trees, counts, broken, dev, corrected, spans, broken_edges,
-            figures, mean_dev)
+    return code, u, status, back, trees, counts, broken, dev, corrected, spans
 
 
 @njit(**HELPER)

@@ -41,7 +41,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .fused_filter import filter_batch
+from .fused_filter import filter_batch, filter_fast
 from .geometry import (
     contains,
     point_distance,
@@ -153,8 +153,7 @@ def _filter(f: Fixture):
 
 
 def _filter_call(f: Fixture) -> None:
-    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_batch` at
-    B = 1)."""
+    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_fast`)."""
     _filter(f)(f.x, np.full_like(f.x, 0.05))
 
 
@@ -166,12 +165,6 @@ def _batch_call(f: Fixture) -> None:
     filter_batch(x, np.full_like(x, 0.05), filt.groups, filt._sizes,
                  np.full((2, n - 1, 2), -1, dtype=np.int64), _i(2), _i(2),
                  *filt.fast_path.args)
-
-
-def _fused_calls(f: Fixture) -> None:
-    """The fused filter kernel as both callers use it: one filter (B = 1), then two copies."""
-    _filter_call(f)
-    _batch_call(f)
 
 
 def _advance_call(f: Fixture) -> None:
@@ -269,7 +262,8 @@ ENTRIES: list[Entry] = [
                                daqp_settings()), 0.5),
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
-    Entry("filter_batch", filter_batch, _fused_calls, 6.0, "fused", _FUSED_CALLS),
+    Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
+    Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
           ("team_step", "task_distances")),
 ]

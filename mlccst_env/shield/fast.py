@@ -1,14 +1,13 @@
 """The filter's compiled fast path: :class:`FastPath`, what ``MLCCSTFilter`` tries first.
 
-One call of :func:`mlccst_env.kernels.filter_batch` (at B = 1: the batched env's kernel)
-runs every stage of the common case (a safe state, the working-set QPs solved by daqp, the
-step verified within its backtracks, no re-plan) and returns the report's figures; this
-module packs the filter's constants for it once, turns its outputs into a
-:class:`~.report.ShieldReport` and keeps the filter's state (the ``fixed`` tree, the warm
-start) as the Python path does. When the kernel says the call left the common case,
-:meth:`FastPath.run` returns None and the filter runs its Python stages from the start, so
-the recovery tiers are reached exactly as before and every answer is the Python path's bit
-for bit (``tests/test_fused_filter.py``).
+One call of :func:`mlccst_env.kernels.filter_fast` runs every stage of the common case (a
+safe state, the working-set QPs solved by daqp, the step verified within its backtracks, no
+re-plan) and returns the report's figures; this module packs the filter's constants for it
+once, turns its outputs into a :class:`~.report.ShieldReport` and keeps the filter's state
+(the ``fixed`` tree, the warm start) as the Python path does. When the kernel says the call
+left the common case, :meth:`FastPath.run` returns None and the filter runs its Python stages
+from the start, so the recovery tiers are reached exactly as before and every answer is the
+Python path's bit for bit (``tests/test_fused_filter.py``).
 
 The fast path exists for single-integrator bodies with ``prune`` and ``verify`` on and the
 solvers ``"auto"``, ``"daqp"`` and ``"compiled"``; other configurations (unicycles, whose
@@ -51,12 +50,13 @@ class _Filter(Protocol):
 __all__ = ["FastPath"]
 
 _METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
+_NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
 _NO_LIMIT = np.iinfo(np.int64).max // 4
 
 
 @dataclass
 class FastPath:
-    """The packed constants of one filter for :func:`mlccst_env.kernels.filter_batch`.
+    """The packed constants of one filter for :func:`mlccst_env.kernels.filter_fast`.
 
     :ivar args: the kernel's arguments after ``fixed_state`` (obstacles ... daqp settings).
     :ivar slow_calls: calls handed to the Python path, by reason.
@@ -100,31 +100,21 @@ class FastPath:
         """``(u, report)`` of one call on validated ``x``, ``u_hat`` (N, 2), or None when the
         call needs the Python path (then nothing of the filter's state changed)."""
         stored = filt.method == "fixed" and filt._fixed_tree is not None
-        n = len(x)
-        trees_in = np.full((1, max(n - 1, 0), 2), -1, dtype=np.int64)
-        count_in = np.zeros(1, dtype=np.int64)
-        tree_in = filt._fixed_tree
-        if stored and tree_in is not None:
-            trees_in[0, :len(tree_in)] = tree_in
-            count_in[0] = len(tree_in)
-        out = K.filter_batch(x[None], u_hat[None], filt.groups, filt._sizes, trees_in,
-                             count_in, np.array([int(stored)], dtype=np.int64), *self.args)
-        code = int(out[0][0])
+        tree_in = filt._fixed_tree if stored else _NO_EDGES
+        out = K.filter_fast(x, u_hat, filt.groups, filt._sizes, tree_in, int(stored),
+                            *self.args)
+        code = int(out[0])
         if code:
             reason = K.SLOW_REASONS[code]
             self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
             return None
-        (_, us, status_, back_, trees, tcount, bcount, devs, corr, span, broken_b, figs,
-         means) = out
-        u, status, backtracks = us[0], int(status_[0]), int(back_[0])
-        tree = trees[0, :tcount[0]].copy()
-        broken = broken_b[0, :bcount[0]].copy()
-        total, kept, candidates, penalised = figs[0, :4].tolist()
-        counts, dev, mean, corrected, spans = figs[0, 4:], devs[0], float(means[0]), corr[0], \
-            span[0]
+        (_, u, status, backtracks, tree, broken, total, kept, counts, candidates, penalised,
+         dev, mean, corrected, spans) = out
         t1 = time.perf_counter()
         if filt.method == "fixed" and not stored:
             filt._fixed_tree = tree
+        if stored:
+            tree = tree.copy()  # the kernel hands the stored tree back
         filt._last_u = u.ravel().copy()
         rep = ShieldReport(
             method=filt.method, status=STATUSES[status], edges=tree, broken_edges=broken,

@@ -156,7 +156,7 @@ class BatchShield:
                     self._counts[k] = len(tree)
                     self._trees[k, :len(tree)] = tree
         code, u, status, back, trees, counts, broken, dev, corrected, spans = \
-            self._filter(x, u_hat)[:10]
+            self._filter(x, u_hat)
         obs: list = [None] * b
         rew = np.empty((b, self.n))
         trunc = np.zeros(b, dtype=bool)
@@ -214,15 +214,14 @@ class BatchShield:
         return obs, rew, trunc, reports
 
     def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
-        """:func:`mlccst_env.kernels.filter_batch` of every copy (its first ten outputs: the
-        report's figures are not read here): one call on one map, else a call per copy with
-        its own fast path, the outputs stacked."""
+        """:func:`mlccst_env.kernels.filter_batch` of every copy: one call on one map, else
+        a call per copy with its own fast path, the outputs stacked."""
         if self._fasts is None:
             return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
                                   self._fixed, *self.fast.args)
         parts = [K.filter_batch(x[k:k + 1], u_hat[k:k + 1], self.groups, self.sizes,
                                 self._trees[k:k + 1], self._counts[k:k + 1],
-                                self._fixed[k:k + 1], *f.args)[:10]
+                                self._fixed[k:k + 1], *f.args)
                  for k, f in enumerate(self._fasts)]
         return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
 
