@@ -33,10 +33,11 @@ key                                 shape         content
 ==================================  ============  ========================================
 
 ``info_level="basic"`` skips the algebraic connectivity (``lambda2``, ``subgroup_lambda2``
-are NaN), which nothing the policy sees or is paid depends on. On one map, single-integrator
+are NaN), which nothing the policy sees or is paid depends on. With single-integrator
 bodies and the observation blocks of :class:`~mlccst_env.envs.batch.BatchAdvance`, every
-copy's step (filter, dynamics, observations, rewards, infos) is one compiled call; the rest
-(resets, unicycles, per-episode maps, the escape controller's blocks) runs per copy, with
+copy's step (filter, dynamics, observations, rewards, infos) is compiled: one call for copies
+on one map, one call per copy on maps of their own (``scenario="random"``, a new map per
+episode); the rest (resets, unicycles, the escape controller's blocks) runs per copy, with
 the same results bit for bit.
 
 Copies whose episode ended are reset by TorchRL's auto-reset (``"_reset"``); copy b is seeded

@@ -129,8 +129,9 @@ class LOSCoordinationEnv(EnvBase):
         self._info_keys = _TEAM_KEYS + _ROBOT_KEYS + (
             (*INFO_KEYS, "applied_speed") if shield is not None else ())
         self._seeds: list[int | None] = [None] * int(num_envs)
-        #: the compiled filter step of all copies (single integrator, one map), else None:
-        #: each copy is filtered by its own wrapper (``mlccst_env.wrappers.batch``)
+        #: the compiled filter step of all copies (single integrator; one call per map or
+        #: per copy), else None: each copy is filtered by its own wrapper
+        #: (``mlccst_env.wrappers.batch``)
         self.batch_shield = BatchShield.build(self.copies) if shield not in (None, "none") \
             else None
         #: the compiled advance of all copies (world step, observations, rewards, infos in
@@ -337,7 +338,7 @@ class LOSCoordinationEnv(EnvBase):
                 rep = None
             else:
                 o, r, t, rep = copy.step_array(u_hat)
-                if self.batch_shield is not None:  # copies on different maps this episode
+                if self.batch_shield is not None:  # copies the compiled step does not batch
                     self.batch_shield.record(k, rep)
             obs[k], reward[k], done[k] = o, r, t
             self._fill_infos(infos, k, copy, rep)
