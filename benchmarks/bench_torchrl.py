@@ -127,7 +127,12 @@ def prepare(key: str, path: str, b: int, shield: str | None, n: int, episode: in
 
 def _slow_count(env) -> int | None:
     bs = getattr(env, "batch_shield", None)
-    return None if bs is None else int(sum(bs.fast.slow_calls.values()))
+    return None if bs is None else int(sum(_slow(bs).values()))
+
+
+def _slow(bs) -> dict:
+    """The batch step's slow-call counts (trees before 2026-12-24: its fast path's)."""
+    return getattr(bs, "slow_calls", None) or bs.fast.slow_calls
 
 
 def run(key: str, seconds: float) -> dict:
@@ -137,7 +142,7 @@ def run(key: str, seconds: float) -> dict:
 def slow_calls(key: str) -> dict | None:
     """Copy-steps of the compiled batch step that took the Python path, by reason."""
     bs = getattr(_ENVS[key]["env"], "batch_shield", None)
-    return None if bs is None else dict(bs.fast.slow_calls)
+    return None if bs is None else dict(_slow(bs))
 
 
 TASKS = {"versions": versions, "prepare": prepare, "run": run, "slow_calls": slow_calls}

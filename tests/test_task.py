@@ -110,7 +110,7 @@ def test_configuration_scores_kernel_matches_the_oracle():
             ones = np.flatnonzero(want == 1)
             end = ones[0] + 1 if len(ones) else len(want)
             np.testing.assert_array_equal(cut[:end], want[:end])
-            assert np.all(cut[end:] > n + sc.num_subgroups)
+            assert np.all(cut[end:] == 2 * n) and want.max() < 2 * n
             assert int(np.argmin(cut)) == int(np.argmin(want))
 
 

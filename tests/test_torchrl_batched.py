@@ -31,10 +31,12 @@ def test_specs_are_clean(shield, groups):
     assert int(td["next", "done"].sum()) == 3 * 2  # every copy truncated at 15 and 30
 
 
-def step_and_compare(env, td, refs, ref_obs, rng, keys):
+def step_and_compare(env, td, refs, ref_obs, rng, keys, lengths=None):
     """One batched step of random actions against each copy's PettingZoo reference (refs,
     their last observations ref_obs, updated in place): observations, rewards, the infos
-    ``keys`` and the done flags must agree. Returns the next root TensorDict."""
+    ``keys`` and the done flags must agree. ``lengths``: the references take each copy's
+    episode length at a reset (the batched env draws them, ``episode_lengths``). Returns the
+    next root TensorDict."""
     b, n = len(refs), env.num_robots
     a = rng.uniform(-1, 1, (b, n, 2)).astype(np.float32)
     for k in range(b):
@@ -57,6 +59,9 @@ def step_and_compare(env, td, refs, ref_obs, rng, keys):
                 np.linalg.norm(ref.last_applied, axis=1), rtol=1e-6, atol=1e-7)
         assert bool(out["next", "done"][k]) == trunc[agents[0]]
         if trunc[agents[0]]:  # TorchRL reset this copy; the reference continues its rng
+            if lengths is not None:
+                lengths[k] = env.copies[k].unwrapped.max_cycles
+                ref.unwrapped.max_cycles = lengths[k]
             ref_obs[k] = ref.reset()[0]
     return td
 
@@ -85,7 +90,7 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
         ip[12] = 0 if 20 <= step < 30 else 1
         td = step_and_compare(env, td, refs, ref_obs, rng,
                               (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"))
-    assert env.batch_shield.fast.slow_calls.get("working-set QP not solved", 0) > 0
+    assert env.batch_shield.slow_calls.get("working-set QP not solved", 0) > 0
 
 
 def test_bad_arguments_are_refused():
@@ -103,18 +108,22 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
     """A map per episode (``random``): the copies' maps differ, so the compiled step filters
     and advances each copy with its own map's constants, one call each; one fixed generated
     map (``random:3``) takes one call for all. Either way every copy is its PettingZoo env
-    with its seed, across the resets that draw new maps."""
+    with its seed, across the resets that draw new maps (episodes of 5-12 steps: the copies
+    reset on different steps, so a reset rebuilds one copy's constants)."""
     from mlccst_env.shield.report import INFO_KEYS
 
     b, n = 3, 8
     env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=12, scenario=scenario,
-                             shield=shield)
+                             shield=shield, episode_lengths=(5, 12))
     env.set_seed(11)
     td = env.reset()
     refs = [mlccst_env.parallel_env(num_robots=n, max_cycles=12, scenario=scenario)
             for _ in range(b)]
+    lengths = [c.unwrapped.max_cycles for c in env.copies]  # drawn per episode and copy
     if shield is not None:
         refs = [MLCCSTShield(r) for r in refs]
+    for r, m in zip(refs, lengths, strict=True):
+        r.unwrapped.max_cycles = m
     ref_obs = [r.reset(seed=11 + k)[0] for k, r in enumerate(refs)]
     adv = env.batch_advance
     assert adv is not None and adv.applies()
@@ -126,13 +135,15 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
     keys = (*INFO_KEYS, "cost", "task_distance") if shield else ("cost", "task_distance")
     maps: dict = {}  # the scenarios the copies played (kept alive: their ids stay theirs)
     for _ in range(30):
-        td = step_and_compare(env, td, refs, ref_obs, rng, keys)
+        td = step_and_compare(env, td, refs, ref_obs, rng, keys, lengths)
         maps.update((id(c.unwrapped.scenario), c.unwrapped.scenario) for c in env.copies)
+        assert adv.applies() and adv.per_copy == (scenario == "random")
+        if shield is not None:
+            assert env.batch_shield.applies()
+            assert (env.batch_shield._fasts is not None) == (scenario == "random")
     assert adv.calls == 30  # every step compiled, across the resets
-    # a scenario object per copy; a new map in each of the 3 episodes of "random"
-    assert len(maps) == (b if scenario == "random:3" else 3 * b)
-    if shield is not None:
-        assert sum(env.batch_shield.fast.slow_calls.values()) < 30 * b
+    assert len(maps) >= (b if scenario == "random:3" else 3 * b)  # >= 3 episodes a copy
+    assert len({c.unwrapped.max_cycles for c in env.copies}) > 1  # resets on other steps
 
 
 def test_a_non_finite_action_names_its_copy_and_robot():

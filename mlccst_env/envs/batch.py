@@ -52,8 +52,9 @@ def _caller_scripted(base) -> bool:
 
 
 class BatchAdvance:
-    """The compiled advance of B env copies on one map (module docstring); build it with
-    :meth:`build` (None where it does not apply).
+    """The compiled advance of B env copies (module docstring): one kernel call for copies on
+    one map, one per copy on maps of their own; build it with :meth:`build` (None where it
+    does not apply).
 
     :ivar obs: the last observations (B, N, D) float32.
     :ivar info: the last info rows (:data:`mlccst_env.kernels.env_step.INFO_ROWS`, B, N)
@@ -151,7 +152,7 @@ class BatchAdvance:
         if all(_same_scenario(envs[0].scenario, e.scenario) for e in envs[1:]):
             self._maps = [_Map(envs[0], b, pens, self.lambda2)]
             changed = list(range(b))
-        elif len(self._maps) != b or b == 1:
+        elif len(self._maps) != b:
             self._maps = [_Map(e, 1, pens, self.lambda2) for e in envs]
             changed = list(range(b))
         else:

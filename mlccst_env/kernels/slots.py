@@ -29,11 +29,12 @@ def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
     configuration is LOS connected globally and within every subgroup.
 
     ``stop`` > 0: the candidates after the first one scoring ``stop`` or less are not
-    scored (their score is ``n + m + 1``, more than any score). With ``stop = 1``, the least
-    score there is, ``argmin`` of the scores is the same as without it."""
+    scored (their score is ``2 n``, more than any score: at most n components plus n - 1
+    surplus ones). With ``stop = 1``, the least score there is, ``argmin`` of the scores is
+    the same as without it."""
     n = x.shape[0]
     c_count = cands.shape[0]
-    out = np.full(c_count, n + m + 1, dtype=np.int64)
+    out = np.full(c_count, 2 * n, dtype=np.int64)
     y = x.copy()
     buf = scratch(obs)
     r2 = r_link * r_link

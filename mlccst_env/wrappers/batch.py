@@ -68,6 +68,9 @@ class BatchShield:
         self._valid = True
         #: each copy's fast path when the copies play maps of their own, else None
         self._fasts: list[FastPath] | None = None
+        #: copy-steps the compiled call handed to their wrapper's Python step, by reason
+        #: (``kernels.SLOW_REASONS``), over every map the copies played
+        self.slow_calls: dict[str, int] = {}
         ref = copies[0].filter
         self.method = ref.method
         self.n = ref.n
@@ -81,6 +84,7 @@ class BatchShield:
         self.shield_infos = np.empty((len(INFO_KEYS), b, self.n))
         for k in range(b):
             self.reset_infos(k)
+        self._per_map(self._filters)
 
     @classmethod
     def build(cls, copies: list) -> BatchShield | None:
@@ -94,9 +98,7 @@ class BatchShield:
         if ref.fast_path is None or any(c.filter.fast_path is None
                                         or not _same_filter(ref, c.filter) for c in copies):
             return None
-        out = cls(copies, ref.fast_path)
-        out._per_map([c.filter for c in copies])
-        return out
+        return cls(copies, ref.fast_path)
 
     def _per_map(self, filters: list) -> None:
         """One call for all copies when they share one map, else one per copy."""
@@ -117,11 +119,7 @@ class BatchShield:
                 f.fast_path is not None and _same_filter(ref, f) for f in filters)
             if self._valid:
                 self._per_map(filters)
-            if self._valid and ref.fast_path is not None:
-                slow = self.fast.slow_calls
                 self.fast = ref.fast_path
-                for key, v in slow.items():  # keep the counts across maps
-                    self.fast.slow_calls[key] = self.fast.slow_calls.get(key, 0) + v
         return self._valid
 
     def reset_infos(self, k: int) -> None:
@@ -167,7 +165,7 @@ class BatchShield:
                                                    counts.tolist(), strict=True)):
             if not fk:
                 reason = K.SLOW_REASONS[int(code[k])]
-                self.fast.slow_calls[reason] = self.fast.slow_calls.get(reason, 0) + 1
+                self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
                 obs[k], rew[k], trunc[k], reports[k] = c.step_array(u_hat[k])
                 if advance is not None:
                     advance.load(k)
