@@ -132,7 +132,7 @@ def _slow_count(env) -> int | None:
 
 def _slow(bs) -> dict:
     """The batch step's slow-call counts (trees before 2026-12-24: its fast path's)."""
-    return getattr(bs, "slow_calls", None) or bs.fast.slow_calls
+    return bs.slow_calls if hasattr(bs, "slow_calls") else bs.fast.slow_calls
 
 
 def run(key: str, seconds: float) -> dict:
