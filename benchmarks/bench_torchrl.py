@@ -24,7 +24,12 @@ runs once per round, in this process (see ``_timing.py``).
 
 ``--variants`` adds shielded B = 64 rows of the batched env with unicycle bodies
 (``dynamics="unicycle"``) and with a new generated map per episode (``scenario="random"``),
-each against the single-integrator one-map shielded rate of the same tree and run.
+each against the single-integrator one-map shielded rate of the same tree and run. The
+per-episode-map row pays for its maps at the resets (every copy's episode ends on the same
+step here), so read it from runs whose timed stepping spans several episodes: at about 90
+batched steps/s, ``--seconds 2 --rounds 3`` is about two episodes of 300 steps, and a quick
+``--seconds 0.3 --rounds 1`` run may see no reset at all (it then shows the stepping alone:
+0.73x in one such run, against 0.51x over two episodes).
 
 The targets (issues 26 and 33, N = 8): at B = 64 shielded >= 3x VMAS and >= 50x the shielded
 PettingZooWrapper, raw >= 10x VMAS; the copy-steps/s at B = 1,024 no lower than at B = 64;
