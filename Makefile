@@ -21,7 +21,7 @@ $(STAMP): pyproject.toml Makefile
 
 demo: $(STAMP)
 	$(VENV)/bin/mlccst rollout --scenario paper --method mlccst --steps 1500 --seed 0 \
-		--out runs/demo --save-trajectory --snapshots 1,700,1500
+		--out runs/demo --overwrite --save-trajectory --snapshots 1,700,1500
 
 test: $(STAMP)
 	$(PY) -m pytest -n 2 -q
