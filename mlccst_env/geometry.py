@@ -171,7 +171,17 @@ class Obstacles:
     @classmethod
     def from_polygons(cls, polygons: Sequence) -> Obstacles:
         """Validate and stack polygons (each (V_k, 2), any orientation, simple, non-degenerate)."""
-        polys = [_validate_polygon(p, k) for k, p in enumerate(polygons)]
+        return cls._stack([_validate_polygon(p, k) for k, p in enumerate(polygons)])
+
+    @classmethod
+    def concatenate(cls, parts: Sequence[Obstacles]) -> Obstacles:
+        """The polygons of ``parts`` (validated sets), in order, as one set: the same as
+        :meth:`from_polygons` of their polygons, without validating them again."""
+        return cls._stack([v for part in parts for v in part.polygons()])
+
+    @classmethod
+    def _stack(cls, polys: list[np.ndarray]) -> Obstacles:
+        """One set of validated counter-clockwise polygons."""
         if polys:
             verts = np.concatenate(polys)
             counts = np.array([len(p) for p in polys])

@@ -86,6 +86,22 @@ def test_bad_polygons_are_refused_with_a_reason(poly, msg):
         Obstacles.from_polygons([poly])
 
 
+def test_concatenated_sets_are_the_set_of_their_polygons():
+    """Obstacles.concatenate (the map generator's: no second validation) gives what
+    from_polygons gives on the same polygons, clockwise ones included, empty parts too."""
+    ccw = [box([k, 0.0], [k + 0.5, 0.4 + 0.1 * k]) for k in range(4)]
+    raw = [v[::-1] if k % 2 else v for k, v in enumerate(ccw)]  # two of them clockwise
+    raw.append(np.array([[5.0, 0.0], [5.0, 1.0], [6.0, 0.5]]))  # clockwise triangle
+    parts = [Obstacles.from_polygons(raw[:2]), Obstacles.empty(),
+             Obstacles.from_polygons(raw[2:3]), Obstacles.from_polygons(raw[3:])]
+    assert not np.array_equal(parts[0].polygon(1), raw[1])  # stored counter-clockwise
+    got, want = Obstacles.concatenate(parts), Obstacles.from_polygons(raw)
+    for field in ("vertices", "offsets", "edge_start", "edge_end", "edge_polygon"):
+        np.testing.assert_array_equal(getattr(got, field), getattr(want, field))
+        assert not getattr(got, field).flags.writeable
+    assert Obstacles.concatenate([]).num_polygons == 0
+
+
 @pytest.mark.parametrize("seed", range(20))
 def test_lambda2_positive_exactly_when_connected(seed):
     rng = np.random.default_rng(seed)

@@ -110,7 +110,6 @@ def _obstacles(gen: MapGenerator, rng: np.random.Generator) -> tuple[Obstacles, 
     lo, hi = gen.obstacles
     count = int(rng.integers(lo, hi + 1))
     ws = gen.workspace
-    polys: list[np.ndarray] = []
     placed: list[Obstacles] = []  # each polygon on its own (validated once)
     walls = placed_count = 0
     for _ in range(count):
@@ -123,14 +122,13 @@ def _obstacles(gen: MapGenerator, rng: np.random.Generator) -> tuple[Obstacles, 
         for _try in range(_PLACE_TRIES):
             pieces = _place(gen, kind, rng, ws)
             if pieces is not None and _fits(gen, pieces, placed):
-                polys.extend(pieces)
                 placed.extend(Obstacles.from_polygons([v]) for v in pieces)
                 walls += kind == "door"
                 placed_count += 1
                 break
         else:
             return None
-    return Obstacles.from_polygons(polys), placed_count
+    return Obstacles.concatenate(placed), placed_count
 
 
 def _place(gen: MapGenerator, kind: str, rng: np.random.Generator, ws: np.ndarray
