@@ -102,7 +102,7 @@ def test_bad_arguments_are_refused():
         LOSCoordinationEnv(num_envs=1, shield="cbf")
 
 
-@pytest.mark.parametrize("shield", ["mlccst", None])
+@pytest.mark.parametrize("shield", ["mlccst", "fixed", None])
 @pytest.mark.parametrize("scenario", ["random", "random:3"])
 def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario, shield):
     """A map per episode (``random``): the copies' maps differ, so the compiled step filters
@@ -121,7 +121,7 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
             for _ in range(b)]
     lengths = [c.unwrapped.max_cycles for c in env.copies]  # drawn per episode and copy
     if shield is not None:
-        refs = [MLCCSTShield(r) for r in refs]
+        refs = [MLCCSTShield(r, method=shield) for r in refs]
     for r, m in zip(refs, lengths, strict=True):
         r.unwrapped.max_cycles = m
     ref_obs = [r.reset(seed=11 + k)[0] for k, r in enumerate(refs)]

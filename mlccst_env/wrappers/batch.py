@@ -33,6 +33,7 @@ from ..shield.report import INFO_KEYS, STATUSES, neutral_info
 __all__ = ["BatchShield"]
 
 _ROW = {k: r for r, k in enumerate(INFO_KEYS)}
+_NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
 
 
 def _same_filter(a, b) -> bool:
@@ -212,16 +213,33 @@ class BatchShield:
         return obs, rew, trunc, reports
 
     def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
-        """:func:`mlccst_env.kernels.filter_batch` of every copy: one call on one map, else
-        a call per copy with its own fast path, the outputs stacked."""
+        """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy: one call on
+        one map, else :func:`~mlccst_env.kernels.filter_fast` per copy with its own fast path
+        (the same kernel body; a single call costs less there than a batch of one)."""
         if self._fasts is None:
             return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
                                   self._fixed, *self.fast.args)
-        parts = [K.filter_batch(x[k:k + 1], u_hat[k:k + 1], self.groups, self.sizes,
-                                self._trees[k:k + 1], self._counts[k:k + 1],
-                                self._fixed[k:k + 1], *f.args)
-                 for k, f in enumerate(self._fasts)]
-        return tuple(np.concatenate(p) for p in zip(*parts, strict=True))
+        b, n = x.shape[0], self.n
+        code = np.zeros(b, dtype=np.int64)
+        u = np.zeros((b, n, 2))
+        status, back = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
+        trees = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
+        counts, broken = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
+        dev, corrected = np.zeros((b, n)), np.zeros((b, n), dtype=bool)
+        spans = np.zeros((b, len(self.sizes)), dtype=bool)
+        for k, f in enumerate(self._fasts):
+            stored = int(self._fixed[k])
+            tree_in = self._trees[k, :self._counts[k]] if stored else _NO_EDGES
+            out = K.filter_fast(x[k], u_hat[k], self.groups, self.sizes, tree_in, stored, *f.args)
+            code[k] = out[0]
+            if code[k]:
+                continue
+            u[k], status[k], back[k] = out[1], out[2], out[3]
+            counts[k] = len(out[4])
+            trees[k, :counts[k]] = out[4]
+            broken[k] = len(out[5])
+            dev[k], corrected[k], spans[k] = out[11], out[13], out[14]
+        return code, u, status, back, trees, counts, broken, dev, corrected, spans
 
     def record(self, k: int, rep) -> None:
         """Copy k's step was filtered by its wrapper (report ``rep``): keep its infos."""
