@@ -218,7 +218,6 @@ class BatchAdvance:
                 hit = collided_robots(w.positions, env.scenario.obstacles, env.limits)
                 self.info[_ROW["cost"], k] += hit.astype(np.float32)
 
-
     def _call(self, m: _Map, c: slice, info: np.ndarray, u, u_hat, trees, counts, dev,
               corrected, active) -> None:
         """One kernel call for the copies ``c`` (a slice) of map ``m``."""

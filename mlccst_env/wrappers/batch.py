@@ -27,13 +27,12 @@ import numpy as np
 
 from .. import kernels as K
 from ..metrics import is_collision
-from ..shield.fast import FastPath
+from ..shield.fast import _NO_EDGES, FastPath
 from ..shield.report import INFO_KEYS, STATUSES, neutral_info
 
 __all__ = ["BatchShield"]
 
 _ROW = {k: r for r, k in enumerate(INFO_KEYS)}
-_NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
 
 
 def _same_filter(a, b) -> bool:
