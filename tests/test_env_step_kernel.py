@@ -37,8 +37,12 @@ CASES = {
     "escape-subgoal": dict(shield="mlccst", nominal="escape", action_mode="subgoal",
                            progress_clock=True, hold_in_region=True, episode_lengths=(70, 90)),
     "raw-hold": dict(shield=None, scripted=True, hold_in_region=True, hold_fade=0.1),
+    # the votes of the escape trigger (a third action entry) reach each copy's controller
+    # (random commands stall the team within the 20 steps a vote needs)
+    "escape-trigger": dict(shield="mlccst", scripted=True, nominal="escape",
+                           escape_trigger=True, progress_clock=True, episode_lengths=(70, 90)),
 }
-STEPS = {"escape-residual": 200, "escape-subgoal": 100}
+STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200}
 
 
 def _leaves(td) -> dict:
@@ -61,8 +65,9 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
     np.testing.assert_array_equal(tds[0]["robot", "observation"], tds[1]["robot", "observation"])
     rng = np.random.default_rng(3)
     steps, escaped = STEPS.get(case, 40), False
+    dim = fast.action_spec["robot", "action"].shape[-1]
     for _ in range(steps):
-        a = torch.from_numpy(rng.uniform(-1, 1, (b, n, 2)).astype(np.float32))
+        a = torch.from_numpy(rng.uniform(-1, 1, (b, n, dim)).astype(np.float32))
         outs = []
         for k, e in enumerate(envs):
             tds[k]["robot", "action"] = a.clone()
@@ -80,8 +85,10 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
             np.testing.assert_array_equal(c_fast.unwrapped.world.positions,
                                           c_slow.unwrapped.world.positions)
     assert fast.batch_advance.calls == steps
-    if case == "escape-residual":  # the escape's own state was exercised
+    if case in ("escape-residual", "escape-trigger"):  # the escape's own state was exercised
         assert escaped
+    if case == "escape-trigger":  # and some escape was one the votes asked for
+        assert sum(c.unwrapped._scripted_policy.requested_escapes for c in fast.copies) > 0
 
 
 def test_the_returned_tensors_do_not_share_the_kernels_buffers():

@@ -39,6 +39,17 @@ done (every robot within :data:`~mlccst_env.world.success.SUCCESS_TOL` of its ta
 The plain law then resumes toward the kept slots and the stall clock restarts. All targets
 are reached through the world's roadmap (:mod:`mlccst_env.world.navigation`).
 
+**An escape on request.** :meth:`request` asks for an escape at the next :meth:`plan`: it
+starts there if no escape runs, the team is not done and D_ave fell by less than
+``min_progress`` over the last ``trigger_window`` (20) steps, a shorter stall than the
+``window`` the controller waits for on its own. A policy can so start the escape sooner
+(``los_coordination``'s ``escape_trigger`` action); it cannot start one while the team is
+still moving, nor hold one back: after ``window`` stalled steps the escape starts anyway.
+On the selection seeds a fixed 20-step window finished as many teams as the 60-step one (18
+of 20) and 37 steps sooner on average, sooner on some seeds and later on others
+(``benchmarks/escape_study.py --variants '{"w20": {"window": 20}}'``): when to call the
+escape is a decision, not a constant.
+
 Chosen on the selection seeds 1000-1019 (``benchmarks/escape_study.py`` has the table and
 the protocol; ``docs/results.md`` reports the test seeds): team success at 1,500 steps
 on ``paper`` at N = 8 rose from 4 to 18 of 20, at N = 16 from 0 to 10, on generated maps
@@ -149,13 +160,16 @@ class EscapePolicy(TaskPolicy):
         :data:`ESCAPE_MODES` or a comma-separated string.
     :param slot_choice: :data:`SLOT_CHOICES`: ``"auto"`` (nearest points unless the team
         cannot hold them), ``"nearest"``, ``"reassign"`` (always the holdable layout).
+    :param trigger_window: the stall (steps) a :meth:`request` needs, at most ``window``
+        (default: 20, or ``window`` if that is shorter).
     """
 
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
                  k_p: float = 2.0, k_c: float = 1.0, *, action_scale: str = "unit",
                  window: int = 60, min_progress: float = 0.005, duration: int = 60,
                  follow_far: float = 0.25, follow_near: float = 0.1, slot_gap: float = 0.2,
-                 mode=("follow", "hub_follow", "team"), slot_choice: str = "auto"):
+                 mode=("follow", "hub_follow", "team"), slot_choice: str = "auto",
+                 trigger_window: int | None = None):
         super().__init__(scenario, layout, k_p, k_c, action_scale=action_scale)
         who = "EscapePolicy"
         self.window = V.integer(who, "window", window, low=1)
@@ -171,6 +185,9 @@ class EscapePolicy(TaskPolicy):
             raise ConfigError(f"{who}.mode needs at least one of {ESCAPE_MODES}")
         self.modes = tuple(V.choice(who, "mode", m, ESCAPE_MODES) for m in modes)
         self.slot_choice = V.choice(who, "slot_choice", slot_choice, SLOT_CHOICES)
+        self.trigger_window = V.integer(
+            who, "trigger_window", min(20, self.window) if trigger_window is None
+            else trigger_window, low=1, high=self.window)
         self._regions: tuple | None = None  # (scenario, its success regions)
         self.reset()
 
@@ -188,6 +205,13 @@ class EscapePolicy(TaskPolicy):
         self.escapes = 0
         #: whether the last plan was an escape's
         self.escaping = False
+        #: escapes of this episode that a :meth:`request` started
+        self.requested_escapes = 0
+        self._requested = False
+
+    def request(self) -> None:
+        """Ask for an escape at the next :meth:`plan` (module docstring, "on request")."""
+        self._requested = True
 
     def _sync(self, world: World) -> None:
         if world is not self._world or world.steps < self._last_step:
@@ -204,9 +228,11 @@ class EscapePolicy(TaskPolicy):
         d = region_distances(world.positions, world.groups, self._regions[1])
         return bool(np.all(d <= SUCCESS_TOL))
 
-    def _stalled(self, world) -> bool:
-        h = self._history
-        return (len(h) > self.window and h[0] - h[-1] < self.min_progress
+    def _stalled(self, world, window: int | None = None) -> bool:
+        """D_ave fell by less than ``min_progress`` over the last ``window`` steps (default
+        the controller's own) and the team is not done."""
+        h, w = self._history, self.window if window is None else window
+        return (len(h) > w and h[-1 - w] - h[-1] < self.min_progress
                 and not self._done(world))
 
     def _start(self, world) -> None:
@@ -276,8 +302,13 @@ class EscapePolicy(TaskPolicy):
         command is :meth:`command` of the plan (:meth:`team_action` does both)."""
         self._sync(world)
         self._history.append(float(world.task_distances().mean()))
-        if self._left <= 0 and self._stalled(world):
-            self._start(world)
+        requested, self._requested = self._requested, False
+        if self._left <= 0:
+            if self._stalled(world):
+                self._start(world)
+            elif requested and self._stalled(world, self.trigger_window):
+                self._start(world)
+                self.requested_escapes += 1
         targets = self._targets(world)
         self.escaping = self._left > 0
         if self._left > 0:

@@ -40,6 +40,7 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
            "nominal", "action_mode", "subgoal_range", "region_reward", "success_reward",
            "progress_reward", "hold_in_region", "hold_fade", "hold_escape",
+           "escape_trigger",
            "time_left", "in_region", "progress_clock")
 
 
@@ -99,6 +100,10 @@ def add_commands(sub) -> None:
     env.add_argument("--hold-escape", action="store_true",
                      help="with --nominal escape: every robot takes the escape controller's "
                           "command while it escapes a stall, whatever the policy's action")
+    env.add_argument("--escape-trigger", action="store_true",
+                     help="with --nominal escape: a third action entry per robot, its vote to "
+                          "start the escape now (after a 20-step stall, not the 60 the "
+                          "controller waits for)")
     env.add_argument("--progress-reward", type=float, default=_DEFAULT.progress_reward,
                      help="weight of the progress term (default 1; 0: only the arrival "
                           "terms and penalties are paid)")

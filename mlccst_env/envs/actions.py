@@ -86,23 +86,24 @@ def agent_index(index: Mapping[str, int], agent) -> int:
         ) from None
 
 
-def from_dict(actions, index: Mapping[str, int]) -> np.ndarray:
-    """Validated raw joint action (N, 2) float64 from ``{agent: (2,) array}``; ``index``
-    maps each agent to its robot, in robot order (``{"robot_0": 0, ...}``).
+def from_dict(actions, index: Mapping[str, int], dim: int = 2) -> np.ndarray:
+    """Validated raw joint action (N, dim) float64 from ``{agent: (dim,) array}``; ``index``
+    maps each agent to its robot, in robot order (``{"robot_0": 0, ...}``); ``dim`` is 2, or
+    3 with the env's ``escape_trigger``.
 
-    ``None`` or a missing agent means zero velocity.
+    ``None`` or a missing agent means zero velocity (and a zero vote).
     """
     if not isinstance(actions, Mapping):
-        raise InputError(f"actions must be a dict {{agent: (2,) array}}, got "
+        raise InputError(f"actions must be a dict {{agent: ({dim},) array}}, got "
                          f"{type(actions).__name__}")
     if len(actions) == len(index):  # the usual case, every agent acts: one conversion
         try:
             u = np.array([actions[a] for a in index], dtype=np.float64)
         except (KeyError, TypeError, ValueError):
             u = None  # an unknown agent, None, a bad shape or value: the checks below say which
-        if u is not None and u.shape == (len(index), 2) and np.isfinite(u).all():
+        if u is not None and u.shape == (len(index), dim) and np.isfinite(u).all():
             return u
-    u = np.zeros((len(index), 2))
+    u = np.zeros((len(index), dim))
     for agent, a in actions.items():
         i = agent_index(index, agent)
         if a is None:
@@ -111,23 +112,24 @@ def from_dict(actions, index: Mapping[str, int]) -> np.ndarray:
             a = np.asarray(a, dtype=float)
         except (TypeError, ValueError):
             raise InputError(f"action of {agent} must be numeric, got {a!r}") from None
-        if a.shape != (2,):
-            raise InputError(f"action of {agent} must have shape (2,), got {a.shape}")
+        if a.shape != (dim,):
+            raise InputError(f"action of {agent} must have shape ({dim},), got {a.shape}")
         if not np.all(np.isfinite(a)):
             raise InputError(f"action of {agent} has a non-finite entry: {a.tolist()}")
         u[i] = a
     return u
 
 
-def from_array(action, n: int) -> np.ndarray:
-    """Validated raw joint action (N, 2) float64 from a (2N,) or (N, 2) array."""
+def from_array(action, n: int, dim: int = 2) -> np.ndarray:
+    """Validated raw joint action (N, dim) float64 from a (dim N,) or (N, dim) array."""
     try:
         a = np.asarray(action, dtype=float)
     except (TypeError, ValueError):
         raise InputError(f"action must be numeric, got {action!r}") from None
-    if a.shape not in ((2 * n,), (n, 2)):
-        raise InputError(f"action must have shape ({2 * n},) or ({n}, 2), got {a.shape}")
-    a = a.reshape(n, 2)
+    if a.shape not in ((dim * n,), (n, dim)):
+        raise InputError(f"action must have shape ({dim * n},) or ({n}, {dim}), got "
+                         f"{a.shape}")
+    a = a.reshape(n, dim)
     if not np.all(np.isfinite(a)):
         robot = int(np.argwhere(~np.isfinite(a))[0, 0])
         raise InputError(f"action has a non-finite entry at robot {robot}")
@@ -135,7 +137,7 @@ def from_array(action, n: int) -> np.ndarray:
 
 
 def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
-    """The joint velocity (N, 2) m/s of the validated actions ``a`` (N, 2) of ``env`` (a
+    """The joint velocity (N, 2) m/s of the validated actions ``a`` (N, dim) of ``env`` (a
     ``LOSCoordinationEnv`` with its nominal controller) where the controller is involved:
     ``action_mode="subgoal"`` (the controller toward its ``plan`` = (targets, waypoints)
     moved by ``subgoal_range`` times the clipped action) and/or ``hold_in_region`` (a robot
@@ -143,11 +145,18 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     ``hold_fade`` f > 0 the correction, action minus the controller's command or the sub-goal
     offset, is scaled by ``(d - SUCCESS_TOL) / f`` clipped to [0, 1] at region distance d)
     and/or ``hold_escape`` (no robot's correction applies while the escape controller's plan
-    of this state escapes a stall)."""
+    of this state escapes a stall) and/or ``escape_trigger`` (a third column: the team's
+    mean vote, clipped to the box, above 0 asks the escape controller for an escape at the
+    next step)."""
     from ..world.success import SUCCESS_TOL
 
     policy, world = env._scripted_policy, env._require_world("step()")
     targets, waypoints = plan
+    if env.escape_trigger:
+        bound = env.action_spaces[env.possible_agents[0]].high[0]
+        if np.clip(a[:, 2], -bound, bound).mean() > 0.0:
+            policy.request()
+        a = np.ascontiguousarray(a[:, :2])
     keep = None  # the share (N,) of each robot's correction that applies
     if env.hold_escape and getattr(policy, "escaping", False):
         keep = np.zeros(len(a))

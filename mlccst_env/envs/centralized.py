@@ -37,6 +37,8 @@ class CentralizedLOSEnv(gymnasium.Env):
     fractions of ``u_max``, clipped to the box and scaled back to the speed limit
     ``|u_i| <= u_max`` exactly as in the parallel env (:func:`mlccst_env.envs.actions.to_velocity`;
     ``action_scale="velocity"``: ``Box(-u_max, u_max)`` in m/s); NaN/inf raise ``InputError``.
+    With the parallel env's ``escape_trigger`` each robot has three entries (``(3N,)``,
+    ``action.reshape(N, 3)``), and sub-goal actions are sub-goals here too.
 
     ## Observation Space
 
@@ -107,7 +109,8 @@ class CentralizedLOSEnv(gymnasium.Env):
         self.observation_space = spaces.Box(np.tile(ob.low, n), np.tile(ob.high, n),
                                             dtype=np.float32)
         bound = A.action_bound(self.par.limits.u_max, self.par.action_scale)
-        self.action_space = spaces.Box(-bound, bound, shape=(2 * n,), dtype=np.float32)
+        self.action_space = spaces.Box(-bound, bound, shape=(self.par.action_dim * n,),
+                                       dtype=np.float32)
 
     @property
     def world(self):
@@ -160,9 +163,9 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     def step(self, action):
         self.par.check_can_step()  # before reset() / after truncation: InputError
-        a = A.from_array(action, self.num_robots)
+        a = A.from_array(action, self.num_robots, self.par.action_dim)
         if self.shield is None:
-            u = A.to_velocity(a, self.par.limits.u_max, self.par.action_scale)
+            u = self.par.action_array_to_velocity(a)  # sub-goals and holds included
             _, rewards, _, truncs, _ = self.par._step_array(u)
         else:
             agents = self.par.possible_agents

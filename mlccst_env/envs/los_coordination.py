@@ -195,7 +195,13 @@ class LOSCoordinationEnv(ParallelEnv):
       region (:func:`mlccst_env.envs.actions.through_nominal`). ``hold_escape=False``:
       ``True`` (with ``nominal="escape"``) commands every robot by the nominal controller
       while it escapes a stall, whatever the actions (the correction cannot hold a team in
-      the deadlock the escape is moving it out of).
+      the deadlock the escape is moving it out of). ``escape_trigger=False``: ``True``
+      (with ``nominal="escape"``) gives every action a third entry, the robot's vote to
+      start the escape now: when the team's mean vote (clipped to the box) is above 0 the
+      controller is asked for an escape (:meth:`~mlccst_env.agents.EscapePolicy.request`),
+      which starts on the next step if the team has stalled for its ``trigger_window`` (20
+      steps) instead of the 60 it waits for on its own; the first two entries are the
+      action as without the option.
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -213,7 +219,7 @@ class LOSCoordinationEnv(ParallelEnv):
     - v2 (0.3.0, options only, the defaults unchanged): ``nominal``, ``action_mode=
       "subgoal"``, the ``time_left`` / ``in_region`` / ``progress_clock`` blocks, the
       ``region_reward`` / ``success_reward`` terms, the ``progress_reward`` weight,
-      ``hold_in_region``, ``hold_fade``, ``hold_escape``.
+      ``hold_in_region``, ``hold_fade``, ``hold_escape``, ``escape_trigger``.
     - v2: the reward is progress toward the task region (the metric D_ave), not toward the
       slot; circle slots form a configuration the team can hold LOS connected (v1's even
       slots were not: at N = 8 on ``paper`` antipodal slots are exactly r_comm apart);
@@ -248,7 +254,8 @@ class LOSCoordinationEnv(ParallelEnv):
                  progress_clock: bool = False, region_reward: float = 0.0,
                  success_reward: float = 0.0, progress_reward: float = 1.0,
                  hold_in_region: bool = False, hold_fade: float = 0.0,
-                 hold_escape: bool = False, info_level: str = "full"):
+                 hold_escape: bool = False, escape_trigger: bool = False,
+                 info_level: str = "full"):
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ConfigError(f"render_mode must be one of {self.metadata['render_modes']} or "
                               f"None, got {render_mode!r}")
@@ -280,6 +287,12 @@ class LOSCoordinationEnv(ParallelEnv):
         if self.hold_escape and self.nominal != "escape":
             raise ConfigError("hold_escape holds the escape controller's escapes: set "
                               "nominal='escape'")
+        self.escape_trigger = V.boolean("", "escape_trigger", escape_trigger)
+        if self.escape_trigger and self.nominal != "escape":
+            raise ConfigError("escape_trigger starts the escape controller's escapes: set "
+                              "nominal='escape'")
+        #: entries of one robot's action: 2 (the command or sub-goal), 3 with the trigger
+        self.action_dim = 3 if self.escape_trigger else 2
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.info_level = V.choice("", "info_level", info_level, INFO_LEVELS)
@@ -330,7 +343,7 @@ class LOSCoordinationEnv(ParallelEnv):
         # one object per agent: seeding one agent's space must not reseed the others
         self.observation_spaces = {a: spaces.Box(low, high, dtype=np.float32)
                                    for a in self.possible_agents}
-        self.action_spaces = {a: spaces.Box(-bound, bound, shape=(2,), dtype=np.float32)
+        self.action_spaces = {a: spaces.Box(-bound, bound, (self.action_dim,), np.float32)
                               for a in self.possible_agents}
         self.world: World | None = None
         self.enforced_edges: np.ndarray | None = None
@@ -567,14 +580,17 @@ class LOSCoordinationEnv(ParallelEnv):
     def actions_to_array(self, actions: dict) -> np.ndarray:
         """Validate an action dict and return the joint velocity (N, 2) float64 in m/s it
         commands (:func:`mlccst_env.envs.actions.to_velocity`)."""
-        return self.action_array_to_velocity(A.from_dict(actions, self._index))
+        return self.action_array_to_velocity(A.from_dict(actions, self._index,
+                                                         self.action_dim))
 
     def action_array_to_velocity(self, a: np.ndarray) -> np.ndarray:
         """The joint velocity (N, 2) float64 m/s that the validated action array ``a``
-        (N, 2) float64 commands: the action clipped to its box and scaled by u_max, the
-        speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.actions.
-        to_velocity`), or (``"subgoal"``) the nominal controller's command toward its
-        target and waypoint moved by ``subgoal_range`` times the clipped action."""
+        (N, :attr:`action_dim`) float64 commands: the action clipped to its box and scaled
+        by u_max, the speed saturated (``action_mode="command"``, :func:`mlccst_env.envs.
+        actions.to_velocity`), or (``"subgoal"``) the nominal controller's command toward
+        its target and waypoint moved by ``subgoal_range`` times the clipped action. With
+        ``escape_trigger`` the third column is the team's vote for an escape (class
+        docstring)."""
         if not self.actions_through_nominal:
             # A.to_velocity on an (N, 2) float64 array: the compiled map, its arguments kept
             return _kernels().clip_saturate(a, *self._velocity_map)
@@ -587,16 +603,21 @@ class LOSCoordinationEnv(ParallelEnv):
     def actions_through_nominal(self) -> bool:
         """Whether an action's command goes through the nominal controller (sub-goal
         actions, ``hold_in_region``, ``hold_escape``), not the plain clip and scale."""
-        return self.action_mode != "command" or self.hold_in_region or self.hold_escape
+        return (self.action_mode != "command" or self.hold_in_region or self.hold_escape
+                or self.escape_trigger)
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
         """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``
-        (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes."""
+        (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes (with
+        ``escape_trigger`` each action ends in a vote of -1: no escape asked for)."""
         u = np.asarray(u, dtype=float)
         n = len(self.possible_agents)
         if u.shape != (n, 2):
             raise InputError(f"joint velocity must have shape ({n}, 2), got {u.shape}")
         a = A.velocity_to_action(u, self.limits.u_max, self.action_scale)
+        if self.escape_trigger:
+            bound = float(self.action_spaces[self.possible_agents[0]].high[0])
+            a = np.concatenate([a, np.full((n, 1), -bound)], axis=1)
         return {agent: a[i] for i, agent in enumerate(self.possible_agents)}
 
     def check_can_step(self) -> World:

@@ -80,7 +80,7 @@ def _actions(policy, env, obs: dict, agents: list[str]) -> dict:
         return env.velocity_to_action(policy.team_action(env.world))
     batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
     act, _ = policy.predict(batch, deterministic=True)
-    act = np.asarray(act, dtype=float).reshape(len(agents), 2)
+    act = np.asarray(act, dtype=float).reshape(len(agents), env.action_dim)
     return {a: act[i] for i, a in enumerate(agents)}
 
 

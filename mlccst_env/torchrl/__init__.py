@@ -16,7 +16,8 @@ gives one group ``subgroup_<k>`` per subgroup, in robot order):
 key                                 shape         content
 ==================================  ============  ========================================
 ``(group, "observation")``          (B, n, dim)   the robots' observations (float32)
-``(group, "action")``               (B, n, 2)     actions in [-1, 1] (times u_max m/s)
+``(group, "action")``               (B, n, 2)     actions in [-1, 1] (times u_max m/s; 3 entries
+                                                  with the env's ``escape_trigger``)
 ``("next", group, "reward")``       (B, n, 1)     the env's rewards (with the shield's
                                                   penalties)
 ``(group, "done"|"terminated"|      (B, n, 1)     per robot; ``done``, ``terminated``,

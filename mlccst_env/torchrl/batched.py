@@ -31,12 +31,12 @@ _ROBOT_KEYS = ("subgroup", "subgroup_connected", "subgroup_lambda2", "target_dis
 
 
 def _check_finite(actions: np.ndarray) -> None:
-    """Raise the InputError naming the copy and the robot of a non-finite action (B, N, 2)."""
+    """Raise the InputError naming the copy and the robot of a non-finite action (B, N, dim)."""
     if np.isfinite(actions).all():
         return
     for k in range(len(actions)):
         try:
-            from_array(actions[k], actions.shape[1])
+            from_array(actions[k], actions.shape[1], actions.shape[2])
         except InputError as exc:
             raise InputError(f"copy {k}: {exc}") from None
 
@@ -113,6 +113,8 @@ class LOSCoordinationEnv(EnvBase):
         self._u_max, self._scale = base.limits.u_max, base.action_scale
         #: each copy maps its own actions through its nominal controller (sub-goals, holds)
         self._through_nominal = base.actions_through_nominal
+        #: entries of a robot's action (3 with the env's ``escape_trigger``)
+        self._action_dim = base.action_dim
         if episode_lengths is not None:
             lo, hi = (int(v) for v in episode_lengths)
             if not 1 <= lo <= hi:
@@ -161,7 +163,8 @@ class LOSCoordinationEnv(EnvBase):
                 info=Composite({k: Unbounded(shape=shape, dtype=torch.float32)
                                 for k in self._info_keys}, shape=shape),
                 shape=shape)
-            act[name] = Composite(action=Bounded(-bound, bound, shape=(*shape, 2),
+            act[name] = Composite(action=Bounded(-bound, bound,
+                                                 shape=(*shape, base.action_dim),
                                                  dtype=torch.float32), shape=shape)
             rew[name] = Composite(reward=Unbounded(shape=(*shape, 1), dtype=torch.float32),
                                   shape=shape)
@@ -298,7 +301,7 @@ class LOSCoordinationEnv(EnvBase):
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         _threads_like_torch()
         n = self.num_robots
-        actions = np.empty((len(self.copies), n, 2))
+        actions = np.empty((len(self.copies), n, self._action_dim))
         for name, members in self.group_map.items():
             actions[:, members] = tensordict.get((name, "action")).detach().cpu().numpy()
         obs, infos = self._new_arrays()
@@ -330,7 +333,7 @@ class LOSCoordinationEnv(EnvBase):
             return self._pack_advanced(adv, [None] * len(self.copies), adv.rew, adv.trunc,
                                        infos, None)
         for k, copy in enumerate(self.copies):
-            a = from_array(actions[k], n)
+            a = from_array(actions[k], n, self._action_dim)
             u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._through_nominal
                      else to_velocity(a, self._u_max, self._scale))
             if self.shield_method is None:
@@ -348,7 +351,7 @@ class LOSCoordinationEnv(EnvBase):
                           np.stack(states) if states else None)
 
     def _velocities(self, actions: np.ndarray) -> np.ndarray:
-        """The copies' commands (B, N, 2) m/s of validated ``actions`` (B, N, 2): through each
+        """The copies' commands (B, N, 2) m/s of validated ``actions`` (B, N, dim): through each
         copy's nominal controller (:attr:`actions_through_nominal` of the env), else one
         compiled clip."""
         if self._through_nominal:

@@ -117,6 +117,10 @@ class TrainConfig(V.ConfigMixin):
         zero over the last ``hold_fade`` m before the region.
     :param hold_escape: with ``nominal="escape"``, every robot is commanded by the escape
         controller while it escapes a stall, whatever the policy's action.
+    :param escape_trigger: with ``nominal="escape"``, each robot's action gets a third
+        entry, its vote to start the escape now (``los_coordination``'s option: the team's
+        mean vote above 0 starts it after a 20-step stall instead of the controller's 60).
+        Backend ``"torchrl"`` only.
 
     Run:
 
@@ -201,6 +205,7 @@ class TrainConfig(V.ConfigMixin):
     hold_in_region: bool = False
     hold_fade: float = 0.0
     hold_escape: bool = False
+    escape_trigger: bool = False
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -275,7 +280,7 @@ class TrainConfig(V.ConfigMixin):
         V.choice("", "action_mode", self.action_mode, ACTION_MODES)
         V.number("", "subgoal_range", self.subgoal_range, low=0.0)
         for name in ("time_left", "in_region", "progress_clock", "hold_in_region",
-                     "hold_escape"):
+                     "hold_escape", "escape_trigger"):
             V.boolean("", name, getattr(self, name))
         for name in ("region_reward", "success_reward", "progress_reward", "hold_fade"):
             V.number("", name, getattr(self, name), low=0.0)
@@ -285,6 +290,12 @@ class TrainConfig(V.ConfigMixin):
         if self.hold_escape and self.nominal != "escape":
             raise ConfigError("hold_escape holds the escape controller's escapes: give "
                               "--nominal escape too")
+        if self.escape_trigger and self.nominal != "escape":
+            raise ConfigError("escape_trigger starts the escape controller's escapes: give "
+                              "--nominal escape too")
+        if self.escape_trigger and self.backend != "torchrl":
+            raise ConfigError("escape_trigger (a third action entry) is trained with backend "
+                              "'torchrl' only")
         if self.residual and self.action_mode == "subgoal":
             raise ConfigError("residual adds to a velocity command; a sub-goal action is an "
                               "offset that is 0 at the nominal command already: use one")
@@ -419,7 +430,14 @@ class TrainConfig(V.ConfigMixin):
             out["hold_fade"] = self.hold_fade
         if self.hold_escape:
             out["hold_escape"] = True
+        if self.escape_trigger:
+            out["escape_trigger"] = True
         return out
+
+    @property
+    def action_dim(self) -> int:
+        """Entries of one robot's action: 2, or 3 with ``escape_trigger`` (the vote)."""
+        return 3 if self.escape_trigger else 2
 
     @property
     def zero_output(self) -> bool:

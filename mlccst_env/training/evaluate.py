@@ -207,7 +207,7 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
 #: env options that change how an action is applied: a trained policy's, never a scripted
 #: baseline's (:func:`policy_rows`)
 ACTION_OPTIONS = ("action_mode", "subgoal_range", "hold_in_region", "hold_fade", "hold_escape",
-                  "nominal")
+                  "escape_trigger", "nominal")
 
 
 def policy_rows(base, seeds, policies: dict, horizons, out: Path | None = None,

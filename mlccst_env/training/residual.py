@@ -29,8 +29,11 @@ def scripted_of(observations: np.ndarray) -> np.ndarray:
 
 
 def compose(residual: np.ndarray, scripted: np.ndarray) -> np.ndarray:
-    """Env actions (..., 2) float32: ``clip(scripted + residual, -1, 1)``."""
-    out = np.asarray(scripted, dtype=np.float32) + np.asarray(residual, dtype=np.float32)
+    """Env actions (..., dim) float32: ``clip(scripted + residual, -1, 1)``, the scripted
+    command (..., 2) added to the first two entries (a third, the escape vote, is the
+    residual's own)."""
+    out = np.array(residual, dtype=np.float32)
+    out[..., :2] += np.asarray(scripted, dtype=np.float32)
     return np.clip(out, -1.0, 1.0)
 
 

@@ -381,10 +381,11 @@ def learn(config: TrainConfig, rundir) -> object:
         import tempfile
 
         with tempfile.TemporaryDirectory() as tmp:
-            model = ExportedPolicy(export_policy(weights, Path(tmp), config, obs_dim, 2, None,
-                                                 source))
+            model = ExportedPolicy(export_policy(weights, Path(tmp), config, obs_dim,
+                                                 config.action_dim, None, source))
     else:
-        files["model"] = export_policy(weights, out, config, obs_dim, 2, None, source)
+        files["model"] = export_policy(weights, out, config, obs_dim, config.action_dim, None,
+                                       source)
         model = ExportedPolicy(files["model"])
         th.save({"loss": loss.state_dict(),
                  "dims": {"obs": obs_dim, "state": state_dim, "robots": num_robots}},

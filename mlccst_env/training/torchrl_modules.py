@@ -42,7 +42,8 @@ def _modules_classes():
 
     class ResidualMean(torch.nn.Module):
         """The actor's mean: the shared MLP's output, plus the observation's scripted
-        command (its last two entries) for a residual policy."""
+        command (its last two entries) on the first two outputs for a residual policy (a
+        third output, the escape vote, is the MLP's own)."""
 
         def __init__(self, mlp, residual: bool):
             super().__init__()
@@ -50,7 +51,12 @@ def _modules_classes():
 
         def forward(self, obs):
             out = self.mlp(obs)
-            return out + obs[..., -2:] if self.residual else out
+            if not self.residual:
+                return out
+            cmd = obs[..., -2:]
+            if out.shape[-1] > 2:
+                cmd = torch.nn.functional.pad(cmd, (0, out.shape[-1] - 2))
+            return out + cmd
 
     class AgentState(torch.nn.Module):
         """Each robot's critic input: its observation and the env's global state."""
@@ -90,11 +96,12 @@ def build_modules(config: TrainConfig, obs_dim: int, state_dim: int, num_robots:
 
     ResidualMean, AgentState = _modules_classes()
     arch = list(config.net_arch)
-    actor_mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=2, n_agents=num_robots,
+    actor_mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=config.action_dim,
+                              n_agents=num_robots,
                               centralized=False, share_params=True, depth=len(arch),
                               num_cells=arch, activation_class=torch.nn.Tanh)
     _init_mlp(actor_mlp, 0.01, zero_last=config.zero_output)
-    scale = AddStateIndependentNormalScale(2, scale_mapping="exp",
+    scale = AddStateIndependentNormalScale(config.action_dim, scale_mapping="exp",
                                            init_value=float(config.log_std_init))
     mean = TensorDictModule(torch.nn.Sequential(ResidualMean(actor_mlp, config.residual), scale),
                             in_keys=[(GROUP, "observation")],
@@ -216,7 +223,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path) -> Path:
     mlp, scale = mean.mlp, actor.module[0].module[1]
     out.mkdir(parents=True, exist_ok=True)
     obs_dim = int(mlp.n_agent_inputs)
-    export_policy(export_weights(mlp, scale), out, config, obs_dim, 2, None,
+    export_policy(export_weights(mlp, scale), out, config, obs_dim, config.action_dim, None,
                   {"backend": "torchrl", "critic": config.critic,
                    "checkpoint": str(checkpoint)})
     digits = "".join(ch for ch in checkpoint.stem if ch.isdigit())

@@ -111,6 +111,13 @@ class MLCCSTShield(BaseParallelWrapper):
                  intervention_penalty: float = 0.0, **params):
         super().__init__(env)
         base = env.unwrapped
+        if env is not base and getattr(base, "actions_through_nominal", False):
+            # the certified velocity goes back through the wrappers as an env action, which
+            # the env would read as a sub-goal, a hold or a vote, not as the velocity itself
+            raise ConfigError("an env whose actions go through its nominal controller "
+                              "(action_mode='subgoal', hold_in_region, hold_escape, "
+                              "escape_trigger) needs MLCCSTShield directly over it, not over "
+                              f"{type(env).__name__}")
         clash = sorted(set(params) & set(LIMIT_NAMES))
         if clash:
             raise ConfigError(
