@@ -153,7 +153,7 @@ def test_compose_and_the_residual_mean_leave_the_vote_to_the_network():
     assert got.dtype == np.float32
     np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(compose(res[:, :2], cmd), want[:, :2])
-    mean_cls, _ = _modules_classes()
+    mean_cls, _, _ = _modules_classes()
     obs = torch.tensor([[3.0, 0.5, -0.5]])
     mean = mean_cls(lambda o: torch.tensor([[0.25, 0.25, 0.75]]), residual=True)
     torch.testing.assert_close(mean(obs), torch.tensor([[0.75, -0.25, 0.75]]))

@@ -308,3 +308,35 @@ def test_a_checkpoint_exports_as_an_evaluable_run(run, tmp_path):
     assert np.abs(TrainedPolicy(first).predict(x)[0] - final).max() > 1e-6  # an earlier policy
     pol, env = load_trained(first)
     assert pol.residual and env.unwrapped.obs_layout.dim == x.shape[1]
+
+
+def test_the_shared_mlp_is_torchrls_multiagent_mlp_bit_for_bit():
+    """The plain shared MLP against its oracle, TorchRL's MultiAgentMLP(share_params=True,
+    centralized=False): from the same seed the same initial weights and generator state,
+    the same state-dict keys (checkpoints of either load into the other), outputs and
+    gradients."""
+    from torchrl.modules import MultiAgentMLP
+
+    from mlccst_env.training.torchrl_modules import _init_mlp, _modules_classes
+
+    _, _, shared_mlp = _modules_classes()
+    th.manual_seed(0)
+    ref = MultiAgentMLP(n_agent_inputs=20, n_agent_outputs=3, n_agents=N, centralized=False,
+                        share_params=True, depth=2, num_cells=[16, 16],
+                        activation_class=th.nn.Tanh)
+    _init_mlp(ref.get_stateful_net(copy=True), 0.01)  # the stateful view shares its params
+    after_ref = th.rand(4)
+    th.manual_seed(0)
+    mlp = shared_mlp(20, 3, [16, 16])
+    _init_mlp(mlp, 0.01)
+    assert th.equal(th.rand(4), after_ref)
+    want, got = ref.state_dict(), mlp.state_dict()
+    assert sorted(want) == sorted(got)
+    assert all(th.equal(want[k], got[k]) for k in want)
+    x = th.randn(7, N, 20)
+    y_ref, y = ref(x), mlp(x)
+    assert th.equal(y_ref, y)
+    y_ref.square().sum().backward()
+    y.square().sum().backward()
+    for p_ref, p in zip(ref.parameters(), mlp.parameters(), strict=True):
+        assert th.equal(p_ref.grad, p.grad)

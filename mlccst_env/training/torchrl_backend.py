@@ -5,10 +5,13 @@ exported policy as the SB3 and RLlib backends, from TorchRL's own pieces.
 :func:`mlccst_env.training.train` calls :func:`learn` for such a config. Nothing here is a
 hand-written PPO: the loss is TorchRL's :class:`~torchrl.objectives.multiagent.MAPPOLoss` /
 :class:`~torchrl.objectives.multiagent.IPPOLoss` (both :class:`~torchrl.objectives.ClipPPOLoss`
-with TorchRL's multi-agent GAE), the networks are :class:`~torchrl.modules.MultiAgentMLP`,
-the value normalisation is :class:`~torchrl.modules.value_norm.PopArtValueNorm`, the
-samples come from a :class:`~torchrl.collectors.Collector` and the minibatches from
-a :class:`~torchrl.data.ReplayBuffer` without replacement (the TorchRL multi-agent PPO
+with TorchRL's multi-agent GAE), the networks are what
+:class:`~torchrl.modules.MultiAgentMLP` computes with shared parameters (one MLP on every
+robot's row; plain torch modules with its state-dict keys, so its parameter swap does not run
+on every call: ``torchrl_modules.SharedMLP``, equal to it bit for bit), the value
+normalisation is :class:`~torchrl.modules.value_norm.PopArtValueNorm`, the samples come
+from a :class:`~torchrl.collectors.Collector` and the minibatches from a
+:class:`~torchrl.data.ReplayBuffer` without replacement (the TorchRL multi-agent PPO
 tutorial's loop).
 
 **Env.** One :class:`mlccst_env.torchrl.LOSCoordinationEnv` of ``n_envs`` copies (its batch
@@ -20,12 +23,13 @@ env itself (its ``episode_lengths``: each copy's ``max_cycles``, which its ``tim
 observation reads), from generators seeded ``[seed + b, 0x1E]``.
 
 **Actor.** One network shared by all robots (``MultiAgentMLP(centralized=False,
-share_params=True)``, ``net_arch``, tanh) giving the mean of a diagonal Gaussian with a
-state-independent log std (``AddStateIndependentNormalScale``, from ``log_std_init``), SB3's
-initialisation (orthogonal, gain sqrt 2, 0.01 for the mean layer). With ``residual`` the
-mean is the network's output plus the scripted command the observation carries (the last
-two entries), and the mean layer starts at zero: the sampled action is the residual
-policy's sample, composed as :func:`~.residual.compose` does (the env clips to the box).
+share_params=True)``'s computation, ``net_arch``, tanh) giving the mean of a diagonal
+Gaussian with a state-independent log std (``AddStateIndependentNormalScale``, from
+``log_std_init``), SB3's initialisation (orthogonal, gain sqrt 2, 0.01 for the mean
+layer). With ``residual`` the mean is the network's output plus the scripted command the
+observation carries (the last two entries), and the mean layer starts at zero: the sampled
+action is the residual policy's sample, composed as :func:`~.residual.compose` does (the
+env clips to the box).
 
 **Critic.** ``critic="mappo"``: each robot's value is ``MultiAgentMLP(centralized=False,
 share_params=True)`` of its own observation concatenated with the env's global

@@ -37,8 +37,30 @@ def make_env(config: TrainConfig, seed: int):
 
 
 def _modules_classes():
-    """The two small ``nn.Module`` classes of the networks (defined once torch is imported)."""
+    """The small ``nn.Module`` classes of the networks (defined once torch is imported)."""
     import torch
+
+    class SharedMLP(torch.nn.Module):
+        """One MLP (tanh between the layers) applied to every robot's row (..., n, inputs):
+        what TorchRL's ``MultiAgentMLP(centralized=False, share_params=True)`` computes,
+        as plain modules (no parameter swap into a meta copy on every call, which was a
+        tenth of a training run's time), with its state-dict keys (``params.0.weight``,
+        ...), so checkpoints of either load into the other. The same construction order
+        draws the same initial weights from torch's generator."""
+
+        def __init__(self, n_agent_inputs: int, n_agent_outputs: int, num_cells):
+            super().__init__()
+            self.n_agent_inputs, self.n_agent_outputs = int(n_agent_inputs), int(n_agent_outputs)
+            sizes = [self.n_agent_inputs, *num_cells, self.n_agent_outputs]
+            layers: list = []
+            for k in range(len(sizes) - 1):
+                if k:
+                    layers.append(torch.nn.Tanh())
+                layers.append(torch.nn.Linear(sizes[k], sizes[k + 1]))
+            self.params = torch.nn.Sequential(*layers)
+
+        def forward(self, inputs):
+            return self.params(inputs)
 
     class ResidualMean(torch.nn.Module):
         """The actor's mean: the shared MLP's output, plus the observation's scripted
@@ -64,17 +86,15 @@ def _modules_classes():
         def forward(self, obs, state):
             return torch.cat([obs, state.unsqueeze(-2).expand(*obs.shape[:-1], -1)], -1)
 
-    return ResidualMean, AgentState
+    return ResidualMean, AgentState, SharedMLP
 
 
 def _init_mlp(mlp, last_gain: float, zero_last: bool = False) -> None:
-    """SB3's initialisation of a MultiAgentMLP, in place (its stateful view shares the
-    parameters, TorchRL's recipe): orthogonal weights (gain sqrt 2, ``last_gain`` for the
-    output layer; zero with ``zero_last``), zero biases."""
+    """SB3's initialisation of a shared MLP, in place: orthogonal weights (gain sqrt 2,
+    ``last_gain`` for the output layer; zero with ``zero_last``), zero biases."""
     import torch
 
-    net = mlp.get_stateful_net(copy=True)
-    linears = [m for m in net.modules() if isinstance(m, torch.nn.Linear)]
+    linears = [m for m in mlp.modules() if isinstance(m, torch.nn.Linear)]
     with torch.no_grad():
         for k, layer in enumerate(linears):
             last = k == len(linears) - 1
@@ -86,20 +106,17 @@ def _init_mlp(mlp, last_gain: float, zero_last: bool = False) -> None:
 
 def build_modules(config: TrainConfig, obs_dim: int, state_dim: int, num_robots: int):
     """``(actor, critic, actor_mlp, scale)``: the ProbabilisticActor, the critic
-    TensorDictModule, the actor's MultiAgentMLP and its AddStateIndependentNormalScale (the
+    TensorDictModule, the actor's shared MLP and its AddStateIndependentNormalScale (the
     last two are what :func:`export_weights` exports)."""
     import torch
     from tensordict.nn import AddStateIndependentNormalScale, TensorDictModule
     from tensordict.nn import TensorDictSequential as Seq
-    from torchrl.modules import MultiAgentMLP, ProbabilisticActor
+    from torchrl.modules import ProbabilisticActor
     from torchrl.modules.distributions import IndependentNormal
 
-    ResidualMean, AgentState = _modules_classes()
+    ResidualMean, AgentState, SharedMLP = _modules_classes()
     arch = list(config.net_arch)
-    actor_mlp = MultiAgentMLP(n_agent_inputs=obs_dim, n_agent_outputs=config.action_dim,
-                              n_agents=num_robots,
-                              centralized=False, share_params=True, depth=len(arch),
-                              num_cells=arch, activation_class=torch.nn.Tanh)
+    actor_mlp = SharedMLP(obs_dim, config.action_dim, arch)
     _init_mlp(actor_mlp, 0.01, zero_last=config.zero_output)
     scale = AddStateIndependentNormalScale(config.action_dim, scale_mapping="exp",
                                            init_value=float(config.log_std_init))
@@ -112,10 +129,7 @@ def build_modules(config: TrainConfig, obs_dim: int, state_dim: int, num_robots:
                                return_log_prob=True,
                                log_prob_key=(GROUP, "action_log_prob"))
     central = config.critic == "mappo"
-    critic_mlp = MultiAgentMLP(n_agent_inputs=obs_dim + (state_dim if central else 0),
-                               n_agent_outputs=1, n_agents=num_robots, centralized=False,
-                               share_params=True, depth=len(arch), num_cells=arch,
-                               activation_class=torch.nn.Tanh)
+    critic_mlp = SharedMLP(obs_dim + (state_dim if central else 0), 1, arch)
     _init_mlp(critic_mlp, 1.0)
     value_out: list = [(GROUP, "state_value")]
     critic: TensorDictModule | Seq
@@ -237,8 +251,7 @@ def export_weights(actor_mlp, scale) -> dict:
     ``{"shared": {"layers": [(W, b), ...], "log_std": (2,)}}``."""
     import torch
 
-    net = actor_mlp.get_stateful_net(copy=True)
     layers = [(m.weight.detach().cpu().numpy().copy(), m.bias.detach().cpu().numpy().copy())
-              for m in net.modules() if isinstance(m, torch.nn.Linear)]
+              for m in actor_mlp.modules() if isinstance(m, torch.nn.Linear)]
     log_std = scale.state_independent_scale.detach().cpu().numpy().reshape(-1).copy()
     return {"shared": {"layers": layers, "log_std": log_std}}
