@@ -19,6 +19,7 @@ __all__ = ["FINAL_CHECKPOINT", "GROUP", "build_loss", "build_modules",
 FINAL_CHECKPOINT = "torchrl_model.pt"
 GROUP = "robot"
 
+
 def make_env(config: TrainConfig, seed: int):
     """The batched training env of ``config`` (module docstring), seeded with ``seed``."""
     from ..torchrl import LOSCoordinationEnv
@@ -28,10 +29,12 @@ def make_env(config: TrainConfig, seed: int):
     num_robots = kwargs.pop("num_robots")
     knobs = dict(config.shield_kwargs(), correction_penalty=config.correction_penalty,
                  intervention_penalty=config.intervention_penalty)
-    # drawn episode lengths are each copy's own max_cycles (what time_left observes)
+    # drawn episode lengths are each copy's own max_cycles (what time_left observes); no
+    # lambda_2 infos (nothing in training reads them; observations and rewards are the same)
     env = LOSCoordinationEnv(num_envs=config.n_envs, num_robots=num_robots,
                              shield=config.shield, group_map=GROUP, return_state=True,
-                             shield_params=knobs, episode_lengths=lengths or None, **kwargs)
+                             shield_params=knobs, episode_lengths=lengths or None,
+                             info_level="basic", **kwargs)
     env.set_seed(int(seed))
     return env
 
