@@ -83,11 +83,11 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
     ref_obs = [r.reset(seed=7 + k)[0] for k, r in enumerate(refs)]
     assert not td["robot", "info", "applied_speed"].any()  # nothing applied at a reset
     rng = np.random.default_rng(0)
-    ip = env.batch_shield.fast.args[3]  # kernels.fused_filter.IP_FIELDS
+    ip = env.batch_shield.setups.arrays["ip"]  # (maps, kernels.fused_filter.IP_FIELDS)
     for step in range(steps):
         # steps 20-29 without the daqp bridge: every copy that needs a QP takes its
         # wrapper's Python path for that step, so both paths are compared
-        ip[12] = 0 if 20 <= step < 30 else 1
+        ip[:, 12] = 0 if 20 <= step < 30 else 1
         td = step_and_compare(env, td, refs, ref_obs, rng,
                               (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"))
     assert env.batch_shield.slow_calls.get("working-set QP not solved", 0) > 0
@@ -129,7 +129,7 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
     assert adv is not None and adv.applies()
     if shield is not None:
         assert env.batch_shield.applies()
-        assert (env.batch_shield._fasts is not None) == (scenario == "random")
+        assert env.batch_shield.per_copy == (scenario == "random")
     assert adv.per_copy == (scenario == "random")
     rng = np.random.default_rng(1)
     keys = (*INFO_KEYS, "cost", "task_distance") if shield else ("cost", "task_distance")
@@ -140,7 +140,7 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
         assert adv.applies() and adv.per_copy == (scenario == "random")
         if shield is not None:
             assert env.batch_shield.applies()
-            assert (env.batch_shield._fasts is not None) == (scenario == "random")
+            assert env.batch_shield.per_copy == (scenario == "random")
     assert adv.calls == 30  # every step compiled, across the resets
     assert len(maps) >= (b if scenario == "random:3" else 3 * b)  # >= 3 episodes a copy
     assert len({c.unwrapped.max_cycles for c in env.copies}) > 1  # resets on other steps

@@ -18,10 +18,11 @@ kernel's blocks with at most the held-edge, correction, ``time_left``, ``in_regi
 ``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human rendering.
 The progress clock and the escape controller's scripted block are Python state: each copy
 fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
-compiled. Copies that play one map share one call; copies on maps of their own (a new
-generated map per episode, ``scenario="random"``) get one call each with their map's
-constants, rebuilt for a copy when its scenario object changes (:meth:`applies`). Copies whose
-state shows a collision get their per-robot cost from the exact collided set in Python.
+compiled. Every active copy is advanced in the one call, on one map or on maps of their own
+(a new generated map per episode, ``scenario="random"``): the kernel takes the maps'
+constants stacked on a map axis (:class:`_MapStack`; a copy's row is rebuilt when its
+scenario object changes, :meth:`applies`). Copies whose state shows a collision get their
+per-robot cost from the exact collided set in Python.
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ import numpy as np
 
 from .. import kernels as K
 from ..geometry import GEOM_TOL
+from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack
 from ..metrics import collided_robots
 from ..world.tasks import Behavior
 from .episode import fill_caller_blocks
@@ -86,7 +88,6 @@ class BatchAdvance:
         self.rew = np.zeros((b, n))
         self.trunc = np.zeros(b, dtype=bool)
         self.info = np.zeros((len(K.env_step.INFO_ROWS), b, n), dtype=np.float32)
-        self._info1 = np.zeros((len(K.env_step.INFO_ROWS), 1, n), dtype=np.float32)
         self.collided = np.zeros(b, dtype=bool)
         self.waypoints = np.zeros((b, n, 2))
         self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
@@ -100,14 +101,18 @@ class BatchAdvance:
         self._caller = (_caller_scripted(ref), bool(ref.obs_layout.progress_clock))
         #: how many batched advances ran (a count for tests and profiles)
         self.calls = 0
-        #: the kernel's map constants: one for every copy (one map), or one per copy
-        self._maps: list[_Map] = []
+        #: the kernel's map constants: one map for every copy, or one per copy
+        self._maps: MapStack | None = None
+        self._mi = np.zeros(b, dtype=np.int64)  # the map row of each copy
+        self._ip = np.zeros(len(K.env_step.IP_FIELDS), dtype=np.int64)
+        #: the copies' cost-to-go tables (B, V, T) for their waypoints (V: the stack's)
+        self.ctg = np.zeros((b, 0, max(n, 1)))
         self._use_maps(list(range(b)))
 
     @property
     def per_copy(self) -> bool:
-        """Whether the copies play maps of their own (one kernel call per copy)."""
-        return len(self._maps) > 1
+        """Whether the copies play maps of their own (a map row per copy)."""
+        return self._maps is not None and self._maps.count > 1
 
     @staticmethod
     def supports(base) -> bool:
@@ -146,18 +151,29 @@ class BatchAdvance:
         return self._valid
 
     def _use_maps(self, changed: list[int]) -> None:
-        """The map constants after the copies ``changed`` moved to another map: one set
+        """The map constants after the copies ``changed`` moved to another map: one row
         when every copy plays the same map, else one per copy."""
         envs, b, pens = self.envs, self.b, self._penalties
         if all(_same_scenario(envs[0].scenario, e.scenario) for e in envs[1:]):
-            self._maps = [_Map(envs[0], b, pens, self.lambda2)]
+            maps = [_map(envs[0], pens, self.lambda2)]
+            self._maps = MapStack(maps, _LAYOUT)
+            self._mi[:] = 0
             changed = list(range(b))
-        elif len(self._maps) != b:
-            self._maps = [_Map(e, 1, pens, self.lambda2) for e in envs]
+        elif self._maps is None or self._maps.count != b:
+            maps = [_map(e, pens, self.lambda2) for e in envs]
+            self._maps = MapStack(maps, _LAYOUT)
+            self._mi[:] = np.arange(b)
             changed = list(range(b))
         else:
-            for k in changed:
-                self._maps[k] = _Map(envs[k], 1, pens, self.lambda2)
+            maps = [_map(envs[k], pens, self.lambda2) for k in changed]
+            for k, m in zip(changed, maps, strict=True):
+                self._maps.set(k, m)
+        if maps:  # the switches every copy shares (the same settings)
+            self._ip = maps[0]["ip"]
+        v = self._maps.capacity("nodes")
+        if self.ctg.shape[1] != v:  # the stack's node capacity changed: every copy reloads
+            self.ctg = np.full((b, v, self.ctg.shape[2]), np.inf)
+            changed = list(range(b))
         for k in changed:
             self.load(k)
 
@@ -174,8 +190,8 @@ class BatchAdvance:
         targets, tidx, cost = w._table()
         self.targets[k] = targets
         self.tidx[k] = tidx
-        m, row = (self._maps[0], k) if len(self._maps) == 1 else (self._maps[k], 0)
-        m.ctg[row, :, :cost.shape[1]] = cost
+        self.ctg[k] = np.inf
+        self.ctg[k, :cost.shape[0], :cost.shape[1]] = cost
         self.waypoints[k] = w.waypoints()
         if env._obs is not None:
             self.obs[k] = env._obs
@@ -196,12 +212,7 @@ class BatchAdvance:
                 self._zeros if dev is None else dev,
                 self._no_corrected if corrected is None else corrected,
                 np.ascontiguousarray(active, dtype=np.bool_))
-        if len(self._maps) == 1:
-            self._call(self._maps[0], slice(0, self.b), self.info, *args)
-        else:  # a call per copy on its own map, its info rows through a contiguous buffer
-            for k in np.flatnonzero(active).tolist():
-                self._call(self._maps[k], slice(k, k + 1), self._info1, *args)
-                self.info[:, k] = self._info1[:, 0]
+        self._call(*args)
         for k in np.flatnonzero(active).tolist():
             env = self.envs[k]
             w = env.world
@@ -218,67 +229,71 @@ class BatchAdvance:
                 hit = collided_robots(w.positions, env.scenario.obstacles, env.limits)
                 self.info[_ROW["cost"], k] += hit.astype(np.float32)
 
-    def _call(self, m: _Map, c: slice, info: np.ndarray, u, u_hat, trees, counts, dev,
-              corrected, active) -> None:
-        """One kernel call for the copies ``c`` (a slice) of map ``m``."""
-        K.env_batch(self.x[c], u[c], m.lo, m.hi, m.groups, m.obstacles, self.targets[c],
-                    self.tidx[c], m.nodes, m.ctg, m.sgrid, m.sites, m.radii, m.rsites,
-                    m.rradii, m.rdiscs, m.rz, self.prev[c], self.steps[c],
-                    self.max_cycles[c], trees[c], counts[c], u_hat[c], dev[c],
-                    corrected[c], m.ep, m.ip, active[c], self.obs[c], self.rew[c],
-                    self.trunc[c], info, self.collided[c], self.waypoints[c])
+    def _call(self, u, u_hat, trees, counts, dev, corrected, active) -> None:
+        """The kernel call for every copy (the inactive ones are skipped inside)."""
+        assert self._maps is not None
+        a, n = self._maps.arrays, self._maps.lengths
+        K.env_batch(self.x, u, self._mi, a["lo"], a["hi"], a["groups"], a["obs"], n["obs"],
+                    self.targets, self.tidx, a["nodes"], n["nodes"], self.ctg, a["sgrid"],
+                    n["sgrid"], a["sites"], a["radii"], a["rsites"], a["rradii"],
+                    a["rdiscs"], a["rz"], self.prev, self.steps, self.max_cycles, trees,
+                    counts, u_hat, dev, corrected, a["ep"], self._ip, active, self.obs,
+                    self.rew, self.trunc, self.info, self.collided, self.waypoints)
 
 
-class _Map:
-    """The kernel's constants of one map and the env settings that enter it, for ``b``
-    copies (their cost-to-go tables ``ctg`` (b, V, T) live here: V is the map's)."""
+#: the kernel's map constants (:data:`mlccst_env.kernels.env_step.MAP_FIELDS`) as
+#: :class:`~mlccst_env.kernels.map_stack.MapStack` stacks them
+_LAYOUT = {"lo": None, "hi": None, "groups": None, "obs": OBSTACLE_LAYOUT, "nodes": "rows",
+           "sgrid": SAMPLE_GRID_LAYOUT, "sites": None, "radii": None, "rsites": None,
+           "rradii": None, "rdiscs": None, "rz": None, "ep": None}
 
-    def __init__(self, env, b: int, penalties: tuple[float, float], lambda2: bool):
-        from ..world.scene import scene
-        from ..world.success import SUCCESS_TOL, success_regions
 
-        sc, lim, lay = env.scenario, env.limits, env.obs_layout
-        n = len(env.possible_agents)
-        sn = scene(sc)
-        lo, hi = sc.inner_workspace
-        self.lo, self.hi = (np.ascontiguousarray(v, dtype=np.float64) for v in (lo, hi))
-        self.groups = np.ascontiguousarray(sc.groups, dtype=np.int64)
-        rm = sn.roadmap
-        self.nodes = np.ascontiguousarray(rm.nodes, dtype=np.float64)
-        self.ctg = np.full((b, len(self.nodes), max(n, 1)), np.inf)
-        self.sites, self.radii = sn.task_regions
-        rs, rr, rd = success_regions(sc)
-        self.rsites = np.array(rs, dtype=np.float64)
-        self.rradii = np.array(rr, dtype=np.float64)
-        self.rdiscs = np.array(rd, dtype=np.bool_)
-        cp, ip_ = penalties
-        ep = {"dt": lim.dt, "progress_scale": lim.dt * lim.u_max,
-              "team_weight": env.team_reward, "disconnect_penalty": env.disconnect_penalty,
-              "region_reward": env.region_reward, "success_reward": env.success_reward,
-              "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
-              "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
-              "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
-              "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
-              "progress_weight": env.progress_reward, "k_p": 0.0, "k_c": 0.0,
-              "nominal_u_max": lim.u_max}
-        nominal = env._scripted_policy if lay.scripted else None
-        if nominal is not None:  # the plain controller's gains (TaskPolicy)
-            ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
-        self.rz = np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
-                           dtype=np.bool_)
-        self.ep = np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)
-        caller = _caller_scripted(env)
-        ip = {"reward_task": env.reward_kind == "task", "k": lay.neighbours,
-              "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
-              "with_lambda2": int(lambda2), "num_subgroups": sc.num_subgroups,
-              "time_left": lay.time_left, "in_region": lay.in_region,
-              "scripted": (K.env_step.SCRIPTED_CALLER if caller
-                           else K.env_step.SCRIPTED_TASK if lay.scripted
-                           else K.env_step.SCRIPTED_NONE),
-              "clock": lay.progress_clock}
-        self.ip = np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
-        self.obstacles = sc.obstacles.kernel_arrays()
-        self.sgrid = sn.sample_grid
+def _map(env, penalties: tuple[float, float], lambda2: bool) -> dict:
+    """The kernel's constants of ``env``'s map and the settings that enter them
+    (:data:`_LAYOUT`'s names, and ``ip``: the switches every copy shares)."""
+    from ..world.scene import scene
+    from ..world.success import SUCCESS_TOL, success_regions
+
+    sc, lim, lay = env.scenario, env.limits, env.obs_layout
+    sn = scene(sc)
+    lo, hi = sc.inner_workspace
+    rm = sn.roadmap
+    sites, radii = sn.task_regions
+    rs, rr, rd = success_regions(sc)
+    cp, ip_ = penalties
+    ep = {"dt": lim.dt, "progress_scale": lim.dt * lim.u_max,
+          "team_weight": env.team_reward, "disconnect_penalty": env.disconnect_penalty,
+          "region_reward": env.region_reward, "success_reward": env.success_reward,
+          "success_tol": SUCCESS_TOL, "correction_coef": cp / lim.u_max**2,
+          "intervention_penalty": ip_, "r_comm": lim.r_comm, "clearance": rm.clearance,
+          "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
+          "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
+          "progress_weight": env.progress_reward, "k_p": 0.0, "k_c": 0.0,
+          "nominal_u_max": lim.u_max}
+    nominal = env._scripted_policy if lay.scripted else None
+    if nominal is not None:  # the plain controller's gains (TaskPolicy)
+        ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
+    caller = _caller_scripted(env)
+    ip = {"reward_task": env.reward_kind == "task", "k": lay.neighbours,
+          "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
+          "with_lambda2": int(lambda2), "num_subgroups": sc.num_subgroups,
+          "time_left": lay.time_left, "in_region": lay.in_region,
+          "scripted": (K.env_step.SCRIPTED_CALLER if caller
+                       else K.env_step.SCRIPTED_TASK if lay.scripted
+                       else K.env_step.SCRIPTED_NONE),
+          "clock": lay.progress_clock}
+    return {"lo": np.asarray(lo, dtype=np.float64), "hi": np.asarray(hi, dtype=np.float64),
+            "groups": np.asarray(sc.groups, dtype=np.int64),
+            "obs": sc.obstacles.kernel_arrays(),
+            "nodes": np.asarray(rm.nodes, dtype=np.float64).reshape(-1, 2),
+            "sgrid": sn.sample_grid, "sites": sites, "radii": radii,
+            "rsites": np.asarray(rs, dtype=np.float64).reshape(-1, 2),
+            "rradii": np.asarray(rr, dtype=np.float64),
+            "rdiscs": np.asarray(rd, dtype=np.bool_),
+            "rz": np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
+                           dtype=np.bool_),
+            "ep": np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64),
+            "ip": np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)}
 
 
 def _same_scenario(a, b) -> bool:

@@ -1,4 +1,4 @@
-"""B copies of one map advanced in one compiled call: :func:`env_batch`.
+"""B copies advanced in one compiled call, on one map or on maps of their own: :func:`env_batch`.
 
 What ``LOSCoordinationEnv.advance`` does for one copy after the filter (or with no filter),
 for every copy of a batched env at once, ``prange`` over the copies (each copy's arithmetic is
@@ -14,6 +14,13 @@ Oracle: each copy's own PettingZoo env, step for step (``tests/test_env_step_ker
 the batched env's copy-for-copy test): the same kernels and numpy's operation order, so the
 same bits. Every scalar the env computes in Python (``dt u_max``, ``c / u_max**2``) comes in
 precomputed (``ep``: :data:`EP_FIELDS`), since Python's ``**`` and numba's may differ.
+
+**Maps.** The map constants come stacked on a leading map axis (:data:`MAP_FIELDS`,
+:class:`~.map_stack.MapStack`: the arrays whose length varies by map padded, their lengths in
+``obs_len``, ``nv``, ``sg_len``), and copy b plays map ``mi[b]``: one map for every copy
+(P = 1) or a map per copy (a new generated map per episode). Each copy slices its map's rows
+back to the arrays a single map passes (C-contiguous views, so the same compiled helpers run
+on them, and the same bits).
 
 Also the ``time_left`` and ``in_region`` blocks and the ``scripted`` block of the plain
 controller (``nominal="task"``: ``agents.TaskPolicy.command``). The columns of the progress
@@ -34,10 +41,18 @@ from numba import njit, prange
 
 from ._grid import HELPER, JIT
 from .distances import task_distances
+from .map_stack import map_obstacles, map_samples
 from .team import team_step
 
-__all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "SCRIPTED_CALLER", "SCRIPTED_NONE",
-           "SCRIPTED_TASK", "env_batch"]
+__all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "MAP_FIELDS", "SCRIPTED_CALLER",
+           "SCRIPTED_NONE", "SCRIPTED_TASK", "env_batch"]
+
+#: the map constants of :func:`env_batch`, each with a leading map axis (``obs`` and
+#: ``sgrid`` are tuples of such arrays, their lengths ``obs_len`` (P, 7) and ``sg_len``
+#: (P, 3) as :class:`~.map_stack.MapStack` keeps them; ``nv`` (P, 1) the roadmap's node
+#: count)
+MAP_FIELDS = ("lo", "hi", "groups", "obs", "obs_len", "nodes", "nv", "sgrid", "sg_len",
+              "sites", "radii", "rsites", "rradii", "rdiscs", "rz", "ep")
 
 #: the float scalars of :func:`env_batch` (``ep``), in order
 EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "region_reward",
@@ -168,8 +183,8 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     steps[b] += 1
     m, k, ko = ip[6], ip[1], ip[2]
     edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, base, dist = team_step(
-        xb, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b], ep[10], sgrid,
-        k, ko, ip[5] != 0)
+        xb, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
+        ep[10], sgrid, k, ko, ip[5] != 0)
     dim = base.shape[1]
     for i in range(n):
         wp_out[b, i, 0], wp_out[b, i, 1] = wp[i, 0], wp[i, 1]
@@ -266,27 +281,32 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
 
 
 @njit(parallel=True, **JIT)
-def env_batch(x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
-              rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
-              dev, corrected, ep, ip, active, obs_out, rew, trunc, info, collided, wp_out):
-    """Advance the copies with ``active[b]`` of one map by the applied commands ``u``
-    (B, N, 2) m/s, in place and into the outputs (module docstring).
+def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, ctg, sgrid,
+              sg_len, sites, radii, rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees,
+              counts, u_hat, dev, corrected, ep, ip, active, obs_out, rew, trunc, info,
+              collided, wp_out):
+    """Advance the copies with ``active[b]`` by the applied commands ``u`` (B, N, 2) m/s,
+    in place and into the outputs (module docstring); copy b plays map ``mi[b]``.
 
     State (updated): positions ``x`` (B, N, 2), the reward's last distances ``prev`` (B, N),
     ``steps`` (B,). Per copy: ``targets`` (B, N, 2), the waypoint table ``tidx`` (B, N) and
-    ``ctg`` (B, V, T) (padded columns unused), ``max_cycles`` (B,), the shield's tree
+    ``ctg`` (B, V, T) (padded rows and columns unused), ``max_cycles`` (B,), the shield's tree
     ``trees`` (B, N - 1, 2) with ``counts`` (B,), the nominal ``u_hat``, ``dev`` (B, N) and
-    ``corrected`` (B, N) bool (zeros without a shield). The map: ``lo``, ``hi`` (2,) the
-    shrunk workspace, ``groups`` (N,), the packed obstacles ``obs``, roadmap ``nodes``
-    (V, 2), sample grid, task ``sites`` (M, 2) / ``radii`` (M,) and the success regions
-    ``rsites``, ``rradii``, ``rdiscs``, and ``rz`` (M,) bool the rendezvous subgroups (the
-    plain controller's consensus, for the ``scripted`` block). Outputs: observations
-    ``obs_out`` (B, N, D) float32,
-    rewards ``rew`` (B, N), ``trunc`` (B,) bool, ``info`` (:data:`INFO_ROWS`, B, N) float32
-    ``collided`` (B,) bool (the copy's minimum distances show a collision) and the next
-    waypoints ``wp_out`` (B, N, 2)."""
+    ``corrected`` (B, N) bool (zeros without a shield). Per map (:data:`MAP_FIELDS`, leading
+    axis P): ``lo``, ``hi`` (P, 2) the shrunk workspace, ``groups`` (P, N), the packed
+    obstacles ``obs``, roadmap ``nodes`` (P, V, 2), sample grid ``sgrid``, task ``sites``
+    (P, M, 2) / ``radii`` (P, M), the success regions ``rsites``, ``rradii``, ``rdiscs``,
+    ``rz`` (P, M) bool the rendezvous subgroups (the plain controller's consensus, for the
+    ``scripted`` block) and the scalars ``ep`` (P, :data:`EP_FIELDS`); the switches ``ip``
+    (:data:`IP_FIELDS`) are every copy's. Outputs: observations ``obs_out`` (B, N, D)
+    float32, rewards ``rew`` (B, N), ``trunc`` (B,) bool, ``info`` (:data:`INFO_ROWS`, B, N)
+    float32, ``collided`` (B,) bool (the copy's minimum distances show a collision) and the
+    next waypoints ``wp_out`` (B, N, 2)."""
     for b in prange(x.shape[0]):
         if active[b]:
-            _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
-                 rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
-                 dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out)
+            p = mi[b]
+            _one(b, x, u, lo[p], hi[p], groups[p], map_obstacles(obs, obs_len, p), targets,
+                 tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
+                 radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], prev, steps, max_cycles,
+                 trees, counts, u_hat, dev, corrected, ep[p], ip, obs_out, rew, trunc, info,
+                 collided, wp_out)

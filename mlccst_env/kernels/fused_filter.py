@@ -37,6 +37,7 @@ from ._grid import HELPER, JIT
 from .candidates import candidate_graph, edge_thickness
 from .daqp_bridge import daqp_solve
 from .dense_qp import OPTIMAL, projection_qp
+from .map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack, map_obstacles, map_samples
 from .qp import (
     dense_problem,
     facet_update,
@@ -52,8 +53,16 @@ from .rows import barrier_rows
 from .tree import spanning_tree, tree_weights
 from .verify import verify_step, violations
 
-__all__ = ["FAST", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST", "MLCCST", "SLOW_REASONS",
-           "filter_batch", "filter_fast"]
+__all__ = ["FAST", "FILTER_ARGS", "FILTER_LAYOUT", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST",
+           "MLCCST", "SLOW_REASONS", "filter_batch", "filter_fast", "stack_filters"]
+
+#: the names of a filter set-up's arguments (``shield.fast.FastPath.args``, in order)
+FILTER_ARGS = ("obs", "sgrid", "fp", "ip", "rp", "verts", "normals", "vp", "mean", "cov",
+               "settings")
+#: how :func:`filter_batch` takes them stacked over maps (:class:`~.map_stack.MapStack`)
+FILTER_LAYOUT = {"obs": OBSTACLE_LAYOUT, "sgrid": SAMPLE_GRID_LAYOUT, "fp": None, "ip": None,
+                 "rp": None, "verts": None, "normals": None, "vp": None, "mean": None,
+                 "cov": None, "settings": None}
 
 MLCCST, FIXED, MCCST = 0, 1, 2  # method codes
 #: solver modes: daqp for blocks up to ``max_daqp_vars``; ``compiled``: projection_qp first
@@ -175,14 +184,22 @@ def filter_fast(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.
                        rp, verts, normals, vp, mean, cov, settings)
 
 
+def stack_filters(args: list[tuple]) -> MapStack:
+    """The set-ups ``args`` (each a ``FastPath.args`` tuple, one per map) stacked for
+    :func:`filter_batch`."""
+    return MapStack([dict(zip(FILTER_ARGS, a, strict=True)) for a in args], FILTER_LAYOUT)
+
+
 @njit(**JIT)
 def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
                  fixed_trees: np.ndarray, fixed_counts: np.ndarray, fixed_state: np.ndarray,
-                 obs, sgrid, fp: np.ndarray, ip: np.ndarray, rp: np.ndarray,
-                 verts: np.ndarray, normals: np.ndarray, vp: np.ndarray, mean: np.ndarray,
-                 cov: np.ndarray, settings: np.ndarray):
-    """:func:`_filter_one` for B copies of one filter set-up (the batched env): states ``x``
-    and nominals ``u_hat`` (B, N, 2), the ``fixed`` trees (B, N - 1, 2) with their edge
+                 mi: np.ndarray, obs, obs_len: np.ndarray, sgrid, sg_len: np.ndarray,
+                 fp: np.ndarray, ip: np.ndarray, rp: np.ndarray, verts: np.ndarray,
+                 normals: np.ndarray, vp: np.ndarray, mean: np.ndarray, cov: np.ndarray,
+                 settings: np.ndarray):
+    """:func:`_filter_one` for B copies (the batched env), copy b on map ``mi[b]`` of the
+    stacked set-ups (:func:`stack_filters`: one for every copy, or one per copy): states
+    ``x`` and nominals ``u_hat`` (B, N, 2), the ``fixed`` trees (B, N - 1, 2) with their edge
     counts (B,) and states (B,). Returns ``(code (B,), u (B, N, 2), status (B,), backtracks
     (B,), tree (B, N - 1, 2) padded with -1, tree count (B,), broken count (B,), deviation
     (B, N), corrected (B, N) bool, spans (B, M) bool)``; a copy with a nonzero code (a slow
@@ -200,10 +217,12 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
     corrected = np.zeros((b_count, n), dtype=np.bool_)
     spans = np.zeros((b_count, m), dtype=np.bool_)
     for b in range(b_count):
+        p = mi[b]
         out = _filter_one(np.ascontiguousarray(x[b]), np.ascontiguousarray(u_hat[b]), groups,
                           sizes, np.ascontiguousarray(fixed_trees[b, :fixed_counts[b]]),
-                          fixed_state[b], obs, sgrid, fp, ip, rp, verts, normals, vp, mean,
-                          cov, settings)
+                          fixed_state[b], map_obstacles(obs, obs_len, p),
+                          map_samples(sgrid, sg_len, p), fp[p], ip[p], rp[p], verts[p],
+                          normals[p], vp[p], mean[p], cov[p], settings[p])
         code[b] = out[0]
         if out[0] != FAST:
             continue

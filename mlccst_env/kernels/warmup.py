@@ -41,7 +41,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .fused_filter import filter_batch, filter_fast
+from .fused_filter import FILTER_ARGS, filter_batch, filter_fast, stack_filters
 from .geometry import (
     contains,
     point_distance,
@@ -162,9 +162,12 @@ def _batch_call(f: Fixture) -> None:
     filt = _filter(f)
     n = len(f.x)
     x = np.stack([f.x, f.x])
+    maps = stack_filters([filt.fast_path.args])
+    a, lens = maps.arrays, maps.lengths
     filter_batch(x, np.full_like(x, 0.05), filt.groups, filt._sizes,
-                 np.full((2, n - 1, 2), -1, dtype=np.int64), _i(2), _i(2),
-                 *filt.fast_path.args)
+                 np.full((2, n - 1, 2), -1, dtype=np.int64), _i(2), _i(2), _i(2), a["obs"],
+                 lens["obs"], a["sgrid"], lens["sgrid"],
+                 *(a[k] for k in FILTER_ARGS[2:]))
 
 
 def _advance_call(f: Fixture) -> None:

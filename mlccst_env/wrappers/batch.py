@@ -14,11 +14,12 @@ wrappers' ``last_report`` is None after a compiled step (the infos carry its fig
 :attr:`BatchShield.shield_infos` the last ones of every copy); ``stats`` is kept.
 
 Used only where it is exact: single-integrator bodies, a filter with a fast path, the same
-method, knobs and subgroups in every copy. Copies that share one map (the same obstacles,
-workspace and samples) are filtered in one call; copies on maps of their own (a new generated
-map per episode, ``scenario="random"``) in one call each, with their own filter's fast-path
-arguments (checked when built and again whenever a copy's wrapper builds a new filter,
-:meth:`BatchShield.applies`).
+method, knobs and subgroups in every copy. All copies are filtered in one call: copies that
+share one map (the same obstacles, workspace and samples) with its one set-up, copies on maps
+of their own (a new generated map per episode, ``scenario="random"``) each with its own
+filter's set-up, stacked on a map axis (:func:`mlccst_env.kernels.fused_filter.
+stack_filters`; checked when built and again whenever a copy's wrapper builds a new filter,
+:meth:`BatchShield.applies`, which replaces that copy's row).
 """
 
 from __future__ import annotations
@@ -26,8 +27,9 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels as K
+from ..kernels.fused_filter import FILTER_ARGS, stack_filters
 from ..metrics import is_collision
-from ..shield.fast import _NO_EDGES, FastPath
+from ..shield.fast import FastPath
 from ..shield.report import INFO_KEYS, STATUSES, neutral_info
 
 __all__ = ["BatchShield"]
@@ -66,8 +68,9 @@ class BatchShield:
         self.fast = fast
         self._filters = [c.filter for c in copies]
         self._valid = True
-        #: each copy's fast path when the copies play maps of their own, else None
-        self._fasts: list[FastPath] | None = None
+        #: the filters' set-ups stacked for the kernel: one map, or one per copy
+        self._stack = stack_filters([fast.args])
+        self._mi = np.zeros(len(copies), dtype=np.int64)  # the set-up row of each copy
         #: copy-steps the compiled call handed to their wrapper's Python step, by reason
         #: (``kernels.SLOW_REASONS``), over every map the copies played
         self.slow_calls: dict[str, int] = {}
@@ -86,6 +89,17 @@ class BatchShield:
             self.reset_infos(k)
         self._per_map(self._filters)
 
+    @property
+    def setups(self):
+        """The filters' set-ups as the kernel takes them (a
+        :class:`~mlccst_env.kernels.map_stack.MapStack` of one map or one per copy)."""
+        return self._stack
+
+    @property
+    def per_copy(self) -> bool:
+        """Whether the copies play maps of their own (a set-up row per copy)."""
+        return self._stack.count > 1
+
     @classmethod
     def build(cls, copies: list) -> BatchShield | None:
         """The batch step of ``copies`` (MLCCSTShield wrappers directly over the env), or None
@@ -100,11 +114,20 @@ class BatchShield:
             return None
         return cls(copies, ref.fast_path)
 
-    def _per_map(self, filters: list) -> None:
-        """One call for all copies when they share one map, else one per copy."""
+    def _per_map(self, filters: list, changed: list[int] | None = None) -> None:
+        """One set-up row for all copies when they share one map, else one per copy (only
+        the ``changed`` copies' rows rebuilt when the stack already has one per copy)."""
         ref = filters[0]
-        same = all(_same_map(ref, f) for f in filters[1:])
-        self._fasts = None if same else [f.fast_path for f in filters]
+        if all(_same_map(ref, f) for f in filters[1:]):
+            self._stack = stack_filters([ref.fast_path.args])
+            self._mi[:] = 0
+        elif changed is None or self._stack.count != len(filters):
+            self._stack = stack_filters([f.fast_path.args for f in filters])
+            self._mi[:] = np.arange(len(filters))
+        else:
+            for k in changed:
+                self._stack.set(k, dict(zip(FILTER_ARGS, filters[k].fast_path.args,
+                                            strict=True)))
 
     def applies(self) -> bool:
         """Whether the compiled step still applies: a wrapper that built a new filter (a new
@@ -112,13 +135,15 @@ class BatchShield:
         they cannot be batched, :meth:`step` must not be used (the caller steps each copy
         itself)."""
         filters = [c.filter for c in self.copies]
-        if any(f is not g for f, g in zip(filters, self._filters, strict=True)):
+        changed = [k for k, (f, g) in enumerate(zip(filters, self._filters, strict=True))
+                   if f is not g]
+        if changed:
             self._filters = filters
             ref = filters[0]
             self._valid = ref.fast_path is not None and all(
                 f.fast_path is not None and _same_filter(ref, f) for f in filters)
             if self._valid:
-                self._per_map(filters)
+                self._per_map(filters, changed)
                 self.fast = ref.fast_path
         return self._valid
 
@@ -212,33 +237,12 @@ class BatchShield:
         return obs, rew, trunc, reports
 
     def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
-        """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy: one call on
-        one map, else :func:`~mlccst_env.kernels.filter_fast` per copy with its own fast path
-        (the same kernel body; a single call costs less there than a batch of one)."""
-        if self._fasts is None:
-            return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
-                                  self._fixed, *self.fast.args)
-        b, n = x.shape[0], self.n
-        code = np.zeros(b, dtype=np.int64)
-        u = np.zeros((b, n, 2))
-        status, back = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
-        trees = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
-        counts, broken = np.zeros(b, dtype=np.int64), np.zeros(b, dtype=np.int64)
-        dev, corrected = np.zeros((b, n)), np.zeros((b, n), dtype=bool)
-        spans = np.zeros((b, len(self.sizes)), dtype=bool)
-        for k, f in enumerate(self._fasts):
-            stored = int(self._fixed[k])
-            tree_in = self._trees[k, :self._counts[k]] if stored else _NO_EDGES
-            out = K.filter_fast(x[k], u_hat[k], self.groups, self.sizes, tree_in, stored, *f.args)
-            code[k] = out[0]
-            if code[k]:
-                continue
-            u[k], status[k], back[k] = out[1], out[2], out[3]
-            counts[k] = len(out[4])
-            trees[k, :counts[k]] = out[4]
-            broken[k] = len(out[5])
-            dev[k], corrected[k], spans[k] = out[11], out[13], out[14]
-        return code, u, status, back, trees, counts, broken, dev, corrected, spans
+        """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy, each on its
+        map's set-up row."""
+        a, lens = self._stack.arrays, self._stack.lengths
+        return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
+                              self._fixed, self._mi, a["obs"], lens["obs"], a["sgrid"],
+                              lens["sgrid"], *(a[k] for k in FILTER_ARGS[2:]))
 
     def record(self, k: int, rep) -> None:
         """Copy k's step was filtered by its wrapper (report ``rep``): keep its infos."""
