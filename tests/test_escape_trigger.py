@@ -187,13 +187,15 @@ def test_a_trigger_run_trains_exports_three_entries_and_evaluates(tmp_path):
     cli = ["train", "--backend", "torchrl", "--num-robots", "4", "--max-cycles", "30",
            "--n-envs", "2", "--n-steps", "16", "--batch-size", "32", "--n-epochs", "1",
            "--timesteps", "256", "--seed", "3", "--nominal", "escape", "--action-mode",
-           "subgoal", "--escape-trigger", "--observe-progress", "--no-progress",
+           "subgoal", "--escape-trigger", "--trigger-init", "-0.5",
+           "--trigger-log-std-init", "-0.7", "--observe-progress", "--no-progress",
            "--out", str(out)]
     assert mlccst_main(cli) == 0
     spec = json.loads((out / "policy.json").read_text())
     assert spec["action_dim"] == 3
     cfg = TrainConfig.from_dict(json.loads((out / "train_summary.json").read_text())["config"])
     assert cfg.escape_trigger and cfg.env_options()["escape_trigger"] is True
+    assert (cfg.trigger_init, cfg.trigger_log_std_init) == (-0.5, -0.7)
     pol, env = load_trained(out)
     assert env.unwrapped.escape_trigger
     obs, _ = env.reset(seed=0)
@@ -208,3 +210,24 @@ def test_a_trigger_run_trains_exports_three_entries_and_evaluates(tmp_path):
         TrainConfig(backend="torchrl", action_mode="subgoal", escape_trigger=True)
     with pytest.raises(ConfigError, match="torchrl"):
         TrainConfig(nominal="escape", action_mode="subgoal", escape_trigger=True)
+
+
+def test_the_votes_start_where_trigger_init_says():
+    import torch
+
+    from mlccst_env.training import TrainConfig
+    from mlccst_env.training.torchrl_modules import build_modules
+
+    cfg = TrainConfig(backend="torchrl", nominal="escape", action_mode="subgoal",
+                      escape_trigger=True, trigger_init=-0.5, trigger_log_std_init=-0.7,
+                      log_std_init=-1.6)
+    _, _, mlp, scale = build_modules(cfg, 10, 6, 4)
+    loc, std = scale(mlp(torch.randn(5, 4, 10)))
+    torch.testing.assert_close(loc[..., 2], torch.full((5, 4), -0.5))  # the vote
+    torch.testing.assert_close(loc[..., :2], torch.zeros(5, 4, 2))  # the sub-goal offsets
+    torch.testing.assert_close(std[0, 0], torch.exp(torch.tensor([-1.6, -1.6, -0.7])))
+    with pytest.raises(ConfigError, match="--escape-trigger"):
+        TrainConfig(backend="torchrl", trigger_init=-0.5)
+    with pytest.raises(ConfigError, match="trigger_init"):
+        TrainConfig(backend="torchrl", nominal="escape", action_mode="subgoal",
+                    escape_trigger=True, trigger_init=-2.0)

@@ -40,7 +40,7 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
            "nominal", "action_mode", "subgoal_range", "region_reward", "success_reward",
            "progress_reward", "hold_in_region", "hold_fade", "hold_escape",
-           "escape_trigger",
+           "escape_trigger", "trigger_init", "trigger_log_std_init",
            "time_left", "in_region", "progress_clock")
 
 
@@ -104,6 +104,13 @@ def add_commands(sub) -> None:
                      help="with --nominal escape: a third action entry per robot, its vote to "
                           "start the escape now (after a 20-step stall, not the 60 the "
                           "controller waits for)")
+    env.add_argument("--trigger-init", type=float, default=_DEFAULT.trigger_init,
+                     metavar="B", help="with --escape-trigger: the vote's initial mean (0: a "
+                     "coin flip per stalled step; -0.5: escape's own timing)")
+    env.add_argument("--trigger-log-std-init", type=float,
+                     default=_DEFAULT.trigger_log_std_init, metavar="L",
+                     help="with --escape-trigger: the vote's initial log std (default: "
+                          "--log-std-init)")
     env.add_argument("--progress-reward", type=float, default=_DEFAULT.progress_reward,
                      help="weight of the progress term (default 1; 0: only the arrival "
                           "terms and penalties are paid)")

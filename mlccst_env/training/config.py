@@ -121,6 +121,12 @@ class TrainConfig(V.ConfigMixin):
         entry, its vote to start the escape now (``los_coordination``'s option: the team's
         mean vote above 0 starts it after a 20-step stall instead of the controller's 60).
         Backend ``"torchrl"`` only.
+    :param trigger_init: with ``escape_trigger``, the vote's mean starts here (the action
+        layer's bias; its weights start at zero): 0 is a coin flip per stalled step under
+        the sampling noise, -0.5 the escape controller's own timing until the policy learns
+        to call an escape sooner.
+    :param trigger_log_std_init: with ``escape_trigger``, the vote's initial log standard
+        deviation (None: ``log_std_init``), the exploration around ``trigger_init``.
 
     Run:
 
@@ -206,6 +212,8 @@ class TrainConfig(V.ConfigMixin):
     hold_fade: float = 0.0
     hold_escape: bool = False
     escape_trigger: bool = False
+    trigger_init: float = 0.0
+    trigger_log_std_init: float | None = None
     timesteps: int = 200_000
     seed: int = 0
     n_envs: int = 1
@@ -293,6 +301,13 @@ class TrainConfig(V.ConfigMixin):
         if self.escape_trigger and self.nominal != "escape":
             raise ConfigError("escape_trigger starts the escape controller's escapes: give "
                               "--nominal escape too")
+        V.number("", "trigger_init", self.trigger_init, low=-1.0, high=1.0)
+        if self.trigger_log_std_init is not None:
+            V.number("", "trigger_log_std_init", self.trigger_log_std_init)
+        if not self.escape_trigger and (self.trigger_init or
+                                        self.trigger_log_std_init is not None):
+            raise ConfigError("trigger_init and trigger_log_std_init shape the escape "
+                              "trigger's vote: give --escape-trigger too")
         if self.escape_trigger and self.backend != "torchrl":
             raise ConfigError("escape_trigger (a third action entry) is trained with backend "
                               "'torchrl' only")

@@ -123,6 +123,11 @@ def build_modules(config: TrainConfig, obs_dim: int, state_dim: int, num_robots:
     _init_mlp(actor_mlp, 0.01, zero_last=config.zero_output)
     scale = AddStateIndependentNormalScale(config.action_dim, scale_mapping="exp",
                                            init_value=float(config.log_std_init))
+    if config.escape_trigger:  # the vote's own start (TrainConfig.trigger_init)
+        with torch.no_grad():
+            actor_mlp.params[-1].bias[2] = float(config.trigger_init)
+            if config.trigger_log_std_init is not None:
+                scale.state_independent_scale[2] = float(config.trigger_log_std_init)
     mean = TensorDictModule(torch.nn.Sequential(ResidualMean(actor_mlp, config.residual), scale),
                             in_keys=[(GROUP, "observation")],
                             out_keys=[(GROUP, "loc"), (GROUP, "scale")])
