@@ -246,7 +246,9 @@ def learn(config: TrainConfig, rundir) -> object:
     actor, critic, actor_mlp, scale = build_modules(config, obs_dim, state_dim, num_robots)
     loss = build_loss(config, actor, critic)
     value_norm = loss.value_norm
-    optim = th.optim.Adam(loss.parameters(), lr=config.learning_rate, eps=1e-5)
+    # foreach: the multi-tensor Adam and norm clip, the single-tensor ones' numbers in fewer
+    # calls (checked equal to the last bit on training runs)
+    optim = th.optim.Adam(loss.parameters(), lr=config.learning_rate, eps=1e-5, foreach=True)
     if last is not None:
         saved = th.load(last[1], map_location="cpu", weights_only=False)
         loss.load_state_dict(_params_only(saved["loss"]))
@@ -316,7 +318,8 @@ def learn(config: TrainConfig, rundir) -> object:
                         total = total + vals["loss_entropy"]
                     optim.zero_grad()
                     total.backward()
-                    th.nn.utils.clip_grad_norm_(loss.parameters(), config.max_grad_norm)
+                    th.nn.utils.clip_grad_norm_(loss.parameters(), config.max_grad_norm,
+                                                foreach=True)
                     optim.step()
                     for key in ("loss_objective", "loss_critic", "loss_entropy", "entropy",
                                 "kl_approx", "clip_fraction", "explained_variance"):
