@@ -136,8 +136,8 @@ def test_the_centralised_view_takes_three_entries_per_robot():
     ref = CentralizedLOSEnv(num_robots=8, max_cycles=1500)  # plain velocity actions
     ref.reset(seed=1000)
     np.testing.assert_array_equal(ref.world.positions, twin_start)
-    ref.step(u.ravel() / ref.par.limits.u_max)
-    np.testing.assert_array_equal(raw.world.positions, ref.world.positions)
+    ref.step(u.ravel() / ref.par.limits.u_max)  # (u / u_max) u_max: u up to one rounding
+    np.testing.assert_allclose(raw.world.positions, ref.world.positions, rtol=0, atol=1e-15)
 
 
 def test_compose_and_the_residual_mean_leave_the_vote_to_the_network():
@@ -231,3 +231,35 @@ def test_the_votes_start_where_trigger_init_says():
     with pytest.raises(ConfigError, match="trigger_init"):
         TrainConfig(backend="torchrl", nominal="escape", action_mode="subgoal",
                     escape_trigger=True, trigger_init=-2.0)
+
+
+def test_the_trigger_needs_actions_that_use_the_plan_and_defaults_its_window():
+    with pytest.raises(ConfigError, match="never use"):
+        mlccst_env.parallel_env(num_robots=8, nominal="escape", escape_trigger=True)
+    held = mlccst_env.parallel_env(num_robots=8, nominal="escape", escape_trigger=True,
+                                   hold_escape=True)  # a hold uses the plan: allowed
+    held.reset(seed=0)
+    held.step(held.velocity_to_action(np.zeros((8, 2))))
+    assert held.action_dim == 3
+    sc = held.scenario
+    assert EscapePolicy(sc).trigger_window == 20
+    assert EscapePolicy(sc, window=10).trigger_window == 10  # never longer than the window
+
+
+def test_a_policy_of_another_action_size_gets_one_clear_error():
+    import gymnasium
+
+    from mlccst_env.experiments.rollout import _check_policy_observation
+
+    env = mlccst_env.parallel_env(num_robots=8)
+    box = env.observation_space("robot_0")
+
+    class Model:
+        observation_space = box
+        action_space = gymnasium.spaces.Box(-1, 1, (3,))
+
+    class Policy:
+        model = Model()
+
+    with pytest.raises(ConfigError, match="3 entries per robot but the env takes 2"):
+        _check_policy_observation(Policy(), env)

@@ -60,10 +60,21 @@ def test_rows_slice_back_to_each_maps_arrays_after_builds_and_replacements():
     _assert_rows(stack, maps)
     cap = stack.capacity("nodes")
     small = min(range(4), key=lambda p: len(maps[p]["nodes"]))
-    maps[0] = maps[small]  # fits: replaced in place, capacities kept
+    maps[0] = maps[small]  # fits: replaced in place, the same arrays
+    nodes, obstacles = stack.arrays["nodes"], stack.arrays["obs"]
     stack.set(0, maps[0])
-    assert stack.capacity("nodes") == cap
+    assert stack.arrays["nodes"] is nodes and stack.arrays["obs"] is obstacles
     _assert_rows(stack, maps)
+    maps[2] = dict(maps[2], ep=np.zeros(3))  # a fixed entry of another shape: a rebuild
+    with pytest.raises(ValueError):  # the other maps' ep have 2 entries: they cannot stack
+        stack.set(2, maps[2])
+    maps[2] = dict(maps[2], ep=np.zeros(2))
+    stack.set(2, maps[2])
+    _assert_rows(stack, maps)
+    with pytest.raises(IndexError, match="row 4"):
+        stack.set(4, maps[0])
+    with pytest.raises(IndexError, match="row -1"):
+        stack.set(-1, maps[0])
     big = dict(maps[1], nodes=np.zeros((cap + 1, 2)))  # longer than the room: a rebuild
     maps[1] = big
     stack.set(1, big)
@@ -83,3 +94,45 @@ def test_a_map_without_obstacles_and_bad_input():
         MapStack([], LAYOUT)
     with pytest.raises(ValueError, match="layout"):
         MapStack([dict(empty, obs=empty["obs"][:3])], LAYOUT)
+
+
+def test_the_batch_shield_rebuilds_every_row_after_a_spell_it_did_not_apply():
+    """A copy that moved to a new map while the batch could not be batched (another copy's
+    filter had no fast path) gets its row rebuilt once the batch applies again."""
+    import copy
+
+    from mlccst_env.kernels.fused_filter import stack_filters
+    from mlccst_env.torchrl import LOSCoordinationEnv
+
+    env = LOSCoordinationEnv(num_envs=3, num_robots=8, scenario="random", shield="mlccst")
+    env.set_seed(3)
+    env.reset()
+    bs = env.batch_shield
+    assert bs.applies() and bs.per_copy
+    c0, c1 = env.copies[0], env.copies[1]
+    kept = c0.filter
+    slow = copy.copy(kept)
+    slow.fast_path = None
+    c0.filter = slow
+    assert not bs.applies()
+    c1.reset(seed=99)  # a new map, and its filter, while the batch does not apply
+    assert not bs.applies()
+    c0.filter = kept
+    assert bs.applies()
+    want = stack_filters([c.filter.fast_path.args for c in env.copies])
+    got = bs.setups
+    for name in ("obs", "sgrid"):
+        for r in range(3):
+            lens_w, lens_g = want.lengths[name][r], got.lengths[name][r]
+            np.testing.assert_array_equal(lens_w, lens_g)
+            col = 0
+            for kind, a_w, a_g in zip(LAYOUT[name], want.arrays[name], got.arrays[name],
+                                      strict=True):
+                if kind == "rows":
+                    n = lens_w[col]
+                    col += 1
+                    np.testing.assert_array_equal(a_g[r, :n], a_w[r, :n])
+                else:
+                    np.testing.assert_array_equal(a_g[r], a_w[r])
+    for name in ("fp", "ip", "rp", "vp", "mean", "cov"):
+        np.testing.assert_array_equal(got.arrays[name], want.arrays[name])

@@ -29,8 +29,9 @@ from ..errors import ConfigError, InputError, UnknownAgentError
 from ..geometry import _kernels
 from ..world.limits import saturate
 
-__all__ = ["ACTION_SCALES", "action_bound", "agent_index", "check_action_scale", "from_array",
-           "from_dict", "through_nominal", "to_velocity", "velocity_map", "velocity_to_action"]
+__all__ = ["ACTION_SCALES", "action_bound", "action_entries", "agent_index",
+           "check_action_scale", "from_array", "from_dict", "through_nominal", "to_velocity",
+           "velocity_map", "velocity_to_action"]
 
 ACTION_SCALES = ("unit", "velocity")
 
@@ -74,6 +75,23 @@ def velocity_to_action(u: np.ndarray, u_max: float, scale: str = "unit") -> np.n
     """
     u = saturate(np.asarray(u, dtype=float), u_max)
     return u / u_max if check_action_scale(scale) == "unit" else u
+
+
+def action_entries(escape_trigger: bool, nominal: str, action_mode: str,
+                   plan_used: bool) -> int:
+    """Entries of one robot's action: 2, or 3 with the env's ``escape_trigger`` (the vote),
+    which needs the escape controller (``nominal="escape"``) and actions that use its plan
+    (sub-goals, or ``plan_used``: a hold or the scripted block a residual adds to)."""
+    if not escape_trigger:
+        return 2
+    if nominal != "escape":
+        raise ConfigError("escape_trigger starts the escape controller's escapes: set "
+                          "nominal='escape'")
+    if action_mode == "command" and not plan_used:
+        raise ConfigError("escape_trigger's votes start the escape controller's escapes, "
+                          "which these actions never use: set action_mode='subgoal', "
+                          "scripted=True (a residual over it) or a hold")
+    return 3
 
 
 def agent_index(index: Mapping[str, int], agent) -> int:

@@ -145,9 +145,10 @@ class BatchAdvance:
         changed = [k for k, (e, s) in enumerate(zip(envs, self._seen, strict=True))
                    if e.scenario is not s]
         self._seen = [e.scenario for e in envs]
+        was_valid = self._valid
         self._valid = all(_same_settings(envs[0], e) for e in envs)
-        if self._valid:
-            self._use_maps(changed)
+        if self._valid:  # after a spell it did not apply, every copy's map is rebuilt
+            self._use_maps(changed if was_valid else list(range(self.b)))
         return self._valid
 
     def _use_maps(self, changed: list[int]) -> None:

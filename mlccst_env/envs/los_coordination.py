@@ -201,7 +201,9 @@ class LOSCoordinationEnv(ParallelEnv):
       controller is asked for an escape (:meth:`~mlccst_env.agents.EscapePolicy.request`),
       which starts on the next step if the team has stalled for its ``trigger_window`` (20
       steps) instead of the 60 it waits for on its own; the first two entries are the
-      action as without the option.
+      action as without the option. The votes act only where the controller's plan is
+      used: sub-goal actions, a hold, or the scripted block a residual adds to (else
+      :class:`~mlccst_env.errors.ConfigError`).
     - ``params=None``: dict of :class:`~mlccst_env.world.WorldLimits` overrides (``r_comm``,
       ``r_safe``, ``r_obs``, ``r_wall``, ``u_max``, ``dt``, ``spacing``; unknown key ->
       :class:`~mlccst_env.errors.ConfigError`). The filter's knobs go to the shield wrapper.
@@ -288,11 +290,9 @@ class LOSCoordinationEnv(ParallelEnv):
             raise ConfigError("hold_escape holds the escape controller's escapes: set "
                               "nominal='escape'")
         self.escape_trigger = V.boolean("", "escape_trigger", escape_trigger)
-        if self.escape_trigger and self.nominal != "escape":
-            raise ConfigError("escape_trigger starts the escape controller's escapes: set "
-                              "nominal='escape'")
         #: entries of one robot's action: 2 (the command or sub-goal), 3 with the trigger
-        self.action_dim = 3 if self.escape_trigger else 2
+        self.action_dim = A.action_entries(self.escape_trigger, self.nominal, self.action_mode,
+                                           bool(scripted or hold_in_region or hold_escape))
         self.success_reward = V.number("", "success_reward", success_reward, low=0.0)
         self.slots = V.choice("", "slots", slots, SLOT_LAYOUTS)
         self.info_level = V.choice("", "info_level", info_level, INFO_LEVELS)
@@ -607,8 +607,8 @@ class LOSCoordinationEnv(ParallelEnv):
                 or self.escape_trigger)
 
     def velocity_to_action(self, u: np.ndarray) -> dict:
-        """The action dict ``{agent: (2,) float64}`` that commands the joint velocity ``u``
-        (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes (with
+        """The action dict ``{agent: (action_dim,) float64}`` that commands the joint velocity
+        ``u`` (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes (with
         ``escape_trigger`` each action ends in a vote of -1: no escape asked for)."""
         u = np.asarray(u, dtype=float)
         n = len(self.possible_agents)

@@ -85,9 +85,10 @@ def _actions(policy, env, obs: dict, agents: list[str]) -> dict:
 
 
 def _check_policy_observation(policy, env) -> None:
-    """A learned policy whose observation size differs from the env's: one clear error."""
-    space = getattr(getattr(policy, "model", policy), "observation_space", None)
-    shape = getattr(space, "shape", None)
+    """A learned policy whose observation or action size differs from the env's: one clear
+    error."""
+    model = getattr(policy, "model", policy)
+    shape = getattr(getattr(model, "observation_space", None), "shape", None)
     if hasattr(policy, "team_action") or shape is None:
         return
     want = env.observation_space(env.possible_agents[0]).shape
@@ -97,6 +98,12 @@ def _check_policy_observation(policy, env) -> None:
             f"trained with observation options (held_edges, correction) carries them as "
             f"env_options (TrainedPolicy(model, env_options=...), or load it from its run "
             f"directory)")
+    act = getattr(getattr(model, "action_space", None), "shape", None)
+    if act is not None and tuple(act)[-1:] != (env.action_dim,):
+        raise ConfigError(
+            f"the policy acts with {tuple(act)[-1]} entries per robot but the env takes "
+            f"{env.action_dim}; a policy trained with escape_trigger carries it as an env "
+            f"option (load it from its run directory)")
 
 
 def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool = True,

@@ -72,32 +72,35 @@ class MapStack:
         return int(a.shape[1])
 
     def _build(self, maps: list[dict]) -> None:
-        self._maps = maps
-        self.arrays: dict[str, Any] = {}
-        self.lengths: dict[str, np.ndarray] = {}
+        """Stack ``maps`` afresh (all or nothing: a map that does not stack, a fixed entry
+        of another shape, leaves the stack as it was and raises ``ValueError``)."""
+        arrays: dict[str, Any] = {}
+        lengths: dict[str, np.ndarray] = {}
         for name, kind in self.layout.items():
             per_map = [_entries(m[name], kind) for m in maps]
             stacked = []
             lens = []
             for e in range(len(per_map[0])):
-                arrays = [np.asarray(pm[e][0]) for pm in per_map]
+                rows = [np.asarray(pm[e][0]) for pm in per_map]
                 if per_map[0][e][1] == "rows":
-                    longest = max(len(a) for a in arrays)
+                    longest = max(len(a) for a in rows)
                     cap = max(int(np.ceil(longest * HEADROOM)), 1)
-                    out = np.zeros((len(arrays), cap, *arrays[0].shape[1:]),
-                                   dtype=arrays[0].dtype)
-                    for p, a in enumerate(arrays):
+                    out = np.zeros((len(rows), cap, *rows[0].shape[1:]), dtype=rows[0].dtype)
+                    for p, a in enumerate(rows):
                         out[p, :len(a)] = a
-                    lens.append([len(a) for a in arrays])
+                    lens.append([len(a) for a in rows])
                 else:
-                    out = np.ascontiguousarray(np.stack(arrays))
+                    out = np.ascontiguousarray(np.stack(rows))
                 stacked.append(out)
-            self.arrays[name] = tuple(stacked) if isinstance(kind, tuple) else stacked[0]
+            arrays[name] = tuple(stacked) if isinstance(kind, tuple) else stacked[0]
             if lens:
-                self.lengths[name] = np.ascontiguousarray(np.array(lens, dtype=np.int64).T)
+                lengths[name] = np.ascontiguousarray(np.array(lens, dtype=np.int64).T)
+        self._maps, self.arrays, self.lengths = maps, arrays, lengths
 
     def set(self, p: int, m: dict) -> None:
         """Make ``m`` the map of row ``p`` (in place when it fits the capacities)."""
+        if not 0 <= p < self.count:
+            raise IndexError(f"map row {p} is not one of the stack's {self.count}")
         pairs = {name: _entries(m[name], kind) for name, kind in self.layout.items()}
         fits = True
         for name, entries in pairs.items():

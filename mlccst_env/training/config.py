@@ -122,7 +122,8 @@ class TrainConfig(V.ConfigMixin):
         mean vote above 0 starts it after a 20-step stall instead of the controller's 60).
         Backend ``"torchrl"`` only.
     :param trigger_init: with ``escape_trigger``, the vote's mean starts here (the action
-        layer's bias; its weights start at zero): 0 is a coin flip per stalled step under
+        layer's bias; its weights start at zero with a residual or sub-goal actions, so the
+        vote is this constant at first): 0 is a coin flip per stalled step under
         the sampling noise, -0.5 the escape controller's own timing until the policy learns
         to call an escape sooner.
     :param trigger_log_std_init: with ``escape_trigger``, the vote's initial log standard

@@ -256,7 +256,7 @@ def export_checkpoint(checkpoint: str | Path, out: str | Path) -> Path:
 
 def export_weights(actor_mlp, scale) -> dict:
     """The actor in the exported format's terms (:func:`~.rllib_modules.export_policy`):
-    ``{"shared": {"layers": [(W, b), ...], "log_std": (2,)}}``."""
+    ``{"shared": {"layers": [(W, b), ...], "log_std": (action_dim,)}}``."""
     import torch
 
     layers = [(m.weight.detach().cpu().numpy().copy(), m.bias.detach().cpu().numpy().copy())

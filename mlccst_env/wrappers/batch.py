@@ -138,12 +138,15 @@ class BatchShield:
         changed = [k for k, (f, g) in enumerate(zip(filters, self._filters, strict=True))
                    if f is not g]
         if changed:
+            was_valid = self._valid
             self._filters = filters
             ref = filters[0]
             self._valid = ref.fast_path is not None and all(
                 f.fast_path is not None and _same_filter(ref, f) for f in filters)
             if self._valid:
-                self._per_map(filters, changed)
+                # after a spell that could not be batched, copies may have changed filters
+                # unseen: every row is rebuilt
+                self._per_map(filters, changed if was_valid else None)
                 self.fast = ref.fast_path
         return self._valid
 
