@@ -29,7 +29,9 @@ per-episode-map row pays for its maps at the resets (every copy's episode ends o
 step here), so read it from runs whose timed stepping spans several episodes: at about 90
 batched steps/s, ``--seconds 2 --rounds 3`` is about two episodes of 300 steps, and a quick
 ``--seconds 0.3 --rounds 1`` run may see no reset at all (it then shows the stepping alone:
-0.73x in one such run, against 0.51x over two episodes).
+0.73x in one such run, against 0.51x over two episodes). ``--variants random_ahead`` (by
+name; trees with the batched env's ``map_workers``) is the per-episode-map row with each
+copy's next map made ahead by one worker process (the second core).
 
 The targets (issues 26 and 33, N = 8): at B = 64 shielded >= 3x VMAS and >= 50x the shielded
 PettingZooWrapper, raw >= 10x VMAS; the copy-steps/s at B = 1,024 no lower than at B = 64;
@@ -50,7 +52,11 @@ TARGET_B = 64
 TARGETS = {("shielded", "vmas"): 3.0, ("shielded", "pzw"): 50.0, ("raw", "vmas"): 10.0}
 #: shielded variants of the batched env (B = 64): their env options and target against the
 #: single-integrator one-map shielded rate
-VARIANTS = {"unicycle": ({"dynamics": "unicycle"}, 0.5), "random": ({"scenario": "random"}, 0.8)}
+VARIANTS = {"unicycle": ({"dynamics": "unicycle"}, 0.5), "random": ({"scenario": "random"}, 0.8),
+            "random_ahead": ({"scenario": "random", "map_workers": 1}, 0.8)}
+#: the variants run by default (``random_ahead``, the next maps made by a worker process,
+#: needs a tree with ``map_workers``: ask for it by name)
+DEFAULT_VARIANTS = ("unicycle", "random")
 
 
 # ------------------------------------------------------------------------ tasks
@@ -176,7 +182,8 @@ def main(argv=None) -> int:
     ap.add_argument("--episode", type=int, default=300, help="episode length of every env")
     ap.add_argument("--no-vmas", action="store_true", help="skip VMAS (and its ratios)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--variants", nargs="*", default=list(VARIANTS), choices=list(VARIANTS),
+    ap.add_argument("--variants", nargs="*", default=list(DEFAULT_VARIANTS),
+                    choices=list(VARIANTS),
                     help="shielded B = 64 variants of the batched env (none: --variants)")
     ap.add_argument("--info-level", default="full", choices=("full", "basic"),
                     help="the batched env's info_level (basic: no lambda2 infos; both trees "

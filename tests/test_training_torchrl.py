@@ -121,10 +121,13 @@ def test_torchrl_trains_on_generated_maps(tmp_path, scenario):
             "--max-cycles", "20", "--n-envs", "2", "--n-steps", "16", "--batch-size", "32",
             "--n-epochs", "1", "--timesteps", "256", "--checkpoint-freq", "0", "--seed", "5",
             "--no-progress", "--out", str(out)]
+    if scenario == "random":  # and the next maps made ahead in a worker process
+        args += ["--map-workers", "1"]
     assert mlccst_main(args) == 0
     assert verify_run(out)["kind"] == "train" and not unfinished_runs(out)
     s = json.loads((out / "train_summary.json").read_text())
     assert s["config"]["scenario"] == scenario and s["timesteps"] == 256
+    assert s["config"]["map_workers"] == (1 if scenario == "random" else 0)
     assert s["episodes"] and s["shield"]["steps"] == 256 // N
 
 
@@ -263,6 +266,13 @@ def test_the_lagrangian_charges_corrected_robot_steps():
 def test_options_the_torchrl_backend_lacks_are_refused(options):
     with pytest.raises(ConfigError, match="torchrl"):
         TrainConfig(backend="torchrl", **options)
+
+
+def test_map_workers_belong_to_the_torchrl_backend():
+    with pytest.raises(ConfigError, match="map_workers"):
+        TrainConfig(map_workers=1)
+    with pytest.raises(ConfigError, match="map_workers"):
+        TrainConfig(backend="torchrl", map_workers=-1)
 
 
 def test_critic_options_belong_to_the_torchrl_backend():

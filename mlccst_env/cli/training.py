@@ -40,7 +40,7 @@ _FIELDS = ("scenario", "num_robots", "dynamics", "shield", "learn_from", "correc
            "backend", "critic", "gae_lambda", "clip_range", "vf_coef", "max_grad_norm",
            "nominal", "action_mode", "subgoal_range", "region_reward", "success_reward",
            "progress_reward", "hold_in_region", "hold_fade", "hold_escape",
-           "escape_trigger", "trigger_init", "trigger_log_std_init",
+           "escape_trigger", "trigger_init", "trigger_log_std_init", "map_workers",
            "time_left", "in_region", "progress_clock")
 
 
@@ -156,6 +156,9 @@ def add_commands(sub) -> None:
                      help="env copies, each contributing N slots (default %(default)s)")
     run.add_argument("--num-cpus", type=int, default=_DEFAULT.num_cpus,
                      help="worker processes for the copies; 0/1 = in-process (default)")
+    run.add_argument("--map-workers", type=int, default=_DEFAULT.map_workers, metavar="W",
+                     help="with --scenario random (backend torchrl): W worker processes make "
+                          "the copies' next generated maps while they step (default 0)")
     run.add_argument("--torch-threads", type=int, default=_DEFAULT.torch_threads)
     run.add_argument("--checkpoint-freq", type=int, default=_DEFAULT.checkpoint_freq,
                      help="timesteps between checkpoints, 0 = none (default %(default)s)")

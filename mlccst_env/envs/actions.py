@@ -31,7 +31,7 @@ from ..world.limits import saturate
 
 __all__ = ["ACTION_SCALES", "action_bound", "action_entries", "agent_index",
            "check_action_scale", "from_array", "from_dict", "through_nominal", "to_velocity",
-           "velocity_map", "velocity_to_action"]
+           "velocity_map", "velocity_to_action", "with_no_vote"]
 
 ACTION_SCALES = ("unit", "velocity")
 
@@ -92,6 +92,15 @@ def action_entries(escape_trigger: bool, nominal: str, action_mode: str,
                           "which these actions never use: set action_mode='subgoal', "
                           "scripted=True (a residual over it) or a hold")
     return 3
+
+
+def with_no_vote(env, a: np.ndarray) -> np.ndarray:
+    """Actions (N, 2) as ``env`` takes them: with its ``escape_trigger`` a third column of
+    votes at the box's low end (no escape asked for), else ``a`` itself."""
+    if not env.escape_trigger:
+        return a
+    bound = float(env.action_spaces[env.possible_agents[0]].high[0])
+    return np.concatenate([a, np.full((len(a), 1), -bound)], axis=1)
 
 
 def agent_index(index: Mapping[str, int], agent) -> int:

@@ -13,6 +13,7 @@ from ..errors import ConfigError, InputError
 from ..geometry import _kernels
 from ..metrics import collided_robots, is_collision
 from ..scenarios import MapGenerator, Scenario, scenario_source
+from ..scenarios.prefetch import MapPrefetcher, next_map_seed, take_or_generate
 from ..world import DYNAMICS, World
 from ..world.tasks import SLOT_LAYOUTS
 from . import actions as A
@@ -309,6 +310,9 @@ class LOSCoordinationEnv(ParallelEnv):
         self.maps: MapGenerator | None = source if isinstance(source, MapGenerator) else None
         #: the seed of the current map (``scenario="random"``; map 0 before the first reset)
         self.map_seed: int | None = None
+        #: maps made ahead in worker processes (:class:`~mlccst_env.scenarios.prefetch.
+        #: MapPrefetcher`, which a batched env sets), else None: each reset makes its own
+        self.prefetch: MapPrefetcher | None = None
         if self.maps is not None:
             self.map_seed, source = 0, self.maps.generate(0)
         self.scenario: Scenario = source  # type: ignore[assignment]
@@ -411,7 +415,7 @@ class LOSCoordinationEnv(ParallelEnv):
         command follow it; the spaces do not depend on it)."""
         if self.maps is None or seed == self.map_seed:
             return
-        self.scenario = self.maps.generate(seed)
+        self.scenario = take_or_generate(self.prefetch, self.maps, seed)
         self.map_seed = seed
         self.close()  # the renderers draw one scenario's obstacles
         self._make_nominal()
@@ -420,6 +424,8 @@ class LOSCoordinationEnv(ParallelEnv):
         if self.maps is not None:
             self._use_map(int(rng.integers(2**63 - 1)) if map_seed is None else map_seed)
         w = self.world = World.from_scenario(self.scenario, rng, self.dynamics_name, self.slots)
+        if self.prefetch is not None and self.maps is not None:  # the next reset's map
+            self.prefetch.ahead(next_map_seed(rng))
         w.with_lambda2 = self.info_level == "full"
         self.agents = list(self.possible_agents)
         self.enforced_edges = None
@@ -614,10 +620,7 @@ class LOSCoordinationEnv(ParallelEnv):
         n = len(self.possible_agents)
         if u.shape != (n, 2):
             raise InputError(f"joint velocity must have shape ({n}, 2), got {u.shape}")
-        a = A.velocity_to_action(u, self.limits.u_max, self.action_scale)
-        if self.escape_trigger:
-            bound = float(self.action_spaces[self.possible_agents[0]].high[0])
-            a = np.concatenate([a, np.full((n, 1), -bound)], axis=1)
+        a = A.with_no_vote(self, A.velocity_to_action(u, self.limits.u_max, self.action_scale))
         return {agent: a[i] for i, agent in enumerate(self.possible_agents)}
 
     def check_can_step(self) -> World:

@@ -14,6 +14,7 @@ from ..envs.actions import from_array, to_velocity
 from ..envs.batch import BatchAdvance
 from ..envs.los_coordination import INFO_LEVELS
 from ..errors import ConfigError, InputError
+from ..scenarios.prefetch import MapPrefetcher
 from ..shield.params import METHODS
 from ..shield.report import INFO_KEYS, neutral_info
 from ..wrappers.batch import BatchShield
@@ -79,6 +80,11 @@ class LOSCoordinationEnv(EnvBase):
         eigenvalue problem per subgroup and per team, about 40 % of the compiled env step
         at N = 8 (``benchmarks/bench_torchrl.py``). Observations, rewards, costs and every
         other info are the same at both levels.
+    :param map_workers: with ``scenario="random"`` (a new generated map per episode), this
+        many worker processes make each copy's next map while the copies step
+        (:class:`~mlccst_env.scenarios.prefetch.MapPrefetcher`: the same maps, bit for bit;
+        a reset then takes about a fifth of the time). 0 (the default): every reset makes
+        its own map.
     :param env_kwargs: everything else goes to :func:`mlccst_env.parallel_env` (scenario,
         dynamics, max_cycles, observation options, reward terms, ...).
     """
@@ -87,13 +93,14 @@ class LOSCoordinationEnv(EnvBase):
                  shield: str | None = "mlccst", group_map: str = "robot",
                  return_state: bool = False, shield_params: dict | None = None,
                  device: str | torch.device = "cpu", episode_lengths: tuple | None = None,
-                 info_level: str = "full", **env_kwargs):
+                 info_level: str = "full", map_workers: int = 0, **env_kwargs):
         V.integer("", "num_envs", num_envs, low=1)
         if shield is not None:
             V.choice("", "shield", shield, METHODS)
         V.choice("", "group_map", group_map, ("robot", "subgroup"))
         V.boolean("", "return_state", return_state)
         self.info_level = V.choice("", "info_level", info_level, INFO_LEVELS)
+        V.integer("", "map_workers", map_workers, low=0)
         if shield_params is not None and not isinstance(shield_params, dict):
             raise ConfigError(f"shield_params must be a dict of filter knobs, got "
                               f"{shield_params!r}")
@@ -107,6 +114,15 @@ class LOSCoordinationEnv(EnvBase):
             self.copies.append(par if shield is None
                                else MLCCSTShield(par, method=shield, **(shield_params or {})))
         base = self.copies[0].unwrapped
+        #: the maps made ahead for every copy (``map_workers``), else None
+        self.prefetch: MapPrefetcher | None = None
+        if map_workers:
+            if base.maps is None:
+                raise ConfigError("map_workers makes generated maps ahead: it needs "
+                                  "scenario='random' (a new map per episode)")
+            self.prefetch = MapPrefetcher(base.maps, map_workers)
+            for c in self.copies:
+                c.unwrapped.prefetch = self.prefetch
         self.num_robots = len(base.possible_agents)
         self.shield_method = shield
         self.return_state = bool(return_state)
@@ -382,6 +398,8 @@ class LOSCoordinationEnv(EnvBase):
     def close(self, *, raise_if_closed: bool = True) -> None:  # noqa: D102 - EnvBase's
         for copy in self.copies:
             copy.close()
+        if self.prefetch is not None:
+            self.prefetch.close()
         try:
             super().close(raise_if_closed=raise_if_closed)
         except TypeError:  # torchrl < 0.12: close() takes no argument

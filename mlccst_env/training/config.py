@@ -121,6 +121,10 @@ class TrainConfig(V.ConfigMixin):
         entry, its vote to start the escape now (``los_coordination``'s option: the team's
         mean vote above 0 starts it after a 20-step stall instead of the controller's 60).
         Backend ``"torchrl"`` only.
+    :param map_workers: with ``scenario="random"`` and backend ``"torchrl"``, worker
+        processes that make each env copy's next generated map while the copies step (the
+        same maps; ``mlccst_env.torchrl.LOSCoordinationEnv(map_workers=...)``). A run
+        setting, not an env option: the trained policy does not depend on it.
     :param trigger_init: with ``escape_trigger``, the vote's mean starts here (the action
         layer's bias; its weights start at zero with a residual or sub-goal actions, so the
         vote is this constant at first): 0 is a coin flip per stalled step under
@@ -213,6 +217,7 @@ class TrainConfig(V.ConfigMixin):
     hold_fade: float = 0.0
     hold_escape: bool = False
     escape_trigger: bool = False
+    map_workers: int = 0
     trigger_init: float = 0.0
     trigger_log_std_init: float | None = None
     timesteps: int = 200_000
@@ -302,6 +307,10 @@ class TrainConfig(V.ConfigMixin):
         if self.escape_trigger and self.nominal != "escape":
             raise ConfigError("escape_trigger starts the escape controller's escapes: give "
                               "--nominal escape too")
+        V.integer("", "map_workers", self.map_workers, low=0)
+        if self.map_workers and self.backend != "torchrl":
+            raise ConfigError("map_workers makes the batched env's generated maps ahead: "
+                              "backend 'torchrl' only")
         V.number("", "trigger_init", self.trigger_init, low=-1.0, high=1.0)
         if self.trigger_log_std_init is not None:
             V.number("", "trigger_log_std_init", self.trigger_log_std_init)

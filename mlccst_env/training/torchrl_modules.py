@@ -34,7 +34,7 @@ def make_env(config: TrainConfig, seed: int):
     env = LOSCoordinationEnv(num_envs=config.n_envs, num_robots=num_robots,
                              shield=config.shield, group_map=GROUP, return_state=True,
                              shield_params=knobs, episode_lengths=lengths or None,
-                             info_level="basic", **kwargs)
+                             info_level="basic", map_workers=config.map_workers, **kwargs)
     env.set_seed(int(seed))
     return env
 
@@ -180,7 +180,7 @@ def build_loss(config: TrainConfig, actor, critic):
 
 def _dims(config: TrainConfig) -> dict:
     """Observation and state sizes and team size of ``config``'s env (from a one-copy probe)."""
-    env = make_env(config.replace(n_envs=1, episode_lengths=()), seed=0)
+    env = make_env(config.replace(n_envs=1, episode_lengths=(), map_workers=0), seed=0)
     spec = env.observation_spec
     dims = {"obs": int(spec[GROUP, "observation"].shape[-1]),
             "state": int(spec["state"].shape[-1]),
