@@ -687,3 +687,26 @@ def team_min_distance(x) -> float:
         return np.inf
     d = np.linalg.norm(x[:, None] - x[None], axis=-1)
     return float(d[np.triu_indices(len(x), 1)].min())
+
+
+def task_command(x, targets, waypoints, groups, rz, edges, k_p, k_c, u_max):
+    """``TaskPolicy.command`` as numpy computed it before ``kernels.task_command``: the pull
+    toward the waypoint (``k_p`` times the offset at the target, else full speed), LOS
+    consensus within the rendezvous subgroups (``rz`` (M,) bool) by ``np.add.at``, the
+    saturation of ``world.limits.saturate``."""
+    to_wp, to_target = waypoints - x, targets - x
+    at_target = np.linalg.norm(to_wp - to_target, axis=1) < 1e-9
+    d = np.linalg.norm(to_wp, axis=1, keepdims=True)
+    full = u_max * to_wp / np.maximum(d, 1e-12)
+    u = np.where(at_target[:, None], k_p * to_wp, full)
+    rzr = rz[groups]
+    e = np.asarray(edges).reshape(-1, 2)
+    if len(e):
+        same = (groups[e[:, 0]] == groups[e[:, 1]]) & rzr[e[:, 0]]
+        i, j = e[same, 0], e[same, 1]
+        cons = np.zeros_like(x)
+        np.add.at(cons, i, x[j] - x[i])
+        np.add.at(cons, j, x[i] - x[j])
+        u = u + k_c * cons
+    norm = np.linalg.norm(u, axis=-1, keepdims=True)
+    return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))

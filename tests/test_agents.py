@@ -70,3 +70,44 @@ def test_zero_and_random_policies():
     vel = RandomPolicy(sc, seed=1, action_scale="velocity").predict(obs)[0]
     assert np.abs(unit).max() <= 1 and np.abs(unit).max() > 0.5
     np.testing.assert_allclose(vel, unit * sc.limits.u_max, rtol=1e-6)
+
+
+def test_the_compiled_task_law_is_the_numpy_law_bit_for_bit():
+    """``TaskPolicy.command`` runs ``kernels.task_command``; oracle: the numpy law it
+    replaced (``tests/oracles.py``), on shielded rollout states of both behaviours (robots at
+    their targets included), random targets and waypoints, and no edges."""
+    import oracles
+
+    import mlccst_env
+    from mlccst_env.agents import EscapePolicy
+    from mlccst_env.wrappers import MLCCSTShield
+
+    rng = np.random.default_rng(0)
+    checked = 0
+    for scenario, n in (("paper", 8), ("paper", 16), ("random:3", 8)):
+        env = MLCCSTShield(mlccst_env.parallel_env(scenario=scenario, num_robots=n,
+                                                   max_cycles=250))
+        env.reset(seed=1)
+        base = env.unwrapped
+        pol = EscapePolicy(base.scenario)
+        rz = np.array([g.behavior.value == "rendezvous" for g in base.scenario.subgroups])
+        for _ in range(250):
+            w = base.world
+            targets, wp = pol.plan(w)
+            cases = [(targets, wp), (targets, targets),  # the second: every robot "arrived"
+                     (rng.uniform(-1, 1, (n, 2)), rng.uniform(-1, 1, (n, 2)))]
+            for tg, way in cases:
+                got = pol.command(w, tg, way)
+                want = oracles.task_command(w.positions, tg, way, np.asarray(w.groups), rz,
+                                            w.los_edges(), pol.k_p, pol.k_c, pol.u_max)
+                np.testing.assert_array_equal(got, want)
+                checked += 1
+            env.step(base.velocity_to_action(pol.command(w, targets, wp)))
+    assert checked == 3 * 3 * 250
+    from mlccst_env import kernels
+
+    x = rng.uniform(-1, 1, (5, 2))
+    args = (x, x[::-1].copy(), x + 0.1, np.zeros(5, dtype=np.int64), np.ones(1, dtype=bool))
+    np.testing.assert_array_equal(  # no edges: no consensus
+        kernels.task_command(*args, np.zeros((0, 2), dtype=np.int64), 2.0, 1.0, 0.2),
+        oracles.task_command(*args, np.zeros((0, 2), dtype=np.int64), 2.0, 1.0, 0.2))

@@ -32,6 +32,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..envs.observation import ObservationLayout
+from ..geometry import _kernels
 from ..world.limits import saturate
 from ..world.tasks import Behavior
 from .base import Policy
@@ -40,6 +41,13 @@ if TYPE_CHECKING:  # pragma: no cover
     from ..scenarios import Scenario
 
 __all__ = ["RandomPolicy", "TaskPolicy", "ZeroPolicy", "saturate"]
+
+
+def _c64(a) -> np.ndarray:
+    """``a`` as a writable C-contiguous float64 array (itself when it is one already): the
+    compiled law's one signature."""
+    a = np.ascontiguousarray(a, dtype=np.float64)
+    return a if a.flags.writeable else a.copy()
 
 
 def _rendezvous(scenario: Scenario) -> np.ndarray:
@@ -61,6 +69,7 @@ class TaskPolicy(Policy):
         self.k_p, self.k_c = float(k_p), float(k_c)
         self._rendezvous = _rendezvous(scenario)
         self._rz_scenario = scenario
+        self._groups: np.ndarray | None = None
 
     def _pull(self, to_wp: np.ndarray, to_target: np.ndarray) -> np.ndarray:
         at_target = np.linalg.norm(to_wp - to_target, axis=1) < 1e-9
@@ -81,20 +90,15 @@ class TaskPolicy(Policy):
         """The law of the module docstring toward ``targets`` (N, 2) through ``waypoints``
         (N, 2) (:meth:`team_action` passes the world's own): what a policy that moves the
         targets (:class:`~.escape.EscapePolicy`) commands."""
-        x = world.positions
-        u = self._pull(waypoints - x, targets - x)
         if world.scenario is not self._rz_scenario:  # a new map (scenario="random")
             self._rendezvous, self._rz_scenario = _rendezvous(world.scenario), world.scenario
-        rz = self._rendezvous[world.groups]
-        e = world.los_edges()
-        if len(e):
-            same = (world.groups[e[:, 0]] == world.groups[e[:, 1]]) & rz[e[:, 0]]
-            i, j = e[same, 0], e[same, 1]
-            cons = np.zeros_like(x)
-            np.add.at(cons, i, x[j] - x[i])
-            np.add.at(cons, j, x[i] - x[j])
-            u = u + self.k_c * cons
-        return saturate(u, self.u_max)
+            self._groups = None
+        if self._groups is None or len(self._groups) != world.num_robots:
+            self._groups = np.array(world.groups, dtype=np.int64)  # writable: one signature
+        return _kernels().task_command(
+            _c64(world.positions), _c64(targets), _c64(waypoints), self._groups,
+            self._rendezvous, np.ascontiguousarray(world.los_edges(), dtype=np.int64),
+            self.k_p, self.k_c, self.u_max)
 
     def _act_obs(self, obs: np.ndarray) -> np.ndarray:
         v = self.layout.split(obs)

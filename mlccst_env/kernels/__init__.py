@@ -129,6 +129,7 @@ from .qp import (
 from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
 from .slots import configuration_scores
 from .starts import greedy_accept
+from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
@@ -182,6 +183,7 @@ __all__ = [
     "segments_occluded",
     "signed_distance",
     "spanning_tree",
+    "task_command",
     "task_distances",
     "speed_args",
     "speed_excess",

@@ -42,6 +42,7 @@ from numba import njit, prange
 from ._grid import HELPER, JIT
 from .distances import task_distances
 from .map_stack import map_obstacles, map_samples
+from .task_law import task_law
 from .team import team_step
 
 __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "MAP_FIELDS", "SCRIPTED_CALLER",
@@ -115,41 +116,12 @@ def _held_block(x: np.ndarray, tree: np.ndarray, count: int, h: int, r_comm: flo
 
 @njit(**HELPER)
 def _task_command(x, targets, wp, groups, rz, edges, k_p, k_c, u_max, scale, out, col):
-    """``agents.TaskPolicy.command`` (the plain controller: pull toward the waypoint, LOS
-    consensus within rendezvous subgroups, saturation at ``u_max``) divided by ``scale`` into
-    ``out[:, col:col + 2]`` (float32), numpy's operation order (``np.add.at`` over the
-    edges' first robots, then over their second ones)."""
-    n = x.shape[0]
-    u = np.empty((n, 2))
-    for i in range(n):
-        w0, w1 = wp[i, 0] - x[i, 0], wp[i, 1] - x[i, 1]
-        t0, t1 = targets[i, 0] - x[i, 0], targets[i, 1] - x[i, 1]
-        a0, a1 = w0 - t0, w1 - t1
-        if math.sqrt(a0 * a0 + a1 * a1) < 1e-9:
-            u[i, 0], u[i, 1] = k_p * w0, k_p * w1
-        else:
-            d = max(math.sqrt(w0 * w0 + w1 * w1), 1e-12)
-            u[i, 0], u[i, 1] = (u_max * w0) / d, (u_max * w1) / d
-    ne = edges.shape[0]
-    if ne > 0:
-        cons = np.zeros((n, 2))
-        for e in range(ne):
-            i, j = edges[e, 0], edges[e, 1]
-            if groups[i] == groups[j] and rz[groups[i]]:
-                cons[i, 0] += x[j, 0] - x[i, 0]
-                cons[i, 1] += x[j, 1] - x[i, 1]
-        for e in range(ne):
-            i, j = edges[e, 0], edges[e, 1]
-            if groups[i] == groups[j] and rz[groups[i]]:
-                cons[j, 0] += x[i, 0] - x[j, 0]
-                cons[j, 1] += x[i, 1] - x[j, 1]
-        for i in range(n):
-            u[i, 0] = u[i, 0] + k_c * cons[i, 0]
-            u[i, 1] = u[i, 1] + k_c * cons[i, 1]
-    for i in range(n):
-        f = min(1.0, u_max / max(math.sqrt(u[i, 0] * u[i, 0] + u[i, 1] * u[i, 1]), 1e-300))
-        out[i, col] = np.float32((u[i, 0] * f) / scale)
-        out[i, col + 1] = np.float32((u[i, 1] * f) / scale)
+    """``agents.TaskPolicy.command`` (:func:`.task_law.task_law`) divided by ``scale`` into
+    ``out[:, col:col + 2]`` (float32)."""
+    u = task_law(x, targets, wp, groups, rz, edges, k_p, k_c, u_max)
+    for i in range(x.shape[0]):
+        out[i, col] = np.float32(u[i, 0] / scale)
+        out[i, col + 1] = np.float32(u[i, 1] / scale)
 
 
 @njit(**HELPER)

@@ -67,6 +67,7 @@ from .qp import (
 from .rows import barrier_rows, row_params
 from .slots import configuration_scores
 from .starts import greedy_accept
+from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
@@ -265,6 +266,8 @@ ENTRIES: list[Entry] = [
                                daqp_settings()), 0.5),
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
+    Entry("task_command", task_command, lambda f: task_command(
+        f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
     Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
     Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
