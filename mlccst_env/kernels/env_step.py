@@ -277,8 +277,10 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
     for b in prange(x.shape[0]):
         if active[b]:
             p = mi[b]
-            _one(b, x, u, lo[p], hi[p], groups[p], map_obstacles(obs, obs_len, p), targets,
-                 tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
+            # int64: the parallel loop's index is unsigned, its sequential typing signed; one
+            # type, so _one compiles once (not once per index type)
+            _one(np.int64(b), x, u, lo[p], hi[p], groups[p], map_obstacles(obs, obs_len, p),
+                 targets, tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], prev, steps, max_cycles,
                  trees, counts, u_hat, dev, corrected, ep[p], ip, obs_out, rew, trunc, info,
                  collided, wp_out)

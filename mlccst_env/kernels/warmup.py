@@ -270,7 +270,7 @@ ENTRIES: list[Entry] = [
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
     Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
     Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
-    Entry("env_batch", env_batch, lambda f: _advance_call(f), 30.0, "env",
+    Entry("env_batch", env_batch, lambda f: _advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
 ]
 
