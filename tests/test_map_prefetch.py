@@ -46,6 +46,36 @@ def test_prefetched_maps_are_the_maps_the_env_makes_itself():
     assert hits >= 6
 
 
+def _flags(obj, path="sc", out=None, depth=0) -> dict:
+    """Every array reachable from ``obj`` by attributes and tuples: its writeable flag."""
+    out = {} if out is None else out
+    if isinstance(obj, np.ndarray):
+        out[path] = obj.flags.writeable
+    elif isinstance(obj, tuple):
+        for i, v in enumerate(obj):
+            _flags(v, f"{path}[{i}]", out, depth + 1)
+    elif depth < 4 and hasattr(obj, "__dict__"):
+        for k, v in vars(obj).items():
+            _flags(v, f"{path}.{k}", out, depth + 1)
+    return out
+
+
+def test_a_prefetched_map_is_as_read_only_as_the_one_the_env_makes():
+    maps = MapGenerator(num_robots=8, num_subgroups=2)
+    pre = MapPrefetcher(maps, workers=1)
+    try:
+        pre.ahead(11)
+        got = pre.take(11)
+    finally:
+        pre.close()
+    want = maps.generate(11)
+    assert got is not None and pre.hits == 1
+    flags = _flags(want)
+    assert flags and not all(flags.values())  # the fields' arrays are read-only
+    assert _flags(got) == flags
+    np.testing.assert_array_equal(got.obstacles.vertices, want.obstacles.vertices)
+
+
 def test_the_next_map_seed_is_the_next_resets_draw_and_moves_nothing():
     rng = np.random.default_rng(7)
     state = copy.deepcopy(rng.bit_generator.state)

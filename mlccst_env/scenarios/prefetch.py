@@ -23,6 +23,7 @@ point).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import multiprocessing
 import signal
 from concurrent.futures import Future, ProcessPoolExecutor
@@ -49,6 +50,21 @@ def _ignore_sigint() -> None:
 
 def _generate(maps: MapGenerator, seed: int) -> Scenario:
     return maps.generate(seed)
+
+
+def _freeze(obj) -> None:
+    """Make the arrays of ``obj``'s dataclass fields (and of the dataclasses and tuples they
+    hold) read-only again, as the constructors leave them: unpickled arrays come back
+    writable. Private caches beside the fields (``_kernel_arrays``, ...) are left as they
+    are."""
+    if isinstance(obj, np.ndarray):
+        obj.setflags(write=False)
+    elif isinstance(obj, tuple):
+        for v in obj:
+            _freeze(v)
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        for f in dataclasses.fields(obj):
+            _freeze(getattr(obj, f.name))
 
 
 class MapPrefetcher:
@@ -101,6 +117,7 @@ class MapPrefetcher:
             self._broken = True
             self.misses += 1
             return None
+        _freeze(sc)
         self.hits += 1
         return sc
 
