@@ -70,6 +70,8 @@ def test_a_prefetched_map_is_as_read_only_as_the_one_the_env_makes():
         pre.close()
     want = maps.generate(11)
     assert got is not None and pre.hits == 1
+    assert "_kernel_arrays" not in vars(got.obstacles)  # the caches are rebuilt here
+    got.obstacles.kernel_arrays(), got.groups  # noqa: B018 - build them as generate() did
     flags = _flags(want)
     assert flags and not all(flags.values())  # the fields' arrays are read-only
     assert _flags(got) == flags

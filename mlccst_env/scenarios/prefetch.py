@@ -49,22 +49,29 @@ def _ignore_sigint() -> None:
 
 
 def _generate(maps: MapGenerator, seed: int) -> Scenario:
-    return maps.generate(seed)
+    sc = maps.generate(seed)
+    _walk(sc, strip=True)
+    return sc
 
 
-def _freeze(obj) -> None:
-    """Make the arrays of ``obj``'s dataclass fields (and of the dataclasses and tuples they
-    hold) read-only again, as the constructors leave them: unpickled arrays come back
-    writable. Private caches beside the fields (``_kernel_arrays``, ...) are left as they
-    are."""
+def _walk(obj, strip: bool) -> None:
+    """Over ``obj``'s dataclass fields and the dataclasses and tuples they hold: ``strip``
+    drops the private caches kept beside the fields (``_kernel_arrays``, ``groups``, ...:
+    each is rebuilt on first use, as for a map made here), else the fields' arrays are made
+    read-only again, as the constructors leave them (unpickled arrays come back writable)."""
     if isinstance(obj, np.ndarray):
-        obj.setflags(write=False)
+        if not strip:
+            obj.setflags(write=False)
     elif isinstance(obj, tuple):
         for v in obj:
-            _freeze(v)
+            _walk(v, strip)
     elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        for f in dataclasses.fields(obj):
-            _freeze(getattr(obj, f.name))
+        names = [f.name for f in dataclasses.fields(obj)]
+        if strip:
+            for key in [k for k in vars(obj) if k not in names]:
+                del obj.__dict__[key]
+        for name in names:
+            _walk(getattr(obj, name), strip)
 
 
 class MapPrefetcher:
@@ -117,7 +124,7 @@ class MapPrefetcher:
             self._broken = True
             self.misses += 1
             return None
-        _freeze(sc)
+        _walk(sc, strip=False)
         self.hits += 1
         return sc
 
