@@ -99,7 +99,7 @@ def with_no_vote(env, a: np.ndarray) -> np.ndarray:
     votes at the box's low end (no escape asked for), else ``a`` itself."""
     if not env.escape_trigger:
         return a
-    bound = float(env.action_spaces[env.possible_agents[0]].high[0])
+    bound = action_bound(env.limits.u_max, env.action_scale)
     return np.concatenate([a, np.full((len(a), 1), -bound)], axis=1)
 
 
@@ -179,8 +179,8 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
 
     policy, world = env._scripted_policy, env._require_world("step()")
     targets, waypoints = plan
+    bound = env.action_spaces[env.possible_agents[0]].high[0]  # the box (float32)
     if env.escape_trigger:
-        bound = env.action_spaces[env.possible_agents[0]].high[0]
         if np.clip(a[:, 2], -bound, bound).mean() > 0.0:
             policy.request()
         a = np.ascontiguousarray(a[:, :2])
@@ -197,7 +197,6 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
             nominal = policy.command(world, targets, waypoints)
             u[held] = nominal[held] + keep[held, None] * (u[held] - nominal[held])
         return u
-    bound = env.action_spaces[env.possible_agents[0]].high[0]
     off = env.subgoal_range * np.clip(a, -bound, bound) / bound
     if keep is not None:
         off = off * keep[:, None]

@@ -31,7 +31,7 @@ import numpy as np
 
 from .. import kernels as K
 from ..geometry import GEOM_TOL
-from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack
+from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack, copy_rows
 from ..metrics import collided_robots
 from ..world.tasks import Behavior
 from .episode import fill_caller_blocks
@@ -104,7 +104,8 @@ class BatchAdvance:
         #: the kernel's map constants: one map for every copy, or one per copy
         self._maps: MapStack | None = None
         self._mi = np.zeros(b, dtype=np.int64)  # the map row of each copy
-        self._ip = np.zeros(len(K.env_step.IP_FIELDS), dtype=np.int64)
+        #: the kernel's switches, every copy's (the same settings)
+        self._ip = _switches(ref, self.lambda2)
         #: the copies' cost-to-go tables (B, V, T) for their waypoints (V: the stack's)
         self.ctg = np.zeros((b, 0, max(n, 1)))
         self._use_maps(list(range(b)))
@@ -154,23 +155,10 @@ class BatchAdvance:
     def _use_maps(self, changed: list[int]) -> None:
         """The map constants after the copies ``changed`` moved to another map: one row
         when every copy plays the same map, else one per copy."""
-        envs, b, pens = self.envs, self.b, self._penalties
-        if all(_same_scenario(envs[0].scenario, e.scenario) for e in envs[1:]):
-            maps = [_map(envs[0], pens, self.lambda2)]
-            self._maps = MapStack(maps, _LAYOUT)
-            self._mi[:] = 0
-            changed = list(range(b))
-        elif self._maps is None or self._maps.count != b:
-            maps = [_map(e, pens, self.lambda2) for e in envs]
-            self._maps = MapStack(maps, _LAYOUT)
-            self._mi[:] = np.arange(b)
-            changed = list(range(b))
-        else:
-            maps = [_map(envs[k], pens, self.lambda2) for k in changed]
-            for k, m in zip(changed, maps, strict=True):
-                self._maps.set(k, m)
-        if maps:  # the switches every copy shares (the same settings)
-            self._ip = maps[0]["ip"]
+        envs, b = self.envs, self.b
+        shared = all(_same_scenario(envs[0].scenario, e.scenario) for e in envs[1:])
+        self._maps, self._mi, changed = copy_rows(
+            self._maps, _LAYOUT, lambda k: _map(envs[k], self._penalties), b, shared, changed)
         v = self._maps.capacity("nodes")
         if self.ctg.shape[1] != v:  # the stack's node capacity changed: every copy reloads
             self.ctg = np.full((b, v, self.ctg.shape[2]), np.inf)
@@ -249,9 +237,25 @@ _LAYOUT = {"lo": None, "hi": None, "groups": None, "obs": OBSTACLE_LAYOUT, "node
            "rradii": None, "rdiscs": None, "rz": None, "ep": None}
 
 
-def _map(env, penalties: tuple[float, float], lambda2: bool) -> dict:
+def _switches(env, lambda2: bool) -> np.ndarray:
+    """The kernel's integer switches (:data:`~mlccst_env.kernels.env_step.IP_FIELDS`) of
+    ``env``'s settings (every batched copy has the same)."""
+    lay = env.obs_layout
+    caller = _caller_scripted(env)
+    ip = {"reward_task": env.reward_kind == "task", "k": lay.neighbours,
+          "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
+          "with_lambda2": int(lambda2), "num_subgroups": env.scenario.num_subgroups,
+          "time_left": lay.time_left, "in_region": lay.in_region,
+          "scripted": (K.env_step.SCRIPTED_CALLER if caller
+                       else K.env_step.SCRIPTED_TASK if lay.scripted
+                       else K.env_step.SCRIPTED_NONE),
+          "clock": lay.progress_clock}
+    return np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
+
+
+def _map(env, penalties: tuple[float, float]) -> dict:
     """The kernel's constants of ``env``'s map and the settings that enter them
-    (:data:`_LAYOUT`'s names, and ``ip``: the switches every copy shares)."""
+    (:data:`_LAYOUT`'s names)."""
     from ..world.scene import scene
     from ..world.success import SUCCESS_TOL, success_regions
 
@@ -274,15 +278,6 @@ def _map(env, penalties: tuple[float, float], lambda2: bool) -> dict:
     nominal = env._scripted_policy if lay.scripted else None
     if nominal is not None:  # the plain controller's gains (TaskPolicy)
         ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
-    caller = _caller_scripted(env)
-    ip = {"reward_task": env.reward_kind == "task", "k": lay.neighbours,
-          "ko": lay.obstacle_points, "held": lay.held_edges, "correction": lay.correction,
-          "with_lambda2": int(lambda2), "num_subgroups": sc.num_subgroups,
-          "time_left": lay.time_left, "in_region": lay.in_region,
-          "scripted": (K.env_step.SCRIPTED_CALLER if caller
-                       else K.env_step.SCRIPTED_TASK if lay.scripted
-                       else K.env_step.SCRIPTED_NONE),
-          "clock": lay.progress_clock}
     return {"lo": np.asarray(lo, dtype=np.float64), "hi": np.asarray(hi, dtype=np.float64),
             "groups": np.asarray(sc.groups, dtype=np.int64),
             "obs": sc.obstacles.kernel_arrays(),
@@ -293,8 +288,7 @@ def _map(env, penalties: tuple[float, float], lambda2: bool) -> dict:
             "rdiscs": np.asarray(rd, dtype=np.bool_),
             "rz": np.array([s.behavior is Behavior.RENDEZVOUS for s in sc.subgroups],
                            dtype=np.bool_),
-            "ep": np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64),
-            "ip": np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)}
+            "ep": np.array([ep[f] for f in K.env_step.EP_FIELDS], dtype=np.float64)}
 
 
 def _same_scenario(a, b) -> bool:

@@ -21,7 +21,7 @@ from numba import njit
 
 from ._grid import HELPER
 
-__all__ = ["OBSTACLE_LAYOUT", "SAMPLE_GRID_LAYOUT", "MapStack", "map_obstacles",
+__all__ = ["OBSTACLE_LAYOUT", "SAMPLE_GRID_LAYOUT", "MapStack", "copy_rows", "map_obstacles",
            "map_samples"]
 
 #: which entries of ``prepare_obstacles``' tuple vary in length by map (edges, offsets,
@@ -130,6 +130,24 @@ class MapStack:
                     r += 1
                 else:
                     s[p] = a
+
+
+def copy_rows(stack: MapStack | None, layout: dict, make, count: int, shared: bool,
+              changed: list[int] | None) -> tuple[MapStack, np.ndarray, list[int]]:
+    """The stack for ``count`` copies and each copy's row: one row for all when ``shared``
+    (every copy on one map), else one per copy, where only the ``changed`` copies' rows are
+    replaced when ``stack`` already has one per copy (``changed=None``: all of them).
+    ``make(k)`` gives copy k's map. Returns ``(stack, rows (count,) int64, the copies whose
+    row was built or replaced)``."""
+    every = list(range(count))
+    if shared:
+        return MapStack([make(0)], layout), np.zeros(count, dtype=np.int64), every
+    rows = np.arange(count, dtype=np.int64)
+    if stack is None or stack.count != count or changed is None:
+        return MapStack([make(k) for k in every], layout), rows, every
+    for k in changed:
+        stack.set(k, make(k))
+    return stack, rows, list(changed)
 
 
 @njit(**HELPER)

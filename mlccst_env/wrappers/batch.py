@@ -27,7 +27,8 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels as K
-from ..kernels.fused_filter import FILTER_ARGS, stack_filters
+from ..kernels.fused_filter import FILTER_ARGS, FILTER_LAYOUT, stack_filters
+from ..kernels.map_stack import copy_rows
 from ..metrics import is_collision
 from ..shield.fast import FastPath
 from ..shield.report import INFO_KEYS, STATUSES, neutral_info
@@ -117,17 +118,11 @@ class BatchShield:
     def _per_map(self, filters: list, changed: list[int] | None = None) -> None:
         """One set-up row for all copies when they share one map, else one per copy (only
         the ``changed`` copies' rows rebuilt when the stack already has one per copy)."""
-        ref = filters[0]
-        if all(_same_map(ref, f) for f in filters[1:]):
-            self._stack = stack_filters([ref.fast_path.args])
-            self._mi[:] = 0
-        elif changed is None or self._stack.count != len(filters):
-            self._stack = stack_filters([f.fast_path.args for f in filters])
-            self._mi[:] = np.arange(len(filters))
-        else:
-            for k in changed:
-                self._stack.set(k, dict(zip(FILTER_ARGS, filters[k].fast_path.args,
-                                            strict=True)))
+        shared = all(_same_map(filters[0], f) for f in filters[1:])
+        self._stack, self._mi, _ = copy_rows(
+            self._stack, FILTER_LAYOUT,
+            lambda k: dict(zip(FILTER_ARGS, filters[k].fast_path.args, strict=True)),
+            len(filters), shared, changed)
 
     def applies(self) -> bool:
         """Whether the compiled step still applies: a wrapper that built a new filter (a new
