@@ -49,6 +49,26 @@ def _leaves(td) -> dict:
     return {k: v for k, v in td.items(include_nested=True, leaves_only=True)}
 
 
+def _same_copies(fast: list, slow: list) -> None:
+    """Each copy's env and wrapper state, as the kernel's arrays left them (synced when
+    taken), against the copies stepped in Python: positions, step, last observation, the
+    tree the env shows, and the shield's running figures."""
+    for c_fast, c_slow in zip(fast, slow, strict=True):
+        f, s = c_fast.unwrapped, c_slow.unwrapped
+        np.testing.assert_array_equal(f.world.positions, s.world.positions)
+        assert f.world.steps == s.world.steps and f.agents == s.agents
+        np.testing.assert_array_equal(f._obs, s._obs)
+        if hasattr(c_slow, "stats"):
+            np.testing.assert_array_equal(f.enforced_edges, s.enforced_edges)
+            np.testing.assert_array_equal(c_fast.last_applied, c_slow.last_applied)
+            keep = ("steps", "intervened", "backtracks", "collisions", "disconnections",
+                    "status_counts")
+            assert ({k: v for k, v in c_fast.stats.as_dict().items() if k in keep}
+                    == {k: v for k, v in c_slow.stats.as_dict().items() if k in keep})
+            assert c_fast.filter.calls == c_slow.filter.calls
+            np.testing.assert_array_equal(c_fast.filter._fixed_tree, c_slow.filter._fixed_tree)
+
+
 @pytest.mark.parametrize("case", list(CASES))
 def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
     kw = dict(CASES[case])
@@ -66,7 +86,7 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
     rng = np.random.default_rng(3)
     steps, escaped = STEPS.get(case, 40), False
     dim = fast.action_spec["robot", "action"].shape[-1]
-    for _ in range(steps):
+    for step in range(steps):
         a = torch.from_numpy(rng.uniform(-1, 1, (b, n, dim)).astype(np.float32))
         outs = []
         for k, e in enumerate(envs):
@@ -81,9 +101,9 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
         assert got.keys() == want.keys()
         for key, v in want.items():
             np.testing.assert_array_equal(got[key].numpy(), v.numpy(), err_msg=str(key))
-        for c_fast, c_slow in zip(fast.copies, slow.copies, strict=True):
-            np.testing.assert_array_equal(c_fast.unwrapped.world.positions,
-                                          c_slow.unwrapped.world.positions)
+        if step % 7 == 6:  # the copies are synced when taken: several steps at once here
+            _same_copies(fast.copies, slow.copies)
+    _same_copies(fast.copies, slow.copies)
     assert fast.batch_advance.calls == steps
     if case in ("escape-residual", "escape-trigger"):  # the escape's own state was exercised
         assert escaped

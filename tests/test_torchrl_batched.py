@@ -93,6 +93,39 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
     assert env.batch_shield.slow_calls.get("working-set QP not solved", 0) > 0
 
 
+def test_a_copy_changed_through_copies_is_what_the_next_step_steps():
+    """The compiled step keeps the copies' state in arrays; ``env.copies`` hands them out up
+    to date, and what a user changes there (here: a robot moved, and the ``fixed`` tree
+    forgotten) is what the next steps start from, as in the copy's own PettingZoo env."""
+    from mlccst_env.shield.report import INFO_KEYS
+
+    b, n = 2, 8
+    env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=40, scripted=False,
+                             shield="fixed")
+    env.set_seed(11)
+    td = env.reset()
+    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=40), method="fixed")
+            for _ in range(b)]
+    ref_obs = [r.reset(seed=11 + k)[0] for k, r in enumerate(refs)]
+    rng = np.random.default_rng(1)
+    keys = (*INFO_KEYS, "cost", "connected")
+    for _ in range(6):
+        td = step_and_compare(env, td, refs, ref_obs, rng, keys)
+    for c in (env.copies[1], refs[1]):
+        w = c.unwrapped.world
+        far = int(np.argmax(np.linalg.norm(w.positions - w.positions.mean(0), axis=1)))
+        w.positions = w.positions.copy()
+        w.positions[far] += 0.02 * (w.positions.mean(0) - w.positions[far])
+        w._cache = {}
+        c.filter._fixed_tree = None
+    assert env.copies[1].filter._fixed_tree is None
+    for _ in range(6):
+        td = step_and_compare(env, td, refs, ref_obs, rng, keys)
+    np.testing.assert_array_equal(env.copies[1].unwrapped.world.positions,
+                                  refs[1].unwrapped.world.positions)
+    np.testing.assert_array_equal(env.copies[1].filter._fixed_tree, refs[1].filter._fixed_tree)
+
+
 def test_bad_arguments_are_refused():
     with pytest.raises(ConfigError, match="group_map"):
         LOSCoordinationEnv(num_envs=2, group_map="team")

@@ -5,12 +5,15 @@ shielded or not). :meth:`BatchAdvance.advance` does their ``advance`` (the world
 observation, reward, truncation and the batched env's info rows) for all of them in one call
 of :func:`mlccst_env.kernels.env_batch`, on state arrays with a leading copy axis that it
 keeps: positions, the reward's last distances, step counters, episode lengths, targets and
-their waypoint tables. Each copy's env is brought up to date afterwards (its world's
-positions and step, its last observation and distances, the tree and correction its next
-observation shows), so anything that reads or steps a copy by itself (a reset, a copy the
-filter sends to its Python path, a user) sees the same state it would have without this
-class; :meth:`load` takes a copy's state back into the arrays after such a Python step or a
-reset.
+their waypoint tables. The arrays are the copies' state; each copy's env is brought up to
+date from them only when something reads or steps it by itself (:meth:`sync`: its world's
+positions and step, its last observation and distances, the end of its episode), so the
+kernel's steps cost no Python per copy. Whoever reads a copy syncs it first: the batched
+env before a reset, before a copy the filter sends to its Python path and when a user takes
+``env.copies``; a copy whose next step reads its env's Python state (the escape
+controller's blocks, actions through the nominal controller) is synced after every step.
+Then it sees the state it would have without this class; :meth:`load` takes a copy's state
+back into the arrays after such a Python step or a reset.
 
 It applies where the kernel reproduces the env exactly (:meth:`supports`): single-integrator
 bodies (any action mode: the caller maps the actions to commands), an observation of the
@@ -99,6 +102,10 @@ class BatchAdvance:
         self._valid = True
         #: the blocks each copy fills in Python after the kernel (scripted, progress clock)
         self._caller = (_caller_scripted(ref), bool(ref.obs_layout.progress_clock))
+        #: each copy's env is synced after every step: its next step reads its Python state
+        self._eager = any(self._caller) or bool(ref.actions_through_nominal)
+        #: the copies whose env is behind the arrays (stepped by the kernel, not synced)
+        self.behind = np.zeros(b, dtype=bool)
         #: how many batched advances ran (a count for tests and profiles)
         self.calls = 0
         #: the kernel's map constants: one map for every copy, or one per copy
@@ -166,8 +173,36 @@ class BatchAdvance:
         for k in changed:
             self.load(k)
 
+    def sync(self, k: int | None = None) -> None:
+        """Bring copy k's env (every copy's: None) up to date with the arrays, if behind."""
+        ks = np.flatnonzero(self.behind).tolist() if k is None else [k] if self.behind[k] \
+            else []
+        for k in ks:
+            env = self.envs[k]
+            w = env.world
+            w.positions = self.x[k].copy()
+            w.steps = int(self.steps[k])
+            w._cache = {"wp": self.waypoints[k].copy()}
+            env._prev = self.prev[k].copy()
+            env._obs = self.obs[k]
+            if self.trunc[k]:
+                env.agents = []
+            self.behind[k] = False
+
+    def check_can_step(self) -> None:
+        """Every copy's ``env.check_can_step()``, from the arrays for the copies behind."""
+        for k in np.flatnonzero(~self.behind).tolist():
+            self.envs[k].check_can_step()
+        over = np.flatnonzero(self.behind & self.trunc)
+        if len(over):
+            from ..errors import InputError
+
+            raise InputError(f"copy {int(over[0])}: the episode is over (truncated); "
+                             f"call reset()")
+
     def load(self, k: int) -> None:
         """Take copy k's state (after a reset or a step in Python) into the arrays."""
+        self.sync(k)  # a copy behind reads its state from the arrays: the same
         env = self.envs[k]
         w = env.world
         if w is None:
@@ -191,8 +226,9 @@ class BatchAdvance:
         """Apply ``u`` (B, N, 2) m/s to the copies with ``active`` (B,) bool (validated
         commands, the filter's output or the clipped actions), in one compiled call; the
         shield's tree, nominal, deviation and corrected flags of each copy where there is a
-        shield. Results in :attr:`obs`, :attr:`rew`, :attr:`trunc`, :attr:`info`; each
-        active copy's env is brought up to date."""
+        shield. Results in :attr:`obs`, :attr:`rew`, :attr:`trunc`, :attr:`info`; the active
+        copies' envs are behind until :meth:`sync` (at once where their next step reads
+        them)."""
         u = np.ascontiguousarray(u, dtype=np.float64)
         self.calls += 1
         args = (u, u if u_hat is None else np.ascontiguousarray(u_hat, dtype=np.float64),
@@ -202,21 +238,16 @@ class BatchAdvance:
                 self._no_corrected if corrected is None else corrected,
                 np.ascontiguousarray(active, dtype=np.bool_))
         self._call(*args)
-        for k in np.flatnonzero(active).tolist():
-            env = self.envs[k]
-            w = env.world
-            w.positions = self.x[k].copy()
-            w.steps = int(self.steps[k])
-            w._cache = {"wp": self.waypoints[k].copy()}
-            env._prev = self.prev[k].copy()
-            env._obs = self.obs[k]
-            if self._caller[0] or self._caller[1]:
-                fill_caller_blocks(env, self.obs[k], self._caller[0])
-            if self.trunc[k]:
-                env.agents = []
-            if self.collided[k]:  # the exact per-robot collision cost, as the env's _costs
-                hit = collided_robots(w.positions, env.scenario.obstacles, env.limits)
-                self.info[_ROW["cost"], k] += hit.astype(np.float32)
+        self.behind |= args[-1]
+        if self._eager:
+            for k in np.flatnonzero(active).tolist():
+                self.sync(k)
+                if self._caller[0] or self._caller[1]:
+                    fill_caller_blocks(self.envs[k], self.obs[k], self._caller[0])
+        for k in np.flatnonzero(self.collided & active).tolist():
+            env = self.envs[k]  # the exact per-robot collision cost, as the env's _costs
+            hit = collided_robots(self.x[k], env.scenario.obstacles, env.limits)
+            self.info[_ROW["cost"], k] += hit.astype(np.float32)
 
     def _call(self, u, u_hat, trees, counts, dev, corrected, active) -> None:
         """The kernel call for every copy (the inactive ones are skipped inside)."""

@@ -108,12 +108,16 @@ class LOSCoordinationEnv(EnvBase):
         from .. import parallel_env
         from ..wrappers import MLCCSTShield
 
-        self.copies = []
+        self._copies: list = []
+        #: a user took :attr:`copies`: the next step reloads every copy's state from them
+        self._touched = False
+        #: the infos (keys, B, N) of the last output, for the copies a partial reset leaves
+        self._last_infos: np.ndarray | None = None
         for _ in range(int(num_envs)):
             par = parallel_env(num_robots=num_robots, info_level=info_level, **env_kwargs)
-            self.copies.append(par if shield is None
+            self._copies.append(par if shield is None
                                else MLCCSTShield(par, method=shield, **(shield_params or {})))
-        base = self.copies[0].unwrapped
+        base = self._copies[0].unwrapped
         #: the maps made ahead for every copy (``map_workers``), else None
         self.prefetch: MapPrefetcher | None = None
         if map_workers:
@@ -121,7 +125,7 @@ class LOSCoordinationEnv(EnvBase):
                 raise ConfigError("map_workers makes generated maps ahead: it needs "
                                   "scenario='random' (a new map per episode)")
             self.prefetch = MapPrefetcher(base.maps, map_workers)
-            for c in self.copies:
+            for c in self._copies:
                 c.unwrapped.prefetch = self.prefetch
         self.num_robots = len(base.possible_agents)
         self.shield_method = shield
@@ -150,17 +154,44 @@ class LOSCoordinationEnv(EnvBase):
         #: the compiled filter step of all copies (single integrator; one call per map or
         #: per copy), else None: each copy is filtered by its own wrapper
         #: (``mlccst_env.wrappers.batch``)
-        self.batch_shield = BatchShield.build(self.copies) if shield not in (None, "none") \
+        self.batch_shield = BatchShield.build(self._copies) if shield not in (None, "none") \
             else None
         #: the compiled advance of all copies (world step, observations, rewards, infos in
         #: one call; ``mlccst_env.envs.batch``) where it reproduces the env, else None
         self.batch_advance = None
         if shield is None or self.batch_shield is not None:
             pens = [(float(getattr(c, "correction_penalty", 0.0)),
-                     float(getattr(c, "intervention_penalty", 0.0))) for c in self.copies]
-            self.batch_advance = BatchAdvance.build([c.unwrapped for c in self.copies], pens,
+                     float(getattr(c, "intervention_penalty", 0.0))) for c in self._copies]
+            self.batch_advance = BatchAdvance.build([c.unwrapped for c in self._copies], pens,
                                                     lambda2=self.info_level == "full")
         self._make_specs(base)
+
+    @property
+    def copies(self) -> list:
+        """The B PettingZoo envs (shielded: their :class:`~mlccst_env.wrappers.MLCCSTShield`
+        wrappers), up to date: the compiled step keeps their state in arrays and writes it
+        to them when they are taken here. The next step then reloads every copy's state from
+        them, so what a user changes in a copy is seen."""
+        self._sync()
+        self._touched = True
+        return self._copies
+
+    def _sync(self, k: int | None = None) -> None:
+        """Write the compiled steps' state into copy k (every copy: None)."""
+        if self.batch_shield is not None:
+            self.batch_shield.sync(k)
+        if self.batch_advance is not None:
+            self.batch_advance.sync(k)
+
+    def _reload(self) -> None:
+        """After a user took :attr:`copies`: every copy's state back into the arrays."""
+        self._touched = False
+        adv = self.batch_advance
+        for k in range(len(self._copies)):
+            if self.batch_shield is not None:
+                self.batch_shield.refresh_fixed(k)
+            if adv is not None and adv.applies():
+                adv.load(k)
 
     # ------------------------------------------------------------------ specs
     def _make_specs(self, base) -> None:
@@ -202,10 +233,10 @@ class LOSCoordinationEnv(EnvBase):
     def _set_seed(self, seed: int | None):
         """Copy b is reset next with ``seed + b``."""
         seed = V.seed("set_seed()", seed)
-        self._seeds = [None if seed is None else seed + k for k in range(len(self.copies))]
+        self._seeds = [None if seed is None else seed + k for k in range(len(self._copies))]
         if seed is not None:
             self._length_rngs = [np.random.default_rng([seed + k, 0x1E])
-                                 for k in range(len(self.copies))]
+                                 for k in range(len(self._copies))]
         return seed
 
     def _fill_infos(self, out: np.ndarray, k: int, copy, rep, shield=None,
@@ -251,6 +282,7 @@ class LOSCoordinationEnv(EnvBase):
         if self.info_level == "basic":
             for key in _DIAGNOSTICS:
                 infos[self._info_keys.index(key)] = np.nan
+        self._last_infos = infos
         td = TensorDict({}, batch_size=b, device=self.device)
         obs_t = torch.from_numpy(obs)
         info_t = torch.from_numpy(infos)
@@ -277,63 +309,77 @@ class LOSCoordinationEnv(EnvBase):
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
         if tensordict is not None and "_reset" in tensordict.keys():
-            mask = tensordict.get("_reset").reshape(len(self.copies), -1).any(-1).cpu().numpy()
+            mask = tensordict.get("_reset").reshape(len(self._copies), -1).any(-1).cpu().numpy()
+        if self._touched:
+            self._reload()
         obs, infos = self._new_arrays()
-        states = []
-        for k, copy in enumerate(self.copies):
+        last = self._last_infos
+        adv = self.batch_advance
+        states, fresh = [], []
+        for k, copy in enumerate(self._copies):
             base = copy.unwrapped
-            reset = mask is None or mask[k] or base.world is None
-            if reset:
-                if self.episode_lengths is not None:
-                    lo, hi = self.episode_lengths
-                    base.max_cycles = int(self._length_rngs[k].integers(lo, hi + 1))
-                copy.reset(seed=self._seeds[k])
-                self._seeds[k] = None
+            if last is not None and mask is not None and not mask[k] \
+                    and base.world is not None:  # it goes on: the outputs of its last step
+                obs[k] = adv.obs[k] if adv is not None and adv.behind[k] else base._obs
+                infos[:, k] = last[:, k]
+                if self.return_state:
+                    self._sync(k)
+                    states.append(base.state())
+                continue
+            self._sync(k)
+            fresh.append(k)
+            if self.episode_lengths is not None:
+                lo, hi = self.episode_lengths
+                base.max_cycles = int(self._length_rngs[k].integers(lo, hi + 1))
+            copy.reset(seed=self._seeds[k])
+            self._seeds[k] = None
             obs[k] = base._obs
-            if self.batch_shield is not None:  # the last step's figures of every copy
-                if reset:
-                    self.batch_shield.reset_infos(k)
+            if self.batch_shield is not None:
+                self.batch_shield.reset_infos(k)
                 self._fill_infos(infos, k, copy, None, self.batch_shield.shield_infos[:, k],
-                                 moved=not reset)
+                                 moved=False)
             else:
                 self._fill_infos(infos, k, copy, getattr(copy, "last_report", None),
-                                 moved=not reset)
+                                 moved=False)
             if self.return_state:
                 states.append(base.state())
-        adv = self.batch_advance
         if adv is not None and adv.applies():
-            for k in range(len(self.copies)):
-                if mask is None or mask[k]:
-                    adv.load(k)
+            for k in fresh:
+                adv.load(k)
         return self._pack(obs, infos, state=np.stack(states) if states else None)
 
     def _new_arrays(self) -> tuple[np.ndarray, np.ndarray]:
         """Fresh output arrays: observations (B, N, dim) and infos (keys, B, N) float32."""
-        b, n = len(self.copies), self.num_robots
-        dim = self.copies[0].unwrapped.obs_layout.dim
+        b, n = len(self._copies), self.num_robots
+        dim = self._copies[0].unwrapped.obs_layout.dim
         return (np.empty((b, n, dim), dtype=np.float32),
                 np.empty((len(self._info_keys), b, n), dtype=np.float32))
 
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         _threads_like_torch()
+        if self._touched:
+            self._reload()
         n = self.num_robots
-        actions = np.empty((len(self.copies), n, self._action_dim))
+        actions = np.empty((len(self._copies), n, self._action_dim))
         for name, members in self.group_map.items():
             actions[:, members] = tensordict.get((name, "action")).detach().cpu().numpy()
         obs, infos = self._new_arrays()
-        reward = np.empty((len(self.copies), n))
-        done = np.zeros(len(self.copies), dtype=bool)
+        reward = np.empty((len(self._copies), n))
+        done = np.zeros(len(self._copies), dtype=bool)
         states = []
         if self.batch_shield is not None and self.batch_shield.applies():
             _check_finite(actions)
             u_hat = self._velocities(actions)
             adv = self.batch_advance
             adv = adv if adv is not None and adv.applies() else None
+            if adv is None:  # each copy's env advances by itself
+                self._sync()
             olist, reward, done, _ = self.batch_shield.step(u_hat, advance=adv)
             shield = self.batch_shield.shield_infos
             if adv is not None:
                 return self._pack_advanced(adv, olist, reward, done, infos, shield)
-            for k, copy in enumerate(self.copies):
+            self._sync()
+            for k, copy in enumerate(self._copies):
                 obs[k] = olist[k]
                 self._fill_infos(infos, k, copy, None, shield[:, k])
                 if self.return_state:
@@ -343,12 +389,12 @@ class LOSCoordinationEnv(EnvBase):
         adv = self.batch_advance
         if self.shield_method is None and adv is not None and adv.applies():
             _check_finite(actions)
-            for copy in self.copies:
-                copy.unwrapped.check_can_step()
-            adv.advance(self._velocities(actions), np.ones(len(self.copies), dtype=bool))
-            return self._pack_advanced(adv, [None] * len(self.copies), adv.rew, adv.trunc,
+            adv.check_can_step()
+            adv.advance(self._velocities(actions), np.ones(len(self._copies), dtype=bool))
+            return self._pack_advanced(adv, [None] * len(self._copies), adv.rew, adv.trunc,
                                        infos, None)
-        for k, copy in enumerate(self.copies):
+        self._sync()  # each copy steps by itself
+        for k, copy in enumerate(self._copies):
             a = from_array(actions[k], n, self._action_dim)
             u_hat = (copy.unwrapped.action_array_to_velocity(a) if self._through_nominal
                      else to_velocity(a, self._u_max, self._scale))
@@ -372,7 +418,7 @@ class LOSCoordinationEnv(EnvBase):
         compiled clip."""
         if self._through_nominal:
             return np.stack([c.unwrapped.action_array_to_velocity(actions[k])
-                             for k, c in enumerate(self.copies)])
+                             for k, c in enumerate(self._copies)])
         return to_velocity(actions, self._u_max, self._scale)
 
     def _pack_advanced(self, adv, olist, reward, done, infos, shield) -> TensorDict:
@@ -392,11 +438,11 @@ class LOSCoordinationEnv(EnvBase):
             infos[rows:rows + len(shield)] = shield
             infos[-1] = np.linalg.norm(self.batch_shield.applied, axis=2)
             for k in slow:
-                self._fill_infos(infos, k, self.copies[k], None, shield[:, k])
+                self._fill_infos(infos, k, self._copies[k], None, shield[:, k])
         return self._pack(obs, infos, rew, trunc, adv.states() if self.return_state else None)
 
     def close(self, *, raise_if_closed: bool = True) -> None:  # noqa: D102 - EnvBase's
-        for copy in self.copies:
+        for copy in self._copies:
             copy.close()
         if self.prefetch is not None:
             self.prefetch.close()
@@ -406,7 +452,7 @@ class LOSCoordinationEnv(EnvBase):
             super().close()
 
     def __repr__(self) -> str:
-        return (f"LOSCoordinationEnv(num_envs={len(self.copies)}, num_robots={self.num_robots},"
+        return (f"LOSCoordinationEnv(num_envs={len(self._copies)}, num_robots={self.num_robots},"
                 f" shield={self.shield_method!r}, groups={list(self.group_map)})")
 
 

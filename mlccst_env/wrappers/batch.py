@@ -11,7 +11,12 @@ step, so every copy's answers are the ones its own wrapper would give, bit for b
 
 Not kept on the compiled path (to keep B small objects per step out of the loop): the
 wrappers' ``last_report`` is None after a compiled step (the infos carry its figures, and
-:attr:`BatchShield.shield_infos` the last ones of every copy); ``stats`` is kept.
+:attr:`BatchShield.shield_infos` the last ones of every copy). With the compiled advance
+(:class:`~mlccst_env.envs.batch.BatchAdvance`) the rest of each wrapper's state (``stats``,
+``last_nominal`` / ``last_applied``, the filter's call count, warm start and ``fixed`` tree,
+the tree the env shows) is kept in arrays and written to the wrapper by :meth:`BatchShield.
+sync`, which the batched env calls before anything reads a copy by itself (as it syncs the
+advance).
 
 Used only where it is exact: single-integrator bodies, a filter with a fast path, the same
 method, knobs and subgroups in every copy. All copies are filtered in one call: copies that
@@ -89,6 +94,16 @@ class BatchShield:
         for k in range(b):
             self.reset_infos(k)
         self._per_map(self._filters)
+        #: the copies whose wrapper is behind the arrays (compiled steps not synced)
+        self.behind = np.zeros(b, dtype=bool)
+        #: the last compiled step's (u, u_hat, trees, counts): what a copy behind shows
+        self._last: tuple = ()
+        #: per copy, the stats and filter calls of the compiled steps not synced yet
+        #: (steps, intervened, backtracks, collisions, disconnections; status counts)
+        self._tally = np.zeros((b, 5), dtype=np.int64)
+        self._status_tally = np.zeros((b, len(STATUSES)), dtype=np.int64)
+        for k in range(b):
+            self.refresh_fixed(k)
 
     @property
     def setups(self):
@@ -146,9 +161,57 @@ class BatchShield:
         return self._valid
 
     def reset_infos(self, k: int) -> None:
-        """Copy k was reset: its shield infos are the neutral ones."""
+        """Copy k was reset: its shield infos are the neutral ones (and its ``fixed`` tree
+        none)."""
         for key, v in neutral_info().items():
             self.shield_infos[_ROW[key], k] = v
+        self.refresh_fixed(k)
+
+    def refresh_fixed(self, k: int) -> None:
+        """Take copy k's stored ``fixed`` tree (the kernel's input) from its filter (after
+        a reset or a step in Python)."""
+        if self.method != "fixed":
+            return
+        tree = self.copies[k].filter._fixed_tree
+        self._fixed[k] = tree is not None
+        if tree is not None:
+            self._counts[k] = len(tree)
+            self._trees[k, :len(tree)] = tree
+
+    def sync(self, k: int | None = None) -> None:
+        """Write the compiled steps' state of copy k (every copy's: None) into its wrapper,
+        filter and env, if behind: what :meth:`step` without an advance writes every step."""
+        ks = np.flatnonzero(self.behind).tolist() if k is None else [k] if self.behind[k] \
+            else []
+        if not ks:
+            return
+        u, u_hat, trees, counts = self._last
+        for k in ks:
+            c, base = self.copies[k], self._bases[k]
+            filt = c.filter
+            steps, intervened, backs, hits, cuts = self._tally[k].tolist()
+            filt.calls += steps
+            filt._last_u = u[k].ravel().copy()
+            tree = trees[k, :counts[k]].copy()
+            if self.method == "fixed" and filt._fixed_tree is None:
+                filt._fixed_tree = tree.copy()
+            c.last_report, c.last_nominal, c.last_applied = None, u_hat[k], u[k]
+            base.enforced_edges = tree
+            if base.obs_layout.correction:
+                base.shield_correction = u[k] - u_hat[k]
+            st = c.stats
+            st.steps += steps
+            st.intervened += intervened
+            st.backtracks += backs
+            st.collisions += hits
+            st.disconnections += cuts
+            for code in np.flatnonzero(self._status_tally[k]).tolist():
+                name = STATUSES[code]
+                st.status_counts[name] = (st.status_counts.get(name, 0)
+                                          + int(self._status_tally[k, code]))
+            self._tally[k] = 0
+            self._status_tally[k] = 0
+            self.behind[k] = False
 
     def step(self, u_hat: np.ndarray, advance=None):
         """Filter and apply the validated nominal commands ``u_hat`` (B, N, 2) m/s: returns
@@ -161,21 +224,14 @@ class BatchShield:
         copies, bases = self.copies, self._bases
         b = len(copies)
         if advance is not None:
-            for base in bases:
-                base.check_can_step()
+            advance.check_can_step()
             x = advance.x
         else:
+            self.sync()
             x = np.empty((b, self.n, 2))
             for k, base in enumerate(bases):
                 base.check_can_step()
                 x[k] = base.world.positions
-        if self.method == "fixed":
-            for k, c in enumerate(copies):
-                tree = c.filter._fixed_tree
-                self._fixed[k] = tree is not None
-                if tree is not None:
-                    self._counts[k] = len(tree)
-                    self._trees[k, :len(tree)] = tree
         code, u, status, back, trees, counts, broken, dev, corrected, spans = \
             self._filter(x, u_hat)
         obs: list = [None] * b
@@ -184,14 +240,22 @@ class BatchShield:
         reports: list = [None] * b
         fast = code == 0
         fixed = self.method == "fixed"
+        for k in np.flatnonzero(~fast).tolist():
+            reason = K.SLOW_REASONS[int(code[k])]
+            self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
+            self.sync(k)
+            if advance is not None:
+                advance.sync(k)
+            obs[k], rew[k], trunc[k], reports[k] = copies[k].step_array(u_hat[k])
+            if advance is not None:
+                advance.load(k)
+            self.refresh_fixed(k)
+        if advance is not None:
+            self._advance(advance, fast, u, u_hat, status, back, trees, counts, dev,
+                          corrected)
         for k, (c, base, fk, nk) in enumerate(zip(copies, bases, fast.tolist(),
                                                    counts.tolist(), strict=True)):
-            if not fk:
-                reason = K.SLOW_REASONS[int(code[k])]
-                self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
-                obs[k], rew[k], trunc[k], reports[k] = c.step_array(u_hat[k])
-                if advance is not None:
-                    advance.load(k)
+            if not fk or advance is not None:
                 continue
             filt, uk, hk = c.filter, u[k], u_hat[k]
             filt.calls += 1
@@ -199,12 +263,11 @@ class BatchShield:
             tree = trees[k, :nk]
             if fixed and filt._fixed_tree is None:
                 filt._fixed_tree = tree.copy()
+                self.refresh_fixed(k)
             c.last_report, c.last_nominal, c.last_applied = None, hk, uk
             base.enforced_edges = tree
             if base.obs_layout.correction:
                 base.shield_correction = uk - hk
-            if advance is not None:
-                continue
             obs[k], r, trunc[k] = base.advance(uk)
             if c.correction_penalty or c.intervention_penalty:
                 r = r - ((c.correction_penalty / c.limits.u_max**2) * dev[k]
@@ -216,16 +279,6 @@ class BatchShield:
             disconnected = not (conn.connected and all(conn.subgroup_connected))
             c.stats.add_figures(STATUSES[int(status[k])], bool(corrected[k].any()), False, 0,
                                 int(back[k]), collided, disconnected)
-        if advance is not None and fast.any():
-            advance.advance(u, fast, u_hat, trees, counts, dev, corrected)
-            info = advance.info
-            collided = advance.collided
-            disconnected = ((info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)).tolist()
-            hit, moved = collided.tolist(), corrected.any(axis=1).tolist()
-            codes, backs = status.tolist(), back.tolist()
-            for k in np.flatnonzero(fast).tolist():
-                copies[k].stats.add_figures(STATUSES[codes[k]], moved[k], False, 0, backs[k],
-                                            hit[k], disconnected[k])
         self._write_infos(fast, status, back, counts, broken, dev, corrected, spans)
         for k in np.flatnonzero(~fast).tolist():
             self.record(k, reports[k])
@@ -233,6 +286,26 @@ class BatchShield:
         #: every copy's applied command (B, N, 2) m/s of the last step
         self.applied = u
         return obs, rew, trunc, reports
+
+    def _advance(self, advance, fast, u, u_hat, status, back, trees, counts, dev,
+                 corrected) -> None:
+        """Step the copies the filter kept on its compiled path (``fast``) with the compiled
+        advance and keep their wrappers' state in the arrays (:meth:`sync` writes it)."""
+        if not fast.any():
+            return
+        if self.method == "fixed":  # the tree of a copy's first step is its stored one
+            new = fast & (self._fixed == 0)
+            self._trees[new], self._counts[new], self._fixed[new] = trees[new], counts[new], 1
+        advance.advance(u, fast, u_hat, trees, counts, dev, corrected)
+        info = advance.info
+        disconnected = (info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)
+        idx = np.flatnonzero(fast)
+        self._tally[idx] += np.stack([np.ones(len(idx), dtype=np.int64),
+                                      corrected[idx].any(axis=1), back[idx],
+                                      advance.collided[idx], disconnected[idx]], axis=1)
+        self._status_tally[idx, status[idx]] += 1
+        self._last = (u, u_hat, trees, counts)
+        self.behind |= fast
 
     def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
         """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy, each on its
