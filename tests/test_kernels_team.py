@@ -119,6 +119,30 @@ def test_waypoints_match_oracle(name, n):
         assert some_detour  # the roadmap was used, not only straight pulls
 
 
+@pytest.mark.parametrize("name", ["paper", "random:3", "concave"])
+def test_waypoints_near_the_obstacles_match_oracle(name):
+    """Robots on the obstacles' edges, within the roadmap's clearance of them and inside
+    them: where the compiled clearance test decides at the first near edge (and the
+    fallback to unoccluded nodes runs), the waypoints are still the oracle's."""
+    sc = load_scenario(name, num_robots=8)
+    w0 = World.from_scenario(sc, np.random.default_rng(2))
+    es, ee = sc.obstacles.edge_start, sc.obstacles.edge_end
+    c = w0.roadmap.clearance
+    rng = np.random.default_rng(5)
+    detours = 0
+    for _ in range(40):
+        e = rng.integers(len(es), size=8)
+        t = rng.uniform(0, 1, (8, 1))
+        edge = es[e] + t * (ee[e] - es[e])
+        x = edge + rng.normal(0, c, (8, 2)) * rng.choice([0.0, 0.5, 1.0, 2.0], (8, 1))
+        w = World(sc, x, None, check=False)
+        w.targets = w0.targets.copy()
+        want = O.roadmap_waypoints(w.roadmap, w.positions, w.targets)
+        np.testing.assert_array_equal(w.waypoints(), want)
+        detours += int(np.any(want != w.targets, axis=1).sum())
+    assert detours > 40  # most robots near an obstacle took a roadmap node
+
+
 def test_waypoint_table_follows_the_targets():
     w = worlds("paper", 8, count=1)[0]
     first = w.waypoints().copy()

@@ -152,6 +152,15 @@ def distance_one(x, y, cap, obs, buf) -> float:
 def occluded(px, py, qx, qy, obs, buf) -> bool:
     """``Obstacles.segments_occluded`` for one segment: it meets a near edge (boxes overlap,
     closed test) or, crossing none, its endpoint p is inside a polygon."""
+    if obs[2].shape[0] <= 1:
+        return False
+    return crosses(px, py, qx, qy, obs, buf) or contains_point(px, py, obs, buf)
+
+
+@njit(**READ)
+def crosses(px, py, qx, qy, obs, buf) -> bool:
+    """The segment meets a near edge (:func:`occluded` without its containment test, for
+    callers that know whether p is inside)."""
     es, ee, off = obs[0], obs[1], obs[2]
     if off.shape[0] <= 1:
         return False
@@ -165,7 +174,7 @@ def occluded(px, py, qx, qy, obs, buf) -> bool:
                     and lo1 <= max(ay, by) and hi1 >= min(ay, by)
                     and seg_intersect(px, py, qx, qy, ax, ay, bx, by)):
                 return True
-    return contains_point(px, py, obs, buf)
+    return False
 
 
 @njit(**READ)

@@ -25,7 +25,7 @@ import numpy as np
 from numba import njit
 
 from ._grid import HELPER, JIT, READ, reserve2
-from .geometry import distance_one, occluded, scratch
+from .geometry import boundary_distance, contains_point, crosses, scratch
 from .nearest import observations
 from .pairs import neighbours, robot_grid
 from .waypoints import waypoints
@@ -92,6 +92,10 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
     count = 0
     best = np.inf
     pbuf = scratch(obs)
+    inside = np.zeros(n, dtype=np.bool_)  # each body's containment, once (occluded's last test)
+    if obs[2].shape[0] > 1:
+        for i in range(n):
+            inside[i] = contains_point(x[i, 0], x[i, 1], obs, pbuf)
     if n >= 2 and r_comm >= 0.0:
         grid = robot_grid(x, r_comm)
         nbuf = np.empty(n, dtype=np.int64)
@@ -103,8 +107,8 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
                 j = nbuf[t]
                 dx, dy = x[i, 0] - x[j, 0], x[i, 1] - x[j, 1]
                 best = min(best, dx * dx + dy * dy)
-                if occluded(x[i, 0], x[i, 1], x[j, 0], x[j, 1], obs, pbuf):
-                    continue
+                if inside[i] or crosses(x[i, 0], x[i, 1], x[j, 0], x[j, 1], obs, pbuf):
+                    continue  # = occluded(x_i, x_j)
                 edges[count, 0], edges[count, 1] = i, j
                 count += 1
     edges = edges[:count].copy()
@@ -117,7 +121,8 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
     min_obs = np.inf
     if obs[2].shape[0] > 1:
         for i in range(n):  # capped at the smallest so far: far polygons are skipped
-            min_obs = min(min_obs, distance_one(x[i, 0], x[i, 1], min_obs, obs, pbuf))
+            min_obs = min(min_obs, 0.0 if inside[i]  # = distance_one(x_i, cap=min_obs)
+                          else boundary_distance(x[i, 0], x[i, 1], min_obs, obs, pbuf))
     # connectivity: all edges, then only the intra-subgroup ones
     parent = np.arange(n)
     comps = n

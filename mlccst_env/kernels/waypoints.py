@@ -12,16 +12,40 @@ import numpy as np
 from numba import njit
 
 from ._grid import JIT, READ
-from .geometry import clearance, contains_point, occluded, scratch
+from ._primitives import seg_seg_dist
+from .geometry import contains_point, occluded, polys_in_box, scratch
 
 __all__ = ["waypoints"]
 
 
 @njit(**READ)
+def _keeps_clear(px, py, qx, qy, c, obs, buf) -> bool:
+    """``clearance(p, q, cap=c) >= c`` for c > 0 and p outside every polygon, deciding at
+    the first near edge closer than c: the least distance is >= c only if every one is,
+    and then no near edge meets the segment (its distance would be 0), so ``clearance``'s
+    occlusion test reduces to p being inside a polygon, which it is not."""
+    es, ee, off = obs[0], obs[1], obs[2]
+    if off.shape[0] <= 1:
+        return True
+    lo0, hi0 = min(px, qx) - c, max(px, qx) + c
+    lo1, hi1 = min(py, qy) - c, max(py, qy) + c
+    for t in range(polys_in_box(lo0, lo1, hi0, hi1, obs, buf)):
+        k = buf[t]
+        for e in range(off[k], off[k + 1]):
+            ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
+            if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
+                    and lo1 <= max(ay, by) and hi1 >= min(ay, by)
+                    and seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) < c):
+                return False
+    return True
+
+
+@njit(**READ)
 def _sees(px, py, qx, qy, c, obs, buf) -> bool:
-    """``Roadmap._clear``: the segment keeps distance >= c (c > 0) / is unoccluded (c = 0)."""
+    """``Roadmap._clear``: the segment keeps distance >= c (c > 0; p outside every polygon,
+    as every caller here checks first) / is unoccluded (c = 0)."""
     if c > 0.0:
-        return clearance(px, py, qx, qy, c, np.bool_(False), obs, buf) >= c
+        return _keeps_clear(px, py, qx, qy, c, obs, buf)
     return not occluded(px, py, qx, qy, obs, buf)
 
 
