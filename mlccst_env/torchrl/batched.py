@@ -42,6 +42,17 @@ def _check_finite(actions: np.ndarray) -> None:
             raise InputError(f"copy {k}: {exc}") from None
 
 
+_CPU = torch.device("cpu")
+
+
+def _tensordict(entries: dict, batch_size: torch.Size) -> TensorDict:
+    """A TensorDict of ``entries`` (tensors, nested TensorDicts), all of our making and of
+    the right shapes, built without the public constructor's checks (half of the output's
+    cost per step; ``TensorDict._new_unsafe`` is in every tensordict the ``torchrl`` extra
+    allows)."""
+    return TensorDict._new_unsafe(entries, batch_size=batch_size, device=_CPU)
+
+
 def _threads_like_torch() -> None:
     """The compiled kernels' threads (``prange`` over the copies) set to torch's count, so
     ``torch.set_num_threads(1)`` means one busy core; each copy's arithmetic is its own, so
@@ -283,28 +294,30 @@ class LOSCoordinationEnv(EnvBase):
             for key in _DIAGNOSTICS:
                 infos[self._info_keys.index(key)] = np.nan
         self._last_infos = infos
-        td = TensorDict({}, batch_size=b, device=self.device)
         obs_t = torch.from_numpy(obs)
         info_t = torch.from_numpy(infos)
+        root: dict = {}
         for name, members in self.group_map.items():
             whole = len(members) == self.num_robots
             idx = slice(None) if whole else torch.as_tensor(members)
+            shape = torch.Size((*b, len(members)))
             group = {"observation": obs_t[:, idx],
-                     "info": {k: info_t[i][:, idx] for i, k in enumerate(self._info_keys)}}
+                     "info": _tensordict({k: info_t[i][:, idx]
+                                          for i, k in enumerate(self._info_keys)}, shape)}
             if reward is not None:
                 group["reward"] = torch.from_numpy(reward[:, members, None].astype(np.float32))
             if done is not None:
                 d = torch.from_numpy(done)[:, None, None].expand(-1, len(members), 1)
                 group.update(done=d.clone(), terminated=torch.zeros_like(d),
                              truncated=d.clone())
-            td.set(name, TensorDict(group, batch_size=(*b, len(members))))
+            root[name] = _tensordict(group, shape)
         if done is not None:
             d = torch.from_numpy(done)[:, None]
-            td.update({"done": d.clone(), "terminated": torch.zeros_like(d),
-                       "truncated": d.clone()})
+            root.update(done=d.clone(), terminated=torch.zeros_like(d), truncated=d.clone())
         if state is not None:
-            td.set("state", torch.from_numpy(state))
-        return td.to(self.device) if self.device != torch.device("cpu") else td
+            root["state"] = torch.from_numpy(state)
+        td = _tensordict(root, b)
+        return td.to(self.device) if self.device != _CPU else td
 
     def _reset(self, tensordict: TensorDictBase | None = None, **kwargs) -> TensorDictBase:
         mask = None
