@@ -108,7 +108,7 @@ def collided_robots(x: np.ndarray, obstacles: Obstacles, limits) -> np.ndarray:
         pairs = cKDTree(x).query_pairs(limits.r_safe - GEOM_TOL, output_type="ndarray")
         out[pairs.ravel()] = True
     if obstacles.num_polygons and len(x):
-        out |= obstacles.distance(x) < limits.r_obs - GEOM_TOL
+        out |= obstacles.distance(x, cap=limits.r_obs) < limits.r_obs - GEOM_TOL
     return out
 
 

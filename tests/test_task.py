@@ -87,31 +87,37 @@ def test_slot_assignment_refuses_an_unknown_layout():
 
 
 def test_configuration_scores_kernel_matches_the_oracle():
-    from mlccst_env.geometry import _kernels
-
     rng = np.random.default_rng(3)
     for name, n in (("paper", 8), ("paper", 16), ("scale", 16)):
         sc = load_scenario(name, n)
         x = sc.sample_positions(rng)
-        rows = np.flatnonzero(sc.groups == 1)
-        cands = x[rows][None] + rng.normal(0, 0.3, size=(25, len(rows), 2))
-        for r_link in (0.3, 0.5, 0.8):
-            got = _kernels().configuration_scores(
-                np.ascontiguousarray(x), rows.astype(np.int64), np.ascontiguousarray(cands),
-                sc.groups.astype(np.int64), sc.num_subgroups, sc.obstacles.kernel_arrays(),
-                r_link, 0)
-            want = O.configuration_scores(x, rows, cands, sc.groups, sc.obstacles, r_link)
-            np.testing.assert_array_equal(got, want)
-            # stop = 1: scored up to the first 1 (the least score), the rest above any score
-            cut = _kernels().configuration_scores(
-                np.ascontiguousarray(x), rows.astype(np.int64), np.ascontiguousarray(cands),
-                sc.groups.astype(np.int64), sc.num_subgroups, sc.obstacles.kernel_arrays(),
-                r_link, 1)
-            ones = np.flatnonzero(want == 1)
-            end = ones[0] + 1 if len(ones) else len(want)
-            np.testing.assert_array_equal(cut[:end], want[:end])
-            assert np.all(cut[end:] == 2 * n) and want.max() < 2 * n
-            assert int(np.argmin(cut)) == int(np.argmin(want))
+        # the kernel joins the unmoved robots' pairs once: moved rows of one subgroup, of
+        # two (unsorted) and none
+        mixed = rng.permutation(np.flatnonzero((sc.groups == 0) | (sc.groups == 2)))[:3]
+        for rows in (np.flatnonzero(sc.groups == 1), mixed, np.zeros(0, dtype=np.int64)):
+            _compare_scores(sc, x, rows, rng)
+
+
+def _compare_scores(sc, x, rows, rng):
+    """configuration_scores of 25 jittered candidates for ``rows`` against the oracle, at
+    three link ranges, with and without the early stop."""
+    from mlccst_env.geometry import _kernels
+
+    n = len(x)
+    cands = x[rows][None] + rng.normal(0, 0.3, size=(25, len(rows), 2))
+    args = (np.ascontiguousarray(x), rows.astype(np.int64), np.ascontiguousarray(cands),
+            sc.groups.astype(np.int64), sc.num_subgroups, sc.obstacles.kernel_arrays())
+    for r_link in (0.3, 0.5, 0.8):
+        got = _kernels().configuration_scores(*args, r_link, 0)
+        want = O.configuration_scores(x, rows, cands, sc.groups, sc.obstacles, r_link)
+        np.testing.assert_array_equal(got, want)
+        # stop = 1: scored up to the first 1 (the least score), the rest above any score
+        cut = _kernels().configuration_scores(*args, r_link, 1)
+        ones = np.flatnonzero(want == 1)
+        end = ones[0] + 1 if len(ones) else len(want)
+        np.testing.assert_array_equal(cut[:end], want[:end])
+        assert np.all(cut[end:] == 2 * n) and want.max() < 2 * n
+        assert int(np.argmin(cut)) == int(np.argmin(want))
 
 
 def test_reward_is_progress_on_the_metric_and_v1_keeps_the_slot_reward():

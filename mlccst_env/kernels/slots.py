@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._grid import JIT
+from ._grid import JIT, READ
 from .geometry import occluded, scratch
 from .pairs import neighbours, robot_grid
 from .team import _find
@@ -34,44 +34,72 @@ def configuration_scores(x: np.ndarray, rows: np.ndarray, cands: np.ndarray,
     the same as without it."""
     n = x.shape[0]
     c_count = cands.shape[0]
+    k = rows.shape[0]
     out = np.full(c_count, 2 * n, dtype=np.int64)
-    y = x.copy()
     buf = scratch(obs)
     r2 = r_link * r_link
+    moved = np.zeros(n, dtype=np.bool_)
+    for t in range(k):
+        moved[rows[t]] = True
+    # the pairs of robots no candidate moves are the same in every candidate: their
+    # components once (a score is a count of components, whatever order the pairs join in)
+    whole0, sub0 = np.arange(n), np.arange(n)
+    comps0, sub_comps0 = n, n
+    if n >= 2:
+        grid = robot_grid(x, r_link)  # pairs within r_link from a cell list: O(n), not O(n^2)
+        nbuf = np.empty(n, dtype=np.int64)
+        for i in range(n):
+            if moved[i]:
+                continue
+            for t in range(neighbours(x, grid, i, r2, nbuf)):
+                j = nbuf[t]
+                if moved[j] or occluded(x[i, 0], x[i, 1], x[j, 0], x[j, 1], obs, buf):
+                    continue
+                comps0, sub_comps0 = _join(whole0, sub0, groups, i, j, comps0, sub_comps0)
+    present = 0  # subgroups with at least one robot
+    seen = np.zeros(m, dtype=np.bool_)
+    for i in range(n):
+        if not seen[groups[i]]:
+            seen[groups[i]] = True
+            present += 1
+    y = x.copy()
     whole = np.empty(n, dtype=np.int64)
     sub = np.empty(n, dtype=np.int64)
-    nbuf = np.empty(n, dtype=np.int64)
     for c in range(c_count):
-        for t in range(rows.shape[0]):
+        for t in range(k):
             y[rows[t], 0] = cands[c, t, 0]
             y[rows[t], 1] = cands[c, t, 1]
-        for i in range(n):
-            whole[i] = i
-            sub[i] = i
-        comps = n
-        sub_comps = n
-        grid = robot_grid(y, r_link)  # pairs within r_link from a cell list: O(n), not O(n^2)
-        for i in range(n):
-            for t in range(neighbours(y, grid, i, r2, nbuf)):
-                j = nbuf[t]
-                if occluded(y[i, 0], y[i, 1], y[j, 0], y[j, 1], obs, buf):
+        whole[:] = whole0
+        sub[:] = sub0
+        comps, sub_comps = comps0, sub_comps0
+        for t in range(k):  # every pair with a moved robot, once, as (lower, higher) index
+            a = rows[t]
+            for b in range(n):
+                if b == a or (moved[b] and b < a):
                     continue
-                a, b = _find(whole, i), _find(whole, j)
-                if a != b:
-                    whole[max(a, b)] = min(a, b)
-                    comps -= 1
-                if groups[i] == groups[j]:
-                    a, b = _find(sub, i), _find(sub, j)
-                    if a != b:
-                        sub[max(a, b)] = min(a, b)
-                        sub_comps -= 1
-        present = 0  # subgroups with at least one robot
-        seen = np.zeros(m, dtype=np.bool_)
-        for i in range(n):
-            if not seen[groups[i]]:
-                seen[groups[i]] = True
-                present += 1
+                i, j = min(a, b), max(a, b)
+                dx, dy = y[i, 0] - y[j, 0], y[i, 1] - y[j, 1]
+                if dx * dx + dy * dy > r2 \
+                        or occluded(y[i, 0], y[i, 1], y[j, 0], y[j, 1], obs, buf):
+                    continue
+                comps, sub_comps = _join(whole, sub, groups, i, j, comps, sub_comps)
         out[c] = comps + sub_comps - present
         if out[c] <= stop:
             break
     return out
+
+
+@njit(**READ)
+def _join(whole, sub, groups, i, j, comps, sub_comps):
+    """Join robots i and j in the team's union-find (and their subgroup's, if the same):
+    the component counts after it."""
+    a, b = _find(whole, i), _find(whole, j)
+    if a != b:
+        whole[max(a, b)] = min(a, b)
+        comps -= 1
+    if groups[i] == groups[j]:
+        a, b = _find(sub, i), _find(sub, j)
+        if a != b:
+            sub[max(a, b)] = min(a, b)
+            sub_comps -= 1
+    return comps, sub_comps

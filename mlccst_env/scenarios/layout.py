@@ -203,7 +203,8 @@ def _task(gen: MapGenerator, rng: np.random.Generator, seed: int, obstacles: Obs
         return None, "not_holdable"
     lo, hi = final.inner_workspace
     ok = np.all((config >= lo) & (config <= hi)) and (
-        not obstacles.num_polygons or obstacles.distance(config).min() >= 2 * lim.r_obs)
+        not obstacles.num_polygons
+        or obstacles.distance(config, cap=2 * lim.r_obs).min() >= 2 * lim.r_obs)
     if not ok or len(cKDTree(config).query_pairs(lim.r_safe)):
         return None, "task_configuration"
     held = task_configuration(final, assign_targets(final, x, "holdable"))

@@ -51,7 +51,7 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
     inside = np.flatnonzero(sc.obstacles.contains(x))
     if len(inside):
         return f"{who(inside[0])} is inside an obstacle"
-    d = sc.obstacles.distance(x)
+    d = sc.obstacles.distance(x, cap=k * lim.r_obs)  # exact below the cap
     close = np.flatnonzero(d < k * lim.r_obs)
     if len(close):
         i = close[0]
@@ -130,7 +130,7 @@ def _draw(sc: Scenario, rng: np.random.Generator) -> np.ndarray | None:
             if need == 0:
                 break
             cand = rng.uniform(lo, hi, size=(4 * need + 8, 2))
-            cand = cand[sc.obstacles.distance(cand) >= 2 * lim.r_obs]
+            cand = cand[sc.obstacles.distance(cand, cap=2 * lim.r_obs) >= 2 * lim.r_obs]
             # greedy acceptance in draw order (one compiled pass over the candidates)
             keep = _kernels().greedy_accept(cand, np.concatenate([acc, got]), need,
                                             2 * lim.r_safe)

@@ -55,7 +55,7 @@ class Roadmap:
         lo, hi = ws[0] + clearance, ws[1] - clearance
         keep = np.all((nodes >= lo) & (nodes <= hi), axis=1)
         if len(nodes):
-            keep &= obstacles.distance(nodes) >= clearance
+            keep &= obstacles.distance(nodes, cap=clearance) >= clearance
         self.nodes = nodes[keep]
         v = len(self.nodes)
         i, j = np.triu_indices(v, k=1)

@@ -114,7 +114,8 @@ def _valid(scenario: Scenario, cands: np.ndarray) -> np.ndarray:
     lo, hi = scenario.inner_workspace
     ok = np.all((pts >= lo) & (pts <= hi), axis=1)
     if scenario.obstacles.num_polygons:
-        ok &= scenario.obstacles.distance(pts) >= 2 * scenario.limits.r_obs
+        need = 2 * scenario.limits.r_obs  # capped there: only near edges are looked at
+        ok &= scenario.obstacles.distance(pts, cap=need) >= need
     return ok.reshape(cands.shape[:2]).all(axis=1)
 
 
