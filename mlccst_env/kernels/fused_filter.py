@@ -51,7 +51,7 @@ from .qp import (
 )
 from .rows import barrier_rows
 from .tree import spanning_tree, tree_weights
-from .verify import verify_step, violations
+from .verify import verify_from, violations
 
 __all__ = ["FAST", "FILTER_ARGS", "FILTER_LAYOUT", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST",
            "MLCCST", "SLOW_REASONS", "filter_batch", "filter_fast", "stack_filters"]
@@ -308,7 +308,9 @@ def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp
         return (np.int64(code),) + dummy
     # the step, checked exactly (single integrator: the bodies move with u)
     u_in = speed_project(u_qp, box, normals, offset)
-    _, k, failed = verify_step(x, u_in, live, obs, vp, wall, uses_los, dt, max_backtracks)
+    # x raised no flag (the base check above): verify_step without computing them again
+    _, k, failed = verify_from(x, u_in, live, obs, vp, wall, uses_los, dt, max_backtracks,
+                               np.bool_(True))
     if k > max_backtracks:
         return (np.int64(6),) + dummy
     if k > 0 and method == MLCCST and failed.any():

@@ -23,9 +23,20 @@ __all__ = ["pairs_within", "points_near"]
 _CELL_PAD = 1.0 + 1e-9
 
 
+#: up to this many robots :func:`robot_grid` is one cell holding them all, in index order:
+#: :func:`neighbours` then tests every later robot, the same pairs in the same order as the
+#: binned grid finds, without building it (which costs more than it saves for a few robots)
+DIRECT_ROBOTS = 24
+
+
 @njit(**HELPER)
 def robot_grid(x: np.ndarray, r: float):
     """Cell list of the robots ``x`` (n, 2) for neighbour queries within ``r``."""
+    n = x.shape[0]
+    if n <= DIRECT_ROBOTS:
+        start = np.zeros(2, dtype=np.int64)
+        start[1] = n
+        return 0.0, 0.0, np.inf, np.int64(1), np.int64(1), start, np.arange(n)
     return point_grid(x, r * _CELL_PAD)
 
 

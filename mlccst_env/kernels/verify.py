@@ -96,11 +96,20 @@ def verify_step(x: np.ndarray, u: np.ndarray, tree: np.ndarray, obs,
     at x), the number of halvings, and the tree edges the full step breaks. After
     ``max_backtracks`` halvings the step is zero and backtracks = max_backtracks + 1.
     Oracle: ``LegacyFilter._verify``."""
+    return verify_from(x, u, tree, obs, vp, wall, los, dt, max_backtracks, np.bool_(False))
+
+
+@njit(**HELPER)
+def verify_from(x, u, tree, obs, vp, wall, los, dt, max_backtracks, clear):
+    """:func:`verify_step`; ``clear``: the caller knows x raises no flag (its
+    :func:`violations` without edges were all False, which is what the flags at x are
+    here: edges count as clear at x), so they are not computed again."""
     n, t_count = x.shape[0], tree.shape[0]
     buf = scratch(obs)
     nbuf = np.empty(n, dtype=np.int64)
     base = np.zeros(3 + t_count, dtype=np.bool_)
-    _flags(x, tree, np.int64(0), obs, vp, wall, los, base, buf, nbuf)
+    if not clear:
+        _flags(x, tree, np.int64(0), obs, vp, wall, los, base, buf, nbuf)
     flags = np.zeros(3 + t_count, dtype=np.bool_)
     failed = np.zeros(t_count, dtype=np.bool_)
     step = u.copy()
