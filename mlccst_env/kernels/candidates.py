@@ -21,7 +21,7 @@ from numba import njit
 
 from ._grid import HELPER, JIT, reserve, reserve2
 from ._primitives import edge_frame, los_value
-from .geometry import clearance, occluded, scratch
+from .geometry import clearance, contains_point, occluded, scratch
 from .pairs import neighbours, robot_grid, sample_cells
 
 __all__ = ["candidate_edges", "candidate_graph", "edge_thickness"]
@@ -47,13 +47,20 @@ def _range_pairs(x, r_comm, obs, los, cap, with_clearance):
         clr = reserve(clr, count + m)
         for t in range(m):
             j = nbuf[t]
-            if los and occluded(x[i, 0], x[i, 1], x[j, 0], x[j, 1], obs, pbuf):
+            c = cap
+            if with_clearance:
+                c = clearance(x[i, 0], x[i, 1], x[j, 0], x[j, 1], cap, with_clearance, obs,
+                              pbuf)
+            # a clearance > 0 means no near edge meets the segment (its distance would be
+            # 0): of occluded's tests only p's containment is left
+            if los and (contains_point(x[i, 0], x[i, 1], obs, pbuf)
+                        if with_clearance and c > 0.0
+                        else occluded(x[i, 0], x[i, 1], x[j, 0], x[j, 1], obs, pbuf)):
                 continue
             edges[count, 0] = i
             edges[count, 1] = j
             if with_clearance:
-                clr[count] = clearance(x[i, 0], x[i, 1], x[j, 0], x[j, 1], cap, with_clearance,
-                                       obs, pbuf)
+                clr[count] = c
             count += 1
     return edges[:count].copy(), clr[:count].copy()
 
