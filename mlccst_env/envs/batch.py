@@ -93,6 +93,13 @@ class BatchAdvance:
         self.info = np.zeros((len(K.env_step.INFO_ROWS), b, n), dtype=np.float32)
         self.collided = np.zeros(b, dtype=bool)
         self.waypoints = np.zeros((b, n, 2))
+        #: the lambda_2 figures of each copy's last graph (the kernel keeps them while the
+        #: edges stay): edges, their count (-1: none), the team's and each subgroup's
+        m = ref.scenario.num_subgroups
+        self.lam_edges = np.zeros((b, n * (n - 1) // 2 if n <= 64 else 8 * n, 2),
+                                  dtype=np.int64)
+        self.lam_count = np.full(b, -1, dtype=np.int64)
+        self.lam_vals = np.zeros((b, 1 + m))
         self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
         self._no_counts = np.zeros(b, dtype=np.int64)
         self._zeros = np.zeros((b, n))
@@ -203,6 +210,7 @@ class BatchAdvance:
     def load(self, k: int) -> None:
         """Take copy k's state (after a reset or a step in Python) into the arrays."""
         self.sync(k)  # a copy behind reads its state from the arrays: the same
+        self.lam_count[k] = -1  # another state (or map): its graph's figures are not kept
         env = self.envs[k]
         w = env.world
         if w is None:
@@ -258,7 +266,8 @@ class BatchAdvance:
                     n["sgrid"], a["sites"], a["radii"], a["rsites"], a["rradii"],
                     a["rdiscs"], a["rz"], self.prev, self.steps, self.max_cycles, trees,
                     counts, u_hat, dev, corrected, a["ep"], self._ip, active, self.obs,
-                    self.rew, self.trunc, self.info, self.collided, self.waypoints)
+                    self.rew, self.trunc, self.info, self.collided, self.waypoints,
+                    self.lam_edges, self.lam_count, self.lam_vals)
 
 
 #: the kernel's map constants (:data:`mlccst_env.kernels.env_step.MAP_FIELDS`) as

@@ -43,7 +43,7 @@ from ._grid import HELPER, JIT
 from .distances import task_distances
 from .map_stack import map_obstacles, map_samples
 from .task_law import task_law
-from .team import team_step
+from .team import graph_lambdas, team_step
 
 __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "MAP_FIELDS", "SCRIPTED_CALLER",
            "SCRIPTED_NONE", "SCRIPTED_TASK", "env_batch"]
@@ -140,9 +140,39 @@ def _region_inside(xb, groups, rsites, rradii, rdiscs, tol):
 
 
 @njit(**HELPER)
+def _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges, lam_count, lam_vals):
+    """:func:`~.team.graph_lambdas` of copy b's graph, or the ones kept with its last graph
+    when the edges are the same (most steps: the lambda_2 figures are functions of the
+    edges), kept for the next step when they fit."""
+    e_count = edges.shape[0]
+    same = lam_count[b] == e_count
+    if same:
+        for e in range(e_count):
+            if edges[e, 0] != lam_edges[b, e, 0] or edges[e, 1] != lam_edges[b, e, 1]:
+                same = False
+                break
+    if same:
+        sub = np.empty(m)
+        for g in range(m):
+            sub[g] = lam_vals[b, 1 + g]
+        return lam_vals[b, 0], sub
+    lam, sub = graph_lambdas(n, edges, connected, flags, groups, m)
+    lam_count[b] = -1
+    if e_count <= lam_edges.shape[1]:
+        for e in range(e_count):
+            lam_edges[b, e, 0], lam_edges[b, e, 1] = edges[e, 0], edges[e, 1]
+        lam_vals[b, 0] = lam
+        for g in range(m):
+            lam_vals[b, 1 + g] = sub[g]
+        lam_count[b] = e_count
+    return lam, sub
+
+
+@njit(**HELPER)
 def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
          rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
-         dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out):
+         dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out, lam_edges,
+         lam_count, lam_vals):
     """Copy b of :func:`env_batch`."""
     n = x.shape[1]
     dt = ep[0]
@@ -156,7 +186,10 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     m, k, ko = ip[6], ip[1], ip[2]
     edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, base, dist = team_step(
         xb, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
-        ep[10], sgrid, k, ko, ip[5] != 0)
+        ep[10], sgrid, k, ko, np.bool_(False))
+    if ip[5] != 0:
+        lam, sub_lam = _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges,
+                                     lam_count, lam_vals)
     dim = base.shape[1]
     for i in range(n):
         wp_out[b, i, 0], wp_out[b, i, 1] = wp[i, 0], wp[i, 1]
@@ -256,7 +289,7 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
 def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, ctg, sgrid,
               sg_len, sites, radii, rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees,
               counts, u_hat, dev, corrected, ep, ip, active, obs_out, rew, trunc, info,
-              collided, wp_out):
+              collided, wp_out, lam_edges, lam_count, lam_vals):
     """Advance the copies with ``active[b]`` by the applied commands ``u`` (B, N, 2) m/s,
     in place and into the outputs (module docstring); copy b plays map ``mi[b]``.
 
@@ -273,7 +306,10 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
     (:data:`IP_FIELDS`) are every copy's. Outputs: observations ``obs_out`` (B, N, D)
     float32, rewards ``rew`` (B, N), ``trunc`` (B,) bool, ``info`` (:data:`INFO_ROWS`, B, N)
     float32, ``collided`` (B,) bool (the copy's minimum distances show a collision) and the
-    next waypoints ``wp_out`` (B, N, 2)."""
+    next waypoints ``wp_out`` (B, N, 2). The lambda_2 figures of each copy's last graph are
+    kept in ``lam_edges`` (B, C, 2) int64, ``lam_count`` (B,) int64 (its edge count, -1:
+    none kept; a caller sets it after moving a copy to another state or map) and
+    ``lam_vals`` (B, 1 + M): the same edges give the same figures, not computed again."""
     for b in prange(x.shape[0]):
         if active[b]:
             p = mi[b]
@@ -283,4 +319,4 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
                  targets, tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], prev, steps, max_cycles,
                  trees, counts, u_hat, dev, corrected, ep[p], ip, obs_out, rew, trunc, info,
-                 collided, wp_out)
+                 collided, wp_out, lam_edges, lam_count, lam_vals)

@@ -30,7 +30,7 @@ from .nearest import observations
 from .pairs import neighbours, robot_grid
 from .waypoints import waypoints
 
-__all__ = ["clip_saturate", "team_figures", "team_step"]
+__all__ = ["clip_saturate", "graph_lambdas", "team_figures", "team_step"]
 
 _TINY = np.finfo(np.float64).tiny
 
@@ -132,10 +132,6 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
             parent[max(a, b)] = min(a, b)
             comps -= 1
     connected = comps <= 1
-    lam = 0.0
-    everyone = np.arange(n)
-    if with_lambda2 and connected and n > 1:
-        lam = _lambda2(everyone, everyone, edges, groups, np.int64(-1))
     parent = np.arange(n)
     for e in range(count):
         i, j = edges[e, 0], edges[e, 1]
@@ -145,35 +141,51 @@ def team_figures(x: np.ndarray, groups: np.ndarray, m: int, obs, r_comm: float,
         if a != b:
             parent[max(a, b)] = min(a, b)
     flags = np.zeros(m, dtype=np.bool_)
-    sub_lam = np.zeros(m)
     root = np.full(m, -1)
-    size = np.zeros(m, dtype=np.int64)
     for i in range(n):
         g = groups[i]
-        size[g] += 1
         r = _find(parent, i)
         if root[g] < 0:
             root[g] = r
             flags[g] = True
         elif r != root[g]:
             flags[g] = False
+    lam, sub_lam = 0.0, np.zeros(m)
     if with_lambda2:
-        local = np.full(n, -1, dtype=np.int64)
-        for g in range(m):
-            if not flags[g] or size[g] <= 1:
-                continue
-            members = np.empty(size[g], dtype=np.int64)  # = np.flatnonzero(groups == g)
-            t = 0
-            for i in range(n):
-                if groups[i] == g:
-                    members[t] = i
-                    t += 1
-            for t in range(members.shape[0]):
-                local[members[t]] = t
-            sub_lam[g] = _lambda2(members, local, edges, groups, g)
-            for t in range(members.shape[0]):
-                local[members[t]] = -1
+        lam, sub_lam = graph_lambdas(n, edges, connected, flags, groups, m)
     return edges, connected, lam, flags, sub_lam, min_robot, min_obs
+
+
+@njit(**HELPER)
+def graph_lambdas(n: int, edges: np.ndarray, connected: bool, flags: np.ndarray,
+                  groups: np.ndarray, m: int):
+    """``(lambda2, subgroup_lambda2 (M,))`` of :func:`team_figures` from its graph: the
+    team's (0.0 unless ``connected``) and each connected subgroup's (``flags``); a function
+    of the edges alone (with n and the groups), so a caller may keep it while they stay."""
+    lam = 0.0
+    everyone = np.arange(n)
+    if connected and n > 1:
+        lam = _lambda2(everyone, everyone, edges, groups, np.int64(-1))
+    sub_lam = np.zeros(m)
+    size = np.zeros(m, dtype=np.int64)
+    for i in range(n):
+        size[groups[i]] += 1
+    local = np.full(n, -1, dtype=np.int64)
+    for g in range(m):
+        if not flags[g] or size[g] <= 1:
+            continue
+        members = np.empty(size[g], dtype=np.int64)  # = np.flatnonzero(groups == g)
+        t = 0
+        for i in range(n):
+            if groups[i] == g:
+                members[t] = i
+                t += 1
+        for t in range(members.shape[0]):
+            local[members[t]] = t
+        sub_lam[g] = _lambda2(members, local, edges, groups, g)
+        for t in range(members.shape[0]):
+            local[members[t]] = -1
+    return lam, sub_lam
 
 
 # ---------------------------------------------------------------------- one call per step
