@@ -301,9 +301,9 @@ class LOSCoordinationEnv(EnvBase):
             whole = len(members) == self.num_robots
             idx = slice(None) if whole else torch.as_tensor(members)
             shape = torch.Size((*b, len(members)))
-            group = {"observation": obs_t[:, idx],
-                     "info": _tensordict({k: info_t[i][:, idx]
-                                          for i, k in enumerate(self._info_keys)}, shape)}
+            rows = (info_t if whole else info_t[:, :, idx]).unbind(0)  # one view per key
+            group = {"observation": obs_t if whole else obs_t[:, idx],
+                     "info": _tensordict(dict(zip(self._info_keys, rows, strict=True)), shape)}
             if reward is not None:
                 group["reward"] = torch.from_numpy(reward[:, members, None].astype(np.float32))
             if done is not None:

@@ -299,10 +299,13 @@ class BatchShield:
         advance.advance(u, fast, u_hat, trees, counts, dev, corrected)
         info = advance.info
         disconnected = (info[0, :, 0] < 0.5) | (info[2, :, 0] < 0.5)
+        tally = self._tally  # steps, intervened, backtracks, collisions, disconnections
+        tally[:, 0] += fast
+        tally[:, 1] += fast & corrected.any(axis=1)
+        tally[:, 2] += np.where(fast, back, 0)
+        tally[:, 3] += fast & advance.collided
+        tally[:, 4] += fast & disconnected
         idx = np.flatnonzero(fast)
-        self._tally[idx] += np.stack([np.ones(len(idx), dtype=np.int64),
-                                      corrected[idx].any(axis=1), back[idx],
-                                      advance.collided[idx], disconnected[idx]], axis=1)
         self._status_tally[idx, status[idx]] += 1
         self._last = (u, u_hat, trees, counts)
         self.behind |= fast
@@ -323,9 +326,12 @@ class BatchShield:
     def _write_infos(self, fast, status, back, counts, broken, dev, corrected, spans) -> None:
         """The flat shield infos of the copies that took the compiled path, all at once."""
         out = self.shield_infos
-        idx = np.flatnonzero(fast)
-        if len(idx) == 0:
-            return
+        if fast.all():  # every copy (the common case): whole rows, no gather
+            idx: np.ndarray | slice = slice(None)
+        else:
+            idx = np.flatnonzero(fast)
+            if len(idx) == 0:
+                return
         n = self.n
 
         def put(key, v):
