@@ -225,3 +225,25 @@ def test_start_box_beside_explicit_positions_is_refused(tmp_path):
                  'positions = [[0.0, 0.0], [0.1, 0.0]]\nstart = [[-0.5, -0.5], [0.5, 0.5]]\n')
     with pytest.raises(ScenarioError, match="both 'positions' and 'start'"):
         load_scenario(str(p))
+
+
+@pytest.mark.parametrize(("name", "n"), [("paper", 8), ("random:3", 8), ("scale", 16)])
+def test_a_drawn_start_is_checked_as_check_start_would(name, n):
+    """sample_start checks a full draw with the box and graph tests only (the draw keeps
+    the other margins): the same verdict and message as check_start on every draw, valid
+    and rejected ones."""
+    from mlccst_env.scenarios.sampling import _draw, _drawn_why, check_start
+
+    sc = load_scenario(name, num_robots=n)
+    rng = np.random.default_rng(4)
+    verdicts = set()
+    for _ in range(150):
+        x = _draw(sc, rng)
+        if x is None:
+            continue
+        why = check_start(sc, x, strict=False)
+        assert _drawn_why(sc, x) == why
+        verdicts.add(why is None)
+    assert True in verdicts
+    if name == "paper":  # its draws are often disconnected: rejected ones compared too
+        assert False in verdicts

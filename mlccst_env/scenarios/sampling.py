@@ -38,16 +38,15 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
     """
     lim = sc.limits
     k = 2.0 if strict else 1.0
-    lo, hi = sc.inner_workspace
     ids = np.arange(len(x)) if robots is None else np.asarray(robots)
     groups = sc.groups[ids]
 
     def who(r):
         return f"robot {ids[r]} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
 
-    out = np.flatnonzero(np.any((x < lo) | (x > hi), axis=1))
-    if len(out):
-        return f"{who(out[0])} is outside the workspace shrunk by r_wall={lim.r_wall}"
+    why = _box_why(sc, x, who)
+    if why:
+        return why
     inside = np.flatnonzero(sc.obstacles.contains(x))
     if len(inside):
         return f"{who(inside[0])} is inside an obstacle"
@@ -63,6 +62,35 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
                 f"({np.linalg.norm(x[i] - x[j]):.4f} m < {k * lim.r_safe})")
     if robots is not None:
         return None
+    return _connected_why(sc, x, groups)
+
+
+def _box_why(sc: Scenario, x: np.ndarray, who) -> str | None:
+    """The first test of :func:`check_start`: a robot outside the shrunk workspace."""
+    lo, hi = sc.inner_workspace
+    out = np.flatnonzero(np.any((x < lo) | (x > hi), axis=1))
+    if len(out):
+        return f"{who(out[0])} is outside the workspace shrunk by r_wall={sc.limits.r_wall}"
+    return None
+
+
+def _drawn_why(sc: Scenario, x: np.ndarray) -> str | None:
+    """:func:`check_start` (not strict) of a full draw of :func:`_draw` with no explicit
+    positions and r_safe, r_obs > 0: the draw keeps robots 2 r_safe apart, 2 r_obs from the
+    obstacles (so outside them) and inside the shrunk workspace up to round-off at its upper
+    edge, so of its tests only the box and the graph can fail; the same answer."""
+    groups = sc.groups
+
+    def who(r):
+        return f"robot {r} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
+
+    return _box_why(sc, x, who) or _connected_why(sc, x, groups)
+
+
+def _connected_why(sc: Scenario, x: np.ndarray, groups: np.ndarray) -> str | None:
+    """The last test of :func:`check_start`: why the LOS graph of ``x`` is not connected
+    globally and per subgroup, or None."""
+    lim = sc.limits
     _, connected, _, flags, _, _, _ = _kernels().team_figures(
         np.ascontiguousarray(x, dtype=np.float64), np.ascontiguousarray(groups, dtype=np.int64),
         sc.num_subgroups, sc.obstacles.kernel_arrays(), float(lim.r_comm), False)
@@ -96,6 +124,9 @@ def sample_start(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
         return x.copy()
     why = None
     attempt = 0
+    lim = sc.limits
+    drawn_only = (all(g.positions is None for g in sc.subgroups) and lim.r_safe > 0
+                  and lim.r_obs > 0)  # _drawn_why's conditions
     for attempt in range(sc.max_tries):
         drawn = _draw(sc, rng)
         if drawn is None:
@@ -103,7 +134,7 @@ def sample_start(sc: Scenario, rng: np.random.Generator) -> np.ndarray:
             if attempt >= 9:  # the regions are too small or blocked: no point retrying
                 break
             continue
-        why = check_start(sc, drawn, strict=False)
+        why = _drawn_why(sc, drawn) if drawn_only else check_start(sc, drawn, strict=False)
         if why is None:
             return drawn
     raise ScenarioError(
