@@ -13,8 +13,14 @@ import torch
 
 from mlccst_env.errors import ConfigError, ScenarioError
 from mlccst_env.scenarios import MapGenerator
-from mlccst_env.scenarios.prefetch import MapPrefetcher, next_map_seed, take_or_generate
+from mlccst_env.scenarios.prefetch import (
+    SCENE_PARTS,
+    MapPrefetcher,
+    next_map_seed,
+    take_or_generate,
+)
 from mlccst_env.torchrl import LOSCoordinationEnv
+from mlccst_env.world.scene import scene
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")  # tests/conftest.py
 
@@ -71,7 +77,15 @@ def test_a_prefetched_map_is_as_read_only_as_the_one_the_env_makes():
     want = maps.generate(11)
     assert got is not None and pre.hits == 1
     assert "_kernel_arrays" not in vars(got.obstacles)  # the caches are rebuilt here
-    got.obstacles.kernel_arrays(), got.groups  # noqa: B018 - build them as generate() did
+    got.obstacles.kernel_arrays(), got.groups, got.sites, got.radii  # noqa: B018 - build
+    # them as generate() and the scene's task regions did
+    # the worker built the scene's first parts too: as a reset here builds them
+    made = scene(got).__dict__
+    assert all(k in made for k in SCENE_PARTS)
+    for k in SCENE_PARTS:
+        getattr(scene(want), k)
+    np.testing.assert_array_equal(made["roadmap"].dist, scene(want).roadmap.dist)
+    assert made["roadmap"].obstacles is got.obstacles  # one obstacle set, as in the env
     flags = _flags(want)
     assert flags and not all(flags.values())  # the fields' arrays are read-only
     assert _flags(got) == flags

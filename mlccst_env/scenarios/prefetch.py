@@ -7,6 +7,9 @@ unseeded reset is known as soon as a reset is done: the env's generator is used 
 resets, so its next draw (the next map's seed) can be read from a copy of it
 (:func:`next_map_seed`). A prefetcher makes that map
 in a worker process while the env steps, and the reset takes it instead of generating it.
+The worker builds the parts of the map's scene a reset builds first too (the navigation
+roadmap, the boundary samples and their cell list: :data:`SCENE_PARTS`), which the reset then
+finds built.
 
 A map is a pure function of its seed, so a prefetched map is the map the env would have made
 itself (pickled arrays, bit for bit); a seed that was not asked for ahead (``reset(seed=S)``)
@@ -48,10 +51,39 @@ def _ignore_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-def _generate(maps: MapGenerator, seed: int) -> Scenario:
+#: the parts of a map's :class:`~mlccst_env.world.scene.Scene` a worker builds beside the
+#: map: what a reset on it builds first (the roadmap is most of it)
+SCENE_PARTS = ("samples", "sample_grid", "task_regions", "roadmap")
+
+
+def _generate(maps: MapGenerator, seed: int) -> tuple[Scenario, dict, list[bool]]:
+    """In a worker: the map of ``seed`` without its private caches, its scene's
+    :data:`SCENE_PARTS` and their arrays' writeable flags (pickling loses them)."""
+    from ..world.scene import scene
+
     sc = maps.generate(seed)
+    sn = scene(sc)
+    parts = {k: getattr(sn, k) for k in SCENE_PARTS}
+    flags = [a.flags.writeable for a in _arrays(parts)]
     _walk(sc, strip=True)
-    return sc
+    return sc, parts, flags
+
+
+def _arrays(obj):
+    """The arrays reachable from ``obj`` through dicts, tuples, lists and plain objects'
+    attributes, in a fixed order; dataclasses (the map's own fields, :func:`_walk`'s) are
+    not entered."""
+    if isinstance(obj, np.ndarray):
+        yield obj
+    elif isinstance(obj, dict):
+        for v in obj.values():
+            yield from _arrays(v)
+    elif isinstance(obj, (tuple, list)):
+        for v in obj:
+            yield from _arrays(v)
+    elif hasattr(obj, "__dict__") and not dataclasses.is_dataclass(obj) \
+            and not isinstance(obj, type):
+        yield from _arrays(vars(obj))
 
 
 def _walk(obj, strip: bool) -> None:
@@ -119,12 +151,18 @@ class MapPrefetcher:
             self.misses += 1
             return None
         try:
-            sc = fut.result()
+            sc, parts, flags = fut.result()
         except Exception:  # noqa: BLE001 - a worker's failure is the env's own work then
             self._broken = True
             self.misses += 1
             return None
         _walk(sc, strip=False)
+        for a, writeable in zip(_arrays(parts), flags, strict=True):
+            if not writeable:  # unpickled arrays come back writable
+                a.setflags(write=False)
+        from ..world.scene import scene
+
+        scene(sc).__dict__.update(parts)  # the scene as the worker built it
         self.hits += 1
         return sc
 
