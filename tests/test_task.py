@@ -264,3 +264,38 @@ def test_regions_too_far_apart_keep_the_even_slots_without_a_search():
     x0 = paper.sample_positions(np.random.default_rng(0))
     assert T._regions_linkable(paper, T.task_configuration(paper, assign_targets(paper, x0)),
                                (1 - SLOT_SLACK) * paper.limits.r_comm)
+
+
+def _candidates_oracle(site, radius, n, phi0, r_link):
+    """The candidate slot sets, each built in full (world.tasks before its pattern cache)."""
+    import math
+
+    from mlccst_env.world.tasks import _CHORDS, _ROTATIONS, _SHARES, _TURN
+
+    full = 2 * np.pi / n
+    turns = phi0 + _ROTATIONS * _TURN
+    keep = np.abs(_ROTATIONS) * _TURN <= full / 2 + 1e-12
+    sets = [turns[keep][:, None] + full * np.arange(n)]
+    if n >= 2:
+        steps = [2 * math.asin(c * r_link / (2 * radius)) for c in _CHORDS
+                 if c * r_link < 2 * radius]
+        steps = [s for s in steps if s < full] + [f * full for f in _SHARES]
+        for step in steps:
+            sets.append(turns[:, None] + (np.arange(n) - (n - 1) / 2) * step)
+    phi = np.concatenate(sets)
+    return site + radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+
+
+def test_candidate_slot_sets_are_built_in_full_bit_for_bit():
+    """_candidates adds phi0's rotations to a pattern kept per (n, radius, link): the same
+    sets, to the last bit, as building each set in full."""
+    from mlccst_env.world.tasks import _candidates
+
+    rng = np.random.default_rng(8)
+    for n in (1, 2, 3, 5, 12):
+        for radius in (0.2, 0.45, 1.3):
+            for phi0 in rng.uniform(-np.pi, np.pi, 3):
+                site = rng.uniform(-1, 1, 2)
+                got = _candidates(site, radius, n, phi0, 0.475)
+                np.testing.assert_array_equal(got, _candidates_oracle(site, radius, n, phi0,
+                                                                      0.475))

@@ -36,6 +36,7 @@ Two slot layouts (``layout=``):
 from __future__ import annotations
 
 import enum
+import functools
 import math
 from typing import Any
 
@@ -91,20 +92,33 @@ def _candidates(site: np.ndarray, radius: float, n: int, phi0: float,
     rotated by 0, +5, -5, +10, ... degrees (within one slot spacing), then each narrower arc
     (:data:`_CHORDS`, :data:`_SHARES`) centred at ``phi0`` rotated the same way around the
     whole circle."""
+    rows, offsets = _pattern(n, float(radius), float(r_link))
+    turns = phi0 + _ROTATIONS * _TURN  # (phi0 + k turn) + offset: the sets' order of operations
+    phi = turns[rows][:, None] + offsets
+    return site + radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+
+
+@functools.lru_cache(maxsize=64)
+def _pattern(n: int, radius: float, r_link: float) -> tuple[np.ndarray, np.ndarray]:
+    """What :func:`_candidates` adds to the rotations ``phi0 + k turn``, which alone depend
+    on phi0: the rotation of each candidate set (C,) and its slots' angle offsets (C, n)
+    (the even spread's sets, then each narrower arc's); the same for every reset."""
     full = 2 * np.pi / n
     ks = _ROTATIONS
-    turns = phi0 + ks * _TURN  # (phi0 + k turn) + offset: the per-set loop's order of operations
     keep = np.abs(ks) * _TURN <= full / 2 + 1e-12
-    sets = [turns[keep][:, None] + full * np.arange(n)]
+    rows = [np.flatnonzero(keep)]
+    offs = [np.broadcast_to(full * np.arange(n), (int(keep.sum()), n))]
     if n >= 2:
         steps = [2 * math.asin(c * r_link / (2 * radius)) for c in _CHORDS
                  if c * r_link < 2 * radius]
         steps = [s for s in steps if s < full] + [f * full for f in _SHARES]
         for step in steps:
-            offsets = (np.arange(n) - (n - 1) / 2) * step
-            sets.append(turns[:, None] + offsets)
-    phi = np.concatenate(sets)
-    return site + radius * np.stack([np.cos(phi), np.sin(phi)], axis=-1)
+            rows.append(np.arange(len(ks)))
+            offs.append(np.broadcast_to((np.arange(n) - (n - 1) / 2) * step, (len(ks), n)))
+    out = np.concatenate(rows), np.concatenate(offs)
+    for a in out:
+        a.setflags(write=False)
+    return out
 
 
 def _valid(scenario: Scenario, cands: np.ndarray) -> np.ndarray:
