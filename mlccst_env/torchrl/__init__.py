@@ -3,11 +3,11 @@
 :class:`LOSCoordinationEnv` is a TorchRL ``EnvBase`` with ``batch_size=[B]`` (VMAS's shape):
 one ``step`` takes the actions of all B copies as one tensor and returns one TensorDict, with
 no per-agent dicts on the way (the PettingZoo route through ``PettingZooWrapper`` spends most
-of its time turning dicts into tensors, ``docs/ecosystem.md``). The copies are stepped through
-the env's and the shield's array paths (:meth:`mlccst_env.envs.LOSCoordinationEnv.advance`,
-:meth:`mlccst_env.wrappers.MLCCSTShield.step_array`), one after the other in this process;
-the filter itself is still one call per copy and step (a compiled filter over all copies at
-once is the next step, not done yet).
+of its time turning dicts into tensors, ``docs/ecosystem.md``). Where it can (below), a step
+is two compiled calls for all B copies: the filter's (``kernels.filter_batch``) and the
+advance's (``kernels.env_batch``); other copies go through the env's and the shield's array
+paths (:meth:`mlccst_env.envs.LOSCoordinationEnv.advance`,
+:meth:`mlccst_env.wrappers.MLCCSTShield.step_array`), one after the other in this process.
 
 Keys (group ``"robot"`` by default, the PettingZooWrapper's layout; ``group_map="subgroup"``
 gives one group ``subgroup_<k>`` per subgroup, in robot order):
@@ -40,6 +40,11 @@ copy's step (filter, dynamics, observations, rewards, infos) is compiled: one ca
 on one map, one call per copy on maps of their own (``scenario="random"``, a new map per
 episode); the rest (resets, unicycles, the escape controller's blocks) runs per copy, with
 the same results bit for bit.
+
+The compiled step keeps the copies' state in arrays: ``env.copies`` (the B PettingZoo envs,
+shielded: their wrappers) hands them out up to date, and the next step reloads every copy's
+state from them, so a change made there (a robot moved, a filter reset) is what it steps
+(taking ``env.copies`` every step costs a reload of every copy per step).
 
 Copies whose episode ended are reset by TorchRL's auto-reset (``"_reset"``); copy b is seeded
 with ``seed + b`` by :meth:`set_seed` (and continues its own generator otherwise), so a run is
