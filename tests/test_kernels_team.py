@@ -143,6 +143,28 @@ def test_waypoints_near_the_obstacles_match_oracle(name):
     assert detours > 40  # most robots near an obstacle took a roadmap node
 
 
+@pytest.mark.parametrize("name", ["paper", "random:1", "concave"])
+def test_waypoint_hints_change_no_waypoint(name):
+    """World.observe keeps, per robot and roadmap node, the edge that blocked the way there
+    and tries it first next step (kernels.waypoints_hinted): over a walk of small steps, and
+    from hints of random edges, the waypoints are the oracle's at every step."""
+    sc = load_scenario(name, num_robots=8)
+    rng = np.random.default_rng(6)
+    w = World.from_scenario(sc, rng)
+    layout = ObservationLayout(sc.num_subgroups)
+    w.observe(layout.neighbours, layout.obstacle_points)
+    assert w._hints is not None and (w._hints >= 0).any()  # some ways were blocked
+    for step in range(60):
+        if step == 30:  # any hint is only a first guess
+            w._hints[:] = rng.integers(-1, len(sc.obstacles.edge_start), w._hints.shape)
+        x = w.positions + rng.normal(0, 0.01, w.positions.shape)
+        w.positions = x
+        w._cache = {}
+        w.observe(layout.neighbours, layout.obstacle_points)
+        np.testing.assert_array_equal(w._cache["wp"],
+                                      O.roadmap_waypoints(w.roadmap, w.positions, w.targets))
+
+
 def test_waypoint_table_follows_the_targets():
     w = worlds("paper", 8, count=1)[0]
     first = w.waypoints().copy()

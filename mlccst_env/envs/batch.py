@@ -100,6 +100,8 @@ class BatchAdvance:
                                   dtype=np.int64)
         self.lam_count = np.full(b, -1, dtype=np.int64)
         self.lam_vals = np.zeros((b, 1 + m))
+        #: each copy's waypoint hints (kernels.waypoints_hinted), sized with the map stack
+        self.hints = np.full((b, n, 1), -1, dtype=np.int64)
         self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)
         self._no_counts = np.zeros(b, dtype=np.int64)
         self._zeros = np.zeros((b, n))
@@ -176,6 +178,7 @@ class BatchAdvance:
         v = self._maps.capacity("nodes")
         if self.ctg.shape[1] != v:  # the stack's node capacity changed: every copy reloads
             self.ctg = np.full((b, v, self.ctg.shape[2]), np.inf)
+            self.hints = np.full((b, self.n, v + 1), -1, dtype=np.int64)
             changed = list(range(b))
         for k in changed:
             self.load(k)
@@ -211,6 +214,7 @@ class BatchAdvance:
         """Take copy k's state (after a reset or a step in Python) into the arrays."""
         self.sync(k)  # a copy behind reads its state from the arrays: the same
         self.lam_count[k] = -1  # another state (or map): its graph's figures are not kept
+        self.hints[k] = -1
         env = self.envs[k]
         w = env.world
         if w is None:
@@ -267,7 +271,7 @@ class BatchAdvance:
                     a["rdiscs"], a["rz"], self.prev, self.steps, self.max_cycles, trees,
                     counts, u_hat, dev, corrected, a["ep"], self._ip, active, self.obs,
                     self.rew, self.trunc, self.info, self.collided, self.waypoints,
-                    self.lam_edges, self.lam_count, self.lam_vals)
+                    self.lam_edges, self.lam_count, self.lam_vals, self.hints)
 
 
 #: the kernel's map constants (:data:`mlccst_env.kernels.env_step.MAP_FIELDS`) as

@@ -172,7 +172,7 @@ def _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges, lam_count
 def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
          rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
          dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out, lam_edges,
-         lam_count, lam_vals):
+         lam_count, lam_vals, hints):
     """Copy b of :func:`env_batch`."""
     n = x.shape[1]
     dt = ep[0]
@@ -186,7 +186,7 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     m, k, ko = ip[6], ip[1], ip[2]
     edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, base, dist = team_step(
         xb, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
-        ep[10], sgrid, k, ko, np.bool_(False))
+        ep[10], sgrid, k, ko, np.bool_(False), hints[b])
     if ip[5] != 0:
         lam, sub_lam = _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges,
                                      lam_count, lam_vals)
@@ -289,7 +289,7 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
 def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, ctg, sgrid,
               sg_len, sites, radii, rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees,
               counts, u_hat, dev, corrected, ep, ip, active, obs_out, rew, trunc, info,
-              collided, wp_out, lam_edges, lam_count, lam_vals):
+              collided, wp_out, lam_edges, lam_count, lam_vals, hints):
     """Advance the copies with ``active[b]`` by the applied commands ``u`` (B, N, 2) m/s,
     in place and into the outputs (module docstring); copy b plays map ``mi[b]``.
 
@@ -309,7 +309,9 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
     next waypoints ``wp_out`` (B, N, 2). The lambda_2 figures of each copy's last graph are
     kept in ``lam_edges`` (B, C, 2) int64, ``lam_count`` (B,) int64 (its edge count, -1:
     none kept; a caller sets it after moving a copy to another state or map) and
-    ``lam_vals`` (B, 1 + M): the same edges give the same figures, not computed again."""
+    ``lam_vals`` (B, 1 + M): the same edges give the same figures, not computed again;
+    ``hints`` (B, N, V + 1) int64 each copy's waypoint hints
+    (:func:`~.waypoints.waypoints_hinted`: any values give the same waypoints)."""
     for b in prange(x.shape[0]):
         if active[b]:
             p = mi[b]
@@ -319,4 +321,4 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
                  targets, tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], prev, steps, max_cycles,
                  trees, counts, u_hat, dev, corrected, ep[p], ip, obs_out, rew, trunc, info,
-                 collided, wp_out, lam_edges, lam_count, lam_vals)
+                 collided, wp_out, lam_edges, lam_count, lam_vals, hints)

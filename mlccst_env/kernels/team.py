@@ -28,7 +28,7 @@ from ._grid import HELPER, JIT, READ, reserve2
 from .geometry import boundary_distance, contains_point, crosses, scratch
 from .nearest import observations
 from .pairs import neighbours, robot_grid
-from .waypoints import waypoints
+from .waypoints import waypoints_hinted
 
 __all__ = ["clip_saturate", "graph_lambdas", "team_figures", "team_step"]
 
@@ -192,15 +192,18 @@ def graph_lambdas(n: int, edges: np.ndarray, connected: bool, flags: np.ndarray,
 @njit(**JIT)
 def team_step(bodies: np.ndarray, x: np.ndarray, targets: np.ndarray, groups: np.ndarray,
               m: int, obs, r_comm: float, tidx: np.ndarray, nodes: np.ndarray,
-              ctg: np.ndarray, clear: float, sgrid, k: int, ko: int, with_lambda2: bool):
+              ctg: np.ndarray, clear: float, sgrid, k: int, ko: int, with_lambda2: bool,
+              hints: np.ndarray):
     """Everything the env reads after a step, in one call: ``(*team_figures(bodies),
     waypoints (N, 2), observations (N, dim) float32, target distances (N,))`` for bodies,
     controlled points ``x`` and their targets (see :func:`team_figures`, :func:`waypoints`,
     :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``);
-    ``with_lambda2=False`` leaves the lambda_2 figures 0.0 (nothing else reads them)."""
+    ``with_lambda2=False`` leaves the lambda_2 figures 0.0 (nothing else reads them);
+    ``hints`` the caller's waypoint hints (:func:`~.waypoints.waypoints_hinted`, updated;
+    (0, 0): none)."""
     edges, connected, lam, flags, sub_lam, min_robot, min_obs = team_figures(
         bodies, groups, m, obs, r_comm, with_lambda2)
-    wp = waypoints(x, targets, tidx, nodes, ctg, obs, clear)
+    wp = waypoints_hinted(x, targets, tidx, nodes, ctg, obs, clear, hints)
     out = observations(x, groups, m, targets, wp, edges, sgrid, k, ko)
     dist = np.empty(x.shape[0])
     for i in range(x.shape[0]):

@@ -255,8 +255,8 @@ ENTRIES: list[Entry] = [
           lambda f: observations(f.x, _i(4), 1, f.x, f.x, f.edges, f.sgrid, 6, 4), 2.7, "team"),
     Entry("team_step", team_step,  # calls the three above
           lambda f: team_step(f.x, f.x, f.x[::-1].copy(), _i(4), 1, f.obs, 0.5, _i(4), f.verts,
-                              np.zeros((4, 1)), 0.05, f.sgrid, 6, 4, np.bool_(True)), 1.7,
-          "team"),
+                              np.zeros((4, 1)), 0.05, f.sgrid, 6, 4, np.bool_(True),
+                              np.full((4, 5), -1, dtype=np.int64)), 1.7, "team"),
     Entry("clip_saturate", clip_saturate, lambda f: clip_saturate(f.x, 1.0, 0.2, 0.2), 0.2),
     Entry("facet_update", facet_update,
           lambda f: facet_update(f.x, _col(f, 0), _col(f, 1), f.verts, 0.1, 1, False), 0.6),

@@ -11,24 +11,42 @@ import math
 import numpy as np
 from numba import njit
 
-from ._grid import JIT, READ
+from ._grid import HELPER, JIT, READ
 from ._primitives import seg_seg_dist
 from .geometry import contains_point, occluded, polys_in_box, scratch
 
-__all__ = ["waypoints"]
+__all__ = ["waypoints", "waypoints_hinted"]
 
 
 @njit(**READ)
-def _keeps_clear(px, py, qx, qy, c, obs, buf) -> bool:
-    """``clearance(p, q, cap=c) >= c`` for c > 0 and p outside every polygon, deciding at
-    the first near edge closer than c: the least distance is >= c only if every one is,
-    and then no near edge meets the segment (its distance would be 0), so ``clearance``'s
-    occlusion test reduces to p being inside a polygon, which it is not."""
+def _blocks(e, px, py, qx, qy, c, lo0, lo1, hi0, hi1, obs) -> bool:
+    """Edge e is one :func:`_keeps_clear`'s scan finds closer than c to the segment: its
+    polygon's box and its own box meet the segment's box grown by c (the scan's prefilters),
+    and its distance is < c."""
+    es, ee, off, plo, phi = obs[0], obs[1], obs[2], obs[3], obs[4]
+    k = np.searchsorted(off, e, side="right") - 1  # the polygon that owns edge e
+    if not (lo0 <= phi[k, 0] and hi0 >= plo[k, 0] and lo1 <= phi[k, 1] and hi1 >= plo[k, 1]):
+        return False
+    ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
+    return (lo0 <= max(ax, bx) and hi0 >= min(ax, bx) and lo1 <= max(ay, by)
+            and hi1 >= min(ay, by) and seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) < c)
+
+
+@njit(**READ)
+def _keeps_clear(px, py, qx, qy, c, obs, buf, hint) -> int:
+    """``clearance(p, q, cap=c) >= c`` for c > 0 and p outside every polygon: -1 when it
+    holds, else the index of an edge closer than c. It decides at the first near edge
+    closer than c (the least distance is >= c only if every one is, and then no near edge
+    meets the segment - its distance would be 0 - so ``clearance``'s occlusion test reduces
+    to p being inside a polygon, which it is not), trying first the edge ``hint`` (>= 0: the
+    one that blocked this pair the step before; any edge gives the same answer)."""
     es, ee, off = obs[0], obs[1], obs[2]
     if off.shape[0] <= 1:
-        return True
+        return -1
     lo0, hi0 = min(px, qx) - c, max(px, qx) + c
     lo1, hi1 = min(py, qy) - c, max(py, qy) + c
+    if 0 <= hint < es.shape[0] and _blocks(hint, px, py, qx, qy, c, lo0, lo1, hi0, hi1, obs):
+        return hint
     for t in range(polys_in_box(lo0, lo1, hi0, hi1, obs, buf)):
         k = buf[t]
         for e in range(off[k], off[k + 1]):
@@ -36,21 +54,28 @@ def _keeps_clear(px, py, qx, qy, c, obs, buf) -> bool:
             if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
                     and lo1 <= max(ay, by) and hi1 >= min(ay, by)
                     and seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) < c):
-                return False
-    return True
+                return e
+    return -1
 
 
 @njit(**READ)
-def _sees(px, py, qx, qy, c, obs, buf) -> bool:
+def _sees(px, py, qx, qy, c, obs, buf, hints, i, col) -> bool:
     """``Roadmap._clear``: the segment keeps distance >= c (c > 0; p outside every polygon,
-    as every caller here checks first) / is unoccluded (c = 0)."""
+    as every caller here checks first) / is unoccluded (c = 0). With c > 0 and ``hints``
+    (N, V + 1) not empty, ``hints[i, col]`` is the edge to try first and keeps the one that
+    blocked it."""
     if c > 0.0:
-        return _keeps_clear(px, py, qx, qy, c, obs, buf)
+        if hints.shape[0] == 0:
+            return _keeps_clear(px, py, qx, qy, c, obs, buf, np.int64(-1)) < 0
+        e = _keeps_clear(px, py, qx, qy, c, obs, buf, hints[i, col])
+        if e >= 0:
+            hints[i, col] = e
+        return e < 0
     return not occluded(px, py, qx, qy, obs, buf)
 
 
 @njit(**READ)
-def _first_seen(px, py, reach, nodes, c, obs, buf, tested) -> int:
+def _first_seen(px, py, reach, nodes, c, obs, buf, tested, hints, i) -> int:
     """The node of least ``reach`` (ties: lowest index) that (px, py) sees (:func:`_sees`
     with clearance c), or -1: nodes are tested in order of reach, so usually one or two
     clearance tests decide."""
@@ -64,7 +89,7 @@ def _first_seen(px, py, reach, nodes, c, obs, buf, tested) -> int:
                 best, bv = reach[v], v
         if bv < 0:  # only unreachable (inf) nodes left
             return -1
-        if _sees(px, py, nodes[bv, 0], nodes[bv, 1], c, obs, buf):
+        if _sees(px, py, nodes[bv, 0], nodes[bv, 1], c, obs, buf, hints, i, bv):
             return bv
         tested[bv] = True
     return -1
@@ -79,6 +104,17 @@ def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.nd
     clearance c (failing that, among the unoccluded ones; failing that, the target).
     ``ctg`` (V, T): cost-to-go of each node to each distinct target, ``tidx`` (N,) int64 the
     column of each robot's target."""
+    return waypoints_hinted(x, targets, tidx, nodes, ctg, obs, c,
+                            np.zeros((0, 0), dtype=np.int64))
+
+
+@njit(**HELPER)
+def waypoints_hinted(x, targets, tidx, nodes, ctg, obs, c, hints):
+    """:func:`waypoints`, with ``hints`` (N, >= V + 1) int64 (or (0, 0): none): per robot
+    the edge that blocked its segment to each node (column v) and to its target (the last
+    column) at the last call, tried first and updated (the same answers; a caller keeps
+    them from step to step: robots move little, so a blocked segment usually stays blocked
+    by the same edge)."""
     n = x.shape[0]
     out = targets.copy()
     if obs[2].shape[0] <= 1 or nodes.shape[0] == 0:
@@ -87,19 +123,21 @@ def waypoints(x: np.ndarray, targets: np.ndarray, tidx: np.ndarray, nodes: np.nd
     v_count = nodes.shape[0]
     reach = np.empty(v_count)
     tested = np.empty(v_count, dtype=np.bool_)
+    last = hints.shape[1] - 1
     for i in range(n):
         px, py = x[i, 0], x[i, 1]
         inside = contains_point(px, py, obs, buf)
-        if not inside and _sees(px, py, targets[i, 0], targets[i, 1], c, obs, buf):
+        if not inside and _sees(px, py, targets[i, 0], targets[i, 1], c, obs, buf, hints, i,
+                                last):
             continue
         for v in range(v_count):
             dx, dy = px - nodes[v, 0], py - nodes[v, 1]
             reach[v] = math.sqrt(dx * dx + dy * dy) + ctg[v, tidx[i]]
         bv = -1
         if not inside:
-            bv = _first_seen(px, py, reach, nodes, c, obs, buf, tested)
+            bv = _first_seen(px, py, reach, nodes, c, obs, buf, tested, hints, i)
         if bv < 0:  # pressed against (or inside) an obstacle: any unoccluded node
-            bv = _first_seen(px, py, reach, nodes, 0.0, obs, buf, tested)
+            bv = _first_seen(px, py, reach, nodes, 0.0, obs, buf, tested, hints, i)
         if bv >= 0:
             out[i, 0], out[i, 1] = nodes[bv, 0], nodes[bv, 1]
     return out

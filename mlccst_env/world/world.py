@@ -97,6 +97,9 @@ class World:
         self._scene: Scene = scene(scenario)
         self._waypoint_table: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._cache: dict = {}
+        #: per robot, the obstacle edge that blocked its way to each roadmap node and to its
+        #: target at the last observation (tried first next time: the same waypoints)
+        self._hints: np.ndarray | None = None
         #: compute lambda_2 (:meth:`connectivity`'s ``lambda2``, ``subgroup_lambda2``); False:
         #: they are NaN and the eigenvalue problems are skipped (an env's ``info_level``)
         self.with_lambda2 = True
@@ -199,10 +202,14 @@ class World:
         which are cached for this state (:func:`mlccst_env.kernels.team_step`)."""
         rm = self.roadmap
         table = self._table()
+        shape = (len(self.positions), len(rm.nodes) + 1)
+        if self._hints is None or self._hints.shape != shape:
+            self._hints = np.full(shape, -1, dtype=np.int64)
         fig = _kernels().team_step(
             self.bodies, self.positions, table[0], self.groups, self.scenario.num_subgroups,
             self.obstacles.kernel_arrays(), self.limits.r_comm, table[1], rm.nodes, table[2],
-            rm.clearance, self.sample_grid, neighbours, points, np.bool_(self.with_lambda2))
+            rm.clearance, self.sample_grid, neighbours, points, np.bool_(self.with_lambda2),
+            self._hints)
         cache = self._cache
         cache["fig"], cache["wp"], cache["dist"] = fig[:7], fig[7], fig[9]
         return fig[8]
