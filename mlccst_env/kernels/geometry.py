@@ -195,6 +195,8 @@ def clearance(px, py, qx, qy, cap, clear, obs, buf) -> float:
             if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
                     and lo1 <= max(ay, by) and hi1 >= min(ay, by)):
                 d = min(d, seg_seg_dist(px, py, qx, qy, ax, ay, bx, by))
+                if d == 0.0:  # the least a distance can be: the answer whatever is left
+                    return 0.0
     if not clear and d > 0.0 and occluded(px, py, qx, qy, obs, buf):
         return 0.0
     return d
