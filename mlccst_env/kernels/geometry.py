@@ -104,6 +104,14 @@ def polys_in_box(lo0, lo1, hi0, hi1, obs, buf) -> int:
 
 
 @njit(**READ)
+def edge_in_box(es, ee, e, lo0, lo1, hi0, hi1) -> bool:
+    """Edge e's own box meets [lo, hi] (closed): the segment queries' per-edge prefilter."""
+    ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
+    return (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
+            and lo1 <= max(ay, by) and hi1 >= min(ay, by))
+
+
+@njit(**READ)
 def contains_point(x, y, obs, buf) -> bool:
     """``Obstacles.contains`` for one point: odd crossing number of some polygon whose box
     holds the point, or within 1e-12 of one of its edges (closed sets)."""
@@ -169,10 +177,8 @@ def crosses(px, py, qx, qy, obs, buf) -> bool:
     for t in range(polys_in_box(lo0, lo1, hi0, hi1, obs, buf)):
         k = buf[t]
         for e in range(off[k], off[k + 1]):
-            ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
-            if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
-                    and lo1 <= max(ay, by) and hi1 >= min(ay, by)
-                    and seg_intersect(px, py, qx, qy, ax, ay, bx, by)):
+            if edge_in_box(es, ee, e, lo0, lo1, hi0, hi1) and seg_intersect(
+                    px, py, qx, qy, es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]):
                 return True
     return False
 
@@ -191,10 +197,8 @@ def clearance(px, py, qx, qy, cap, clear, obs, buf) -> float:
     for t in range(polys_in_box(lo0, lo1, hi0, hi1, obs, buf)):
         k = buf[t]
         for e in range(off[k], off[k + 1]):
-            ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
-            if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
-                    and lo1 <= max(ay, by) and hi1 >= min(ay, by)):
-                d = min(d, seg_seg_dist(px, py, qx, qy, ax, ay, bx, by))
+            if edge_in_box(es, ee, e, lo0, lo1, hi0, hi1):
+                d = min(d, seg_seg_dist(px, py, qx, qy, es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]))
                 if d == 0.0:  # the least a distance can be: the answer whatever is left
                     return 0.0
     if not clear and d > 0.0 and occluded(px, py, qx, qy, obs, buf):

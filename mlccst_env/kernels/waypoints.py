@@ -13,7 +13,7 @@ from numba import njit
 
 from ._grid import HELPER, JIT, READ
 from ._primitives import seg_seg_dist
-from .geometry import contains_point, occluded, polys_in_box, scratch
+from .geometry import contains_point, edge_in_box, occluded, polys_in_box, scratch
 
 __all__ = ["waypoints", "waypoints_hinted"]
 
@@ -27,9 +27,8 @@ def _blocks(e, px, py, qx, qy, c, lo0, lo1, hi0, hi1, obs) -> bool:
     k = np.searchsorted(off, e, side="right") - 1  # the polygon that owns edge e
     if not (lo0 <= phi[k, 0] and hi0 >= plo[k, 0] and lo1 <= phi[k, 1] and hi1 >= plo[k, 1]):
         return False
-    ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
-    return (lo0 <= max(ax, bx) and hi0 >= min(ax, bx) and lo1 <= max(ay, by)
-            and hi1 >= min(ay, by) and seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) < c)
+    return edge_in_box(es, ee, e, lo0, lo1, hi0, hi1) and seg_seg_dist(
+        px, py, qx, qy, es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]) < c
 
 
 @njit(**READ)
@@ -50,10 +49,8 @@ def _keeps_clear(px, py, qx, qy, c, obs, buf, hint) -> int:
     for t in range(polys_in_box(lo0, lo1, hi0, hi1, obs, buf)):
         k = buf[t]
         for e in range(off[k], off[k + 1]):
-            ax, ay, bx, by = es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]
-            if (lo0 <= max(ax, bx) and hi0 >= min(ax, bx)
-                    and lo1 <= max(ay, by) and hi1 >= min(ay, by)
-                    and seg_seg_dist(px, py, qx, qy, ax, ay, bx, by) < c):
+            if edge_in_box(es, ee, e, lo0, lo1, hi0, hi1) and seg_seg_dist(
+                    px, py, qx, qy, es[e, 0], es[e, 1], ee[e, 0], ee[e, 1]) < c:
                 return e
     return -1
 
