@@ -218,3 +218,27 @@ def test_one_torch_thread_stays_one():
                          timeout=300)
     assert out.returncode == 0, out.stderr[-2000:]
     assert out.stdout.split()[-2:] == ["1", "1"]
+
+
+def test_a_partial_reset_hands_the_other_copies_their_last_step():
+    """A reset of some copies (TorchRL's ``_reset`` mask) gives every other copy the
+    observation and infos of its last step, without recomputing them."""
+    env = LOSCoordinationEnv(num_envs=3, num_robots=8, max_cycles=50)
+    env.set_seed(2)
+    td = env.reset()
+    for _ in range(4):
+        td["robot", "action"] = torch.rand(3, 8, 2) * 2 - 1
+        out = env.step(td)
+        td = out["next"].clone()
+    mask = torch.tensor([[True], [False], [False]])
+    td["_reset"] = mask
+    got = env.reset(td.clone())
+    for k in (1, 2):
+        torch.testing.assert_close(got["robot", "observation"][k],
+                                   out["next", "robot", "observation"][k], rtol=0, atol=0)
+        for key in out["next", "robot", "info"].keys():
+            torch.testing.assert_close(got["robot", "info", key][k],
+                                       out["next", "robot", "info", key][k], rtol=0, atol=0,
+                                       equal_nan=True)
+    assert not torch.equal(got["robot", "observation"][0], out["next", "robot", "observation"][0])
+    assert not got["robot", "info", "applied_speed"][0].any()  # copy 0 was reset
