@@ -39,7 +39,14 @@ from ..metrics import collided_robots
 from ..world.tasks import Behavior
 from .episode import fill_caller_blocks
 
-__all__ = ["BatchAdvance"]
+__all__ = ["BatchAdvance", "behind_copies"]
+
+
+def behind_copies(behind: np.ndarray, k: int | None) -> list[int]:
+    """The copies a ``sync(k)`` writes: copy k if it is ``behind`` (every copy behind: None)."""
+    if k is None:
+        return np.flatnonzero(behind).tolist()
+    return [k] if behind[k] else []
 
 _ROW = {key: r for r, key in enumerate(K.env_step.INFO_ROWS)}
 
@@ -185,19 +192,17 @@ class BatchAdvance:
 
     def sync(self, k: int | None = None) -> None:
         """Bring copy k's env (every copy's: None) up to date with the arrays, if behind."""
-        ks = np.flatnonzero(self.behind).tolist() if k is None else [k] if self.behind[k] \
-            else []
-        for k in ks:
-            env = self.envs[k]
+        for j in behind_copies(self.behind, k):
+            env = self.envs[j]
             w = env.world
-            w.positions = self.x[k].copy()
-            w.steps = int(self.steps[k])
-            w._cache = {"wp": self.waypoints[k].copy()}
-            env._prev = self.prev[k].copy()
-            env._obs = self.obs[k]
-            if self.trunc[k]:
+            w.positions = self.x[j].copy()
+            w.steps = int(self.steps[j])
+            w._cache = {"wp": self.waypoints[j].copy()}
+            env._prev = self.prev[j].copy()
+            env._obs = self.obs[j]
+            if self.trunc[j]:
                 env.agents = []
-            self.behind[k] = False
+            self.behind[j] = False
 
     def check_can_step(self) -> None:
         """Every copy's ``env.check_can_step()``, from the arrays for the copies behind."""

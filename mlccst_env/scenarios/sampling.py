@@ -40,10 +40,7 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
     k = 2.0 if strict else 1.0
     ids = np.arange(len(x)) if robots is None else np.asarray(robots)
     groups = sc.groups[ids]
-
-    def who(r):
-        return f"robot {ids[r]} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
-
+    who = _namer(x, ids, groups)
     why = _box_why(sc, x, who)
     if why:
         return why
@@ -65,6 +62,14 @@ def check_start(sc: Scenario, x: np.ndarray, strict: bool = False,
     return _connected_why(sc, x, groups)
 
 
+def _namer(x: np.ndarray, ids: np.ndarray, groups: np.ndarray):
+    """``who(r)``: how :func:`check_start`'s messages name row r of ``x``."""
+    def who(r):
+        return f"robot {ids[r]} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
+
+    return who
+
+
 def _box_why(sc: Scenario, x: np.ndarray, who) -> str | None:
     """The first test of :func:`check_start`: a robot outside the shrunk workspace."""
     lo, hi = sc.inner_workspace
@@ -80,11 +85,8 @@ def _drawn_why(sc: Scenario, x: np.ndarray) -> str | None:
     obstacles (so outside them) and inside the shrunk workspace up to round-off at its upper
     edge, so of its tests only the box and the graph can fail; the same answer."""
     groups = sc.groups
-
-    def who(r):
-        return f"robot {r} (subgroup {groups[r]}) at {np.round(x[r], 4).tolist()}"
-
-    return _box_why(sc, x, who) or _connected_why(sc, x, groups)
+    return (_box_why(sc, x, _namer(x, np.arange(len(x)), groups))
+            or _connected_why(sc, x, groups))
 
 
 def _connected_why(sc: Scenario, x: np.ndarray, groups: np.ndarray) -> str | None:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import kernels as K
+from ..envs.batch import behind_copies
 from ..kernels.fused_filter import FILTER_ARGS, FILTER_LAYOUT, stack_filters
 from ..kernels.map_stack import copy_rows
 from ..metrics import is_collision
@@ -181,8 +182,7 @@ class BatchShield:
     def sync(self, k: int | None = None) -> None:
         """Write the compiled steps' state of copy k (every copy's: None) into its wrapper,
         filter and env, if behind: what :meth:`step` without an advance writes every step."""
-        ks = np.flatnonzero(self.behind).tolist() if k is None else [k] if self.behind[k] \
-            else []
+        ks = behind_copies(self.behind, k)
         if not ks:
             return
         u, u_hat, trees, counts = self._last
