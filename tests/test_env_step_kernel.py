@@ -14,6 +14,7 @@ pytest.importorskip("torchrl")
 
 from mlccst_env.envs.batch import BatchAdvance  # noqa: E402
 from mlccst_env.torchrl import LOSCoordinationEnv  # noqa: E402
+from mlccst_env.world.dynamics import Unicycle  # noqa: E402
 
 CASES = {
     "mlccst": dict(shield="mlccst"),
@@ -25,6 +26,12 @@ CASES = {
     "residual-blocks": dict(shield="mlccst", scripted=True, time_left=True, in_region=True,
                             episode_lengths=(9, 21)),
     "raw": dict(shield=None, held_edges=2, scripted=True),
+    # unicycle bodies: the kernel steps the look-ahead points and headings, the filter
+    # works on the bodies (a collision-prone raw run checks the bodies' collision cost)
+    "unicycle": dict(shield="mlccst", dynamics="unicycle", held_edges=2, correction=True),
+    "unicycle-fixed-residual": dict(shield="fixed", dynamics="unicycle", scripted=True,
+                                    in_region=True),
+    "unicycle-raw": dict(shield=None, dynamics="unicycle", scripted=True),
     # issue 32's training env: the escape controller's block and the progress clock are
     # filled per copy after the kernel (stalls start from step 60: the episodes run to 90)
     "escape-residual": dict(shield="mlccst", scripted=True, nominal="escape", held_edges=3,
@@ -56,6 +63,7 @@ def _same_copies(fast: list, slow: list) -> None:
     for c_fast, c_slow in zip(fast, slow, strict=True):
         f, s = c_fast.unwrapped, c_slow.unwrapped
         np.testing.assert_array_equal(f.world.positions, s.world.positions)
+        np.testing.assert_array_equal(f.world.headings, s.world.headings)
         assert f.world.steps == s.world.steps and f.agents == s.agents
         np.testing.assert_array_equal(f._obs, s._obs)
         if hasattr(c_slow, "stats"):
@@ -127,8 +135,6 @@ def test_the_returned_tensors_do_not_share_the_kernels_buffers():
 def test_the_advance_declines_what_it_does_not_reproduce():
     import mlccst_env
 
-    uni = mlccst_env.parallel_env(num_robots=8, dynamics="unicycle").unwrapped
-    assert not BatchAdvance.supports(uni)
     own = mlccst_env.parallel_env(num_robots=8, own_neighbours=2).unwrapped
     assert not BatchAdvance.supports(own)
     team = mlccst_env.parallel_env(num_robots=8, team_reward=0.5,
@@ -139,8 +145,14 @@ def test_the_advance_declines_what_it_does_not_reproduce():
                                   progress_clock=True).unwrapped
     assert BatchAdvance.supports(esc)
     assert BatchAdvance.supports(mlccst_env.parallel_env(num_robots=8, scripted=True).unwrapped)
-    env = LOSCoordinationEnv(num_envs=2, num_robots=8, dynamics="unicycle")
-    assert env.batch_advance is None
+    # copies of other bodies (or other unicycle models) are not stepped in one call
+    si = mlccst_env.parallel_env(num_robots=8).unwrapped
+    uni = mlccst_env.parallel_env(num_robots=8, dynamics="unicycle").unwrapped
+    assert BatchAdvance.supports(uni) and BatchAdvance.build([si, uni]) is None
+    other = mlccst_env.parallel_env(num_robots=8, dynamics="unicycle").unwrapped
+    other.reset(seed=0)
+    other.world.dynamics = Unicycle(projection_distance=0.08)
+    assert BatchAdvance.build([uni, other]) is None
 
 
 def test_info_level_basic_skips_lambda2_and_changes_nothing_else():

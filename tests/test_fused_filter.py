@@ -29,10 +29,10 @@ _ARRAYS = ("edges", "broken_edges", "deviation_per_robot", "corrected", "spans_s
            "unsafe_pairs", "unsafe_obstacle", "unsafe_wall")
 
 
-def assert_same_call(fast: MLCCSTFilter, slow: MLCCSTFilter, x, u_hat) -> None:
+def assert_same_call(fast: MLCCSTFilter, slow: MLCCSTFilter, x, u_hat, headings=None) -> None:
     """One state through both filters: identical u, report and filter state."""
-    uf, rf = fast.filter_checked(x, u_hat)
-    us, rs = slow.filter_checked(x, u_hat)
+    uf, rf = fast.filter_checked(x, u_hat, headings)
+    us, rs = slow.filter_checked(x, u_hat, headings)
     assert uf.dtype == us.dtype and np.array_equal(uf, us), (rf.status, rs.status)
     for name in _FIELDS:
         assert getattr(rf, name) == getattr(rs, name), name
@@ -53,9 +53,11 @@ def pair(scenario, method: str, **kw) -> tuple[MLCCSTFilter, MLCCSTFilter]:
     return fast, slow
 
 
-def rollout_states(method: str, policy: str, n: int, steps: int, seed: int):
-    """(scenario, [(x, u_hat)]) along a shielded rollout of the paper scenario."""
-    env = MLCCSTShield(mlccst_env.parallel_env(scenario="paper", num_robots=n), method=method)
+def rollout_states(method: str, policy: str, n: int, steps: int, seed: int, **kw):
+    """(scenario, [(x, u_hat, headings)]) along a shielded rollout of the paper scenario
+    (``kw``: the env's and filter's options, e.g. ``dynamics="unicycle"``)."""
+    env = MLCCSTShield(mlccst_env.parallel_env(scenario="paper", num_robots=n, **kw),
+                       method=method)
     env.reset(seed=seed)
     base = env.unwrapped
     pol = {"scripted": lambda: TaskPolicy(base.scenario),
@@ -67,7 +69,7 @@ def rollout_states(method: str, policy: str, n: int, steps: int, seed: int):
         if not env.agents:
             break
         u_hat = np.ascontiguousarray(pol.team_action(base.world), dtype=np.float64)
-        out.append((base.world.positions.copy(), u_hat))
+        out.append((base.world.positions.copy(), u_hat, base.world.headings.copy()))
         env.step(base.velocity_to_action(u_hat))
     return base.scenario, out
 
@@ -77,9 +79,25 @@ def rollout_states(method: str, policy: str, n: int, steps: int, seed: int):
 def test_fast_path_is_the_python_path_along_rollouts(method, policy):
     sc, states = rollout_states(method, policy, 8, 120, seed=3)
     fast, slow = pair(sc, method)
-    for x, u_hat in states:
+    for x, u_hat, _ in states:
         assert_same_call(fast, slow, x, u_hat)
     assert sum(fast.fast_path.slow_calls.values()) < len(states)  # mostly compiled
+
+
+@pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst"])
+@pytest.mark.parametrize("policy", ["scripted", "obstacles", "random"])
+@pytest.mark.parametrize("rows", ["body", "body_direct"])
+def test_unicycle_fast_path_is_the_python_path_along_rollouts(method, policy, rows):
+    """Unicycle bodies: the body map, the sliding target (``"body"``) and the check of the
+    bodies' motion compiled, the same bits as the Python stages."""
+    sc, states = rollout_states(method, policy, 8, 120, seed=4, dynamics="unicycle")
+    fast, slow = pair(sc, method, dynamics="unicycle", unicycle_rows=rows)
+    intervened = 0
+    for x, u_hat, th in states:
+        assert_same_call(fast, slow, x, u_hat, th)
+        intervened += slow.filter_checked(x, u_hat, th)[1].intervened
+    assert sum(fast.fast_path.slow_calls.values()) < len(states) / 2  # mostly compiled
+    assert intervened > 0
 
 
 @pytest.mark.parametrize("speed_limit", ["polygon", "box"])
@@ -126,7 +144,7 @@ def test_qps_the_fast_path_cannot_solve_take_the_python_path(switch, reason):
     ip = fast.fast_path.args[3]
     assert K.fused_filter.IP_FIELDS[switch] in ("bridge_ok", "max_daqp_vars")
     ip[switch] = 0 if switch == 12 else 2
-    for x, u_hat in states:
+    for x, u_hat, _ in states:
         assert_same_call(fast, slow, x, u_hat)
     assert fast.fast_path.slow_calls.get(reason, 0) > 0
 
@@ -134,13 +152,14 @@ def test_qps_the_fast_path_cannot_solve_take_the_python_path(switch, reason):
 def test_compiled_solver_fast_path_is_its_python_path():
     sc, states = rollout_states("mlccst", "scatter", 8, 80, seed=2)
     fast, slow = pair(sc, "mlccst", solver="compiled")
-    for x, u_hat in states:
+    for x, u_hat, _ in states:
         assert_same_call(fast, slow, x, u_hat)
 
 
 def test_configurations_without_a_fast_path():
     sc = load_scenario("paper", num_robots=8)
-    assert MLCCSTFilter.from_scenario(sc, method="mlccst", dynamics="unicycle").fast_path is None
+    assert MLCCSTFilter.from_scenario(sc, method="mlccst", dynamics="unicycle",
+                                      unicycle_rows="inflate").fast_path is None
     assert MLCCSTFilter.from_scenario(sc, method="none").fast_path is None
     assert MLCCSTFilter.from_scenario(sc, method="mlccst", prune=False).fast_path is None
     assert MLCCSTFilter.from_scenario(sc, method="mlccst", verify=False).fast_path is None

@@ -66,19 +66,23 @@ def step_and_compare(env, td, refs, ref_obs, rng, keys, lengths=None):
     return td
 
 
-@pytest.mark.parametrize("method", ["mlccst", "fixed", "mccst"])
-def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
-    """The compiled batch step (one filter call for all copies, ``wrappers.batch``) gives
-    every copy exactly what its own PettingZoo env and shield give, infos included."""
+@pytest.mark.parametrize("method, dynamics", [
+    ("mlccst", "single_integrator"), ("fixed", "single_integrator"),
+    ("mccst", "single_integrator"), ("mlccst", "unicycle"), ("fixed", "unicycle")])
+def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method, dynamics):
+    """The compiled batch step (one filter call for all copies, ``wrappers.batch``, and one
+    advance, ``envs.batch``) gives every copy exactly what its own PettingZoo env and shield
+    give, infos included, for both bodies."""
     from mlccst_env.shield.report import INFO_KEYS
 
     b, n, steps = 3, 8, 40
     env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=25, scripted=False,
-                             shield=method)
-    assert env.batch_shield is not None
+                             shield=method, dynamics=dynamics)
+    assert env.batch_shield is not None and env.batch_advance is not None
     env.set_seed(7)
     td = env.reset()
-    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25), method=method)
+    refs = [MLCCSTShield(mlccst_env.parallel_env(num_robots=n, max_cycles=25,
+                                                 dynamics=dynamics), method=method)
             for _ in range(b)]
     ref_obs = [r.reset(seed=7 + k)[0] for k, r in enumerate(refs)]
     assert not td["robot", "info", "applied_speed"].any()  # nothing applied at a reset
@@ -91,6 +95,11 @@ def test_each_copy_is_the_pettingzoo_env_with_its_seed_step_for_step(method):
         td = step_and_compare(env, td, refs, ref_obs, rng,
                               (*INFO_KEYS, "cost", "task_distance", "connected", "lambda2"))
     assert env.batch_shield.slow_calls.get("working-set QP not solved", 0) > 0
+    assert env.batch_advance.calls >= steps - 10  # the compiled advance stepped them
+    for k, r in enumerate(refs):  # and the copies' own state agrees with the references
+        w, rw = env.copies[k].unwrapped.world, r.unwrapped.world
+        np.testing.assert_array_equal(w.positions, rw.positions)
+        np.testing.assert_array_equal(w.headings, rw.headings)
 
 
 def test_a_copy_changed_through_copies_is_what_the_next_step_steps():

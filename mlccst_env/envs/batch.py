@@ -2,30 +2,30 @@
 
 The batched TorchRL env holds B PettingZoo envs (:class:`~.los_coordination.LOSCoordinationEnv`,
 shielded or not). :meth:`BatchAdvance.advance` does their ``advance`` (the world's step, the
-observation, reward, truncation and the batched env's info rows) for all of them in one call
-of :func:`mlccst_env.kernels.env_batch`, on state arrays with a leading copy axis that it
-keeps: positions, the reward's last distances, step counters, episode lengths, targets and
-their waypoint tables. The arrays are the copies' state; each copy's env is brought up to
-date from them only when something reads or steps it by itself (:meth:`sync`: its world's
-positions and step, its last observation and distances, the end of its episode), so the
-kernel's steps cost no Python per copy. Whoever reads a copy syncs it first: the batched
-env before a reset, before a copy the filter sends to its Python path and when a user takes
-``env.copies``; a copy whose next step reads its env's Python state (the escape
-controller's blocks, actions through the nominal controller) is synced after every step.
-Then it sees the state it would have without this class; :meth:`load` takes a copy's state
-back into the arrays after such a Python step or a reset.
+observation, reward, truncation and the batched env's info rows) for all of them in one call of
+:func:`mlccst_env.kernels.env_batch`, on state arrays with a leading copy axis that it keeps:
+positions (and unicycles' headings), the reward's last distances, step counters, episode
+lengths, targets and their waypoint tables. The arrays are the copies' state; each copy's env is
+brought up to date from them only when something reads or steps it by itself (:meth:`sync`: its
+world's positions and step, its last observation and distances, the end of its episode), so the
+kernel's steps cost no Python per copy. Whoever reads a copy syncs it first: the batched env
+before a reset, before a copy the filter sends to its Python path and when a user takes
+``env.copies``; a copy whose next step reads its env's Python state (the escape controller's
+blocks, actions through the nominal controller) is synced after every step. Then it sees the
+state it would have without this class; :meth:`load` takes a copy's state back into the arrays
+after such a Python step or a reset.
 
-It applies where the kernel reproduces the env exactly (:meth:`supports`): single-integrator
-bodies (any action mode: the caller maps the actions to commands), an observation of the
-kernel's blocks with at most the held-edge, correction, ``time_left``, ``in_region``,
-``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human rendering.
-The progress clock and the escape controller's scripted block are Python state: each copy
-fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
-compiled. Every active copy is advanced in the one call, on one map or on maps of their own
-(a new generated map per episode, ``scenario="random"``): the kernel takes the maps'
-constants stacked on a map axis (:class:`_MapStack`; a copy's row is rebuilt when its
-scenario object changes, :meth:`applies`). Copies whose state shows a collision get their
-per-robot cost from the exact collided set in Python.
+It applies where the kernel reproduces the env exactly (:meth:`supports`): either body (single
+integrator or unicycle; any action mode: the caller maps the actions to commands), an
+observation of the kernel's blocks with at most the held-edge, correction, ``time_left``,
+``in_region``, ``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human
+rendering. The progress clock and the escape controller's scripted block are Python state: each
+copy fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
+compiled. Every active copy is advanced in the one call, on one map or on maps of their own (a
+new generated map per episode, ``scenario="random"``): the kernel takes the maps' constants
+stacked on a map axis (:class:`_MapStack`; a copy's row is rebuilt when its scenario object
+changes, :meth:`applies`). Copies whose state shows a collision get their per-robot cost from
+the exact collided set in Python.
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from .. import kernels as K
 from ..geometry import GEOM_TOL
 from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack, copy_rows
 from ..metrics import collided_robots
+from ..world.dynamics import Unicycle, make_dynamics
 from ..world.tasks import Behavior
 from .episode import fill_caller_blocks
 
@@ -53,7 +54,7 @@ _ROW = {key: r for r, key in enumerate(K.env_step.INFO_ROWS)}
 
 def _supports(base) -> bool:
     lay = base.obs_layout
-    return (base.dynamics_name == "single_integrator" and base.render_mode != "human"
+    return (base.render_mode != "human"
             and not (lay.own_neighbours or lay.other_neighbours)
             and not (base.team_reward and base.team_reward_scope == "team"))
 
@@ -89,6 +90,10 @@ class BatchAdvance:
         b, n = len(envs), len(ref.possible_agents)
         self.b, self.n = b, n
         self.x = np.zeros((b, n, 2))
+        #: the copies' headings (B, N) (unicycles; zeros for the single integrator)
+        self.th = np.zeros((b, n))
+        #: the unicycles' model (None: single integrators)
+        self.unicycle = _unicycle(ref)
         self.prev = np.zeros((b, n))
         self.steps = np.zeros(b, dtype=np.int64)
         self.max_cycles = np.zeros(b, dtype=np.int64)
@@ -196,6 +201,7 @@ class BatchAdvance:
             env = self.envs[j]
             w = env.world
             w.positions = self.x[j].copy()
+            w.headings = self.th[j].copy()
             w.steps = int(self.steps[j])
             w._cache = {"wp": self.waypoints[j].copy()}
             env._prev = self.prev[j].copy()
@@ -225,6 +231,7 @@ class BatchAdvance:
         if w is None:
             return
         self.x[k] = w.positions
+        self.th[k] = w.headings
         self.steps[k] = w.steps
         self.max_cycles[k] = env.max_cycles
         self.prev[k] = env._prev
@@ -263,14 +270,20 @@ class BatchAdvance:
                     fill_caller_blocks(self.envs[k], self.obs[k], self._caller[0])
         for k in np.flatnonzero(self.collided & active).tolist():
             env = self.envs[k]  # the exact per-robot collision cost, as the env's _costs
-            hit = collided_robots(self.x[k], env.scenario.obstacles, env.limits)
+            hit = collided_robots(self.bodies(k), env.scenario.obstacles, env.limits)
             self.info[_ROW["cost"], k] += hit.astype(np.float32)
+
+    def bodies(self, k: int) -> np.ndarray:
+        """Copy k's body centres (N, 2) (``World.bodies``)."""
+        if self.unicycle is None:
+            return self.x[k]
+        return self.unicycle.body_centers(self.x[k], self.th[k])
 
     def _call(self, u, u_hat, trees, counts, dev, corrected, active) -> None:
         """The kernel call for every copy (the inactive ones are skipped inside)."""
         assert self._maps is not None
         a, n = self._maps.arrays, self._maps.lengths
-        K.env_batch(self.x, u, self._mi, a["lo"], a["hi"], a["groups"], a["obs"], n["obs"],
+        K.env_batch(self.x, self.th, u, self._mi, a["lo"], a["hi"], a["groups"], a["obs"], n["obs"],
                     self.targets, self.tidx, a["nodes"], n["nodes"], self.ctg, a["sgrid"],
                     n["sgrid"], a["sites"], a["radii"], a["rsites"], a["rradii"],
                     a["rdiscs"], a["rz"], self.prev, self.steps, self.max_cycles, trees,
@@ -298,7 +311,7 @@ def _switches(env, lambda2: bool) -> np.ndarray:
           "scripted": (K.env_step.SCRIPTED_CALLER if caller
                        else K.env_step.SCRIPTED_TASK if lay.scripted
                        else K.env_step.SCRIPTED_NONE),
-          "clock": lay.progress_clock}
+          "clock": lay.progress_clock, "unicycle": _unicycle(env) is not None}
     return np.array([ip[f] for f in K.env_step.IP_FIELDS], dtype=np.int64)
 
 
@@ -323,7 +336,11 @@ def _map(env, penalties: tuple[float, float]) -> dict:
           "held_step": lim.u_max * lim.dt, "u_max": lim.u_max,
           "r_safe_tol": lim.r_safe - GEOM_TOL, "r_obs_tol": lim.r_obs - GEOM_TOL,
           "progress_weight": env.progress_reward, "k_p": 0.0, "k_c": 0.0,
-          "nominal_u_max": lim.u_max}
+          "nominal_u_max": lim.u_max, "projection_distance": 0.0, "max_angular_velocity": 0.0}
+    uni = _unicycle(env)
+    if uni is not None:
+        ep.update(projection_distance=uni.projection_distance,
+                  max_angular_velocity=uni.max_angular_velocity)
     nominal = env._scripted_policy if lay.scripted else None
     if nominal is not None:  # the plain controller's gains (TaskPolicy)
         ep.update(k_p=nominal.k_p, k_c=nominal.k_c, nominal_u_max=nominal.u_max)
@@ -353,10 +370,18 @@ def _same_scenario(a, b) -> bool:
     return all(np.array_equal(p, q) for p, q in pairs)
 
 
+def _unicycle(env) -> Unicycle | None:
+    """The unicycle model of ``env``'s robots (its world's, else the one its worlds get), or
+    None for single integrators."""
+    dyn = env.world.dynamics if env.world is not None else make_dynamics(env.dynamics_name)
+    return dyn if isinstance(dyn, Unicycle) else None
+
+
 def _same_settings(a, b) -> bool:
     """Two envs the kernel may step in one batch: the same robots and the same settings that
     enter it (their maps may differ)."""
     return (a.possible_agents == b.possible_agents and a.obs_layout == b.obs_layout
+            and _unicycle(a) == _unicycle(b)
             and a.nominal == b.nominal
             and a.limits == b.limits and a.reward_kind == b.reward_kind
             and a.team_reward == b.team_reward and a.team_reward_scope == b.team_reward_scope

@@ -37,6 +37,10 @@ Modules (one job each):
   connected: ``world.tasks``' holdable slot layout);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop);
 - ``distances``: ``task_distances`` (``metrics.task_distances``);
+- ``unicycle``: ``heading_dirs``, ``body_centers``, ``controlled_points``,
+  ``unicycle_velocities``, ``unicycle_step``, ``body_velocity``, ``unicycle_rows`` (the one
+  definition of the unicycle figures: ``world.dynamics.Unicycle`` and the filter call them;
+  oracles the numpy formulas of ``world.dynamics`` and ``shield.barriers``);
 - ``daqp_bridge``: ``daqp_solve`` (``daqp.solve``'s own C function, called from compiled code;
   oracle ``daqp.solve`` bit for bit, checked at first use by ``bridge_ready``);
 - ``fused_filter``: ``filter_fast``, ``filter_batch`` (the filter's common case in one call,
@@ -132,6 +136,15 @@ from .starts import greedy_accept
 from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
+from .unicycle import (
+    body_centers,
+    body_velocity,
+    controlled_points,
+    heading_dirs,
+    unicycle_rows,
+    unicycle_step,
+    unicycle_velocities,
+)
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
 from .waypoints import waypoints
 
@@ -150,6 +163,8 @@ __all__ = [
     "ROW_PARAMS",
     "VERIFY_PARAMS",
     "barrier_rows",
+    "body_centers",
+    "body_velocity",
     "candidate_edges",
     "clip_saturate",
     "configuration_scores",
@@ -158,6 +173,7 @@ __all__ = [
     "daqp_solve",
     "candidate_graph",
     "contains",
+    "controlled_points",
     "dense_problem",
     "edge_thickness",
     "env_batch",
@@ -166,6 +182,7 @@ __all__ = [
     "filter_batch",
     "filter_fast",
     "greedy_accept",
+    "heading_dirs",
     "los_margins",
     "observations",
     "pairs_within",
@@ -192,6 +209,9 @@ __all__ = [
     "team_figures",
     "team_step",
     "tree_weights",
+    "unicycle_rows",
+    "unicycle_step",
+    "unicycle_velocities",
     "verify_params",
     "verify_step",
     "violations",

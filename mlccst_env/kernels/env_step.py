@@ -2,8 +2,9 @@
 
 What ``LOSCoordinationEnv.advance`` does for one copy after the filter (or with no filter),
 for every copy of a batched env at once, ``prange`` over the copies (each copy's arithmetic is
-its own, so any thread count gives the same bits): the single-integrator step and the clip to
-the shrunk workspace (``World.step``), the team figures, waypoints, observations and target
+its own, so any thread count gives the same bits): the step of the single integrator or of
+the unicycles (:mod:`.unicycle`, the env's own kernels) and the clip to the shrunk
+workspace (``World.step``), the team figures, waypoints, observations and target
 distances (:func:`~.team.team_step`, the env's own call), the held-edge and correction blocks
 (``envs.observation.held_edge_features`` and the correction block), the task distances
 (:func:`~.distances.task_distances`), the reward (progress, the subgroup-scope team term, the
@@ -27,7 +28,7 @@ controller (``nominal="task"``: ``agents.TaskPolicy.command``). The columns of t
 clock (``ip["clock"]``) and of another controller's scripted block (``ip["scripted"] ==
 SCRIPTED_CALLER``: the escape controller, whose stall history is Python state) are left for
 the caller to fill (``envs.batch.BatchAdvance``). Not covered (the batched env steps those
-copies in Python): unicycle bodies, the per-subgroup neighbour blocks, a team-scope team
+copies in Python): the per-subgroup neighbour blocks, a team-scope team
 reward, and a collision (its per-robot cost needs the exact collided set; the kernel flags
 the copy).
 """
@@ -44,6 +45,7 @@ from .distances import task_distances
 from .map_stack import map_obstacles, map_samples
 from .task_law import task_law
 from .team import graph_lambdas, team_step
+from .unicycle import body_offset, offset, step_into
 
 __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "MAP_FIELDS", "SCRIPTED_CALLER",
            "SCRIPTED_NONE", "SCRIPTED_TASK", "env_batch"]
@@ -59,10 +61,11 @@ MAP_FIELDS = ("lo", "hi", "groups", "obs", "obs_len", "nodes", "nv", "sgrid", "s
 EP_FIELDS = ("dt", "progress_scale", "team_weight", "disconnect_penalty", "region_reward",
              "success_reward", "success_tol", "correction_coef", "intervention_penalty",
              "r_comm", "clearance", "held_step", "u_max", "r_safe_tol", "r_obs_tol",
-             "progress_weight", "k_p", "k_c", "nominal_u_max")
+             "progress_weight", "k_p", "k_c", "nominal_u_max", "projection_distance",
+             "max_angular_velocity")
 #: the integer switches of :func:`env_batch` (``ip``), in order
 IP_FIELDS = ("reward_task", "k", "ko", "held", "correction", "with_lambda2", "num_subgroups",
-             "time_left", "in_region", "scripted", "clock")
+             "time_left", "in_region", "scripted", "clock", "unicycle")
 #: ``ip["scripted"]``: no block, the plain controller's block, a block left to the caller
 SCRIPTED_NONE, SCRIPTED_TASK, SCRIPTED_CALLER = 0, 1, 2
 #: the info rows :func:`env_batch` writes (the batched env's team keys, then its robot keys)
@@ -169,7 +172,7 @@ def _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges, lam_count
 
 
 @njit(**HELPER)
-def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
+def _one(b, x, th, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
          rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
          dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out, lam_edges,
          lam_count, lam_vals, hints):
@@ -177,15 +180,28 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
     n = x.shape[1]
     dt = ep[0]
     xb = np.empty((n, 2))
-    for i in range(n):  # World.step: positions + dt * u, then the clip to the shrunk box
-        for c in range(2):
-            v = x[b, i, c] + dt * u[b, i, c]
-            xb[i, c] = min(max(v, lo[c]), hi[c])
+    if ip[11]:  # World.step of unicycles: the step, the bodies clipped, their points
+        l = ep[19]
+        tn = np.empty(n)
+        step_into(x[b], th[b], u[b], dt, l, ep[20], xb, tn)
+        body = body_offset(xb, tn, l)
+        for i in range(n):
+            for c in range(2):
+                body[i, c] = min(max(body[i, c], lo[c]), hi[c])
+        xb = offset(body, tn, l)
+        th[b] = tn
+        body = body_offset(xb, tn, l)  # World.bodies: of the points
+    else:
+        for i in range(n):  # World.step: positions + dt * u, then the clip to the shrunk box
+            for c in range(2):
+                v = x[b, i, c] + dt * u[b, i, c]
+                xb[i, c] = min(max(v, lo[c]), hi[c])
+        body = xb
     x[b] = xb
     steps[b] += 1
     m, k, ko = ip[6], ip[1], ip[2]
     edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, base, dist = team_step(
-        xb, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
+        body, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
         ep[10], sgrid, k, ko, np.bool_(False), hints[b])
     if ip[5] != 0:
         lam, sub_lam = _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges,
@@ -286,14 +302,16 @@ def _one(b, x, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, 
 
 
 @njit(parallel=True, **JIT)
-def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, ctg, sgrid,
+def env_batch(x, th, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, ctg, sgrid,
               sg_len, sites, radii, rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees,
               counts, u_hat, dev, corrected, ep, ip, active, obs_out, rew, trunc, info,
               collided, wp_out, lam_edges, lam_count, lam_vals, hints):
     """Advance the copies with ``active[b]`` by the applied commands ``u`` (B, N, 2) m/s,
     in place and into the outputs (module docstring); copy b plays map ``mi[b]``.
 
-    State (updated): positions ``x`` (B, N, 2), the reward's last distances ``prev`` (B, N),
+    State (updated): positions ``x`` (B, N, 2) (unicycles, ``ip["unicycle"]``: look-ahead
+    points, with headings ``th`` (B, N); else ``th`` is not read), the reward's last distances
+    ``prev`` (B, N),
     ``steps`` (B,). Per copy: ``targets`` (B, N, 2), the waypoint table ``tidx`` (B, N) and
     ``ctg`` (B, V, T) (padded rows and columns unused), ``max_cycles`` (B,), the shield's tree
     ``trees`` (B, N - 1, 2) with ``counts`` (B,), the nominal ``u_hat``, ``dev`` (B, N) and
@@ -317,7 +335,7 @@ def env_batch(x, u, mi, lo, hi, groups, obs, obs_len, targets, tidx, nodes, nv, 
             p = mi[b]
             # int64: the parallel loop's index is unsigned, its sequential typing signed; one
             # type, so _one compiles once (not once per index type)
-            _one(np.int64(b), x, u, lo[p], hi[p], groups[p], map_obstacles(obs, obs_len, p),
+            _one(np.int64(b), x, th, u, lo[p], hi[p], groups[p], map_obstacles(obs, obs_len, p),
                  targets, tidx, nodes[p, :nv[p, 0]], ctg, map_samples(sgrid, sg_len, p), sites[p],
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], prev, steps, max_cycles,
                  trees, counts, u_hat, dev, corrected, ep[p], ip, obs_out, rew, trunc, info,

@@ -51,6 +51,7 @@ from .qp import (
 )
 from .rows import barrier_rows
 from .tree import spanning_tree, tree_weights
+from .unicycle import LOS_KIND, drop_implied, hold_and_clamp, rows_on_bodies, velocity_of
 from .verify import verify_from, violations
 
 __all__ = ["FAST", "FILTER_ARGS", "FILTER_LAYOUT", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST",
@@ -77,7 +78,7 @@ FP_FIELDS = ("r_comm", "cap", "fraction", "delta_floor", "delta", "gamma", "los_
              "screen", "dt", "corrected_tol", "compiled_tol")
 IP_FIELDS = ("method", "uses_los", "has_samples", "wall", "exact", "prune", "solver",
              "max_daqp_vars", "compiled_max_vars", "batch", "max_backtracks", "sides",
-             "bridge_ok", "kinds")
+             "bridge_ok", "kinds", "slide")
 _RECOVERABLE = 2  # row kinds 0..2 (safety, obstacle, wall) are hard: b < 0 needs recovery
 
 
@@ -174,14 +175,15 @@ def _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset, fp, ip, set
 
 
 @njit(**JIT)
-def filter_fast(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
-                fixed_tree: np.ndarray, fixed_state: int, obs, sgrid, fp: np.ndarray,
-                ip: np.ndarray, rp: np.ndarray, verts: np.ndarray, normals: np.ndarray,
-                vp: np.ndarray, mean: np.ndarray, cov: np.ndarray, settings: np.ndarray):
+def filter_fast(x: np.ndarray, u_hat: np.ndarray, dirs: np.ndarray, groups: np.ndarray,
+                sizes: np.ndarray, fixed_tree: np.ndarray, fixed_state: int, obs, sgrid,
+                fp: np.ndarray, ip: np.ndarray, rp: np.ndarray, verts: np.ndarray,
+                normals: np.ndarray, vp: np.ndarray, mean: np.ndarray, cov: np.ndarray,
+                settings: np.ndarray):
     """One call of the filter on the common case: :func:`_filter_one` (its docstring has
     the arguments and outputs)."""
-    return _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip,
-                       rp, verts, normals, vp, mean, cov, settings)
+    return _filter_one(x, u_hat, dirs, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp,
+                       ip, rp, verts, normals, vp, mean, cov, settings)
 
 
 def stack_filters(args: list[tuple]) -> MapStack:
@@ -191,7 +193,8 @@ def stack_filters(args: list[tuple]) -> MapStack:
 
 
 @njit(**JIT)
-def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np.ndarray,
+def filter_batch(x: np.ndarray, u_hat: np.ndarray, dirs: np.ndarray, groups: np.ndarray,
+                 sizes: np.ndarray,
                  fixed_trees: np.ndarray, fixed_counts: np.ndarray, fixed_state: np.ndarray,
                  mi: np.ndarray, obs, obs_len: np.ndarray, sgrid, sg_len: np.ndarray,
                  fp: np.ndarray, ip: np.ndarray, rp: np.ndarray, verts: np.ndarray,
@@ -199,7 +202,8 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
                  settings: np.ndarray):
     """:func:`_filter_one` for B copies (the batched env), copy b on map ``mi[b]`` of the
     stacked set-ups (:func:`stack_filters`: one for every copy, or one per copy): states
-    ``x`` and nominals ``u_hat`` (B, N, 2), the ``fixed`` trees (B, N - 1, 2) with their edge
+    ``x`` and nominals ``u_hat`` (B, N, 2), unicycles' unit headings ``dirs`` (B, N, 2)
+    (single integrators: (B, 0, 2)), the ``fixed`` trees (B, N - 1, 2) with their edge
     counts (B,) and states (B,). Returns ``(code (B,), u (B, N, 2), status (B,), backtracks
     (B,), tree (B, N - 1, 2) padded with -1, tree count (B,), broken count (B,), deviation
     (B, N), corrected (B, N) bool, spans (B, M) bool)``; a copy with a nonzero code (a slow
@@ -218,7 +222,8 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
     spans = np.zeros((b_count, m), dtype=np.bool_)
     for b in range(b_count):
         p = mi[b]
-        out = _filter_one(np.ascontiguousarray(x[b]), np.ascontiguousarray(u_hat[b]), groups,
+        out = _filter_one(np.ascontiguousarray(x[b]), np.ascontiguousarray(u_hat[b]),
+                          np.ascontiguousarray(dirs[b]), groups,
                           sizes, np.ascontiguousarray(fixed_trees[b, :fixed_counts[b]]),
                           fixed_state[b], map_obstacles(obs, obs_len, p),
                           map_samples(sgrid, sg_len, p), fp[p], ip[p], rp[p], verts[p],
@@ -239,11 +244,12 @@ def filter_batch(x: np.ndarray, u_hat: np.ndarray, groups: np.ndarray, sizes: np
 
 
 @njit(**HELPER)
-def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip, rp,
-                verts, normals, vp, mean, cov, settings):
+def _filter_one(x, u_hat, dirs, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp, ip,
+                rp, verts, normals, vp, mean, cov, settings):
     """One call of the filter on the common case (module docstring).
 
-    Inputs: bodies ``x`` and nominal ``u_hat`` (N, 2) float64; ``groups`` (N,), ``sizes``
+    Inputs: bodies ``x`` and nominal ``u_hat`` (N, 2) float64; ``dirs`` the unit headings
+    (N, 2) of unicycle bodies, or (0, 2) for single integrators; ``groups`` (N,), ``sizes``
     (M,) int64; ``fixed_tree`` (T, 2) int64 and ``fixed_state`` (0: not ``fixed`` or no tree
     stored yet, 1: use the stored tree); the filter's packed obstacles, sample grid, row and
     verify parameters, speed set (``verts``, ``normals``), sample moments, daqp settings; the
@@ -262,6 +268,7 @@ def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp
     uses_los, has_samples, wall, exact, prune = ip[1] != 0, ip[2] != 0, ip[3] != 0, \
         ip[4] != 0, ip[5] != 0
     max_backtracks, kinds = ip[10], ip[13]
+    unicycle = dirs.shape[0] > 0
     no_edges = np.zeros((0, 2), dtype=np.int64)
     m = sizes.shape[0]
     dummy = (np.zeros((n, 2)), np.int64(0), np.int64(0), no_edges, no_edges, np.int64(0),
@@ -279,7 +286,8 @@ def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp
         flags = violations(x, tree, obs, vp, wall, uses_los)
         broken = flags[3:]
     else:
-        w = tree_weights(x, u_hat, edges, delta_c, r_comm, gamma, mean, cov,
+        v_hat = velocity_of(dirs, u_hat) if unicycle else u_hat
+        w = tree_weights(x, v_hat, edges, delta_c, r_comm, gamma, mean, cov,
                          uses_los and has_samples)
         tree, index = spanning_tree(n, edges, groups, w, penalised)
         delta_t = delta_c[index]
@@ -296,20 +304,32 @@ def _filter_one(x, u_hat, groups, sizes, fixed_tree, fixed_state, obs, sgrid, fp
         total += t_live * f
     los = uses_los and has_samples and t_live > 0
     margin = los_margins(live_delta, los_weight, los_reach, los_cap) if los else live_delta
-    i, ci, j, cj, b, kind, _, _ = barrier_rows(x, live, live_delta, margin, sgrid, rp, box,
-                                               verts, wall, los, exact, prune)
+    i, ci, j, cj, b, kind, edge, _ = barrier_rows(x, live, live_delta, margin, sgrid, rp, box,
+                                                  verts, wall, los, exact, prune)
     for r in range(b.shape[0]):
         if b[r] < 0.0 and kind[r] <= _RECOVERABLE:
             return (np.int64(2),) + dummy
+    target = u_hat
+    if unicycle:  # shield.rows.problem_rows and the filter's sliding target
+        if ip[14] != 0:  # first the bodies' motion as if they could slide
+            target, code = _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset,
+                                       fp, ip, settings)
+            if code != FAST:
+                return (np.int64(code),) + dummy
+        i, ci, j, cj, b, kind, edge = rows_on_bodies(i, ci, j, cj, b, kind, edge, dirs)
+        hold_and_clamp(ci, cj, b, kind, LOS_KIND, np.int64(-1), 0.0)
+        i, ci, j, cj, b, kind, edge = drop_implied(i, ci, j, cj, b, kind, edge, box, verts)
     # the QP on its working set
-    u_qp, code = _active_set(u_hat, i, ci, j, cj, b, box, verts, normals, offset, fp, ip,
+    u_qp, code = _active_set(target, i, ci, j, cj, b, box, verts, normals, offset, fp, ip,
                              settings)
     if code != FAST:
         return (np.int64(code),) + dummy
-    # the step, checked exactly (single integrator: the bodies move with u)
+    # the step, checked exactly on the bodies' motion (single integrator: u itself;
+    # unicycle: h h^T u)
     u_in = speed_project(u_qp, box, normals, offset)
+    v_in = velocity_of(dirs, u_in) if unicycle else u_in
     # x raised no flag (the base check above): verify_step without computing them again
-    _, k, failed = verify_from(x, u_in, live, obs, vp, wall, uses_los, dt, max_backtracks,
+    _, k, failed = verify_from(x, v_in, live, obs, vp, wall, uses_los, dt, max_backtracks,
                                np.bool_(True))
     if k > max_backtracks:
         return (np.int64(6),) + dummy

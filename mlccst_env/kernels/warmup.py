@@ -36,12 +36,13 @@ import numpy as np
 from ..geometry import Obstacles, box
 from . import _notice
 from ._grid import sample_grid
+from ._warm_calls import advance_call, batch_call, filter_call, unicycle_rows_call
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .fused_filter import FILTER_ARGS, filter_batch, filter_fast, stack_filters
+from .fused_filter import filter_batch, filter_fast
 from .geometry import (
     contains,
     point_distance,
@@ -70,6 +71,15 @@ from .starts import greedy_accept
 from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
+from .unicycle import (
+    body_centers,
+    body_velocity,
+    controlled_points,
+    heading_dirs,
+    unicycle_rows,
+    unicycle_step,
+    unicycle_velocities,
+)
 from .verify import verify_params, verify_step, violations
 from .waypoints import waypoints
 
@@ -144,45 +154,8 @@ def _col(f: Fixture, c: int) -> np.ndarray:
 _FUSED_CALLS = ("candidate_graph", "edge_thickness", "barrier_rows", "verify_step", "violations",
                 "tree_weights", "spanning_tree", "projection_qp", "daqp_solve", "screen_rows",
                 "qp_check", "row_components", "dense_problem", "facet_update", "los_margins",
-                "report_figures", "speed_nearest", "speed_project", "speed_excess")
-
-
-def _filter(f: Fixture):
-    from ..shield import MLCCSTFilter
-
-    return MLCCSTFilter(f.obstacles, _i(len(f.x)), method="mlccst")
-
-
-def _filter_call(f: Fixture) -> None:
-    """One call of a filter's compiled fast path (:func:`.fused_filter.filter_fast`)."""
-    _filter(f)(f.x, np.full_like(f.x, 0.05))
-
-
-def _batch_call(f: Fixture) -> None:
-    """One call of :func:`.fused_filter.filter_batch` on two copies (as ``BatchShield``)."""
-    filt = _filter(f)
-    n = len(f.x)
-    x = np.stack([f.x, f.x])
-    maps = stack_filters([filt.fast_path.args])
-    a, lens = maps.arrays, maps.lengths
-    filter_batch(x, np.full_like(x, 0.05), filt.groups, filt._sizes,
-                 np.full((2, n - 1, 2), -1, dtype=np.int64), _i(2), _i(2), _i(2), a["obs"],
-                 lens["obs"], a["sgrid"], lens["sgrid"],
-                 *(a[k] for k in FILTER_ARGS[2:]))
-
-
-def _advance_call(f: Fixture) -> None:
-    """One call of :func:`.env_step.env_batch` on two copies of the built-in scenario (as
-    ``envs.batch.BatchAdvance``, the package's own call)."""
-    from .. import parallel_env
-    from ..envs.batch import BatchAdvance
-
-    envs = [parallel_env(num_robots=4, max_cycles=3).unwrapped for _ in range(2)]
-    for k, e in enumerate(envs):
-        e.reset(seed=k)
-    adv = BatchAdvance.build(envs)
-    assert adv is not None
-    adv.advance(np.zeros((2, 4, 2)), np.ones(2, dtype=np.bool_))
+                "report_figures", "speed_nearest", "speed_project", "speed_excess",
+                "unicycle_rows", "body_velocity")
 
 
 ENTRIES: list[Entry] = [
@@ -268,9 +241,19 @@ ENTRIES: list[Entry] = [
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("task_command", task_command, lambda f: task_command(
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
-    Entry("filter_fast", filter_fast, lambda f: _filter_call(f), 6.0, "fused", _FUSED_CALLS),
-    Entry("filter_batch", filter_batch, lambda f: _batch_call(f), 3.0, "fused", _FUSED_CALLS),
-    Entry("env_batch", env_batch, lambda f: _advance_call(f), 25.0, "env",
+    Entry("heading_dirs", heading_dirs, lambda f: heading_dirs(f.d), 0.2),
+    Entry("body_centers", body_centers, lambda f: body_centers(f.x, f.d, 0.05), 0.2),
+    Entry("controlled_points", controlled_points, lambda f: controlled_points(f.x, f.d, 0.05),
+          0.2),
+    Entry("unicycle_velocities", unicycle_velocities,
+          lambda f: unicycle_velocities(f.d, f.x, 0.033, 0.05, 4.5), 0.3),
+    Entry("unicycle_step", unicycle_step, lambda f: unicycle_step(f.x, f.d, f.x, 0.033, 0.05, 4.5),
+          0.3),
+    Entry("body_velocity", body_velocity, lambda f: body_velocity(f.x, f.x), 0.2),
+    Entry("unicycle_rows", unicycle_rows, lambda f: unicycle_rows_call(f), 1.3),
+    Entry("filter_fast", filter_fast, lambda f: filter_call(f), 6.0, "fused", _FUSED_CALLS),
+    Entry("filter_batch", filter_batch, lambda f: batch_call(f), 3.0, "fused", _FUSED_CALLS),
+    Entry("env_batch", env_batch, lambda f: advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
 ]
 

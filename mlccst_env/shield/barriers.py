@@ -52,6 +52,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..geometry import _kernels
 from .speed import SpeedSet
 
 __all__ = ["HARD_KINDS", "KIND_NAMES", "Rows", "body_rows", "build_rows"]
@@ -61,6 +62,7 @@ KIND_NAMES = ("safety", "obstacle", "wall", "range", "los", "recovery")
 #: rows kept hard in the relaxed fallback QP (recovery rows, for states that are already
 #: unsafe, are soft there: see ``shield.recovery``)
 HARD_KINDS = (SAFETY, OBSTACLE, WALL)
+_NO_VERTS = np.zeros((1, 2))  # no speed set: the body map without pruning
 
 
 @dataclass(frozen=True)
@@ -113,6 +115,14 @@ class Rows:
         s = speed.support(self.ci) + np.where(self.j >= 0, speed.support(self.cj), 0.0)
         return s <= self.b
 
+    def kernel_args(self) -> tuple:
+        """``(i, ci, j, cj, b, kind, edge)`` as the compiled kernels take them."""
+        c = np.ascontiguousarray
+        return (c(self.i, dtype=np.int64), c(self.ci, dtype=np.float64),
+                c(self.j, dtype=np.int64), c(self.cj, dtype=np.float64),
+                c(self.b, dtype=np.float64), c(self.kind, dtype=np.int8),
+                c(self.edge, dtype=np.int64))
+
     def residual(self, u: np.ndarray) -> np.ndarray:
         """``b - lhs`` at the joint control u (N, 2): >= 0 where the row holds."""
         lhs = np.einsum("rk,rk->r", self.ci, u[self.i])
@@ -127,18 +137,13 @@ class Rows:
 
 def body_rows(rows: Rows, dirs: np.ndarray) -> Rows:
     """Rows on body positions, in terms of the controls u of unicycles with unit headings
-    ``dirs`` (N, 2) (module docstring)."""
-    hi = dirs[rows.i]
-    ci_h = np.einsum("rk,rk->r", rows.ci, hi)
-    two = rows.j >= 0
-    hj = dirs[np.where(two, rows.j, 0)]
-    cj_h = np.where(two, np.einsum("rk,rk->r", rows.cj, hj), 0.0)
-    # a row whose gradient is orthogonal to the headings does not constrain u: drop it when
-    # u = 0 satisfies it (kept, it would be 0 <= b with b tightened below 0 by round-off)
-    before = np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1))
-    keep = (np.abs(ci_h) + np.abs(cj_h) > 1e-9 * before) | (rows.b < 0)
-    return Rows(rows.i[keep], hi[keep] * ci_h[keep, None], rows.j[keep],
-                hj[keep] * cj_h[keep, None], rows.b[keep], rows.kind[keep], rows.edge[keep])
+    ``dirs`` (N, 2) (module docstring): ``c -> (c . h) h`` per robot; a row whose gradient is
+    orthogonal to the headings does not constrain u and is dropped when u = 0 satisfies it
+    (kept, it would be 0 <= b with b tightened below 0 by round-off). Compiled
+    (:func:`mlccst_env.kernels.unicycle_rows`, which ``shield.rows`` calls with the rest of
+    the unicycle rows' treatment)."""
+    return Rows(*_kernels().unicycle_rows(*rows.kernel_args(), dirs, -1, -1, 0.0, False, 0.0,
+                                          _NO_VERTS))
 
 
 def build_rows(x, parts: list[Rows], speed: SpeedSet, prune: bool) -> tuple[Rows, int]:

@@ -9,11 +9,12 @@ left the common case, :meth:`FastPath.run` returns None and the filter runs its 
 from the start, so the recovery tiers are reached exactly as before and every answer is the
 Python path's bit for bit (``tests/test_fused_filter.py``).
 
-The fast path exists for single-integrator bodies with ``prune`` and ``verify`` on and the
-solvers ``"auto"``, ``"daqp"`` and ``"compiled"``; other configurations (unicycles, whose
-body map and sliding target stay in Python; a qpsolvers backend by name) always take the
-Python path. :attr:`FastPath.slow_calls` counts, per reason (``kernels.SLOW_REASONS``), the
-calls that went to the Python path.
+The fast path exists for single-integrator and unicycle bodies (``unicycle_rows`` ``"body"`` or
+``"body_direct"``: the body map, the sliding target and the check of the bodies' motion are
+compiled too) with ``prune`` and ``verify`` on and the solvers ``"auto"``, ``"daqp"`` and
+``"compiled"``; other configurations (``unicycle_rows="inflate"``, whose point rows stay in
+Python; a qpsolvers backend by name) always take the Python path. :attr:`FastPath.slow_calls`
+counts, per reason (``kernels.SLOW_REASONS``), the calls that went to the Python path.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ import qpsolvers
 
 from .. import kernels as K
 from .barriers import KIND_NAMES
+from .motion import RobotState
 from .qp.active_set import BATCH_ROBOTS, COMPILED_MAX_VARS, COMPILED_TOL, SCREEN
 from .qp.assembly import FEASIBILITY_TOL, ROW_TIGHTENING
 from .qp.backends import AUTO_DENSE_MAX_VARS, COMPILED
@@ -51,6 +53,7 @@ __all__ = ["FastPath"]
 
 _METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
 _NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
+_NO_DIRS = np.zeros((0, 2))  # single integrators: the bodies are the points
 _NO_LIMIT = np.iinfo(np.int64).max // 4
 
 
@@ -70,7 +73,7 @@ class FastPath:
         """The fast path of ``filt``, or None where its configuration has none (module
         docstring)."""
         p, setup, lim = filt.params, filt.setup, filt.limits
-        if (filt.method not in _METHODS or setup.unicycle or not p.prune or not p.verify
+        if (filt.method not in _METHODS or setup.inflate or not p.prune or not p.verify
                 or p.solver not in ("auto", "daqp", COMPILED)):
             return None
         box, verts, normals, offset = setup.speed._kernel_args
@@ -88,21 +91,24 @@ class FastPath:
             p.los_derivative == "exact", p.prune,
             K.FUSED_SOLVER_COMPILED if p.solver == COMPILED else K.FUSED_SOLVER_DAQP,
             max_daqp, COMPILED_MAX_VARS, BATCH_ROBOTS, p.max_backtracks, setup.speed.sides,
-            K.daqp_bridge_ready(), len(KIND_NAMES)], dtype=np.int64)
+            K.daqp_bridge_ready(), len(KIND_NAMES),
+            setup.unicycle and p.unicycle_rows == "body"], dtype=np.int64)
         args = (setup.kernel_obstacles, setup.kernel_samples, fp, ip, setup.kernel_rows,
                 verts, normals, setup.kernel_verify,
                 np.ascontiguousarray(setup.sample_mean, dtype=np.float64),
                 np.ascontiguousarray(setup.sample_cov, dtype=np.float64), K.daqp_settings())
         return cls(args)
 
-    def run(self, filt: _Filter, x: np.ndarray, u_hat: np.ndarray,
+    def run(self, filt: _Filter, state: RobotState, u_hat: np.ndarray,
             t0: float) -> tuple[np.ndarray, ShieldReport] | None:
-        """``(u, report)`` of one call on validated ``x``, ``u_hat`` (N, 2), or None when the
-        call needs the Python path (then nothing of the filter's state changed)."""
+        """``(u, report)`` of one call at ``state`` (validated points, their bodies and, for
+        unicycles, unit headings) with validated ``u_hat`` (N, 2), or None when the call needs
+        the Python path (then nothing of the filter's state changed)."""
         stored = filt.method == "fixed" and filt._fixed_tree is not None
         tree_in = filt._fixed_tree if stored else _NO_EDGES
-        out = K.filter_fast(x, u_hat, filt.groups, filt._sizes, tree_in, int(stored),
-                            *self.args)
+        dirs = _NO_DIRS if state.dirs is None else state.dirs
+        out = K.filter_fast(state.bodies, u_hat, dirs, filt.groups, filt._sizes, tree_in,
+                            int(stored), *self.args)
         code = int(out[0])
         if code:
             reason = K.SLOW_REASONS[code]

@@ -186,7 +186,7 @@ class MLCCSTFilter:
             return u_hat.copy(), make_report(self.method, "unfiltered", u_hat, u_hat, empty,
                                              empty, self.groups, self.speed, t0)
         if self.fast_path is not None:
-            fast = self.fast_path.run(self, x, u_hat, t0)
+            fast = self.fast_path.run(self, state, u_hat, t0)
             if fast is not None:
                 return fast
         c = state.bodies

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
+from ..geometry import _kernels
 from ..world.dynamics import Dynamics
 
 __all__ = ["RobotState", "check_headings"]
@@ -39,14 +40,14 @@ class RobotState:
             raise InputError("headings (N,) are needed to filter unicycles: "
                              "filt(x, u_hat, headings=theta)")
         th = check_headings(headings, len(points))
-        dirs = np.stack([np.cos(th), np.sin(th)], axis=1)
-        return cls(points, th, dynamics.body_centers(points, th), dirs)
+        k = _kernels()  # the compiled unicycle figures: the fast path's own bits
+        return cls(points, th, dynamics.body_centers(points, th), k.heading_dirs(th))
 
     def body_velocity(self, u: np.ndarray) -> np.ndarray:
-        """Velocity (N, 2) the bodies get from u (``h h^T u`` for unicycles)."""
+        """Velocity (N, 2) the bodies get from u (``h h^T u`` for unicycles, compiled)."""
         if self.dirs is None:
             return u
-        return self.dirs * np.einsum("ik,ik->i", self.dirs, u)[:, None]
+        return _kernels().body_velocity(self.dirs, np.ascontiguousarray(u, dtype=np.float64))
 
     def next_bodies(self, u: np.ndarray, dynamics: Dynamics, dt: float) -> np.ndarray:
         """Bodies (N, 2) after one step of u, by the exact dynamics."""
@@ -58,7 +59,7 @@ class RobotState:
 
 
 def check_headings(headings, n: int) -> np.ndarray:
-    th = np.asarray(headings, dtype=float)
+    th = np.ascontiguousarray(headings, dtype=float)
     if th.shape != (n,):
         raise InputError(f"headings must have shape ({n},), got {th.shape}")
     if not np.all(np.isfinite(th)):

@@ -18,9 +18,10 @@ infeasible and every robot would stop. Instead (:func:`recovery_rows`):
   each asking to leave its own sample at full rate can contradict each other) for one row
   away from the nearest boundary point (toward the nearest exit when inside).
 
-Unicycle bodies move only along their headings, so after the body map (:func:`clamp_recovery`)
-a recovery row asks for that rate along the heading's share of its direction only; the
-filter's sliding target turns the robot toward the direction first.
+Unicycle bodies move only along their headings, so after the body map (clamped in
+:func:`mlccst_env.kernels.unicycle_rows`) a recovery row asks for that rate along the heading's
+share of its direction only; the filter's sliding target turns the robot toward the direction
+first.
 
 The exact next-state check (:mod:`.verify`) accepts a step only if no violation gets worse and
 no new one appears, so recovery never costs the robots that were safe.
@@ -35,7 +36,7 @@ from .motion import RobotState
 from .setup import FilterSetup
 from .verify import StateCheck
 
-__all__ = ["COINCIDENT", "clamp_recovery", "describe", "recovery_rows"]
+__all__ = ["COINCIDENT", "describe", "recovery_rows"]
 
 COINCIDENT = 1e-9  # m: closer than this, a pair's own direction is not usable
 _GOLDEN = np.pi * (3.0 - np.sqrt(5.0))
@@ -80,18 +81,6 @@ def recovery_rows(rows: Rows, state: RobotState, base: StateCheck,
     away = _away_directions(state.bodies[near], base.obstacle_sd[near] < 0, setup)
     extra = Rows.make(near, -away, None, None, np.full(len(near), -s), RECOVERY)
     return Rows.concat([out, extra])
-
-
-def clamp_recovery(rows: Rows, setup: FilterSetup) -> Rows:
-    """Recovery rows after the unicycle body map asked for at most the recovery speed along
-    their (now shorter) coefficient vector: ``b >= -recovery_speed u_max |c|``."""
-    rec = rows.kind == RECOVERY
-    if not rec.any():
-        return rows
-    s = setup.params.recovery_speed * setup.limits.u_max
-    norm = np.sqrt((rows.ci**2).sum(1) + (rows.cj**2).sum(1))
-    b = np.where(rec, np.maximum(rows.b, -s * norm), rows.b)
-    return Rows(rows.i, rows.ci, rows.j, rows.cj, b, rows.kind, rows.edge)
 
 
 def _separating(i: np.ndarray, j: np.ndarray, state: RobotState) -> np.ndarray:

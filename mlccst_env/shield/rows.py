@@ -19,7 +19,7 @@ import numpy as np
 from .. import kernels as K
 from . import barriers as B
 from .motion import RobotState
-from .recovery import clamp_recovery, recovery_rows
+from .recovery import recovery_rows
 from .setup import FilterSetup
 from .verify import StateCheck
 
@@ -101,14 +101,20 @@ def problem_rows(state: RobotState, tree: np.ndarray, delta: np.ndarray, setup: 
     slide = None
     if state.dirs is not None:
         slide = rows if p.unicycle_rows == "body" else None
-        # unicycles: LOS rows held (a body moving only along its heading often cannot make a
-        # sample leave a penalised edge's ellipsoid at rate gamma |h|); range rows too, but
-        # only when the QP is infeasible otherwise (``filter``): measured, README
-        rows = clamp_recovery(hold_connectivity(B.body_rows(rows, state.dirs), (B.LOS,)), setup)
+        # unicycles, in one compiled call (kernels.unicycle_rows, the fast path's own): the
+        # body map; LOS rows held at rate 0 (a body moving only along its heading often
+        # cannot make a sample leave a penalised edge's ellipsoid at rate gamma |h|); range
+        # rows too, but only when the QP is infeasible otherwise (``filter``): measured,
+        # README; recovery rows asking for at most the recovery speed along their (now
+        # shorter) coefficient vector; then the implied rows dropped
+        box, verts = setup.kernel_speed
+        rows = B.Rows(*K.unicycle_rows(
+            *rows.kernel_args(), state.dirs, B.LOS, B.RECOVERY,
+            p.recovery_speed * setup.limits.u_max, p.prune and not setup.inflate, box, verts))
         if setup.inflate:  # plus the point rows with grown radii (the body ones are implied)
             points = _kernel_rows(state.points, tree[:0], delta[:0], setup, _grown_rows(setup))
             rows = B.Rows.concat([rows, recovery_rows(points, state, base, setup)])
-        rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
+            rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
     elif base.unsafe:  # recovery raised some right-hand sides: drop what became implied
         rows, _ = B.build_rows(c, [rows], setup.speed, p.prune)
     return Problem(rows, total, slide)

@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
+from ..geometry import _kernels
 
 __all__ = ["DYNAMICS", "Dynamics", "SingleIntegrator", "Unicycle", "make_dynamics"]
 
@@ -94,34 +95,35 @@ class Unicycle(Dynamics):
             )
 
     def velocities(self, headings, u, dt):
-        """(v (N,), omega (N,)) of the command ``u`` over one step (module docstring)."""
-        l = self.projection_distance
-        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
-        n = np.stack([-h[:, 1], h[:, 0]], axis=1)
-        s = np.clip(dt * np.einsum("ij,ij->i", u, n) / l, -1.0, 1.0)
-        dtheta = np.arcsin(s)
-        lim = self.max_angular_velocity * dt
-        self.last_clipped = int(np.count_nonzero(np.abs(dtheta) > lim))
-        dtheta = np.clip(dtheta, -lim, lim)
-        return np.einsum("ij,ij->i", u, h), dtheta / dt
+        """(v (N,), omega (N,)) of the command ``u`` over one step (module docstring;
+        compiled, :func:`mlccst_env.kernels.unicycle_velocities`)."""
+        v, omega, self.last_clipped = _kernels().unicycle_velocities(
+            _floats(headings), _points(u), float(dt), self.projection_distance,
+            self.max_angular_velocity)
+        return v, omega
 
     def step(self, positions, headings, u, dt):
-        l = self.projection_distance
-        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
-        center = positions - l * h
-        v, omega = self.velocities(headings, u, dt)
-        center = center + dt * v[:, None] * h
-        headings = np.mod(headings + dt * omega + np.pi, 2 * np.pi) - np.pi
-        h_new = np.stack([np.cos(headings), np.sin(headings)], axis=1)
-        return center + l * h_new, headings
+        x, th, self.last_clipped = _kernels().unicycle_step(
+            _points(positions), _floats(headings), _points(u), float(dt),
+            self.projection_distance, self.max_angular_velocity)
+        return x, th
 
     def body_centers(self, positions, headings):
-        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
-        return positions - self.projection_distance * h
+        return _kernels().body_centers(_points(positions), _floats(headings),
+                                       self.projection_distance)
 
     def controlled_points(self, bodies, headings):
-        h = np.stack([np.cos(headings), np.sin(headings)], axis=1)
-        return bodies + self.projection_distance * h
+        return _kernels().controlled_points(_points(bodies), _floats(headings),
+                                            self.projection_distance)
+
+
+def _points(a) -> np.ndarray:
+    """``a`` as the kernels take points: C-contiguous float64 (N, 2)."""
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
+
+
+def _floats(a) -> np.ndarray:
+    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1)
 
 
 def make_dynamics(name: str | Dynamics, **kwargs) -> Dynamics:

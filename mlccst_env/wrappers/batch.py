@@ -18,8 +18,10 @@ the tree the env shows) is kept in arrays and written to the wrapper by :meth:`B
 sync`, which the batched env calls before anything reads a copy by itself (as it syncs the
 advance).
 
-Used only where it is exact: single-integrator bodies, a filter with a fast path, the same
-method, knobs and subgroups in every copy. All copies are filtered in one call: copies that
+Used only where it is exact: a filter with a fast path (single-integrator or unicycle bodies,
+``shield/fast.py``), the same method, knobs, dynamics and subgroups in every copy. Unicycle
+copies are filtered on their bodies with their headings, computed for every copy in one call
+each (the kernels the filter's Python path calls). All copies are filtered in one call: copies that
 share one map (the same obstacles, workspace and samples) with its one set-up, copies on maps
 of their own (a new generated map per episode, ``scenario="random"``) each with its own
 filter's set-up, stacked on a map axis (:func:`mlccst_env.kernels.fused_filter.
@@ -48,6 +50,7 @@ def _same_filter(a, b) -> bool:
     """The two filters may be batched: the same method, knobs, limits and subgroups (their
     maps may differ)."""
     return (a.method == b.method and a.params == b.params and a.limits == b.limits
+            and a.dynamics == b.dynamics
             and np.array_equal(a.groups, b.groups) and np.array_equal(a._sizes, b._sizes))
 
 
@@ -87,6 +90,10 @@ class BatchShield:
         self.groups = ref.groups
         self.sizes = ref._sizes
         b = len(copies)
+        self._no_dirs = np.zeros((b, 0, 2))
+        #: the copies' projection distance (unicycles), or None (single integrators)
+        self._look_ahead = (ref.dynamics.projection_distance
+                            if ref.dynamics.projection_distance > 0 else None)
         self._trees = np.full((b, max(self.n - 1, 0), 2), -1, dtype=np.int64)
         self._counts = np.zeros(b, dtype=np.int64)
         self._fixed = np.zeros(b, dtype=np.int64)
@@ -225,15 +232,17 @@ class BatchShield:
         b = len(copies)
         if advance is not None:
             advance.check_can_step()
-            x = advance.x
+            x, th = advance.x, advance.th
         else:
             self.sync()
             x = np.empty((b, self.n, 2))
+            th = np.empty((b, self.n))
             for k, base in enumerate(bases):
                 base.check_can_step()
                 x[k] = base.world.positions
+                th[k] = base.world.headings
         code, u, status, back, trees, counts, broken, dev, corrected, spans = \
-            self._filter(x, u_hat)
+            self._filter(x, th, u_hat)
         obs: list = [None] * b
         rew = np.empty((b, self.n))
         trunc = np.zeros(b, dtype=bool)
@@ -310,13 +319,19 @@ class BatchShield:
         self._last = (u, u_hat, trees, counts)
         self.behind |= fast
 
-    def _filter(self, x: np.ndarray, u_hat: np.ndarray) -> tuple:
-        """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy, each on its
-        map's set-up row."""
+    def _filter(self, x: np.ndarray, th: np.ndarray, u_hat: np.ndarray) -> tuple:
+        """The outputs of :func:`mlccst_env.kernels.filter_batch` for every copy at points
+        ``x`` (B, N, 2) with headings ``th`` (B, N), each on its map's set-up row."""
         a, lens = self._stack.arrays, self._stack.lengths
-        return K.filter_batch(x, u_hat, self.groups, self.sizes, self._trees, self._counts,
-                              self._fixed, self._mi, a["obs"], lens["obs"], a["sgrid"],
-                              lens["sgrid"], *(a[k] for k in FILTER_ARGS[2:]))
+        dirs = self._no_dirs
+        if self._look_ahead is not None:  # unicycles: filtered on their bodies
+            shape = x.shape
+            flat = th.reshape(-1)
+            x = K.body_centers(x.reshape(-1, 2), flat, self._look_ahead).reshape(shape)
+            dirs = K.heading_dirs(flat).reshape(shape)
+        return K.filter_batch(x, u_hat, dirs, self.groups, self.sizes, self._trees,
+                              self._counts, self._fixed, self._mi, a["obs"], lens["obs"],
+                              a["sgrid"], lens["sgrid"], *(a[k] for k in FILTER_ARGS[2:]))
 
     def record(self, k: int, rep) -> None:
         """Copy k's step was filtered by its wrapper (report ``rep``): keep its infos."""
