@@ -34,12 +34,12 @@ key                                 shape         content
 ==================================  ============  ========================================
 
 ``info_level="basic"`` skips the algebraic connectivity (``lambda2``, ``subgroup_lambda2``
-are NaN), which nothing the policy sees or is paid depends on. With single-integrator
-bodies and the observation blocks of :class:`~mlccst_env.envs.batch.BatchAdvance`, every
-copy's step (filter, dynamics, observations, rewards, infos) is compiled: one call for copies
-on one map, one call per copy on maps of their own (``scenario="random"``, a new map per
-episode); the rest (resets, unicycles, the escape controller's blocks) runs per copy, with
-the same results bit for bit.
+are NaN), which nothing the policy sees or is paid depends on. With either body (single
+integrator or unicycle) and the observation blocks of
+:class:`~mlccst_env.envs.batch.BatchAdvance`, every copy's step (filter, dynamics,
+observations, rewards, infos) is compiled: one call for copies on one map, one call per copy
+on maps of their own (``scenario="random"``, a new map per episode); the rest (resets, the
+escape controller's blocks) runs per copy, with the same results bit for bit.
 
 The compiled step keeps the copies' state in arrays: ``env.copies`` (the B PettingZoo envs,
 shielded: their wrappers) hands them out up to date, and the next step reloads every copy's
