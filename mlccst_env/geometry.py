@@ -34,14 +34,15 @@ _EPS = 1e-12
 GEOM_TOL = 1e-9
 
 
-def as_points(x, name: str = "points", n: int | None = None) -> np.ndarray:
+def as_points(x, name: str = "points", n: int | None = None, finite: bool = True) -> np.ndarray:
     """Return ``x`` as a finite C-contiguous float64 array of shape (n, 2) (the layout the
-    compiled kernels take) or raise :class:`InputError`."""
+    compiled kernels take) or raise :class:`InputError`; ``finite=False`` leaves the finite
+    check to the caller (a kernel that checks its inputs itself)."""
     a = np.ascontiguousarray(x, dtype=np.float64)
     if a.ndim != 2 or a.shape[1] != 2 or (n is not None and a.shape[0] != n):
         want = f"({n}, 2)" if n is not None else "(n, 2)"
         raise InputError(f"{name} must have shape {want}, got {a.shape}")
-    if not np.isfinite(a).all():
+    if finite and not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0]
         raise InputError(f"{name} has a non-finite entry at index {tuple(int(v) for v in bad)}")
     return a

@@ -170,14 +170,26 @@ def test_broken_fixed_edge_is_reported_not_fatal():
     [
         (np.zeros((2, 2)), np.zeros((3, 2)), "u_hat must have shape"),
         (np.zeros((2, 3)), np.zeros((2, 2)), "x must have shape"),
-        (np.array([[0, 0], [np.nan, 1.0]]), np.zeros((2, 2)), "non-finite"),
-        (np.array([[0, 0], [1.0, 1.0]]), np.array([[0, np.inf], [0, 0]]), "non-finite"),
+        (np.array([[0, 0], [np.nan, 1.0]]), np.zeros((2, 2)),
+         r"x has a non-finite entry at index \(1, 0\)"),
+        (np.array([[0, 0], [1.0, 1.0]]), np.array([[0, np.inf], [0, 0]]),
+         r"u_hat has a non-finite entry at index \(0, 1\)"),
     ],
 )
-def test_bad_input_raises_named_errors(x, u_hat, msg):
-    filt = MLCCSTFilter(Obstacles.empty(), [0, 1])
+@pytest.mark.parametrize("path", ["fast", "python", "unicycle"])
+def test_bad_input_raises_named_errors(x, u_hat, msg, path):
+    """Shapes are checked in Python; with a fast path the kernel checks that every entry is
+    finite and the error still names the first that is not."""
+    filt = MLCCSTFilter(Obstacles.empty(), [0, 1],
+                        dynamics="unicycle" if path == "unicycle" else None)
+    if path == "python":
+        filt.fast_path = None
+    else:
+        assert filt.fast_path is not None
     with pytest.raises(InputError, match=msg):
-        filt(x, u_hat)
+        filt(x, u_hat, headings=np.zeros(2) if path == "unicycle" else None)
+    if filt.fast_path is not None:
+        assert filt.fast_path.slow_calls == {}
 
 
 def test_bad_configuration_is_refused():

@@ -25,10 +25,14 @@ tiers exactly as before. The reasons (:data:`SLOW_REASONS`, the code it returns)
 4. a block has more variables than daqp takes here (``auto``: clarabel's share);
 5. the active set did not settle, or its answer is not feasible to ``FEASIBILITY_TOL``;
 6. no halving of the step verified (the per-robot "stopped" search);
-7. ``mlccst`` would re-plan the tree (a backtracked step broke an enforced edge).
+7. ``mlccst`` would re-plan the tree (a backtracked step broke an enforced edge);
+8. a state or nominal entry is not finite (``MLCCSTFilter.__call__`` leaves that check to the
+   kernel: the caller names the entry and raises).
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 from numba import njit
@@ -55,7 +59,7 @@ from .unicycle import LOS_KIND, drop_implied, hold_and_clamp, rows_on_bodies, ve
 from .verify import verify_from, violations
 
 __all__ = ["FAST", "FILTER_ARGS", "FILTER_LAYOUT", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST",
-           "MLCCST", "SLOW_REASONS", "filter_batch", "filter_fast", "stack_filters"]
+           "MLCCST", "NON_FINITE", "SLOW_REASONS", "filter_batch", "filter_fast", "stack_filters"]
 
 #: the names of a filter set-up's arguments (``shield.fast.FastPath.args``, in order)
 FILTER_ARGS = ("obs", "sgrid", "fp", "ip", "rp", "verts", "normals", "vp", "mean", "cov",
@@ -71,7 +75,8 @@ SOLVER_DAQP, SOLVER_COMPILED = 0, 1
 FAST = 0
 SLOW_REASONS = ("", "unsafe state", "hard row violated at zero velocity",
                 "working-set QP not solved", "block beyond daqp's size", "active set unsettled",
-                "no halving verified", "mlccst re-plan")
+                "no halving verified", "mlccst re-plan", "non-finite input")
+NON_FINITE = 8
 #: the float parameters (``fp``) and int parameters (``ip``) of :func:`filter_fast`
 FP_FIELDS = ("r_comm", "cap", "fraction", "delta_floor", "delta", "gamma", "los_weight",
              "los_reach", "los_cap", "box", "offset", "u_max", "tighten", "feasibility_tol",
@@ -274,6 +279,10 @@ def _filter_one(x, u_hat, dirs, groups, sizes, fixed_tree, fixed_state, obs, sgr
     dummy = (np.zeros((n, 2)), np.int64(0), np.int64(0), no_edges, no_edges, np.int64(0),
              np.int64(0), np.zeros(kinds, dtype=np.int64), np.int64(0), np.int64(0),
              np.zeros(n), 0.0, np.zeros(n, dtype=np.bool_), np.zeros(m, dtype=np.bool_))
+    for r in range(n):  # the caller may leave the finite check to this call
+        if not (math.isfinite(x[r, 0]) and math.isfinite(x[r, 1])
+                and math.isfinite(u_hat[r, 0]) and math.isfinite(u_hat[r, 1])):
+            return (np.int64(NON_FINITE),) + dummy
     # base check: an unsafe state takes the recovery path
     if violations(x, no_edges, obs, vp, wall, np.bool_(False)).any():
         return (np.int64(1),) + dummy

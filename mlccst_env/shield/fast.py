@@ -27,8 +27,8 @@ import numpy as np
 import qpsolvers
 
 from .. import kernels as K
+from ..geometry import as_points
 from .barriers import KIND_NAMES
-from .motion import RobotState
 from .qp.active_set import BATCH_ROBOTS, COMPILED_MAX_VARS, COMPILED_TOL, SCREEN
 from .qp.assembly import FEASIBILITY_TOL, ROW_TIGHTENING
 from .qp.backends import AUTO_DENSE_MAX_VARS, COMPILED
@@ -54,6 +54,11 @@ __all__ = ["FastPath"]
 _METHODS = {"mlccst": K.FUSED_MLCCST, "fixed": K.FUSED_FIXED, "mccst": K.FUSED_MCCST}
 _NO_EDGES = np.zeros((0, 2), dtype=np.int64)  # writable: a read-only one compiles apart
 _NO_DIRS = np.zeros((0, 2))  # single integrators: the bodies are the points
+#: the report's "already unsafe" figures of a safe state (the fast path's states are safe):
+#: shared, read-only
+_NO_PAIRS = np.zeros((0, 2), dtype=np.int64)
+_NO_ROBOTS = np.zeros(0, dtype=np.int64)
+_NO_PAIRS.flags.writeable = _NO_ROBOTS.flags.writeable = False
 _NO_LIMIT = np.iinfo(np.int64).max // 4
 
 
@@ -99,17 +104,21 @@ class FastPath:
                 np.ascontiguousarray(setup.sample_cov, dtype=np.float64), K.daqp_settings())
         return cls(args)
 
-    def run(self, filt: _Filter, state: RobotState, u_hat: np.ndarray,
-            t0: float) -> tuple[np.ndarray, ShieldReport] | None:
-        """``(u, report)`` of one call at ``state`` (validated points, their bodies and, for
-        unicycles, unit headings) with validated ``u_hat`` (N, 2), or None when the call needs
-        the Python path (then nothing of the filter's state changed)."""
+    def run(self, filt: _Filter, bodies: np.ndarray, dirs: np.ndarray | None,
+            u_hat: np.ndarray, t0: float) -> tuple[np.ndarray, ShieldReport] | None:
+        """``(u, report)`` of one call at ``bodies`` (N, 2) (the points for single
+        integrators) with, for unicycles, their unit headings ``dirs`` (N, 2), and the nominal
+        ``u_hat`` (N, 2) (C-contiguous float64, the right shapes), or None when the call needs
+        the Python path (then nothing of the filter's state changed). A non-finite entry
+        raises :class:`~mlccst_env.errors.InputError` naming it."""
         stored = filt.method == "fixed" and filt._fixed_tree is not None
         tree_in = filt._fixed_tree if stored else _NO_EDGES
-        dirs = _NO_DIRS if state.dirs is None else state.dirs
-        out = K.filter_fast(state.bodies, u_hat, dirs, filt.groups, filt._sizes, tree_in,
-                            int(stored), *self.args)
+        out = K.filter_fast(bodies, u_hat, _NO_DIRS if dirs is None else dirs, filt.groups,
+                            filt._sizes, tree_in, int(stored), *self.args)
         code = int(out[0])
+        if code == K.fused_filter.NON_FINITE:  # name the entry (the caller left the check)
+            as_points(bodies, "x")
+            as_points(u_hat, "u_hat")
         if code:
             reason = K.SLOW_REASONS[code]
             self.slow_calls[reason] = self.slow_calls.get(reason, 0) + 1
@@ -126,9 +135,11 @@ class FastPath:
             method=filt.method, status=STATUSES[status], edges=tree, broken_edges=broken,
             rows_total=int(total), rows_kept=int(kept),
             row_counts=dict(zip(KIND_NAMES, counts.tolist(), strict=True)),
-            deviation=mean, deviation_per_robot=dev, intervened=bool(corrected.any()),
-            corrected=corrected, spans_team=bool(len(tree) == len(u) - 1),
-            spans_subgroups=spans, num_candidates=int(candidates),
-            num_penalised=int(penalised), backtracks=int(backtracks), time_qp=t1 - t0)
+            deviation=mean, deviation_per_robot=dev,
+            intervened=bool(np.count_nonzero(corrected)), corrected=corrected,
+            spans_team=bool(len(tree) == len(u) - 1), spans_subgroups=spans,
+            num_candidates=int(candidates), num_penalised=int(penalised),
+            backtracks=int(backtracks), time_qp=t1 - t0, unsafe_pairs=_NO_PAIRS,
+            unsafe_obstacle=_NO_ROBOTS, unsafe_wall=_NO_ROBOTS)
         rep.time_total = time.perf_counter() - t0
         return u, rep

@@ -169,26 +169,34 @@ class MLCCSTFilter:
         (and ``headings`` (N,) for unicycles); returns ``(u, report)``."""
         if headings is not None:
             headings = check_headings(headings, self.n)
-        return self.filter_checked(as_points(x, "x", self.n), as_points(u_hat, "u_hat", self.n),
+        # with a fast path its kernel checks that every entry is finite (and the error names
+        # the first that is not): here only the shapes
+        finite = self.fast_path is not None and self.method != "none"
+        return self.filter_checked(as_points(x, "x", self.n, finite=not finite),
+                                   as_points(u_hat, "u_hat", self.n, finite=not finite),
                                    headings)
 
     def filter_checked(self, x: np.ndarray, u_hat: np.ndarray,
                        headings=None) -> tuple[np.ndarray, ShieldReport]:
         """:meth:`__call__` for inputs already validated (finite C-contiguous float64 (N, 2),
         as the env's state and action conversion give them): what the wrappers call."""
-        if self.dynamics.projection_distance == 0:
-            headings = None  # the single integrator has no use for them
-        state = RobotState.of(x, headings, self.dynamics)
+        unicycle = self.dynamics.projection_distance != 0
+        # single integrator: the bodies are the points, and headings are of no use
+        state = RobotState.of(x, headings, self.dynamics) if unicycle else None
         t0 = time.perf_counter()
         self.calls += 1
-        empty = np.zeros((0, 2), dtype=np.int64)
         if self.method == "none":
+            empty = np.zeros((0, 2), dtype=np.int64)
             return u_hat.copy(), make_report(self.method, "unfiltered", u_hat, u_hat, empty,
                                              empty, self.groups, self.speed, t0)
         if self.fast_path is not None:
-            fast = self.fast_path.run(self, state, u_hat, t0)
+            fast = self.fast_path.run(self, x if state is None else state.bodies,
+                                      None if state is None else state.dirs, u_hat, t0)
             if fast is not None:
                 return fast
+        if state is None:
+            state = RobotState.of(x, None, self.dynamics)
+        empty = np.zeros((0, 2), dtype=np.int64)
         c = state.bodies
         base = base_check(c, self.setup)
         graph = candidate_graph(c, self.setup)
