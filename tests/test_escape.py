@@ -75,6 +75,65 @@ def test_chain_parents_is_a_breadth_first_tree_toward_each_leader(seed):
             assert parent[i] in adj[i] and depth[int(parent[i])] == depth[i] - 1
 
 
+def _scipy_chain_parents(edges, groups, leader):
+    """The scipy search ``chain_parents`` ran before its kernel (the oracle)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order
+
+    n = len(groups)
+    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
+    e = e[groups[e[:, 0]] == groups[e[:, 1]]]
+    heads = np.unique(leader)
+    rows = np.concatenate([e[:, 0], e[:, 1], np.full(len(heads), n)])
+    cols = np.concatenate([e[:, 1], e[:, 0], heads])
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1)).tocsr()
+    _, pred = breadth_first_order(graph, n, directed=True, return_predecessors=True)
+    pred = pred[:n]
+    return np.where((pred < 0) | (pred == n), leader, pred).astype(np.int64)
+
+
+@pytest.mark.parametrize("seed", range(30))
+def test_chain_parents_are_scipys_breadth_first_parents(seed):
+    """The compiled search picks the parents scipy's did (ties among equally near parents
+    by neighbour index), on graphs with shuffled edge lists, unreached robots and one
+    leader for the whole team."""
+    rng = np.random.default_rng(100 + seed)
+    n = int(rng.integers(2, 40))
+    groups = rng.integers(0, 1 if seed % 5 == 0 else 4, n)
+    pairs = [(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < 0.15]
+    edges = np.array(pairs, dtype=np.int64).reshape(-1, 2)[rng.permutation(len(pairs))]
+    lead_of = {g: int(rng.choice(np.flatnonzero(groups == g))) for g in set(groups.tolist())}
+    leader = np.array([lead_of[g] for g in groups.tolist()])
+    np.testing.assert_array_equal(chain_parents(edges, groups, leader),
+                                  _scipy_chain_parents(edges, groups, leader))
+
+
+def _numpy_relax(a, step):
+    """The numpy relaxation ``nearest_slots`` ran before its kernel (the oracle)."""
+    n = len(a)
+    wrap = np.where(np.arange(n) == n - 1, 2 * np.pi, 0.0)
+    for _ in range(200):
+        short = np.maximum(step - (np.roll(a, -1) + wrap - a), 0.0)
+        if not short.any():
+            break
+        push = 0.5 * short + 1e-12
+        a = a - push + np.roll(push, 1)
+    return a
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_slot_relaxation_is_the_numpy_loop_bit_for_bit(seed):
+    from mlccst_env import kernels as K
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(2, 12))
+    a = np.sort(rng.uniform(-np.pi, np.pi, n))
+    if seed % 4 == 0:
+        a[: n // 2] = a[0]  # coincident robots
+    step = float(rng.uniform(0.05, 0.9 * 2 * np.pi / n))
+    np.testing.assert_array_equal(K.relax_angles(a, step, 200), _numpy_relax(a, step))
+
+
 def _team(seed, n=8, scenario="paper"):
     env = MLCCSTShield(mlccst_env.parallel_env(scenario=scenario, num_robots=n,
                                                max_cycles=1500))

@@ -70,11 +70,10 @@ from collections import deque
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import breadth_first_order
 
 from .. import validation as V
 from ..envs.observation import ObservationLayout
+from ..geometry import _kernels
 from ..world.tasks import Behavior
 from .scripted import TaskPolicy
 
@@ -104,16 +103,10 @@ def nearest_slots(x: np.ndarray, site: np.ndarray, radius: float, gap: float) ->
         step = 2 * np.arcsin(min(gap / (2 * radius), 1.0))
         order = np.argsort(ang, kind="stable")
         a = ang[order]
-        wrap = np.where(np.arange(n) == n - 1, 2 * np.pi, 0.0)
         if n * step >= 2 * np.pi:
             a = a[0] + 2 * np.pi * np.arange(n) / n
-        else:
-            for _ in range(200):  # relax: push neighbours closer than the gap apart
-                short = np.maximum(step - (np.roll(a, -1) + wrap - a), 0.0)
-                if not short.any():
-                    break
-                push = 0.5 * short + 1e-12
-                a = a - push + np.roll(push, 1)
+        else:  # relax: push neighbours closer than the gap apart (compiled, 200 sweeps)
+            a = _kernels().relax_angles(np.ascontiguousarray(a, dtype=np.float64), step, 200)
         ang = np.empty(n)
         ang[order] = a
     return site + radius * np.stack([np.cos(ang), np.sin(ang)], axis=1)
@@ -122,17 +115,14 @@ def nearest_slots(x: np.ndarray, site: np.ndarray, radius: float, gap: float) ->
 def chain_parents(edges: np.ndarray, groups: np.ndarray, leader: np.ndarray) -> np.ndarray:
     """(N,) each robot's breadth-first parent toward the leader of its group over the LOS
     ``edges`` (E, 2) within the group: ``leader[i]`` is i's group's leader (the same for every
-    member); a leader, and a robot its leader does not reach, get the leader. One scipy
-    breadth-first search from a virtual root joined to every leader."""
+    member); a leader, and a robot its leader does not reach, get the leader. One
+    breadth-first search from a virtual root joined to every leader, neighbours in ascending
+    index (compiled: :func:`mlccst_env.kernels.breadth_first_parents`)."""
     n = len(groups)
-    e = np.asarray(edges, dtype=np.int64).reshape(-1, 2)
-    e = e[groups[e[:, 0]] == groups[e[:, 1]]]
-    heads = np.unique(leader)
-    rows = np.concatenate([e[:, 0], e[:, 1], np.full(len(heads), n)])
-    cols = np.concatenate([e[:, 1], e[:, 0], heads])
-    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n + 1, n + 1)).tocsr()
-    _, pred = breadth_first_order(graph, n, directed=True, return_predecessors=True)
-    pred = pred[:n]
+    e = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
+    heads = np.unique(leader).astype(np.int64)
+    pred = _kernels().breadth_first_parents(n, e, np.ascontiguousarray(groups, dtype=np.int64),
+                                            heads)
     return np.where((pred < 0) | (pred == n), leader, pred).astype(np.int64)
 
 
@@ -198,6 +188,8 @@ class EscapePolicy(TaskPolicy):
         self._last_step = -1
         self._history: deque[float] = deque(maxlen=self.window + 1)
         self._slots: np.ndarray | None = None  # kept slots (N, 2), or None: the world's
+        #: (slots, roadmap, target index, cost-to-go) of the kept slots' waypoint table
+        self._slot_table: tuple | None = None
         self._left = 0  # steps of the current escape still to run
         self._chain = np.zeros(0, dtype=bool)  # the robots moving as a chain
         self._offsets = np.zeros((0, 2))
@@ -317,4 +309,11 @@ class EscapePolicy(TaskPolicy):
                 self._history.clear()
         if targets is world.targets:
             return targets, world.waypoints()
-        return targets, world.roadmap.waypoints(world.positions, targets)
+        rm = world.roadmap
+        if targets is self._slots:  # the kept slots: their cost-to-go table once, not per step
+            t = self._slot_table
+            if t is None or t[0] is not targets or t[1] is not rm:
+                t = self._slot_table = (targets, rm, *rm.target_table(
+                    np.ascontiguousarray(targets, dtype=np.float64)))
+            return targets, rm.waypoints(world.positions, targets, (t[2], t[3]))
+        return targets, rm.waypoints(world.positions, targets)

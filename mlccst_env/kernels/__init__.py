@@ -37,6 +37,8 @@ Modules (one job each):
   connected: ``world.tasks``' holdable slot layout);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop);
 - ``distances``: ``task_distances`` (``metrics.task_distances``);
+- ``escape``: ``relax_angles``, ``breadth_first_parents`` (the escape controller's slot
+  relaxation and chain search; oracles its numpy loop and scipy's breadth-first order);
 - ``unicycle``: ``heading_dirs``, ``body_centers``, ``controlled_points``,
   ``unicycle_velocities``, ``unicycle_step``, ``body_velocity``, ``unicycle_rows`` (the one
   definition of the unicycle figures: ``world.dynamics.Unicycle`` and the filter call them;
@@ -101,6 +103,7 @@ from .dense_qp import OPTIMAL as QP_OPTIMAL
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
+from .escape import breadth_first_parents, relax_angles
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
@@ -165,6 +168,7 @@ __all__ = [
     "barrier_rows",
     "body_centers",
     "body_velocity",
+    "breadth_first_parents",
     "candidate_edges",
     "clip_saturate",
     "configuration_scores",
@@ -191,6 +195,7 @@ __all__ = [
     "prepare_obstacles",
     "projection_qp",
     "qp_check",
+    "relax_angles",
     "report_figures",
     "row_components",
     "row_params",

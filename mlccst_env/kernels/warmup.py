@@ -35,6 +35,7 @@ import numpy as np
 
 from ..geometry import Obstacles, box
 from . import _notice
+from . import unicycle as U
 from ._grid import sample_grid
 from ._warm_calls import advance_call, batch_call, filter_call, unicycle_rows_call
 from .candidates import candidate_edges, candidate_graph, edge_thickness
@@ -42,6 +43,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
+from .escape import breadth_first_parents, relax_angles
 from .fused_filter import filter_batch, filter_fast
 from .geometry import (
     contains,
@@ -71,15 +73,6 @@ from .starts import greedy_accept
 from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
-from .unicycle import (
-    body_centers,
-    body_velocity,
-    controlled_points,
-    heading_dirs,
-    unicycle_rows,
-    unicycle_step,
-    unicycle_velocities,
-)
 from .verify import verify_params, verify_step, violations
 from .waypoints import waypoints
 
@@ -241,16 +234,19 @@ ENTRIES: list[Entry] = [
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("task_command", task_command, lambda f: task_command(
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
-    Entry("heading_dirs", heading_dirs, lambda f: heading_dirs(f.d), 0.2),
-    Entry("body_centers", body_centers, lambda f: body_centers(f.x, f.d, 0.05), 0.2),
-    Entry("controlled_points", controlled_points, lambda f: controlled_points(f.x, f.d, 0.05),
+    Entry("relax_angles", relax_angles, lambda f: relax_angles(f.d.copy(), 0.5, 200), 0.3),
+    Entry("breadth_first_parents", breadth_first_parents,
+          lambda f: breadth_first_parents(len(f.x), f.edges, _i(len(f.x)) * 0, _i(1)), 1.0),
+    Entry("heading_dirs", U.heading_dirs, lambda f: U.heading_dirs(f.d), 0.2),
+    Entry("body_centers", U.body_centers, lambda f: U.body_centers(f.x, f.d, 0.05), 0.2),
+    Entry("controlled_points", U.controlled_points, lambda f: U.controlled_points(f.x, f.d, 0.05),
           0.2),
-    Entry("unicycle_velocities", unicycle_velocities,
-          lambda f: unicycle_velocities(f.d, f.x, 0.033, 0.05, 4.5), 0.3),
-    Entry("unicycle_step", unicycle_step, lambda f: unicycle_step(f.x, f.d, f.x, 0.033, 0.05, 4.5),
-          0.3),
-    Entry("body_velocity", body_velocity, lambda f: body_velocity(f.x, f.x), 0.2),
-    Entry("unicycle_rows", unicycle_rows, lambda f: unicycle_rows_call(f), 1.3),
+    Entry("unicycle_velocities", U.unicycle_velocities,
+          lambda f: U.unicycle_velocities(f.d, f.x, 0.033, 0.05, 4.5), 0.3),
+    Entry("unicycle_step", U.unicycle_step,
+          lambda f: U.unicycle_step(f.x, f.d, f.x, 0.033, 0.05, 4.5), 0.3),
+    Entry("body_velocity", U.body_velocity, lambda f: U.body_velocity(f.x, f.x), 0.2),
+    Entry("unicycle_rows", U.unicycle_rows, lambda f: unicycle_rows_call(f), 1.3),
     Entry("filter_fast", filter_fast, lambda f: filter_call(f), 6.0, "fused", _FUSED_CALLS),
     Entry("filter_batch", filter_batch, lambda f: batch_call(f), 3.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: advance_call(f), 25.0, "env",
