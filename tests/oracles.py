@@ -509,6 +509,23 @@ def report_figures(u, u_hat, tree, groups, speed):
 
 
 # ---------------------------------------------------------------------- env figures
+def roadmap_cost_to_go(rm, targets: np.ndarray) -> np.ndarray:
+    """Path length (V, T) from every node of the roadmap ``rm`` to every target (inf where
+    unreachable): ``Roadmap.cost_to_go``'s numpy code before its kernel (visibility by the
+    roadmap's own ``_sees``)."""
+    targets = np.asarray(targets, dtype=float)
+    v, t = len(rm.nodes), len(targets)
+    cost = np.full((v, t), np.inf)
+    if v and t:
+        gi, gt = np.meshgrid(np.arange(v), np.arange(t), indexing="ij")
+        ii, tt = gi.ravel(), gt.ravel()
+        vis = rm._sees(rm.nodes[ii], targets[tt], rm.clearance).reshape(v, t)
+        last = np.where(vis, np.linalg.norm(rm.nodes[:, None] - targets[None], axis=2),
+                        np.inf)  # (V_w, T)
+        cost = np.min(rm.dist[:, :, None] + last[None], axis=1)
+    return cost
+
+
 def roadmap_waypoints(rm, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
     """Next waypoint (N, 2) for robots ``x`` heading for ``targets`` on the
     :class:`~mlccst_env.world.navigation.Roadmap` ``rm`` (its 0.2 numpy code)."""
@@ -530,7 +547,7 @@ def roadmap_waypoints(rm, x: np.ndarray, targets: np.ndarray) -> np.ndarray:
     if len(rest) == 0:
         return out
     uniq, inv = np.unique(targets[rest], axis=0, return_inverse=True)
-    ctg = rm.cost_to_go(uniq)[:, inv.ravel()].T  # (n, V)
+    ctg = roadmap_cost_to_go(rm, uniq)[:, inv.ravel()].T  # (n, V)
     n, v = len(rest), len(rm.nodes)
     rr = np.repeat(rest, v)
     vv = np.tile(np.arange(v), n)

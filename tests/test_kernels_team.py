@@ -119,6 +119,39 @@ def test_waypoints_match_oracle(name, n):
         assert some_detour  # the roadmap was used, not only straight pulls
 
 
+@pytest.mark.parametrize("name", ["paper", "random:3", "random:8", "concave", "narrow_doors"])
+@pytest.mark.parametrize("clearance", [0.05, 0.0])
+def test_cost_to_go_kernel_is_the_numpy_table(name, clearance):
+    """Every node's path length to targets in the open, near and inside the obstacles, by
+    clearance and by plain occlusion (clearance 0)."""
+    from mlccst_env.world.navigation import Roadmap
+
+    sc = load_scenario(name, num_robots=8)
+    rm = Roadmap(sc.obstacles, sc.workspace, clearance=clearance)
+    rng = np.random.default_rng(1)
+    lo, hi = np.asarray(sc.workspace, dtype=float)
+    targets = np.concatenate([rng.uniform(lo, hi, (24, 2)), sc.obstacles.vertices[:6],
+                              sc.obstacles.vertices[:3] + 0.02])
+    got = rm.cost_to_go(targets)
+    want = O.roadmap_cost_to_go(rm, targets)
+    np.testing.assert_array_equal(got, want)
+    assert np.isfinite(got).any() and (len(rm.nodes) == 0 or (~np.isfinite(got)).any())
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_unique_rows_is_numpys_unique(seed):
+    from mlccst_env.world.navigation import unique_rows
+
+    rng = np.random.default_rng(seed)
+    a = rng.integers(0, 3, (int(rng.integers(1, 30)), 2)).astype(float) * 0.5
+    a[:2] = rng.normal(size=(2, 2))
+    uniq, inv = unique_rows(a)
+    want_u, want_i = np.unique(a, axis=0, return_inverse=True)
+    np.testing.assert_array_equal(uniq, want_u)
+    np.testing.assert_array_equal(inv, want_i.ravel())
+    assert inv.dtype == np.int64 and len(unique_rows(a[:0])[1]) == 0
+
+
 @pytest.mark.parametrize("name", ["paper", "random:3", "concave"])
 def test_waypoints_near_the_obstacles_match_oracle(name):
     """Robots on the obstacles' edges, within the roadmap's clearance of them and inside

@@ -31,7 +31,8 @@ Modules (one job each):
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
   ``team_step`` (everything the env reads after a step, in one call), ``clip_saturate``;
 - ``nearest``: ``observations`` (k nearest robots and boundary samples);
-- ``waypoints``: ``waypoints`` (the roadmap's next waypoint of every robot);
+- ``waypoints``: ``waypoints`` (the roadmap's next waypoint of every robot), ``cost_to_go``
+  (the roadmap's path length from every node to every target);
 - ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
 - ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
   connected: ``world.tasks``' holdable slot layout);
@@ -149,7 +150,7 @@ from .unicycle import (
     unicycle_velocities,
 )
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
-from .waypoints import waypoints
+from .waypoints import cost_to_go, waypoints
 
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
 _notice.install()  # one line before the first cold compile of a process
@@ -178,6 +179,7 @@ __all__ = [
     "candidate_graph",
     "contains",
     "controlled_points",
+    "cost_to_go",
     "dense_problem",
     "edge_thickness",
     "env_batch",

@@ -74,7 +74,7 @@ from .task_law import task_command
 from .team import clip_saturate, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
-from .waypoints import waypoints
+from .waypoints import cost_to_go, waypoints
 
 __all__ = ["ENTRIES", "FILTER_KERNELS", "Entry", "Fixture", "warmup"]
 
@@ -234,6 +234,8 @@ ENTRIES: list[Entry] = [
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("task_command", task_command, lambda f: task_command(
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
+    Entry("cost_to_go", cost_to_go, lambda f: cost_to_go(
+        f.x, f.x[::-1].copy(), np.zeros((4, 4)), f.obs, 0.05, True), 2.5),
     Entry("relax_angles", relax_angles, lambda f: relax_angles(f.d.copy(), 0.5, 200), 0.3),
     Entry("breadth_first_parents", breadth_first_parents,
           lambda f: breadth_first_parents(len(f.x), f.edges, _i(len(f.x)) * 0, _i(1)), 1.0),

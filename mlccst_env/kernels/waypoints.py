@@ -1,7 +1,9 @@
 """The navigation kernel, compiled: each robot's next waypoint on the visibility roadmap.
 
 Oracle (``tests/oracles.py``: :func:`roadmap_waypoints`, the numpy version of
-``world.navigation.Roadmap.waypoints``) on a cost-to-go table.
+``world.navigation.Roadmap.waypoints``) on a cost-to-go table. The table itself is
+:func:`cost_to_go` (oracle: the numpy form ``Roadmap.cost_to_go`` had, in
+``tests/test_navigation.py``).
 """
 
 from __future__ import annotations
@@ -15,7 +17,7 @@ from ._grid import HELPER, JIT, READ
 from ._primitives import seg_seg_dist
 from .geometry import contains_point, edge_in_box, occluded, polys_in_box, scratch
 
-__all__ = ["waypoints", "waypoints_hinted"]
+__all__ = ["cost_to_go", "waypoints", "waypoints_hinted"]
 
 
 @njit(**READ)
@@ -138,3 +140,41 @@ def waypoints_hinted(x, targets, tidx, nodes, ctg, obs, c, hints):
         if bv >= 0:
             out[i, 0], out[i, 1] = nodes[bv, 0], nodes[bv, 1]
     return out
+
+
+@njit(**JIT)
+def cost_to_go(nodes: np.ndarray, targets: np.ndarray, dist: np.ndarray, obs,
+               clear: float, polygons: bool) -> np.ndarray:
+    """Path length (V, T) from every roadmap node (V, 2) to every target (T, 2): ``min_w
+    dist[v, w] + |w - t|`` over the nodes w that see t (``dist`` (V, V) the node-to-node
+    shortest paths; inf where none does). w sees t when ``polygons`` is False, else when w
+    lies outside every polygon and the segment keeps clearance ``>= clear`` (``clear`` > 0;
+    0: the segment is not occluded), as ``Roadmap._sees``."""
+    v, t = nodes.shape[0], targets.shape[0]
+    buf = scratch(obs)
+    last = np.full((v, t), np.inf)
+    for w in range(v):
+        px, py = nodes[w, 0], nodes[w, 1]
+        inside = polygons and contains_point(px, py, obs, buf)
+        for k in range(t):
+            qx, qy = targets[k, 0], targets[k, 1]
+            if polygons:
+                if inside:
+                    continue
+                if clear > 0.0:  # clearance(...) >= clear, decided at the first near edge
+                    if _keeps_clear(px, py, qx, qy, clear, obs, buf, np.int64(-1)) >= 0:
+                        continue
+                elif occluded(px, py, qx, qy, obs, buf):
+                    continue
+            dx, dy = px - qx, py - qy
+            last[w, k] = math.sqrt(dx * dx + dy * dy)
+    cost = np.full((v, t), np.inf)
+    for a in range(v):
+        for k in range(t):
+            best = np.inf
+            for w in range(v):
+                c = dist[a, w] + last[w, k]
+                if c < best:
+                    best = c
+            cost[a, k] = best
+    return cost

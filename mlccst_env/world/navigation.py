@@ -26,11 +26,26 @@ from scipy.sparse.csgraph import shortest_path
 
 from ..geometry import Obstacles, _kernels
 
-__all__ = ["Roadmap"]
+__all__ = ["Roadmap", "unique_rows"]
 
 
 #: how many target sets :meth:`Roadmap.target_table` keeps
 _TABLES = 256
+
+
+def unique_rows(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.unique(a, axis=0, return_inverse=True)`` of points (N, 2) in one stable sort:
+    the distinct rows in lexicographic order and each row's index among them (int64)."""
+    if len(a) == 0:
+        return a.copy(), np.zeros(0, dtype=np.int64)
+    order = np.lexsort((a[:, 1], a[:, 0]))
+    s = a[order]
+    new = np.empty(len(s), dtype=bool)
+    new[0] = True
+    np.any(s[1:] != s[:-1], axis=1, out=new[1:])
+    inv = np.empty(len(s), dtype=np.int64)
+    inv[order] = np.cumsum(new) - 1
+    return s[new], inv
 
 
 class Roadmap:
@@ -90,15 +105,15 @@ class Roadmap:
         if (self._targets is not None and self._cost is not None
                 and np.array_equal(self._targets, targets)):
             return self._cost
-        v, t = len(self.nodes), len(targets)
-        cost = np.full((v, t), np.inf)
-        if v and t:
-            gi, gt = np.meshgrid(np.arange(v), np.arange(t), indexing="ij")
-            ii, tt = gi.ravel(), gt.ravel()
-            vis = self._sees(self.nodes[ii], targets[tt], self.clearance).reshape(v, t)
-            last = np.where(vis, np.linalg.norm(self.nodes[:, None] - targets[None], axis=2),
-                            np.inf)  # (V_w, T)
-            cost = np.min(self.dist[:, :, None] + last[None], axis=1)
+        # compiled (kernels.cost_to_go): the visibility of every node-target pair as _sees
+        # tests it, then the min-plus product with the node-to-node paths
+        cost = _kernels().cost_to_go(
+            np.ascontiguousarray(self.nodes, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 2),
+            np.ascontiguousarray(self.dist, dtype=np.float64).reshape(len(self.nodes),
+                                                                      len(self.nodes)),
+            self.obstacles.kernel_arrays(), float(self.clearance),
+            self.obstacles.num_polygons > 0)
         self._targets, self._cost = targets.copy(), cost
         return cost
 
@@ -111,8 +126,8 @@ class Roadmap:
         key = targets.tobytes() + bytes(str(targets.shape), "ascii")
         hit = self._tables.pop(key, None)
         if hit is None:
-            uniq, inv = np.unique(targets, axis=0, return_inverse=True)
-            hit = (inv.ravel().astype(np.int64),
+            uniq, inv = unique_rows(targets)
+            hit = (inv,
                    np.ascontiguousarray(self.cost_to_go(uniq), dtype=np.float64))
             if len(self._tables) >= _TABLES:
                 del self._tables[next(iter(self._tables))]  # the least recently used
