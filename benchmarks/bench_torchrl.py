@@ -31,7 +31,9 @@ batched steps/s, ``--seconds 2 --rounds 3`` is about two episodes of 300 steps, 
 ``--seconds 0.3 --rounds 1`` run may see no reset at all (it then shows the stepping alone:
 0.73x in one such run, against 0.51x over two episodes). ``--variants random_ahead`` (by
 name; trees with the batched env's ``map_workers``) is the per-episode-map row with each
-copy's next map made ahead by one worker process (the second core).
+copy's next map made ahead by one worker process (the second core); ``--variants escape``
+the residual over the deadlock-aware controller (``nominal="escape"``, its stall clock and
+``hold_in_region``), reported without a target.
 
 The targets (issues 26 and 33, N = 8): at B = 64 shielded >= 3x VMAS and >= 50x the shielded
 PettingZooWrapper, raw >= 10x VMAS; the copy-steps/s at B = 1,024 no lower than at B = 64;
@@ -53,7 +55,11 @@ TARGETS = {("shielded", "vmas"): 3.0, ("shielded", "pzw"): 50.0, ("raw", "vmas")
 #: shielded variants of the batched env (B = 64): their env options and target against the
 #: single-integrator one-map shielded rate
 VARIANTS = {"unicycle": ({"dynamics": "unicycle"}, 0.5), "random": ({"scenario": "random"}, 0.8),
-            "random_ahead": ({"scenario": "random", "map_workers": 1}, 0.8)}
+            "random_ahead": ({"scenario": "random", "map_workers": 1}, 0.8),
+            # the residual over the deadlock-aware controller (issue 32's training env: its
+            # scripted block and stall clock are Python per copy); no target
+            "escape": ({"scripted": True, "nominal": "escape", "progress_clock": True,
+                        "hold_in_region": True}, None)}
 #: the variants run by default (``random_ahead``, the next maps made by a worker process,
 #: needs a tree with ``map_workers``: ask for it by name)
 DEFAULT_VARIANTS = ("unicycle", "random")
@@ -298,6 +304,8 @@ def main(argv=None) -> int:
             rows.append([f"B = 64 {kind}, x {what}", T.fmt(val, 2, "x"), f">= {limit:g}x",
                          T.met(val, limit, at_most=False) if val is not None else "-"])
         for v in args.variants:
+            if VARIANTS[v][1] is None:
+                continue
             val = x_one_map(cur.label, (v, TARGET_B, "shielded"))
             rows.append([f"B = 64 shielded, {v}, x single integrator on one map",
                          T.fmt(val, 2, "x"), f">= {VARIANTS[v][1]:g}x",
