@@ -154,6 +154,13 @@ def test_the_advance_declines_what_it_does_not_reproduce():
     other.world.dynamics = Unicycle(projection_distance=0.08)
     assert BatchAdvance.build([uni, other]) is None
 
+    class Drift(Unicycle):  # another model of the same kind: not what the kernel steps
+        def step(self, positions, headings, u, dt):
+            return positions + dt * u + 0.001, headings
+
+    other.world.dynamics = Drift()
+    assert not BatchAdvance.supports(other)
+
 
 def test_info_level_basic_skips_lambda2_and_changes_nothing_else():
     b, n = 3, 8

@@ -36,7 +36,7 @@ from .. import kernels as K
 from ..geometry import GEOM_TOL
 from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack, copy_rows
 from ..metrics import collided_robots
-from ..world.dynamics import Unicycle, make_dynamics
+from ..world.dynamics import SingleIntegrator, Unicycle, make_dynamics
 from ..world.tasks import Behavior
 from .episode import fill_caller_blocks
 
@@ -54,7 +54,8 @@ _ROW = {key: r for r, key in enumerate(K.env_step.INFO_ROWS)}
 
 def _supports(base) -> bool:
     lay = base.obs_layout
-    return (base.render_mode != "human"
+    return (type(_dynamics(base)) in (SingleIntegrator, Unicycle)  # the kernel's two models
+            and base.render_mode != "human"
             and not (lay.own_neighbours or lay.other_neighbours)
             and not (base.team_reward and base.team_reward_scope == "team"))
 
@@ -370,10 +371,14 @@ def _same_scenario(a, b) -> bool:
     return all(np.array_equal(p, q) for p, q in pairs)
 
 
+def _dynamics(env):
+    """The dynamics of ``env``'s robots: its world's, else the one its worlds get."""
+    return env.world.dynamics if env.world is not None else make_dynamics(env.dynamics_name)
+
+
 def _unicycle(env) -> Unicycle | None:
-    """The unicycle model of ``env``'s robots (its world's, else the one its worlds get), or
-    None for single integrators."""
-    dyn = env.world.dynamics if env.world is not None else make_dynamics(env.dynamics_name)
+    """The unicycle model of ``env``'s robots, or None for single integrators."""
+    dyn = _dynamics(env)
     return dyn if isinstance(dyn, Unicycle) else None
 
 
