@@ -6,7 +6,7 @@ about to *compile* (not load from the on-disk cache) a dispatcher defined in
 ``mlccst_env.kernels``, this module logs one line on the ``mlccst_env.kernels`` logger at
 WARNING: what is compiling, about how long it takes, and where it is cached::
 
-    mlccst_env: compiling the numba kernels on first use (about 71 s in all on 2 cores); cached
+    mlccst_env: compiling the numba kernels on first use (about 78 s in all on 2 cores); cached
     in <dir> for later runs (python -m mlccst_env.kernels compiles them all ahead)
 
 WARNING, because a library should not print: without logging configured Python writes it to
