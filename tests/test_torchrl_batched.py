@@ -144,9 +144,13 @@ def test_bad_arguments_are_refused():
         LOSCoordinationEnv(num_envs=1, shield="cbf")
 
 
-@pytest.mark.parametrize("shield", ["mlccst", "fixed", None])
+@pytest.mark.parametrize("shield, dynamics", [("mlccst", "single_integrator"),
+                                              ("fixed", "single_integrator"),
+                                              (None, "single_integrator"),
+                                              ("mlccst", "unicycle")])
 @pytest.mark.parametrize("scenario", ["random", "random:3"])
-def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario, shield):
+def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenario, shield,
+                                                                           dynamics):
     """A map per episode (``random``): the copies' maps differ, so the compiled step filters
     and advances each copy with its own map's constants, one call each; one fixed generated
     map (``random:3``) takes one call for all. Either way every copy is its PettingZoo env
@@ -156,11 +160,11 @@ def test_copies_on_generated_maps_are_their_pettingzoo_envs_step_for_step(scenar
 
     b, n = 3, 8
     env = LOSCoordinationEnv(num_envs=b, num_robots=n, max_cycles=12, scenario=scenario,
-                             shield=shield, episode_lengths=(5, 12))
+                             shield=shield, episode_lengths=(5, 12), dynamics=dynamics)
     env.set_seed(11)
     td = env.reset()
-    refs = [mlccst_env.parallel_env(num_robots=n, max_cycles=12, scenario=scenario)
-            for _ in range(b)]
+    refs = [mlccst_env.parallel_env(num_robots=n, max_cycles=12, scenario=scenario,
+                                    dynamics=dynamics) for _ in range(b)]
     lengths = [c.unwrapped.max_cycles for c in env.copies]  # drawn per episode and copy
     if shield is not None:
         refs = [MLCCSTShield(r, method=shield) for r in refs]
