@@ -59,13 +59,9 @@ def offset(x, th, dist):
 
 @njit(**HELPER)
 def body_offset(x, th, l):
-    """``x - l h(theta)`` (N, 2) (numpy's ``x - l * h``)."""
-    h = _dirs(th)
-    out = np.empty_like(x)
-    for i in range(x.shape[0]):
-        out[i, 0] = x[i, 0] - l * h[i, 0]
-        out[i, 1] = x[i, 1] - l * h[i, 1]
-    return out
+    """``x - l h(theta)`` (N, 2): :func:`offset` by ``-l`` (``x + (-l) h`` is ``x - l h`` to
+    the last bit in IEEE arithmetic)."""
+    return offset(x, th, -l)
 
 
 @njit(**JIT)
