@@ -73,8 +73,15 @@ def test_infos_carry_the_shield_figures_and_timings_stay_on_the_wrapper():
     np.testing.assert_array_equal(env.unwrapped.enforced_edges, env.last_report.edges)
     per_robot = [infos[a]["shield_deviation"] for a in agents]
     assert np.mean(per_robot) == pytest.approx(env.last_report.deviation)
-    env.reset(seed=2)
+    # every robot's shield entries are the report's robot_infos, in INFO_KEYS order, after
+    # the env's own keys (the order a reset's infos have too)
+    groups = env.unwrapped.world.groups
+    for a, want in zip(agents, env.last_report.robot_infos(groups), strict=True):
+        assert {k: infos[a][k] for k in INFO_KEYS} == want
+        assert list(infos[a])[-len(INFO_KEYS):] == list(INFO_KEYS)
+    _, reset_infos = env.reset(seed=2)
     assert env.last_report is None
+    assert list(reset_infos[agents[0]]) == list(info)
 
 
 @pytest.mark.parametrize("scale", ["unit", "velocity"])

@@ -219,6 +219,19 @@ class ShieldReport:
                 "shield_num_broken_edges": full(len(self.broken_edges)),
                 "shield_solver_failures": full(int(self.solver_failures))}
 
+    def info_template(self) -> dict:
+        """The team's :data:`INFO_KEYS` figures in their order, the three per-robot ones
+        (``shield_corrected``, ``shield_deviation``, ``shield_spans_subgroup``) as None: a
+        caller updates each robot's info with it and then sets those three (the keys keep
+        this order), cheaper per robot than :meth:`robot_infos`' dicts."""
+        return {"shield_status": self.status_code, "shield_intervened": bool(self.intervened),
+                "shield_corrected": None, "shield_fallback": self.fallback,
+                "shield_unsafe": self.unsafe, "shield_deviation": None,
+                "shield_spans_team": bool(self.spans_team), "shield_spans_subgroup": None,
+                "shield_backtracks": int(self.backtracks), "shield_num_edges": len(self.edges),
+                "shield_num_broken_edges": len(self.broken_edges),
+                "shield_solver_failures": int(self.solver_failures)}
+
     def robot_infos(self, groups: np.ndarray) -> list[dict]:
         """``[info(i, groups[i]) for every robot i]``, the team's figures computed once."""
         status, intervened = self.status_code, bool(self.intervened)

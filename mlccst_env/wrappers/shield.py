@@ -244,11 +244,18 @@ class MLCCSTShield(BaseParallelWrapper):
             self.last_applied = base.actions_to_array(filtered)
             obs, rew, term, trunc, infos = self.env.step(filtered)
         agents = base.possible_agents
-        for a, extra, c in zip(agents, rep.robot_infos(base.world.groups),
-                               rep.corrected.tolist(), strict=True):
+        # each robot's shield infos (report.robot_infos' keys and values, in their order):
+        # the team's figures in one update, then the robot's own three
+        template = rep.info_template()
+        sub = rep.spans_subgroups.tolist()
+        for a, d, c, g in zip(agents, rep.deviation_per_robot.tolist(), rep.corrected.tolist(),
+                              base.world.groups.tolist(), strict=True):
             info = infos.get(a)
             if info is not None:
-                info.update(extra)
+                info.update(template)
+                info["shield_corrected"] = c
+                info["shield_deviation"] = d
+                info["shield_spans_subgroup"] = sub[g]
                 info["cost"] = info.get("cost", 0.0) + float(c)  # the env's, plus corrected
         pen = self._penalty(rep)
         if pen is not None:
