@@ -36,6 +36,16 @@ def test_every_exported_kernel_has_a_warmup_entry():
     assert _notice.COLD_SECONDS == pytest.approx(sum(e.seconds for e in warmup.ENTRIES))
 
 
+def test_every_entry_call_runs_with_the_packages_argument_types():
+    """Each entry's call is what ``python -m mlccst_env.kernels`` runs in its workers (a bad
+    call there fails the install step): all of them run, on the fixture, without a second
+    specialisation of any kernel."""
+    f = warmup.fixture()
+    for e in warmup.ENTRIES:
+        e.call(f)
+    assert warmup.extra_specialisations() == []
+
+
 def test_entry_names_and_schedule():
     assert warmup.entry_names("filter") == warmup.FILTER_KERNELS
     every = warmup.entry_names("all")

@@ -35,8 +35,9 @@ def batch_call(f: Any) -> None:
     x = np.stack([f.x, f.x])
     maps = stack_filters([filt.fast_path.args])
     a, lens = maps.arrays, maps.lengths
+    zero = np.zeros(2, dtype=np.int64)  # no stored trees, both copies on the one map
     filter_batch(x, np.full_like(x, 0.05), np.zeros((2, 0, 2)), filt.groups, filt._sizes,
-                 np.full((2, n - 1, 2), -1, dtype=np.int64), _i(2), _i(2), _i(2), a["obs"],
+                 np.full((2, n - 1, 2), -1, dtype=np.int64), zero, zero, zero, a["obs"],
                  lens["obs"], a["sgrid"], lens["sgrid"],
                  *(a[k] for k in FILTER_ARGS[2:]))
 
