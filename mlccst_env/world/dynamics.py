@@ -22,6 +22,10 @@ point*, which is the point the simulator reports as the robot's position:
   defaults (l = 0.05 m, dt = 0.033 s, |u| <= 0.2 m/s) the clip is never active because
   ``arcsin(dt u_max / l) / dt = 4.0 rad/s < 4.5 rad/s``. When it is,
   :attr:`Unicycle.last_clipped` says so; the body still moves exactly ``dt (u . h) h``.
+
+The unicycle's figures are computed by the compiled kernels of
+:mod:`mlccst_env.kernels.unicycle` (the one definition the env, the filter and the batched
+env share; tested against these formulas in numpy).
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import ConfigError
-from ..geometry import _kernels
+from ..geometry import _kernels, _points
 
 __all__ = ["DYNAMICS", "Dynamics", "SingleIntegrator", "Unicycle", "make_dynamics"]
 
@@ -115,11 +119,6 @@ class Unicycle(Dynamics):
     def controlled_points(self, bodies, headings):
         return _kernels().controlled_points(_points(bodies), _floats(headings),
                                             self.projection_distance)
-
-
-def _points(a) -> np.ndarray:
-    """``a`` as the kernels take points: C-contiguous float64 (N, 2)."""
-    return np.ascontiguousarray(a, dtype=np.float64).reshape(-1, 2)
 
 
 def _floats(a) -> np.ndarray:
