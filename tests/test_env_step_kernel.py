@@ -32,6 +32,9 @@ CASES = {
     "unicycle-fixed-residual": dict(shield="fixed", dynamics="unicycle", scripted=True,
                                     in_region=True),
     "unicycle-raw": dict(shield=None, dynamics="unicycle", scripted=True),
+    "unicycle-escape-subgoal": dict(shield="mlccst", dynamics="unicycle", nominal="escape",
+                                    action_mode="subgoal", progress_clock=True,
+                                    hold_in_region=True, episode_lengths=(70, 90)),
     # issue 32's training env: the escape controller's block and the progress clock are
     # filled per copy after the kernel (stalls start from step 60: the episodes run to 90)
     "escape-residual": dict(shield="mlccst", scripted=True, nominal="escape", held_edges=3,
@@ -49,7 +52,8 @@ CASES = {
     "escape-trigger": dict(shield="mlccst", scripted=True, nominal="escape",
                            escape_trigger=True, progress_clock=True, episode_lengths=(70, 90)),
 }
-STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200}
+STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200,
+         "unicycle-escape-subgoal": 100}
 
 
 def _leaves(td) -> dict:
