@@ -170,3 +170,12 @@ def test_unicycle_rows_hold_clamp_and_prune_as_the_python_steps(box):
     want = B.Rows(want.i, want.ci, want.j, want.cj, b, want.kind, want.edge).select(keep)
     for f in B.Rows._fields():
         assert np.array_equal(getattr(got, f), getattr(want, f)), f
+
+
+def test_the_kernels_row_kind_codes_are_the_barriers_codes():
+    """The compiled code cannot import ``shield``: its kind codes (``kernels.rows``, the LOS
+    code the unicycle fast path holds) must be ``barriers``' own."""
+    from mlccst_env.kernels import rows as KR
+
+    assert (KR.SAFETY, KR.OBSTACLE, KR.WALL, KR.RANGE, KR.LOS) == (
+        B.SAFETY, B.OBSTACLE, B.WALL, B.RANGE, B.LOS)

@@ -53,9 +53,9 @@ from .qp import (
     speed_nearest,
     speed_project,
 )
-from .rows import barrier_rows
+from .rows import LOS, barrier_rows
 from .tree import spanning_tree, tree_weights
-from .unicycle import LOS_KIND, drop_implied, hold_and_clamp, rows_on_bodies, velocity_of
+from .unicycle import body_problem, velocity_of
 from .verify import verify_from, violations
 
 __all__ = ["FAST", "FILTER_ARGS", "FILTER_LAYOUT", "FIXED", "FP_FIELDS", "IP_FIELDS", "MCCST",
@@ -325,9 +325,10 @@ def _filter_one(x, u_hat, dirs, groups, sizes, fixed_tree, fixed_state, obs, sgr
                                        fp, ip, settings)
             if code != FAST:
                 return (np.int64(code),) + dummy
-        i, ci, j, cj, b, kind, edge = rows_on_bodies(i, ci, j, cj, b, kind, edge, dirs)
-        hold_and_clamp(ci, cj, b, kind, LOS_KIND, np.int64(-1), 0.0)
-        i, ci, j, cj, b, kind, edge = drop_implied(i, ci, j, cj, b, kind, edge, box, verts)
+        # the body map, LOS rows held at rate 0, pruned (no recovery rows here)
+        i, ci, j, cj, b, kind, edge = body_problem(i, ci, j, cj, b, kind, edge, dirs,
+                                                   np.int64(LOS), np.int64(-1), 0.0,
+                                                   np.bool_(True), box, verts)
     # the QP on its working set
     u_qp, code = _active_set(target, i, ci, j, cj, b, box, verts, normals, offset, fp, ip,
                              settings)

@@ -30,8 +30,6 @@ from .rows import support
 __all__ = ["body_centers", "body_velocity", "controlled_points", "heading_dirs",
            "unicycle_rows", "unicycle_step", "unicycle_velocities"]
 
-#: the LOS row kind (``shield.barriers.LOS``), held at rate 0 for unicycles
-LOS_KIND = 4
 #: a row whose gradient is orthogonal to the headings is dropped below this share of its norm
 ORTHOGONAL = 1e-9
 
@@ -227,6 +225,17 @@ def drop_implied(i, ci, j, cj, b, kind, edge, box, verts):
     return i[keep], ci[keep], j[keep], cj[keep], b[keep], kind[keep], edge[keep]
 
 
+@njit(**HELPER)
+def body_problem(i, ci, j, cj, b, kind, edge, dirs, hold_kind, recovery_kind, recovery_rate,
+                 prune, box, verts):
+    """:func:`unicycle_rows` (the filter's fast path calls this helper itself)."""
+    i, ci, j, cj, b, kind, edge = rows_on_bodies(i, ci, j, cj, b, kind, edge, dirs)
+    hold_and_clamp(ci, cj, b, kind, hold_kind, recovery_kind, recovery_rate)
+    if prune:
+        return drop_implied(i, ci, j, cj, b, kind, edge, box, verts)
+    return i, ci, j, cj, b, kind, edge
+
+
 @njit(**JIT)
 def unicycle_rows(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray,
                   b: np.ndarray, kind: np.ndarray, edge: np.ndarray, dirs: np.ndarray,
@@ -237,8 +246,5 @@ def unicycle_rows(i: np.ndarray, ci: np.ndarray, j: np.ndarray, cj: np.ndarray,
     ``shield.rows.problem_rows`` takes them: :func:`rows_on_bodies`, then
     :func:`hold_and_clamp`, then (``prune``) :func:`drop_implied` for the speed set ``box``,
     ``verts`` (``kernels.rows.speed_args``)."""
-    i, ci, j, cj, b, kind, edge = rows_on_bodies(i, ci, j, cj, b, kind, edge, dirs)
-    hold_and_clamp(ci, cj, b, kind, hold_kind, recovery_kind, recovery_rate)
-    if prune:
-        return drop_implied(i, ci, j, cj, b, kind, edge, box, verts)
-    return i, ci, j, cj, b, kind, edge
+    return body_problem(i, ci, j, cj, b, kind, edge, dirs, hold_kind, recovery_kind,
+                        recovery_rate, prune, box, verts)
