@@ -57,7 +57,7 @@ TARGETS = {("shielded", "vmas"): 3.0, ("shielded", "pzw"): 50.0, ("raw", "vmas")
 VARIANTS = {"unicycle": ({"dynamics": "unicycle"}, 0.5), "random": ({"scenario": "random"}, 0.8),
             "random_ahead": ({"scenario": "random", "map_workers": 1}, 0.8),
             # the residual over the deadlock-aware controller (issue 32's training env: its
-            # scripted block and stall clock are Python per copy); no target
+            # stall history, plan and holds on arrays, envs.batch_nominal); no target
             "escape": ({"scripted": True, "nominal": "escape", "progress_clock": True,
                         "hold_in_region": True}, None)}
 #: the variants run by default (``random_ahead``, the next maps made by a worker process,

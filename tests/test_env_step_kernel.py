@@ -51,9 +51,24 @@ CASES = {
     # (random commands stall the team within the 20 steps a vote needs)
     "escape-trigger": dict(shield="mlccst", scripted=True, nominal="escape",
                            escape_trigger=True, progress_clock=True, episode_lengths=(70, 90)),
+    # the escape holds every correction while it runs (hold_escape)
+    "escape-hold-escape": dict(shield="mlccst", scripted=True, nominal="escape",
+                               progress_clock=True, hold_escape=True,
+                               episode_lengths=(70, 90)),
+    # the plain controller's hold and the progress clock, no scripted block
+    "task-clock-hold": dict(shield="mlccst", progress_clock=True, hold_in_region=True,
+                            hold_fade=0.05, episode_lengths=(9, 21)),
+    # a new generated map per episode under the escape controller (the roadmaps' sizes vary)
+    "escape-random-maps": dict(shield="mlccst", scenario="random", scripted=True,
+                               nominal="escape", progress_clock=True, hold_in_region=True,
+                               episode_lengths=(70, 90)),
 }
 STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200,
-         "unicycle-escape-subgoal": 100}
+         "unicycle-escape-subgoal": 100, "escape-hold-escape": 200, "escape-random-maps": 200}
+#: the cases whose nominal controllers run on arrays (envs.batch_nominal; the others' either
+#: need none or keep each copy's Python controller: unicycles, sub-goal actions)
+ON_ARRAYS = {"escape-residual", "raw-hold", "escape-trigger", "escape-hold-escape",
+             "task-clock-hold", "escape-random-maps"}
 
 
 def _leaves(td) -> dict:
@@ -89,6 +104,7 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
                                **kw) for _ in range(2)]
     fast, slow = envs
     assert fast.batch_advance is not None
+    assert (fast.batch_advance.nominal is not None) == (case in ON_ARRAYS)
     slow.batch_advance = None  # the oracle: every copy's env.advance in Python
     tds = []
     for e in envs:
@@ -117,7 +133,8 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
             _same_copies(fast.copies, slow.copies)
     _same_copies(fast.copies, slow.copies)
     assert fast.batch_advance.calls == steps
-    if case in ("escape-residual", "escape-trigger"):  # the escape's own state was exercised
+    if case in ("escape-residual", "escape-trigger", "escape-hold-escape",
+                "escape-random-maps"):  # the escape's own state was exercised
         assert escaped
     if case == "escape-trigger":  # and some escape was one the votes asked for
         assert sum(c.unwrapped._scripted_policy.requested_escapes for c in fast.copies) > 0

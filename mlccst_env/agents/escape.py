@@ -229,9 +229,22 @@ class EscapePolicy(TaskPolicy):
 
     def _start(self, world) -> None:
         """Begin an escape: new kept slots, the far robots' chain (module docstring)."""
-        x, groups, sc = world.positions, world.groups, world.scenario
-        slots = (world.targets if self._slots is None else self._slots).copy()
-        for g, sub in enumerate(sc.subgroups):  # loop over subgroups (a handful)
+        x = world.positions
+        self._slots = self.escape_slots(world.scenario, x, world.groups,
+                                        world.targets if self._slots is None else self._slots)
+        self._chain = world.task_distances() > self.follow_far
+        self._left = self.duration
+        self.escapes += 1
+        self._offsets = self.scatter_offsets(self.escapes, int(world.steps), len(x))
+
+    def escape_slots(self, scenario: Scenario, x: np.ndarray, groups: np.ndarray,
+                     slots: np.ndarray) -> np.ndarray:
+        """The kept slots (N, 2) an escape starts with at positions ``x`` (module docstring,
+        item 1), from the present ones ``slots`` (the world's targets before the first):
+        what :meth:`plan` does at a stall, as a function (the batched env's compiled
+        controller calls it for the copies whose escape starts)."""
+        slots = np.array(slots, dtype=float)
+        for g, sub in enumerate(scenario.subgroups):  # loop over subgroups (a handful)
             if sub.behavior is Behavior.CIRCLE:
                 idx = np.flatnonzero(groups == g)
                 slots[idx] = nearest_slots(x[idx], sub.site, float(sub.radius or 0.0),
@@ -240,15 +253,17 @@ class EscapePolicy(TaskPolicy):
             from ..world.tasks import assign_targets, task_configuration, task_configuration_score
 
             if (self.slot_choice == "reassign"
-                    or task_configuration_score(sc, task_configuration(sc, slots)) > 1):
-                slots = assign_targets(sc, x, "holdable")
-        self._slots = slots
-        self._chain = world.task_distances() > self.follow_far
-        self._left = self.duration
-        self.escapes += 1
-        rng = np.random.default_rng([self.escapes, int(world.steps)])  # "scatter"
-        ang = rng.uniform(-np.pi, np.pi, len(x))
-        self._offsets = self.follow_far * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+                    or task_configuration_score(scenario,
+                                                task_configuration(scenario, slots)) > 1):
+                slots = assign_targets(scenario, x, "holdable")
+        return slots
+
+    def scatter_offsets(self, escapes: int, steps: int, n: int) -> np.ndarray:
+        """The ``"scatter"`` mode's offsets (n, 2) of the ``escapes``-th escape, started at
+        step ``steps``: ``follow_far`` in a direction seeded by both."""
+        rng = np.random.default_rng([escapes, steps])
+        ang = rng.uniform(-np.pi, np.pi, n)
+        return self.follow_far * np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
     def _targets(self, world) -> np.ndarray:
         """Each robot's target now: its kept slot, or its place in the escape's chain."""

@@ -10,19 +10,24 @@ brought up to date from them only when something reads or steps it by itself (:m
 world's positions and step, its last observation and distances, the end of its episode), so the
 kernel's steps cost no Python per copy. Whoever reads a copy syncs it first: the batched env
 before a reset, before a copy the filter sends to its Python path and when a user takes
-``env.copies``; a copy whose next step reads its env's Python state (the escape controller's
-blocks, actions through the nominal controller) is synced after every step. Then it sees the
-state it would have without this class; :meth:`load` takes a copy's state back into the arrays
-after such a Python step or a reset.
+``env.copies``. The nominal controllers' state (the escape controller's stall history and
+kept slots, the progress clock; what the scripted block, the holds and the escape trigger
+read) is arrays too, planned in one compiled call after the advance
+(:class:`~.batch_nominal.BatchNominal`); where those arrays do not reproduce the controller
+(unicycles, sub-goal actions, a user's own policy class) a copy whose next step reads its
+env's Python state is synced after every step instead. Then it sees the state it would have
+without this class; :meth:`load` takes a copy's state back into the arrays after such a
+Python step or a reset.
 
 It applies where the kernel reproduces the env exactly (:meth:`supports`): either body (single
 integrator or unicycle; any action mode: the caller maps the actions to commands), an
 observation of the kernel's blocks with at most the held-edge, correction, ``time_left``,
 ``in_region``, ``progress_clock`` and ``scripted`` blocks, no team-scope team reward, no human
-rendering. The progress clock and the escape controller's scripted block are Python state: each
-copy fills them after the kernel (:func:`.episode.fill_caller_blocks`), the rest of its step
-compiled. Every active copy is advanced in the one call, on one map or on maps of their own (a
-new generated map per episode, ``scenario="random"``): the kernel takes the maps' constants
+rendering. The progress clock and the escape controller's scripted block are the nominal
+controllers' (above; without their arrays each copy fills them after the kernel,
+:func:`.episode.fill_caller_blocks`), the rest of the step compiled. Every active copy is
+advanced in the one call, on one map or on maps of their own (a new generated map per
+episode, ``scenario="random"``): the kernel takes the maps' constants
 stacked on a map axis (:class:`_MapStack`; a copy's row is rebuilt when its scenario object
 changes, :meth:`applies`). Copies whose state shows a collision get their per-robot cost from
 the exact collided set in Python.
@@ -38,6 +43,7 @@ from ..kernels.map_stack import OBSTACLE_LAYOUT, SAMPLE_GRID_LAYOUT, MapStack, c
 from ..metrics import collided_robots
 from ..world.dynamics import SingleIntegrator, Unicycle, make_dynamics
 from ..world.tasks import Behavior
+from .batch_nominal import BatchNominal
 from .episode import fill_caller_blocks
 
 __all__ = ["BatchAdvance", "behind_copies"]
@@ -126,6 +132,9 @@ class BatchAdvance:
         self._caller = (_caller_scripted(ref), bool(ref.obs_layout.progress_clock))
         #: each copy's env is synced after every step: its next step reads its Python state
         self._eager = any(self._caller) or bool(ref.actions_through_nominal)
+        #: the copies' nominal controllers on arrays (where the Python state is theirs)
+        self.nominal = BatchNominal.build(self) if self._eager else None
+        self._eager = self._eager and self.nominal is None
         #: the copies whose env is behind the arrays (stepped by the kernel, not synced)
         self.behind = np.zeros(b, dtype=bool)
         #: how many batched advances ran (a count for tests and profiles)
@@ -192,6 +201,8 @@ class BatchAdvance:
         if self.ctg.shape[1] != v:  # the stack's node capacity changed: every copy reloads
             self.ctg = np.full((b, v, self.ctg.shape[2]), np.inf)
             self.hints = np.full((b, self.n, v + 1), -1, dtype=np.int64)
+            if self.nominal is not None:
+                self.nominal.resize(v)
             changed = list(range(b))
         for k in changed:
             self.load(k)
@@ -209,6 +220,8 @@ class BatchAdvance:
             env._obs = self.obs[j]
             if self.trunc[j]:
                 env.agents = []
+            if self.nominal is not None:
+                self.nominal.sync(j)
             self.behind[j] = False
 
     def check_can_step(self) -> None:
@@ -244,6 +257,8 @@ class BatchAdvance:
         self.waypoints[k] = w.waypoints()
         if env._obs is not None:
             self.obs[k] = env._obs
+        if self.nominal is not None:
+            self.nominal.load(k)
 
     def advance(self, u: np.ndarray, active: np.ndarray, u_hat: np.ndarray | None = None,
                 trees: np.ndarray | None = None, counts: np.ndarray | None = None,
@@ -264,6 +279,8 @@ class BatchAdvance:
                 np.ascontiguousarray(active, dtype=np.bool_))
         self._call(*args)
         self.behind |= args[-1]
+        if self.nominal is not None:
+            self.nominal.plan(args[-1])
         if self._eager:
             for k in np.flatnonzero(active).tolist():
                 self.sync(k)

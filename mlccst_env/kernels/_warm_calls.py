@@ -10,7 +10,7 @@ import numpy as np
 from .fused_filter import FILTER_ARGS, filter_batch, stack_filters
 from .unicycle import unicycle_rows
 
-__all__ = ["advance_call", "batch_call", "filter_call", "unicycle_rows_call"]
+__all__ = ["advance_call", "batch_call", "filter_call", "nominal_call", "unicycle_rows_call"]
 
 
 def _i(n: int) -> np.ndarray:
@@ -42,18 +42,24 @@ def batch_call(f: Any) -> None:
                  *(a[k] for k in FILTER_ARGS[2:]))
 
 
-def advance_call(f: Any) -> None:
+def advance_call(f: Any, **options: Any) -> None:
     """One call of :func:`.env_step.env_batch` on two copies of the built-in scenario (as
-    ``envs.batch.BatchAdvance``, the package's own call)."""
+    ``envs.batch.BatchAdvance``, the package's own call), with the env's ``options``."""
     from .. import parallel_env
     from ..envs.batch import BatchAdvance
 
-    envs = [parallel_env(num_robots=4, max_cycles=3).unwrapped for _ in range(2)]
+    envs = [parallel_env(num_robots=4, max_cycles=3, **options).unwrapped for _ in range(2)]
     for k, e in enumerate(envs):
         e.reset(seed=k)
     adv = BatchAdvance.build(envs)
     assert adv is not None
     adv.advance(np.zeros((2, 4, 2)), np.ones(2, dtype=np.bool_))
+
+
+def nominal_call(f: Any) -> None:
+    """One call of :func:`.nominal.nominal_batch` (the advance of two copies under the escape
+    controller: ``envs.batch_nominal.BatchNominal`` plans them)."""
+    advance_call(f, nominal="escape", progress_clock=True, scripted=True)
 
 
 def unicycle_rows_call(f: Any) -> None:

@@ -26,11 +26,11 @@ on them, and the same bits).
 Also the ``time_left`` and ``in_region`` blocks and the ``scripted`` block of the plain
 controller (``nominal="task"``: ``agents.TaskPolicy.command``). The columns of the progress
 clock (``ip["clock"]``) and of another controller's scripted block (``ip["scripted"] ==
-SCRIPTED_CALLER``: the escape controller, whose stall history is Python state) are left for
-the caller to fill (``envs.batch.BatchAdvance``). Not covered (the batched env steps those
-copies in Python): the per-subgroup neighbour blocks, a team-scope team
-reward, and a collision (its per-robot cost needs the exact collided set; the kernel flags
-the copy).
+SCRIPTED_CALLER``: the escape controller, whose stall history is the caller's) are left for
+the caller to fill (``envs.batch.BatchAdvance``, with :func:`.nominal.nominal_batch`). Not
+covered (the batched env steps those copies in Python): the per-subgroup neighbour blocks, a
+team-scope team reward, and a collision (its per-robot cost needs the exact collided set;
+the kernel flags the copy).
 """
 
 from __future__ import annotations

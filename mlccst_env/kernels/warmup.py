@@ -37,7 +37,7 @@ from ..geometry import Obstacles, box
 from . import _notice
 from . import unicycle as U
 from ._grid import sample_grid
-from ._warm_calls import advance_call, batch_call, filter_call, unicycle_rows_call
+from ._warm_calls import advance_call, batch_call, filter_call, nominal_call, unicycle_rows_call
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
@@ -54,6 +54,7 @@ from .geometry import (
     signed_distance,
 )
 from .nearest import observations
+from .nominal import nominal_batch
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -253,6 +254,8 @@ ENTRIES: list[Entry] = [
     Entry("filter_batch", filter_batch, lambda f: batch_call(f), 3.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
+    Entry("nominal_batch", nominal_batch, lambda f: nominal_call(f), 6.0, "env",
+          ("team_figures", "cost_to_go", "breadth_first_parents")),
 ]
 
 

@@ -430,6 +430,10 @@ class LOSCoordinationEnv(EnvBase):
         copy's nominal controller (:attr:`actions_through_nominal` of the env), else one
         compiled clip."""
         if self._through_nominal:
+            adv = self.batch_advance
+            if adv is not None and adv.nominal is not None and adv.applies():
+                return adv.nominal.velocities(actions)  # every copy's controller at once
+            self._sync()
             return np.stack([c.unwrapped.action_array_to_velocity(actions[k])
                              for k, c in enumerate(self._copies)])
         return to_velocity(actions, self._u_max, self._scale)
