@@ -28,6 +28,16 @@ tiers exactly as before. The reasons (:data:`SLOW_REASONS`, the code it returns)
 7. ``mlccst`` would re-plan the tree (a backtracked step broke an enforced edge);
 8. a state or nominal entry is not finite (``MLCCSTFilter.__call__`` leaves that check to the
    kernel: the caller names the entry and raises).
+
+**Two entry points, one definition.** :func:`filter_fast` (one filter) and
+:func:`filter_batch` (B copies) both wrap :func:`_filter_one`, so they cannot drift apart.
+Making the single call ``filter_batch`` at B = 1 (issue 33, item 5) was built and measured
+in one run: the whole warm-up compiled in 0.92x the time (64.4 -> 59.0 s wall, one process,
+an empty cache: most of ``filter_fast``'s compile is ``_filter_one`` itself, which then
+compiles inside ``filter_batch``), but every ``filt(x, u_hat)`` call at N = 8 took 2.6 us
+(16 %) longer (16.5 -> 19.1 us: more arguments and returned arrays to box). The filter's
+public call is the library's hot path for every PettingZoo user; a one-time 5 s is not
+worth 16 % of it, so both entry points stay.
 """
 
 from __future__ import annotations
