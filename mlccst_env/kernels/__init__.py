@@ -48,7 +48,10 @@ Modules (one job each):
   oracle ``daqp.solve`` bit for bit, checked at first use by ``bridge_ready``);
 - ``fused_filter``: ``filter_fast``, ``filter_batch`` (the filter's common case in one call,
   of one state or of B copies; oracle: ``MLCCSTFilter`` with ``fast_path = None``, bit for
-  bit, ``tests/test_fused_filter.py``).
+  bit, ``tests/test_fused_filter.py``);
+- ``nominal``: ``nominal_batch`` (the batched env's nominal controllers: the escape
+  controller's plan and command and the progress clock of B copies; oracle: each copy's own
+  ``agents.EscapePolicy`` / ``TaskPolicy`` and env, ``tests/test_batch_nominal.py``).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
 ``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
@@ -94,7 +97,7 @@ with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc
 they differ (``_cache``).
 """
 
-from . import _notice, env_step
+from . import _notice, env_step, nominal
 from ._cache import invalidate_stale
 from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
@@ -121,6 +124,7 @@ from .geometry import (
     signed_distance,
 )
 from .nearest import observations
+from .nominal import nominal_batch
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -190,6 +194,8 @@ __all__ = [
     "greedy_accept",
     "heading_dirs",
     "los_margins",
+    "nominal",
+    "nominal_batch",
     "observations",
     "pairs_within",
     "point_distance",
