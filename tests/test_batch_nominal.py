@@ -46,12 +46,16 @@ def _with_policies(env, **params) -> None:
                                                lambda2=True)
 
 
-@pytest.mark.parametrize("trigger", [False, True])
-def test_every_escape_mode_matches_each_copys_python_controller(trigger):
+@pytest.mark.parametrize("trigger, action_mode", [(False, "command"), (True, "command"),
+                                                  (True, "subgoal")])
+def test_every_escape_mode_matches_each_copys_python_controller(trigger, action_mode):
     params = dict(window=12, duration=14, trigger_window=6,
                   mode=("follow", "hub_follow", "team", "hub", "scatter"))
     kw = dict(shield="mlccst", scripted=True, nominal="escape", progress_clock=True,
-              hold_in_region=True, escape_trigger=trigger, max_cycles=400)
+              hold_in_region=True, escape_trigger=trigger, max_cycles=400,
+              action_mode=action_mode, hold_escape=action_mode == "subgoal")
+    if action_mode == "subgoal":
+        kw["scripted"] = False  # sub-goals are not a residual on the scripted command
     b, n = 3, 8
     envs = [LOSCoordinationEnv(num_envs=b, num_robots=n, **kw) for _ in range(2)]
     fast, slow = envs
@@ -66,7 +70,7 @@ def test_every_escape_mode_matches_each_copys_python_controller(trigger):
     assert fast.batch_advance is not None and fast.batch_advance.nominal is not None
     rng = np.random.default_rng(2)
     dim = fast.action_spec["robot", "action"].shape[-1]
-    for step in range(160):
+    for step in range(300 if action_mode == "subgoal" else 160):  # sub-goals stall later
         a = rng.uniform(-1, 1, (b, n, dim)) * 0.2  # small corrections: the team stalls
         if trigger:
             a[..., 2] = rng.choice([-1.0, 1.0], (b, 1))
@@ -86,12 +90,15 @@ def test_every_escape_mode_matches_each_copys_python_controller(trigger):
         assert pf.requested_escapes == ps.requested_escapes
         assert list(pf._history) == list(ps._history)
         np.testing.assert_array_equal(pf._slots, ps._slots)
-    assert min(pf.escapes for pf, _ in pols) >= len(params["mode"])  # every mode ran
+    if action_mode == "command":
+        assert min(pf.escapes for pf, _ in pols) >= len(params["mode"])  # every mode ran
+    else:  # escapes (some started by the votes) under the escape's hold
+        assert sum(pf.escapes for pf, _ in pols) >= 3
     if trigger:
         assert sum(pf.requested_escapes for pf, _ in pols) > 0
 
 
-def test_what_the_arrays_do_not_reproduce_keeps_the_python_controller():
+def test_a_users_own_controller_keeps_the_python_path():
     import mlccst_env
 
     uni = mlccst_env.parallel_env(num_robots=8, nominal="escape", progress_clock=True,
@@ -99,7 +106,7 @@ def test_what_the_arrays_do_not_reproduce_keeps_the_python_controller():
     sub = mlccst_env.parallel_env(num_robots=8, nominal="escape", progress_clock=True,
                                   action_mode="subgoal").unwrapped
     ok = mlccst_env.parallel_env(num_robots=8, nominal="escape", progress_clock=True).unwrapped
-    assert not BatchNominal.supports(uni) and not BatchNominal.supports(sub)
+    assert BatchNominal.supports(uni) and BatchNominal.supports(sub)
     assert BatchNominal.supports(ok)
 
     class Mine(EscapePolicy):  # a user's controller: its own plan, not the kernel's
@@ -107,3 +114,4 @@ def test_what_the_arrays_do_not_reproduce_keeps_the_python_controller():
 
     ok._scripted_policy = Mine(ok.scenario, ok.obs_layout)
     assert not BatchNominal.supports(ok)
+    assert BatchAdvance.build([ok, sub]) is None or BatchAdvance.build([ok]).nominal is None

@@ -58,17 +58,27 @@ CASES = {
     # the plain controller's hold and the progress clock, no scripted block
     "task-clock-hold": dict(shield="mlccst", progress_clock=True, hold_in_region=True,
                             hold_fade=0.05, episode_lengths=(9, 21)),
+    # unicycles under the escape controller: the plan of the points, the LOS graph of the bodies
+    "unicycle-escape-residual": dict(shield="mlccst", dynamics="unicycle", scripted=True,
+                                     nominal="escape", progress_clock=True, hold_in_region=True,
+                                     hold_fade=0.1, episode_lengths=(70, 90)),
+    # sub-goal actions with the votes and the escape's hold
+    "escape-subgoal-trigger": dict(shield="mlccst", nominal="escape", action_mode="subgoal",
+                                   escape_trigger=True, hold_escape=True, hold_in_region=True,
+                                   progress_clock=True, episode_lengths=(70, 90)),
     # a new generated map per episode under the escape controller (the roadmaps' sizes vary)
     "escape-random-maps": dict(shield="mlccst", scenario="random", scripted=True,
                                nominal="escape", progress_clock=True, hold_in_region=True,
                                episode_lengths=(70, 90)),
 }
 STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200,
-         "unicycle-escape-subgoal": 100, "escape-hold-escape": 200, "escape-random-maps": 200}
+         "unicycle-escape-subgoal": 100, "escape-hold-escape": 200, "escape-random-maps": 200,
+         "unicycle-escape-residual": 200, "escape-subgoal-trigger": 200}
 #: the cases whose nominal controllers run on arrays (envs.batch_nominal; the others' either
 #: need none or keep each copy's Python controller: unicycles, sub-goal actions)
 ON_ARRAYS = {"escape-residual", "raw-hold", "escape-trigger", "escape-hold-escape",
-             "task-clock-hold", "escape-random-maps"}
+             "task-clock-hold", "escape-random-maps", "escape-subgoal",
+             "unicycle-escape-subgoal", "unicycle-escape-residual", "escape-subgoal-trigger"}
 
 
 def _leaves(td) -> dict:
@@ -134,7 +144,7 @@ def test_the_compiled_advance_is_each_copys_python_step_bit_for_bit(case):
     _same_copies(fast.copies, slow.copies)
     assert fast.batch_advance.calls == steps
     if case in ("escape-residual", "escape-trigger", "escape-hold-escape",
-                "escape-random-maps"):  # the escape's own state was exercised
+                "escape-random-maps", "unicycle-escape-residual"):  # the escape ran
         assert escaped
     if case == "escape-trigger":  # and some escape was one the votes asked for
         assert sum(c.unwrapped._scripted_policy.requested_escapes for c in fast.copies) > 0

@@ -14,8 +14,8 @@ before a reset, before a copy the filter sends to its Python path and when a use
 kept slots, the progress clock; what the scripted block, the holds and the escape trigger
 read) is arrays too, planned in one compiled call after the advance
 (:class:`~.batch_nominal.BatchNominal`); where those arrays do not reproduce the controller
-(unicycles, sub-goal actions, a user's own policy class) a copy whose next step reads its
-env's Python state is synced after every step instead. Then it sees the state it would have
+(a user's own policy class) a copy whose next step reads its env's Python state is synced
+after every step instead. Then it sees the state it would have
 without this class; :meth:`load` takes a copy's state back into the arrays after such a
 Python step or a reset.
 

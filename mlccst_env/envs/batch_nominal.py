@@ -12,8 +12,10 @@ observation blocks) and maps the actions through the controller for every copy a
 (:meth:`velocities`). Only an escape's start (its new kept slots, about once per 60 steps
 of a stalled copy) runs Python, for that copy.
 
-It applies to single integrators with ``action_mode="command"`` and the package's own two
-controllers (:meth:`supports`); otherwise the copies keep the Python path. A copy's policy and
+It applies to the package's own two controllers, either body and either action mode (the
+sub-goal actions' commands are :func:`~mlccst_env.kernels.nominal.nominal_commands` on the LOS
+graph the plan kept) (:meth:`supports`); a user's own controller class keeps the Python
+path. A copy's policy and
 env are written from the arrays when its env is synced (:meth:`sync`) and read back after a
 reset or a step in Python (:meth:`load`), so whoever reads a copy sees what it would without
 this class (tested copy for copy against each copy's PettingZoo env).
@@ -25,7 +27,7 @@ from collections import deque
 
 import numpy as np
 
-from ..kernels.nominal import FP_FIELDS, IP_FIELDS, MODES, nominal_batch
+from ..kernels.nominal import FP_FIELDS, IP_FIELDS, MODES, nominal_batch, nominal_commands
 from ..world.success import SUCCESS_TOL
 from .actions import to_velocity
 from .episode import CLOCK_PROGRESS
@@ -84,6 +86,9 @@ class BatchNominal:
         self.start = np.zeros(b, dtype=np.int64)
         self.sctg = np.zeros((b, 0, n))
         self.dist = np.zeros((b, 0, 0))
+        #: the LOS graph of each copy's state (the plan's), for the sub-goal commands
+        self.edges = np.zeros((b, max(n * (n - 1) // 2, 1), 2), dtype=np.int64)
+        self.edge_count = np.zeros(b, dtype=np.int64)
         ip = {"escape": self.escape, "window": window,
               "trigger_window": pol.trigger_window if self.escape else 1,
               "duration": pol.duration if self.escape else 1,
@@ -91,7 +96,8 @@ class BatchNominal:
               "clock_col": lay.slice("progress_clock").start if lay.progress_clock else 0,
               "scripted": bool(lay.scripted and self.escape),
               "scripted_col": lay.slice("scripted").start if lay.scripted else 0,
-              "num_subgroups": ref.scenario.num_subgroups}
+              "num_subgroups": ref.scenario.num_subgroups,
+              "unicycle": advance.unicycle is not None}
         self._ip = np.array([int(ip[f]) for f in IP_FIELDS], dtype=np.int64)
         fp = {"min_progress": getattr(pol, "min_progress", 0.0),
               "follow_far": getattr(pol, "follow_far", 0.0),
@@ -103,6 +109,8 @@ class BatchNominal:
         self._modes = np.array([MODES.index(m) for m in modes], dtype=np.int64)
         self._hold = (ref.hold_in_region, float(ref.hold_fade), ref.hold_escape,
                       ref.escape_trigger)
+        #: the sub-goal actions' range (m), or None for command actions
+        self._subgoal = float(ref.subgoal_range) if ref.action_mode == "subgoal" else None
         bound = ref.action_spaces[ref.possible_agents[0]].high[0]  # the box (float32)
         self._bound = bound
         self._u_max, self._scale = ref.limits.u_max, ref.action_scale
@@ -110,12 +118,8 @@ class BatchNominal:
     @staticmethod
     def supports(env) -> bool:
         """Whether the arrays reproduce ``env``'s controller (module docstring)."""
-        from ..world.dynamics import SingleIntegrator, make_dynamics
-
         pol = env._scripted_policy
-        dyn = env.world.dynamics if env.world is not None else make_dynamics(env.dynamics_name)
-        return (pol is not None and type(pol) is _policy_class(env)
-                and env.action_mode == "command" and type(dyn) is SingleIntegrator)
+        return pol is not None and type(pol) is _policy_class(env)
 
     @classmethod
     def build(cls, advance) -> BatchNominal | None:
@@ -144,14 +148,15 @@ class BatchNominal:
     def _call(self, stage: int, active: np.ndarray) -> None:
         adv = self.advance
         a, n = adv._maps.arrays, adv._maps.lengths
-        nominal_batch(stage, adv.x, adv._mi, a["groups"], a["obs"], n["obs"], a["sites"],
+        nominal_batch(stage, adv.x, adv.th, adv._mi, a["groups"], a["obs"], n["obs"], a["sites"],
                       a["radii"], a["rsites"], a["rradii"], a["rdiscs"], a["rz"], a["ep"],
                       a["nodes"], n["nodes"], self.dist, adv.targets, adv.waypoints,
                       adv.steps, self.hist, self.hlen, self.left, self.escapes, self.req,
                       self.chain, self.slots, self.has_slots, self.sctg, self.offsets,
                       self.hub, self.clock, self._ip, self._fp, self._modes,
                       np.ascontiguousarray(active, dtype=np.bool_), self.plan_t, self.plan_w,
-                      self.cmd, self.rdist, self.tdist, self.escaping, self.start, adv.obs)
+                      self.cmd, self.rdist, self.tdist, self.escaping, self.start, self.edges,
+                      self.edge_count, adv.obs)
 
     def _start_escape(self, k: int) -> None:
         """Start copy k's escape in the arrays (``EscapePolicy._start``)."""
@@ -189,16 +194,26 @@ class BatchNominal:
             vote = np.clip(a[:, :, 2], -self._bound, self._bound).mean(axis=1)
             self.req |= vote > 0.0
             a = a[:, :, :2]
+        keep = None  # the share (B, N) of each robot's correction that applies
+        if hold_in or hold_escape:
+            keep = np.ones(a.shape[:2])
+            if hold_in:
+                d = self.rdist
+                keep = (np.clip((d - SUCCESS_TOL) / fade, 0.0, 1.0) if fade > 0
+                        else (d > SUCCESS_TOL).astype(float))
+            if hold_escape:
+                keep[self.escaping] = 0.0
+        if self._subgoal is not None:  # the controller toward its plan moved by the actions
+            off = self._subgoal * np.clip(a, -self._bound, self._bound) / self._bound
+            if keep is not None:
+                off = off * keep[..., None]
+            adv = self.advance
+            m = adv._maps.arrays
+            return nominal_commands(adv.x, adv._mi, m["groups"], m["rz"], self.plan_t + off,
+                                    self.plan_w + off, self.edges, self.edge_count, self._fp)
         u = to_velocity(a, self._u_max, self._scale)
-        if not (hold_in or hold_escape):
+        if keep is None:
             return u
-        keep = np.ones(u.shape[:2])
-        if hold_in:
-            d = self.rdist
-            keep = (np.clip((d - SUCCESS_TOL) / fade, 0.0, 1.0) if fade > 0
-                    else (d > SUCCESS_TOL).astype(float))
-        if hold_escape:
-            keep[self.escaping] = 0.0
         held = keep < 1.0
         if held.any():
             nom = self.cmd[held]
@@ -252,6 +267,9 @@ class BatchNominal:
         self.cmd[k] = pol.command(w, *plan)
         self.rdist[k] = env.region_distances()
         self.tdist[k] = w.task_distances()
+        edges = w.los_edges()
+        self.edges[k, :len(edges)] = edges
+        self.edge_count[k] = len(edges)
         self.clock[k] = env._clock
         if not self.escape:
             return

@@ -8,9 +8,11 @@ from typing import Any
 import numpy as np
 
 from .fused_filter import FILTER_ARGS, filter_batch, stack_filters
+from .nominal import nominal_commands
 from .unicycle import unicycle_rows
 
-__all__ = ["advance_call", "batch_call", "filter_call", "nominal_call", "unicycle_rows_call"]
+__all__ = ["advance_call", "batch_call", "commands_call", "filter_call", "nominal_call",
+           "unicycle_rows_call"]
 
 
 def _i(n: int) -> np.ndarray:
@@ -67,3 +69,13 @@ def unicycle_rows_call(f: Any) -> None:
     r = len(f.x)
     unicycle_rows(_i(r), f.x.copy(), -_i(r), f.x.copy(), f.x[:, 0].copy(),
                   np.zeros(r, dtype=np.int8), _i(r), f.x, 4, 5, 0.05, True, 0.0, f.verts)
+
+
+def commands_call(f: Any) -> None:
+    """One call of :func:`.nominal.nominal_commands` on one copy (as ``BatchNominal``'s
+    sub-goal actions: a fresh target array, the kept LOS graph)."""
+    n = len(f.x)
+    nominal_commands(f.x[None].copy(), _i(1) * 0, _i(n)[None] * 0,
+                     np.zeros((1, 1), dtype=np.bool_), f.x[None] + 0.0, f.x[None] + 0.0,
+                     f.edges[None].copy(), _i(1) * 0 + len(f.edges), np.zeros(9))
+

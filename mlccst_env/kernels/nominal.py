@@ -14,7 +14,9 @@ An escape's start (new kept slots: ``world.tasks``' holdable layout, rare) stays
 copy whose stall starts an escape returns with ``start[b]`` set (1: the controller's own
 window, 2: a request) after its history and clock, before its plan; the caller starts the
 escape in the arrays and calls again with ``stage=2`` for those copies (the plan without the
-history step). Single integrators (the bodies are the points).
+history step). Unicycles: the plan is of the controlled points, the LOS graph of the bodies
+(``World.bodies``). Sub-goal actions move the plan's targets and waypoints:
+:func:`nominal_commands` is the law toward the moved ones, on the LOS graph the plan kept.
 
 One thread: a copy's plan is a few microseconds, and ``prange`` doubled the kernel's cold
 compile (15 against 8 s after ``env_batch`` in one process) for no step rate a benchmark
@@ -38,15 +40,16 @@ from .escape import breadth_first_parents
 from .map_stack import map_obstacles
 from .task_law import task_law
 from .team import team_figures
+from .unicycle import body_offset
 from .waypoints import cost_to_go, waypoints_hinted
 
-__all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "nominal_batch", "np_sum"]
+__all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "nominal_batch", "nominal_commands", "np_sum"]
 
 #: the escape modes' codes (``agents.escape.ESCAPE_MODES`` in order)
 MODES = ("follow", "hub_follow", "team", "hub", "scatter")
 #: the integer settings ``ip`` of :func:`nominal_batch`, in order
 IP_FIELDS = ("escape", "window", "trigger_window", "duration", "clock", "clock_col",
-             "scripted", "scripted_col", "num_subgroups")
+             "scripted", "scripted_col", "num_subgroups", "unicycle")
 #: the float settings ``fp`` of :func:`nominal_batch`, in order (the map's own, the success
 #: tolerance, ``r_comm``, the roadmap's clearance and ``u_max``, come from its ``ep`` row:
 #: ``env_step.EP_FIELDS``)
@@ -181,10 +184,10 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
 
 
 @njit(**HELPER)
-def _one(b, stage, x, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep, nodes, dist,
-         targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots, has_slots,
-         sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd, rdist, tdist,
-         escaping, start, obs_out) -> None:
+def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep, nodes,
+         dist, targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots,
+         has_slots, sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd, rdist,
+         tdist, escaping, start, edges_out, edge_count, obs_out) -> None:
     """Copy b of :func:`nominal_batch`."""
     xb = x[b]
     n = xb.shape[0]
@@ -224,7 +227,11 @@ def _one(b, stage, x, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep,
     base = slots[b] if has_slots[b] else targets[b]
     kind = 1 if has_slots[b] else 0  # the world's targets, the kept slots, a chain's
     out = base
-    edges = team_figures(xb, groups, ip[8], obs, r_comm, np.bool_(False))[0]
+    bodies = body_offset(xb, th[b], ep[19]) if ip[9] else xb  # World.bodies (unicycles)
+    edges = team_figures(bodies, groups, ip[8], obs, r_comm, np.bool_(False))[0]
+    edge_count[b] = edges.shape[0]  # the sub-goal actions' commands read them (same state)
+    for e in range(min(edges.shape[0], edges_out.shape[1])):
+        edges_out[b, e, 0], edges_out[b, e, 1] = edges[e, 0], edges[e, 1]
     if ip[0] and left[b] > 0:
         anyone = False
         for i in range(n):
@@ -270,10 +277,11 @@ def _one(b, stage, x, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep,
 
 
 @njit(**JIT)
-def nominal_batch(stage, x, mi, groups, obs, obs_len, sites, radii, rsites, rradii, rdiscs,
-                  rz, ep, nodes, nv, dist, targets, wp_world, steps, hist, hlen, left,
+def nominal_batch(stage, x, th, mi, groups, obs, obs_len, sites, radii, rsites, rradii,
+                  rdiscs, rz, ep, nodes, nv, dist, targets, wp_world, steps, hist, hlen, left,
                   escapes, req, chain, slots, has_slots, sctg, offsets, hub, clock, ip, fp,
-                  modes, active, plan_t, plan_w, cmd, rdist, tdist, escaping, start, obs_out):
+                  modes, active, plan_t, plan_w, cmd, rdist, tdist, escaping, start,
+                  edges_out, edge_count, obs_out):
     """The nominal controller's step for the copies with ``active[b]`` (module docstring),
     after the env's step (``stage=1``) or after the caller started the escapes ``start``
     asked for (``stage=2``). Copy b plays map ``mi[b]`` of the stacked map constants
@@ -291,8 +299,23 @@ def nominal_batch(stage, x, mi, groups, obs, obs_len, sites, radii, rsites, rrad
     for b in range(x.shape[0]):
         if active[b] and (stage == 1 or start[b] != 0):
             p = mi[b]
-            _one(np.int64(b), stage, x, groups[p], map_obstacles(obs, obs_len, p), sites[p],
+            _one(np.int64(b), stage, x, th, groups[p], map_obstacles(obs, obs_len, p), sites[p],
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], ep[p], nodes[p, :nv[p, 0]], dist,
                  targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots,
                  has_slots, sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd,
-                 rdist, tdist, escaping, start, obs_out)
+                 rdist, tdist, escaping, start, edges_out, edge_count, obs_out)
+
+
+@njit(**JIT)
+def nominal_commands(x, mi, groups, rz, targets, wp, edges, edge_count, fp):
+    """The controller's command (B, N, 2) m/s of every copy toward ``targets`` through ``wp``
+    (B, N, 2) (the plan's moved by the sub-goal actions) on the LOS graph ``edges`` (B, C, 2)
+    of the copy's state (:func:`nominal_batch` kept them, ``edge_count`` (B,)): the env's
+    ``policy.command`` (:func:`~.task_law.task_law`) of each copy."""
+    out = np.empty_like(x)
+    for b in range(x.shape[0]):
+        p = mi[b]
+        out[b] = task_law(x[b], targets[b], wp[b], groups[p], rz[p],
+                          np.ascontiguousarray(edges[b, :edge_count[b]]), fp[3], fp[4], fp[5])
+    return out
+

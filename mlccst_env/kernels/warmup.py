@@ -35,9 +35,9 @@ import numpy as np
 
 from ..geometry import Obstacles, box
 from . import _notice
+from . import _warm_calls as W
 from . import unicycle as U
 from ._grid import sample_grid
-from ._warm_calls import advance_call, batch_call, filter_call, nominal_call, unicycle_rows_call
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
@@ -54,7 +54,7 @@ from .geometry import (
     signed_distance,
 )
 from .nearest import observations
-from .nominal import nominal_batch
+from .nominal import nominal_batch, nominal_commands
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -249,13 +249,14 @@ ENTRIES: list[Entry] = [
     Entry("unicycle_step", U.unicycle_step,
           lambda f: U.unicycle_step(f.x, f.d, f.x, 0.033, 0.05, 4.5), 0.3),
     Entry("body_velocity", U.body_velocity, lambda f: U.body_velocity(f.x, f.x), 0.2),
-    Entry("unicycle_rows", U.unicycle_rows, lambda f: unicycle_rows_call(f), 1.3),
-    Entry("filter_fast", filter_fast, lambda f: filter_call(f), 6.0, "fused", _FUSED_CALLS),
-    Entry("filter_batch", filter_batch, lambda f: batch_call(f), 3.0, "fused", _FUSED_CALLS),
-    Entry("env_batch", env_batch, lambda f: advance_call(f), 25.0, "env",
+    Entry("unicycle_rows", U.unicycle_rows, lambda f: W.unicycle_rows_call(f), 1.3),
+    Entry("filter_fast", filter_fast, lambda f: W.filter_call(f), 6.0, "fused", _FUSED_CALLS),
+    Entry("filter_batch", filter_batch, lambda f: W.batch_call(f), 3.0, "fused", _FUSED_CALLS),
+    Entry("env_batch", env_batch, lambda f: W.advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
-    Entry("nominal_batch", nominal_batch, lambda f: nominal_call(f), 6.0, "env",
+    Entry("nominal_batch", nominal_batch, lambda f: W.nominal_call(f), 6.0, "env",
           ("team_figures", "cost_to_go", "breadth_first_parents")),
+    Entry("nominal_commands", nominal_commands, lambda f: W.commands_call(f), 2.0),
 ]
 
 
