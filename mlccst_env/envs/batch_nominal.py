@@ -14,11 +14,10 @@ of a stalled copy) runs Python, for that copy.
 
 It applies to the package's own two controllers, either body and either action mode (the
 sub-goal actions' commands are :func:`~mlccst_env.kernels.nominal.nominal_commands` on the LOS
-graph the plan kept) (:meth:`supports`); a user's own controller class keeps the Python
-path. A copy's policy and
-env are written from the arrays when its env is synced (:meth:`sync`) and read back after a
-reset or a step in Python (:meth:`load`), so whoever reads a copy sees what it would without
-this class (tested copy for copy against each copy's PettingZoo env).
+graph the plan kept; :meth:`supports`); a user's own controller class keeps the Python path.
+A copy's policy and env are written from the arrays when its env is synced (:meth:`sync`)
+and read back after a reset or a step in Python (:meth:`load`), so whoever reads a copy sees
+what it would without this class (tested copy for copy against each copy's PettingZoo env).
 """
 
 from __future__ import annotations
