@@ -58,6 +58,8 @@ CASES = {
     # the plain controller's hold and the progress clock, no scripted block
     "task-clock-hold": dict(shield="mlccst", progress_clock=True, hold_in_region=True,
                             hold_fade=0.05, episode_lengths=(9, 21)),
+    # the progress clock alone (no controller: the plain one's clock on the arrays)
+    "clock-only": dict(shield="mlccst", progress_clock=True, episode_lengths=(9, 21)),
     # unicycles under the escape controller: the plan of the points, the LOS graph of the bodies
     "unicycle-escape-residual": dict(shield="mlccst", dynamics="unicycle", scripted=True,
                                      nominal="escape", progress_clock=True, hold_in_region=True,
@@ -78,7 +80,8 @@ STEPS = {"escape-residual": 200, "escape-subgoal": 100, "escape-trigger": 200,
 #: need none or keep each copy's Python controller: unicycles, sub-goal actions)
 ON_ARRAYS = {"escape-residual", "raw-hold", "escape-trigger", "escape-hold-escape",
              "task-clock-hold", "escape-random-maps", "escape-subgoal",
-             "unicycle-escape-subgoal", "unicycle-escape-residual", "escape-subgoal-trigger"}
+             "unicycle-escape-subgoal", "unicycle-escape-residual", "escape-subgoal-trigger",
+             "clock-only"}
 
 
 def _leaves(td) -> dict:

@@ -98,10 +98,12 @@ class BatchNominal:
               "num_subgroups": ref.scenario.num_subgroups,
               "unicycle": advance.unicycle is not None}
         self._ip = np.array([int(ip[f]) for f in IP_FIELDS], dtype=np.int64)
+        # no policy: the progress clock alone (its command is not read)
         fp = {"min_progress": getattr(pol, "min_progress", 0.0),
               "follow_far": getattr(pol, "follow_far", 0.0),
-              "follow_near": getattr(pol, "follow_near", 0.0), "k_p": pol.k_p,
-              "k_c": pol.k_c, "nominal_u_max": pol.u_max, "clock_progress": CLOCK_PROGRESS,
+              "follow_near": getattr(pol, "follow_near", 0.0), "k_p": getattr(pol, "k_p", 0.0),
+              "k_c": getattr(pol, "k_c", 0.0),
+              "nominal_u_max": getattr(pol, "u_max", 0.0), "clock_progress": CLOCK_PROGRESS,
               "clock_steps": CLOCK_STEPS, "clock_cap": CLOCK_CAP}
         self._fp = np.array([float(fp[f]) for f in FP_FIELDS], dtype=np.float64)
         modes = pol.modes if self.escape else ("follow",)
@@ -118,7 +120,9 @@ class BatchNominal:
     def supports(env) -> bool:
         """Whether the arrays reproduce ``env``'s controller (module docstring)."""
         pol = env._scripted_policy
-        return pol is not None and type(pol) is _policy_class(env)
+        if pol is None:  # the plain controller's progress clock, no controller needed
+            return env.nominal == "task"
+        return type(pol) is _policy_class(env)
 
     @classmethod
     def build(cls, advance) -> BatchNominal | None:
@@ -244,7 +248,8 @@ class BatchNominal:
                 targets = pol._slots
         if targets is not getattr(pol, "_slots", None) and np.array_equal(targets, w.targets):
             targets = w.targets
-        env._plan = (w.steps, w, (targets, self.plan_w[k].copy()))
+        if pol is not None:
+            env._plan = (w.steps, w, (targets, self.plan_w[k].copy()))
 
     def load(self, k: int) -> None:
         """Read copy k's controller state (after a reset or a step in Python) into the
@@ -261,9 +266,12 @@ class BatchNominal:
         self.dist[k, :v, :v] = rm.dist
         self.hub[k] = _hub(env.scenario)
         plan = env._nominal_plan()
-        assert plan is not None
-        self.plan_t[k], self.plan_w[k] = plan
-        self.cmd[k] = pol.command(w, *plan)
+        if plan is None:  # no controller: the world's own plan, no command
+            self.plan_t[k], self.plan_w[k] = w.targets, w.waypoints()
+            self.cmd[k] = 0.0
+        else:
+            self.plan_t[k], self.plan_w[k] = plan
+            self.cmd[k] = pol.command(w, *plan)
         self.rdist[k] = env.region_distances()
         self.tdist[k] = w.task_distances()
         edges = w.los_edges()
