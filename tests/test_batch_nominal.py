@@ -56,6 +56,7 @@ def test_every_escape_mode_matches_each_copys_python_controller(trigger, action_
               action_mode=action_mode, hold_escape=action_mode == "subgoal")
     if action_mode == "subgoal":
         kw["scripted"] = False  # sub-goals are not a residual on the scripted command
+        kw["info_level"] = "basic"  # no lambda_2 cache: the controllers find their own graphs
     b, n = 3, 8
     envs = [LOSCoordinationEnv(num_envs=b, num_robots=n, **kw) for _ in range(2)]
     fast, slow = envs

@@ -85,6 +85,10 @@ class BatchNominal:
         self.start = np.zeros(b, dtype=np.int64)
         self.sctg = np.zeros((b, 0, n))
         self.dist = np.zeros((b, 0, 0))
+        #: no kept LOS graphs (an advance without lambda_2 keeps none)
+        self._no_graphs = np.full(b, -1, dtype=np.int64)
+        #: each copy's waypoint hints toward its plan (kernels.waypoints_hinted)
+        self.hints = np.full((b, n, 1), -1, dtype=np.int64)
         #: the LOS graph of each copy's state (the plan's), for the sub-goal commands
         self.edges = np.zeros((b, max(n * (n - 1) // 2, 1), 2), dtype=np.int64)
         self.edge_count = np.zeros(b, dtype=np.int64)
@@ -136,6 +140,7 @@ class BatchNominal:
         b, n = self.advance.b, self.advance.n
         self.sctg = np.full((b, v, n), np.inf)
         self.dist = np.full((b, v, v), np.inf)
+        self.hints = np.full((b, n, v + 1), -1, dtype=np.int64)
 
     # ------------------------------------------------------------------ the step
     def plan(self, active: np.ndarray) -> None:
@@ -159,7 +164,8 @@ class BatchNominal:
                       self.hub, self.clock, self._ip, self._fp, self._modes,
                       np.ascontiguousarray(active, dtype=np.bool_), self.plan_t, self.plan_w,
                       self.cmd, self.rdist, self.tdist, self.escaping, self.start, self.edges,
-                      self.edge_count, adv.obs)
+                      self.edge_count, self.hints, adv.lam_edges,
+                      adv.lam_count if adv.lambda2 else self._no_graphs, adv.obs)
 
     def _start_escape(self, k: int) -> None:
         """Start copy k's escape in the arrays (``EscapePolicy._start``)."""
@@ -262,6 +268,7 @@ class BatchNominal:
         pol = env._scripted_policy
         rm = w.roadmap
         v = len(rm.nodes)
+        self.hints[k] = -1
         self.dist[k] = np.inf
         self.dist[k, :v, :v] = rm.dist
         self.hub[k] = _hub(env.scenario)

@@ -37,11 +37,12 @@ from numba import njit
 from ._grid import HELPER, JIT, READ
 from .distances import task_distances
 from .escape import breadth_first_parents
+from .geometry import contains_point, scratch
 from .map_stack import map_obstacles
 from .task_law import task_law
 from .team import team_figures
 from .unicycle import body_offset
-from .waypoints import cost_to_go, waypoints_hinted
+from .waypoints import _sees, cost_to_go, waypoints_hinted
 
 __all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "nominal_batch", "nominal_commands", "np_sum"]
 
@@ -184,10 +185,40 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
 
 
 @njit(**HELPER)
+def _chain_waypoints(xb, out, nodes, dist, obs, clear, hints) -> np.ndarray:
+    """``Roadmap.waypoints(x, out)`` (a new target per robot: an escape's chain) with the
+    cost-to-go columns of only the robots that need one: a robot outside every obstacle
+    that sees its target with the clearance heads straight for it and never reads its
+    column (:func:`~.waypoints.waypoints_hinted`), and each column is a function of its
+    target alone, so the same waypoints. ``hints``: the copy's waypoint hints (any values
+    give the same answers)."""
+    n = xb.shape[0]
+    last = np.int64(hints.shape[1] - 1)
+    if obs[2].shape[0] <= 1 or nodes.shape[0] == 0:
+        return out.copy()
+    buf = scratch(obs)
+    tidx = np.zeros(n, dtype=np.int64)  # a needing robot's column; the others' is not read
+    sub = np.empty((n, 2))
+    k = 0
+    for i in range(n):
+        px, py = xb[i, 0], xb[i, 1]
+        if contains_point(px, py, obs, buf) or not _sees(px, py, out[i, 0], out[i, 1], clear,
+                                                         obs, buf, hints, np.int64(i), last):
+            tidx[i] = k
+            sub[k, 0], sub[k, 1] = out[i, 0], out[i, 1]
+            k += 1
+    if k == 0:
+        return out.copy()
+    ctg = cost_to_go(nodes, np.ascontiguousarray(sub[:k]), dist, obs, clear, True)
+    return waypoints_hinted(xb, out, tidx, nodes, ctg, obs, clear, hints)
+
+
+@njit(**HELPER)
 def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep, nodes,
          dist, targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots,
          has_slots, sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd, rdist,
-         tdist, escaping, start, edges_out, edge_count, obs_out) -> None:
+         tdist, escaping, start, edges_out, edge_count, hints, lam_edges, lam_count,
+         obs_out) -> None:
     """Copy b of :func:`nominal_batch`."""
     xb = x[b]
     n = xb.shape[0]
@@ -227,8 +258,11 @@ def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz,
     base = slots[b] if has_slots[b] else targets[b]
     kind = 1 if has_slots[b] else 0  # the world's targets, the kept slots, a chain's
     out = base
-    bodies = body_offset(xb, th[b], ep[19]) if ip[9] else xb  # World.bodies (unicycles)
-    edges = team_figures(bodies, groups, ip[8], obs, r_comm, np.bool_(False))[0]
+    if lam_count[b] >= 0:  # the advance kept this state's LOS graph (its lambda_2 cache)
+        edges = lam_edges[b, :lam_count[b]].copy()
+    else:
+        bodies = body_offset(xb, th[b], ep[19]) if ip[9] else xb  # World.bodies (unicycles)
+        edges = team_figures(bodies, groups, ip[8], obs, r_comm, np.bool_(False))[0]
     edge_count[b] = edges.shape[0]  # the sub-goal actions' commands read them (same state)
     for e in range(min(edges.shape[0], edges_out.shape[1])):
         edges_out[b, e, 0], edges_out[b, e, 1] = edges[e, 0], edges[e, 1]
@@ -248,16 +282,14 @@ def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz,
         if left[b] == 0:
             hlen[b] = 0
     v = nodes.shape[0]
-    col = np.arange(n)
-    none = np.zeros((0, 0), dtype=np.int64)
+    hb = hints[b]  # the copy's waypoint hints (any values: the same waypoints)
     if kind == 0:
         wp = wp_world[b].copy()
     elif kind == 1:
-        wp = waypoints_hinted(xb, out, col, nodes, sctg[b, :v], obs, clear, none)
+        wp = waypoints_hinted(xb, out, np.arange(n), nodes, sctg[b, :v], obs, clear, hb)
     else:
-        ctg = cost_to_go(nodes, out, np.ascontiguousarray(dist[b, :v, :v]), obs, clear,
-                        obs[2].shape[0] > 1)
-        wp = waypoints_hinted(xb, out, col, nodes, ctg, obs, clear, none)
+        wp = _chain_waypoints(xb, out, nodes, np.ascontiguousarray(dist[b, :v, :v]), obs, clear,
+                              hb)
     u = task_law(xb, out, wp, groups, rz, edges, fp[3], fp[4], fp[5])
     for i in range(n):
         for c in range(2):
@@ -281,7 +313,7 @@ def nominal_batch(stage, x, th, mi, groups, obs, obs_len, sites, radii, rsites, 
                   rdiscs, rz, ep, nodes, nv, dist, targets, wp_world, steps, hist, hlen, left,
                   escapes, req, chain, slots, has_slots, sctg, offsets, hub, clock, ip, fp,
                   modes, active, plan_t, plan_w, cmd, rdist, tdist, escaping, start,
-                  edges_out, edge_count, obs_out):
+                  edges_out, edge_count, hints, lam_edges, lam_count, obs_out):
     """The nominal controller's step for the copies with ``active[b]`` (module docstring),
     after the env's step (``stage=1``) or after the caller started the escapes ``start``
     asked for (``stage=2``). Copy b plays map ``mi[b]`` of the stacked map constants
@@ -295,7 +327,12 @@ def nominal_batch(stage, x, th, mi, groups, obs, obs_len, sites, radii, rsites, 
     (best mean distance, its step). Outputs: the plan's targets and waypoints, the command
     ``cmd`` (B, N, 2), the region and task distances ``rdist``, ``tdist`` (B, N),
     ``escaping`` (B,), ``start``
-    (B,) and the clock / scripted columns of ``obs_out`` (B, N, D) float32."""
+    (B,), the plan's LOS graph ``edges_out`` (B, C, 2) with ``edge_count`` (B,) and the
+    clock / scripted columns of ``obs_out`` (B, N, D) float32; ``hints`` (B, N, >= V + 1)
+    int64 the copies' waypoint hints toward the plan (kept from step to step; any values
+    give the same waypoints). ``lam_edges`` (B, C, 2), ``lam_count`` (B,): the LOS graph of
+    each copy's state where the advance kept it (``env_batch``'s lambda_2 cache: its count
+    >= 0 only for the graph of the state it just stepped to), else it is computed here."""
     for b in range(x.shape[0]):
         if active[b] and (stage == 1 or start[b] != 0):
             p = mi[b]
@@ -303,7 +340,8 @@ def nominal_batch(stage, x, th, mi, groups, obs, obs_len, sites, radii, rsites, 
                  radii[p], rsites[p], rradii[p], rdiscs[p], rz[p], ep[p], nodes[p, :nv[p, 0]], dist,
                  targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots,
                  has_slots, sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd,
-                 rdist, tdist, escaping, start, edges_out, edge_count, obs_out)
+                 rdist, tdist, escaping, start, edges_out, edge_count, hints, lam_edges,
+                 lam_count, obs_out)
 
 
 @njit(**JIT)
