@@ -61,7 +61,10 @@ offsets added to the cycle (``"scatter"``: 18, 7, 13), a 40-step window (16, 14,
 The policy holds per-episode state (the D_ave history, the kept slots, the escape's steps
 left): it starts afresh when it sees another :class:`~mlccst_env.world.World` or a step
 count that went back, and :meth:`reset` does it by hand. Call :meth:`team_action` (or
-:meth:`plan`) once per step, in step order.
+:meth:`plan`) once per step, in step order. The batched TorchRL env plans its copies with
+the same controller on arrays (``envs.batch_nominal``, ``kernels.nominal``: the same bits,
+tested copy for copy), calling :meth:`escape_slots` and :meth:`scatter_offsets` for the
+copies whose escape starts.
 """
 
 from __future__ import annotations

@@ -15,9 +15,8 @@ kept slots, the progress clock; what the scripted block, the holds and the escap
 read) is arrays too, planned in one compiled call after the advance
 (:class:`~.batch_nominal.BatchNominal`); where those arrays do not reproduce the controller
 (a user's own policy class) a copy whose next step reads its env's Python state is synced
-after every step instead. Then it sees the state it would have
-without this class; :meth:`load` takes a copy's state back into the arrays after such a
-Python step or a reset.
+after every step instead. Then it sees the state it would have without this class;
+:meth:`load` takes a copy's state back into the arrays after such a Python step or a reset.
 
 It applies where the kernel reproduces the env exactly (:meth:`supports`): either body (single
 integrator or unicycle; any action mode: the caller maps the actions to commands), an

@@ -195,8 +195,9 @@ class BatchNominal:
 
     def velocities(self, actions: np.ndarray) -> np.ndarray:
         """The copies' commands (B, N, 2) m/s of validated ``actions`` (B, N, dim) through
-        their controllers (``envs.actions.through_nominal`` of every copy at once, command
-        actions): the vote of ``escape_trigger``, the clip, the holds."""
+        their controllers (``envs.actions.through_nominal`` of every copy at once): the vote
+        of ``escape_trigger``, the holds, then the clip (command actions) or the controller
+        toward its plan moved by the actions (sub-goals)."""
         hold_in, fade, hold_escape, trigger = self._hold
         a = actions
         if trigger:

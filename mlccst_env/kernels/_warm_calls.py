@@ -74,8 +74,7 @@ def unicycle_rows_call(f: Any) -> None:
 def commands_call(f: Any) -> None:
     """One call of :func:`.nominal.nominal_commands` on one copy (as ``BatchNominal``'s
     sub-goal actions: a fresh target array, the kept LOS graph)."""
-    n = len(f.x)
-    nominal_commands(f.x[None].copy(), _i(1) * 0, _i(n)[None] * 0,
+    zero = np.zeros(1, dtype=np.int64)  # the one copy plays map 0
+    nominal_commands(f.x[None].copy(), zero, np.zeros((1, len(f.x)), dtype=np.int64),
                      np.zeros((1, 1), dtype=np.bool_), f.x[None] + 0.0, f.x[None] + 0.0,
-                     f.edges[None].copy(), _i(1) * 0 + len(f.edges), np.zeros(9))
-
+                     f.edges[None].copy(), zero + len(f.edges), np.zeros(9))

@@ -254,9 +254,9 @@ ENTRIES: list[Entry] = [
     Entry("filter_batch", filter_batch, lambda f: W.batch_call(f), 3.0, "fused", _FUSED_CALLS),
     Entry("env_batch", env_batch, lambda f: W.advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
-    Entry("nominal_batch", nominal_batch, lambda f: W.nominal_call(f), 6.0, "env",
+    Entry("nominal_batch", nominal_batch, lambda f: W.nominal_call(f), 10.0, "env",
           ("team_figures", "cost_to_go", "breadth_first_parents")),
-    Entry("nominal_commands", nominal_commands, lambda f: W.commands_call(f), 2.0),
+    Entry("nominal_commands", nominal_commands, lambda f: W.commands_call(f), 0.7),
 ]
 
 
