@@ -209,7 +209,8 @@ def _chain_waypoints(xb, out, nodes, dist, obs, clear, hints) -> np.ndarray:
             k += 1
     if k == 0:
         return out.copy()
-    ctg = cost_to_go(nodes, np.ascontiguousarray(sub[:k]), dist, obs, clear, True)
+    ctg = cost_to_go(nodes, np.ascontiguousarray(sub[:k]), dist, obs, clear,
+                     obs[2].shape[0] > 1)  # True here: a bool, as the roadmap passes it
     return waypoints_hinted(xb, out, tidx, nodes, ctg, obs, clear, hints)
 
 
