@@ -82,7 +82,7 @@ def _first_seen(px, py, reach, nodes, c, obs, buf, tested, hints, i) -> int:
     for v in range(v_count):
         tested[v] = False
     for _ in range(v_count):
-        best, bv = np.inf, -1
+        best, bv = np.inf, np.int64(-1)  # typed: a literal -1 compiled _sees twice
         for v in range(v_count):
             if not tested[v] and reach[v] < best:
                 best, bv = reach[v], v
