@@ -120,13 +120,10 @@ def chain_parents(edges: np.ndarray, groups: np.ndarray, leader: np.ndarray) -> 
     ``edges`` (E, 2) within the group: ``leader[i]`` is i's group's leader (the same for every
     member); a leader, and a robot its leader does not reach, get the leader. One
     breadth-first search from a virtual root joined to every leader, neighbours in ascending
-    index (compiled: :func:`mlccst_env.kernels.breadth_first_parents`)."""
-    n = len(groups)
-    e = np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2)
-    heads = np.unique(leader).astype(np.int64)
-    pred = _kernels().breadth_first_parents(n, e, np.ascontiguousarray(groups, dtype=np.int64),
-                                            heads)
-    return np.where((pred < 0) | (pred == n), leader, pred).astype(np.int64)
+    index (compiled: :func:`mlccst_env.kernels.chain_parents`)."""
+    return _kernels().chain_parents(np.ascontiguousarray(edges, dtype=np.int64).reshape(-1, 2),
+                                    np.ascontiguousarray(groups, dtype=np.int64),
+                                    np.ascontiguousarray(leader, dtype=np.int64))
 
 
 def _hub(scenario) -> np.ndarray:

@@ -30,8 +30,9 @@ from ..geometry import _kernels
 from ..world.limits import saturate
 
 __all__ = ["ACTION_SCALES", "action_bound", "action_entries", "agent_index",
-           "check_action_scale", "from_array", "from_dict", "through_nominal", "to_velocity",
-           "velocity_map", "velocity_to_action", "with_no_vote"]
+           "check_action_scale", "from_array", "from_dict", "hold_share", "subgoal_offsets",
+           "through_nominal", "to_velocity", "velocity_map", "velocity_to_action",
+           "with_no_vote"]
 
 ACTION_SCALES = ("unit", "velocity")
 
@@ -163,6 +164,24 @@ def from_array(action, n: int, dim: int = 2) -> np.ndarray:
     return a
 
 
+def hold_share(d: np.ndarray, fade: float) -> np.ndarray:
+    """The share (...,) of each robot's correction that applies under ``hold_in_region`` at
+    region distances ``d`` (...,): 0 within ``SUCCESS_TOL``, else 1; with ``hold_fade`` f > 0,
+    ``(d - SUCCESS_TOL) / f`` clipped to [0, 1] (:func:`through_nominal`; the batched env's
+    controllers, ``envs.batch_nominal``, for every copy at once)."""
+    from ..world.success import SUCCESS_TOL
+
+    if fade > 0:
+        return np.clip((d - SUCCESS_TOL) / fade, 0.0, 1.0)
+    return (d > SUCCESS_TOL).astype(float)
+
+
+def subgoal_offsets(a: np.ndarray, bound, subgoal_range: float) -> np.ndarray:
+    """The sub-goal offsets (..., 2) m of actions ``a`` (..., 2): ``subgoal_range`` times the
+    action clipped to the box ``bound`` (float32), over the bound."""
+    return subgoal_range * np.clip(a, -bound, bound) / bound
+
+
 def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
     """The joint velocity (N, 2) m/s of the validated actions ``a`` (N, dim) of ``env`` (a
     ``LOSCoordinationEnv`` with its nominal controller) where the controller is involved:
@@ -175,8 +194,6 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     of this state escapes a stall) and/or ``escape_trigger`` (a third column: the team's
     mean vote, clipped to the box, above 0 asks the escape controller for an escape at the
     next step)."""
-    from ..world.success import SUCCESS_TOL
-
     policy, world = env._scripted_policy, env._require_world("step()")
     targets, waypoints = plan
     bound = env.action_spaces[env.possible_agents[0]].high[0]  # the box (float32)
@@ -188,16 +205,14 @@ def through_nominal(env, a: np.ndarray, plan: tuple[np.ndarray, np.ndarray]) -> 
     if env.hold_escape and getattr(policy, "escaping", False):
         keep = np.zeros(len(a))
     elif env.hold_in_region:
-        d = env.region_distances()
-        keep = (np.clip((d - SUCCESS_TOL) / env.hold_fade, 0.0, 1.0) if env.hold_fade > 0
-                else (d > SUCCESS_TOL).astype(float))
+        keep = hold_share(env.region_distances(), env.hold_fade)
     if env.action_mode == "command":  # a hold
         u = _kernels().clip_saturate(a, *env._velocity_map)
         if keep is not None and (held := keep < 1.0).any():
             nominal = policy.command(world, targets, waypoints)
             u[held] = nominal[held] + keep[held, None] * (u[held] - nominal[held])
         return u
-    off = env.subgoal_range * np.clip(a, -bound, bound) / bound
+    off = subgoal_offsets(a, bound, env.subgoal_range)
     if keep is not None:
         off = off * keep[:, None]
     return policy.command(world, targets + off, waypoints + off)

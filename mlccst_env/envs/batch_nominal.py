@@ -27,8 +27,7 @@ from collections import deque
 import numpy as np
 
 from ..kernels.nominal import FP_FIELDS, IP_FIELDS, MODES, nominal_batch, nominal_commands
-from ..world.success import SUCCESS_TOL
-from .actions import to_velocity
+from .actions import hold_share, subgoal_offsets, to_velocity
 from .episode import CLOCK_PROGRESS
 from .observation import CLOCK_CAP, CLOCK_STEPS
 
@@ -208,13 +207,11 @@ class BatchNominal:
         if hold_in or hold_escape:
             keep = np.ones(a.shape[:2])
             if hold_in:
-                d = self.rdist
-                keep = (np.clip((d - SUCCESS_TOL) / fade, 0.0, 1.0) if fade > 0
-                        else (d > SUCCESS_TOL).astype(float))
+                keep = hold_share(self.rdist, fade)
             if hold_escape:
                 keep[self.escaping] = 0.0
         if self._subgoal is not None:  # the controller toward its plan moved by the actions
-            off = self._subgoal * np.clip(a, -self._bound, self._bound) / self._bound
+            off = subgoal_offsets(a, self._bound, self._subgoal)
             if keep is not None:
                 off = off * keep[..., None]
             adv = self.advance

@@ -38,7 +38,7 @@ Modules (one job each):
   connected: ``world.tasks``' holdable slot layout);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop);
 - ``distances``: ``task_distances`` (``metrics.task_distances``);
-- ``escape``: ``relax_angles``, ``breadth_first_parents`` (the escape controller's slot
+- ``escape``: ``relax_angles``, ``chain_parents`` (the escape controller's slot
   relaxation and chain search; oracles its numpy loop and scipy's breadth-first order);
 - ``unicycle``: ``heading_dirs``, ``body_centers``, ``controlled_points``,
   ``unicycle_velocities``, ``unicycle_step``, ``body_velocity``, ``unicycle_rows`` (the one
@@ -107,7 +107,7 @@ from .dense_qp import OPTIMAL as QP_OPTIMAL
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .escape import breadth_first_parents, relax_angles
+from .escape import chain_parents, relax_angles
 from .fused_filter import FIXED as FUSED_FIXED
 from .fused_filter import MCCST as FUSED_MCCST
 from .fused_filter import MLCCST as FUSED_MLCCST
@@ -173,7 +173,6 @@ __all__ = [
     "barrier_rows",
     "body_centers",
     "body_velocity",
-    "breadth_first_parents",
     "candidate_edges",
     "clip_saturate",
     "configuration_scores",
@@ -181,6 +180,7 @@ __all__ = [
     "daqp_settings",
     "daqp_solve",
     "candidate_graph",
+    "chain_parents",
     "contains",
     "controlled_points",
     "cost_to_go",

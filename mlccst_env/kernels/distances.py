@@ -1,4 +1,5 @@
-"""The task distances every env step reads, compiled: :func:`task_distances`.
+"""The task distances every env step reads, compiled: :func:`task_distances`, and the
+success regions' :func:`region_distances` (a helper of the compiled steps).
 
 Oracle: :func:`mlccst_env.metrics.task_distances` (numpy: ``|‖x - site_g‖ - radius_g|``), the
 same operations in the same order, so the same bits (``tests/test_kernels_team.py``).
@@ -11,7 +12,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._grid import JIT
+from ._grid import HELPER, JIT
 
 __all__ = ["task_distances"]
 
@@ -27,3 +28,18 @@ def task_distances(x: np.ndarray, groups: np.ndarray, sites: np.ndarray,
         dx, dy = x[i, 0] - sites[g, 0], x[i, 1] - sites[g, 1]
         out[i] = abs(math.sqrt(dx * dx + dy * dy) - radii[g])
     return out
+
+
+@njit(**HELPER)
+def region_distances(x, groups, rsites, rradii, rdiscs) -> np.ndarray:
+    """``world.success.region_distances`` (N,) of the points ``x`` (N, 2): ``| |x - site| - r
+    |`` for a circle, ``max(0, |x - site| - radius)`` where ``rdiscs[g]`` (a rendezvous
+    subgroup's disc); numpy's operations, so the same bits."""
+    out = np.empty(x.shape[0])
+    for i in range(x.shape[0]):
+        g = groups[i]
+        dx, dy = x[i, 0] - rsites[g, 0], x[i, 1] - rsites[g, 1]
+        r = math.sqrt(dx * dx + dy * dy)
+        out[i] = max(r - rradii[g], 0.0) if rdiscs[g] else abs(r - rradii[g])
+    return out
+

@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._grid import HELPER, JIT
-from .distances import task_distances
+from .distances import region_distances, task_distances
 from .map_stack import map_obstacles, map_samples
 from .task_law import task_law
 from .team import graph_lambdas, team_step
@@ -131,15 +131,7 @@ def _task_command(x, targets, wp, groups, rz, edges, k_p, k_c, u_max, scale, out
 def _region_inside(xb, groups, rsites, rradii, rdiscs, tol):
     """Bool (N,): each robot within ``tol`` of its success region
     (``world.success.region_distances``)."""
-    n = xb.shape[0]
-    inside = np.empty(n, dtype=np.bool_)
-    for i in range(n):
-        g = groups[i]
-        dx, dy = xb[i, 0] - rsites[g, 0], xb[i, 1] - rsites[g, 1]
-        r = math.sqrt(dx * dx + dy * dy)
-        rd = max(r - rradii[g], 0.0) if rdiscs[g] else abs(r - rradii[g])
-        inside[i] = rd <= tol
-    return inside
+    return region_distances(xb, groups, rsites, rradii, rdiscs) <= tol
 
 
 @njit(**HELPER)

@@ -6,7 +6,10 @@
 - :func:`breadth_first_parents`: each robot's breadth-first parent over a group's LOS graph
   from a virtual root joined to the leaders (``agents.escape.chain_parents``), visiting
   neighbours in ascending index as scipy's ``breadth_first_order`` on the canonical CSR
-  graph does, so the same parents.
+  graph does, so the same parents;
+- :func:`chain_parents`: ``agents.escape.chain_parents`` (the search from the groups'
+  leaders, the leader for a robot it does not reach), the one definition the escape
+  controller and the batched env's controllers (``kernels.nominal``) call.
 
 Oracles (``tests/test_escape.py``): the numpy loop and scipy's search they replaced.
 """
@@ -16,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from ._grid import JIT
+from ._grid import HELPER, JIT
 
-__all__ = ["breadth_first_parents", "relax_angles"]
+__all__ = ["breadth_first_parents", "chain_parents", "relax_angles"]
 
 
 @njit(**JIT)
@@ -47,7 +50,7 @@ def relax_angles(a: np.ndarray, step: float, sweeps: int) -> np.ndarray:
     return a
 
 
-@njit(**JIT)
+@njit(**HELPER)
 def breadth_first_parents(n: int, edges: np.ndarray, groups: np.ndarray,
                           heads: np.ndarray) -> np.ndarray:
     """(n,) int64 breadth-first predecessors over the edges (E, 2) inside a group, searched
@@ -99,3 +102,21 @@ def breadth_first_parents(n: int, edges: np.ndarray, groups: np.ndarray,
                 queue[tail] = w
                 tail += 1
     return pred
+
+
+@njit(**JIT)
+def chain_parents(edges: np.ndarray, groups: np.ndarray, leader: np.ndarray) -> np.ndarray:
+    """(N,) int64 each robot's breadth-first parent toward its group's leader over the LOS
+    ``edges`` (E, 2) int64 within the group (:func:`breadth_first_parents` from the distinct
+    leaders, ascending); a leader, and a robot its leader does not reach, get the leader.
+    ``groups``, ``leader`` (N,) int64."""
+    n = groups.shape[0]
+    is_head = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        is_head[leader[i]] = True
+    pred = breadth_first_parents(n, edges, groups, np.flatnonzero(is_head).astype(np.int64))
+    out = np.empty(n, dtype=np.int64)
+    for i in range(n):
+        out[i] = leader[i] if (pred[i] < 0 or pred[i] == n) else pred[i]
+    return out
+

@@ -35,8 +35,8 @@ import numpy as np
 from numba import njit
 
 from ._grid import HELPER, JIT, READ
-from .distances import task_distances
-from .escape import breadth_first_parents
+from .distances import region_distances, task_distances
+from .escape import chain_parents
 from .geometry import contains_point, scratch
 from .map_stack import map_obstacles
 from .task_law import task_law
@@ -124,21 +124,6 @@ def _stalled(hist, count, w, min_progress, done) -> bool:
 
 
 @njit(**HELPER)
-def _chain_parents(n, edges, groups, leader) -> np.ndarray:
-    """``agents.escape.chain_parents``: each robot's breadth-first parent toward its group's
-    leader (the leader where there is none)."""
-    is_head = np.zeros(n, dtype=np.bool_)
-    for i in range(n):
-        is_head[leader[i]] = True
-    heads = np.flatnonzero(is_head).astype(np.int64)
-    pred = breadth_first_parents(n, edges, groups, heads)
-    out = np.empty(n, dtype=np.int64)
-    for i in range(n):
-        out[i] = leader[i] if (pred[i] < 0 or pred[i] == n) else pred[i]
-    return out
-
-
-@njit(**HELPER)
 def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.ndarray:
     """``EscapePolicy._targets`` in an escape with a chain: the kept slots ``base`` with
     the chain's robots sent along it (``mode``: :data:`MODES`' index)."""
@@ -160,8 +145,8 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
             r = math.sqrt(dx * dx + dy * dy)
             if r < best:
                 top, best = i, r
-        parent = _chain_parents(n, edges, np.zeros(n, dtype=np.int64),
-                                np.full(n, top, dtype=np.int64))
+        parent = chain_parents(edges, np.zeros(n, dtype=np.int64),
+                               np.full(n, top, dtype=np.int64))
         for i in range(n):
             if chain[i] and i != top:
                 out[i, 0], out[i, 1] = xb[parent[i], 0], xb[parent[i], 1]
@@ -175,7 +160,7 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
         leader = np.empty(n, dtype=np.int64)
         for i in range(n):
             leader[i] = lead[g[i]]
-        parent = _chain_parents(n, edges, g, leader)
+        parent = chain_parents(edges, g, leader)
         for i in range(n):
             if chain[i] and leader[i] != i:
                 out[i, 0], out[i, 1] = xb[parent[i], 0], xb[parent[i], 1]
@@ -225,13 +210,11 @@ def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz,
     n = xb.shape[0]
     d = task_distances(xb, groups, sites, radii)
     tol, r_comm, clear, u_max = ep[6], ep[9], ep[10], ep[12]
+    rd = region_distances(xb, groups, rsites, rradii, rdiscs)
     outside = 0
-    for i in range(n):  # world.success.region_distances, and whether every robot is inside
-        gi = groups[i]
-        dx, dy = xb[i, 0] - rsites[gi, 0], xb[i, 1] - rsites[gi, 1]
-        r = math.sqrt(dx * dx + dy * dy)
-        rdist[b, i] = max(r - rradii[gi], 0.0) if rdiscs[gi] else abs(r - rradii[gi])
-        outside += 0 if rdist[b, i] <= tol else 1
+    for i in range(n):  # and whether every robot is inside its region
+        rdist[b, i] = rd[i]
+        outside += 0 if rd[i] <= tol else 1
         tdist[b, i] = d[i]
     done = outside == 0
     start[b] = 0

@@ -43,7 +43,7 @@ from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
 from .distances import task_distances
 from .env_step import env_batch
-from .escape import breadth_first_parents, relax_angles
+from .escape import chain_parents, relax_angles
 from .fused_filter import filter_batch, filter_fast
 from .geometry import (
     contains,
@@ -238,8 +238,8 @@ ENTRIES: list[Entry] = [
     Entry("cost_to_go", cost_to_go, lambda f: cost_to_go(
         f.x, f.x[::-1].copy(), np.zeros((4, 4)), f.obs, 0.05, True), 2.5),
     Entry("relax_angles", relax_angles, lambda f: relax_angles(f.d.copy(), 0.5, 200), 0.3),
-    Entry("breadth_first_parents", breadth_first_parents,
-          lambda f: breadth_first_parents(len(f.x), f.edges, _i(len(f.x)) * 0, _i(1)), 1.0),
+    Entry("chain_parents", chain_parents,
+          lambda f: chain_parents(f.edges, _i(len(f.x)), _i(len(f.x))), 1.0),
     Entry("heading_dirs", U.heading_dirs, lambda f: U.heading_dirs(f.d), 0.2),
     Entry("body_centers", U.body_centers, lambda f: U.body_centers(f.x, f.d, 0.05), 0.2),
     Entry("controlled_points", U.controlled_points, lambda f: U.controlled_points(f.x, f.d, 0.05),
@@ -255,7 +255,7 @@ ENTRIES: list[Entry] = [
     Entry("env_batch", env_batch, lambda f: W.advance_call(f), 25.0, "env",
           ("team_step", "task_distances")),
     Entry("nominal_batch", nominal_batch, lambda f: W.nominal_call(f), 10.0, "env",
-          ("team_figures", "cost_to_go", "breadth_first_parents")),
+          ("team_figures", "cost_to_go", "chain_parents")),
     Entry("nominal_commands", nominal_commands, lambda f: W.commands_call(f), 0.7),
 ]
 
