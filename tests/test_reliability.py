@@ -252,6 +252,39 @@ def test_interrupted_rollout_removes_its_staging_dir(tmp_path, sig):
     assert _fingerprint(out) == before and not list(tmp_path.glob(".r.*"))
 
 
+IN_HOOK = r'''
+import os, signal, sys
+from mlccst_env.cli import main
+calls = 0
+def fire_in_hook(frame, event, arg):  # SIGINT inside the k-th of llvmlite's object-cache hooks
+    global calls
+    if event == "call" and frame.f_code.co_name.startswith("_raw_object_cache_"):
+        calls += 1
+        if calls == int(sys.argv[2]):
+            sys.setprofile(None)
+            os.kill(os.getpid(), signal.SIGINT)
+sys.setprofile(fire_in_hook)
+code = main(["rollout", "--num-robots", "6", "--steps", "50", "--no-animation", "--quiet",
+             "--out", sys.argv[1]])
+print(calls, file=sys.stderr)
+sys.exit(code)
+'''
+
+
+@pytest.mark.parametrize("k", [2, 6, 12])
+def test_a_signal_while_a_kernel_loads_stops_the_run_without_a_crash(tmp_path, k):
+    # LLVM calls llvmlite's object-cache hooks (ctypes callbacks) while numba compiles a kernel
+    # or loads it from the cache. An Interrupted raised there was dropped and left the kernel
+    # without code: its first call segfaulted (CI saw exit -11 on Ctrl-C).
+    p = subprocess.run([sys.executable, "-c", IN_HOOK, str(tmp_path / "r"), str(k)],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 128 + signal.SIGINT, p.stderr
+    *lines, calls = p.stderr.strip().splitlines()
+    assert int(calls) == k, p.stderr  # the signal came inside the k-th hook
+    assert len(lines) == 1 and lines[0].startswith("mlccst rollout: interrupted"), p.stderr
+    assert not (tmp_path / "r").exists() and not list(tmp_path.glob(".r.*"))
+
+
 # --- item 2: atomic run directories --------------------------------------------------------
 
 DRIVER = r'''

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import _thread
 import ctypes
 import os
 import signal
@@ -48,11 +49,33 @@ class Interrupted(KeyboardInterrupt):
         self.signum = int(signum)
 
 
+# llvmlite's object-cache hooks, which LLVM calls (ctypes callbacks) while numba compiles a
+# kernel or loads one from its cache. An exception raised in them is dropped and the hook
+# returns without the object code, so the kernel is left with no code: its first call
+# segfaults.
+_C_CALLBACKS = frozenset({"_raw_object_cache_notify", "_raw_object_cache_getbuffer"})
+
+
+def _in_c_callback(frame) -> bool:
+    """``frame`` or a caller is one of llvmlite's object-cache hooks."""
+    while frame is not None:
+        code = frame.f_code
+        if code.co_name in _C_CALLBACKS and "llvmlite" in code.co_filename:
+            return True
+        frame = frame.f_back
+    return False
+
+
 def _raise(signum, frame):
     global _pending, _fired
     _fired = signum
     if _deferring:
         _pending = signum
+        return
+    if _in_c_callback(frame):  # deliver it again in 10 ms, out of the hook by then
+        retry = threading.Timer(0.01, _thread.interrupt_main, (signum,))
+        retry.daemon = True
+        retry.start()
         return
     raise Interrupted(signum)
 
@@ -61,9 +84,11 @@ def check_signals() -> None:
     """Raise :class:`Interrupted` if a signal was handled but its exception got lost.
 
     Python runs a signal handler at the next bytecode of the main thread, wherever that is; when
-    it is a finaliser or a C callback (``__del__`` of an object the garbage collector frees,
-    llvmlite's object-cache callback while numba compiles) the interpreter drops the
-    ``Interrupted`` (and :func:`handle_signals` keeps it from printing "Exception ignored").
+    it is a finaliser (``__del__`` of an object the garbage collector frees) the interpreter
+    drops the ``Interrupted`` (and :func:`handle_signals` keeps it from printing "Exception
+    ignored"). In llvmlite's object-cache hooks, which LLVM calls while numba compiles or loads
+    a kernel, the handler does not raise at all (a dropped exception there leaves the kernel
+    without code, and its first call segfaults): it delivers the signal again 10 ms later.
     Long loops (a rollout's steps, a sweep's trials) call this once per iteration, so such a
     signal still stops the run at the next step. A no-op outside
     :func:`handle_signals` and when no signal came."""
