@@ -264,6 +264,45 @@ def test_team_step_fills_the_same_figures(name, n):
                                       np.linalg.norm(w.positions - w.targets, axis=1))
 
 
+@pytest.mark.parametrize(("name", "n"), [("paper", 8), ("scale", 40)])
+def test_observe_keeps_lambda2_while_the_edges_stay(name, n):
+    """World.observe reuses the lambda_2 figures of its last graph while the edges stay, a
+    subgroup's while the edges inside it stay (kernels.kept_lambdas), and recomputes them
+    when they change: bit for bit the figures of a fresh team_figures call, on a seeded
+    random walk."""
+    w = worlds(name, n)[0]
+    rng = np.random.default_rng(1)
+    hits = 0
+    for _ in range(60):
+        before = w._lambdas[0][0, :max(w._lambdas[1][0], 0)].copy() if w._lambdas else None
+        w.step(rng.uniform(-1, 1, (n, 2)) * w.limits.u_max)
+        w.observe(6, 4)
+        got = w._cache["fig"]
+        want = K.team_figures(w.bodies, w.groups, w.scenario.num_subgroups,
+                              w.obstacles.kernel_arrays(), w.limits.r_comm, True)
+        assert got[2] == want[2] and np.array_equal(got[4], want[4])
+        hits += before is not None and np.array_equal(before, got[0])
+    assert 0 < hits < 60  # both paths taken
+    edges, count, vals = w._lambdas
+    assert count[0] == len(w._cache["fig"][0])
+    vals[0, 0] = -7.0  # the same edges: the kept value is what a step returns
+    w._cache.clear()
+    w.observe(6, 4)
+    assert w._cache["fig"][2] == -7.0
+    edges[0, 0] += 1  # another graph: recomputed
+    w._cache.clear()
+    w.observe(6, 4)
+    assert w._cache["fig"][2] == want[2] and count[0] == len(want[0])
+    # one more edge, across subgroups: the team's figure is recomputed, every subgroup's kept
+    i, j = 0, int(np.flatnonzero(w.groups != w.groups[0])[0])
+    edges[0, count[0]] = (i, j)
+    count[0] += 1
+    vals[0, 1:] = -5.0
+    w._cache.clear()
+    w.observe(6, 4)
+    assert w._cache["fig"][2] == want[2] and (w._cache["fig"][4] == -5.0).all()
+
+
 @pytest.mark.parametrize("name", ["paper", "scale"])
 def test_task_distances_kernel_is_the_numpy_oracle(name):
     """World.task_distances (compiled) against metrics.task_distances (numpy), bit for bit,

@@ -114,10 +114,7 @@ class BatchAdvance:
         #: the lambda_2 figures of each copy's last graph (the kernel keeps them while the
         #: edges stay): edges, their count (-1: none), the team's and each subgroup's
         m = ref.scenario.num_subgroups
-        self.lam_edges = np.zeros((b, n * (n - 1) // 2 if n <= 64 else 8 * n, 2),
-                                  dtype=np.int64)
-        self.lam_count = np.full(b, -1, dtype=np.int64)
-        self.lam_vals = np.zeros((b, 1 + m))
+        self.lam_edges, self.lam_count, self.lam_vals = K.lambda_cache(b, n, m)
         #: each copy's waypoint hints (kernels.waypoints_hinted), sized with the map stack
         self.hints = np.full((b, n, 1), -1, dtype=np.int64)
         self._no_tree = np.full((b, max(n - 1, 0), 2), -1, dtype=np.int64)

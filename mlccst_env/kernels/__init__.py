@@ -29,7 +29,8 @@ Modules (one job each):
 - ``dense_qp``: ``projection_qp`` (the working-set QP itself, a dual active set on sparse
   rows; oracles daqp and clarabel);
 - ``team``: ``team_figures`` (the env's LOS graph, connectivity, lambda_2 and distances),
-  ``team_step`` (everything the env reads after a step, in one call), ``clip_saturate``;
+  ``team_step`` (everything the env reads after a step, in one call; lambda_2 kept while the
+  graph's edges stay, in a ``lambda_cache``), ``clip_saturate``;
 - ``nearest``: ``observations`` (k nearest robots and boundary samples);
 - ``waypoints``: ``waypoints`` (the roadmap's next waypoint of every robot), ``cost_to_go``
   (the roadmap's path length from every node to every target);
@@ -142,7 +143,7 @@ from .rows import ROW_PARAMS, barrier_rows, row_params, speed_args
 from .slots import configuration_scores
 from .starts import greedy_accept
 from .task_law import task_command
-from .team import clip_saturate, team_figures, team_step
+from .team import clip_saturate, lambda_cache, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .unicycle import (
     body_centers,
@@ -193,6 +194,7 @@ __all__ = [
     "filter_fast",
     "greedy_accept",
     "heading_dirs",
+    "lambda_cache",
     "los_margins",
     "nominal",
     "nominal_batch",

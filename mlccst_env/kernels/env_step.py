@@ -44,7 +44,7 @@ from ._grid import HELPER, JIT
 from .distances import region_distances, task_distances
 from .map_stack import map_obstacles, map_samples
 from .task_law import task_law
-from .team import graph_lambdas, team_step
+from .team import team_step
 from .unicycle import body_offset, offset, step_into
 
 __all__ = ["EP_FIELDS", "INFO_ROWS", "IP_FIELDS", "MAP_FIELDS", "SCRIPTED_CALLER",
@@ -135,35 +135,6 @@ def _region_inside(xb, groups, rsites, rradii, rdiscs, tol):
 
 
 @njit(**HELPER)
-def _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges, lam_count, lam_vals):
-    """:func:`~.team.graph_lambdas` of copy b's graph, or the ones kept with its last graph
-    when the edges are the same (most steps: the lambda_2 figures are functions of the
-    edges), kept for the next step when they fit."""
-    e_count = edges.shape[0]
-    same = lam_count[b] == e_count
-    if same:
-        for e in range(e_count):
-            if edges[e, 0] != lam_edges[b, e, 0] or edges[e, 1] != lam_edges[b, e, 1]:
-                same = False
-                break
-    if same:
-        sub = np.empty(m)
-        for g in range(m):
-            sub[g] = lam_vals[b, 1 + g]
-        return lam_vals[b, 0], sub
-    lam, sub = graph_lambdas(n, edges, connected, flags, groups, m)
-    lam_count[b] = -1
-    if e_count <= lam_edges.shape[1]:
-        for e in range(e_count):
-            lam_edges[b, e, 0], lam_edges[b, e, 1] = edges[e, 0], edges[e, 1]
-        lam_vals[b, 0] = lam
-        for g in range(m):
-            lam_vals[b, 1 + g] = sub[g]
-        lam_count[b] = e_count
-    return lam, sub
-
-
-@njit(**HELPER)
 def _one(b, x, th, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sites, radii,
          rsites, rradii, rdiscs, rz, prev, steps, max_cycles, trees, counts, u_hat,
          dev, corrected, ep, ip, obs_out, rew, trunc, info, collided, wp_out, lam_edges,
@@ -194,10 +165,8 @@ def _one(b, x, th, u, lo, hi, groups, obs, targets, tidx, nodes, ctg, sgrid, sit
     m, k, ko = ip[6], ip[1], ip[2]
     edges, connected, lam, flags, sub_lam, min_robot, min_obs, wp, base, dist = team_step(
         body, xb, targets[b], groups, m, obs, ep[9], tidx[b], nodes, ctg[b, :nodes.shape[0]],
-        ep[10], sgrid, k, ko, np.bool_(False), hints[b])
-    if ip[5] != 0:
-        lam, sub_lam = _kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges,
-                                     lam_count, lam_vals)
+        ep[10], sgrid, k, ko, np.bool_(ip[5] != 0), hints[b], lam_edges, lam_count, lam_vals,
+        b)
     dim = base.shape[1]
     for i in range(n):
         wp_out[b, i, 0], wp_out[b, i, 1] = wp[i, 0], wp[i, 1]

@@ -30,7 +30,8 @@ from .nearest import observations
 from .pairs import neighbours, robot_grid
 from .waypoints import waypoints_hinted
 
-__all__ = ["clip_saturate", "graph_lambdas", "team_figures", "team_step"]
+__all__ = ["clip_saturate", "graph_lambdas", "kept_lambdas", "lambda_cache", "team_figures",
+           "team_step"]
 
 _TINY = np.finfo(np.float64).tiny
 
@@ -162,9 +163,17 @@ def graph_lambdas(n: int, edges: np.ndarray, connected: bool, flags: np.ndarray,
     """``(lambda2, subgroup_lambda2 (M,))`` of :func:`team_figures` from its graph: the
     team's (0.0 unless ``connected``) and each connected subgroup's (``flags``); a function
     of the edges alone (with n and the groups), so a caller may keep it while they stay."""
+    return _some_lambdas(n, edges, connected, flags, groups, m, np.ones(m + 1, dtype=np.bool_))
+
+
+@njit(**HELPER)
+def _some_lambdas(n, edges, connected, flags, groups, m, want):
+    """:func:`graph_lambdas` of the figures ``want`` (M + 1,) asks for (the team's first,
+    then each subgroup's); the others 0.0. A subgroup's figure is a function of the edges
+    inside it alone."""
     lam = 0.0
     everyone = np.arange(n)
-    if connected and n > 1:
+    if want[0] and connected and n > 1:
         lam = _lambda2(everyone, everyone, edges, groups, np.int64(-1))
     sub_lam = np.zeros(m)
     size = np.zeros(m, dtype=np.int64)
@@ -172,7 +181,7 @@ def graph_lambdas(n: int, edges: np.ndarray, connected: bool, flags: np.ndarray,
         size[groups[i]] += 1
     local = np.full(n, -1, dtype=np.int64)
     for g in range(m):
-        if not flags[g] or size[g] <= 1:
+        if not want[1 + g] or not flags[g] or size[g] <= 1:
             continue
         members = np.empty(size[g], dtype=np.int64)  # = np.flatnonzero(groups == g)
         t = 0
@@ -188,21 +197,90 @@ def graph_lambdas(n: int, edges: np.ndarray, connected: bool, flags: np.ndarray,
     return lam, sub_lam
 
 
+def lambda_cache(b: int, n: int, m: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """An empty cache of the lambda_2 figures of B graphs of n robots in m subgroups (for
+    :func:`kept_lambdas`): each row's edges (B, C, 2) int64, their count (B,) int64 (-1:
+    nothing kept), the team's and each subgroup's lambda_2 (B, 1 + m)."""
+    cap = n * (n - 1) // 2 if n <= 64 else 8 * n  # a larger graph is recomputed each time
+    return (np.zeros((b, cap, 2), dtype=np.int64), np.full(b, -1, dtype=np.int64),
+            np.zeros((b, 1 + m)))
+
+
+@njit(**READ)
+def _inside(edges, e: int, groups, g: int) -> bool:
+    """Edge e joins two robots of subgroup g (any edge for g < 0)."""
+    return g < 0 or (groups[edges[e, 0]] == g and groups[edges[e, 1]] == g)
+
+
+@njit(**HELPER)
+def _same_edges(edges, kept, count: int, groups, g: int) -> bool:
+    """The edges inside subgroup g (every edge for g < 0) are the same, in the same order, in
+    ``edges`` and in the first ``count`` rows of ``kept``."""
+    i, j, e_count = 0, 0, edges.shape[0]
+    while True:
+        while i < e_count and not _inside(edges, i, groups, g):
+            i += 1
+        while j < count and not _inside(kept, j, groups, g):
+            j += 1
+        if i == e_count or j == count:
+            return i == e_count and j == count
+        if edges[i, 0] != kept[j, 0] or edges[i, 1] != kept[j, 1]:
+            return False
+        i += 1
+        j += 1
+
+
+@njit(**HELPER)
+def kept_lambdas(b, n, edges, connected, flags, groups, m, lam_edges, lam_count, lam_vals):
+    """:func:`graph_lambdas` of graph b, reusing those kept with its last graph: the team's
+    when all the edges are the same, a subgroup's when the edges inside it are (most steps:
+    the lambda_2 figures are functions of the edges, with n and the groups, which a cache row
+    keeps); the figures and the graph are kept for the next call when they fit."""
+    count = lam_count[b]
+    want = np.ones(m + 1, dtype=np.bool_)
+    if count >= 0:
+        kept = lam_edges[b]
+        want[0] = not _same_edges(edges, kept, count, groups, np.int64(-1))
+        for g in range(m):
+            want[1 + g] = want[0] and not _same_edges(edges, kept, count, groups, g)
+    lam, sub = _some_lambdas(n, edges, connected, flags, groups, m, want)
+    if not want[0]:
+        lam = lam_vals[b, 0]
+    for g in range(m):
+        if not want[1 + g]:
+            sub[g] = lam_vals[b, 1 + g]
+    e_count = edges.shape[0]
+    lam_count[b] = -1
+    if e_count <= lam_edges.shape[1]:
+        for e in range(e_count):
+            lam_edges[b, e, 0], lam_edges[b, e, 1] = edges[e, 0], edges[e, 1]
+        lam_vals[b, 0] = lam
+        for g in range(m):
+            lam_vals[b, 1 + g] = sub[g]
+        lam_count[b] = e_count
+    return lam, sub
+
+
 # ---------------------------------------------------------------------- one call per step
 @njit(**JIT)
 def team_step(bodies: np.ndarray, x: np.ndarray, targets: np.ndarray, groups: np.ndarray,
               m: int, obs, r_comm: float, tidx: np.ndarray, nodes: np.ndarray,
               ctg: np.ndarray, clear: float, sgrid, k: int, ko: int, with_lambda2: bool,
-              hints: np.ndarray):
+              hints: np.ndarray, lam_edges: np.ndarray, lam_count: np.ndarray,
+              lam_vals: np.ndarray, b: int):
     """Everything the env reads after a step, in one call: ``(*team_figures(bodies),
     waypoints (N, 2), observations (N, dim) float32, target distances (N,))`` for bodies,
     controlled points ``x`` and their targets (see :func:`team_figures`, :func:`waypoints`,
     :func:`observations`; distances as ``np.linalg.norm(x - targets, axis=1)``);
-    ``with_lambda2=False`` leaves the lambda_2 figures 0.0 (nothing else reads them);
-    ``hints`` the caller's waypoint hints (:func:`~.waypoints.waypoints_hinted`, updated;
-    (0, 0): none)."""
+    ``with_lambda2=False`` leaves the lambda_2 figures 0.0 (nothing else reads them), else
+    they are :func:`kept_lambdas` of row ``b`` of the cache ``lam_edges, lam_count,
+    lam_vals`` (:func:`lambda_cache`); ``hints`` the caller's waypoint hints
+    (:func:`~.waypoints.waypoints_hinted`, updated; (0, 0): none)."""
     edges, connected, lam, flags, sub_lam, min_robot, min_obs = team_figures(
-        bodies, groups, m, obs, r_comm, with_lambda2)
+        bodies, groups, m, obs, r_comm, np.bool_(False))
+    if with_lambda2:
+        lam, sub_lam = kept_lambdas(b, x.shape[0], edges, connected, flags, groups, m,
+                                    lam_edges, lam_count, lam_vals)
     wp = waypoints_hinted(x, targets, tidx, nodes, ctg, obs, clear, hints)
     out = observations(x, groups, m, targets, wp, edges, sgrid, k, ko)
     dist = np.empty(x.shape[0])

@@ -72,7 +72,7 @@ from .rows import barrier_rows, row_params
 from .slots import configuration_scores
 from .starts import greedy_accept
 from .task_law import task_command
-from .team import clip_saturate, team_figures, team_step
+from .team import clip_saturate, lambda_cache, team_figures, team_step
 from .tree import spanning_tree, tree_weights
 from .verify import verify_params, verify_step, violations
 from .waypoints import cost_to_go, waypoints
@@ -223,7 +223,8 @@ ENTRIES: list[Entry] = [
     Entry("team_step", team_step,  # calls the three above
           lambda f: team_step(f.x, f.x, f.x[::-1].copy(), _i(4), 1, f.obs, 0.5, _i(4), f.verts,
                               np.zeros((4, 1)), 0.05, f.sgrid, 6, 4, np.bool_(True),
-                              np.full((4, 5), -1, dtype=np.int64)), 1.7, "team"),
+                              np.full((4, 5), -1, dtype=np.int64), *lambda_cache(1, 4, 1),
+                              np.int64(0)), 1.7, "team"),
     Entry("clip_saturate", clip_saturate, lambda f: clip_saturate(f.x, 1.0, 0.2, 0.2), 0.2),
     Entry("facet_update", facet_update,
           lambda f: facet_update(f.x, _col(f, 0), _col(f, 1), f.verts, 0.1, 1, False), 0.6),

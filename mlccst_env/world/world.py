@@ -100,6 +100,9 @@ class World:
         #: per robot, the obstacle edge that blocked its way to each roadmap node and to its
         #: target at the last observation (tried first next time: the same waypoints)
         self._hints: np.ndarray | None = None
+        #: the lambda_2 figures of the last observed graph, kept while its edges stay
+        #: (kernels.kept_lambdas: the same figures, computed once per graph)
+        self._lambdas: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         #: compute lambda_2 (:meth:`connectivity`'s ``lambda2``, ``subgroup_lambda2``); False:
         #: they are NaN and the eigenvalue problems are skipped (an env's ``info_level``)
         self.with_lambda2 = True
@@ -205,11 +208,13 @@ class World:
         shape = (len(self.positions), len(rm.nodes) + 1)
         if self._hints is None or self._hints.shape != shape:
             self._hints = np.full(shape, -1, dtype=np.int64)
+        if self._lambdas is None:
+            self._lambdas = _kernels().lambda_cache(1, shape[0], self.scenario.num_subgroups)
         fig = _kernels().team_step(
             self.bodies, self.positions, table[0], self.groups, self.scenario.num_subgroups,
             self.obstacles.kernel_arrays(), self.limits.r_comm, table[1], rm.nodes, table[2],
             rm.clearance, self.sample_grid, neighbours, points, np.bool_(self.with_lambda2),
-            self._hints)
+            self._hints, *self._lambdas, np.int64(0))
         cache = self._cache
         cache["fig"], cache["wp"], cache["dist"] = fig[:7], fig[7], fig[9]
         return fig[8]
