@@ -216,7 +216,7 @@ def _inside(edges, e: int, groups, g: int) -> bool:
 def _same_edges(edges, kept, count: int, groups, g: int) -> bool:
     """The edges inside subgroup g (every edge for g < 0) are the same, in the same order, in
     ``edges`` and in the first ``count`` rows of ``kept``."""
-    i, j, e_count = 0, 0, edges.shape[0]
+    i, j, e_count = np.int64(0), np.int64(0), edges.shape[0]  # int64: one signature of _inside
     while True:
         while i < e_count and not _inside(edges, i, groups, g):
             i += 1
