@@ -318,3 +318,28 @@ def test_task_distances_kernel_is_the_numpy_oracle(name):
         x = rng.uniform(-2, 2, (sc.num_robots, 2))
         got = K.task_distances(x, np.array(sc.groups), sites, radii)
         assert np.array_equal(got, metrics.task_distances(x, sc))
+
+
+@pytest.mark.parametrize("name", ["paper", "scale", "random:3", "concave"])
+def test_region_distances_kernel_is_the_numpy_oracle(name):
+    """kernels.region_distances (what World.region_distances and the env's holds, in_region
+    block and arrival rewards read) against world.success.region_distances, bit for bit, on
+    random points and on points on the regions' edges (circles and rendezvous discs)."""
+    from mlccst_env.world.success import region_distances, success_regions
+
+    sc = load_scenario(name, num_robots=16)
+    regions = success_regions(sc)
+    g = np.array(sc.groups, dtype=np.int64)
+    sites, radii, _ = regions
+    rng = np.random.default_rng(5)
+    ang = rng.uniform(-np.pi, np.pi, len(g))
+    on_edge = sites[g] + radii[g][:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    for x in [on_edge, sites[g].copy(), *(rng.uniform(-2, 2, (len(g), 2)) for _ in range(30))]:
+        got = K.region_distances(x, g, *regions)
+        assert np.array_equal(got, region_distances(x, g, regions))
+    w = World.from_scenario(sc, np.random.default_rng(0))
+    d = w.region_distances(regions)
+    assert np.array_equal(d, region_distances(w.positions, w.groups, regions))
+    assert w.region_distances(regions) is d  # cached for this state
+    w.step(np.zeros((len(g), 2)))
+    assert w.region_distances(regions) is not d  # a new state

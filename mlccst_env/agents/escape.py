@@ -213,11 +213,11 @@ class EscapePolicy(TaskPolicy):
 
     # ------------------------------------------------------------------ the escape
     def _done(self, world) -> bool:
-        from ..world.success import SUCCESS_TOL, region_distances, success_regions
+        from ..world.success import SUCCESS_TOL, success_regions
 
         if self._regions is None or self._regions[0] is not world.scenario:
             self._regions = (world.scenario, success_regions(world.scenario))
-        d = region_distances(world.positions, world.groups, self._regions[1])
+        d = world.region_distances(self._regions[1])
         return bool(np.all(d <= SUCCESS_TOL))
 
     def _stalled(self, world, window: int | None = None) -> bool:

@@ -31,8 +31,10 @@ def _clock_block(env, w) -> np.ndarray:
     (clipped to CLOCK_CAP), and 1 while the nominal controller escapes a stall."""
     clock = min((w.steps - env._clock[1]) / CLOCK_STEPS, CLOCK_CAP)
     env._nominal_plan()  # the escape flag is of this state's plan
-    escaping = float(getattr(env._scripted_policy, "escaping", False))
-    return np.tile([clock, escaping], (w.num_robots, 1))
+    out = np.empty((w.num_robots, 2))
+    out[:, 0] = clock
+    out[:, 1] = float(getattr(env._scripted_policy, "escaping", False))
+    return out
 
 
 def episode_blocks(env) -> dict:

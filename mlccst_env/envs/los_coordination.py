@@ -454,12 +454,12 @@ class LOSCoordinationEnv(ParallelEnv):
         """Distance (N,) of each robot to the task region team success asks for
         (:func:`mlccst_env.world.success.region_distances`: a circle, or a rendezvous subgroup's
         packed disc); a robot within :data:`~mlccst_env.world.success.SUCCESS_TOL` is in it."""
-        from ..world.success import region_distances, success_regions
+        from ..world.success import success_regions
 
         w = self._require_world("region_distances()")
         if self._regions is None or self._regions[0] is not self.scenario:
             self._regions = (self.scenario, success_regions(self.scenario))
-        return region_distances(w.positions, w.groups, self._regions[1])
+        return w.region_distances(self._regions[1])
 
     def _episode_blocks(self) -> dict:
         """The observation blocks the env fills from its episode state

@@ -38,7 +38,8 @@ Modules (one job each):
 - ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
   connected: ``world.tasks``' holdable slot layout);
 - ``verify``: ``violations`` (``_violations``), ``verify_step`` (``_verify``'s halving loop);
-- ``distances``: ``task_distances`` (``metrics.task_distances``);
+- ``distances``: ``task_distances`` (``metrics.task_distances``), ``region_distances``
+  (``world.success.region_distances``);
 - ``escape``: ``relax_angles``, ``chain_parents`` (the escape controller's slot
   relaxation and chain search; oracles its numpy loop and scipy's breadth-first order);
 - ``unicycle``: ``heading_dirs``, ``body_centers``, ``controlled_points``,
@@ -106,7 +107,7 @@ from .daqp_bridge import bridge_ready as daqp_bridge_ready
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import OPTIMAL as QP_OPTIMAL
 from .dense_qp import projection_qp
-from .distances import task_distances
+from .distances import region_distances, task_distances
 from .env_step import env_batch
 from .escape import chain_parents, relax_angles
 from .fused_filter import FIXED as FUSED_FIXED
@@ -205,6 +206,7 @@ __all__ = [
     "prepare_obstacles",
     "projection_qp",
     "qp_check",
+    "region_distances",
     "relax_angles",
     "report_figures",
     "row_components",

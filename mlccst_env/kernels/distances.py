@@ -1,8 +1,9 @@
 """The task distances every env step reads, compiled: :func:`task_distances`, and the
-success regions' :func:`region_distances` (a helper of the compiled steps).
+success regions' :func:`region_distances` (``_region_distances`` inside the compiled steps).
 
-Oracle: :func:`mlccst_env.metrics.task_distances` (numpy: ``|‖x - site_g‖ - radius_g|``), the
-same operations in the same order, so the same bits (``tests/test_kernels_team.py``).
+Oracles: :func:`mlccst_env.metrics.task_distances` (numpy: ``|‖x - site_g‖ - radius_g|``) and
+:func:`mlccst_env.world.success.region_distances`, the same operations in the same order, so
+the same bits (``tests/test_kernels_team.py``).
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from numba import njit
 
 from ._grid import HELPER, JIT
 
-__all__ = ["task_distances"]
+__all__ = ["region_distances", "task_distances"]
 
 
 @njit(**JIT)
@@ -30,8 +31,17 @@ def task_distances(x: np.ndarray, groups: np.ndarray, sites: np.ndarray,
     return out
 
 
+@njit(**JIT)
+def region_distances(x: np.ndarray, groups: np.ndarray, rsites: np.ndarray, rradii: np.ndarray,
+                     rdiscs: np.ndarray) -> np.ndarray:
+    """``world.success.region_distances`` (N,) of the points ``x`` (N, 2) to the regions
+    ``(rsites, rradii, rdiscs)`` (``world.success.success_regions``): the env's per-state
+    figure (its holds, ``in_region`` block and arrival rewards)."""
+    return _region_distances(x, groups, rsites, rradii, rdiscs)
+
+
 @njit(**HELPER)
-def region_distances(x, groups, rsites, rradii, rdiscs) -> np.ndarray:
+def _region_distances(x, groups, rsites, rradii, rdiscs) -> np.ndarray:
     """``world.success.region_distances`` (N,) of the points ``x`` (N, 2): ``| |x - site| - r
     |`` for a circle, ``max(0, |x - site| - radius)`` where ``rdiscs[g]`` (a rendezvous
     subgroup's disc); numpy's operations, so the same bits."""

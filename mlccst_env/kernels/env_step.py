@@ -41,7 +41,7 @@ import numpy as np
 from numba import njit, prange
 
 from ._grid import HELPER, JIT
-from .distances import region_distances, task_distances
+from .distances import _region_distances, task_distances
 from .map_stack import map_obstacles, map_samples
 from .task_law import task_law
 from .team import team_step
@@ -131,7 +131,7 @@ def _task_command(x, targets, wp, groups, rz, edges, k_p, k_c, u_max, scale, out
 def _region_inside(xb, groups, rsites, rradii, rdiscs, tol):
     """Bool (N,): each robot within ``tol`` of its success region
     (``world.success.region_distances``)."""
-    return region_distances(xb, groups, rsites, rradii, rdiscs) <= tol
+    return _region_distances(xb, groups, rsites, rradii, rdiscs) <= tol
 
 
 @njit(**HELPER)

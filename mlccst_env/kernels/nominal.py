@@ -35,7 +35,7 @@ import numpy as np
 from numba import njit
 
 from ._grid import HELPER, JIT, READ
-from .distances import region_distances, task_distances
+from .distances import _region_distances, task_distances
 from .escape import chain_parents
 from .geometry import contains_point, scratch
 from .map_stack import map_obstacles
@@ -210,7 +210,7 @@ def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz,
     n = xb.shape[0]
     d = task_distances(xb, groups, sites, radii)
     tol, r_comm, clear, u_max = ep[6], ep[9], ep[10], ep[12]
-    rd = region_distances(xb, groups, rsites, rradii, rdiscs)
+    rd = _region_distances(xb, groups, rsites, rradii, rdiscs)
     outside = 0
     for i in range(n):  # and whether every robot is inside its region
         rdist[b, i] = rd[i]

@@ -41,7 +41,7 @@ from ._grid import sample_grid
 from .candidates import candidate_edges, candidate_graph, edge_thickness
 from .daqp_bridge import daqp_settings, daqp_solve
 from .dense_qp import projection_qp
-from .distances import task_distances
+from .distances import region_distances, task_distances
 from .env_step import env_batch
 from .escape import chain_parents, relax_angles
 from .fused_filter import filter_batch, filter_fast
@@ -234,6 +234,8 @@ ENTRIES: list[Entry] = [
                                daqp_settings()), 0.5),
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
+    Entry("region_distances", region_distances, lambda f: region_distances(
+        f.x, _i(4), f.x[:1].copy(), np.zeros(1), np.zeros(1, dtype=np.bool_)), 0.3),
     Entry("task_command", task_command, lambda f: task_command(
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
     Entry("cost_to_go", cost_to_go, lambda f: cost_to_go(

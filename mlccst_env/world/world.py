@@ -259,6 +259,17 @@ class World:
                                                                 sites, radii)
         return d
 
+    def region_distances(self, regions: tuple) -> np.ndarray:
+        """Distance (N,) of each robot to its success region in ``regions``
+        (:func:`~mlccst_env.world.success.success_regions` of the scenario:
+        :func:`~mlccst_env.world.success.region_distances`, compiled; cached until the next
+        step)."""
+        c = self._cache.get("region")
+        if c is None or c[0] is not regions:
+            c = self._cache["region"] = (regions, _kernels().region_distances(
+                self.positions, self.groups, *regions))
+        return c[1]
+
     def task_distance(self, per_subgroup: bool = False):
         """Average distance to the task region (see :func:`metrics.task_distance`)."""
         return metrics.task_distance(self.positions, self.scenario, per_subgroup,
