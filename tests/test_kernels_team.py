@@ -343,3 +343,25 @@ def test_region_distances_kernel_is_the_numpy_oracle(name):
     assert w.region_distances(regions) is d  # cached for this state
     w.step(np.zeros((len(g), 2)))
     assert w.region_distances(regions) is not d  # a new state
+
+
+@pytest.mark.parametrize("name", ["paper", "concave", "random:3", "scale"])
+def test_new_target_waypoints_are_the_roadmaps(name):
+    """Roadmap.new_target_waypoints (the escape chains' waypoints: the cost-to-go of only the
+    robots that do not see their target) against Roadmap.waypoints with its full table, bit
+    for bit, on random targets every step, with kept and with scrambled hints."""
+    sc = load_scenario(name, num_robots=12)
+    w = World.from_scenario(sc, np.random.default_rng(0))
+    rm = w.roadmap
+    rng = np.random.default_rng(6)
+    hints = np.full((12, len(rm.nodes) + 1), -1, dtype=np.int64)
+    lo, hi = sc.inner_workspace
+    for step in range(40):
+        x = w.positions + rng.normal(0, 0.05 * (step % 4), w.positions.shape)
+        targets = rng.uniform(lo, hi, (12, 2))
+        if step % 3 == 0:
+            targets[::2] = x[::2] + 0.01  # some robots see theirs
+        if step % 5 == 4:
+            hints[:] = rng.integers(-1, 40, hints.shape)  # stale hints: the same answers
+        got = rm.new_target_waypoints(x, targets, hints)
+        assert np.array_equal(got, rm.waypoints(x, targets)), step

@@ -193,6 +193,8 @@ class EscapePolicy(TaskPolicy):
         self._left = 0  # steps of the current escape still to run
         self._chain = np.zeros(0, dtype=bool)  # the robots moving as a chain
         self._offsets = np.zeros((0, 2))
+        #: the waypoint hints toward the chain's targets (Roadmap.new_target_waypoints)
+        self._chain_hints: np.ndarray | None = None
         #: escapes started this episode
         self.escapes = 0
         #: whether the last plan was an escape's
@@ -331,4 +333,7 @@ class EscapePolicy(TaskPolicy):
                 t = self._slot_table = (targets, rm, *rm.target_table(
                     np.ascontiguousarray(targets, dtype=np.float64)))
             return targets, rm.waypoints(world.positions, targets, (t[2], t[3]))
-        return targets, rm.waypoints(world.positions, targets)
+        shape = (len(targets), len(rm.nodes) + 1)  # the chain's waypoint hints
+        if self._chain_hints is None or self._chain_hints.shape != shape:
+            self._chain_hints = np.full(shape, -1, dtype=np.int64)
+        return targets, rm.new_target_waypoints(world.positions, targets, self._chain_hints)

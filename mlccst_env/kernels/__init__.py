@@ -33,7 +33,8 @@ Modules (one job each):
   graph's edges stay, in a ``lambda_cache``), ``clip_saturate``;
 - ``nearest``: ``observations`` (k nearest robots and boundary samples);
 - ``waypoints``: ``waypoints`` (the roadmap's next waypoint of every robot), ``cost_to_go``
-  (the roadmap's path length from every node to every target);
+  (the roadmap's path length from every node to every target), ``new_target_waypoints``
+  (waypoints toward targets without a table: the cost-to-go of only the robots that need it);
 - ``starts``: ``greedy_accept`` (the start sampler's candidate acceptance);
 - ``slots``: ``configuration_scores`` (how far candidate task configurations are from LOS
   connected: ``world.tasks``' holdable slot layout);
@@ -156,7 +157,7 @@ from .unicycle import (
     unicycle_velocities,
 )
 from .verify import VERIFY_PARAMS, verify_params, verify_step, violations
-from .waypoints import cost_to_go, waypoints
+from .waypoints import cost_to_go, new_target_waypoints, waypoints
 
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
 _notice.install()  # one line before the first cold compile of a process
@@ -197,6 +198,7 @@ __all__ = [
     "heading_dirs",
     "lambda_cache",
     "los_margins",
+    "new_target_waypoints",
     "nominal",
     "nominal_batch",
     "observations",

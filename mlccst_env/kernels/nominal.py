@@ -37,12 +37,11 @@ from numba import njit
 from ._grid import HELPER, JIT, READ
 from .distances import _region_distances, task_distances
 from .escape import chain_parents
-from .geometry import contains_point, scratch
 from .map_stack import map_obstacles
 from .task_law import task_law
 from .team import team_figures
 from .unicycle import body_offset
-from .waypoints import _sees, cost_to_go, waypoints_hinted
+from .waypoints import new_target_waypoints_of, waypoints_hinted
 
 __all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "nominal_batch", "nominal_commands", "np_sum"]
 
@@ -170,36 +169,6 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
 
 
 @njit(**HELPER)
-def _chain_waypoints(xb, out, nodes, dist, obs, clear, hints) -> np.ndarray:
-    """``Roadmap.waypoints(x, out)`` (a new target per robot: an escape's chain) with the
-    cost-to-go columns of only the robots that need one: a robot outside every obstacle
-    that sees its target with the clearance heads straight for it and never reads its
-    column (:func:`~.waypoints.waypoints_hinted`), and each column is a function of its
-    target alone, so the same waypoints. ``hints``: the copy's waypoint hints (any values
-    give the same answers)."""
-    n = xb.shape[0]
-    last = np.int64(hints.shape[1] - 1)
-    if obs[2].shape[0] <= 1 or nodes.shape[0] == 0:
-        return out.copy()
-    buf = scratch(obs)
-    tidx = np.zeros(n, dtype=np.int64)  # a needing robot's column; the others' is not read
-    sub = np.empty((n, 2))
-    k = 0
-    for i in range(n):
-        px, py = xb[i, 0], xb[i, 1]
-        if contains_point(px, py, obs, buf) or not _sees(px, py, out[i, 0], out[i, 1], clear,
-                                                         obs, buf, hints, np.int64(i), last):
-            tidx[i] = k
-            sub[k, 0], sub[k, 1] = out[i, 0], out[i, 1]
-            k += 1
-    if k == 0:
-        return out.copy()
-    ctg = cost_to_go(nodes, np.ascontiguousarray(sub[:k]), dist, obs, clear,
-                     obs[2].shape[0] > 1)  # True here: a bool, as the roadmap passes it
-    return waypoints_hinted(xb, out, tidx, nodes, ctg, obs, clear, hints)
-
-
-@njit(**HELPER)
 def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz, ep, nodes,
          dist, targets, wp_world, steps, hist, hlen, left, escapes, req, chain, slots,
          has_slots, sctg, offsets, hub, clock, ip, fp, modes, plan_t, plan_w, cmd, rdist,
@@ -272,8 +241,8 @@ def _one(b, stage, x, th, groups, obs, sites, radii, rsites, rradii, rdiscs, rz,
     elif kind == 1:
         wp = waypoints_hinted(xb, out, np.arange(n), nodes, sctg[b, :v], obs, clear, hb)
     else:
-        wp = _chain_waypoints(xb, out, nodes, np.ascontiguousarray(dist[b, :v, :v]), obs, clear,
-                              hb)
+        wp = new_target_waypoints_of(xb, out, nodes, np.ascontiguousarray(dist[b, :v, :v]),
+                                     obs, clear, hb)
     u = task_law(xb, out, wp, groups, rz, edges, fp[3], fp[4], fp[5])
     for i in range(n):
         for c in range(2):

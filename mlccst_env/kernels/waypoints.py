@@ -17,7 +17,7 @@ from ._grid import HELPER, JIT, READ
 from ._primitives import seg_seg_dist
 from .geometry import contains_point, edge_in_box, occluded, polys_in_box, scratch
 
-__all__ = ["cost_to_go", "waypoints", "waypoints_hinted"]
+__all__ = ["cost_to_go", "new_target_waypoints", "waypoints", "waypoints_hinted"]
 
 
 @njit(**READ)
@@ -178,3 +178,42 @@ def cost_to_go(nodes: np.ndarray, targets: np.ndarray, dist: np.ndarray, obs,
                     best = c
             cost[a, k] = best
     return cost
+
+
+@njit(**HELPER)
+def new_target_waypoints_of(x, targets, nodes, dist, obs, clear, hints) -> np.ndarray:
+    """:func:`waypoints` of robots ``x`` (N, 2) toward ``targets`` (N, 2) that have no
+    cost-to-go table (new targets, e.g. an escape's chain, which moves every step), computing
+    the columns of only the robots that need one: a robot outside every obstacle that sees
+    its target with the clearance heads straight for it and never reads its column
+    (:func:`waypoints_hinted`), and each column is a function of its target alone, so the
+    waypoints of ``Roadmap.waypoints(x, targets)``. ``dist`` (V, V): the roadmap's node to
+    node paths; ``hints`` (N, V + 1) the caller's waypoint hints (any values give the same
+    answers; updated)."""
+    n = x.shape[0]
+    last = np.int64(hints.shape[1] - 1)
+    if obs[2].shape[0] <= 1 or nodes.shape[0] == 0:
+        return targets.copy()
+    buf = scratch(obs)
+    tidx = np.zeros(n, dtype=np.int64)  # a needing robot's column; the others' is not read
+    sub = np.empty((n, 2))
+    k = 0
+    for i in range(n):
+        px, py = x[i, 0], x[i, 1]
+        if contains_point(px, py, obs, buf) or not _sees(
+                px, py, targets[i, 0], targets[i, 1], clear, obs, buf, hints, np.int64(i), last):
+            tidx[i] = k
+            sub[k, 0], sub[k, 1] = targets[i, 0], targets[i, 1]
+            k += 1
+    if k == 0:
+        return targets.copy()
+    ctg = cost_to_go(nodes, np.ascontiguousarray(sub[:k]), dist, obs, clear,
+                     obs[2].shape[0] > 1)  # True here: a bool, as the roadmap passes it
+    return waypoints_hinted(x, targets, tidx, nodes, ctg, obs, clear, hints)
+
+
+@njit(**JIT)
+def new_target_waypoints(x, targets, nodes, dist, obs, clear, hints) -> np.ndarray:
+    """:func:`new_target_waypoints_of`, callable from Python (``Roadmap.new_target_waypoints``:
+    the escape controller's chains)."""
+    return new_target_waypoints_of(x, targets, nodes, dist, obs, clear, hints)

@@ -146,3 +146,17 @@ class Roadmap:
         tidx, cost = table
         return _kernels().waypoints(x, targets, tidx, self.nodes, cost,
                                     self.obstacles.kernel_arrays(), self.clearance)
+
+    def new_target_waypoints(self, x: np.ndarray, targets: np.ndarray,
+                             hints: np.ndarray) -> np.ndarray:
+        """:meth:`waypoints` toward targets that change every step (an escape's chain), in
+        one compiled call that computes the cost-to-go of only the robots that do not see
+        their target (:func:`mlccst_env.kernels.new_target_waypoints`; the same waypoints,
+        no table kept). ``hints`` (N, V + 1) int64: the caller's waypoint hints, updated
+        (start with -1; any values give the same waypoints)."""
+        x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
+        targets = np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 2)
+        v = len(self.nodes)
+        return _kernels().new_target_waypoints(
+            x, targets, self.nodes, np.ascontiguousarray(self.dist, dtype=np.float64).reshape(v, v),
+            self.obstacles.kernel_arrays(), self.clearance, hints)
