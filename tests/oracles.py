@@ -727,3 +727,33 @@ def task_command(x, targets, waypoints, groups, rz, edges, k_p, k_c, u_max):
         u = u + k_c * cons
     norm = np.linalg.norm(u, axis=-1, keepdims=True)
     return u * np.minimum(1.0, u_max / np.maximum(norm, 1e-300))
+
+
+def escape_chain_targets(x, d, groups, m, chain, base, mode, hub, offsets, edges):
+    """``EscapePolicy._targets``' numpy form (before ``kernels.chain_targets``): the kept slots
+    ``base`` with the chain's robots sent along it by ``mode`` (``ESCAPE_MODES``' name)."""
+    from mlccst_env.agents.escape import chain_parents
+
+    g = np.asarray(groups)
+    me = np.arange(len(g))
+    out = base.copy()
+    if mode == "hub":
+        out[chain] = hub
+    elif mode == "scatter":
+        out[chain] += offsets[chain]
+    elif mode == "team":
+        top = int(np.argmin(np.linalg.norm(x - hub, axis=1)))
+        parent = chain_parents(edges, np.zeros_like(g), np.full_like(g, top))
+        follow = chain & (me != top)
+        out[follow] = x[parent[follow]]
+        out[top] = hub
+    else:  # "follow", "hub_follow": a chain per subgroup toward its leader
+        order = np.lexsort((d, g))  # by subgroup, nearest the region first
+        first = np.searchsorted(g[order], np.arange(m))
+        leader = order[first][g]  # (N,) the leader of each robot's subgroup
+        follow = chain & (leader != me)
+        parent = chain_parents(edges, g, leader)
+        out[follow] = x[parent[follow]]
+        if mode == "hub_follow":
+            out[chain & (leader == me)] = hub
+    return out

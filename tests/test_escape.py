@@ -5,6 +5,7 @@ stall, and a team the shield deadlocks under the plain policy getting home with 
 from __future__ import annotations
 
 import numpy as np
+import oracles as O
 import pytest
 
 import mlccst_env
@@ -139,6 +140,38 @@ def _team(seed, n=8, scenario="paper"):
                                                max_cycles=1500))
     env.reset(seed=seed)
     return env, env.unwrapped
+
+
+@pytest.mark.parametrize("name", ["paper", "concave", "random:3"])
+def test_chain_targets_are_the_numpy_form_bit_for_bit(name):
+    """kernels.chain_targets (EscapePolicy._targets and the batched controllers) against the
+    numpy form it replaced (tests/oracles.py), every mode, on random chains and states; and
+    the escape modes' codes are the kernel's."""
+    from mlccst_env import kernels as K
+    from mlccst_env.agents.escape import ESCAPE_MODES, _hub
+    from mlccst_env.kernels.nominal import MODES
+    from mlccst_env.scenarios import load_scenario
+    from mlccst_env.world import World
+
+    assert ESCAPE_MODES == MODES
+    sc = load_scenario(name, num_robots=12)
+    w = World.from_scenario(sc, np.random.default_rng(0))
+    rng = np.random.default_rng(7)
+    hub = _hub(sc)
+    for step in range(30):
+        x = w.positions + rng.normal(0, 0.1, w.positions.shape)
+        wk = World(sc, x, w.headings, check=False)
+        edges = np.ascontiguousarray(wk.los_edges(), dtype=np.int64)
+        d = wk.task_distances()
+        chain = rng.random(12) < 0.6
+        base = w.targets + rng.normal(0, 0.05, w.targets.shape)
+        off = rng.normal(0, 0.2, (12, 2))
+        for code, mode in enumerate(ESCAPE_MODES):
+            got = K.chain_targets(x, d, wk.groups, sc.num_subgroups, chain, base,
+                                  np.int64(code), hub, off, edges)
+            want = O.escape_chain_targets(x, d, wk.groups, sc.num_subgroups, chain, base, mode,
+                                          hub, off, edges)
+            assert np.array_equal(got, want), (step, mode)
 
 
 def test_the_plain_law_bit_for_bit_until_the_first_escape():

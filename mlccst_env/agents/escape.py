@@ -179,6 +179,7 @@ class EscapePolicy(TaskPolicy):
             who, "trigger_window", min(20, self.window) if trigger_window is None
             else trigger_window, low=1, high=self.window)
         self._regions: tuple | None = None  # (scenario, its success regions)
+        self._hub: tuple | None = None  # (scenario, its hub: _hub)
         self.reset()
 
     # ------------------------------------------------------------------ state
@@ -268,40 +269,23 @@ class EscapePolicy(TaskPolicy):
         return self.follow_far * np.stack([np.cos(ang), np.sin(ang)], axis=1)
 
     def _targets(self, world) -> np.ndarray:
-        """Each robot's target now: its kept slot, or its place in the escape's chain."""
+        """Each robot's target now: its kept slot, or its place in the escape's chain
+        (module docstring; compiled: ``kernels.chain_targets``, the batched controllers'
+        law, bit for bit the numpy form in ``tests/oracles.py``)."""
         targets = world.targets if self._slots is None else self._slots
         if self._left <= 0:
             return targets
         d = world.task_distances()
         self._chain &= d > self.follow_near
-        chain = self._chain
-        if not chain.any():
+        if not self._chain.any():
             return targets
-        x, g = world.positions, world.groups
-        me = np.arange(len(g))
-        out = targets.copy()
-        mode = self.modes[(self.escapes - 1) % len(self.modes)]
-        if mode == "hub":
-            out[chain] = _hub(world.scenario)
-        elif mode == "scatter":
-            out[chain] += self._offsets[chain]
-        elif mode == "team":
-            hub = _hub(world.scenario)
-            top = int(np.argmin(np.linalg.norm(x - hub, axis=1)))
-            parent = chain_parents(world.los_edges(), np.zeros_like(g), np.full_like(g, top))
-            follow = chain & (me != top)
-            out[follow] = x[parent[follow]]
-            out[top] = hub
-        else:  # "follow", "hub_follow": a chain per subgroup toward its leader
-            order = np.lexsort((d, g))  # by subgroup, nearest the region first
-            first = np.searchsorted(g[order], np.arange(world.scenario.num_subgroups))
-            leader = order[first][g]  # (N,) the leader of each robot's subgroup
-            follow = chain & (leader != me)
-            parent = chain_parents(world.los_edges(), g, leader)
-            out[follow] = x[parent[follow]]
-            if mode == "hub_follow":
-                out[chain & (leader == me)] = _hub(world.scenario)
-        return out
+        if self._hub is None or self._hub[0] is not world.scenario:
+            self._hub = (world.scenario, _hub(world.scenario))
+        mode = ESCAPE_MODES.index(self.modes[(self.escapes - 1) % len(self.modes)])
+        return _kernels().chain_targets(
+            world.positions, d, world.groups, world.scenario.num_subgroups, self._chain,
+            np.ascontiguousarray(targets, dtype=np.float64), np.int64(mode), self._hub[1],
+            self._offsets, np.ascontiguousarray(world.los_edges(), dtype=np.int64))
 
     # ------------------------------------------------------------------ the law
     def plan(self, world) -> tuple[np.ndarray, np.ndarray]:

@@ -54,7 +54,9 @@ Modules (one job each):
   bit, ``tests/test_fused_filter.py``);
 - ``nominal``: ``nominal_batch`` (the batched env's nominal controllers: the escape
   controller's plan and command and the progress clock of B copies; oracle: each copy's own
-  ``agents.EscapePolicy`` / ``TaskPolicy`` and env, ``tests/test_batch_nominal.py``).
+  ``agents.EscapePolicy`` / ``TaskPolicy`` and env, ``tests/test_batch_nominal.py``),
+  ``chain_targets`` (an escape chain's targets, which ``EscapePolicy`` calls too; oracle:
+  ``tests/oracles.py``' numpy form).
 
 Precompute once per obstacle set / filter: ``obs = prepare_obstacles(obstacles)``,
 ``sgrid = sample_grid(samples)``, ``rp = row_params(...)``, ``box, verts = speed_args(speed)``,
@@ -127,7 +129,7 @@ from .geometry import (
     signed_distance,
 )
 from .nearest import observations
-from .nominal import nominal_batch
+from .nominal import chain_targets, nominal_batch
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -184,6 +186,7 @@ __all__ = [
     "daqp_solve",
     "candidate_graph",
     "chain_parents",
+    "chain_targets",
     "contains",
     "controlled_points",
     "cost_to_go",

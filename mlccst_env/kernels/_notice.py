@@ -6,7 +6,7 @@ about to *compile* (not load from the on-disk cache) a dispatcher defined in
 ``mlccst_env.kernels``, this module logs one line on the ``mlccst_env.kernels`` logger at
 WARNING: what is compiling, about how long it takes, and where it is cached::
 
-    mlccst_env: compiling the numba kernels on first use (about 90 s in all on 2 cores); cached
+    mlccst_env: compiling the numba kernels on first use (about 91 s in all on 2 cores); cached
     in <dir> for later runs (python -m mlccst_env.kernels compiles them all ahead)
 
 WARNING, because a library should not print: without logging configured Python writes it to
@@ -38,7 +38,7 @@ _PACKAGE = __name__.rpartition(".")[0]  # "mlccst_env.kernels"
 #: (``warmup.ENTRIES``, CPU of one process on the 2-core development machine); a constant,
 #: since importing the warm-up here would close an import cycle (tests/test_kernels_warmup.py
 #: checks that the two agree: add a kernel's seconds here too)
-COLD_SECONDS = 89.7
+COLD_SECONDS = 90.7
 ENV_SWITCH = "MLCCST_ENV_COMPILE_NOTICE"  # "0": no line
 
 

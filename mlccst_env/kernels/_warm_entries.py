@@ -32,7 +32,7 @@ from .geometry import (
     signed_distance,
 )
 from .nearest import observations
-from .nominal import nominal_batch, nominal_commands
+from .nominal import chain_targets, nominal_batch, nominal_commands
 from .pairs import pairs_within, points_near
 from .qp import (
     dense_problem,
@@ -222,6 +222,9 @@ ENTRIES: list[Entry] = [
     Entry("relax_angles", relax_angles, lambda f: relax_angles(f.d.copy(), 0.5, 200), 0.3),
     Entry("chain_parents", chain_parents,
           lambda f: chain_parents(f.edges, _i(len(f.x)), _i(len(f.x))), 1.0),
+    Entry("chain_targets", chain_targets, lambda f: chain_targets(
+        f.x, f.x[:, 0].copy(), _i(4), 1, np.ones(4, dtype=np.bool_), f.x.copy(), np.int64(0),
+        f.x[0].copy(), f.x.copy(), f.edges), 1.0, "", ("chain_parents",)),
     Entry("heading_dirs", U.heading_dirs, lambda f: U.heading_dirs(f.d), 0.2),
     Entry("body_centers", U.body_centers, lambda f: U.body_centers(f.x, f.d, 0.05), 0.2),
     Entry("controlled_points", U.controlled_points, lambda f: U.controlled_points(f.x, f.d, 0.05),

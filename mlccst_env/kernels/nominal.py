@@ -43,7 +43,8 @@ from .team import team_figures
 from .unicycle import body_offset
 from .waypoints import new_target_waypoints_of, waypoints_hinted
 
-__all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "nominal_batch", "nominal_commands", "np_sum"]
+__all__ = ["FP_FIELDS", "IP_FIELDS", "MODES", "chain_targets", "nominal_batch", "nominal_commands",
+           "np_sum"]
 
 #: the escape modes' codes (``agents.escape.ESCAPE_MODES`` in order)
 MODES = ("follow", "hub_follow", "team", "hub", "scatter")
@@ -166,6 +167,16 @@ def _chain_targets(xb, d, g, m, chain, base, mode, hub, offsets, edges) -> np.nd
             elif chain[i] and mode == 1:
                 out[i, 0], out[i, 1] = hub[0], hub[1]
     return out
+
+
+@njit(**JIT)
+def chain_targets(x, d, groups, m, chain, base, mode, hub, offsets, edges) -> np.ndarray:
+    """``EscapePolicy._targets`` in an escape with a chain, callable from Python: each
+    robot's kept slot ``base`` (N, 2), the chain's robots (``chain`` (N,) bool) sent along
+    it by ``mode`` (the index of :data:`MODES`): to the ``hub``, by their scatter
+    ``offsets``, or to their breadth-first parent toward the leader over the LOS ``edges``;
+    ``d`` (N,) the task distances, ``groups`` (N,) of ``m`` subgroups."""
+    return _chain_targets(x, d, groups, m, chain, base, mode, hub, offsets, edges)
 
 
 @njit(**HELPER)
