@@ -343,6 +343,7 @@ def test_region_distances_kernel_is_the_numpy_oracle(name):
     assert w.region_distances(regions) is d  # cached for this state
     w.step(np.zeros((len(g), 2)))
     assert w.region_distances(regions) is not d  # a new state
+    assert w.mean_task_distance() == float(np.mean(w.task_distances()))  # numpy's bits
 
 
 @pytest.mark.parametrize("name", ["paper", "concave", "random:3", "scale"])

@@ -294,7 +294,7 @@ class EscapePolicy(TaskPolicy):
         once per step, in step order (it advances the episode's stall history); the
         command is :meth:`command` of the plan (:meth:`team_action` does both)."""
         self._sync(world)
-        self._history.append(float(world.task_distances().mean()))
+        self._history.append(world.mean_task_distance())
         requested, self._requested = self._requested, False
         if self._left <= 0:
             if self._stalled(world):

@@ -21,7 +21,7 @@ CLOCK_PROGRESS = 0.005
 def tick_clock(env, w) -> None:
     """After a step of ``w``: restart ``env``'s progress clock when the team's mean task
     distance fell by :data:`CLOCK_PROGRESS` below its best."""
-    d_ave = float(w.task_distances().mean())
+    d_ave = w.mean_task_distance()
     if d_ave <= env._clock[0] - CLOCK_PROGRESS:
         env._clock = [d_ave, w.steps]
 

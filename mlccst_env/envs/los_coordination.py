@@ -431,7 +431,7 @@ class LOSCoordinationEnv(ParallelEnv):
         self.enforced_edges = None
         self.shield_correction = None
         self._plan = None
-        self._clock = [float(w.task_distances().mean()), 0]  # best D_ave, its step
+        self._clock = [w.mean_task_distance(), 0]  # best D_ave, its step
         obs = self._observe(w)  # caches the target distances too
         self._prev = self._distances(w)
         infos = self._infos(w)

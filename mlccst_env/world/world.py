@@ -259,6 +259,16 @@ class World:
                                                                 sites, radii)
         return d
 
+    def mean_task_distance(self) -> float:
+        """The team's mean task distance D_ave (:meth:`task_distances`' mean, numpy's bits;
+        cached until the next step): what the progress clock and the escape controller's
+        stall history follow."""
+        m = self._cache.get("d_ave")
+        if m is None:
+            d = self.task_distances()
+            m = self._cache["d_ave"] = float(d.sum()) / len(d)  # = d.mean(), without its overhead
+        return m
+
     def region_distances(self, regions: tuple) -> np.ndarray:
         """Distance (N,) of each robot to its success region in ``regions``
         (:func:`~mlccst_env.world.success.success_regions` of the scenario:
