@@ -18,6 +18,7 @@ with the current tree (MPE2 runs once, in this process; see ``_timing.py``).
     python benchmarks/bench_env.py                           # N = 8 and 40, raw / shielded
     python benchmarks/bench_env.py --baseline bccb3dd        # before / after
     python benchmarks/bench_env.py --sizes 8 --seconds 0.3 --rounds 3   # quick
+    python benchmarks/bench_env.py --sizes 8 --controller escape --no-mpe   # escape residual
 
 Prints Markdown tables; never asserts.
 """
@@ -56,11 +57,19 @@ def _episode_kwarg() -> str:
     return "max_steps"
 
 
+#: ``--controller``: the env options of a residual over a nominal controller (its scripted
+#: command observed, the progress clock, the hold near the regions), or none
+CONTROLLERS = {"none": {},
+               "task": {"scripted": True, "progress_clock": True, "hold_in_region": True},
+               "escape": {"scripted": True, "progress_clock": True, "hold_in_region": True,
+                          "nominal": "escape"}}
+
+
 def _make_mlccst(n: int, episode: int, shielded: bool, scenario: str | None,
-                 info_level: str = "full"):
+                 info_level: str = "full", controller: str = "none"):
     import mlccst_env
 
-    kw: dict = {"num_robots": n}
+    kw: dict = {"num_robots": n, **CONTROLLERS[controller]}
     if scenario:
         kw["scenario"] = scenario
     if info_level != "full":  # a tree without the option refuses it: not for old baselines
@@ -95,12 +104,12 @@ def mpe_available() -> str | None:
 
 
 def prepare(key: str, kind: str, n: int, episode: int, seed: int, pool: int, warmup: int,
-            scenario: str | None, info_level: str = "full") -> dict:
+            scenario: str | None, info_level: str = "full", controller: str = "none") -> dict:
     t0 = time.perf_counter()
     if kind == "mpe":
         env = _make_mpe(n, episode)
     else:
-        env = _make_mlccst(n, episode, kind == "shielded", scenario, info_level)
+        env = _make_mlccst(n, episode, kind == "shielded", scenario, info_level, controller)
     env.reset(seed=seed)
     build = time.perf_counter() - t0
     rng = np.random.default_rng(seed)
@@ -174,6 +183,10 @@ def main(argv=None):
     ap.add_argument("--info-level", default="full", choices=("full", "basic"),
                     help="the env's info_level (basic: no lambda2 infos; trees since "
                          "2026-12-24 only)")
+    ap.add_argument("--controller", default="none", choices=tuple(CONTROLLERS),
+                    help="the mlccst env's options of a residual over this nominal controller "
+                         "(scripted block, progress clock, hold_in_region; escape: "
+                         "nominal='escape')")
     ap.add_argument("--seconds", type=float, default=1.0,
                     help="timed stepping per configuration and round")
     ap.add_argument("--episode", type=int, default=300, help="episode length of every env")
@@ -204,7 +217,8 @@ def main(argv=None):
                                             episode=args.episode, seed=args.seed,
                                             pool=args.pool, warmup=args.warmup,
                                             scenario=args.scenario,
-                                            info_level=args.info_level)
+                                            info_level=args.info_level,
+                                            controller=args.controller)
         kwarg = ", ".join(f"{t.label} {info[(t.label, *configs[0])]['episode_kwarg']}="
                           for t in targets)
         print(f"\nrandom actions in the action space (seed {args.seed}, pool {args.pool}); "
