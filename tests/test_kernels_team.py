@@ -11,6 +11,7 @@ import pytest
 
 from mlccst_env import kernels as K
 from mlccst_env.envs.observation import ObservationLayout, build_observations
+from mlccst_env.errors import InputError
 from mlccst_env.geometry import Obstacles
 from mlccst_env.scenarios import Scenario, load_scenario
 from mlccst_env.world import World
@@ -344,6 +345,8 @@ def test_region_distances_kernel_is_the_numpy_oracle(name):
     w.step(np.zeros((len(g), 2)))
     assert w.region_distances(regions) is not d  # a new state
     assert w.mean_task_distance() == float(np.mean(w.task_distances()))  # numpy's bits
+    with pytest.raises(InputError, match="success_regions"):
+        w.region_distances(tuple(a[:1] for a in regions) if len(regions[0]) > 1 else ())
 
 
 @pytest.mark.parametrize("name", ["paper", "concave", "random:3", "scale"])
@@ -366,3 +369,7 @@ def test_new_target_waypoints_are_the_roadmaps(name):
             hints[:] = rng.integers(-1, 40, hints.shape)  # stale hints: the same answers
         got = rm.new_target_waypoints(x, targets, hints)
         assert np.array_equal(got, rm.waypoints(x, targets)), step
+    with pytest.raises(InputError, match="hints of shape"):  # the kernel would read past it
+        rm.new_target_waypoints(x, targets, hints[:, :-1].copy())
+    with pytest.raises(InputError, match="12 targets"):
+        rm.new_target_waypoints(x, targets[:5], hints)

@@ -157,6 +157,16 @@ class Roadmap:
         x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
         targets = np.ascontiguousarray(targets, dtype=np.float64).reshape(-1, 2)
         v = len(self.nodes)
+        want = (len(x), v + 1)
+        if (len(targets) != len(x) or not isinstance(hints, np.ndarray)
+                or hints.shape != want or hints.dtype != np.int64
+                or not hints.flags.c_contiguous or not hints.flags.writeable):
+            from ..errors import InputError
+
+            raise InputError(f"new_target_waypoints needs {len(x)} targets and writable "
+                             f"C-contiguous int64 hints of shape {want}, got {len(targets)} "
+                             f"targets and hints {getattr(hints, 'shape', type(hints))} "
+                             f"{getattr(hints, 'dtype', '')}")
         return _kernels().new_target_waypoints(
             x, targets, self.nodes, np.ascontiguousarray(self.dist, dtype=np.float64).reshape(v, v),
             self.obstacles.kernel_arrays(), self.clearance, hints)

@@ -276,6 +276,10 @@ class World:
         step)."""
         c = self._cache.get("region")
         if c is None or c[0] is not regions:
+            m = self.scenario.num_subgroups
+            if len(regions) != 3 or any(len(a) != m for a in regions):
+                raise InputError(f"regions must be success_regions(scenario): sites, radii "
+                                 f"and discs of the {m} subgroups")
             c = self._cache["region"] = (regions, _kernels().region_distances(
                 self.positions, self.groups, *regions))
         return c[1]
