@@ -38,7 +38,7 @@ _PACKAGE = __name__.rpartition(".")[0]  # "mlccst_env.kernels"
 #: (``warmup.ENTRIES``, CPU of one process on the 2-core development machine); a constant,
 #: since importing the warm-up here would close an import cycle (tests/test_kernels_warmup.py
 #: checks that the two agree: add a kernel's seconds here too)
-COLD_SECONDS = 90.7
+COLD_SECONDS = 90.6
 ENV_SWITCH = "MLCCST_ENV_COMPILE_NOTICE"  # "0": no line
 
 

@@ -211,20 +211,20 @@ ENTRIES: list[Entry] = [
     Entry("task_distances", task_distances,
           lambda f: task_distances(f.x, _i(4), f.x[:1].copy(), np.zeros(1)), 0.3),
     Entry("region_distances", region_distances, lambda f: region_distances(
-        f.x, _i(4), f.x[:1].copy(), np.zeros(1), np.zeros(1, dtype=np.bool_)), 0.3),
+        f.x, _i(4), f.x[:1].copy(), np.zeros(1), np.zeros(1, dtype=np.bool_)), 0.2),
     Entry("task_command", task_command, lambda f: task_command(
         f.x, f.x[::-1].copy(), f.x, _i(4), _i(1) == 0, f.edges, 2.0, 1.0, 0.2), 0.3),
     Entry("cost_to_go", cost_to_go, lambda f: cost_to_go(
         f.x, f.x[::-1].copy(), np.zeros((4, 4)), f.obs, 0.05, True), 2.5),
     Entry("new_target_waypoints", new_target_waypoints, lambda f: new_target_waypoints(
         f.x, f.x[::-1].copy(), f.x, np.zeros((4, 4)), f.obs, 0.05,
-        np.full((4, 5), -1, dtype=np.int64)), 1.0),
+        np.full((4, 5), -1, dtype=np.int64)), 0.8),
     Entry("relax_angles", relax_angles, lambda f: relax_angles(f.d.copy(), 0.5, 200), 0.3),
     Entry("chain_parents", chain_parents,
           lambda f: chain_parents(f.edges, _i(len(f.x)), _i(len(f.x))), 1.0),
     Entry("chain_targets", chain_targets, lambda f: chain_targets(
         f.x, f.x[:, 0].copy(), _i(4), 1, np.ones(4, dtype=np.bool_), f.x.copy(), np.int64(0),
-        f.x[0].copy(), f.x.copy(), f.edges), 1.0, "", ("chain_parents",)),
+        f.x[0].copy(), f.x.copy(), f.edges), 1.2, "", ("chain_parents",)),
     Entry("heading_dirs", U.heading_dirs, lambda f: U.heading_dirs(f.d), 0.2),
     Entry("body_centers", U.body_centers, lambda f: U.body_centers(f.x, f.d, 0.05), 0.2),
     Entry("controlled_points", U.controlled_points, lambda f: U.controlled_points(f.x, f.d, 0.05),
