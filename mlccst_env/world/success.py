@@ -36,8 +36,8 @@ def success_regions(scenario) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     from .tasks import Behavior, task_configuration
 
     groups = np.asarray(scenario.groups)
-    sites = np.asarray(scenario.sites, dtype=float)
-    radii = np.asarray(scenario.radii, dtype=float).copy()
+    sites = np.array(scenario.sites, dtype=float)  # own writable copies: the kernels' types
+    radii = np.array(scenario.radii, dtype=float)
     discs = np.array([sub.behavior is Behavior.RENDEZVOUS for sub in scenario.subgroups])
     if discs.any():
         packed = task_configuration(scenario, np.zeros((len(groups), 2)))
