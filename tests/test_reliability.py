@@ -285,6 +285,88 @@ def test_a_signal_while_a_kernel_loads_stops_the_run_without_a_crash(tmp_path, k
     assert not (tmp_path / "r").exists() and not list(tmp_path.glob(".r.*"))
 
 
+IN_HOOK_LIBRARY = r"""
+import os, signal, sys
+import numpy as np
+calls = 0
+def fire_in_hook(frame, event, arg):  # as IN_HOOK, with Python's own SIGINT handler
+    global calls
+    if event == "call" and frame.f_code.co_name.startswith("_raw_object_cache_"):
+        calls += 1
+        if calls == int(sys.argv[1]):
+            sys.setprofile(None)
+            os.kill(os.getpid(), signal.SIGINT)
+def cell():  # what a notebook user runs, and runs again after the interrupt
+    import mlccst_env
+    from mlccst_env.wrappers import MLCCSTShield
+    env = MLCCSTShield(mlccst_env.parallel_env(num_robots=6), method="mlccst")
+    env.reset(seed=0)
+    for _ in range(3):
+        infos = env.step({a: np.zeros(2) for a in env.agents})[4]
+    return len(infos)
+sys.setprofile(fire_in_hook)
+try:
+    cell()
+    print("not interrupted", calls)
+except KeyboardInterrupt:
+    print("KeyboardInterrupt", calls)
+sys.setprofile(None)
+assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+print("again", cell() == 6)
+"""
+
+
+@pytest.mark.parametrize("k", [3, 6, 12])
+def test_ctrl_c_while_a_kernel_loads_is_a_keyboard_interrupt_outside_the_cli(k):
+    # the library's users (a notebook's interrupt, Ctrl-C in a script) have Python's own
+    # handler: its KeyboardInterrupt, raised in a cache hook, was dropped and the process
+    # segfaulted (k = 3, 6, 12 from a warm cache). Now the user gets the KeyboardInterrupt,
+    # SIGINT's handler is theirs again, and the same code runs afterwards.
+    p = subprocess.run([sys.executable, "-c", IN_HOOK_LIBRARY, str(k)], capture_output=True,
+                       text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["KeyboardInterrupt", str(k), "again", "True"], p.stdout
+    assert "Exception ignored" not in p.stderr, p.stderr[-2000:]
+
+
+def test_the_compile_guard_wraps_sigint_only_while_numba_holds_its_lock():
+    from mlccst_env import _llvm_hooks as H
+
+    seen = []
+    def mine(signum, frame):
+        seen.append(signum)
+    old = signal.signal(signal.SIGINT, mine)
+    try:
+        H._Guard.enter()
+        H._Guard.enter()  # the lock is reentrant
+        assert signal.getsignal(signal.SIGINT) == H._Guard.handler
+        H._Guard.handler(signal.SIGINT, sys._getframe())  # outside a hook: the user's, at once
+        assert seen == [signal.SIGINT]
+        H._Guard.leave()
+        assert signal.getsignal(signal.SIGINT) == H._Guard.handler
+        H._Guard.leave()
+        assert signal.getsignal(signal.SIGINT) is mine  # theirs again
+        H._Guard.leave()  # unbalanced: no effect
+        assert signal.getsignal(signal.SIGINT) is mine
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        H._Guard.enter()  # an ignored SIGINT stays ignored
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+        H._Guard.leave()
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_in_cache_hook_reads_the_callers_of_a_frame():
+    from mlccst_env import _llvm_hooks as H
+
+    here = sys._getframe()
+    assert not H.in_cache_hook(here) and not H.in_cache_hook(None)
+    ns: dict = {}
+    exec(compile("def _raw_object_cache_getbuffer(f):\n    return f()\n",
+                 "/x/llvmlite/binding/executionengine.py", "exec"), ns)
+    assert ns["_raw_object_cache_getbuffer"](lambda: H.in_cache_hook(sys._getframe()))
+
+
 # --- item 2: atomic run directories --------------------------------------------------------
 
 DRIVER = r'''

@@ -14,7 +14,6 @@
 
 from __future__ import annotations
 
-import _thread
 import ctypes
 import os
 import signal
@@ -25,6 +24,8 @@ from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from contextlib import contextmanager, suppress
+
+from .._llvm_hooks import in_cache_hook, redeliver_later
 
 __all__ = ["Interrupted", "check_signals", "deferred_signals", "die_with_parent", "handle_signals",
            "pid_alive", "run_pool"]
@@ -49,33 +50,14 @@ class Interrupted(KeyboardInterrupt):
         self.signum = int(signum)
 
 
-# llvmlite's object-cache hooks, which LLVM calls (ctypes callbacks) while numba compiles a
-# kernel or loads one from its cache. An exception raised in them is dropped and the hook
-# returns without the object code, so the kernel is left with no code: its first call
-# segfaults.
-_C_CALLBACKS = frozenset({"_raw_object_cache_notify", "_raw_object_cache_getbuffer"})
-
-
-def _in_c_callback(frame) -> bool:
-    """``frame`` or a caller is one of llvmlite's object-cache hooks."""
-    while frame is not None:
-        code = frame.f_code
-        if code.co_name in _C_CALLBACKS and "llvmlite" in code.co_filename:
-            return True
-        frame = frame.f_back
-    return False
-
-
 def _raise(signum, frame):
     global _pending, _fired
     _fired = signum
     if _deferring:
         _pending = signum
         return
-    if _in_c_callback(frame):  # deliver it again in 10 ms, out of the hook by then
-        retry = threading.Timer(0.01, _thread.interrupt_main, (signum,))
-        retry.daemon = True
-        retry.start()
+    if in_cache_hook(frame):  # raising there would crash a kernel (``_llvm_hooks``)
+        redeliver_later(signum)
         return
     raise Interrupted(signum)
 

@@ -102,6 +102,7 @@ with a stamp in the cache directory and clears the directory's ``.nbi`` / ``.nbc
 they differ (``_cache``).
 """
 
+from .. import _llvm_hooks
 from . import _notice, env_step, nominal
 from ._cache import invalidate_stale
 from ._grid import sample_grid
@@ -163,6 +164,7 @@ from .waypoints import cost_to_go, new_target_waypoints, waypoints
 
 invalidate_stale(segments_occluded)  # before any kernel loads from the on-disk cache
 _notice.install()  # one line before the first cold compile of a process
+_llvm_hooks.guard_compiles()  # Ctrl-C while a kernel loads: a KeyboardInterrupt, not a crash
 
 __all__ = [
     "FUSED_FIXED",
