@@ -33,6 +33,7 @@ from mlccst_env.experiments import (
     verify_run,
 )
 from mlccst_env.experiments import scale as scale_mod
+from mlccst_env.experiments.outputs import OutState, inspect_out
 from mlccst_env.experiments.records import CsvAppender, write_csv, write_json
 
 MLCCST = [sys.executable, "-m", "mlccst_env"]
@@ -520,6 +521,46 @@ def test_foreign_folder_is_never_written_or_cleared(tmp_path, capsys):
     with pytest.raises(RunDirError, match="is a file"):
         run_rollout(RolloutConfig(num_robots=6, steps=3), out_dir=tmp_path / "file",
                     progress=False)
+
+
+def test_a_folder_of_runs_is_not_a_run_and_overwrite_never_clears_it(tmp_path, capsys):
+    # a user's models/ (two runs and their notes) once read as a compare run: --overwrite
+    # replaced the whole folder and deleted both runs and the notes
+    models = tmp_path / "models"
+    for name, marker in (("ppo_a", "train_summary.json"), ("ppo_b", "summary.json")):
+        (models / name).mkdir(parents=True)
+        (models / name / marker).write_text("{}")
+    (models / "NOTES.md").write_text("keep me")
+    before = _fingerprint(models)
+    assert inspect_out(models).state == "foreign"
+    rc, _, err = _main(["rollout", "--num-robots", "6", "--steps", "3", "--no-animation",
+                        "--out", str(models), "--overwrite", "--quiet"], capsys)
+    assert rc == 1 and "not an mlccst run" in _one_line(err, "rollout")
+    assert _fingerprint(models) == before
+    (models / "NOTES.md").unlink()  # method folders only: still a user's folder of runs
+    assert inspect_out(models).state == "foreign"
+    # a compare run without its compare.json (a crash, an older version) is still a run
+    old = tmp_path / "old_compare"
+    for method in ("mlccst", "mccst"):
+        (old / method).mkdir(parents=True)
+        (old / method / "metrics.csv").write_text("step\n")
+    (old / "compare.png").write_bytes(b"png")
+    assert inspect_out(old) == OutState("run", "compare")
+    (old / "mine.txt").write_text("x")
+    assert inspect_out(old).state == "foreign"
+
+
+def test_an_empty_out_is_refused_not_read_as_the_working_directory(tmp_path, capsys,
+                                                                    monkeypatch):
+    (tmp_path / "r1").mkdir()
+    (tmp_path / "r1" / "summary.json").write_text("{}")
+    (tmp_path / "my_script.py").write_text("print(1)")
+    monkeypatch.chdir(tmp_path)
+    before = _fingerprint(tmp_path)
+    rc, _, err = _main(["rollout", "--num-robots", "6", "--steps", "3", "--no-animation",
+                        "--out", "", "--overwrite", "--quiet"], capsys)
+    assert rc == 1 and "empty path" in _one_line(err, "rollout")
+    assert _fingerprint(tmp_path) == before
 
 
 def test_overwrite_through_a_symlinked_out_replaces_the_real_folder(tmp_path):

@@ -6,10 +6,12 @@ package version and, per file, its size and SHA-256); ``run_scale`` keeps its sw
 in ``scale.json``. A directory *holds a run* when it contains one of :data:`MARKERS`:
 ``run.json``, or a file that also marks runs written before ``run.json`` existed or cut
 short by a crash (``summary.json``, ``compare.json``, ``scale.json``, ``metrics.csv``,
-``scale.csv``, ``train_summary.json``, ``eval_summary.json``, ``maps.json``), or a
-sub-folder with one of those (a compare run's method folders). A missing or empty directory
-is free. Any other non-empty directory is *foreign* and is never written into or deleted,
-even with ``overwrite``.
+``scale.csv``, ``train_summary.json``, ``eval_summary.json``, ``maps.json``), or a compare
+run without its ``compare.json`` (a crash, an older version): nothing but method folders
+(:data:`~mlccst_env.shield.params.METHODS`), at least one with a marker, and the compare's
+figures. A folder *of* runs (``models/`` holding ``ppo_a/``, ``ppo_b/`` and notes) is not a
+run. A missing or empty directory is free. Any other non-empty directory is *foreign* and is
+never written into or deleted, even with ``overwrite``.
 
 **Overwrite.** An ``--out`` that holds a run is refused unless ``overwrite=True`` (or, for a
 sweep with the same settings, the resume applies). Overwrite does not delete first: the new
@@ -41,6 +43,7 @@ from pathlib import Path
 
 from .._version import __version__
 from ..errors import ConfigError
+from ..shield.params import METHODS
 from .records import OutputError, fsync_dir, read_json, write_json
 from .workers import pid_alive
 
@@ -54,6 +57,10 @@ MARKERS = (RUN_FILE, "summary.json", "compare.json", "scale.json", "metrics.csv"
 _KIND_OF = {"scale.json": "scale", "scale.csv": "scale", "compare.json": "compare",
             "train_summary.json": "train", "eval_summary.json": "eval",
             "summary.json": "rollout", "metrics.csv": "rollout", "maps.json": "maps"}
+
+
+#: what a compare run writes beside its method folders (``compare.json`` marks it already)
+_COMPARE_FILES = ("compare.png", "compare.md", "snapshots.png")
 
 
 class RunDirError(ConfigError):
@@ -77,7 +84,11 @@ class OutState:
 
 
 def resolve_out(out: str | Path) -> Path:
-    """The absolute ``--out``; a symlink is followed, so the swap replaces the real folder."""
+    """The absolute ``--out``; a symlink is followed, so the swap replaces the real folder.
+    An empty name (which would mean the working directory) is refused."""
+    if not str(out).strip():
+        raise RunDirError("--out must name a directory, got an empty path (use '.' for the "
+                          "working directory)")
     out = Path(out).absolute()
     return out.resolve() if out.is_symlink() else out
 
@@ -101,9 +112,18 @@ def inspect_out(out: str | Path) -> OutState:
     for name, kind in _KIND_OF.items():
         if name in names:
             return OutState("run", kind)
-    if any((out / n / m).exists() for n in names for m in MARKERS if (out / n).is_dir()):
+    if _is_compare_without_manifest(out, names):
         return OutState("run", "compare")
     return OutState("foreign")
+
+
+def _is_compare_without_manifest(out: Path, names: set[str]) -> bool:
+    """Only method folders and a compare's figures, and a marker in one of the folders."""
+    folders = names & set(METHODS)
+    if not folders or not names - folders <= set(_COMPARE_FILES):
+        return False
+    return all((out / n).is_dir() for n in folders) and any(
+        (out / n / m).exists() for n in folders for m in MARKERS)
 
 
 def check_out(out: str | Path, kind: str, overwrite: bool) -> OutState:
