@@ -10,7 +10,7 @@ from pettingzoo import ParallelEnv
 
 from .. import validation as V
 from ..errors import ConfigError, InputError
-from ..geometry import _kernels
+from ..geometry import _kernels, as_points
 from ..metrics import collided_robots, is_collision
 from ..scenarios import MapGenerator, Scenario, scenario_source
 from ..scenarios.prefetch import MapPrefetcher, next_map_seed, take_or_generate
@@ -270,7 +270,7 @@ class LOSCoordinationEnv(ParallelEnv):
         for key, v in (("neighbours", neighbours), ("obstacle_points", obstacle_points),
                        ("held_edges", held_edges), ("own_neighbours", own_neighbours),
                        ("other_neighbours", other_neighbours)):
-            if not (isinstance(v, (int, np.integer)) and v >= 0):
+            if not (V.is_int(v) and v >= 0):  # not a bool: neighbours=True is a mistake
                 raise ConfigError(f"{key} must be an int >= 0, got {v!r}")
         V.boolean("", "correction", correction)
         V.boolean("", "scripted", scripted)
@@ -404,7 +404,10 @@ class LOSCoordinationEnv(ParallelEnv):
     def reset(self, seed: int | None = None, options: dict | None = None):
         """Start an episode; a seed (an integer >= 0) makes a new generator, no seed continues
         the current one. With ``scenario="random"`` the episode is on a new map: map ``seed``
-        (``"random:SEED"``), or without a seed one whose seed the generator draws."""
+        (``"random:SEED"``), or without a seed one whose seed the generator draws.
+        ``options`` are accepted and not read: the env has no reset options (starts, maps and
+        sizes are set when it is built), and PettingZoo's ``api_test`` requires an env to
+        take an options dict it does not know."""
         seed = V.seed("reset()", seed)
         if seed is not None or self._rng is None:
             self._rng = np.random.default_rng(seed)
@@ -616,10 +619,10 @@ class LOSCoordinationEnv(ParallelEnv):
         """The action dict ``{agent: (action_dim,) float64}`` that commands the joint velocity
         ``u`` (N, 2) in m/s (saturated to the speed limit): what :meth:`step` takes (with
         ``escape_trigger`` each action ends in a vote of -1: no escape asked for)."""
-        u = np.asarray(u, dtype=float)
-        n = len(self.possible_agents)
-        if u.shape != (n, 2):
-            raise InputError(f"joint velocity must have shape ({n}, 2), got {u.shape}")
+        if isinstance(u, dict):
+            raise InputError("velocity_to_action takes the joint velocity as an (N, 2) array, "
+                             "not a dict")
+        u = as_points(u, "joint velocity", len(self.possible_agents))
         a = A.with_no_vote(self, A.velocity_to_action(u, self.limits.u_max, self.action_scale))
         return {agent: a[i] for i, agent in enumerate(self.possible_agents)}
 

@@ -15,10 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from pettingzoo import AECEnv, ParallelEnv
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
 from .. import validation as V
 from ..errors import ConfigError, InputError
+from ..geometry import as_points
 from ..metrics import is_collision
 from ..shield import MLCCSTFilter, ShieldReport
 from ..shield.report import neutral_info
@@ -78,6 +80,28 @@ class ShieldStats:
         return d
 
 
+def _check_wrappable(env) -> None:
+    """Refuse what is not a ``los_coordination`` parallel env (an instance), naming it."""
+    from ..envs.los_coordination import LOSCoordinationEnv
+
+    base = getattr(env, "unwrapped", None)
+    if isinstance(env, ParallelEnv) and isinstance(base, LOSCoordinationEnv):
+        return
+    what = (f"the class {env.__name__}" if isinstance(env, type)
+            else f"{type(env).__name__} {env!r}" if isinstance(env, str | int | float)
+            else type(env).__name__)
+    hint = ""
+    if isinstance(env, type):
+        pass
+    elif isinstance(env, AECEnv):
+        hint = " (an AEC env: wrap mlccst_env.parallel_env(...) and convert after, if needed)"
+    elif hasattr(env, "observation_space") and hasattr(env, "action_space"):
+        hint = (" (a Gymnasium env: for the centralised view pass shield='mlccst' to "
+                "gymnasium.make)")
+    raise ConfigError(f"MLCCSTShield wraps a los_coordination parallel env instance "
+                      f"(mlccst_env.parallel_env(...)), got {what}{hint}")
+
+
 class MLCCSTShield(BaseParallelWrapper):
     """Filter every joint action of a ``los_coordination`` parallel env.
 
@@ -109,6 +133,7 @@ class MLCCSTShield(BaseParallelWrapper):
 
     def __init__(self, env, method: str = "mlccst", correction_penalty: float = 0.0,
                  intervention_penalty: float = 0.0, **params):
+        _check_wrappable(env)
         super().__init__(env)
         base = env.unwrapped
         if env is not base and getattr(base, "actions_through_nominal", False):
@@ -221,6 +246,7 @@ class MLCCSTShield(BaseParallelWrapper):
             raise InputError("step_array needs the shield directly over the env (no wrapper "
                              "in between); use step()")
         base.check_can_step()
+        u_hat = as_points(u_hat, "u_hat", len(base.possible_agents))
         u, rep = self._filter(u_hat)
         self.last_applied = u  # the env applies the certified u exactly
         obs, rew, trunc = base.advance(u)
