@@ -147,7 +147,12 @@ class LOSCoordinationEnv(EnvBase):
         #: entries of a robot's action (3 with the env's ``escape_trigger``)
         self._action_dim = base.action_dim
         if episode_lengths is not None:
-            lo, hi = (int(v) for v in episode_lengths)
+            if (isinstance(episode_lengths, str | bytes) or not hasattr(episode_lengths, "__len__")
+                    or len(episode_lengths) != 2):
+                raise ConfigError(f"episode_lengths must be a (lo, hi) pair of integers, got "
+                                  f"{episode_lengths!r}")
+            lo, hi = (V.integer("", f"episode_lengths[{i}]", v)
+                      for i, v in enumerate(episode_lengths))
             if not 1 <= lo <= hi:
                 raise ConfigError(f"episode_lengths must be (lo, hi) with 1 <= lo <= hi, got "
                                   f"{list(episode_lengths)}")
@@ -368,6 +373,20 @@ class LOSCoordinationEnv(EnvBase):
         return (np.empty((b, n, dim), dtype=np.float32),
                 np.empty((len(self._info_keys), b, n), dtype=np.float32))
 
+    def _group_action(self, tensordict: TensorDictBase, name: str, count: int) -> np.ndarray:
+        """The group's actions (B, count, action_dim) as numpy, or an :class:`InputError`
+        naming the key and the shape it must have."""
+        a = tensordict.get((name, "action"), None)
+        want = (len(self._copies), count, self._action_dim)
+        if a is None:
+            keys = [(g, "action") for g in self.group_map]
+            raise InputError(f"the tensordict has no {(name, 'action')}; this env's action keys "
+                             f"are {keys} (group_map={list(self.group_map)})")
+        if tuple(a.shape) != want:
+            raise InputError(f"{(name, 'action')} must have shape {want}, got "
+                             f"{tuple(a.shape)}")
+        return a.detach().cpu().numpy()
+
     def _step(self, tensordict: TensorDictBase) -> TensorDictBase:
         _threads_like_torch()
         if self._touched:
@@ -375,7 +394,7 @@ class LOSCoordinationEnv(EnvBase):
         n = self.num_robots
         actions = np.empty((len(self._copies), n, self._action_dim))
         for name, members in self.group_map.items():
-            actions[:, members] = tensordict.get((name, "action")).detach().cpu().numpy()
+            actions[:, members] = self._group_action(tensordict, name, len(members))
         obs, infos = self._new_arrays()
         reward = np.empty((len(self._copies), n))
         done = np.zeros(len(self._copies), dtype=bool)
