@@ -23,6 +23,7 @@ observation goes to the module of its subgroup one-hot ``obs[start:stop]``.
 
 from __future__ import annotations
 
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -81,7 +82,11 @@ def load_summary(path: str | Path) -> dict:
     run = p if p.is_dir() else run_dir_of(p)
     if not (run / SUMMARY).is_file():
         raise InputError(f"{run} is not a training run directory (no {SUMMARY})")
-    return read_json(run / SUMMARY, "training summary")
+    summary = read_json(run / SUMMARY, "training summary")
+    if not isinstance(summary, dict) or not isinstance(summary.get("config"), dict):
+        raise InputError(f"{run / SUMMARY} has no 'config' (an object): not written by "
+                         f"mlccst train, or damaged")
+    return summary
 
 
 def _run_config(model_path: Path) -> TrainConfig | None:
@@ -175,7 +180,13 @@ def _load_model(path: Path):
     if path.suffix == ".json":
         return ExportedPolicy(path)
     sb3 = require("stable_baselines3", "train")
-    return sb3.PPO.load(str(path), device="cpu")
+    if not path.is_file():
+        raise InputError(f"no saved model at {path}")
+    try:
+        return sb3.PPO.load(str(path), device="cpu")
+    except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, RuntimeError) as exc:
+        raise InputError(f"{path} is not a saved stable-baselines3 PPO model (mlccst train "
+                         f"writes final_model.zip): {str(exc).splitlines()[0][:200]}") from None
 
 
 class TrainedPolicy:
