@@ -2,16 +2,13 @@
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from ..envs.actions import check_action_scale, velocity_to_action
 from ..envs.observation import ObservationLayout
 from ..errors import InputError
-
-if TYPE_CHECKING:  # pragma: no cover
-    from ..scenarios import Scenario
+from ..scenarios.spec import Scenario
+from ..world import World
 
 __all__ = ["Policy"]
 
@@ -29,6 +26,9 @@ class Policy:
 
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None, *,
                  action_scale: str = "unit"):
+        if not isinstance(scenario, Scenario):
+            raise InputError(f"{type(self).__name__} takes a Scenario (env.unwrapped.scenario, "
+                             f"or load_scenario(name)), got {type(scenario).__name__}")
         self.scenario = scenario
         self.u_max = scenario.limits.u_max
         self.layout = layout or ObservationLayout(scenario.num_subgroups)
@@ -56,3 +56,12 @@ class Policy:
         act = velocity_to_action(self._act_obs(batch), self.u_max,
                                  self.action_scale).astype(np.float32)
         return (act[0] if single else act), state
+
+
+def require_world(world, who: str):
+    """``world`` if it is a :class:`~mlccst_env.world.World`, else an :class:`InputError`
+    saying where one comes from."""
+    if not isinstance(world, World):
+        raise InputError(f"{who} needs a World (env.unwrapped.world, after reset()), got "
+                         f"{type(world).__name__}")
+    return world

@@ -78,6 +78,7 @@ from .. import validation as V
 from ..envs.observation import ObservationLayout
 from ..geometry import _kernels
 from ..world.tasks import Behavior
+from .base import require_world
 from .scripted import TaskPolicy
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -209,6 +210,8 @@ class EscapePolicy(TaskPolicy):
         self._requested = True
 
     def _sync(self, world: World) -> None:
+        if world is not self._world:
+            require_world(world, f"{type(self).__name__}.plan")
         if world is not self._world or world.steps < self._last_step:
             self.reset()
             self._world = world

@@ -31,11 +31,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .. import validation as V
 from ..envs.observation import ObservationLayout
 from ..geometry import _kernels
 from ..world.limits import saturate
 from ..world.tasks import Behavior
-from .base import Policy
+from .base import Policy, require_world
 
 if TYPE_CHECKING:  # pragma: no cover
     from ..scenarios import Scenario
@@ -79,6 +80,7 @@ class TaskPolicy(Policy):
 
     def team_action(self, world) -> np.ndarray:
         """Nominal controls (N, 2) for the whole team from the world state."""
+        require_world(world, f"{type(self).__name__}.team_action")
         return self.command(world, *self.plan(world))
 
     def plan(self, world) -> tuple[np.ndarray, np.ndarray]:
@@ -115,7 +117,7 @@ class ZeroPolicy(Policy):
     """Zero velocity for every robot."""
 
     def team_action(self, world) -> np.ndarray:
-        return np.zeros((world.num_robots, 2))
+        return np.zeros((require_world(world, "ZeroPolicy.team_action").num_robots, 2))
 
     def _act_obs(self, obs):
         return np.zeros((len(obs), 2))
@@ -131,9 +133,10 @@ class RandomPolicy(Policy):
     def __init__(self, scenario: Scenario, layout: ObservationLayout | None = None,
                  seed: int | None = None, *, action_scale: str = "unit"):
         super().__init__(scenario, layout, action_scale=action_scale)
-        self.rng = np.random.default_rng(seed)
+        self.rng = np.random.default_rng(V.seed("RandomPolicy", seed))
 
     def team_action(self, world) -> np.ndarray:
+        require_world(world, "RandomPolicy.team_action")
         return self.rng.uniform(-self.u_max, self.u_max, size=(world.num_robots, 2))
 
     def _act_obs(self, obs):
