@@ -172,6 +172,9 @@ class Obstacles:
     @classmethod
     def from_polygons(cls, polygons: Sequence) -> Obstacles:
         """Validate and stack polygons (each (V_k, 2), any orientation, simple, non-degenerate)."""
+        if isinstance(polygons, np.ndarray) and polygons.ndim == 2:
+            raise InputError(f"from_polygons takes a list of polygons, got one (V, 2) array "
+                             f"{polygons.shape}: pass [vertices]")
         return cls._stack([_validate_polygon(p, k) for k, p in enumerate(polygons)])
 
     @classmethod

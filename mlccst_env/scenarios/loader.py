@@ -254,7 +254,8 @@ def _load(name_or_path: str | Path | Scenario, num_robots: int | None = None,
             f"'random' / 'random:SEED' nor a TOML file"
         )
     if not is_file:
-        raise ScenarioError(f"scenario file {str(path)!r} does not exist")
+        what = "is a directory, not a TOML file" if exists else "does not exist"
+        raise ScenarioError(f"scenario file {str(path)!r} {what}")
     try:
         with path.open("rb") as fh:
             data = tomllib.load(fh)

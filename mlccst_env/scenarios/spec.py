@@ -8,8 +8,10 @@ distances, speed limit, dt). Start states are drawn by :mod:`.sampling`; the bui
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TypeGuard
 
 import numpy as np
 
@@ -56,6 +58,10 @@ def as_box(value, key: str) -> np.ndarray:
     return a
 
 
+def _is_number(v) -> TypeGuard[float]:
+    return isinstance(v, int | float | np.integer | np.floating) and not isinstance(v, bool)
+
+
 def _frozen(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
@@ -96,14 +102,26 @@ class Subgroup:
                     f"unknown behavior {self.behavior!r}; expected one of "
                     f"{[b.value for b in Behavior]}"
                 ) from None
-        if self.behavior is Behavior.CIRCLE and not (self.radius is not None and self.radius > 0):
-            raise ScenarioError(f"a circle subgroup needs radius > 0, got {self.radius!r}")
+        radius = self.radius
+        if self.behavior is Behavior.CIRCLE:
+            if not (_is_number(radius) and math.isfinite(radius) and radius > 0):
+                raise ScenarioError(f"a circle subgroup needs a finite radius > 0 (m), got "
+                                    f"{radius!r}")
+            object.__setattr__(self, "radius", float(radius))
+        elif radius is not None:
+            raise ScenarioError(f"a {self.behavior.value} subgroup takes no radius, got "
+                                f"{radius!r}")
         if not (is_int(self.count) and self.count >= 1):
             raise ScenarioError(f"subgroup count must be an int >= 1, got {self.count!r}")
-        for name in ("site", "positions", "start"):
+        shapes = {"site": (2,), "positions": (self.count, 2), "start": (2, 2)}
+        for name, shape in shapes.items():
             v = getattr(self, name)
             if v is not None:
-                v = np.array(v, dtype=float)
+                if name == "positions" and np.ndim(v) == 2 and np.shape(v)[1] == 2 \
+                        and len(v) != self.count:
+                    raise ScenarioError(f"subgroup count = {self.count} but {len(v)} start "
+                                        f"positions are given")
+                v = np.array(as_array(v, name, shape), dtype=float)
                 v.setflags(write=False)
                 object.__setattr__(self, name, v)
 
@@ -128,6 +146,22 @@ class Scenario:
     jitter: float = 0.0
 
     def __post_init__(self):
+        if not isinstance(self.obstacles, Obstacles):
+            raise ScenarioError(f"obstacles must be an Obstacles (Obstacles.from_polygons([...]) "
+                                f"or Obstacles.empty()), got {type(self.obstacles).__name__}")
+        if isinstance(self.subgroups, list):
+            object.__setattr__(self, "subgroups", tuple(self.subgroups))
+        if not isinstance(self.subgroups, tuple) or not all(
+                isinstance(g, Subgroup) for g in self.subgroups):
+            raise ScenarioError(f"subgroups must be a tuple of Subgroup, got "
+                                f"{[type(g).__name__ for g in self.subgroups]!r}"
+                                if isinstance(self.subgroups, tuple) else
+                                f"subgroups must be a tuple of Subgroup, got "
+                                f"{type(self.subgroups).__name__}")
+        if not (is_int(self.max_tries) and self.max_tries >= 1):
+            raise ScenarioError(f"max_tries must be an int >= 1, got {self.max_tries!r}")
+        if not (_is_number(self.jitter) and math.isfinite(self.jitter) and self.jitter >= 0):
+            raise ScenarioError(f"jitter must be a finite number >= 0 (m), got {self.jitter!r}")
         ws = as_box(self.workspace, "workspace").copy()
         ws.setflags(write=False)
         object.__setattr__(self, "workspace", ws)

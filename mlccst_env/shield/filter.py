@@ -136,7 +136,15 @@ class MLCCSTFilter:
     def from_scenario(cls, scenario, method: str = "mlccst", params=None,
                       dynamics: str | Dynamics | None = None, **overrides) -> MLCCSTFilter:
         """The filter for a :class:`~mlccst_env.scenarios.Scenario`: its obstacles, subgroups,
-        workspace and world limits; ``params`` / keyword overrides are the filter's knobs."""
+        workspace and world limits; ``params`` / keyword overrides are the filter's knobs.
+        A built-in scenario's name (``"paper"``) is loaded at its default size."""
+        from ..scenarios import Scenario, load_scenario
+
+        if isinstance(scenario, str):
+            scenario = load_scenario(scenario)
+        if not isinstance(scenario, Scenario):
+            raise InputError(f"from_scenario takes a Scenario or a scenario name, got "
+                             f"{type(scenario).__name__}")
         return cls(scenario.obstacles, scenario.groups, params, method,
                    workspace=scenario.workspace, limits=scenario.limits, dynamics=dynamics,
                    **overrides)

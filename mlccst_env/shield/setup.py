@@ -16,6 +16,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .. import kernels as K
+from ..errors import InputError
 from ..geometry import GEOM_TOL, Obstacles, as_points
 from ..world.dynamics import Dynamics
 from ..world.limits import WorldLimits, inner_box
@@ -68,6 +69,9 @@ class FilterSetup:
         samples = obstacles.sample_boundary(limits.spacing)
         samples.setflags(write=False)
         ws = None if workspace is None else as_points(workspace, "workspace", 2)
+        if ws is not None and not np.all(ws[1] > ws[0]):
+            raise InputError(f"workspace must be [[x0, y0], [x1, y1]] with x1 > x0 and y1 > y0, "
+                             f"got {ws.tolist()}")
         lr = limits.r_obs / limits.r_comm
         speed = SpeedSet(limits.u_max, params.speed_limit, params.polygon_sides)
         return cls(

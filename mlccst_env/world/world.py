@@ -82,6 +82,8 @@ class World:
         self.scenario = scenario
         self.limits = scenario.limits
         self.positions = as_points(positions, "positions", n).copy()
+        if headings is not None and np.size(headings) != n:
+            raise InputError(f"headings must have shape ({n},), got {np.shape(headings)}")
         self.headings = (np.zeros(n) if headings is None
                          else np.asarray(headings, dtype=float).reshape(n).copy())
         self.groups = np.array(scenario.groups, dtype=np.int64)  # its own copy
