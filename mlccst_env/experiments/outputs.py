@@ -233,6 +233,9 @@ class Staging:
 
     def __enter__(self) -> Staging:
         try:
+            for parent in self.out.parents:  # "--out notes.txt/run": say which is a file
+                if parent.exists() and not parent.is_dir():
+                    raise RunDirError(f"--out {self.out}: {parent} is a file, not a directory")
             self.out.parent.mkdir(parents=True, exist_ok=True)
             recover(self.out)
             self.previous = check_out(self.out, self.kind, self.overwrite)

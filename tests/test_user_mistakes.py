@@ -1,0 +1,209 @@
+"""A new user's common mistakes (an audit of about 330 calls, 2026-12-24): each gets one clear
+error naming what is wrong and what to pass instead, never a traceback from numpy, numba,
+scipy or stable-baselines3, and never lost files."""
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mlccst_env
+from mlccst_env.agents import RandomPolicy, TaskPolicy, ZeroPolicy
+from mlccst_env.cli import main
+from mlccst_env.errors import ConfigError, InputError, ScenarioError
+from mlccst_env.geometry import Obstacles, box
+from mlccst_env.scenarios import Behavior, Scenario, Subgroup, load_scenario
+from mlccst_env.shield import MLCCSTFilter
+from mlccst_env.world import World
+from mlccst_env.wrappers import MLCCSTShield
+
+SHIPPED = Path(__file__).resolve().parents[1] / "models" / "ppo_mlccst_n8"
+
+
+def _one_line(capsys, args) -> str:
+    rc = main(args)
+    err = capsys.readouterr().err
+    lines = err.strip().splitlines()
+    assert rc == 1 and len(lines) == 1 and "Traceback" not in err, err
+    return lines[0]
+
+
+# --- the shield wrapper --------------------------------------------------------------------
+def _not_envs():
+    import gymnasium
+
+    from mlccst_env.envs.los_coordination import LOSCoordinationEnv
+    return [(None, "NoneType"), ("paper", "str 'paper'"),
+            (mlccst_env.env(num_robots=8), "an AEC env"),
+            (LOSCoordinationEnv, "the class LOSCoordinationEnv"),
+            (gymnasium.make("mlccst_env/LOSCoordination-v2"), "shield='mlccst'")]
+
+
+def test_the_shield_names_what_it_was_given_instead_of_a_parallel_env():
+    for env, words in _not_envs():
+        with pytest.raises(ConfigError, match="wraps a los_coordination parallel env") as info:
+            MLCCSTShield(env)
+        assert words in str(info.value)
+    MLCCSTShield(mlccst_env.parallel_env(num_robots=8))  # the right thing still wraps
+
+
+@pytest.mark.parametrize("u, words", [
+    (np.zeros((3, 2)), r"shape \(8, 2\), got \(3, 2\)"),
+    (np.zeros(16), r"shape \(8, 2\), got \(16,\)"),
+    (np.full((8, 2), np.nan), "non-finite"),
+])
+def test_step_array_checks_the_nominal_velocity(u, words):
+    shield = MLCCSTShield(mlccst_env.parallel_env(num_robots=8))
+    shield.reset(seed=0)
+    with pytest.raises(InputError, match=words):
+        shield.step_array(u)
+    obs, rew, trunc, rep = shield.step_array([[0, 0]] * 8)  # a list, ints: read as floats
+    assert obs.shape[0] == 8 and np.isfinite(rew).all() and rep is not None
+
+
+def test_velocity_to_action_takes_an_array_not_a_dict():
+    env = mlccst_env.parallel_env(num_robots=8)
+    env.reset(seed=0)
+    with pytest.raises(InputError, match="not a dict"):
+        env.velocity_to_action({"robot_0": np.zeros(2)})
+    with pytest.raises(InputError, match="non-finite"):
+        env.velocity_to_action(np.full((8, 2), np.inf))
+    assert len(env.velocity_to_action(np.zeros((8, 2)))) == 8
+
+
+def test_neighbours_true_is_not_read_as_one():
+    with pytest.raises(ConfigError, match="neighbours must be an int >= 0, got True"):
+        mlccst_env.parallel_env(num_robots=8, neighbours=True)
+
+
+# --- scenarios built in Python -------------------------------------------------------------
+def _sub(**kw):
+    base = dict(behavior=Behavior.RENDEZVOUS, site=np.zeros(2), count=2)
+    return Subgroup(**{**base, **kw})
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(positions=[[0.0, 0.0], [np.nan, 0.1]]), "positions has non-finite"),
+    (dict(positions=np.zeros((2, 3))), r"positions must have shape \(2, 2\), got \(2, 3\)"),
+    (dict(count=3, positions=[[0.0, 0.0], [0.1, 0.0]]), "count = 3 but 2 start positions"),
+    (dict(site=[0.0]), r"site must have shape \(2\)"),
+    (dict(site="origin"), "site must be a numeric array"),
+    (dict(behavior=Behavior.CIRCLE, radius="0.2"), "finite radius > 0"),
+    (dict(behavior=Behavior.CIRCLE, radius=float("nan")), "finite radius > 0"),
+    (dict(radius=0.3), "a rendezvous subgroup takes no radius"),
+])
+def test_a_subgroup_names_its_bad_field(kw, words):
+    with pytest.raises(ScenarioError, match=words):
+        _sub(**kw)
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(obstacles=[box([0.2, 0.2], [0.4, 0.4])]), "obstacles must be an Obstacles"),
+    (dict(obstacles=None), "obstacles must be an Obstacles"),
+    (dict(subgroups=({"behavior": "rendezvous"},)), r"tuple of Subgroup, got \['dict'\]"),
+    (dict(max_tries=0), "max_tries must be an int >= 1"),
+    (dict(jitter=-1.0), "jitter must be a finite number >= 0"),
+])
+def test_a_scenario_names_its_bad_field(kw, words):
+    base = dict(name="t", workspace=[[-1.0, -1.0], [1.0, 1.0]], obstacles=Obstacles.empty(),
+                subgroups=(_sub(),))
+    with pytest.raises(ScenarioError, match=words):
+        Scenario(**{**base, **kw})
+    sc = Scenario(**{**base, "subgroups": [_sub()]})  # a list is taken as the tuple
+    assert isinstance(sc.subgroups, tuple) and sc.num_robots == 2
+
+
+def test_one_polygon_not_in_a_list_says_so():
+    with pytest.raises(InputError, match=r"a list of polygons.*pass \[vertices\]"):
+        Obstacles.from_polygons(np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]))
+
+
+def test_a_directory_is_not_a_scenario_file(tmp_path):
+    with pytest.raises(ScenarioError, match="is a directory, not a TOML file"):
+        load_scenario(str(tmp_path))
+
+
+# --- policies, the world, the filter -------------------------------------------------------
+def test_policies_name_a_wrong_scenario_or_world():
+    env = mlccst_env.parallel_env(num_robots=8)
+    for wrong in (env, "paper"):
+        with pytest.raises(InputError, match="takes a Scenario"):
+            TaskPolicy(wrong)
+    policy = TaskPolicy(env.scenario)
+    for world in (None, env):  # before reset(): env.world is None
+        with pytest.raises(InputError, match=r"needs a World \(env.unwrapped.world"):
+            policy.team_action(world)
+    from mlccst_env.agents import EscapePolicy
+    with pytest.raises(InputError, match="needs a World"):
+        EscapePolicy(env.scenario).team_action(None)
+    with pytest.raises(InputError, match="needs a World"):
+        ZeroPolicy(env.scenario).team_action(None)
+    with pytest.raises(ConfigError, match="RandomPolicy: seed must be"):
+        RandomPolicy(env.scenario, seed=-1)
+    env.reset(seed=0)
+    assert policy.team_action(env.world).shape == (8, 2)
+
+
+def test_world_headings_and_filter_inputs_are_named():
+    sc = load_scenario("paper", num_robots=8)
+    x = sc.sample_positions(np.random.default_rng(0))
+    with pytest.raises(InputError, match=r"headings must have shape \(8,\), got \(3,\)"):
+        World(sc, x, headings=np.zeros(3))
+    with pytest.raises(InputError, match="takes a Scenario or a scenario name"):
+        MLCCSTFilter.from_scenario(3)
+    by_name = MLCCSTFilter.from_scenario("paper")  # a built-in's name, at its default size
+    assert np.array_equal(by_name.groups, load_scenario("paper").groups)
+    with pytest.raises(InputError, match="x1 > x0"):
+        MLCCSTFilter(sc.obstacles, sc.groups, workspace=[[1.0, 1.0], [-1.0, -1.0]])
+
+
+# --- the TorchRL env -----------------------------------------------------------------------
+def test_torchrl_actions_and_episode_lengths_are_named():
+    torch = pytest.importorskip("torch")
+    pytest.importorskip("torchrl")
+    from mlccst_env.torchrl import LOSCoordinationEnv
+
+    for lengths, words in ((10, "a \\(lo, hi\\) pair"), (("a", "b"), r"episode_lengths\[0\]")):
+        with pytest.raises(ConfigError, match=words):
+            LOSCoordinationEnv(num_envs=2, num_robots=8, episode_lengths=lengths)
+    env = LOSCoordinationEnv(num_envs=2, num_robots=8)
+    td = env.reset()
+    td.set(("robot", "action"), torch.zeros(2, 8, 3))
+    with pytest.raises(InputError, match=r"must have shape \(2, 8, 2\), got \(2, 8, 3\)"):
+        env.step(td)
+    td = env.reset()
+    td.set(("agents", "action"), torch.zeros(2, 8, 2))
+    with pytest.raises(InputError, match=r"no \('robot', 'action'\); this env's action keys"):
+        env.step(td)
+
+
+# --- runs on disk --------------------------------------------------------------------------
+def test_a_summary_without_its_config_is_one_line(tmp_path, capsys):
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "train_summary.json").write_text('{"timesteps": 5}')
+    line = _one_line(capsys, ["eval", str(run)])
+    assert "has no 'config'" in line and "not written by mlccst train" in line
+
+
+def test_a_garbage_model_file_is_one_line(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    run = tmp_path / "run"
+    run.mkdir()
+    shutil.copy(SHIPPED / "train_summary.json", run / "train_summary.json")
+    (run / "final_model.zip").write_bytes(b"not a zip")
+    line = _one_line(capsys, ["eval", str(run), "--seeds", "1", "--no-progress",
+                              "--no-animation", "--out", str(tmp_path / "ev")])
+    assert "is not a saved stable-baselines3 PPO model" in line, line
+    assert json.loads((run / "train_summary.json").read_text())["config"]  # untouched
+
+
+def test_an_out_below_a_file_names_the_file(tmp_path, capsys):
+    (tmp_path / "notes.txt").write_text("mine")
+    line = _one_line(capsys, ["rollout", "--num-robots", "6", "--steps", "3", "--no-animation",
+                              "--quiet", "--out", str(tmp_path / "notes.txt" / "run")])
+    assert "notes.txt is a file, not a directory" in line
+    assert (tmp_path / "notes.txt").read_text() == "mine"
+
