@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from pettingzoo.utils.conversions import parallel_to_aec
 
+from .envs.arguments import check_env_kwargs
 from .envs.los_coordination import LOSCoordinationEnv
 
 __all__ = ["env", "parallel_env", "raw_env"]
@@ -25,9 +26,11 @@ raw_env = LOSCoordinationEnv
 
 def parallel_env(**kwargs) -> LOSCoordinationEnv:
     """The parallel environment."""
+    check_env_kwargs("parallel_env", kwargs)
     return LOSCoordinationEnv(**kwargs)
 
 
 def env(**kwargs):
     """The AEC environment (PettingZoo's converter with its order-enforcing wrapper)."""
+    check_env_kwargs("env", kwargs)
     return parallel_to_aec(LOSCoordinationEnv(**kwargs))

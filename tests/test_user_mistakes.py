@@ -207,3 +207,22 @@ def test_an_out_below_a_file_names_the_file(tmp_path, capsys):
     assert "notes.txt is a file, not a directory" in line
     assert (tmp_path / "notes.txt").read_text() == "mine"
 
+
+
+def test_an_unknown_env_keyword_says_what_was_meant():
+    import gymnasium
+
+    for make in (mlccst_env.parallel_env, mlccst_env.env,
+                 lambda **kw: gymnasium.make("mlccst_env/LOSCoordination-v2", **kw)):
+        with pytest.raises(ConfigError, match="unknown keyword argument 'num_robot'; did you "
+                                              "mean 'num_robots'"):
+            make(num_robot=8)
+    gym_env = gymnasium.make("mlccst_env/LOSCoordination-v2", shield="mlccst", num_robots=8)
+    assert gym_env.unwrapped.num_robots == 8  # its own keywords still pass
+    pytest.importorskip("torchrl")
+    from mlccst_env.torchrl import LOSCoordinationEnv
+
+    with pytest.raises(ConfigError, match="did you mean 'num_envs'"):
+        LOSCoordinationEnv(num_env=2)
+    with pytest.raises(ConfigError, match="did you mean 'scenario'"):
+        LOSCoordinationEnv(num_envs=2, scenaro="paper")

@@ -13,6 +13,7 @@ from gymnasium import spaces
 from .. import validation as V
 from ..errors import ConfigError, InputError
 from . import actions as A
+from .arguments import check_env_kwargs
 from .los_coordination import LOSCoordinationEnv
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -88,6 +89,8 @@ class CentralizedLOSEnv(gymnasium.Env):
 
     def __init__(self, render_mode: str | None = None, shield: str | None = None,
                  shield_params: dict | None = None, correction_penalty: float = 0.0, **kwargs):
+        check_env_kwargs("the Gymnasium env", kwargs,
+                         also=("shield", "shield_params", "correction_penalty"))
         self.par = LOSCoordinationEnv(render_mode=render_mode, **kwargs)
         self.render_mode = render_mode
         n = self.par.num_agents_max

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import inspect
+
 import numba
 import numpy as np
 import torch
@@ -11,6 +13,7 @@ from torchrl.envs import EnvBase
 
 from .. import validation as V
 from ..envs.actions import from_array, to_velocity
+from ..envs.arguments import check_env_kwargs
 from ..envs.batch import BatchAdvance
 from ..envs.los_coordination import INFO_LEVELS
 from ..errors import ConfigError, InputError
@@ -105,6 +108,8 @@ class LOSCoordinationEnv(EnvBase):
                  return_state: bool = False, shield_params: dict | None = None,
                  device: str | torch.device = "cpu", episode_lengths: tuple | None = None,
                  info_level: str = "full", map_workers: int = 0, **env_kwargs):
+        check_env_kwargs("LOSCoordinationEnv", env_kwargs,
+                         also=inspect.signature(LOSCoordinationEnv.__init__).parameters)
         V.integer("", "num_envs", num_envs, low=1)
         if shield is not None:
             V.choice("", "shield", shield, METHODS)
