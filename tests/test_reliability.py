@@ -330,6 +330,31 @@ def test_ctrl_c_while_a_kernel_loads_is_a_keyboard_interrupt_outside_the_cli(k):
     assert "Exception ignored" not in p.stderr, p.stderr[-2000:]
 
 
+def test_ctrl_c_during_the_daqp_bridge_self_test_interrupts_and_keeps_the_bridge(monkeypatch):
+    # found by the test above: the interrupt came back through numba's dispatcher as a
+    # SystemError, which the self-test's broad handler took for a broken daqp: the bridge was
+    # turned off for the process (a RuntimeWarning) and the KeyboardInterrupt was lost
+    import warnings
+
+    from mlccst_env.kernels import daqp_bridge as B
+
+    def interrupted(settings):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as exc:
+            raise SystemError("daqp_solve returned a result with an exception set") from exc
+
+    monkeypatch.setattr(B, "_READY", [])
+    monkeypatch.setattr(B, "_self_test", interrupted)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no "bridge is off" warning
+        with pytest.raises(KeyboardInterrupt):
+            B.bridge_ready()
+    assert B._READY == []  # nothing decided: the next call tests again
+    monkeypatch.undo()
+    assert B.bridge_ready()
+
+
 def test_the_compile_guard_wraps_sigint_only_while_numba_holds_its_lock():
     from mlccst_env import _llvm_hooks as H
 

@@ -37,6 +37,7 @@ import llvmlite.binding as llvm
 import numpy as np
 from numba import njit, types
 
+from ..errors import interrupt_of
 from ._grid import JIT
 
 __all__ = ["VERIFIED_VERSIONS", "bridge_ready", "daqp_settings", "daqp_solve"]
@@ -162,6 +163,9 @@ def bridge_ready() -> bool:
                 ok = _self_test(daqp_settings())
                 why = "" if ok else f"daqp {version} gave different answers through the bridge"
             except Exception as exc:  # noqa: BLE001 - a broken daqp turns the bridge off
+                interrupt = interrupt_of(exc)
+                if interrupt is not None:  # Ctrl-C during the test: not daqp's fault, and
+                    raise interrupt from None  # the next call tests again
                 ok = False
                 why = (f"daqp {version} failed the bridge's self-test: {type(exc).__name__}: "
                        f"{' '.join(str(exc).split())[:160]}")
