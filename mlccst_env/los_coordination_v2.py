@@ -15,9 +15,11 @@ takes this module as it is). What changed from v1 is in the class docstring's Ve
 from __future__ import annotations
 
 from pettingzoo.utils.conversions import parallel_to_aec
+from pettingzoo.utils.wrappers import BaseWrapper
 
 from .envs.arguments import check_env_kwargs
 from .envs.los_coordination import LOSCoordinationEnv
+from .errors import InputError
 
 __all__ = ["env", "parallel_env", "raw_env"]
 
@@ -30,7 +32,23 @@ def parallel_env(**kwargs) -> LOSCoordinationEnv:
     return LOSCoordinationEnv(**kwargs)
 
 
+class _DoneAgentsStepNone(BaseWrapper):
+    """PettingZoo's converter asserts (an empty ``AssertionError``, its state already
+    changed) when a done agent is stepped with an action; this names the agent first."""
+
+    def step(self, action) -> None:
+        agent = self.agent_selection
+        if action is not None and (self.terminations.get(agent) or self.truncations.get(agent)):
+            raise InputError(f"{agent} is done (its episode ended): step(None) for it until "
+                             f"the cycle ends, or reset()")
+        self.env.step(action)
+
+    def __str__(self) -> str:
+        return str(self.env)  # the converter's own name: this wrapper only checks
+
+
 def env(**kwargs):
-    """The AEC environment (PettingZoo's converter with its order-enforcing wrapper)."""
+    """The AEC environment (PettingZoo's converter with its order-enforcing wrapper; a done
+    agent stepped with an action is an :class:`~mlccst_env.errors.InputError`)."""
     check_env_kwargs("env", kwargs)
-    return parallel_to_aec(LOSCoordinationEnv(**kwargs))
+    return _DoneAgentsStepNone(parallel_to_aec(LOSCoordinationEnv(**kwargs)))

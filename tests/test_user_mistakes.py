@@ -226,3 +226,17 @@ def test_an_unknown_env_keyword_says_what_was_meant():
         LOSCoordinationEnv(num_env=2)
     with pytest.raises(ConfigError, match="did you mean 'scenario'"):
         LOSCoordinationEnv(num_envs=2, scenaro="paper")
+
+
+def test_a_done_aec_agent_stepped_with_an_action_is_named():
+    ae = mlccst_env.env(num_robots=8, max_cycles=2)
+    ae.reset(seed=0)
+    for agent in ae.agent_iter():
+        *_, term, trunc, _ = ae.last()
+        if term or trunc:
+            with pytest.raises(InputError, match=f"{agent} is done .*step\\(None\\)"):
+                ae.step(np.zeros(2))
+            ae.step(None)  # the converter's state is unchanged: None still goes through
+        else:
+            ae.step(np.zeros(2))
+    assert not ae.agents
