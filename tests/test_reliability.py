@@ -253,17 +253,21 @@ def test_interrupted_rollout_removes_its_staging_dir(tmp_path, sig):
     assert _fingerprint(out) == before and not list(tmp_path.glob(".r.*"))
 
 
-IN_HOOK = r'''
+FIRE_IN_HOOK = r'''
 import os, signal, sys
-from mlccst_env.cli import main
 calls = 0
-def fire_in_hook(frame, event, arg):  # SIGINT inside the k-th of llvmlite's object-cache hooks
+def fire_in_hook(frame, event, arg):  # SIGINT inside the K-th of llvmlite's object-cache hooks
     global calls
     if event == "call" and frame.f_code.co_name.startswith("_raw_object_cache_"):
         calls += 1
-        if calls == int(sys.argv[2]):
+        if calls == K:
             sys.setprofile(None)
             os.kill(os.getpid(), signal.SIGINT)
+'''
+
+IN_HOOK = FIRE_IN_HOOK + r'''
+K = int(sys.argv[2])
+from mlccst_env.cli import main
 sys.setprofile(fire_in_hook)
 code = main(["rollout", "--num-robots", "6", "--steps", "50", "--no-animation", "--quiet",
              "--out", sys.argv[1]])
@@ -286,17 +290,9 @@ def test_a_signal_while_a_kernel_loads_stops_the_run_without_a_crash(tmp_path, k
     assert not (tmp_path / "r").exists() and not list(tmp_path.glob(".r.*"))
 
 
-IN_HOOK_LIBRARY = r"""
-import os, signal, sys
+IN_HOOK_LIBRARY = FIRE_IN_HOOK + r"""
+K = int(sys.argv[1])  # as IN_HOOK, with Python's own SIGINT handler
 import numpy as np
-calls = 0
-def fire_in_hook(frame, event, arg):  # as IN_HOOK, with Python's own SIGINT handler
-    global calls
-    if event == "call" and frame.f_code.co_name.startswith("_raw_object_cache_"):
-        calls += 1
-        if calls == int(sys.argv[1]):
-            sys.setprofile(None)
-            os.kill(os.getpid(), signal.SIGINT)
 def cell():  # what a notebook user runs, and runs again after the interrupt
     import mlccst_env
     from mlccst_env.wrappers import MLCCSTShield
