@@ -31,5 +31,8 @@ def __getattr__(name: str):
     if name in _LAZY:
         import importlib
 
-        return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)
+        module = importlib.import_module(f".{_LAZY[name]}", __name__)
+        # ``evaluate`` is the module, callable as its function (whichever import came first,
+        # Python binds the submodule to this name)
+        return module if name == "evaluate" else getattr(module, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -33,10 +33,13 @@ teams.
 from __future__ import annotations
 
 import json
+import sys
+import types
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..world.success import (  # noqa: F401 - team success, importable here as before
     SUCCESS_TOL,
     success_figures,
@@ -108,6 +111,13 @@ def _value(row: dict, key: str) -> float:
     return float(row["horizon"]) + 1.0 if v is None and key == "first_success_step" else v
 
 
+def _sequence(name: str, v):
+    """``v`` as a list, or a ConfigError: a list or tuple (a string or a number is not one)."""
+    if isinstance(v, str | bytes) or not hasattr(v, "__iter__"):
+        raise ConfigError(f"evaluate: {name} must be a list, got {v!r}")
+    return list(v)
+
+
 def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
              out_dir: str | Path | None = None, animation: bool = True, progress: bool = True,
              overwrite: bool = False, num_robots: int | None = None,
@@ -151,33 +161,41 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     from ..experiments.config import SCRIPTED_POLICIES
     from ..validation import choice
 
-    names = tuple(baselines) if not isinstance(baselines, str) else (baselines,)
+    names = tuple(_sequence("baselines", baselines)) if not isinstance(baselines, str) \
+        else (baselines,)
     if not names:
-        from ..errors import ConfigError
-
         raise ConfigError(f"evaluate needs at least one baseline of {SCRIPTED_POLICIES}")
     for name in names:
         choice("evaluate", "baselines", name, SCRIPTED_POLICIES)
     if len(set(names)) != len(names):
-        from ..errors import ConfigError
-
         raise ConfigError(f"evaluate baselines must differ, got {list(names)}")
+    from .. import validation as V
     from ..experiments import RolloutConfig
 
+    seeds = [V.integer("evaluate", f"seeds[{i}]", s, low=0)
+             for i, s in enumerate(_sequence("seeds", seeds))]
+    if not seeds:
+        raise ConfigError("evaluate needs at least one seed")
+    if horizons is not None:
+        horizons = [V.integer("evaluate", f"horizons[{i}]", h, low=1)
+                    for i, h in enumerate(_sequence("horizons", horizons))]
+    if num_robots is not None:
+        V.integer("evaluate", "num_robots", num_robots, low=1)
+    V.number("evaluate", "confidence", confidence, low=0.0, high=1.0, low_open=True,
+             high_open=True)
     path = Path(model)
     model_path = model_file(path)
     config = TrainConfig.from_dict(load_summary(path)["config"])
     method = shield or config.shield
-    hs = sorted({int(h) for h in (horizons or (config.max_cycles, LONG_HORIZON))})
+    hs = sorted(set(horizons or (config.max_cycles, LONG_HORIZON)))
     base = RolloutConfig(scenario=scenario or config.scenario,
-                         num_robots=num_robots or config.num_robots,
+                         num_robots=config.num_robots if num_robots is None else num_robots,
                          method=method, dynamics=config.dynamics, steps=hs[-1],
                          params=dict(config.params))
     options = config.env_options()
     policies: dict = {"trained": TrainedPolicy(model_path, env_options=options,
                                                residual=config.residual)}
     policies.update(dict.fromkeys(names))
-    seeds = [int(s) for s in seeds]
 
     def run(out: Path | None) -> list[dict]:
         return policy_rows(base, seeds, policies, hs, out, animation, progress, options)
@@ -435,3 +453,15 @@ def format_table(result: dict) -> str:
                             f"{s['better']} / {s['n']} |")
         tables.append("\n".join(rows))
     return "\n\n".join(tables)
+
+
+class _CallableModule(types.ModuleType):
+    """This module, callable as its :func:`evaluate`: importing ``training.evaluate`` (the
+    module) rebinds the package's name ``evaluate`` to it, so ``from mlccst_env.training
+    import evaluate`` gives this module, and calling it must still evaluate."""
+
+    def __call__(self, *args, **kwargs):
+        return evaluate(*args, **kwargs)
+
+
+sys.modules[__name__].__class__ = _CallableModule
