@@ -176,7 +176,7 @@ def test_other_errors(tmp_path):
         load_scenario("scale", num_robots=2)
     with pytest.raises(ConfigError, match="unknown world limit"):
         load_scenario("paper", warp=9)
-    with pytest.raises(ScenarioError, match="explicit positions"):
+    with pytest.raises(ScenarioError, match="explicit start positions for 10 robots"):
         load_scenario(write(tmp_path, GOOD), num_robots=12)
     with pytest.raises(ScenarioError, match="num_robots"):
         load_scenario("paper", num_robots=3)

@@ -253,9 +253,12 @@ class Scenario:
         if not (is_int(n) and n >= m):
             raise ScenarioError(f"num_robots must be an int >= {m} (one per subgroup), got {n!r}")
         if any(g.positions is not None for g in self.subgroups):
+            if n == self.num_robots:  # its own size (an exported map loaded with its N)
+                return self
             raise ScenarioError(
-                f"scenario {self.name!r} has explicit positions; num_robots cannot be changed"
-            )
+                f"scenario {self.name!r} has explicit start positions for "
+                f"{self.num_robots} robots; num_robots={n} cannot change that (leave "
+                f"num_robots out, or pass {self.num_robots})")
         counts = [n // m + (1 if k < n % m else 0) for k in range(m)]
         subs = tuple(
             Subgroup(g.behavior, g.site, c, g.radius, None, g.start)
