@@ -43,8 +43,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from .. import validation as V
 from ..envs.actions import velocity_to_action
-from ..errors import ConfigError, require
+from ..errors import ConfigError, InputError, require
 from .config import TrainConfig
 
 __all__ = ["SharedPolicyVecEnv", "StepRecorder", "make_parallel_env", "make_vec_env"]
@@ -181,6 +182,8 @@ def make_vec_env(config: TrainConfig, n_envs: int | None = None, num_cpus: int |
         :meth:`SharedPolicyVecEnv.shields` reaches the wrappers); 2 or more runs the copies in
         SuperSuit's worker processes.
     """
+    if not isinstance(config, TrainConfig):
+        raise ConfigError(f"make_vec_env takes a TrainConfig, got {type(config).__name__}")
     n_envs = config.n_envs if n_envs is None else int(n_envs)
     num_cpus = config.num_cpus if num_cpus is None else int(num_cpus)
     if n_envs < 1 or num_cpus < 0:
@@ -222,16 +225,20 @@ class SharedPolicyVecEnv(_VecEnv):
                               f"{self.team_sizes} robots in {self.n_envs} copies")
         self._pending_seed: int | None = None
         self._actions: np.ndarray | None = None
+        self._closed = False
         super().__init__(venv.num_envs, venv.observation_space, venv.action_space)
 
     # ---- SB3 VecEnv interface
     def seed(self, seed: int | None = None):
         if seed is None:
             seed = int(np.random.default_rng().integers(2**31 - 1))
-        self._pending_seed = int(seed)
-        return [self._pending_seed + k for k, n in enumerate(self.team_sizes) for _ in range(n)]
+        pending = V.seed("SharedPolicyVecEnv.seed", seed) or 0  # not None: seed is set
+        self._pending_seed = pending
+        return [pending + k for k, n in enumerate(self.team_sizes) for _ in range(n)]
 
     def reset(self):
+        if self._closed:
+            raise InputError("this vec env is closed; make a new one")
         options = None
         if self._pending_seed is not None:
             options = {_SEED_KEY: self._pending_seed}
@@ -241,7 +248,13 @@ class SharedPolicyVecEnv(_VecEnv):
         return obs
 
     def step_async(self, actions) -> None:
-        self._actions = np.asarray(actions, dtype=np.float32)
+        if self._closed:
+            raise InputError("this vec env is closed; make a new one")
+        a = np.asarray(actions, dtype=np.float32)
+        if a.ndim != 2 or a.shape[0] != self.num_envs:
+            raise InputError(f"actions must have shape ({self.num_envs}, action_dim): one row "
+                             f"per robot slot, got {a.shape}")
+        self._actions = a
 
     def step_wait(self):
         obs, rew, term, trunc, infos = self.venv.step(self._actions)
@@ -254,7 +267,9 @@ class SharedPolicyVecEnv(_VecEnv):
         return obs, np.asarray(rew, dtype=np.float32), dones, infos
 
     def close(self) -> None:
-        self.venv.close()
+        if not self._closed:  # twice is fine, as for Gymnasium envs
+            self._closed = True
+            self.venv.close()
 
     def get_attr(self, attr_name, indices=None):
         if attr_name == "render_mode":

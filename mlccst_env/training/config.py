@@ -254,6 +254,8 @@ class TrainConfig(V.ConfigMixin):
             raise ConfigError(f"params must be a dict of parameters, got {self.params!r}")
         object.__setattr__(self, "params", dict(self.params or {}))
         try:
+            if isinstance(self.net_arch, str | bytes):  # "64" would read as (6, 4)
+                raise TypeError
             arch = tuple(int(h) for h in self.net_arch)
         except (TypeError, ValueError):
             raise ConfigError(f"net_arch must be layer sizes, got {self.net_arch!r}") from None
@@ -384,8 +386,9 @@ class TrainConfig(V.ConfigMixin):
         V.boolean("", "progress", self.progress)
         V.boolean("", "observe_correction", self.observe_correction)
         for name in ("correction_penalty", "intervention_penalty", "disconnect_penalty",
-                     "learning_rate", "ent_coef", "vf_coef", "max_grad_norm"):
+                     "ent_coef", "vf_coef", "max_grad_norm"):
             V.number("", name, getattr(self, name), low=0.0)
+        V.number("", "learning_rate", self.learning_rate, low=0.0, low_open=True)  # 0: no update
         V.number("", "penalty_ramp", self.penalty_ramp, low=0.0, high=1.0)
         for name in ("gamma", "gae_lambda", "clip_range"):
             V.number("", name, getattr(self, name), low=0.0, high=1.0, low_open=True)

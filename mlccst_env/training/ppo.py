@@ -28,9 +28,10 @@ env it was trained in) or :class:`~mlccst_env.training.TrainedPolicy`.
 from __future__ import annotations
 
 import time
+import zipfile
 from pathlib import Path
 
-from ..errors import ConfigError, interrupt_of, require
+from ..errors import ConfigError, InputError, MLCCSTError, interrupt_of, require
 from .config import TrainConfig
 from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
 from .results import TrainResult, versions, wrapper_stats, write_run_files
@@ -75,6 +76,9 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     :param rllib: the RLlib run's layout, a :class:`~.rllib_backend.RLlibOptions` (policies,
         env runners, cluster address); ``backend="rllib"`` only.
     """
+    if not isinstance(config, TrainConfig):
+        raise ConfigError(f"train takes a TrainConfig (TrainConfig(...) or "
+                          f"TrainConfig.from_dict(d)), got {type(config).__name__}")
     _require_backend(config)
     if rllib is not None and config.backend != "rllib":
         raise ConfigError("RLlib options (policies, env runners, address) need backend "
@@ -82,6 +86,13 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     if callbacks and config.backend != "sb3":
         raise ConfigError(f"callbacks are SB3 callbacks; backend {config.backend!r} takes "
                           f"none")
+    if callbacks:
+        from stable_baselines3.common.callbacks import BaseCallback
+
+        bad = [type(c).__name__ for c in callbacks if not isinstance(c, BaseCallback)]
+        if bad:
+            raise ConfigError(f"callbacks must be stable-baselines3 BaseCallback objects, got "
+                              f"{bad}")
     from .rundir import TrainRunDir
 
     rundir = None
@@ -124,6 +135,17 @@ def _require_backend(config: TrainConfig) -> None:
         require("stable_baselines3", "train")
 
 
+def _load_part(part, state: dict, key: str, last, env) -> None:
+    """``part.load_state(state[key])``, or an InputError naming the damaged state file."""
+    try:
+        part.load_state(state[key])
+    except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
+        env.close()
+        raise InputError(f"cannot resume: the {key} state in {last[2]} is damaged "
+                         f"({type(exc).__name__}: {exc}); delete that checkpoint to resume "
+                         f"from the one before, or start again with --overwrite") from None
+
+
 def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     sb3 = require("stable_baselines3", "train")
     th = require("torch", "train")
@@ -147,9 +169,19 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     env = VecMonitor(vec)
     tb = str(out / "tb") if out is not None else None
     if last is not None:  # resume: weights, optimiser and timestep count of the checkpoint
-        model = sb3.PPO.load(str(last[1]), env=env, device="cpu", tensorboard_log=tb)
+        try:
+            model = sb3.PPO.load(str(last[1]), env=env, device="cpu", tensorboard_log=tb)
+            state = read_state(last[2])
+            if not isinstance(state, dict):
+                raise ValueError(f"{last[2].name} holds a {type(state).__name__}, not an object")
+        except (ValueError, KeyError, OSError, EOFError, AssertionError, RuntimeError,
+                zipfile.BadZipFile, MLCCSTError) as exc:
+            env.close()
+            why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+            raise InputError(f"cannot resume from checkpoint {last[1]}: {why}; delete it and "
+                             f"{last[2].name} to resume from the one before, or start again "
+                             f"with --overwrite") from None
         model.set_random_seed(config.seed + int(model.num_timesteps))
-        state = read_state(last[2])
     else:
         model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,
                         tensorboard_log=tb, **_ppo_kwargs(config, vec.num_envs))
@@ -160,7 +192,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         state = {}
     recorder = TrainingRecorder(vec.team_sizes)
     if "recorder" in state:
-        recorder.load_state(state["recorder"])
+        _load_part(recorder, state, "recorder", last, env)
     callbacks: list = [recorder]
     if config.learn_from == "applied":
         callbacks.insert(0, LearnFromApplied())
@@ -177,7 +209,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
     if config.cost_limit is not None:
         lagrangian = PIDLagrangian(shields, config.cost_limit, config.lagrangian_gains)
         if "lagrangian" in state:
-            lagrangian.load_state(state["lagrangian"])
+            _load_part(lagrangian, state, "lagrangian", last, env)
         callbacks.append(lagrangian)
 
     t0 = time.perf_counter()

@@ -115,6 +115,10 @@ class TrainRunDir:
             raise RunDirError(f"--resume: no unfinished training run for --out {self.out}")
         self.path = partial[-1]
         state = read_json(self.path / STATE_FILE, "training state")
+        if not (isinstance(state, dict) and isinstance(state.get("config"), dict)
+                and "run_id" in state):
+            raise RunDirError(f"--resume: {self.path / STATE_FILE} is damaged (no run_id or "
+                              f"config); start again with --overwrite")
         self.run_id = str(state["run_id"])
         state["pid"] = os.getpid()
         write_json(self.path / STATE_FILE, state)
