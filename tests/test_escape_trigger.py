@@ -261,5 +261,8 @@ def test_a_policy_of_another_action_size_gets_one_clear_error():
     class Policy:
         model = Model()
 
+        def predict(self, obs, deterministic=True):  # pragma: no cover - never called
+            raise AssertionError
+
     with pytest.raises(ConfigError, match="3 entries per robot but the env takes 2"):
         _check_policy_observation(Policy(), env)

@@ -76,7 +76,7 @@ def run_compare(config: RolloutConfig, methods: Sequence[str] = DEFAULT_METHODS,
     :param overwrite: replace a run already in ``out_dir`` (else refused, see
         :mod:`.outputs`).
     """
-    methods = list(methods)
+    methods = [methods] if isinstance(methods, str) else list(methods)  # one by name
     if not methods:
         raise ConfigError("compare needs at least one method")
     unknown = [m for m in methods if m not in METHODS]

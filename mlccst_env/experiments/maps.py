@@ -127,9 +127,15 @@ def run_maps(seeds: list[int], out_dir: str | Path, generator: MapGenerator | No
     from .outputs import Staging
 
     V.integer("", "columns", columns, low=1)
+    if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__"):
+        raise ConfigError(f"run_maps: seeds must be a list of integers, got {seeds!r}")
     seeds = [V.integer("", "seeds", s, low=0) for s in seeds]
     if not seeds:
         raise ConfigError("run_maps needs at least one seed")
+    if out_dir is None:
+        raise ConfigError("run_maps writes a gallery: out_dir must name a directory")
+    if generator is not None and not isinstance(generator, MapGenerator):
+        raise ConfigError(f"generator must be a MapGenerator, got {type(generator).__name__}")
     require("matplotlib.pyplot", "viz")  # before anything is drawn or written
     gen = generator or MapGenerator()
     with Staging(out_dir, "maps", overwrite) as st:

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from .._version import __version__
-from ..errors import ConfigError
+from ..errors import ConfigError, InputError
 from ..los_coordination_v2 import parallel_env
 from ..metrics import is_collision
 from ..shield.report import FALLBACK_STATUSES
@@ -79,14 +79,29 @@ def _actions(policy, env, obs: dict, agents: list[str]) -> dict:
     if hasattr(policy, "team_action"):
         return env.velocity_to_action(policy.team_action(env.world))
     batch = np.stack([np.asarray(obs[a], dtype=np.float32) for a in agents])
-    act, _ = policy.predict(batch, deterministic=True)
-    act = np.asarray(act, dtype=float).reshape(len(agents), env.action_dim)
+    out = policy.predict(batch, deterministic=True)
+    if not (isinstance(out, tuple) and len(out) == 2):
+        raise InputError(f"{type(policy).__name__}.predict must return (actions, state) as "
+                         f"SB3's predict does, got {type(out).__name__}")
+    act = np.asarray(out[0], dtype=float)
+    want = (len(agents), env.action_dim)
+    if act.size != want[0] * want[1]:
+        raise InputError(f"{type(policy).__name__}.predict returned actions of shape "
+                         f"{act.shape} for {want[0]} observations; the env takes {want}")
+    act = act.reshape(want)
     return {a: act[i] for i, a in enumerate(agents)}
 
 
 def _check_policy_observation(policy, env) -> None:
     """A learned policy whose observation or action size differs from the env's: one clear
     error."""
+    if policy is None:  # the scripted controller config.policy names
+        return
+    if not (hasattr(policy, "team_action") or callable(getattr(policy, "predict", None))):
+        what = repr(policy) if isinstance(policy, str) else type(policy).__name__
+        raise ConfigError(f"policy must have team_action(world) (a scripted policy) or "
+                          f"predict(obs) (an SB3-style one), got {what} (a scripted "
+                          f"controller by name: RolloutConfig(policy=...))")
     model = getattr(policy, "model", policy)
     shape = getattr(getattr(model, "observation_space", None), "shape", None)
     if hasattr(policy, "team_action") or shape is None:
@@ -140,6 +155,9 @@ def run_rollout(config: RolloutConfig, policy=None, out_dir=None, progress: bool
         RunDirError`), snapshots without the ``viz`` extra, a disk error naming the file
         (:class:`~.records.OutputError`); never for an infeasible QP (a recorded fallback).
     """
+    if not isinstance(config, RolloutConfig):
+        raise ConfigError(f"run_rollout takes a RolloutConfig (RolloutConfig(...) or "
+                          f"RolloutConfig.from_dict(d)), got {type(config).__name__}")
     if out_dir is None:
         return simulate(config, policy, None, new_run_id(), False, progress,
                         env_options=env_options)

@@ -44,6 +44,7 @@ from ..errors import ConfigError, require
 from ..scenarios import scenario_source
 from ..shield.params import METHODS, ShieldParams, split_params
 from ..shield.qp import check_solver
+from ..validation import is_int
 from .compare import DEFAULT_METHODS
 from .media import Skipped, optional
 from .records import markdown_table, write_text
@@ -71,6 +72,11 @@ def make_specs(sizes: Iterable[int], trials: int, methods: Iterable[str], scenar
                params: dict | None = None) -> list[TrialSpec]:
     """The grid sizes x seeds 0..trials-1 x methods, validated (scenario, N, parameters and
     the QP solver, so a bad one fails here rather than in every trial)."""
+    if isinstance(methods, str):  # one method by name, not its letters
+        methods = [methods]
+    bad_sizes = [s for s in sizes if not is_int(s)]
+    if bad_sizes:
+        raise ConfigError(f"sizes must be integers, got {bad_sizes}")
     sizes, methods = [int(s) for s in sizes], list(methods)
     if not sizes or any(s < 2 for s in sizes):
         raise ConfigError(f"team sizes must be integers >= 2, got {sizes}")
