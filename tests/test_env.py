@@ -244,13 +244,14 @@ def test_render_rgb_array():
 
 def test_render_human_headless_draws_off_screen_and_returns_nothing():
     """Headless (the test's Agg backend), human mode renders every reset and step off-screen
-    into the renderer's figure, at the world's state, and opens no window."""
+    into the renderer's figure, at the world's state, opens no window and warns once."""
     pytest.importorskip("matplotlib")
     import matplotlib
 
     matplotlib.use("Agg")  # what a machine without a display gets
     env = los_coordination_v2.parallel_env(render_mode="human", num_robots=4, max_cycles=2)
-    env.reset(seed=0)
+    with pytest.warns(RuntimeWarning, match="cannot open a window"):  # said, not silent
+        env.reset(seed=0)
     r = env._renderer
     assert r is not None and not r.human  # no window: the off-screen figure
     np.testing.assert_allclose(r.robots.get_offsets(), env.world.bodies)

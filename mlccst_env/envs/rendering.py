@@ -9,6 +9,7 @@ frame costs one ``canvas.draw()`` (tens of milliseconds for 40 robots).
 
 from __future__ import annotations
 
+import warnings
 from typing import TYPE_CHECKING, cast
 
 import numpy as np
@@ -66,8 +67,14 @@ class Renderer:
         self.human = False
         if human:
             plt = require("matplotlib.pyplot", "viz")
-            self.human = mpl.get_backend().lower() not in ("agg", "pdf", "svg", "ps", "cairo",
-                                                          "template")
+            backend = mpl.get_backend()
+            self.human = backend.lower() not in ("agg", "pdf", "svg", "ps", "cairo",
+                                                 "template")
+            if not self.human:  # no display: say so once, rather than show nothing silently
+                warnings.warn(f"render_mode='human': matplotlib's backend {backend!r} cannot "
+                              f"open a window (no display?); frames are drawn off-screen and "
+                              f"not shown. Use render_mode='rgb_array' to get them, or set an "
+                              f"interactive backend (MPLBACKEND)", RuntimeWarning, stacklevel=3)
             self.fig = (plt.figure(figsize=(width / dpi, height / dpi), dpi=dpi) if self.human
                         else Figure(figsize=(width / dpi, height / dpi), dpi=dpi))
         else:
