@@ -240,3 +240,165 @@ def test_a_done_aec_agent_stepped_with_an_action_is_named():
         else:
             ae.step(np.zeros(2))
     assert not ae.agents
+
+
+# --- the second audit: training, evaluation, experiments, vector envs ---------------------
+def test_training_evaluate_is_callable_whichever_import_came_first(tmp_path):
+    import importlib
+
+    import mlccst_env.training as T
+
+    module = importlib.import_module("mlccst_env.training.evaluate")  # binds T.evaluate to it
+    from mlccst_env.training import evaluate
+
+    assert evaluate is module is T.evaluate and callable(evaluate)
+    assert evaluate.format_table is module.format_table  # still the module, as before
+    with pytest.raises(InputError, match="does not exist"):  # called: the function runs
+        evaluate(tmp_path / "missing")
+
+
+@pytest.mark.parametrize("kw, words", [
+    (dict(horizons=[0, 5]), r"horizons\[0\] must be an integer >= 1"),
+    (dict(horizons=5), "horizons must be a list"),
+    (dict(seeds=[]), "at least one seed"),
+    (dict(seeds=["a"]), r"seeds\[0\] must be an integer"),
+    (dict(seeds=[1.7]), r"seeds\[0\] must be an integer"),
+    (dict(num_robots=0), "num_robots must be an integer >= 1"),
+    (dict(confidence=2.0), "confidence"),
+    (dict(baselines=None), "baselines must be a list"),
+])
+def test_evaluate_names_a_bad_argument_before_any_rollout(kw, words):
+    from mlccst_env.training import evaluate
+
+    with pytest.raises(ConfigError, match=words):
+        evaluate(SHIPPED, **kw)
+
+
+def test_an_exported_map_loads_at_its_own_size(tmp_path):
+    from mlccst_env.scenarios import write_scenario
+    from mlccst_env.scenarios.generate import generate
+
+    sc = generate(3, num_robots=8)
+    path = write_scenario(sc, tmp_path / "m.toml")
+    assert load_scenario(str(path), num_robots=8).num_robots == 8  # was: "cannot be changed"
+    env = mlccst_env.parallel_env(scenario=str(path), num_robots=8)
+    env.reset(seed=0)
+    with pytest.raises(ScenarioError, match="explicit start positions for 8 robots; "
+                                            "num_robots=10"):
+        load_scenario(str(path), num_robots=10)
+
+
+def test_rollout_names_a_policy_without_the_call_shape():
+    from mlccst_env.experiments import RolloutConfig, run_rollout
+
+    cfg = RolloutConfig(num_robots=6, steps=3, animation=False)
+    with pytest.raises(ConfigError, match="team_action\\(world\\).*or predict"):
+        run_rollout(cfg, policy="escape", out_dir=None, progress=False)
+    with pytest.raises(ConfigError, match="takes a RolloutConfig"):
+        run_rollout(cfg.to_dict(), out_dir=None, progress=False)
+
+    class Bare:
+        def __init__(self, out):
+            self.out = out
+
+        def predict(self, obs, deterministic=True):
+            return self.out
+
+    for out, words in ((np.zeros((6, 2)), r"must return \(actions, state\)"),
+                       ((np.zeros((3, 2)), None), r"shape \(3, 2\) for 6 observations")):
+        with pytest.raises(InputError, match=words):
+            run_rollout(cfg, policy=Bare(out), out_dir=None, progress=False)
+    assert run_rollout(cfg, policy=Bare((np.zeros((6, 2)), None)), out_dir=None,
+                       progress=False).records
+
+
+def test_compare_and_scale_take_one_method_by_name(tmp_path):
+    from mlccst_env.experiments import RolloutConfig, run_compare
+    from mlccst_env.experiments.scale import make_specs
+
+    res = run_compare(RolloutConfig(num_robots=6, steps=2, animation=False), methods="mccst",
+                      out_dir=None, progress=False)
+    assert list(res.results) == ["mccst"]
+    assert {s.method for s in make_specs([6], 1, "mlccst", steps=2)} == {"mlccst"}
+    with pytest.raises(ConfigError, match="sizes must be integers"):
+        make_specs([8.7], 1, ["mlccst"], steps=2)
+
+
+def test_maps_name_their_bad_arguments(tmp_path):
+    from mlccst_env.experiments.maps import run_maps
+
+    for args, words in (((3, tmp_path / "g"), "seeds must be a list"),
+                        (([0], None), "out_dir must name a directory")):
+        with pytest.raises(ConfigError, match=words):
+            run_maps(*args)
+    with pytest.raises(ConfigError, match="generator must be a MapGenerator"):
+        run_maps([0], tmp_path / "g", generator="x")
+
+
+def test_training_inputs_are_named(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from mlccst_env.training import TrainConfig, train
+    from mlccst_env.training.adapter import make_vec_env
+
+    with pytest.raises(ConfigError, match="net_arch must be layer sizes, got '64'"):
+        TrainConfig(net_arch="64")
+    with pytest.raises(ConfigError, match="learning_rate"):
+        TrainConfig(learning_rate=0)
+    for bad in ({"num_robots": 8}, None, "ppo"):
+        with pytest.raises(ConfigError, match="train takes a TrainConfig"):
+            train(bad)
+    with pytest.raises(ConfigError, match="make_vec_env takes a TrainConfig"):
+        make_vec_env({"num_robots": 8})
+    with pytest.raises(ConfigError, match="BaseCallback objects, got \\['int'\\]"):
+        train(TrainConfig(num_robots=4, timesteps=64), callbacks=[1])
+
+
+def _unfinished_run(tmp_path, config, checkpoint: bytes, state: str):
+    """An interrupted run's partial directory (its owner dead) with one checkpoint."""
+    out = tmp_path / "run"
+    part = tmp_path / ".run.mlccst-train-20261224T000000Z-00000000.partial"
+    (part / "checkpoints").mkdir(parents=True)
+    (part / "train_state.json").write_text(json.dumps(
+        {"run_id": "20261224T000000Z-00000000", "pid": 2**22 + 12345,
+         "config": config.to_dict()}))
+    (part / "checkpoints" / "ppo_64_steps.zip").write_bytes(checkpoint)
+    (part / "checkpoints" / "state_64.json").write_text(state)
+    return out, part
+
+
+def test_resume_from_a_damaged_checkpoint_names_it(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from mlccst_env.training import TrainConfig, train
+
+    cfg = TrainConfig(num_robots=4, max_cycles=20, timesteps=128, n_steps=32, batch_size=64,
+                      n_envs=1, progress=False, checkpoint_freq=64)
+    out, part = _unfinished_run(tmp_path, cfg, b"PK\x03\x04 truncated", "{}")
+    with pytest.raises(InputError, match="cannot resume from checkpoint .*ppo_64_steps.zip.*"
+                                         "delete it and state_64.json"):
+        train(cfg, out_dir=out, resume=True)
+    assert (part / "checkpoints" / "ppo_64_steps.zip").exists()  # nothing deleted for them
+    (part / "train_state.json").write_text(json.dumps({"pid": 2**22 + 12345}))
+    with pytest.raises(ConfigError, match="train_state.json is damaged"):
+        train(cfg, out_dir=out, resume=True)
+
+
+def test_a_closed_vec_env_and_bad_vec_actions_are_named():
+    pytest.importorskip("stable_baselines3")
+    pytest.importorskip("supersuit")
+    from mlccst_env.training import TrainConfig
+    from mlccst_env.training.adapter import make_vec_env
+
+    vec = make_vec_env(TrainConfig(num_robots=4, n_envs=2, num_cpus=0))
+    with pytest.raises(ConfigError, match="seed must be None or an integer >= 0"):
+        vec.seed(-1)
+    vec.reset()
+    with pytest.raises(InputError, match=r"shape \(8, action_dim\).*got \(4, 2\)"):
+        vec.step(np.zeros((4, 2)))
+    obs, rew, done, infos = vec.step(np.zeros((8, 2)))
+    assert obs.shape[0] == 8 and len(infos) == 8
+    vec.close()
+    vec.close()  # twice: fine
+    with pytest.raises(InputError, match="closed"):
+        vec.step(np.zeros((8, 2)))
+    with pytest.raises(InputError, match="closed"):
+        vec.reset()
