@@ -9,10 +9,12 @@ kernels load would lose the process instead of getting a ``KeyboardInterrupt``.
 
 So while numba holds its compiler lock (its ``"numba:compiler_lock"`` event, which brackets
 every cache load and every compile) in the main thread, SIGINT's Python handler is wrapped:
-a signal that lands inside one of those hooks is delivered again 10 ms later
-(:func:`redeliver_later`), out of the hook by then; anywhere else the user's handler runs at
-once, as before. The handler in place before the lock is put back when numba lets it go.
-The CLI's own handler (``experiments.workers``) uses the same two functions.
+a signal that lands inside one of those hooks, or inside a finaliser (a ``__del__``, where
+Python drops the exception too, and llvmlite frees its objects in them all through a
+compile), is held back: delivered again 10 ms later (:func:`redeliver_later`), out of the
+hook by then, and at the latest when numba lets the lock go. Anywhere else the user's handler
+runs at once, as before. The handler in place before the lock is put back when numba lets it
+go. The CLI's own handler (``experiments.workers``) uses the same hook test.
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ import threading
 from types import FrameType
 from typing import Any
 
-__all__ = ["guard_compiles", "in_cache_hook", "redeliver_later"]
+__all__ = ["guard_compiles", "in_cache_hook", "in_finaliser", "redeliver_later"]
 
 #: llvmlite's object-cache hooks (``llvmlite/binding/executionengine.py``)
 CACHE_HOOKS = frozenset({"_raw_object_cache_notify", "_raw_object_cache_getbuffer"})
@@ -40,10 +42,25 @@ def in_cache_hook(frame: FrameType | None) -> bool:
     return False
 
 
-def redeliver_later(signum: int) -> None:
+def in_finaliser(frame: FrameType | None) -> bool:
+    """``frame`` or one of its callers is a ``__del__`` (an exception raised there is
+    printed as "Exception ignored" and dropped)."""
+    while frame is not None:
+        if frame.f_code.co_name == "__del__":
+            return True
+        frame = frame.f_back
+    return False
+
+
+def redeliver_later(signum: int, still=None) -> None:
     """Deliver ``signum`` to the main thread again in :data:`RETRY_SECONDS` (its Python
-    handler runs then; nothing happens if it has none)."""
-    retry = threading.Timer(RETRY_SECONDS, _thread.interrupt_main, (signum,))
+    handler runs then; nothing happens if it has none), unless ``still()`` (when given) says
+    it was delivered meanwhile."""
+    def again() -> None:
+        if still is None or still():
+            _thread.interrupt_main(signal.Signals(signum))
+
+    retry = threading.Timer(RETRY_SECONDS, again)
     retry.daemon = True
     retry.start()
 
@@ -54,12 +71,15 @@ class _Guard:
     depth = 0  # nesting of the compiler lock in the main thread (it is reentrant)
     previous: Any = None  # the handler to call outside the hooks and to put back
     listener: Any = None
+    held: int | None = None  # a signal held back, not delivered yet
 
     @classmethod
     def handler(cls, signum: int, frame: FrameType | None) -> Any:
-        if in_cache_hook(frame):
-            redeliver_later(signum)
+        if in_cache_hook(frame) or in_finaliser(frame):
+            cls.held = signum
+            redeliver_later(signum, still=lambda: cls.held is not None)
             return None
+        cls.held = None
         previous = cls.previous
         if callable(previous):
             return previous(signum, frame)
@@ -88,6 +108,9 @@ class _Guard:
         previous, cls.previous = cls.previous, None
         if previous is not None and signal.getsignal(signal.SIGINT) == cls.handler:
             signal.signal(signal.SIGINT, previous)
+        held, cls.held = cls.held, None
+        if held is not None and callable(previous):  # out of every hook now: deliver it
+            previous(held, None)  # Python's own handler raises KeyboardInterrupt here
 
 
 def guard_compiles() -> None:

@@ -322,7 +322,8 @@ def test_ctrl_c_while_a_kernel_loads_is_a_keyboard_interrupt_outside_the_cli(k):
     p = subprocess.run([sys.executable, "-c", IN_HOOK_LIBRARY, str(k)], capture_output=True,
                        text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-2000:]
-    assert p.stdout.split() == ["KeyboardInterrupt", str(k), "again", "True"], p.stdout
+    assert p.stdout.split() == ["KeyboardInterrupt", str(k), "again", "True"], \
+        p.stdout + p.stderr[-3000:]
     assert "Exception ignored" not in p.stderr, p.stderr[-2000:]
 
 
@@ -374,6 +375,29 @@ def test_the_compile_guard_wraps_sigint_only_while_numba_holds_its_lock():
         H._Guard.enter()  # an ignored SIGINT stays ignored
         assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
         H._Guard.leave()
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+def test_a_held_signal_is_delivered_when_numba_lets_the_lock_go(monkeypatch):
+    # a signal in a hook (or a finaliser) is held; if the 10 ms retry has not delivered it
+    # by the time the outermost lock is released, the release delivers it: it is never lost
+    from mlccst_env import _llvm_hooks as H
+
+    monkeypatch.setattr(H, "RETRY_SECONDS", 60.0)  # the retry comes too late here
+    seen = []
+    old = signal.signal(signal.SIGINT, lambda signum, frame: seen.append(signum))
+    try:
+        H._Guard.enter()
+        H._Guard.enter()
+        ns: dict = {}
+        exec(compile("def __del__(h):\n    return h()\n", "<t>", "exec"), ns)  # a finaliser
+        ns["__del__"](lambda: H._Guard.handler(signal.SIGINT, sys._getframe(1)))  # held
+        assert seen == [] and H._Guard.held == signal.SIGINT
+        H._Guard.leave()
+        assert seen == []  # still inside the outer lock
+        H._Guard.leave()
+        assert seen == [signal.SIGINT] and H._Guard.held is None
     finally:
         signal.signal(signal.SIGINT, old)
 
