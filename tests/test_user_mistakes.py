@@ -402,3 +402,17 @@ def test_a_closed_vec_env_and_bad_vec_actions_are_named():
         vec.step(np.zeros((8, 2)))
     with pytest.raises(InputError, match="closed"):
         vec.reset()
+
+
+def test_a_damaged_unfinished_run_says_overwrite_gets_past_it(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from mlccst_env.experiments.outputs import RunDirError
+    from mlccst_env.training import TrainConfig, train
+
+    cfg = TrainConfig(num_robots=4, max_cycles=20, timesteps=64, n_steps=32, batch_size=64,
+                      n_envs=1, progress=False, checkpoint_freq=0)
+    out, part = _unfinished_run(tmp_path, cfg, b"", "{}")
+    (part / "train_state.json").write_text('{"run_id": "2026')  # cut short
+    with pytest.raises(RunDirError, match="state is damaged .*--overwrite discards it"):
+        train(cfg, out_dir=out)
+    assert part.exists()  # nothing discarded without --overwrite

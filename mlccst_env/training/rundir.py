@@ -90,7 +90,14 @@ class TrainRunDir:
             if self.resume:
                 return self._resume(partial)
             if partial and not self.overwrite:
-                state = read_json(partial[-1] / STATE_FILE, "training state")
+                try:
+                    state = read_json(partial[-1] / STATE_FILE, "training state")
+                except ConfigError as exc:  # a damaged state file: say how to get past it
+                    raise RunDirError(f"--out {self.out} has an unfinished training run "
+                                      f"whose state is damaged ({exc}); --overwrite discards "
+                                      f"it") from None
+                if not isinstance(state, dict):
+                    state = {}
                 raise RunDirError(
                     f"--out {self.out} has an unfinished training run ({state.get('run_id')}, "
                     f"{_done(partial[-1])} timesteps checkpointed); --resume to continue it, "
