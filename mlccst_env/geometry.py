@@ -175,6 +175,9 @@ class Obstacles:
         if isinstance(polygons, np.ndarray) and polygons.ndim == 2:
             raise InputError(f"from_polygons takes a list of polygons, got one (V, 2) array "
                              f"{polygons.shape}: pass [vertices]")
+        if isinstance(polygons, str | bytes) or not hasattr(polygons, "__iter__"):
+            raise InputError(f"from_polygons takes a list of (V, 2) vertex arrays, got "
+                             f"{type(polygons).__name__}")
         return cls._stack([_validate_polygon(p, k) for k, p in enumerate(polygons)])
 
     @classmethod

@@ -157,6 +157,10 @@ def test_world_headings_and_filter_inputs_are_named():
     assert np.array_equal(by_name.groups, load_scenario("paper").groups)
     with pytest.raises(InputError, match="x1 > x0"):
         MLCCSTFilter(sc.obstacles, sc.groups, workspace=[[1.0, 1.0], [-1.0, -1.0]])
+    free = MLCCSTFilter(None, sc.groups)  # None: a free workspace
+    assert free.obstacles.polygons() == []
+    with pytest.raises(InputError, match=r"a list of \(V, 2\) vertex arrays, got int"):
+        MLCCSTFilter(3, sc.groups)
 
 
 # --- the TorchRL env -----------------------------------------------------------------------

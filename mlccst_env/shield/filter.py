@@ -70,7 +70,8 @@ class _Plan:
 class MLCCSTFilter:
     """Minimally invasive safety and LOS-connectivity filter for N planar robots.
 
-    :param obstacles: :class:`~mlccst_env.geometry.Obstacles` or a list of polygons.
+    :param obstacles: :class:`~mlccst_env.geometry.Obstacles`, a list of polygons, or
+        ``None`` (no obstacles).
     :param groups: subgroup label (N,) of every robot, integers 0..M-1 (all used).
     :param params: :class:`ShieldParams` (or a dict of overrides); keyword overrides on top.
     :param method: ``"mlccst"`` (tree every call), ``"fixed"`` (tree of the first call),
@@ -108,7 +109,9 @@ class MLCCSTFilter:
         self.method = method
         if method != "none":
             check_solver(params.solver)
-        if not isinstance(obstacles, Obstacles):
+        if obstacles is None:  # a free workspace
+            obstacles = Obstacles.empty()
+        elif not isinstance(obstacles, Obstacles):
             obstacles = Obstacles.from_polygons(obstacles)
         g = np.asarray(groups)
         if g.ndim != 1 or len(g) < 1 or not np.issubdtype(g.dtype, np.integer):
