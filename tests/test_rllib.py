@@ -278,3 +278,35 @@ def test_rllib_run_resumes_from_its_checkpoint(rllib, tmp_path):
     assert s["episodes"][:len(first.summary["episodes"])] == first.summary["episodes"]
     assert len(s["episodes"]) == 2048 // (N * 50) and s["team_steps"] == 2048 // N
     assert (out / "policy_subgroup_0.pt").is_file() and res.files["model"] == out / "policy.json"
+
+
+def test_rllib_resume_from_a_damaged_checkpoint_names_it(rllib, tmp_path):
+    """A truncated file of the newest checkpoint, or a state file that is not an object: one
+    error naming the checkpoint and what to do, the partial run kept."""
+    from mlccst_env.errors import InputError
+    from mlccst_env.training import train
+    from mlccst_env.training.rllib_backend import RLlibOptions, learn
+    from mlccst_env.training.rundir import TrainRunDir, unfinished_runs
+
+    config = TrainConfig(num_robots=N, max_cycles=50, timesteps=1024, n_steps=128,
+                         batch_size=256, n_epochs=1, checkpoint_freq=512, seed=3,
+                         progress=False, backend="rllib")
+    out = tmp_path / "run"
+    rundir = TrainRunDir(out)
+    rundir.open(config.to_dict())
+    learn(config.replace(timesteps=512), rundir, RLlibOptions())
+    (part,) = unfinished_runs(out)
+    ckpt = part / "checkpoints" / "rllib_512_steps"
+    pickles = [p for p in ckpt.rglob("*.pkl") if p.stat().st_size > 16]
+    assert pickles
+    for p in pickles:
+        p.write_bytes(p.read_bytes()[:16])
+    with pytest.raises(InputError, match="cannot resume from checkpoint .*rllib_512_steps.*"
+                                         "state_512.json"):
+        train(config, out_dir=out, resume=True)
+    (part / "checkpoints" / "state_512.json").write_text("[]")
+    with pytest.raises(InputError, match="state_512.json holds a JSON list"):
+        train(config, out_dir=out, resume=True)
+    assert unfinished_runs(out) == [part]  # kept for the user
+    with pytest.raises(ConfigError, match="rllib takes an RLlibOptions"):
+        train(config, out_dir=None, rllib={"policies": "shared"})

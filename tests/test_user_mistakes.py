@@ -420,3 +420,70 @@ def test_a_damaged_unfinished_run_says_overwrite_gets_past_it(tmp_path):
     with pytest.raises(RunDirError, match="state is damaged .*--overwrite discards it"):
         train(cfg, out_dir=out)
     assert part.exists()  # nothing discarded without --overwrite
+
+
+# --- the third audit: exported policies, RLlib options, a stop before the first checkpoint
+EXPORTED = Path(__file__).resolve().parents[1] / "models" / "mappo_escape_n8"
+
+
+def _exported_copy(tmp_path, spec_change=None, weights: bytes | None = None) -> Path:
+    d = tmp_path / "exp"
+    d.mkdir(exist_ok=True)
+    spec = json.loads((EXPORTED / "policy.json").read_text())
+    if spec_change:
+        spec.update(spec_change)
+    (d / "policy.json").write_text(json.dumps(spec))
+    if weights is None:
+        shutil.copy(EXPORTED / "policy.pt", d / "policy.pt")
+    else:
+        (d / "policy.pt").write_bytes(weights)
+    return d / "policy.json"
+
+
+def test_an_exported_policy_names_a_damaged_file_and_a_wrong_observation(tmp_path):
+    pytest.importorskip("torch")
+    from mlccst_env.training.policy import ExportedPolicy
+
+    good = ExportedPolicy(_exported_copy(tmp_path))
+    with pytest.raises(InputError, match=r"shape \(73,\) or \(B, 73\), got \(146,\)"):
+        good.predict(np.zeros(146))  # two robots' observations in one row: one was lost
+    assert good.predict(np.zeros((2, 73)))[0].shape == (2, 2)
+    for blob in (b"", b"garbage", (EXPORTED / "policy.pt").read_bytes()[:200]):
+        with pytest.raises(InputError, match="policy.pt is not the weights policy.json"):
+            ExportedPolicy(_exported_copy(tmp_path, weights=blob))
+    for change, words in (({"hidden_sizes": "64"}, "hidden_sizes must be a list"),
+                          ({"hidden_sizes": [32]}, "is not the weights"),
+                          ({"action_low": 1.0, "action_high": -1.0}, "must be below"),
+                          ({"action_low": "a"}, "malformed"),
+                          ({"route": {"slice": [0, 2], "modules": ["s0", "s1"]}},
+                           "route names modules")):
+        with pytest.raises(InputError, match=words):
+            ExportedPolicy(_exported_copy(tmp_path, change))
+    (tmp_path / "exp" / "policy.json").write_text("[]")
+    with pytest.raises(InputError, match="a JSON list, not an object"):
+        ExportedPolicy(tmp_path / "exp" / "policy.json")
+
+
+def test_rllib_options_name_a_bad_address():
+    from mlccst_env.training.rllib_backend import RLlibOptions
+
+    for address in (6379, ["h:1"], " "):
+        with pytest.raises(ConfigError, match="address must be 'HOST:PORT', 'auto' or None"):
+            RLlibOptions(address=address)
+    assert RLlibOptions(address="auto").address == "auto"
+
+
+def test_a_stop_before_the_first_checkpoint_says_resume_starts_again(tmp_path, capsys):
+    pytest.importorskip("stable_baselines3")
+    from mlccst_env.cli.training import _stopped
+    from mlccst_env.training import TrainConfig
+
+    out, part = _unfinished_run(tmp_path, TrainConfig(num_robots=4), b"", "{}")
+    for f in (part / "checkpoints").iterdir():
+        f.unlink()
+    _stopped(out)
+    assert "before the run's first checkpoint" in capsys.readouterr().err
+    (part / "checkpoints" / "ppo_64_steps.zip").write_bytes(b"x")
+    (part / "checkpoints" / "state_64.json").write_text("{}")
+    _stopped(out)
+    assert "last checkpoint is kept" in capsys.readouterr().err

@@ -286,6 +286,14 @@ def _rllib_options(args, config: TrainConfig):
 
 
 def _stopped(out) -> None:
+    from ..training.checkpoints import latest_checkpoint
+    from ..training.rundir import unfinished_runs
+
+    part = unfinished_runs(out)
+    if part and latest_checkpoint(part[-1] / "checkpoints") is None:
+        print(f"mlccst train: stopped before the run's first checkpoint; `mlccst train "
+              f"--resume --out {out}` starts it again from the beginning", file=sys.stderr)
+        return
     print(f"mlccst train: stopped; the run's last checkpoint is kept: `mlccst train "
           f"--resume --out {out}` continues it", file=sys.stderr)
 

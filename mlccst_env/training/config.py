@@ -367,8 +367,9 @@ class TrainConfig(V.ConfigMixin):
                 ("cost_limit", self.cost_limit is not None),
                 ("mixed_sizes", bool(self.mixed_sizes))) if on]
             if sb3_only:
-                raise ConfigError(f"{', '.join(sb3_only)}: SB3 backend only (they are SB3 "
-                                  f"callbacks); leave them unset with backend 'rllib'")
+                raise ConfigError(f"{', '.join(sb3_only)}: SB3 backend only (built on its "
+                                  f"callbacks and vector env); leave them unset with backend "
+                                  f"'rllib'")
             if self.num_cpus > 1:
                 raise ConfigError("num_cpus sets SB3's worker processes; with backend "
                                   "'rllib' the copies run in Ray env runners "

@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, InputError, require
+from ..errors import ConfigError, InputError, interrupt_of, require
 from ..experiments.records import read_json
 from .config import TrainConfig
 from .residual import compose, scripted_of
@@ -114,14 +114,26 @@ class ExportedPolicy:
         p = Path(path)
         p = p / EXPORT_SPEC if p.is_dir() else p
         spec = read_json(p, "exported policy")
+        if not isinstance(spec, dict):
+            raise InputError(f"{p} is not an exported policy (a JSON {type(spec).__name__}, "
+                             f"not an object)")
         if spec.get("format") != EXPORT_FORMAT:
             raise InputError(f"{p} is not an exported policy (format {spec.get('format')!r}, "
                              f"expected {EXPORT_FORMAT!r})")
         try:
             self.obs_dim, self.action_dim = int(spec["obs_dim"]), int(spec["action_dim"])
+            if isinstance(spec["hidden_sizes"], str):  # "64" would read as (6, 4)
+                raise TypeError("hidden_sizes must be a list of layer sizes")
             self.hidden_sizes = [int(h) for h in spec["hidden_sizes"]]
             activation = _ACTIVATIONS[str(spec["activation"])]
             files = dict(spec["modules"])
+            route = spec.get("route")
+            self.route = None if route is None else (slice(*route["slice"]),
+                                                     list(route["modules"]))
+            low = float(spec.get("action_low", -1.0))
+            high = float(spec.get("action_high", 1.0))
+            if not low < high:
+                raise ValueError(f"action_low {low} must be below action_high {high}")
         except (KeyError, TypeError, ValueError) as exc:
             raise InputError(f"{p}: malformed exported policy ({exc!r})") from None
         self.spec = spec
@@ -136,17 +148,27 @@ class ExportedPolicy:
                 if k < len(sizes) - 2:
                     layers.append(getattr(th.nn, activation)())
             net = th.nn.Sequential(*layers)
-            state = th.load(p.parent / file, map_location="cpu", weights_only=True)
-            self.log_std[name] = np.asarray(state.pop("log_std"), dtype=np.float32)
-            net.load_state_dict(state)
+            weights = p.parent / str(file)
+            try:
+                state = th.load(weights, map_location="cpu", weights_only=True)
+                self.log_std[name] = np.asarray(state.pop("log_std"), dtype=np.float32)
+                net.load_state_dict(state)
+            except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
+                if interrupt_of(exc) is not None:
+                    raise
+                why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+                raise InputError(f"{weights} is not the weights {p.name} describes "
+                                 f"({type(exc).__name__}: {why}); export the run again, "
+                                 f"or check it with verify_run") from None
             self.nets[name] = net.eval()
-        route = spec.get("route")
-        self.route = None if route is None else (slice(*route["slice"]), list(route["modules"]))
         if self.route is None and len(self.nets) != 1:
             raise InputError(f"{p}: {len(self.nets)} modules and no route")
-        low = np.full(self.action_dim, float(spec.get("action_low", -1.0)), dtype=np.float32)
-        high = np.full(self.action_dim, float(spec.get("action_high", 1.0)), dtype=np.float32)
-        self.action_space = gym.spaces.Box(low, high, dtype=np.float32)
+        if self.route is not None and not set(self.route[1]) <= set(self.nets):
+            raise InputError(f"{p}: its route names modules {self.route[1]}, but it has "
+                             f"{sorted(self.nets)}")
+        self.action_space = gym.spaces.Box(np.full(self.action_dim, low, dtype=np.float32),
+                                           np.full(self.action_dim, high, dtype=np.float32),
+                                           dtype=np.float32)
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (self.obs_dim,),
                                                 dtype=np.float32)
         self._rng = np.random.default_rng(seed)
@@ -160,6 +182,9 @@ class ExportedPolicy:
 
     def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
         obs = np.asarray(observation, dtype=np.float32)
+        if obs.ndim == 0 or obs.shape[-1] != self.obs_dim:
+            raise InputError(f"observation must have shape ({self.obs_dim},) or (B, "
+                             f"{self.obs_dim}), got {obs.shape}")
         batch = obs.reshape(-1, self.obs_dim)
         mean = np.empty((len(batch), self.action_dim), dtype=np.float32)
         std = np.empty_like(mean)

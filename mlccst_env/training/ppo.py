@@ -83,6 +83,9 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
     if rllib is not None and config.backend != "rllib":
         raise ConfigError("RLlib options (policies, env runners, address) need backend "
                           "'rllib'")
+    if rllib is not None and not _is_rllib_options(rllib):
+        raise ConfigError(f"rllib takes an RLlibOptions(policies=..., num_env_runners=..., "
+                          f"address=...), got {type(rllib).__name__}")
     if callbacks and config.backend != "sb3":
         raise ConfigError(f"callbacks are SB3 callbacks; backend {config.backend!r} takes "
                           f"none")
@@ -123,6 +126,12 @@ def train(config: TrainConfig, out_dir: str | Path | None = None,
         rundir.commit()
         result.files = {k: rundir.final(p) for k, p in result.files.items()}
     return result
+
+
+def _is_rllib_options(v) -> bool:
+    from .rllib_backend import RLlibOptions  # imports no ray
+
+    return isinstance(v, RLlibOptions)
 
 
 def _require_backend(config: TrainConfig) -> None:

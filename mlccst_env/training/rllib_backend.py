@@ -64,7 +64,7 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as V
-from ..errors import ConfigError, require
+from ..errors import ConfigError, InputError, interrupt_of, require
 from ..experiments.records import read_json, write_json
 from .checkpoints import latest_checkpoint
 from .config import RLLIB_POLICIES as POLICIES
@@ -109,8 +109,10 @@ class RLlibOptions:
     def __post_init__(self):
         V.choice("", "rllib policies", self.policies, POLICIES)
         V.integer("", "num_env_runners", self.num_env_runners, low=0)
-        if self.address is not None and not str(self.address).strip():
-            raise ConfigError("address must be HOST:PORT, 'auto' or None")
+        if self.address is not None and (not isinstance(self.address, str)
+                                         or not self.address.strip()):
+            raise ConfigError(f"address must be 'HOST:PORT', 'auto' or None, got "
+                              f"{self.address!r}")
 
 
 class _AgentToModule:
@@ -196,6 +198,10 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
     out = rundir.path if rundir is not None else None
     last = latest_checkpoint(out / "checkpoints") if out is not None else None
     state = read_json(last[2], "checkpoint state") if last is not None else {}
+    if last is not None and not isinstance(state, dict):
+        raise InputError(f"cannot resume: {last[2]} holds a JSON {type(state).__name__}, not "
+                         f"an object; delete that checkpoint to resume from the one before, "
+                         f"or start again with --overwrite")
     if state.get("policies"):  # a resumed run keeps its module layout
         options = RLlibOptions(state["policies"], options.num_env_runners, options.address)
     start = int(last[0]) if last is not None else 0
@@ -223,7 +229,15 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
         register_env(ENV_NAME, make_env)
         algo = algo_config.build_algo()
         if last is not None:
-            algo.restore_from_path(str(last[1].resolve()))
+            try:
+                algo.restore_from_path(str(last[1].resolve()))
+            except Exception as exc:  # noqa: BLE001 - Ray raises many kinds for a bad file
+                if interrupt_of(exc) is not None:
+                    raise
+                why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
+                raise InputError(f"cannot resume from checkpoint {last[1]}: {why}; delete it "
+                                 f"and {last[2].name} to resume from the one before, or start "
+                                 f"again with --overwrite") from None
         else:
             algo.learner_group.foreach_learner(partial(
                 init_modules, modules=modules, log_std_init=config.log_std_init,
