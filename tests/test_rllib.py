@@ -256,20 +256,28 @@ def test_exported_policy_equals_rllib_module(runs, name):
         np.testing.assert_allclose(mine[sel], ref, atol=1e-5)
 
 
+def _stopped_run(out: Path, config: TrainConfig, timesteps: int, options):
+    """``config``'s run trained to ``timesteps`` in its partial directory, never committed:
+    what a stop after that checkpoint leaves; returns the first part's result."""
+    from mlccst_env.training.rllib_backend import learn
+    from mlccst_env.training.rundir import TrainRunDir
+
+    rundir = TrainRunDir(out)
+    rundir.open(config.to_dict())
+    return learn(config.replace(timesteps=timesteps), rundir, options)
+
+
 def test_rllib_run_resumes_from_its_checkpoint(rllib, tmp_path):
     """A run stopped after its 1024-step checkpoint (here: trained to 1024 of 2048 steps in
     its partial directory, never committed) continues from it with its module layout."""
     from mlccst_env.training import train
-    from mlccst_env.training.rllib_backend import RLlibOptions, learn
-    from mlccst_env.training.rundir import TrainRunDir
+    from mlccst_env.training.rllib_backend import RLlibOptions
 
     config = TrainConfig(num_robots=N, max_cycles=50, timesteps=2048, n_steps=128,
                          batch_size=256, n_epochs=2, checkpoint_freq=512, seed=2,
                          progress=False, backend="rllib")
     out = tmp_path / "run"
-    rundir = TrainRunDir(out)
-    rundir.open(config.to_dict())
-    first = learn(config.replace(timesteps=1024), rundir, RLlibOptions(policies="subgroup"))
+    first = _stopped_run(out, config, 1024, RLlibOptions(policies="subgroup"))
     assert first.summary["timesteps"] == 1024 and not out.exists()
     res = train(TrainConfig(backend="rllib"), out_dir=out, resume=True)
     s = _summary(out)
@@ -285,16 +293,14 @@ def test_rllib_resume_from_a_damaged_checkpoint_names_it(rllib, tmp_path):
     error naming the checkpoint and what to do, the partial run kept."""
     from mlccst_env.errors import InputError
     from mlccst_env.training import train
-    from mlccst_env.training.rllib_backend import RLlibOptions, learn
-    from mlccst_env.training.rundir import TrainRunDir, unfinished_runs
+    from mlccst_env.training.rllib_backend import RLlibOptions
+    from mlccst_env.training.rundir import unfinished_runs
 
     config = TrainConfig(num_robots=N, max_cycles=50, timesteps=1024, n_steps=128,
                          batch_size=256, n_epochs=1, checkpoint_freq=512, seed=3,
                          progress=False, backend="rllib")
     out = tmp_path / "run"
-    rundir = TrainRunDir(out)
-    rundir.open(config.to_dict())
-    learn(config.replace(timesteps=512), rundir, RLlibOptions())
+    _stopped_run(out, config, 512, RLlibOptions())
     (part,) = unfinished_runs(out)
     ckpt = part / "checkpoints" / "rllib_512_steps"
     pickles = [p for p in ckpt.rglob("*.pkl") if p.stat().st_size > 16]

@@ -17,7 +17,7 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import MissingDependencyError, require
+from ..errors import InputError, MissingDependencyError, require
 from ..experiments.records import atomic_path, read_json, write_json
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -53,6 +53,14 @@ def latest_checkpoint(folder: str | Path) -> tuple[int, Path, Path] | None:
         if state.is_file():
             found.append((int(t), p, state))
     return max(found) if found else None
+
+
+def damaged(last: tuple[int, Path, Path], why: str) -> InputError:
+    """The error for the checkpoint ``last`` (:func:`latest_checkpoint`'s triple) that a run
+    cannot resume from, saying what to do; returned, for the caller to raise."""
+    return InputError(f"cannot resume from checkpoint {last[1]}: {why}; delete it and "
+                      f"{last[2].name} to resume from the one before, or start again with "
+                      f"--overwrite")
 
 
 def read_state(path: str | Path) -> dict:

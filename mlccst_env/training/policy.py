@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ConfigError, InputError, interrupt_of, require
+from ..errors import ConfigError, InputError, interrupt_of, reason, require
 from ..experiments.records import read_json
 from .config import TrainConfig
 from .residual import compose, scripted_of
@@ -156,9 +156,8 @@ class ExportedPolicy:
             except Exception as exc:  # noqa: BLE001 - torch raises many kinds for a bad file
                 if interrupt_of(exc) is not None:
                     raise
-                why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
                 raise InputError(f"{weights} is not the weights {p.name} describes "
-                                 f"({type(exc).__name__}: {why}); export the run again, "
+                                 f"({type(exc).__name__}: {reason(exc)}); export the run again, "
                                  f"or check it with verify_run") from None
             self.nets[name] = net.eval()
         if self.route is None and len(self.nets) != 1:
@@ -211,7 +210,7 @@ def _load_model(path: Path):
         return sb3.PPO.load(str(path), device="cpu")
     except (ValueError, KeyError, OSError, EOFError, zipfile.BadZipFile, RuntimeError) as exc:
         raise InputError(f"{path} is not a saved stable-baselines3 PPO model (mlccst train "
-                         f"writes final_model.zip): {str(exc).splitlines()[0][:200]}") from None
+                         f"writes final_model.zip): {reason(exc)}") from None
 
 
 class TrainedPolicy:

@@ -31,7 +31,7 @@ import time
 import zipfile
 from pathlib import Path
 
-from ..errors import ConfigError, InputError, MLCCSTError, interrupt_of, require
+from ..errors import ConfigError, InputError, MLCCSTError, interrupt_of, reason, require
 from .config import TrainConfig
 from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
 from .results import TrainResult, versions, wrapper_stats, write_run_files
@@ -169,7 +169,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         ProgressBar,
         TrainingRecorder,
     )
-    from .checkpoints import Checkpointer, latest_checkpoint, read_state
+    from .checkpoints import Checkpointer, damaged, latest_checkpoint, read_state
 
     th.set_num_threads(config.torch_threads)
     out = rundir.path if rundir is not None else None
@@ -186,10 +186,7 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         except (ValueError, KeyError, OSError, EOFError, AssertionError, RuntimeError,
                 zipfile.BadZipFile, MLCCSTError) as exc:
             env.close()
-            why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-            raise InputError(f"cannot resume from checkpoint {last[1]}: {why}; delete it and "
-                             f"{last[2].name} to resume from the one before, or start again "
-                             f"with --overwrite") from None
+            raise damaged(last, reason(exc)) from None
         model.set_random_seed(config.seed + int(model.num_timesteps))
     else:
         model = sb3.PPO("MlpPolicy", env, seed=config.seed, device="cpu", verbose=0,

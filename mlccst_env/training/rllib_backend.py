@@ -64,9 +64,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as V
-from ..errors import ConfigError, InputError, interrupt_of, require
+from ..errors import ConfigError, InputError, interrupt_of, reason, require
 from ..experiments.records import read_json, write_json
-from .checkpoints import latest_checkpoint
+from .checkpoints import damaged, latest_checkpoint
 from .config import RLLIB_POLICIES as POLICIES
 from .config import TrainConfig
 from .rllib_modules import actor_weights, export_policy, init_modules
@@ -234,10 +234,7 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
             except Exception as exc:  # noqa: BLE001 - Ray raises many kinds for a bad file
                 if interrupt_of(exc) is not None:
                     raise
-                why = str(exc).splitlines()[0][:200] if str(exc) else type(exc).__name__
-                raise InputError(f"cannot resume from checkpoint {last[1]}: {why}; delete it "
-                                 f"and {last[2].name} to resume from the one before, or start "
-                                 f"again with --overwrite") from None
+                raise damaged(last, reason(exc)) from None
         else:
             algo.learner_group.foreach_learner(partial(
                 init_modules, modules=modules, log_std_init=config.log_std_init,
