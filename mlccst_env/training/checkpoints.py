@@ -17,7 +17,7 @@ import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from ..errors import InputError, MissingDependencyError, require
+from ..errors import ConfigError, InputError, MissingDependencyError, require
 from ..experiments.records import atomic_path, read_json, write_json
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -30,7 +30,7 @@ else:
             def __init__(self, *args, **kwargs):
                 require("stable_baselines3.common.callbacks", "train")
 
-__all__ = ["Checkpointer", "latest_checkpoint", "read_state"]
+__all__ = ["Checkpointer", "damaged", "latest_checkpoint", "read_state"]
 
 #: a checkpoint's model: SB3's ``ppo_<t>_steps.zip``, RLlib's ``rllib_<t>_steps/`` folder or
 #: TorchRL's ``torchrl_<t>_steps.pt``
@@ -64,8 +64,13 @@ def damaged(last: tuple[int, Path, Path], why: str) -> InputError:
 
 
 def read_state(path: str | Path) -> dict:
-    """The callbacks' state saved beside a checkpoint."""
-    return read_json(path, "checkpoint state")
+    """The callbacks' state saved beside a checkpoint (a JSON object, else a ConfigError
+    naming the file)."""
+    state = read_json(path, "checkpoint state")
+    if not isinstance(state, dict):
+        raise ConfigError(f"{Path(path).name} holds a JSON {type(state).__name__}, not an "
+                          f"object")
+    return state
 
 
 class Checkpointer(_BaseCallback):

@@ -31,7 +31,7 @@ import time
 import zipfile
 from pathlib import Path
 
-from ..errors import ConfigError, InputError, MLCCSTError, interrupt_of, reason, require
+from ..errors import ConfigError, MLCCSTError, interrupt_of, reason, require
 from .config import TrainConfig
 from .policy import FINAL_MODEL, TrainedPolicy, load_summary, load_trained, run_dir_of
 from .results import TrainResult, versions, wrapper_stats, write_run_files
@@ -146,13 +146,14 @@ def _require_backend(config: TrainConfig) -> None:
 
 def _load_part(part, state: dict, key: str, last, env) -> None:
     """``part.load_state(state[key])``, or an InputError naming the damaged state file."""
+    from .checkpoints import damaged  # SB3's callbacks load with that module: not at import
+
     try:
         part.load_state(state[key])
     except (KeyError, TypeError, ValueError, AttributeError, IndexError) as exc:
         env.close()
-        raise InputError(f"cannot resume: the {key} state in {last[2]} is damaged "
-                         f"({type(exc).__name__}: {exc}); delete that checkpoint to resume "
-                         f"from the one before, or start again with --overwrite") from None
+        raise damaged(last, f"its {key} state in {last[2].name} is damaged "
+                            f"({type(exc).__name__}: {reason(exc)})") from None
 
 
 def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
@@ -181,8 +182,6 @@ def _learn(config: TrainConfig, rundir, extra: list | None) -> TrainResult:
         try:
             model = sb3.PPO.load(str(last[1]), env=env, device="cpu", tensorboard_log=tb)
             state = read_state(last[2])
-            if not isinstance(state, dict):
-                raise ValueError(f"{last[2].name} holds a {type(state).__name__}, not an object")
         except (ValueError, KeyError, OSError, EOFError, AssertionError, RuntimeError,
                 zipfile.BadZipFile, MLCCSTError) as exc:
             env.close()

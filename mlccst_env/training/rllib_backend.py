@@ -64,9 +64,9 @@ from pathlib import Path
 import numpy as np
 
 from .. import validation as V
-from ..errors import ConfigError, InputError, interrupt_of, reason, require
-from ..experiments.records import read_json, write_json
-from .checkpoints import damaged, latest_checkpoint
+from ..errors import ConfigError, interrupt_of, reason, require
+from ..experiments.records import write_json
+from .checkpoints import damaged, latest_checkpoint, read_state
 from .config import RLLIB_POLICIES as POLICIES
 from .config import TrainConfig
 from .rllib_modules import actor_weights, export_policy, init_modules
@@ -197,11 +197,12 @@ def learn(config: TrainConfig, rundir, options: RLlibOptions | None = None):
     options = options or RLlibOptions()
     out = rundir.path if rundir is not None else None
     last = latest_checkpoint(out / "checkpoints") if out is not None else None
-    state = read_json(last[2], "checkpoint state") if last is not None else {}
-    if last is not None and not isinstance(state, dict):
-        raise InputError(f"cannot resume: {last[2]} holds a JSON {type(state).__name__}, not "
-                         f"an object; delete that checkpoint to resume from the one before, "
-                         f"or start again with --overwrite")
+    state: dict = {}
+    if last is not None:
+        try:
+            state = read_state(last[2])
+        except ConfigError as exc:
+            raise damaged(last, reason(exc)) from None
     if state.get("policies"):  # a resumed run keeps its module layout
         options = RLlibOptions(state["policies"], options.num_env_runners, options.address)
     start = int(last[0]) if last is not None else 0
