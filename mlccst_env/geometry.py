@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import validation as V
 from .errors import InputError, ScenarioError
 
 __all__ = [
@@ -175,7 +176,7 @@ class Obstacles:
         if isinstance(polygons, np.ndarray) and polygons.ndim == 2:
             raise InputError(f"from_polygons takes a list of polygons, got one (V, 2) array "
                              f"{polygons.shape}: pass [vertices]")
-        if isinstance(polygons, str | bytes) or not hasattr(polygons, "__iter__"):
+        if not V.is_sequence(polygons):
             raise InputError(f"from_polygons takes a list of (V, 2) vertex arrays, got "
                              f"{type(polygons).__name__}")
         return cls._stack([_validate_polygon(p, k) for k, p in enumerate(polygons)])

@@ -15,8 +15,8 @@ from typing import Any
 
 from .errors import ConfigError
 
-__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "number", "renamed", "seed",
-           "unknown"]
+__all__ = ["ConfigMixin", "boolean", "choice", "integer", "is_int", "is_sequence", "number",
+           "renamed", "seed", "sequence", "unknown"]
 
 
 def is_int(v: Any) -> bool:
@@ -88,6 +88,19 @@ def seed(where: str, v: Any) -> int | None:
     if not (is_int(v) and v >= 0):
         raise ConfigError(f"{where}: seed must be None or an integer >= 0, got {v!r}")
     return int(v)
+
+
+def is_sequence(v: Any) -> bool:
+    """Whether ``v`` is a collection of items (a list, tuple, range, array; not a string,
+    whose letters would read as items, nor a scalar)."""
+    return hasattr(v, "__iter__") and not isinstance(v, str | bytes)
+
+
+def sequence(owner: str, name: str, v: Any) -> list:
+    """``v`` as a list (:func:`is_sequence`), else a ConfigError naming it."""
+    if not is_sequence(v):
+        raise ConfigError(f"{_where(owner, name)} must be a list, got {v!r}")
+    return list(v)
 
 
 def unknown(where: str, what: str, name: str, known: Iterable[str]) -> ConfigError:

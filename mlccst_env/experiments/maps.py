@@ -127,9 +127,7 @@ def run_maps(seeds: list[int], out_dir: str | Path, generator: MapGenerator | No
     from .outputs import Staging
 
     V.integer("", "columns", columns, low=1)
-    if isinstance(seeds, str | bytes) or not hasattr(seeds, "__iter__"):
-        raise ConfigError(f"run_maps: seeds must be a list of integers, got {seeds!r}")
-    seeds = [V.integer("", "seeds", s, low=0) for s in seeds]
+    seeds = [V.integer("", "seeds", s, low=0) for s in V.sequence("run_maps", "seeds", seeds)]
     if not seeds:
         raise ConfigError("run_maps needs at least one seed")
     if out_dir is None:

@@ -152,12 +152,11 @@ class LOSCoordinationEnv(EnvBase):
         #: entries of a robot's action (3 with the env's ``escape_trigger``)
         self._action_dim = base.action_dim
         if episode_lengths is not None:
-            if (isinstance(episode_lengths, str | bytes) or not hasattr(episode_lengths, "__len__")
-                    or len(episode_lengths) != 2):
+            pair = list(episode_lengths) if V.is_sequence(episode_lengths) else []
+            if len(pair) != 2:
                 raise ConfigError(f"episode_lengths must be a (lo, hi) pair of integers, got "
                                   f"{episode_lengths!r}")
-            lo, hi = (V.integer("", f"episode_lengths[{i}]", v)
-                      for i, v in enumerate(episode_lengths))
+            lo, hi = (V.integer("", f"episode_lengths[{i}]", v) for i, v in enumerate(pair))
             if not 1 <= lo <= hi:
                 raise ConfigError(f"episode_lengths must be (lo, hi) with 1 <= lo <= hi, got "
                                   f"{list(episode_lengths)}")

@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import validation as V
 from ..errors import ConfigError
 from ..world.success import (  # noqa: F401 - team success, importable here as before
     SUCCESS_TOL,
@@ -111,13 +112,6 @@ def _value(row: dict, key: str) -> float:
     return float(row["horizon"]) + 1.0 if v is None and key == "first_success_step" else v
 
 
-def _sequence(name: str, v):
-    """``v`` as a list, or a ConfigError: a list or tuple (a string or a number is not one)."""
-    if isinstance(v, str | bytes) or not hasattr(v, "__iter__"):
-        raise ConfigError(f"evaluate: {name} must be a list, got {v!r}")
-    return list(v)
-
-
 def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | None = None,
              out_dir: str | Path | None = None, animation: bool = True, progress: bool = True,
              overwrite: bool = False, num_robots: int | None = None,
@@ -161,24 +155,23 @@ def evaluate(model: str | Path, seeds=TEST_SEEDS, horizons=None, shield: str | N
     from ..experiments.config import SCRIPTED_POLICIES
     from ..validation import choice
 
-    names = tuple(_sequence("baselines", baselines)) if not isinstance(baselines, str) \
-        else (baselines,)
+    names = (baselines,) if isinstance(baselines, str) else tuple(
+        V.sequence("evaluate", "baselines", baselines))
     if not names:
         raise ConfigError(f"evaluate needs at least one baseline of {SCRIPTED_POLICIES}")
     for name in names:
         choice("evaluate", "baselines", name, SCRIPTED_POLICIES)
     if len(set(names)) != len(names):
         raise ConfigError(f"evaluate baselines must differ, got {list(names)}")
-    from .. import validation as V
     from ..experiments import RolloutConfig
 
     seeds = [V.integer("evaluate", f"seeds[{i}]", s, low=0)
-             for i, s in enumerate(_sequence("seeds", seeds))]
+             for i, s in enumerate(V.sequence("evaluate", "seeds", seeds))]
     if not seeds:
         raise ConfigError("evaluate needs at least one seed")
     if horizons is not None:
         horizons = [V.integer("evaluate", f"horizons[{i}]", h, low=1)
-                    for i, h in enumerate(_sequence("horizons", horizons))]
+                    for i, h in enumerate(V.sequence("evaluate", "horizons", horizons))]
     if num_robots is not None:
         V.integer("evaluate", "num_robots", num_robots, low=1)
     V.number("evaluate", "confidence", confidence, low=0.0, high=1.0, low_open=True,
