@@ -12,7 +12,9 @@ package's argument types (a function of the shared :class:`Fixture`) and its col
 seconds measured by ``benchmarks/bench_kernels.py`` (they schedule the processes and give
 the first-use line its estimate, :mod:`._notice`)::
 
-    Entry("my_kernel", my_kernel, lambda f: my_kernel(f.x, f.obs, 0.5), 1.0)
+    Entry("my_kernel", K.my_kernel, lambda f: K.my_kernel(f.x, f.obs, 0.5), 1.0)
+
+(``K`` is the kernels package: the table names each kernel as the package exports it.)
 
 A kernel whose arguments come from package objects can call the package instead (see
 ``rollout``). Every dispatcher exported by the package must have an entry
